@@ -1,0 +1,1 @@
+"""MAVLink bridge (pymavlink) to PX4 or ArduPilot: thrust vector to attitude + thrust setpoints."""

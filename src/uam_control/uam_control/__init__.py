@@ -1,0 +1,1 @@
+"""Sliding-mode disturbance observer and hybrid visual positioning / impedance controller."""

@@ -1,0 +1,1 @@
+"""Fiducial tag detection, virtual-camera image moments and their rate estimate."""

@@ -1,0 +1,125 @@
+"""Rotations and quaternions shared by every package (pure numpy).
+
+Conventions (DESIGN §2): right-handed frames, rotation matrices map vectors from
+the child frame into the parent frame (``v_w = R v_b``), quaternions are
+``(w, x, y, z)`` with ``w >= 0`` after normalisation, and
+``Rotzyx(a, b, c) = Rz(a) Ry(b) Rx(c)``.
+"""
+
+from typing import Tuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+Vec3 = NDArray[np.float64]
+Mat3 = NDArray[np.float64]
+Quat = NDArray[np.float64]
+
+E3 = np.array([0.0, 0.0, 1.0])
+GRAVITY_MPS2 = 9.81
+
+
+def rot_x(angle_rad: float) -> Mat3:
+    """Return the rotation about x by ``angle_rad``."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
+
+
+def rot_y(angle_rad: float) -> Mat3:
+    """Return the rotation about y by ``angle_rad``."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
+
+
+def rot_z(angle_rad: float) -> Mat3:
+    """Return the rotation about z by ``angle_rad``."""
+    c, s = np.cos(angle_rad), np.sin(angle_rad)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def rot_zyx(a_rad: float, b_rad: float, c_rad: float) -> Mat3:
+    """Return ``Rotzyx(a, b, c) = Rz(a) Ry(b) Rx(c)`` (DESIGN §2)."""
+    return rot_z(a_rad) @ rot_y(b_rad) @ rot_x(c_rad)
+
+
+def is_rotation(matrix: np.ndarray, tol: float = 1e-6) -> bool:
+    """Return True when ``matrix`` is a finite 3x3 proper rotation within ``tol``."""
+    m = np.asarray(matrix, dtype=float)
+    if m.shape != (3, 3) or not np.all(np.isfinite(m)):
+        return False
+    return bool(np.allclose(m.T @ m, np.eye(3), atol=tol) and abs(np.linalg.det(m) - 1.0) < tol)
+
+
+def quat_normalize(q: np.ndarray) -> Quat:
+    """Return the unit quaternion ``q / |q|`` with a non-negative scalar part.
+
+    Raises:
+        ValueError: for a zero or non-finite quaternion.
+    """
+    q = np.asarray(q, dtype=float).reshape(4)
+    n = float(np.linalg.norm(q))
+    if not np.isfinite(n) or n < 1e-12:
+        raise ValueError(f'quaternion {q.tolist()} cannot be normalised')
+    q = q / n
+    return -q if q[0] < 0.0 else q
+
+
+def quat_to_rot(q: np.ndarray) -> Mat3:
+    """Return the rotation matrix of the quaternion ``(w, x, y, z)`` (normalised first)."""
+    w, x, y, z = quat_normalize(q)
+    return np.array([
+        [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+        [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+        [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+    ])
+
+
+def rot_to_quat(r: np.ndarray) -> Quat:
+    """Return the unit quaternion ``(w, x, y, z)``, ``w >= 0``, of a rotation matrix."""
+    m = np.asarray(r, dtype=float)
+    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    if tr > 0.0:
+        s = 2.0 * np.sqrt(tr + 1.0)
+        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
+    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
+        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
+    elif m[1, 1] > m[2, 2]:
+        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
+        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+    else:
+        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
+        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
+    return quat_normalize(np.array(q))
+
+
+def quat_multiply(a: np.ndarray, b: np.ndarray) -> Quat:
+    """Return the Hamilton product ``a * b`` of two ``(w, x, y, z)`` quaternions."""
+    aw, ax, ay, az = np.asarray(a, dtype=float)
+    bw, bx, by, bz = np.asarray(b, dtype=float)
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+def yaw_of(r: np.ndarray) -> float:
+    """Return the ZYX yaw (rad) of a rotation matrix."""
+    m = np.asarray(r, dtype=float)
+    return float(np.arctan2(m[1, 0], m[0, 0]))
+
+
+def roll_pitch_yaw(r: np.ndarray) -> Tuple[float, float, float]:
+    """Return the ZYX Euler angles ``(roll, pitch, yaw)`` in rad of a rotation matrix."""
+    m = np.asarray(r, dtype=float)
+    pitch = float(np.arcsin(np.clip(-m[2, 0], -1.0, 1.0)))
+    roll = float(np.arctan2(m[2, 1], m[2, 2]))
+    return roll, pitch, float(np.arctan2(m[1, 0], m[0, 0]))
+
+
+def skew(v: np.ndarray) -> Mat3:
+    """Return the cross-product matrix ``[v]x`` so that ``skew(v) @ u == cross(v, u)``."""
+    x, y, z = np.asarray(v, dtype=float)
+    return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

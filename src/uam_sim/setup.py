@@ -1,0 +1,57 @@
+"""Install uam_sim: an ament_python package that colcon and pip both accept."""
+
+from glob import glob
+import os
+
+from setuptools import find_packages, setup
+
+package_name = 'uam_sim'
+
+
+def _shared_files():
+    """Return data_files entries for this package's files in the repository's config/ and launch/.
+
+    The repository keeps one config/ folder for all packages; each package installs the
+    parameter files of its own nodes into share/<package>/config, where ros2 run users and
+    uam-graph find them.
+    """
+    here = os.path.dirname(os.path.abspath(__file__))
+    repo = os.path.normpath(os.path.join(here, '..', '..'))
+    wanted = [
+        ('config', 'sim.yaml'),
+        ('config/scenarios', '*.yaml'),
+        ('launch', '*.launch.py'),
+    ]
+    entries = {}
+    for sub, pattern in wanted:
+        for path in sorted(glob(os.path.join(repo, sub, pattern))):
+            dest = os.path.join('share', package_name, sub)
+            entries.setdefault(dest, []).append(os.path.relpath(path, here))
+    return sorted(entries.items())
+
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ] + _shared_files(),
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='UAM inspection maintainers',
+    maintainer_email='maintainers@uam-inspection.invalid',
+    description='Simulator, headless evaluation, graph runner and flight-bag tools for the UAM.',
+    license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            'sim = uam_sim.sim_node:main',
+            'uam-eval = uam_sim.eval_cli:main',
+            'uam-graph = uam_sim.graph:main',
+            'uam-bag = uam_sim.bag_cli:main',
+            'uam-teach = uam_sim.teach_cli:main',
+            'uam-demo = uam_sim.demo:main',
+        ],
+    },
+)

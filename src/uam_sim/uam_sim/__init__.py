@@ -1,0 +1,1 @@
+"""Simulator, headless evaluation, graph runner and flight-bag tools for the UAM."""
