@@ -1,0 +1,595 @@
+"""The bridge's MAVLink session core: pure pymavlink, no rclpy, every time passed in.
+
+``BridgeLink`` owns one connection to the autopilot and does, each ``spin(now_s)``:
+
+1. drain the input: packets from a system other than the autopilot's are dropped and
+   counted, as are corrupt bytes, unknown message ids and refused signatures;
+2. take the autopilot's system id and flavour (PX4 / ArduPilot) from its first HEARTBEAT
+   (unless given), track armed state, mode and link liveness (``link_timeout_s``);
+3. send our HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) every ``heartbeat_period_s``;
+4. request ATTITUDE_QUATERNION at ``attitude_rate_hz`` with MAV_CMD_SET_MESSAGE_INTERVAL
+   (repeated until the stream arrives);
+5. run the command watchdog (``Watchdog``): no force command for ``command_timeout_s`` ->
+   the level hover setpoint; for ``failsafe_timeout_s`` -> one request of the hold mode;
+6. keep the SET_ATTITUDE_TARGET stream at ``setpoint_rate_hz``: ``submit_force`` sends a
+   setpoint immediately, and ``spin`` re-sends the latest (or the hover setpoint) when no
+   setpoint has gone out for one period. With the link lost, nothing is sent but heartbeats.
+7. match COMMAND_ACKs to outstanding commands (``CommandTicket``), retrying up to
+   ``command_retries`` times, ``ack_timeout_s`` apart.
+
+Frames: the force command comes in ENU (W), the attitude setpoint is built in ENU/FLU by
+``uam_control.thrust.thrust_vector_to_attitude`` and converted to NED/FRD by ``frames``;
+attitude samples go out in ENU/FLU.
+"""
+
+from dataclasses import dataclass, field
+import enum
+import math
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+
+from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
+from uam_perception.geometry import quat_to_rot
+from .errors import BridgeConfigError, require_choice, require_range
+from .frames import frd_to_flu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
+from .mav import (ATTITUDE_THRUST_TYPE_MASK, FAILSAFE_CHOICES, FAILSAFE_MODES,
+                  MAV_AUTOPILOT_TO_NAME, MAV_RESULT_NAMES, mavlink, mode_name, OFFBOARD_MODE,
+                  open_connection, PacketReader, set_mode_params, signing_key_bytes)
+from .thrust_model import ThrustModel
+
+AUTOPILOT_CHOICES = ('auto', 'px4', 'ardupilot')
+# PX4 needs the setpoint stream above 2 Hz for about 1 s before it accepts OFFBOARD;
+# the bridge waits 0.2 s longer so that link latency and jitter cannot make it early.
+PX4_PRESTREAM_S = 1.2
+# Longest gap between two setpoints that still counts as one continuous stream.
+STREAM_GAP_S = 0.5
+
+
+@dataclass(frozen=True)
+class LinkConfig:
+    """Settings of the bridge session (validated; ``BridgeConfigError`` names the field).
+
+    Attributes:
+        fcu_url: pymavlink connection string (``udpin:host:port``, ``udpout:host:port``,
+            ``tcp:host:port``, ``tcpin:host:port`` or a serial device such as
+            ``/dev/ttyACM0``).
+        baud: serial baud rate (ignored for network links).
+        autopilot: ``'auto'`` (from the heartbeat), ``'px4'`` or ``'ardupilot'``.
+        target_system: autopilot system id, 0 = from the first autopilot heartbeat.
+        target_component: autopilot component id (1 = MAV_COMP_ID_AUTOPILOT1).
+        source_system: our system id.
+        source_component: our component id (191 = MAV_COMP_ID_ONBOARD_COMPUTER).
+        setpoint_rate_hz: minimum SET_ATTITUDE_TARGET rate, Hz, [5, 500].
+        command_timeout_s: age of the last force command after which the level hover
+            setpoint is sent, s.
+        failsafe_timeout_s: age after which the hold mode is requested, s (> command
+            timeout).
+        failsafe_mode: ``'hold'`` (PX4 AUTO.LOITER, ArduPilot ALT_HOLD), ``'posctl'`` (PX4
+            POSCTL, ArduPilot ALT_HOLD) or ``'land'`` (PX4 AUTO.LAND, ArduPilot LAND).
+        link_timeout_s: heartbeat silence after which the link counts as lost, s.
+        heartbeat_period_s: our heartbeat period, s.
+        attitude_rate_hz: requested ATTITUDE_QUATERNION rate, Hz, [100, 1000].
+        ack_timeout_s: wait for a COMMAND_ACK before a retry, s.
+        command_retries: retransmissions of an unanswered command.
+        signing_key: MAVLink 2 signing key (64 hex digits or a passphrase), '' = off.
+        max_tilt_rad: tilt limit of the attitude setpoint, rad.
+        yaw_ref_rad: yaw reference (ENU, rad) used when ``hold_current_yaw`` is False or
+            no attitude has been received yet.
+        hold_current_yaw: hold the yaw measured when the first command of a stream arrives.
+    """
+
+    fcu_url: str = 'udpin:0.0.0.0:14540'
+    baud: int = 921600
+    autopilot: str = 'auto'
+    target_system: int = 0
+    target_component: int = 1
+    source_system: int = 1
+    source_component: int = 191
+    setpoint_rate_hz: float = 50.0
+    command_timeout_s: float = 0.2
+    failsafe_timeout_s: float = 1.0
+    failsafe_mode: str = 'hold'
+    link_timeout_s: float = 3.0
+    heartbeat_period_s: float = 1.0
+    attitude_rate_hz: float = 100.0
+    ack_timeout_s: float = 0.5
+    command_retries: int = 2
+    signing_key: str = ''
+    max_tilt_rad: float = 0.6
+    yaw_ref_rad: float = 0.0
+    hold_current_yaw: bool = True
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.fcu_url, str) or not self.fcu_url.strip():
+            raise BridgeConfigError(f'fcu_url = {self.fcu_url!r} must be a connection string')
+        require_range('baud', self.baud, 1200, 12_000_000)
+        require_choice('autopilot', self.autopilot, AUTOPILOT_CHOICES)
+        require_range('target_system', self.target_system, 0, 255)
+        require_range('target_component', self.target_component, 0, 255)
+        require_range('source_system', self.source_system, 1, 255)
+        require_range('source_component', self.source_component, 1, 255)
+        require_range('setpoint_rate_hz', self.setpoint_rate_hz, 5.0, 500.0)
+        require_range('command_timeout_s', self.command_timeout_s, 0.01, 10.0)
+        require_range('failsafe_timeout_s', self.failsafe_timeout_s, 0.02, 60.0)
+        if self.failsafe_timeout_s <= self.command_timeout_s:
+            raise BridgeConfigError(
+                f'failsafe_timeout_s = {self.failsafe_timeout_s} must be > command_timeout_s'
+                f' = {self.command_timeout_s}')
+        require_choice('failsafe_mode', self.failsafe_mode, FAILSAFE_CHOICES)
+        require_range('link_timeout_s', self.link_timeout_s, 0.1, 60.0)
+        require_range('heartbeat_period_s', self.heartbeat_period_s, 0.05, 10.0)
+        require_range('attitude_rate_hz', self.attitude_rate_hz, 100.0, 1000.0)
+        require_range('ack_timeout_s', self.ack_timeout_s, 0.01, 10.0)
+        require_range('command_retries', self.command_retries, 0, 10)
+        if not isinstance(self.signing_key, str):
+            raise BridgeConfigError(f'signing_key = {self.signing_key!r} must be a string')
+        require_range('max_tilt_rad', self.max_tilt_rad, 0.01, 1.5)
+        require_range('yaw_ref_rad', self.yaw_ref_rad, -2 * math.pi, 2 * math.pi)
+
+
+class WatchdogState(enum.Enum):
+    """Freshness of the force command stream."""
+
+    NO_COMMAND = 'no_command'  # none received yet: hover setpoint, no failsafe
+    ACTIVE = 'active'          # fresh command: it is sent
+    STALE = 'stale'            # older than command_timeout_s: level hover setpoint
+    FAILSAFE = 'failsafe'      # older than failsafe_timeout_s: hold mode requested
+
+
+class Watchdog:
+    """Command watchdog; a pure state machine over the times it is given.
+
+    ``update(now_s)`` returns ``(state, entered_failsafe)`` where ``entered_failsafe`` is True
+    exactly once per loss of the command stream.
+    """
+
+    def __init__(self, command_timeout_s: float, failsafe_timeout_s: float) -> None:
+        self.command_timeout_s = command_timeout_s
+        self.failsafe_timeout_s = failsafe_timeout_s
+        self.last_command_s: Optional[float] = None
+        self.state = WatchdogState.NO_COMMAND
+
+    def command(self, now_s: float) -> None:
+        """Record a force command received at ``now_s``."""
+        self.last_command_s = now_s
+        self.state = WatchdogState.ACTIVE
+
+    def update(self, now_s: float) -> Tuple[WatchdogState, bool]:
+        """Advance to ``now_s``; return the state and whether FAILSAFE was just entered."""
+        if self.last_command_s is None:
+            return self.state, False
+        age = now_s - self.last_command_s
+        if age >= self.failsafe_timeout_s:
+            new = WatchdogState.FAILSAFE
+        elif age >= self.command_timeout_s:
+            new = WatchdogState.STALE
+        else:
+            new = WatchdogState.ACTIVE
+        entered = new is WatchdogState.FAILSAFE and self.state is not WatchdogState.FAILSAFE
+        self.state = new
+        return new, entered
+
+
+@dataclass
+class CommandTicket:
+    """An outstanding COMMAND_LONG; ``result`` is set by its COMMAND_ACK or by a timeout.
+
+    ``result`` is the MAV_RESULT number (``None`` while pending, ``-1`` for no answer) and
+    ``result_text`` its name ('ACCEPTED', 'DENIED', ..., 'TIMEOUT').
+    """
+
+    command: int
+    params: Tuple[float, ...]
+    label: str
+    sent_s: float
+    attempts: int = 1
+    result: Optional[int] = None
+    result_text: str = ''
+
+    @property
+    def done(self) -> bool:
+        """Return True once answered or timed out."""
+        return self.result is not None
+
+    @property
+    def accepted(self) -> bool:
+        """Return True when the autopilot answered MAV_RESULT_ACCEPTED."""
+        return self.result == mavlink.MAV_RESULT_ACCEPTED
+
+
+@dataclass
+class AttitudeSample:
+    """One ATTITUDE_QUATERNION converted to ENU/FLU.
+
+    ``q_enu_flu`` (w, x, y, z) body attitude in ENU, ``omega_flu`` angular velocity in FLU
+    (rad/s), ``rx_s`` the caller's time of receipt, ``time_boot_ms`` the autopilot's stamp.
+    """
+
+    q_enu_flu: np.ndarray
+    omega_flu: np.ndarray
+    rx_s: float
+    time_boot_ms: int
+
+
+@dataclass
+class TxCounters:
+    """Transmit counters of the bridge link."""
+
+    heartbeats: int = 0
+    setpoints: int = 0
+    hover_setpoints: int = 0
+    commands: int = 0
+    interval_requests: int = 0
+    errors: int = 0
+
+
+@dataclass
+class LinkStatus:
+    """Snapshot of the session for ``fcu/state``."""
+
+    link_alive: bool
+    autopilot: str
+    target_system: int
+    armed: bool
+    mode: str
+    offboard: bool
+    watchdog: str
+    counters: Dict[str, int] = field(default_factory=dict)
+
+
+class BridgeLink:
+    """MAVLink session of the bridge (see the module docstring). Not thread-safe.
+
+    Args:
+        config: session settings.
+        thrust_model: newton <-> normalised thrust mapping.
+        conn: an open pymavlink connection (tests); default: opened from ``config.fcu_url``.
+
+    Raises:
+        BridgeConfigError: when the connection cannot be opened or the signing key is bad.
+    """
+
+    def __init__(self, config: LinkConfig, thrust_model: ThrustModel, conn=None) -> None:
+        self.config = config
+        self.thrust_model = thrust_model
+        self._limits = ThrustLimits(0.0, thrust_model.max_thrust_n, config.max_tilt_rad)
+        key = None
+        if config.signing_key:
+            try:
+                key = signing_key_bytes(config.signing_key)
+            except ValueError as err:
+                raise BridgeConfigError(f'signing_key: {err}') from None
+        if conn is None:
+            try:
+                conn = open_connection(config.fcu_url, int(config.baud),
+                                       int(config.source_system), int(config.source_component),
+                                       key)
+            except (OSError, ValueError) as err:
+                raise BridgeConfigError(
+                    f'fcu_url = {config.fcu_url!r} cannot be opened: {err}') from None
+        self._conn = conn
+        self._reader = PacketReader(conn)
+        self.tx = TxCounters()
+        self.watchdog = Watchdog(config.command_timeout_s, config.failsafe_timeout_s)
+        self.target_system = int(config.target_system)
+        self.autopilot = '' if config.autopilot == 'auto' else config.autopilot
+        self.armed = False
+        self.custom_mode = 0
+        self.last_heartbeat_s: Optional[float] = None
+        self.attitude: Optional[AttitudeSample] = None
+        self._t0_s: Optional[float] = None
+        self._next_heartbeat_s = -math.inf
+        self._next_interval_request_s = -math.inf
+        self._attitude_seen = False
+        self._link_alive = False
+        self._tickets: List[CommandTicket] = []
+        self._last_setpoint_tx_s = -math.inf
+        self._stream_start_s: Optional[float] = None
+        self._cmd_q_ned: Optional[np.ndarray] = None
+        self._cmd_u = 0.0
+        self._yaw_ref_rad = float(config.yaw_ref_rad)
+        self.clamped_commands = 0
+        self.failsafe_requests = 0
+
+    # ----------------------------------------------------------------- status
+    @property
+    def link_alive(self) -> bool:
+        """Return True while autopilot heartbeats arrive within ``link_timeout_s``."""
+        return self._link_alive
+
+    @property
+    def mode(self) -> str:
+        """Return the autopilot's mode name ('' before the first heartbeat)."""
+        if not self.autopilot or self.last_heartbeat_s is None:
+            return ''
+        return mode_name(self.autopilot, self.custom_mode)
+
+    @property
+    def in_offboard(self) -> bool:
+        """Return True in the mode the bridge flies (OFFBOARD / GUIDED_NOGPS)."""
+        return bool(self.autopilot) and self.mode == OFFBOARD_MODE[self.autopilot]
+
+    @property
+    def rx(self):
+        """Return the receive counters, a ``mav.RxCounters``."""
+        return self._reader.counters
+
+    @property
+    def connection(self):
+        """Return the pymavlink connection, for tests and diagnostics."""
+        return self._conn
+
+    def stream_duration_s(self, now_s: float) -> float:
+        """Return for how long the setpoint stream has run without a gap > 0.5 s, s."""
+        if self._stream_start_s is None or now_s - self._last_setpoint_tx_s > STREAM_GAP_S:
+            return 0.0
+        return now_s - self._stream_start_s
+
+    def offboard_ready(self, now_s: float) -> bool:
+        """Return True when the offboard mode may be requested now (PX4: 1 s of stream)."""
+        if not self._link_alive or not self.autopilot:
+            return False
+        if self.autopilot == 'px4':
+            return self.stream_duration_s(now_s) >= PX4_PRESTREAM_S
+        return True
+
+    def status(self) -> LinkStatus:
+        """Return a snapshot for ``fcu/state``."""
+        rx = self.rx
+        counters = {
+            'rx_bytes': rx.bytes, 'rx_ok': rx.ok, 'rx_foreign': rx.foreign,
+            'rx_corrupt': rx.corrupt, 'rx_unknown': rx.unknown,
+            'rx_bad_signature': rx.bad_signature, 'tx_heartbeats': self.tx.heartbeats,
+            'tx_setpoints': self.tx.setpoints, 'tx_hover_setpoints': self.tx.hover_setpoints,
+            'tx_commands': self.tx.commands, 'tx_errors': self.tx.errors,
+            'clamped_commands': self.clamped_commands,
+            'failsafe_requests': self.failsafe_requests,
+        }
+        return LinkStatus(self._link_alive, self.autopilot or 'unknown', self.target_system,
+                          self.armed, self.mode, self.in_offboard, self.watchdog.state.value,
+                          counters)
+
+    # ---------------------------------------------------------------- inputs
+    def submit_force(self, f_enu_n: np.ndarray, now_s: float) -> bool:
+        """Take a thrust vector command (N, W = ENU) and send it at once.
+
+        Returns:
+            True when a SET_ATTITUDE_TARGET went out (the link is alive), else False.
+            A non-finite vector is refused (False) and not counted as a command.
+        """
+        f = np.asarray(f_enu_n, dtype=float).reshape(-1)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            return False
+        self._start_clock(now_s)
+        if self.watchdog.state is not WatchdogState.ACTIVE:
+            self._latch_yaw()
+        sp = thrust_vector_to_attitude(f, self._yaw_ref_rad, self._limits)
+        u, u_clamped = self.thrust_model.to_normalized(sp.thrust_n)
+        if u_clamped or sp.tilt_clamped or sp.thrust_clamped:
+            self.clamped_commands += 1
+        self._cmd_q_ned = quat_enu_flu_to_ned_frd(sp.q_wxyz)
+        self._cmd_u = u
+        self.watchdog.command(now_s)
+        if not self._link_alive:
+            return False
+        self._send_setpoint(self._cmd_q_ned, u, now_s)
+        return True
+
+    def request_arm(self, arm: bool, now_s: float) -> CommandTicket:
+        """Send MAV_CMD_COMPONENT_ARM_DISARM; the ticket completes with the COMMAND_ACK."""
+        return self._send_command(mavlink.MAV_CMD_COMPONENT_ARM_DISARM,
+                                  (1.0 if arm else 0.0, 0, 0, 0, 0, 0, 0),
+                                  'arm' if arm else 'disarm', now_s)
+
+    def request_mode(self, mode: str, now_s: float) -> CommandTicket:
+        """Send MAV_CMD_DO_SET_MODE for ``mode`` (a name of the autopilot's table).
+
+        Raises:
+            RuntimeError: before the autopilot flavour is known.
+            KeyError: for a mode the autopilot's table does not know.
+        """
+        if not self.autopilot:
+            raise RuntimeError('autopilot flavour unknown: no heartbeat yet')
+        p1, p2, p3 = set_mode_params(self.autopilot, mode)
+        return self._send_command(mavlink.MAV_CMD_DO_SET_MODE, (p1, p2, p3, 0, 0, 0, 0),
+                                  f'mode {mode}', now_s)
+
+    def request_offboard(self, enable: bool, now_s: float) -> CommandTicket:
+        """Request the offboard mode (OFFBOARD / GUIDED_NOGPS), or the hold mode to leave it.
+
+        The caller checks ``offboard_ready`` first on PX4 (the stream must have run 1 s).
+        """
+        if not self.autopilot:
+            raise RuntimeError('autopilot flavour unknown: no heartbeat yet')
+        return self.request_mode(self.offboard_mode if enable else self.failsafe_mode_name,
+                                 now_s)
+
+    @property
+    def offboard_mode(self) -> str:
+        """Return the name of the offboard mode of the detected autopilot."""
+        return OFFBOARD_MODE.get(self.autopilot, '')
+
+    @property
+    def failsafe_mode_name(self) -> str:
+        """Return the name of the hold mode requested by the watchdog."""
+        return FAILSAFE_MODES.get((self.autopilot, self.config.failsafe_mode), '')
+
+    # ------------------------------------------------------------------ spin
+    def spin(self, now_s: float) -> List[AttitudeSample]:
+        """Process input and do everything due at ``now_s``; return new attitude samples."""
+        self._start_clock(now_s)
+        samples = []
+        for msg in self._reader.read(self._accept):
+            sample = self._handle(msg, now_s)
+            if sample is not None:
+                samples.append(sample)
+        self._link_alive = (self.last_heartbeat_s is not None
+                            and now_s - self.last_heartbeat_s < self.config.link_timeout_s)
+        if now_s >= self._next_heartbeat_s:
+            self._send_heartbeat()
+            self._next_heartbeat_s = now_s + self.config.heartbeat_period_s
+        if not self._link_alive:
+            return samples
+        if not self._attitude_seen and now_s >= self._next_interval_request_s:
+            self._request_attitude_interval(now_s)
+            self._next_interval_request_s = now_s + 1.0
+        state, entered_failsafe = self.watchdog.update(now_s)
+        if entered_failsafe and self.in_offboard and self.failsafe_mode_name:
+            self.failsafe_requests += 1
+            self.request_mode(self.failsafe_mode_name, now_s)
+        if now_s - self._last_setpoint_tx_s >= 1.0 / self.config.setpoint_rate_hz:
+            if state is WatchdogState.ACTIVE and self._cmd_q_ned is not None:
+                self._send_setpoint(self._cmd_q_ned, self._cmd_u, now_s)
+            else:
+                self._send_hover(now_s)
+        self._service_tickets(now_s)
+        return samples
+
+    def send_last_words(self, now_s: float) -> None:
+        """On shutdown: a level hover setpoint and, when in offboard mode, the hold request.
+
+        Sent directly over the link (no ACK is awaited); safe to call with the link lost.
+        """
+        if self.last_heartbeat_s is None:
+            return
+        self._send_hover(now_s)
+        if self.in_offboard and self.failsafe_mode_name:
+            self.request_mode(self.failsafe_mode_name, now_s)
+
+    def close(self) -> None:
+        """Close the connection."""
+        try:
+            self._conn.close()
+        except OSError:
+            pass
+
+    # -------------------------------------------------------------- internals
+    def _start_clock(self, now_s: float) -> None:
+        if self._t0_s is None:
+            self._t0_s = now_s
+
+    def _boot_ms(self, now_s: float) -> int:
+        return int(max(0.0, now_s - (self._t0_s or now_s)) * 1000.0) & 0xFFFFFFFF
+
+    def _accept(self, msg) -> bool:
+        src = msg.get_srcSystem()
+        if self.target_system == 0:
+            if (msg.get_type() == 'HEARTBEAT' and msg.get_srcComponent() == 1
+                    and msg.autopilot in MAV_AUTOPILOT_TO_NAME):
+                self.target_system = src
+                return True
+            return False
+        return src == self.target_system
+
+    def _handle(self, msg, now_s: float) -> Optional[AttitudeSample]:
+        kind = msg.get_type()
+        if kind == 'HEARTBEAT':
+            if msg.get_srcComponent() != self.config.target_component:
+                return None
+            if not self.autopilot:
+                self.autopilot = MAV_AUTOPILOT_TO_NAME.get(msg.autopilot, '')
+            self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
+            self.custom_mode = int(msg.custom_mode)
+            self.last_heartbeat_s = now_s
+        elif kind == 'ATTITUDE_QUATERNION':
+            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+            w = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))
+                    and np.linalg.norm(q) > 0.5):
+                self._reader.counters.corrupt += 1
+                return None
+            self._attitude_seen = True
+            self.attitude = AttitudeSample(quat_ned_frd_to_enu_flu(q), frd_to_flu(w), now_s,
+                                           int(msg.time_boot_ms))
+            return self.attitude
+        elif kind == 'COMMAND_ACK':
+            for ticket in self._tickets:
+                if ticket.command == msg.command and not ticket.done:
+                    if msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
+                        ticket.sent_s = now_s
+                        break
+                    ticket.result = int(msg.result)
+                    ticket.result_text = MAV_RESULT_NAMES.get(ticket.result,
+                                                              f'RESULT_{ticket.result}')
+                    break
+        return None
+
+    def _latch_yaw(self) -> None:
+        if self.config.hold_current_yaw and self.attitude is not None:
+            r = quat_to_rot(self.attitude.q_enu_flu)
+            self._yaw_ref_rad = float(math.atan2(r[1, 0], r[0, 0]))
+
+    def _hover_setpoint(self) -> Tuple[np.ndarray, float]:
+        if self.watchdog.state is WatchdogState.NO_COMMAND:
+            self._latch_yaw()
+        half = 0.5 * self._yaw_ref_rad
+        q_enu = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
+        return quat_enu_flu_to_ned_frd(q_enu), self.thrust_model.hover_thrust
+
+    def _send_hover(self, now_s: float) -> None:
+        q_ned, u = self._hover_setpoint()
+        self._send_setpoint(q_ned, u, now_s)
+        self.tx.hover_setpoints += 1
+
+    def _send_setpoint(self, q_ned: np.ndarray, u: float, now_s: float) -> None:
+        try:
+            self._conn.mav.set_attitude_target_send(
+                self._boot_ms(now_s), self.target_system, self.config.target_component,
+                ATTITUDE_THRUST_TYPE_MASK, [float(c) for c in q_ned], 0.0, 0.0, 0.0, float(u))
+        except OSError:
+            self.tx.errors += 1
+            return
+        self.tx.setpoints += 1
+        if now_s - self._last_setpoint_tx_s > STREAM_GAP_S or self._stream_start_s is None:
+            self._stream_start_s = now_s
+        self._last_setpoint_tx_s = now_s
+
+    def _send_heartbeat(self) -> None:
+        try:
+            self._conn.mav.heartbeat_send(mavlink.MAV_TYPE_ONBOARD_CONTROLLER,
+                                          mavlink.MAV_AUTOPILOT_INVALID, 0, 0,
+                                          mavlink.MAV_STATE_ACTIVE)
+        except OSError:
+            self.tx.errors += 1
+            return
+        self.tx.heartbeats += 1
+
+    def _request_attitude_interval(self, now_s: float) -> None:
+        interval_us = 1e6 / self.config.attitude_rate_hz
+        self._send_command(mavlink.MAV_CMD_SET_MESSAGE_INTERVAL,
+                           (float(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION), interval_us,
+                            0, 0, 0, 0, 0), 'message interval', now_s)
+        self.tx.interval_requests += 1
+
+    def _send_command(self, command: int, params: Tuple[float, ...], label: str,
+                      now_s: float) -> CommandTicket:
+        # A newer request of the same command supersedes a pending one.
+        for old in self._tickets:
+            if old.command == command and not old.done:
+                old.result, old.result_text = -1, 'SUPERSEDED'
+        ticket = CommandTicket(command, tuple(float(p) for p in params), label, now_s)
+        self._tickets = [t for t in self._tickets if not t.done] + [ticket]
+        self._transmit(ticket, 0)
+        return ticket
+
+    def _transmit(self, ticket: CommandTicket, confirmation: int) -> None:
+        try:
+            self._conn.mav.command_long_send(self.target_system, self.config.target_component,
+                                             ticket.command, confirmation, *ticket.params)
+        except OSError:
+            self.tx.errors += 1
+            return
+        self.tx.commands += 1
+
+    def _service_tickets(self, now_s: float) -> None:
+        for ticket in self._tickets:
+            if ticket.done or now_s - ticket.sent_s < self.config.ack_timeout_s:
+                continue
+            if ticket.attempts > self.config.command_retries:
+                ticket.result, ticket.result_text = -1, 'TIMEOUT'
+                continue
+            ticket.attempts += 1
+            ticket.sent_s = now_s
+            self._transmit(ticket, ticket.attempts - 1)
+        self._tickets = [t for t in self._tickets if not t.done]
