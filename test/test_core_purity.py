@@ -18,7 +18,6 @@ import ast
 import pathlib
 import subprocess
 import sys
-import textwrap
 from typing import Dict, List
 
 import pytest
@@ -70,15 +69,16 @@ MODULES = discover_modules()
 CORES = sorted(name for name, path in MODULES.items() if not is_shell(name, path))
 NODES = sorted(name for name, path in MODULES.items() if path.name.endswith('_node.py'))
 
-_IMPORT_BLOCKED = textwrap.dedent('''
-    import importlib, sys
-    for name in sys.argv[2:]:
-        sys.modules[name] = None
-    importlib.import_module(sys.argv[1])
-    leaked = sorted(name for name in sys.argv[2:] if sys.modules.get(name) is not None)
-    if leaked:
-        sys.exit('imported although blocked: ' + ', '.join(leaked))
-''')
+# Run in a fresh interpreter: block the names argv[2:], then import the module argv[1].
+_IMPORT_BLOCKED = '\n'.join([
+    'import importlib, sys',
+    'for name in sys.argv[2:]:',
+    '    sys.modules[name] = None',
+    'importlib.import_module(sys.argv[1])',
+    'leaked = sorted(n for n in sys.argv[2:] if sys.modules.get(n) is not None)',
+    'if leaked:',
+    '    sys.exit("imported although blocked: " + ", ".join(leaked))',
+])
 
 
 def test_discovery_finds_the_base_package():

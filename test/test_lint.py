@@ -66,5 +66,6 @@ def test_flake8_clean():
         [sys.executable, '-m', 'flake8', '--config', str(REPO_ROOT / 'setup.cfg'),
          '--show-source', *paths],
         cwd=REPO_ROOT, capture_output=True, text=True, timeout=FLAKE8_TIMEOUT_S)
-    assert result.returncode == 0 and result.stdout == '', (
-        f'flake8 found problems (exit {result.returncode}):\n{result.stdout}{result.stderr}')
+    clean = result.returncode == 0 and not result.stdout.strip()
+    report = f'flake8 found problems (exit {result.returncode}):\n{result.stdout}{result.stderr}'
+    assert clean, report

@@ -19,7 +19,6 @@ import pathlib
 import shutil
 import subprocess
 import sys
-import textwrap
 from typing import Dict, List, NamedTuple
 import xml.etree.ElementTree as ET
 
@@ -235,18 +234,19 @@ def test_venv_entry_points_match_setup_py():
         f'only in the venv: {sorted(installed - declared)}')
 
 
-_RESOLVE = textwrap.dedent('''
-    import importlib, json, sys, traceback
-    results = {}
-    for module, attr in json.loads(sys.argv[1]):
-        key = module + ':' + attr
-        try:
-            target = getattr(importlib.import_module(module), attr)
-            results[key] = 'ok' if callable(target) else 'not callable'
-        except Exception:
-            results[key] = traceback.format_exc()
-    sys.stdout.write(json.dumps(results))
-''')
+# Run in a fresh interpreter: import each (module, attr) of argv[1] and report the outcome.
+_RESOLVE = '\n'.join([
+    'import importlib, json, sys, traceback',
+    'results = {}',
+    'for module, attr in json.loads(sys.argv[1]):',
+    '    key = module + ":" + attr',
+    '    try:',
+    '        target = getattr(importlib.import_module(module), attr)',
+    '        results[key] = "ok" if callable(target) else "not callable"',
+    '    except Exception:',
+    '        results[key] = traceback.format_exc()',
+    'sys.stdout.write(json.dumps(results))',
+])
 
 
 @pytest.fixture(scope='module')
