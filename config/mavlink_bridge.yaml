@@ -1,0 +1,27 @@
+# Parameters of uam_bridge/mavlink_bridge (see docs/bridge.md and bridge_node.py).
+# Defaults suit PX4 SITL / a companion computer listening for the autopilot on UDP 14540.
+mavlink_bridge:
+  ros__parameters:
+    fcu_url: 'udpin:0.0.0.0:14540'   # serial example: '/dev/ttyACM0' with baud
+    baud: 921600
+    autopilot: 'auto'                # auto | px4 | ardupilot
+    target_system: 0                 # 0 = take it from the first autopilot heartbeat
+    target_component: 1
+    source_system: 1
+    source_component: 191            # MAV_COMP_ID_ONBOARD_COMPUTER
+    mass_kg: 1.5
+    hover_thrust: 0.5                # PX4 MPC_THR_HOVER / ArduPilot MOT_THST_HOVER
+    thrust_model: 'linear'           # linear | quadratic
+    setpoint_rate_hz: 50.0
+    command_timeout_s: 0.2           # -> level hover setpoint
+    failsafe_timeout_s: 1.0          # -> hold mode requested
+    failsafe_mode: 'hold'            # hold | posctl | land
+    link_timeout_s: 3.0
+    attitude_rate_hz: 100.0
+    ack_timeout_s: 0.5
+    command_retries: 2
+    mavlink_signing_key: ''          # 64 hex digits or a passphrase; '' = unsigned
+    max_tilt_rad: 0.6
+    yaw_ref_rad: 0.0
+    hold_current_yaw: true
+    spin_rate_hz: 200.0

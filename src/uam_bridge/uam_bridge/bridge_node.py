@@ -1,0 +1,294 @@
+"""ROS 2 node ``mavlink_bridge``: force commands to a PX4 / ArduPilot autopilot over MAVLink.
+
+Thin shell around ``uam_bridge.link.BridgeLink`` (DESIGN §10); all MAVLink logic is there.
+
+Topics (relative names):
+    subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, RELIABLE): thrust vector in W
+        (ENU), N. Each message becomes one SET_ATTITUDE_TARGET (type_mask 7: attitude +
+        thrust, NED/FRD quaternion, thrust normalised by the thrust model) at once; the
+        stream is topped up to ``setpoint_rate_hz`` with the latest setpoint (or the level
+        hover setpoint once the command is older than ``command_timeout_s``).
+    publishes ``imu`` (sensor_msgs/Imu, RELIABLE): orientation of base_link (FLU) in ENU
+        and angular velocity in FLU from ATTITUDE_QUATERNION; header.stamp is the ROS time
+        at which the bridge received the packet (the autopilot's boot clock is not
+        synchronised), frame_id ``base_link``; linear acceleration unknown (covariance[0]
+        = -1).
+    publishes ``fcu/state`` (std_msgs/String, LATCHED): JSON object with ``link_alive``,
+        ``autopilot``, ``target_system``, ``armed``, ``mode``, ``offboard``, ``watchdog``
+        and ``counters`` (rx ok / foreign / corrupt / unknown / bad signature, tx ...);
+        published on every change and at 1 Hz.
+
+Services:
+    ``fcu/arm`` (std_srvs/SetBool): arm (true) / disarm (false); answers after the
+        COMMAND_ACK, with the autopilot's result in ``message``.
+    ``fcu/offboard`` (std_srvs/SetBool): true -> OFFBOARD (PX4; after the setpoint stream
+        has run > 2 Hz for 1 s) or GUIDED_NOGPS (ArduPilot); false -> the failsafe (hold)
+        mode. Answers after the COMMAND_ACK. While a service waits (at most
+        ``ack_timeout_s * (command_retries + 1)`` plus the PX4 pre-stream), the node keeps
+        the MAVLink link serviced but queues ``cmd/force``.
+
+Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
+``config/mavlink_bridge.yaml``. Structural ones (connection, ids, key) are read-only.
+
+Watchdog: no command for ``command_timeout_s`` -> level hover setpoint at the held yaw;
+for ``failsafe_timeout_s`` -> the hold mode (``failsafe_mode``) is requested once;
+autopilot heartbeat silent for ``link_timeout_s`` -> ``fcu/state`` says ``link_alive``
+false and setpoints stop. On shutdown (Ctrl-C) the last words (hover setpoint and, in
+offboard, the hold request) go out over MAVLink itself.
+"""
+
+import json
+import math
+import sys
+import time
+from typing import Any, Dict, Optional, Tuple
+
+from geometry_msgs.msg import Vector3Stamped
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+import rclpy
+from rclpy.exceptions import (InvalidParameterTypeException,
+                              InvalidParameterValueException)
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+from std_msgs.msg import String
+from std_srvs.srv import SetBool
+
+from uam_bridge.errors import BridgeConfigError
+from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM_S
+from uam_bridge.thrust_model import ThrustModel
+from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
+                                        vector3_to_array)
+from uam_perception.qos import LATCHED, RELIABLE
+
+_F = ParameterType.PARAMETER_DOUBLE
+_I = ParameterType.PARAMETER_INTEGER
+_S = ParameterType.PARAMETER_STRING
+_B = ParameterType.PARAMETER_BOOL
+
+# name: (default, type, description, range (lo, hi) or None, read_only)
+PARAMETERS: Dict[str, Tuple[Any, int, str, Optional[Tuple[float, float]], bool]] = {
+    'fcu_url': ('udpin:0.0.0.0:14540', _S,
+                'pymavlink connection string: udpin:host:port, udpout:host:port, '
+                'tcp:host:port, or a serial device (with baud)', None, True),
+    'baud': (921600, _I, 'serial baud rate, bit/s', (1200, 12000000), True),
+    'autopilot': ('auto', _S, 'auto (from the heartbeat) | px4 | ardupilot', None, True),
+    'target_system': (0, _I, 'autopilot system id, 0 = from its first heartbeat', (0, 255),
+                      True),
+    'target_component': (1, _I, 'autopilot component id', (0, 255), True),
+    'source_system': (1, _I, 'our MAVLink system id', (1, 255), True),
+    'source_component': (191, _I, 'our MAVLink component id (191 = onboard computer)',
+                         (1, 255), True),
+    'mass_kg': (1.5, _F, 'vehicle mass, kg', (0.001, 1000.0), True),
+    'hover_thrust': (0.5, _F, 'normalised thrust at hover, 0..1 (PX4 MPC_THR_HOVER, '
+                     'ArduPilot MOT_THST_HOVER)', (0.01, 0.99), True),
+    'thrust_model': ('linear', _S, 'linear (thrust ~ u) | quadratic (thrust ~ u^2)', None,
+                     True),
+    'setpoint_rate_hz': (50.0, _F, 'minimum SET_ATTITUDE_TARGET rate, Hz', (5.0, 500.0),
+                         True),
+    'command_timeout_s': (0.2, _F, 'command age giving the level hover setpoint, s',
+                          (0.01, 10.0), True),
+    'failsafe_timeout_s': (1.0, _F, 'command age giving the hold-mode request, s',
+                           (0.02, 60.0), True),
+    'failsafe_mode': ('hold', _S, 'hold (PX4 AUTO.LOITER / ArduPilot ALT_HOLD) | posctl '
+                      '(PX4 POSCTL / ArduPilot ALT_HOLD) | land (AUTO.LAND / LAND)', None,
+                      True),
+    'link_timeout_s': (3.0, _F, 'heartbeat silence after which the link is lost, s',
+                       (0.1, 60.0), True),
+    'attitude_rate_hz': (100.0, _F, 'requested ATTITUDE_QUATERNION rate, Hz',
+                         (100.0, 1000.0), True),
+    'ack_timeout_s': (0.5, _F, 'wait for COMMAND_ACK before a retry, s', (0.01, 10.0), True),
+    'command_retries': (2, _I, 'retransmissions of an unanswered command', (0, 10), True),
+    'mavlink_signing_key': ('', _S, 'MAVLink 2 signing key: 64 hex digits or a passphrase '
+                            '(SHA-256); empty = signing off', None, True),
+    'max_tilt_rad': (0.6, _F, 'tilt limit of the attitude setpoint, rad', (0.01, 1.5), True),
+    'yaw_ref_rad': (0.0, _F, 'yaw reference in ENU when not holding the current yaw, rad',
+                    (-6.2832, 6.2832), True),
+    'hold_current_yaw': (True, _B, 'hold the yaw measured when a command stream starts',
+                         None, True),
+    'spin_rate_hz': (200.0, _F, 'rate at which the MAVLink link is serviced, Hz',
+                     (20.0, 1000.0), True),
+}
+
+
+class BridgeNode(Node):
+    """The ``mavlink_bridge`` node (see the module docstring).
+
+    Raises:
+        BridgeConfigError: for a bad parameter or a connection that cannot be opened.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('mavlink_bridge', **kwargs)
+        values = {}
+        for name, (default, ptype, text, bounds, read_only) in PARAMETERS.items():
+            desc = ParameterDescriptor(name=name, type=ptype, description=text,
+                                       read_only=read_only)
+            if bounds is not None and ptype == _F:
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
+            elif bounds is not None and ptype == _I:
+                desc.integer_range = [IntegerRange(
+                    from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
+            values[name] = self.declare_parameter(name, default, desc).value
+        self._model = ThrustModel(mass_kg=values['mass_kg'],
+                                  hover_thrust=values['hover_thrust'],
+                                  model=values['thrust_model'])
+        self._config = LinkConfig(
+            fcu_url=values['fcu_url'], baud=values['baud'], autopilot=values['autopilot'],
+            target_system=values['target_system'],
+            target_component=values['target_component'],
+            source_system=values['source_system'], source_component=values['source_component'],
+            setpoint_rate_hz=values['setpoint_rate_hz'],
+            command_timeout_s=values['command_timeout_s'],
+            failsafe_timeout_s=values['failsafe_timeout_s'],
+            failsafe_mode=values['failsafe_mode'], link_timeout_s=values['link_timeout_s'],
+            attitude_rate_hz=values['attitude_rate_hz'], ack_timeout_s=values['ack_timeout_s'],
+            command_retries=values['command_retries'],
+            signing_key=values['mavlink_signing_key'], max_tilt_rad=values['max_tilt_rad'],
+            yaw_ref_rad=values['yaw_ref_rad'], hold_current_yaw=values['hold_current_yaw'])
+        self.link = BridgeLink(self._config, self._model)
+        self.bad_commands = 0
+        self._closed = False
+        self._last_state_key: Optional[tuple] = None
+        self._next_state_s = -math.inf
+        self._imu_pub = self.create_publisher(Imu, 'imu', RELIABLE)
+        self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
+        self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
+        self.create_service(SetBool, 'fcu/arm', self._on_arm)
+        self.create_service(SetBool, 'fcu/offboard', self._on_offboard)
+        self._timer = self.create_timer(1.0 / values['spin_rate_hz'], self._tick)
+        self.get_logger().info(
+            f'mavlink_bridge on {self._config.fcu_url} (autopilot {self._config.autopilot}, '
+            f'{self._model.model} thrust model, hover {self._model.hover_thrust:.3f} at '
+            f'{self._model.mass_kg:.3f} kg, signing '
+            f'{"on" if self._config.signing_key else "off"}); waiting for the heartbeat')
+
+    # ------------------------------------------------------------- callbacks
+    def _on_force(self, msg: Vector3Stamped) -> None:
+        f = vector3_to_array(msg.vector)
+        if not all_finite(f):
+            self.bad_commands += 1
+            self.get_logger().warning(
+                f'cmd/force not finite, dropped ({self.bad_commands} so far)',
+                throttle_duration_sec=1.0)
+            return
+        if not self.link.submit_force(f, time.monotonic()) and not self.link.link_alive:
+            self.get_logger().warning('cmd/force while the autopilot link is down: not sent',
+                                      throttle_duration_sec=2.0)
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        was_alive = self.link.link_alive
+        for sample in self.link.spin(now):
+            self._imu_pub.publish(self._imu_msg(sample))
+        if self.link.link_alive != was_alive:
+            if self.link.link_alive:
+                self.get_logger().info(
+                    f'autopilot {self.link.autopilot} system {self.link.target_system} '
+                    f'found, mode {self.link.mode}')
+            else:
+                self.get_logger().error('autopilot link lost: no heartbeat for '
+                                        f'{self._config.link_timeout_s} s, setpoints stopped')
+        self._publish_state(now)
+
+    def _imu_msg(self, sample) -> Imu:
+        msg = Imu()
+        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.frame_id = 'base_link'
+        msg.orientation = array_to_quaternion(sample.q_enu_flu)
+        msg.angular_velocity = array_to_vector3(sample.omega_flu)
+        msg.linear_acceleration_covariance[0] = -1.0
+        return msg
+
+    def _publish_state(self, now: float, force: bool = False) -> None:
+        st = self.link.status()
+        key = (st.link_alive, st.autopilot, st.armed, st.mode, st.watchdog)
+        if not force and key == self._last_state_key and now < self._next_state_s:
+            return
+        self._last_state_key = key
+        self._next_state_s = now + 1.0
+        body = {'link_alive': st.link_alive, 'autopilot': st.autopilot,
+                'target_system': st.target_system, 'armed': st.armed, 'mode': st.mode,
+                'offboard': st.offboard, 'watchdog': st.watchdog,
+                'counters': dict(st.counters, bad_commands=self.bad_commands)}
+        self._state_pub.publish(String(data=json.dumps(body, sort_keys=True)))
+
+    def _pump_until(self, done, timeout_s: float) -> bool:
+        """Service the link until ``done()`` or ``timeout_s``; return ``done()``."""
+        deadline = time.monotonic() + timeout_s
+        period = 1.0 / PARAMETERS['spin_rate_hz'][0]
+        while not done() and time.monotonic() < deadline:
+            time.sleep(period)
+            self._tick()
+        return bool(done())
+
+    def _await_ticket(self, ticket: CommandTicket) -> Tuple[bool, str]:
+        cfg = self._config
+        self._pump_until(lambda: ticket.done,
+                         cfg.ack_timeout_s * (cfg.command_retries + 1) + 0.1)
+        if not ticket.done:
+            return False, f'{ticket.label}: no COMMAND_ACK'
+        return ticket.accepted, f'{ticket.label}: {ticket.result_text}'
+
+    def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
+        if not self.link.link_alive:
+            response.success, response.message = False, 'autopilot link down'
+            return response
+        ticket = self.link.request_arm(bool(request.data), time.monotonic())
+        response.success, response.message = self._await_ticket(ticket)
+        self.get_logger().info(f'fcu/arm {request.data}: {response.message}')
+        return response
+
+    def _on_offboard(self, request: SetBool.Request, response: SetBool.Response):
+        if not self.link.link_alive:
+            response.success, response.message = False, 'autopilot link down'
+            return response
+        if request.data and not self._pump_until(
+                lambda: self.link.offboard_ready(time.monotonic()), PX4_PRESTREAM_S + 0.5):
+            response.success = False
+            response.message = 'setpoint stream not established, offboard not requested'
+            return response
+        ticket = self.link.request_offboard(bool(request.data), time.monotonic())
+        response.success, response.message = self._await_ticket(ticket)
+        self.get_logger().info(f'fcu/offboard {request.data}: {response.message}')
+        return response
+
+    # -------------------------------------------------------------- shutdown
+    def close_link(self) -> None:
+        """Send the last words over MAVLink (hover setpoint, hold request) and close it."""
+        if self._closed:
+            return
+        self._closed = True
+        self.link.send_last_words(time.monotonic())
+        self.link.close()
+
+    def destroy_node(self) -> None:
+        """Close the MAVLink link, then destroy the node."""
+        self.close_link()
+        super().destroy_node()
+
+
+def main(args=None) -> None:
+    """Run the bridge until Ctrl-C; exit code 2 for bad parameters."""
+    rclpy.init(args=args)
+    try:
+        node = BridgeNode()
+    except (BridgeConfigError, ValueError, InvalidParameterTypeException,
+            InvalidParameterValueException) as err:
+        rclpy.logging.get_logger('mavlink_bridge').fatal(f'bad configuration: {err}')
+        rclpy.try_shutdown()
+        sys.exit(2)
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.close_link()
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == '__main__':
+    main()
