@@ -9,7 +9,7 @@ package_name = 'uam_bridge'
 
 
 def _shared_files():
-    """Return data_files entries for this package's files in the repository's config/ and launch/.
+    """Return data_files entries for this package's files in the repo's config/, launch/.
 
     The repository keeps one config/ folder for all packages; each package installs the
     parameter files of its own nodes into share/<package>/config, where ros2 run users and
@@ -40,7 +40,8 @@ setup(
     zip_safe=True,
     maintainer='UAM inspection maintainers',
     maintainer_email='maintainers@uam-inspection.invalid',
-    description='MAVLink bridge (pymavlink) to PX4 or ArduPilot: thrust vector to attitude + thrust setpoints.',
+    description=('MAVLink bridge (pymavlink) to PX4 or ArduPilot: thrust vector to attitude'
+                 ' + thrust setpoints.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

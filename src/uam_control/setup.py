@@ -9,7 +9,7 @@ package_name = 'uam_control'
 
 
 def _shared_files():
-    """Return data_files entries for this package's files in the repository's config/ and launch/.
+    """Return data_files entries for this package's files in the repo's config/, launch/.
 
     The repository keeps one config/ folder for all packages; each package installs the
     parameter files of its own nodes into share/<package>/config, where ros2 run users and
@@ -41,7 +41,8 @@ setup(
     zip_safe=True,
     maintainer='UAM inspection maintainers',
     maintainer_email='maintainers@uam-inspection.invalid',
-    description='Sliding-mode disturbance observer and hybrid visual positioning / impedance controller.',
+    description=('Sliding-mode disturbance observer and hybrid visual positioning /'
+                 ' impedance controller.'),
     license='Apache-2.0',
     entry_points={
         'console_scripts': [

@@ -9,7 +9,7 @@ package_name = 'uam_perception'
 
 
 def _shared_files():
-    """Return data_files entries for this package's files in the repository's config/ and launch/.
+    """Return data_files entries for this package's files in the repo's config/, launch/.
 
     The repository keeps one config/ folder for all packages; each package installs the
     parameter files of its own nodes into share/<package>/config, where ros2 run users and

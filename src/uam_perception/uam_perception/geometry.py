@@ -120,6 +120,6 @@ def roll_pitch_yaw(r: np.ndarray) -> Tuple[float, float, float]:
 
 
 def skew(v: np.ndarray) -> Mat3:
-    """Return the cross-product matrix ``[v]x`` so that ``skew(v) @ u == cross(v, u)``."""
+    """Return the skew-symmetric matrix ``[v]x`` of ``v``, so ``[v]x u = v x u``."""
     x, y, z = np.asarray(v, dtype=float)
     return np.array([[0.0, -z, y], [z, 0.0, -x], [-y, x, 0.0]])

@@ -1,0 +1,110 @@
+"""Sliding-mode disturbance observer on the image dynamics, DESIGN §4, (12)-(16).
+
+``s = q_dot + lambda q``, ``s_tilde = s - s_hat``:
+
+    s_hat_dot = lambda q_dot - R_v^T [(f + f_e + d_hat)/m - g e3] + k_s s_tilde   (14)
+    d_hat     = d_o - k_d R_v s_tilde                                              (15)
+    d_o_dot   = -(k_s k_d + 1) R_v s_tilde                                         (16)
+
+The error dynamics ``s_tilde_dot = -k_s s_tilde - R_v^T d_tilde / m``,
+``d_tilde_dot = d_dot + R_v s_tilde - (k_d/m) d_tilde`` are stable for all gains > 0.
+The observer is integrated with explicit Euler steps of at most ``max_step_s``.
+An optional known force (e.g. a friction model) can be added to the model term.
+"""
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from numpy.typing import NDArray
+from uam_perception.geometry import E3, GRAVITY_MPS2
+
+from .errors import require_positive
+
+
+@dataclass(frozen=True)
+class ObserverConfig:
+    """Observer gains and model.
+
+    Attributes:
+        mass_kg: m, kg; k_s, lambda_, k_d: gains of (14)-(16) (> 0);
+        r_v: (3, 3) virtual camera attitude (rows); max_step_s: Euler sub-step, s;
+        d_limit_n: |d_hat| is clipped to this per axis, N.
+    """
+
+    mass_kg: float
+    r_v: tuple
+    k_s: float = 2.0
+    lambda_: float = 2.0
+    k_d: float = 3.0
+    max_step_s: float = 0.005
+    d_limit_n: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ('mass_kg', 'k_s', 'lambda_', 'k_d', 'max_step_s', 'd_limit_n'):
+            require_positive(name, getattr(self, name))
+
+    @classmethod
+    def from_controller(cls, cfg) -> 'ObserverConfig':
+        """Take the observer part of a ``ControllerConfig``."""
+        return cls(mass_kg=cfg.mass_kg, r_v=cfg.r_v, k_s=cfg.k_s, lambda_=cfg.lambda_,
+                   k_d=cfg.k_d, d_limit_n=cfg.d_hat_limit_n)
+
+
+class DisturbanceObserver:
+    """State ``(s_hat, d_o)`` of (14)-(16); ``update`` advances it by ``dt_s``."""
+
+    def __init__(self, config: ObserverConfig) -> None:
+        self.config = config
+        self.r_v = np.asarray(config.r_v, dtype=float)
+        self.s_hat: Optional[NDArray] = None
+        self.d_o = np.zeros(3)
+        self._d_hat = np.zeros(3)
+        self.s_tilde = np.zeros(3)
+
+    @property
+    def d_hat(self) -> NDArray:
+        """Return the disturbance estimate in W (3,), N."""
+        return self._d_hat.copy()
+
+    def reset(self) -> None:
+        """Forget the state (the next update restarts from ``s_hat = s``, ``d_hat = 0``)."""
+        self.s_hat = None
+        self.d_o = np.zeros(3)
+        self._d_hat = np.zeros(3)
+
+    def update(self, dt_s: float, q: np.ndarray, q_dot: np.ndarray, f_w: np.ndarray,
+               f_e_w: np.ndarray, known_w: Optional[np.ndarray] = None) -> NDArray:
+        """Advance by ``dt_s`` with the current measurements and return ``d_hat`` (W, N).
+
+        Args:
+            dt_s: time since the previous update, s (<= 0 leaves the state unchanged).
+            q, q_dot: image moments and their rate (V), m and m/s.
+            f_w: thrust vector applied during the step (W), N.
+            f_e_w: measured contact force on the UAM (W), N.
+            known_w: an optional modelled force (W), N, added to the model of (14).
+        """
+        c = self.config
+        q = np.asarray(q, dtype=float)
+        q_dot = np.asarray(q_dot, dtype=float)
+        s = q_dot + c.lambda_ * q
+        if self.s_hat is None:
+            self.s_hat = s.copy()
+        if dt_s <= 0.0:
+            return self.d_hat
+        ext = np.asarray(f_w, dtype=float) + np.asarray(f_e_w, dtype=float)
+        if known_w is not None:
+            ext = ext + np.asarray(known_w, dtype=float)
+        n = max(1, int(np.ceil(dt_s / c.max_step_s)))
+        h = dt_s / n
+        # q and q_dot are held over the interval; s_hat and d_o are integrated (14), (16).
+        for _ in range(n):
+            s_tilde = s - self.s_hat
+            d_hat = self.d_o - c.k_d * self.r_v @ s_tilde                              # (15)
+            model = -self.r_v.T @ ((ext + d_hat) / c.mass_kg - GRAVITY_MPS2 * E3)
+            self.s_hat = self.s_hat + h * (c.lambda_ * q_dot + model + c.k_s * s_tilde)  # (14)
+            self.d_o = self.d_o + h * (-(c.k_s * c.k_d + 1.0) * self.r_v @ s_tilde)    # (16)
+        self.s_tilde = s - self.s_hat
+        self._d_hat = np.clip(self.d_o - c.k_d * self.r_v @ self.s_tilde,
+                              -c.d_limit_n, c.d_limit_n)
+        return self.d_hat

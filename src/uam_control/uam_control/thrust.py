@@ -1,0 +1,108 @@
+"""Thrust vector -> (thrust magnitude, attitude quaternion) for the attitude/thrust interface.
+
+DESIGN §7: ``f_t = |f|`` clamped to ``[f_min, f_max]``, desired body z axis ``f / |f|``
+with its tilt from the world vertical clamped to ``max_tilt``, yaw from the reference.
+World W is ENU, body B is FLU; the quaternion is ``(w, x, y, z)`` of the body in W.
+"""
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+from uam_perception.geometry import E3, rot_to_quat
+
+from .errors import ConfigError, require_positive, require_range
+
+
+@dataclass(frozen=True)
+class ThrustLimits:
+    """Limits applied when turning a thrust vector into an attitude setpoint.
+
+    Attributes:
+        f_min_n: smallest thrust magnitude commanded, N (>= 0).
+        f_max_n: largest thrust magnitude commanded, N (> f_min_n).
+        max_tilt_rad: largest angle between the body z axis and world up, rad, (0, pi/2).
+    """
+
+    f_min_n: float = 0.5
+    f_max_n: float = 30.0
+    max_tilt_rad: float = 0.6
+
+    def __post_init__(self) -> None:
+        require_range('f_min_n', self.f_min_n, 0.0, 1e6)
+        require_positive('f_max_n', self.f_max_n)
+        if self.f_max_n <= self.f_min_n:
+            raise ConfigError(f'f_max_n = {self.f_max_n} must be > f_min_n = {self.f_min_n}')
+        require_range('max_tilt_rad', self.max_tilt_rad, 1e-3, np.pi / 2 - 1e-3)
+
+
+class AttitudeSetpoint(NamedTuple):
+    """An attitude + thrust setpoint and whether a limit was applied."""
+
+    thrust_n: float
+    q_wxyz: np.ndarray
+    body_z_w: np.ndarray
+    thrust_clamped: bool
+    tilt_clamped: bool
+
+
+def clamp_tilt(direction_w: np.ndarray, max_tilt_rad: float) -> tuple:
+    """Return ``(unit, clamped)``: ``direction_w`` normalised, tilted at most ``max_tilt_rad``.
+
+    A direction at or below the horizon (or zero) is replaced by the most tilted direction
+    in the same azimuth (or by world up for a zero or vertical-down direction).
+    """
+    d = np.asarray(direction_w, dtype=float)
+    n = float(np.linalg.norm(d))
+    if not np.isfinite(n) or n < 1e-9:
+        return E3.copy(), True
+    d = d / n
+    cos_tilt = float(d[2])
+    if cos_tilt >= np.cos(max_tilt_rad):
+        return d, False
+    horiz = np.array([d[0], d[1], 0.0])
+    hn = float(np.linalg.norm(horiz))
+    if hn < 1e-9:
+        return E3.copy(), True
+    horiz /= hn
+    out = np.cos(max_tilt_rad) * E3 + np.sin(max_tilt_rad) * horiz
+    return out, True
+
+
+def attitude_from_z_yaw(body_z_w: np.ndarray, yaw_rad: float) -> np.ndarray:
+    """Return the rotation with z axis ``body_z_w`` (unit, not horizontal) and heading ``yaw_rad``.
+
+    The body x axis is the projection of the heading direction ``[cos yaw, sin yaw, 0]`` onto
+    the plane normal to ``body_z_w`` (the usual geometric-control construction).
+    """
+    z = np.asarray(body_z_w, dtype=float)
+    x_c = np.array([np.cos(yaw_rad), np.sin(yaw_rad), 0.0])
+    y = np.cross(z, x_c)
+    y /= np.linalg.norm(y)
+    x = np.cross(y, z)
+    return np.column_stack([x, y, z])
+
+
+def thrust_vector_to_attitude(f_w: np.ndarray, yaw_rad: float,
+                              limits: ThrustLimits) -> AttitudeSetpoint:
+    """Convert the thrust vector ``f_w`` (N, W, DESIGN §7) into a thrust + attitude setpoint.
+
+    Args:
+        f_w: desired thrust vector in W, shape (3,), N.
+        yaw_rad: heading reference, rad.
+        limits: thrust and tilt clamps.
+
+    Returns:
+        ``AttitudeSetpoint`` with ``thrust_n = clamp(|f_w|)`` and the quaternion of the body
+        whose z axis is the tilt-clamped direction of ``f_w``. A non-finite ``f_w`` gives a
+        level attitude at ``f_min_n`` with both clamp flags set (callers count it).
+    """
+    f = np.asarray(f_w, dtype=float).reshape(3)
+    if not np.all(np.isfinite(f)) or not np.isfinite(yaw_rad):
+        r = attitude_from_z_yaw(E3, 0.0 if not np.isfinite(yaw_rad) else yaw_rad)
+        return AttitudeSetpoint(limits.f_min_n, rot_to_quat(r), E3.copy(), True, True)
+    mag = float(np.linalg.norm(f))
+    thrust = float(np.clip(mag, limits.f_min_n, limits.f_max_n))
+    z, tilted = clamp_tilt(f, limits.max_tilt_rad)
+    r = attitude_from_z_yaw(z, yaw_rad)
+    return AttitudeSetpoint(thrust, rot_to_quat(r), z, thrust != mag, tilted)

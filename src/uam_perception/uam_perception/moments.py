@@ -1,0 +1,74 @@
+"""Image moments of the tag corners in the virtual camera, DESIGN §3, (7)-(8).
+
+``ug, ng`` = centroid of the N virtual pixels; ``a = mu20 + mu02`` (central moments,
+summed over the points); ``qz = z* sqrt(a*/a)``, ``qx = qz ug / c``, ``qy = qz ng / c``.
+For a square tag of side ``s`` seen frontally at depth ``z*``: ``a* = 2 c^2 s^2 / z*^2``,
+so ``qz`` is the depth and ``q`` is the tag centroid relative to the camera in V.
+"""
+
+from dataclasses import dataclass
+from typing import Optional
+
+import numpy as np
+from numpy.typing import NDArray
+
+
+class MomentsConfigError(ValueError):
+    """Invalid moment settings; the message names the field and the allowed range."""
+
+
+@dataclass(frozen=True)
+class MomentsConfig:
+    """Settings of the moment computation.
+
+    Attributes:
+        focal_px: virtual camera focal length ``c``, px (> 0).
+        tag_size_m: side ``s`` of the square tag, m (> 0); gives ``a*`` at ``z*``.
+        z_star_m: reference depth ``z*``, m (> 0).
+        a_star_px2: reference ``a*`` (px^2); None derives it from ``tag_size_m`` (8).
+    """
+
+    focal_px: float = 220.0
+    tag_size_m: float = 0.1
+    z_star_m: float = 0.35
+    a_star_px2: Optional[float] = None
+
+    def __post_init__(self) -> None:
+        for name in ('focal_px', 'tag_size_m', 'z_star_m'):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0.0:
+                raise MomentsConfigError(f'{name} = {v!r} must be a finite number > 0')
+        if self.a_star_px2 is not None and (not np.isfinite(self.a_star_px2)
+                                            or self.a_star_px2 <= 0.0):
+            raise MomentsConfigError(f'a_star_px2 = {self.a_star_px2!r} must be finite and > 0')
+
+    @property
+    def a_star(self) -> float:
+        """Return ``a*`` (px^2): given, or ``2 c^2 s^2 / z*^2`` for the square tag (8)."""
+        if self.a_star_px2 is not None:
+            return float(self.a_star_px2)
+        return 2.0 * self.focal_px ** 2 * self.tag_size_m ** 2 / self.z_star_m ** 2
+
+
+def moment_area(virtual_px: np.ndarray) -> float:
+    """Return ``a = mu20 + mu02`` (px^2) of the points (N, 2): central moments summed over N."""
+    pts = np.asarray(virtual_px, dtype=np.float64).reshape(-1, 2)
+    d = pts - pts.mean(axis=0)
+    return float(np.sum(d * d))
+
+
+def image_moments(virtual_px: np.ndarray, config: MomentsConfig) -> NDArray:
+    """Return ``q = [qx, qy, qz]`` (m, in V) of the virtual pixels (N, 2), eq. (7).
+
+    Raises:
+        ValueError: for fewer than 3 points, non-finite points or a degenerate (zero-area) set.
+    """
+    pts = np.asarray(virtual_px, dtype=np.float64).reshape(-1, 2)
+    if len(pts) < 3 or not np.all(np.isfinite(pts)):
+        raise ValueError(f'need >= 3 finite points, got {len(pts)}')
+    a = moment_area(pts)
+    if a < 1e-9:
+        raise ValueError('the points are degenerate (zero spread)')
+    ug, ng = pts.mean(axis=0)
+    qz = config.z_star_m * np.sqrt(config.a_star / a)
+    return np.array([qz * ug / config.focal_px, qz * ng / config.focal_px, qz])
