@@ -1,0 +1,279 @@
+"""Fiducial tag detector core (pure OpenCV, no ROS).
+
+Finds one marker of a cv2.aruco dictionary (AprilTag 36h11 by default) in a grayscale
+image and returns its four corners, in pixels, in cv2.aruco's order (top-left, top-right,
+bottom-right, bottom-left of the marker bitmap). Pixel coordinates follow OpenCV: the
+centre of the pixel in column ``j``, row ``i`` is ``(j, i)``.
+
+Tracking: after a detection the next frame is searched first in a region of interest
+around the last corners (their bounding box grown by ``roi_margin_px`` plus
+``roi_margin_frac`` of its size); on a miss there the whole frame is searched.
+
+Corner refinement ``'edge'`` (the default): cv2.aruco's corners sit on the centres of the
+contour pixels, about half a pixel inside the true corner, and its ``subpix`` refinement
+leaves a bias of 0.2-0.3 px. Here each of the four outer edges of the black border is
+located instead: along ``edge_samples`` normals per edge (away from the corners) the
+grey-level profile is sampled (bilinear) within the one-cell-wide black border and the
+white quiet zone, the sub-pixel crossing of the mid level between dark and white is found,
+a straight line is fitted to the crossings (total least squares) and adjacent lines are
+intersected. Under a pinhole projection the edges are straight and a symmetric blur does
+not move the mid-level crossing, so the result is unbiased. Markers with cells below
+2.5 px keep cv2.aruco's corners.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Dict, Optional, Tuple
+
+import cv2
+import numpy as np
+
+_REFINE = {
+    'edge': cv2.aruco.CORNER_REFINE_NONE,
+    'none': cv2.aruco.CORNER_REFINE_NONE,
+    'subpix': cv2.aruco.CORNER_REFINE_SUBPIX,
+    'contour': cv2.aruco.CORNER_REFINE_CONTOUR,
+    'apriltag': cv2.aruco.CORNER_REFINE_APRILTAG,
+}
+
+
+class DetectorConfigError(ValueError):
+    """A detector setting is invalid; the message names the field, the value and the range."""
+
+
+@dataclass(frozen=True)
+class DetectorConfig:
+    """Settings of :class:`TagDetector`.
+
+    Attributes:
+        family: cv2.aruco dictionary name, e.g. 'DICT_APRILTAG_36h11'.
+        tag_id: id to report, or -1 for the first marker found.
+        refine: corner refinement, one of 'edge', 'none', 'subpix', 'contour', 'apriltag'.
+        subpix_win_px: half window of the sub-pixel refinement, px, [1, 20].
+        roi_margin_px: fixed margin of the tracking region, px, [0, 1000].
+        roi_margin_frac: margin of the tracking region relative to the tag size, [0, 5].
+        track: search around the last detection first.
+        min_side_px: smallest accepted marker side, px, [4, 1000].
+        thresh_win_px: smallest and largest adaptive-threshold window, px, odd, [3, 99];
+            windows are tried from the smallest in steps of 10 px (cv2.aruco's defaults
+            are (3, 23); two windows halve the search time).
+    """
+
+    family: str = 'DICT_APRILTAG_36h11'
+    tag_id: int = 0
+    refine: str = 'edge'
+    edge_samples: int = 12
+    subpix_win_px: int = 4
+    roi_margin_px: float = 24.0
+    roi_margin_frac: float = 0.5
+    track: bool = True
+    min_side_px: float = 8.0
+    thresh_win_px: Tuple[int, int] = (5, 15)
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.family, str) or not self.family.startswith('DICT_') or \
+                not hasattr(cv2.aruco, self.family):
+            raise DetectorConfigError(
+                f'family = {self.family!r} is not a cv2.aruco dictionary name (DICT_...)')
+        n_ids = int(cv2.aruco.getPredefinedDictionary(
+            getattr(cv2.aruco, self.family)).bytesList.shape[0])
+        if isinstance(self.tag_id, bool) or not isinstance(self.tag_id, (int, np.integer)) \
+                or not -1 <= int(self.tag_id) < n_ids:
+            raise DetectorConfigError(
+                f'tag_id = {self.tag_id!r} is outside the allowed range [-1, {n_ids - 1}]')
+        if self.refine not in _REFINE:
+            raise DetectorConfigError(
+                f'refine = {self.refine!r} must be one of {sorted(_REFINE)}')
+        if isinstance(self.subpix_win_px, bool) or not isinstance(
+                self.subpix_win_px, (int, np.integer)) or not 1 <= self.subpix_win_px <= 20:
+            raise DetectorConfigError(
+                f'subpix_win_px = {self.subpix_win_px!r} is outside the allowed range [1, 20]')
+        if isinstance(self.edge_samples, bool) or not isinstance(
+                self.edge_samples, (int, np.integer)) or not 3 <= self.edge_samples <= 100:
+            raise DetectorConfigError(
+                f'edge_samples = {self.edge_samples!r} is outside the allowed range [3, 100]')
+        for name, lo, hi in (('roi_margin_px', 0.0, 1000.0), ('roi_margin_frac', 0.0, 5.0),
+                             ('min_side_px', 4.0, 1000.0)):
+            v = getattr(self, name)
+            try:
+                ok = math.isfinite(float(v)) and lo <= float(v) <= hi
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise DetectorConfigError(
+                    f'{name} = {v!r} is outside the allowed range [{lo}, {hi}]')
+        tw = self.thresh_win_px
+        if not isinstance(tw, (tuple, list)) or len(tw) != 2 or any(
+                isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x % 2 == 0
+                or not 3 <= x <= 99 for x in tw) or tw[0] > tw[1]:
+            raise DetectorConfigError(
+                f'thresh_win_px = {tw!r} must be two odd integers in [3, 99], min <= max')
+        object.__setattr__(self, 'thresh_win_px', (int(tw[0]), int(tw[1])))
+        if not isinstance(self.track, bool):
+            raise DetectorConfigError(f'track = {self.track!r} must be true or false')
+
+
+class TagDetector:
+    """Detect one fiducial per frame, tracking it with a region of interest.
+
+    Counters (read-only use): ``frames``, ``detections``, ``misses``, ``roi_hits`` (found
+    in the tracking region), ``full_searches``, ``wrong_id`` (markers of another id seen),
+    ``bad_frames`` (images refused as malformed).
+    """
+
+    def __init__(self, config: DetectorConfig = DetectorConfig()) -> None:
+        if not isinstance(config, DetectorConfig):
+            raise DetectorConfigError(f'config = {config!r} must be a DetectorConfig')
+        self.config = config
+        dictionary = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, config.family))
+        params = cv2.aruco.DetectorParameters()
+        params.cornerRefinementMethod = _REFINE[config.refine]
+        params.cornerRefinementWinSize = int(config.subpix_win_px)
+        params.cornerRefinementMinAccuracy = 0.01
+        params.cornerRefinementMaxIterations = 50
+        params.adaptiveThreshWinSizeMin = int(config.thresh_win_px[0])
+        params.adaptiveThreshWinSizeMax = int(config.thresh_win_px[1])
+        params.adaptiveThreshWinSizeStep = 10
+        self._detector = cv2.aruco.ArucoDetector(dictionary, params)
+        self._cells = int(dictionary.markerSize) + 2
+        n = int(config.edge_samples)
+        self._edge_t = np.linspace(0.15, 0.85, n)
+        self._prof_u = np.linspace(-1.0, 1.0, 9)
+        self.edge_fallbacks = 0
+        self._last: Optional[np.ndarray] = None
+        self.frames = 0
+        self.detections = 0
+        self.misses = 0
+        self.roi_hits = 0
+        self.full_searches = 0
+        self.wrong_id = 0
+        self.bad_frames = 0
+
+    @property
+    def stats(self) -> Dict[str, int]:
+        """Return the counters as a dict."""
+        return {k: getattr(self, k) for k in (
+            'frames', 'detections', 'misses', 'roi_hits', 'full_searches', 'wrong_id',
+            'bad_frames', 'edge_fallbacks')}
+
+    def reset(self) -> None:
+        """Forget the tracked corners (the next frame is searched in full)."""
+        self._last = None
+
+    def _refine_edges(self, gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
+        """Return corners refined by fitting the four outer edges (see the module doc)."""
+        side = float(np.mean(np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)))
+        cell = side / self._cells
+        if cell < 2.5:
+            self.edge_fallbacks += 1
+            return pts
+        reach = min(0.7 * cell, 6.0)
+        a = pts
+        b = np.roll(pts, -1, axis=0)
+        d = b - a
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        normal = np.stack([d[:, 1], -d[:, 0]], axis=1)
+        centre = pts.mean(axis=0)
+        flip = np.einsum('ij,ij->i', normal, 0.5 * (a + b) - centre) < 0.0
+        normal[flip] *= -1.0
+        base = a[:, None, :] + self._edge_t[None, :, None] * (b - a)[:, None, :]  # (4, S, 2)
+        offs = reach * self._prof_u  # (M,)
+        samp = base[:, :, None, :] + offs[None, None, :, None] * normal[:, None, None, :]
+        n_edges, n_s, n_m, _ = samp.shape
+        maps = samp.reshape(n_edges * n_s, n_m, 2).astype(np.float32)
+        prof = cv2.remap(gray, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
+        half = prof.shape[1] // 2
+        lo = prof[:, :half].min(axis=1)
+        hi = prof[:, half + 1:].max(axis=1)
+        mid = 0.5 * (lo + hi)
+        above = prof >= mid[:, None]
+        # First index from the dark side at which the profile reaches the mid level.
+        idx = np.argmax(above, axis=1)
+        ok = (hi - lo > 20.0) & (idx > 0) & above[np.arange(len(idx)), idx]
+        i1 = np.clip(idx, 1, n_m - 1)
+        rows = np.arange(len(idx))
+        v0, v1 = prof[rows, i1 - 1], prof[rows, i1]
+        frac = np.where(v1 > v0, (mid - v0) / np.maximum(v1 - v0, 1e-9), 0.5)
+        o_edge = offs[i1 - 1] + frac * (offs[1] - offs[0])
+        o_edge = o_edge.reshape(n_edges, n_s)
+        ok = ok.reshape(n_edges, n_s)
+        counts = ok.sum(axis=1)
+        if np.any(counts < 3):
+            self.edge_fallbacks += 1
+            return pts
+        # Total-least-squares line per edge, batched: centroid + principal direction.
+        q = base + o_edge[..., None] * normal[:, None, :]  # (4, S, 2)
+        w = ok[..., None].astype(np.float64)
+        c = (q * w).sum(axis=1) / counts[:, None]
+        r = (q - c[:, None, :]) * w
+        cov = np.einsum('esi,esj->eij', r, r)
+        _, vecs = np.linalg.eigh(cov)
+        t = vecs[:, :, 1]  # (4, 2) direction of the largest eigenvalue
+        # Corner i = intersection of edge i-1 and edge i: c1 + s t1 = c2 + u t2.
+        c1, t1 = np.roll(c, 1, axis=0), np.roll(t, 1, axis=0)
+        det = -t1[:, 0] * t[:, 1] + t1[:, 1] * t[:, 0]
+        if np.any(np.abs(det) < 1e-6):
+            self.edge_fallbacks += 1
+            return pts
+        dc = c - c1
+        s1 = (-dc[:, 0] * t[:, 1] + dc[:, 1] * t[:, 0]) / det
+        out = c1 + s1[:, None] * t1
+        if np.max(np.abs(out - pts)) > max(2.0, cell):
+            self.edge_fallbacks += 1
+            return pts
+        return out
+
+    def _search(self, gray: np.ndarray, x0: int, y0: int) -> Optional[np.ndarray]:
+        corners, ids, _ = self._detector.detectMarkers(gray)
+        if ids is None or len(ids) == 0:
+            return None
+        want = int(self.config.tag_id)
+        for c, i in zip(corners, ids.reshape(-1)):
+            if want >= 0 and int(i) != want:
+                self.wrong_id += 1
+                continue
+            pts = np.asarray(c, dtype=np.float64).reshape(4, 2)
+            side = float(np.min(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
+            if side < self.config.min_side_px:
+                continue
+            if self.config.refine == 'edge':
+                pts = self._refine_edges(gray, pts)
+            return pts + np.array([x0, y0], dtype=np.float64)
+        return None
+
+    def detect(self, gray: np.ndarray) -> Optional[np.ndarray]:
+        """Return the tag corners, shape (4, 2) float64 px in cv2.aruco order, or ``None``.
+
+        ``gray`` must be a 2-D uint8 image (a 3-channel BGR image is converted). Malformed
+        input returns ``None`` and counts in ``bad_frames``, it never raises.
+        """
+        self.frames += 1
+        img = np.asarray(gray)
+        if img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8:
+            img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
+        if img.ndim != 2 or img.dtype != np.uint8 or min(img.shape) < 16:
+            self.bad_frames += 1
+            self.misses += 1
+            return None
+        found = None
+        if self.config.track and self._last is not None:
+            h, w = img.shape
+            lo = self._last.min(axis=0)
+            hi = self._last.max(axis=0)
+            m = self.config.roi_margin_px + self.config.roi_margin_frac * float(np.max(hi - lo))
+            x0, y0 = max(0, int(lo[0] - m)), max(0, int(lo[1] - m))
+            x1, y1 = min(w, int(math.ceil(hi[0] + m)) + 1), min(h, int(math.ceil(hi[1] + m)) + 1)
+            if x1 - x0 >= 16 and y1 - y0 >= 16 and (x1 - x0) * (y1 - y0) < 0.8 * w * h:
+                found = self._search(img[y0:y1, x0:x1], x0, y0)
+                if found is not None:
+                    self.roi_hits += 1
+        if found is None:
+            self.full_searches += 1
+            found = self._search(img, 0, 0)
+        self._last = found
+        if found is None:
+            self.misses += 1
+        else:
+            self.detections += 1
+        return found

@@ -1,0 +1,284 @@
+"""Pinhole camera that renders the real fiducial into grayscale images (DESIGN §11).
+
+Pure numpy + OpenCV, no ROS. The camera frame is an optical frame (z forward, x right,
+y down); ``R_cam_w`` maps camera vectors into W. Pixel coordinates follow OpenCV: the
+centre of the pixel in column ``j``, row ``i`` is ``(j, i)``.
+
+Tag frame T (``tag_R_w`` columns): x to the right of the printed marker, y up, z the
+outward normal of the printed face (towards a camera that sees it), origin at the centre;
+``tag_size_m`` is the side of the black square (the marker's outer border), as in
+``cv2.aruco``. Corners are listed in cv2.aruco's order: top-left, top-right,
+bottom-right, bottom-left of the marker bitmap, i.e. T coordinates
+``(-s/2, s/2), (s/2, s/2), (s/2, -s/2), (-s/2, -s/2)``.
+
+Rendering: the bitmap from ``cv2.aruco.generateImageMarker`` (with a white quiet zone of
+``quiet_zone_cells`` cells around it) is warped by the plane-induced homography into the
+bounding box of its image only (the rest of the frame is a precomputed static background),
+the optics blur (Gaussian, ``blur_sigma_px``, combined with the pixel's area integration
+approximated by a Gaussian of variance 1/12 px^2) applied to the bitmap before sampling,
+at the scale of the chosen level of a box-filtered mip pyramid (so edges keep their
+sub-pixel position instead of snapping to the pixel grid), and given pixel noise (Gaussian,
+``noise_sigma`` grey levels) from a precomputed, seeded noise bank read at a random offset
+per frame. Lens distortion is not rendered: ``D`` is all zeros.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Dict, Optional
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+from uam_perception.geometry import is_rotation
+
+Vec3 = NDArray[np.float64]
+Mat3 = NDArray[np.float64]
+
+_BITMAP_CELL_PX = 16
+_NEAR_M = 0.02
+
+
+class CameraConfigError(ValueError):
+    """A camera setting is invalid; the message names the field, the value and the range."""
+
+
+def _num(name: str, value: float, lo: float, hi: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise CameraConfigError(f'{name} = {value!r} is not a number') from None
+    if not math.isfinite(v) or not lo <= v <= hi:
+        raise CameraConfigError(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
+    return v
+
+
+def _int(name: str, value: int, lo: int, hi: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
+        raise CameraConfigError(f'{name} = {value!r} must be an integer in [{lo}, {hi}]')
+    if not lo <= int(value) <= hi:
+        raise CameraConfigError(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
+    return int(value)
+
+
+def aruco_dictionary(family: str) -> 'cv2.aruco.Dictionary':
+    """Return the predefined cv2.aruco dictionary called ``family`` (e.g. 'DICT_APRILTAG_36h11').
+
+    Raises:
+        ValueError: for a name cv2.aruco does not know.
+    """
+    if not isinstance(family, str) or not family.startswith('DICT_') or not hasattr(
+            cv2.aruco, family):
+        known = sorted(n for n in dir(cv2.aruco) if n.startswith('DICT_'))
+        raise ValueError(f'tag_family = {family!r} is not a cv2.aruco dictionary; one of {known}')
+    return cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, family))
+
+
+@dataclass(frozen=True)
+class CameraConfig:
+    """Intrinsics, image formation and the fiducial.
+
+    Attributes:
+        width, height: image size, px, [16, 8192].
+        focal_px: focal length ``c`` (fx = fy), px, [10, 1e5].
+        cx, cy: principal point, px; ``None`` means the image centre (width/2, height/2).
+        blur_sigma_px: Gaussian blur of the optics, px, [0, 10] (0 = none).
+        noise_sigma: pixel noise standard deviation, grey levels, [0, 50].
+        tag_family: cv2.aruco dictionary name.
+        tag_id: marker id, within the dictionary.
+        tag_size_m: side of the marker's black square, m, [0.005, 5].
+        quiet_zone_cells: white border around the marker, in marker cells, [1, 4].
+        background_level: mean grey of the background, [0, 255].
+        background_texture: standard deviation of the static background texture, [0, 60].
+    """
+
+    width: int = 640
+    height: int = 480
+    focal_px: float = 220.0
+    cx: Optional[float] = None
+    cy: Optional[float] = None
+    blur_sigma_px: float = 0.8
+    noise_sigma: float = 3.0
+    tag_family: str = 'DICT_APRILTAG_36h11'
+    tag_id: int = 0
+    tag_size_m: float = 0.1
+    quiet_zone_cells: int = 1
+    background_level: float = 110.0
+    background_texture: float = 12.0
+
+    def __post_init__(self) -> None:
+        w = _int('width', self.width, 16, 8192)
+        h = _int('height', self.height, 16, 8192)
+        _num('focal_px', self.focal_px, 10.0, 1e5)
+        object.__setattr__(self, 'cx', w / 2.0 if self.cx is None else _num('cx', self.cx, 0, w))
+        object.__setattr__(self, 'cy', h / 2.0 if self.cy is None else _num('cy', self.cy, 0, h))
+        _num('blur_sigma_px', self.blur_sigma_px, 0.0, 10.0)
+        _num('noise_sigma', self.noise_sigma, 0.0, 50.0)
+        try:
+            dictionary = aruco_dictionary(self.tag_family)
+        except ValueError as exc:
+            raise CameraConfigError(str(exc)) from None
+        n_ids = int(dictionary.bytesList.shape[0])
+        _int('tag_id', self.tag_id, 0, n_ids - 1)
+        _num('tag_size_m', self.tag_size_m, 0.005, 5.0)
+        _int('quiet_zone_cells', self.quiet_zone_cells, 1, 4)
+        _num('background_level', self.background_level, 0.0, 255.0)
+        _num('background_texture', self.background_texture, 0.0, 60.0)
+
+    @property
+    def K(self) -> Mat3:
+        """Return the 3x3 intrinsic matrix."""
+        return np.array([[self.focal_px, 0.0, self.cx], [0.0, self.focal_px, self.cy],
+                         [0.0, 0.0, 1.0]])
+
+
+class TagCamera:
+    """Render a fiducial lying on a plane, and project its true corners.
+
+    Args:
+        config: the camera and tag settings.
+        tag_center_w: tag centre in W, m, shape (3,).
+        tag_R_w: tag frame in W (columns: tag x, tag y, tag outward normal).
+        seed: seed of the background texture and the pixel noise.
+
+    Raises:
+        CameraConfigError: for a bad pose.
+    """
+
+    def __init__(self, config: CameraConfig, tag_center_w: np.ndarray, tag_R_w: np.ndarray,
+                 seed: int = 0) -> None:
+        if not isinstance(config, CameraConfig):
+            raise CameraConfigError(f'config = {config!r} must be a CameraConfig')
+        c = np.asarray(tag_center_w, dtype=float)
+        if c.shape != (3,) or not np.all(np.isfinite(c)):
+            raise CameraConfigError(f'tag_center_w = {tag_center_w!r} must be 3 finite numbers')
+        R = np.asarray(tag_R_w, dtype=float)
+        if not is_rotation(R):
+            raise CameraConfigError('tag_R_w must be a 3x3 rotation matrix')
+        self.config = config
+        self.tag_center_w = c
+        self.tag_R_w = R
+        self._K = config.K
+        s = config.tag_size_m / 2.0
+        corners_t = np.array([[-s, s, 0.0], [s, s, 0.0], [s, -s, 0.0], [-s, -s, 0.0]])
+        self._corners_w = c + corners_t @ R.T
+        # Bitmap: marker (borderBits=1) + white quiet zone, as a box-filtered mip pyramid
+        # (cells of 16, 8, 4, 2, 1 px) so that the warp never downsamples by more than 2:
+        # the edges then keep their sub-pixel position instead of snapping to the grid.
+        dictionary = aruco_dictionary(config.tag_family)
+        cells = int(dictionary.markerSize) + 2
+        self._cells = cells
+        marker_px = cells * _BITMAP_CELL_PX
+        marker = cv2.aruco.generateImageMarker(dictionary, config.tag_id, marker_px, borderBits=1)
+        qz = config.quiet_zone_cells * _BITMAP_CELL_PX
+        full = cv2.copyMakeBorder(marker, qz, qz, qz, qz, cv2.BORDER_CONSTANT, value=255)
+        self._levels = []
+        cell_px = _BITMAP_CELL_PX
+        while cell_px >= 1:
+            f = _BITMAP_CELL_PX // cell_px
+            n_px = full.shape[0] // f
+            bitmap = full if f == 1 else cv2.resize(full, (n_px, n_px),
+                                                    interpolation=cv2.INTER_AREA)
+            lo = config.quiet_zone_cells * cell_px - 0.5
+            hi = lo + cells * cell_px
+            src = np.array([[lo, lo], [hi, lo], [hi, hi], [lo, hi]], np.float32)
+            self._levels.append((float(cell_px), bitmap, src))
+            cell_px //= 2
+        outer = s * (cells + 2 * config.quiet_zone_cells) / cells
+        outer_t = np.array([[-outer, outer, 0.0], [outer, outer, 0.0], [outer, -outer, 0.0],
+                            [-outer, -outer, 0.0]])
+        self._outer_w = c + outer_t @ R.T
+        # Static background and noise bank (seeded).
+        rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
+        h, w = config.height, config.width
+        tex = rng.standard_normal((h // 8 + 1, w // 8 + 1)) * config.background_texture
+        tex = cv2.resize(tex, (w, h), interpolation=cv2.INTER_CUBIC)
+        self._background = np.clip(config.background_level + tex, 0, 255).astype(np.uint8)
+        self._frame = np.empty((h, w), np.uint8)
+        self._noise_extra = 4096
+        if config.noise_sigma > 0.0:
+            bank = rng.standard_normal(h * w + self._noise_extra) * config.noise_sigma
+            self._noise_bank = np.clip(np.round(bank), -127, 127).astype(np.int16)
+        else:
+            self._noise_bank = None
+        self._rng = rng
+        self.frames_rendered = 0
+        self.frames_tag_visible = 0
+
+    def camera_info(self) -> Dict[str, object]:
+        """Return ``{'K', 'D', 'width', 'height'}`` (plumb-bob model, ``D`` zeros)."""
+        return {'K': self._K.copy(), 'D': np.zeros(5), 'width': self.config.width,
+                'height': self.config.height}
+
+    def _project(self, pts_w: np.ndarray, p_cam_w: np.ndarray,
+                 R_cam_w: np.ndarray) -> Optional[np.ndarray]:
+        pc = (np.asarray(pts_w) - np.asarray(p_cam_w, dtype=float)) @ np.asarray(R_cam_w)
+        if np.any(pc[:, 2] < _NEAR_M):
+            return None
+        uv = pc[:, :2] / pc[:, 2:3]
+        return uv * self.config.focal_px + np.array([self.config.cx, self.config.cy])
+
+    def project_corners(self, p_cam_w: np.ndarray, R_cam_w: np.ndarray) -> Optional[np.ndarray]:
+        """Return the true tag corners in pixels, shape (4, 2), cv2.aruco order.
+
+        ``None`` when a corner is behind (or within 2 cm of) the camera plane. Corners
+        outside the image are returned as they are (not clipped).
+        """
+        return self._project(self._corners_w, p_cam_w, R_cam_w)
+
+    def tag_visible(self, p_cam_w: np.ndarray, R_cam_w: np.ndarray,
+                    margin_px: float = 0.0) -> bool:
+        """Return True when all four corners project inside the image, ``margin_px`` in."""
+        uv = self.project_corners(p_cam_w, R_cam_w)
+        if uv is None:
+            return False
+        w, h = self.config.width, self.config.height
+        return bool(np.all(uv[:, 0] >= margin_px) and np.all(uv[:, 0] <= w - 1 - margin_px)
+                    and np.all(uv[:, 1] >= margin_px) and np.all(uv[:, 1] <= h - 1 - margin_px))
+
+    def render(self, p_cam_w: np.ndarray, R_cam_w: np.ndarray) -> np.ndarray:
+        """Return the grayscale image (uint8, shape (height, width)) seen from the pose.
+
+        The returned array is a buffer reused by the next call: copy it to keep it.
+        The tag is drawn only when its face points towards the camera and its bitmap lies
+        in front of the camera.
+        """
+        cfg = self.config
+        h, w = cfg.height, cfg.width
+        frame = self._frame
+        np.copyto(frame, self._background)
+        self.frames_rendered += 1
+        p_cam = np.asarray(p_cam_w, dtype=float)
+        facing = float(self.tag_R_w[:, 2] @ (p_cam - self.tag_center_w)) > 0.0
+        outer = self._project(self._outer_w, p_cam, R_cam_w) if facing else None
+        if outer is not None:
+            corners = self._project(self._corners_w, p_cam, R_cam_w)
+            side_px = float(np.max(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
+            cell_img = side_px / self._cells
+            # The finest level that still downsamples by >= 2 (or the finest one).
+            cell_src, bitmap, src = self._levels[0]
+            for cell_px, bm, sc in self._levels:
+                if cell_px >= 2.0 * cell_img:
+                    cell_src, bitmap, src = cell_px, bm, sc
+            # Optics blur and pixel-area integration applied before sampling, in bitmap px.
+            sigma_src = (cell_src / cell_img) * math.sqrt(cfg.blur_sigma_px ** 2 + 1.0 / 12.0)
+            if sigma_src > 0.25:
+                bitmap = cv2.GaussianBlur(bitmap, (0, 0), sigma_src,
+                                          borderType=cv2.BORDER_REPLICATE)
+            H = cv2.getPerspectiveTransform(src, corners.astype(np.float32))
+            pad = 2
+            x0 = max(0, int(math.floor(outer[:, 0].min())) - pad)
+            y0 = max(0, int(math.floor(outer[:, 1].min())) - pad)
+            x1 = min(w, int(math.ceil(outer[:, 0].max())) + pad + 1)
+            y1 = min(h, int(math.ceil(outer[:, 1].max())) + pad + 1)
+            if x1 > x0 and y1 > y0:
+                shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+                roi = frame[y0:y1, x0:x1]
+                cv2.warpPerspective(bitmap, shift @ H, (x1 - x0, y1 - y0), dst=roi,
+                                    flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+                if self.tag_visible(p_cam, R_cam_w):
+                    self.frames_tag_visible += 1
+        if self._noise_bank is not None:
+            off = int(self._rng.integers(0, self._noise_extra))
+            noise = self._noise_bank[off:off + h * w].reshape(h, w)
+            cv2.add(frame, noise, dst=frame, dtype=cv2.CV_8U)
+        return frame

@@ -1,0 +1,181 @@
+"""External disturbance forces on the UAM (DESIGN §11), seeded and reproducible.
+
+The paper's three disturbances, in N, in the world frame W (ENU):
+
+- ``time_varying``: ``[0.05 sin t, 0.05 cos t, N(0, 0.1)]``;
+- ``constant``: ``[0.05, 0.05, 0.1]``;
+- ``random``: ``[N(0, 0.05), N(0, 0.05), N(0, 0.1)]``;
+- ``none``: zero.
+
+``N(0, s)`` is read as a normal draw with standard deviation ``s`` N.
+
+Sampling: every random component is drawn at ``sample_rate_hz`` (50 Hz by default, the
+controller rate) and held constant between draws (zero-order hold), so the statistics do
+not depend on how often the physics integrator asks. The deterministic parts
+(``0.05 sin t`` ...) are evaluated at the exact time. Draw ``k`` covers
+``[k / rate, (k + 1) / rate)`` and is the ``k``-th value of a generator seeded with
+``seed``: ``at(t)`` depends only on ``t`` and the seed, never on the order of queries.
+
+An optional fan-like gust adds, along a unit direction, a slowly varying mean
+``mean_n * (1 + variation * sin(2 pi t / period_s + phase))`` that ramps in linearly from
+``start_s`` over ``ramp_s``, plus turbulence: a first-order (Ornstein-Uhlenbeck) process of
+standard deviation ``turbulence_std_n`` and correlation time ``turbulence_tau_s`` on each
+world axis, discretised exactly at ``sample_rate_hz`` and held between samples.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Optional, Tuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+Vec3 = NDArray[np.float64]
+
+DISTURBANCE_KINDS = ('none', 'time_varying', 'constant', 'random')
+
+_CONSTANT_N = np.array([0.05, 0.05, 0.1])
+_RANDOM_STD_N = np.array([0.05, 0.05, 0.1])
+_TIME_VARYING_AMP_N = 0.05
+_TIME_VARYING_Z_STD_N = 0.1
+_BLOCK = 4096
+
+
+class DisturbanceError(ValueError):
+    """A disturbance setting is invalid; the message names the field and the allowed range."""
+
+
+def _finite(name: str, value: float, lo: float = -math.inf, hi: float = math.inf) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise DisturbanceError(f'{name} = {value!r} is not a number') from None
+    if not math.isfinite(v) or not lo <= v <= hi:
+        raise DisturbanceError(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
+    return v
+
+
+@dataclass(frozen=True)
+class GustConfig:
+    """A fan-like gust: slowly varying mean along a direction plus filtered turbulence.
+
+    Attributes:
+        direction_w: direction of the mean gust force in W (normalised here), shape (3,).
+        mean_n: mean force magnitude, N, [0, 50].
+        variation: relative amplitude of the slow variation of the mean, [0, 1].
+        period_s: period of the slow variation, s, (0, 1e4].
+        phase_rad: phase of the slow variation, rad.
+        turbulence_std_n: standard deviation of the turbulence per axis, N, [0, 50].
+        turbulence_tau_s: correlation time of the turbulence, s, (0, 1e3].
+        start_s: time the fan starts, s, >= 0.
+        ramp_s: duration of the linear spin-up, s, >= 0.
+    """
+
+    direction_w: Tuple[float, float, float] = (1.0, 0.0, 0.0)
+    mean_n: float = 0.3
+    variation: float = 0.3
+    period_s: float = 8.0
+    phase_rad: float = 0.0
+    turbulence_std_n: float = 0.1
+    turbulence_tau_s: float = 0.5
+    start_s: float = 0.0
+    ramp_s: float = 1.0
+
+    def __post_init__(self) -> None:
+        d = np.asarray(self.direction_w, dtype=float)
+        if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) < 1e-9:
+            raise DisturbanceError(
+                f'direction_w = {self.direction_w!r} must be 3 finite numbers, not all zero')
+        object.__setattr__(self, 'direction_w', tuple(float(x) for x in d / np.linalg.norm(d)))
+        _finite('mean_n', self.mean_n, 0.0, 50.0)
+        _finite('variation', self.variation, 0.0, 1.0)
+        _finite('period_s', self.period_s, 1e-6, 1e4)
+        _finite('phase_rad', self.phase_rad)
+        _finite('turbulence_std_n', self.turbulence_std_n, 0.0, 50.0)
+        _finite('turbulence_tau_s', self.turbulence_tau_s, 1e-6, 1e3)
+        _finite('start_s', self.start_s, 0.0, 1e6)
+        _finite('ramp_s', self.ramp_s, 0.0, 1e6)
+
+    def mean_w(self, t_s: float) -> Vec3:
+        """Return the deterministic (mean) part of the gust force at ``t_s``, N, in W."""
+        if t_s < self.start_s:
+            return np.zeros(3)
+        ramp = 1.0 if self.ramp_s <= 0.0 else min(1.0, (t_s - self.start_s) / self.ramp_s)
+        mag = self.mean_n * (1.0 + self.variation * math.sin(
+            2.0 * math.pi * t_s / self.period_s + self.phase_rad))
+        return ramp * mag * np.asarray(self.direction_w)
+
+
+class Disturbance:
+    """Disturbance force ``d(t)`` in W, N: one of the paper's kinds plus an optional gust.
+
+    Args:
+        kind: one of ``DISTURBANCE_KINDS``.
+        seed: seed of the random draws (same seed, same ``d(t)``).
+        gust: optional fan-like gust added to the kind's force.
+        sample_rate_hz: rate of the zero-order-held random draws, Hz, (0, 1e4].
+
+    Raises:
+        DisturbanceError: for an unknown kind or a bad rate.
+    """
+
+    def __init__(self, kind: str, seed: int = 0, gust: Optional[GustConfig] = None,
+                 sample_rate_hz: float = 50.0) -> None:
+        if kind not in DISTURBANCE_KINDS:
+            raise DisturbanceError(f'kind = {kind!r} must be one of {DISTURBANCE_KINDS}')
+        if gust is not None and not isinstance(gust, GustConfig):
+            raise DisturbanceError(f'gust = {gust!r} must be a GustConfig or None')
+        self.kind = kind
+        self.gust = gust
+        self.sample_rate_hz = _finite('sample_rate_hz', sample_rate_hz, 1e-3, 1e4)
+        ss = np.random.SeedSequence(int(seed))
+        kind_seq, gust_seq = ss.spawn(2)
+        self._rng_kind = np.random.default_rng(kind_seq)
+        self._rng_gust = np.random.default_rng(gust_seq)
+        self._white = np.zeros((0, 3))
+        self._ou = np.zeros((0, 3))
+        self._ou_last = np.zeros(3)
+        if gust is not None:
+            # Start the turbulence in its stationary distribution.
+            self._ou_last = self._rng_gust.standard_normal(3) * gust.turbulence_std_n
+
+    def _index(self, t_s: float) -> int:
+        return max(0, int(math.floor(t_s * self.sample_rate_hz + 1e-9)))
+
+    def _white_sample(self, k: int) -> Vec3:
+        while k >= self._white.shape[0]:
+            self._white = np.vstack([self._white, self._rng_kind.standard_normal((_BLOCK, 3))])
+        return self._white[k]
+
+    def _ou_sample(self, k: int) -> Vec3:
+        g = self.gust
+        a = math.exp(-1.0 / (self.sample_rate_hz * g.turbulence_tau_s))
+        b = math.sqrt(max(0.0, 1.0 - a * a)) * g.turbulence_std_n
+        while k >= self._ou.shape[0]:
+            w = self._rng_gust.standard_normal((_BLOCK, 3))
+            block = np.empty((_BLOCK, 3))
+            x = self._ou_last
+            for i in range(_BLOCK):
+                block[i] = x
+                x = a * x + b * w[i]
+            self._ou_last = x
+            self._ou = np.vstack([self._ou, block])
+        return self._ou[k]
+
+    def at(self, t_s: float) -> Vec3:
+        """Return the disturbance force at time ``t_s`` (s, >= 0), N, in W, shape (3,)."""
+        d = np.zeros(3)
+        if self.kind == 'time_varying':
+            n = self._white_sample(self._index(t_s))
+            d[0] = _TIME_VARYING_AMP_N * math.sin(t_s)
+            d[1] = _TIME_VARYING_AMP_N * math.cos(t_s)
+            d[2] = _TIME_VARYING_Z_STD_N * n[2]
+        elif self.kind == 'constant':
+            d[:] = _CONSTANT_N
+        elif self.kind == 'random':
+            d[:] = _RANDOM_STD_N * self._white_sample(self._index(t_s))
+        if self.gust is not None:
+            d += self.gust.mean_w(t_s)
+            if t_s >= self.gust.start_s and self.gust.turbulence_std_n > 0.0:
+                d += self._ou_sample(self._index(t_s))
+        return d

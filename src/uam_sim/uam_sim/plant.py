@@ -1,0 +1,450 @@
+"""Rigid-body plant of the aerial manipulator, surface contact and force sensor (DESIGN §11).
+
+Pure numpy, no ROS. Frames: world W is ENU (z up), body B is FLU, the camera frame is an
+optical frame (z forward, x right, y down). Rotation matrices map child into parent
+(``v_w = R v_b``); quaternions are ``(w, x, y, z)``.
+
+Translational dynamics, the paper's (1)-(2)::
+
+    m p_ddot = f_t R e3 - m g e3 + f_e + d
+
+with ``f_t`` the thrust magnitude (clamped to ``[0, max_thrust_n]``), ``R`` the body
+attitude, ``f_e`` the contact force on the UAM and ``d`` the disturbance, both in W.
+
+Attitude: an inner loop with first-order lag. The commanded attitude (tilt clamped to
+``max_tilt_rad`` keeping its heading) is tracked in the rotation-vector sense,
+``omega_b = log(R^T R_cmd) / tau``; the update is the exact solution over a substep for a
+constant command, so the loop is stable at any step. Torques from the contact are assumed
+rejected by the autopilot's attitude loop (not modelled).
+
+Contact: a plane through ``point_w`` with outward unit normal ``n``. The arm tip sits at
+the body-frame offset ``tool_offset_b``. Penetration ``delta = max(0, -n . (p_tip -
+point_w))``; the normal force is ``max(0, k delta - c n . v_tip)`` along ``n`` (pushes,
+never pulls). Coulomb friction of magnitude ``mu N`` opposes the tangential tip velocity,
+regularised as ``-mu N tanh(|v_t| / v_eps) v_t / |v_t|``; ``v_eps`` is raised to at least
+``mu N dt / m`` so the equivalent viscous term stays inside the stability region of the
+semi-implicit Euler step. Defaults: ``k = 2000 N/m`` (a stiff plastic or composite panel
+behind a compliant tool tip), ``c = 80 N s/m`` (damping ratio 0.73 for 1.5 kg, 0.52 for
+3 kg), ``mu = 0.1``; 5 N then penetrates 2.5 mm.
+
+Force sensor: the reading is the force the TOOL APPLIES TO THE SURFACE, ``-f_e``, expressed
+in the sensor frame S, ``h_s = R_s^T R^T (-f_e) + bias + noise``, where ``R_s`` (sensor in
+B, ``sensor_R_b``) is a fixed mounting rotation, identity by default (S = B, FLU). The
+noise is Gaussian with ``sensor_noise_n`` per axis, drawn once per ``advance`` call (the
+sensor's sample), seeded. ``contact_force_w(noisy=True)`` maps that reading back to the
+force on the UAM in W, so both views stay consistent.
+
+Integration: semi-implicit (symplectic) Euler at ``physics_rate_hz`` (>= 500 Hz).
+"""
+
+from dataclasses import dataclass, field
+import math
+from typing import Optional, Tuple
+
+import numpy as np
+from numpy.typing import NDArray
+from uam_perception.geometry import (E3, GRAVITY_MPS2, is_rotation, quat_normalize,
+                                     quat_to_rot, rot_to_quat)
+
+from .disturbances import Disturbance
+
+Vec3 = NDArray[np.float64]
+Mat3 = NDArray[np.float64]
+
+_V_EPS_MPS = 0.005
+
+
+class PlantConfigError(ValueError):
+    """A plant setting is invalid; the message names the field, the value and the range."""
+
+
+def _num(name: str, value: float, lo: float, hi: float) -> float:
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise PlantConfigError(f'{name} = {value!r} is not a number') from None
+    if not math.isfinite(v) or not lo <= v <= hi:
+        raise PlantConfigError(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
+    return v
+
+
+def _vec3(name: str, value, bound: float) -> Tuple[float, float, float]:
+    try:
+        a = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise PlantConfigError(f'{name} = {value!r} must be 3 numbers') from None
+    if a.shape != (3,) or not np.all(np.isfinite(a)) or np.any(np.abs(a) > bound):
+        raise PlantConfigError(
+            f'{name} = {value!r} must be 3 finite numbers within [-{bound}, {bound}]')
+    return tuple(float(x) for x in a)
+
+
+def _rot(name: str, value) -> Tuple[Tuple[float, ...], ...]:
+    try:
+        m = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise PlantConfigError(f'{name} must be a 3x3 rotation matrix') from None
+    if not is_rotation(m, tol=1e-6):
+        raise PlantConfigError(f'{name} = {np.asarray(value).tolist()!r} is not a 3x3 rotation '
+                               '(orthonormal, det +1, tolerance 1e-6)')
+    return tuple(tuple(float(x) for x in row) for row in m)
+
+
+@dataclass(frozen=True)
+class SurfaceConfig:
+    """The inspected plane and its contact model.
+
+    Attributes:
+        point_w: a point of the plane in W, m, each within [-1e3, 1e3].
+        normal_w: outward normal in W (normalised here; not zero).
+        stiffness_n_per_m: normal spring constant, N/m, [1, 1e6].
+        damping_ns_per_m: normal damping, N s/m, [0, 1e5].
+        friction_mu: Coulomb friction coefficient, [0, 2].
+        friction_v_eps_mps: regularisation speed of the friction, m/s, [1e-5, 1].
+    """
+
+    point_w: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    normal_w: Tuple[float, float, float] = (0.0, 0.0, 1.0)
+    stiffness_n_per_m: float = 2000.0
+    damping_ns_per_m: float = 80.0
+    friction_mu: float = 0.1
+    friction_v_eps_mps: float = _V_EPS_MPS
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, 'point_w', _vec3('point_w', self.point_w, 1e3))
+        n = np.asarray(_vec3('normal_w', self.normal_w, 1e6))
+        if np.linalg.norm(n) < 1e-9:
+            raise PlantConfigError(f'normal_w = {self.normal_w!r} must not be zero')
+        object.__setattr__(self, 'normal_w', tuple(float(x) for x in n / np.linalg.norm(n)))
+        _num('stiffness_n_per_m', self.stiffness_n_per_m, 1.0, 1e6)
+        _num('damping_ns_per_m', self.damping_ns_per_m, 0.0, 1e5)
+        _num('friction_mu', self.friction_mu, 0.0, 2.0)
+        _num('friction_v_eps_mps', self.friction_v_eps_mps, 1e-5, 1.0)
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    """Physical parameters of the UAM plant.
+
+    Attributes:
+        mass_kg: total mass, kg, [0.05, 100].
+        attitude_tau_s: time constant of the attitude inner loop, s, [0.05, 2] (DESIGN §11).
+        max_thrust_n: thrust limit, N, (0, 1e4]; must exceed the weight.
+        max_tilt_rad: largest tilt of the body z axis from world up, rad, [0.01, 1.5].
+        physics_rate_hz: fixed integration rate, Hz, [500, 1e5].
+        tool_offset_b: arm tip in B relative to the body origin, m, each within [-5, 5].
+        camera_offset_b: camera optical centre in B, m, each within [-5, 5].
+        R_c: camera optical frame in B (3x3 rotation).
+        sensor_R_b: force-sensor frame S in B (3x3 rotation), identity = FLU.
+        sensor_noise_n: force-sensor noise standard deviation per axis, N, [0.05, 10].
+        sensor_bias_n: constant sensor bias in S, N, each within [-10, 10].
+        surface: the inspected plane.
+    """
+
+    mass_kg: float = 1.5
+    attitude_tau_s: float = 0.08
+    max_thrust_n: float = 40.0
+    max_tilt_rad: float = 0.6
+    physics_rate_hz: float = 500.0
+    tool_offset_b: Tuple[float, float, float] = (0.0, 0.0, -0.35)
+    camera_offset_b: Tuple[float, float, float] = (0.0, 0.0, 0.0)
+    R_c: Tuple[Tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    sensor_R_b: Tuple[Tuple[float, ...], ...] = (
+        (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+    sensor_noise_n: float = 0.05
+    sensor_bias_n: Tuple[float, float, float] = (0.02, 0.02, 0.02)
+    surface: SurfaceConfig = field(default_factory=SurfaceConfig)
+
+    def __post_init__(self) -> None:
+        m = _num('mass_kg', self.mass_kg, 0.05, 100.0)
+        _num('attitude_tau_s', self.attitude_tau_s, 0.05, 2.0)
+        f = _num('max_thrust_n', self.max_thrust_n, 1e-6, 1e4)
+        if f <= m * GRAVITY_MPS2:
+            raise PlantConfigError(f'max_thrust_n = {self.max_thrust_n!r} must exceed the weight '
+                                   f'{m * GRAVITY_MPS2:.3f} N')
+        _num('max_tilt_rad', self.max_tilt_rad, 0.01, 1.5)
+        _num('physics_rate_hz', self.physics_rate_hz, 500.0, 1e5)
+        object.__setattr__(self, 'tool_offset_b', _vec3('tool_offset_b', self.tool_offset_b, 5.0))
+        object.__setattr__(self, 'camera_offset_b',
+                           _vec3('camera_offset_b', self.camera_offset_b, 5.0))
+        object.__setattr__(self, 'R_c', _rot('R_c', self.R_c))
+        object.__setattr__(self, 'sensor_R_b', _rot('sensor_R_b', self.sensor_R_b))
+        _num('sensor_noise_n', self.sensor_noise_n, 0.05, 10.0)
+        object.__setattr__(self, 'sensor_bias_n',
+                           _vec3('sensor_bias_n', self.sensor_bias_n, 10.0))
+        if not isinstance(self.surface, SurfaceConfig):
+            raise PlantConfigError(f'surface = {self.surface!r} must be a SurfaceConfig')
+
+
+@dataclass
+class PlantState:
+    """Snapshot of the plant (copies; mutating it does not change the plant).
+
+    Attributes:
+        t_s: simulated time, s.
+        p_w: body origin in W, m.
+        v_w: body velocity in W, m/s.
+        R: body attitude in W (3x3).
+        omega_b: body angular rate in B, rad/s.
+        f_e_w: true contact force on the UAM in W, N.
+        in_contact: True when the tip penetrates the surface.
+        penetration_m: tip penetration depth, m (>= 0).
+        thrust_n: applied (clamped) thrust magnitude, N.
+    """
+
+    t_s: float
+    p_w: Vec3
+    v_w: Vec3
+    R: Mat3
+    omega_b: Vec3
+    f_e_w: Vec3
+    in_contact: bool
+    penetration_m: float
+    thrust_n: float
+
+    @property
+    def q_wxyz(self) -> np.ndarray:
+        """Return the body attitude as a ``(w, x, y, z)`` quaternion."""
+        return rot_to_quat(self.R)
+
+
+def _exp_quat(rotvec: Vec3) -> np.ndarray:
+    theta = math.sqrt(float(rotvec @ rotvec))
+    if theta < 1e-12:
+        return np.array([1.0, 0.5 * rotvec[0], 0.5 * rotvec[1], 0.5 * rotvec[2]])
+    s = math.sin(0.5 * theta) / theta
+    return np.array([math.cos(0.5 * theta), s * rotvec[0], s * rotvec[1], s * rotvec[2]])
+
+
+def _log_quat(q: np.ndarray) -> Vec3:
+    w = q[0]
+    v = q[1:]
+    if w < 0.0:
+        w, v = -w, -v
+    sv = math.sqrt(float(v @ v))
+    if sv < 1e-12:
+        return 2.0 * v
+    return (2.0 * math.atan2(sv, w) / sv) * v
+
+
+def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    aw, ax, ay, az = a
+    bw, bx, by, bz = b
+    return np.array([
+        aw * bw - ax * bx - ay * by - az * bz,
+        aw * bx + ax * bw + ay * bz - az * by,
+        aw * by - ax * bz + ay * bw + az * bx,
+        aw * bz + ax * by - ay * bx + az * bw,
+    ])
+
+
+def _qconj(q: np.ndarray) -> np.ndarray:
+    return np.array([q[0], -q[1], -q[2], -q[3]])
+
+
+def clamp_attitude_tilt(R_cmd: Mat3, max_tilt_rad: float) -> Tuple[Mat3, bool]:
+    """Return ``(R, clamped)``: ``R_cmd`` with its body-z tilt limited, heading kept.
+
+    The tilt is the angle between the commanded body z axis and world up; when it exceeds
+    ``max_tilt_rad`` the z axis is rotated towards up in its vertical plane and the body x
+    axis is rebuilt from the commanded heading.
+    """
+    z = R_cmd[:, 2]
+    tilt = math.acos(max(-1.0, min(1.0, float(z[2]))))
+    if tilt <= max_tilt_rad:
+        return R_cmd, False
+    horiz = np.array([z[0], z[1], 0.0])
+    hn = float(np.linalg.norm(horiz))
+    az_dir = horiz / hn if hn > 1e-12 else np.array([1.0, 0.0, 0.0])
+    z_new = math.sin(max_tilt_rad) * az_dir + math.cos(max_tilt_rad) * E3
+    x_cmd = R_cmd[:, 0]
+    heading = np.array([x_cmd[0], x_cmd[1], 0.0])
+    if np.linalg.norm(heading) < 1e-6:
+        heading = np.cross(R_cmd[:, 1], E3)
+    y_new = np.cross(z_new, heading)
+    y_new /= np.linalg.norm(y_new)
+    x_new = np.cross(y_new, z_new)
+    return np.column_stack([x_new, y_new, z_new]), True
+
+
+class Plant:
+    """The simulated UAM: integrate with :meth:`advance`, command with :meth:`command`.
+
+    Args:
+        config: physical parameters.
+        p0_w: initial body position in W, m, shape (3,).
+        R0: initial body attitude in W, 3x3 rotation.
+        seed: seed of the force-sensor noise.
+        disturbance: external force model; ``None`` means no disturbance.
+
+    Raises:
+        PlantConfigError: for a bad initial state.
+    """
+
+    def __init__(self, config: PlantConfig, p0_w: np.ndarray, R0: np.ndarray,
+                 seed: int = 0, disturbance: Optional[Disturbance] = None) -> None:
+        if not isinstance(config, PlantConfig):
+            raise PlantConfigError(f'config = {config!r} must be a PlantConfig')
+        self.config = config
+        self._p = np.asarray(_vec3('p0_w', p0_w, 1e4), dtype=float)
+        self._q = rot_to_quat(np.asarray(_rot('R0', R0)))
+        self._v = np.zeros(3)
+        self._omega = np.zeros(3)
+        self._t = 0.0
+        self._step_index = 0
+        self._dt = 1.0 / config.physics_rate_hz
+        self._m = config.mass_kg
+        self._tool_b = np.asarray(config.tool_offset_b)
+        self._cam_b = np.asarray(config.camera_offset_b)
+        self._R_c = np.asarray(config.R_c)
+        self._R_s = np.asarray(config.sensor_R_b)
+        s = config.surface
+        self._n = np.asarray(s.normal_w)
+        self._p_surf = np.asarray(s.point_w)
+        self._disturbance = disturbance
+        self._rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
+        self._thrust_cmd = self._m * GRAVITY_MPS2
+        self._q_cmd = self._q.copy()
+        self.thrust_clamped = False
+        self.tilt_clamped = False
+        self._d = np.zeros(3) if disturbance is None else disturbance.at(0.0)
+        self._penetration = 0.0
+        self._R = quat_to_rot(self._q)
+        self._att_frac = 1.0 - math.exp(-self._dt / config.attitude_tau_s)
+        self._f_e = self._contact_force(self._p, self._v, self._R, self._omega)
+        self._noise = self._rng.standard_normal(3) * config.sensor_noise_n
+
+    # ----------------------------------------------------------------------------- inputs
+    def command(self, thrust_n: float, attitude_q: np.ndarray) -> None:
+        """Set the thrust magnitude (N) and desired body attitude ``(w, x, y, z)`` in W.
+
+        The thrust is clamped to ``[0, max_thrust_n]`` and the tilt to ``max_tilt_rad``
+        (``thrust_clamped`` / ``tilt_clamped`` tell). Non-finite inputs raise ValueError
+        and leave the previous command in place.
+        """
+        t = float(thrust_n)
+        if not math.isfinite(t):
+            raise ValueError(f'thrust_n = {thrust_n!r} must be finite')
+        q = quat_normalize(attitude_q)
+        self.thrust_clamped = not 0.0 <= t <= self.config.max_thrust_n
+        self._thrust_cmd = min(max(t, 0.0), self.config.max_thrust_n)
+        R_cmd, self.tilt_clamped = clamp_attitude_tilt(quat_to_rot(q), self.config.max_tilt_rad)
+        self._q_cmd = rot_to_quat(R_cmd) if self.tilt_clamped else q
+
+    # ------------------------------------------------------------------------ integration
+    def _contact_force(self, p: Vec3, v: Vec3, R: Mat3, omega_b: Vec3) -> Vec3:
+        tip = p + R @ self._tool_b
+        dist = float(self._n @ (tip - self._p_surf))
+        if dist >= 0.0:
+            self._penetration = 0.0
+            return np.zeros(3)
+        s = self.config.surface
+        self._penetration = -dist
+        v_tip = v + R @ np.cross(omega_b, self._tool_b)
+        vn = float(self._n @ v_tip)
+        normal = s.stiffness_n_per_m * self._penetration - s.damping_ns_per_m * vn
+        if normal <= 0.0:
+            return np.zeros(3)
+        f = normal * self._n
+        if s.friction_mu > 0.0:
+            vt = v_tip - vn * self._n
+            speed = math.sqrt(float(vt @ vt))
+            if speed > 1e-12:
+                fric = s.friction_mu * normal
+                v_eps = max(s.friction_v_eps_mps, fric * self._dt / self._m)
+                f = f - (fric * math.tanh(speed / v_eps) / speed) * vt
+        return f
+
+    def _step(self) -> None:
+        """One semi-implicit Euler substep; ``self._f_e`` holds the force at the step start."""
+        dt = self._dt
+        cfg = self.config
+        R = self._R
+        self._d = np.zeros(3) if self._disturbance is None else self._disturbance.at(self._t)
+        acc = (self._thrust_cmd * R[:, 2] + self._f_e + self._d) / self._m
+        acc[2] -= GRAVITY_MPS2
+        self._v = self._v + dt * acc
+        self._p = self._p + dt * self._v
+        # Attitude inner loop: exact first-order decay of the rotation-vector error.
+        err = _log_quat(_qmul(_qconj(self._q), self._q_cmd))
+        self._omega = err / cfg.attitude_tau_s
+        q = _qmul(self._q, _exp_quat(self._att_frac * err))
+        self._q = q / math.sqrt(float(q @ q))
+        self._R = quat_to_rot(self._q)
+        self._step_index += 1
+        self._t = self._step_index * dt
+        self._f_e = self._contact_force(self._p, self._v, self._R, self._omega)
+
+    def advance(self, dt_s: float) -> int:
+        """Integrate ``dt_s`` seconds in fixed physics substeps; return the substep count.
+
+        The number of substeps is ``round(dt_s * physics_rate_hz)`` (a remainder below half a
+        substep is carried by the absolute time: the plant's clock is ``k / physics_rate_hz``).
+        A new force-sensor noise sample is drawn at the end.
+
+        Raises:
+            ValueError: for a negative or non-finite ``dt_s``.
+        """
+        dt = float(dt_s)
+        if not math.isfinite(dt) or dt < 0.0:
+            raise ValueError(f'dt_s = {dt_s!r} must be finite and >= 0')
+        target = int(round((self._t + dt) * self.config.physics_rate_hz + 1e-9))
+        n = max(0, target - self._step_index)
+        for _ in range(n):
+            self._step()
+        self._noise = self._rng.standard_normal(3) * self.config.sensor_noise_n
+        return n
+
+    # ---------------------------------------------------------------------------- outputs
+    @property
+    def t_s(self) -> float:
+        """Return the simulated time, s."""
+        return self._t
+
+    @property
+    def state(self) -> PlantState:
+        """Return a copy of the current state."""
+        return PlantState(
+            t_s=self._t, p_w=self._p.copy(), v_w=self._v.copy(), R=self._R.copy(),
+            omega_b=self._omega.copy(), f_e_w=self._f_e.copy(),
+            in_contact=self._penetration > 0.0, penetration_m=self._penetration,
+            thrust_n=self._thrust_cmd)
+
+    def attitude_q(self) -> np.ndarray:
+        """Return the body attitude ``(w, x, y, z)`` in W."""
+        return quat_normalize(self._q)
+
+    def camera_pose_w(self) -> Tuple[Vec3, Mat3]:
+        """Return ``(p_cam_w, R_cam_w)``: the camera optical frame's origin and attitude in W."""
+        R = self._R
+        return self._p + R @ self._cam_b, R @ self._R_c
+
+    def tool_tip_w(self) -> Vec3:
+        """Return the arm tip position in W, m."""
+        return self._p + self._R @ self._tool_b
+
+    def force_sensor(self, noisy: bool = True) -> Vec3:
+        """Return the sensor reading in S, N: the force the tool applies to the surface.
+
+        ``h_s = R_s^T R^T (-f_e) + bias + noise``; ``noisy=False`` gives the noise- and
+        bias-free truth.
+        """
+        R = self._R
+        truth = self._R_s.T @ (R.T @ (-self._f_e))
+        if not noisy:
+            return truth
+        return truth + np.asarray(self.config.sensor_bias_n) + self._noise
+
+    def contact_force_w(self, noisy: bool = False) -> Vec3:
+        """Return the contact force on the UAM in W, ``f_e``, N.
+
+        ``noisy=True`` returns what the sensor implies: ``-R R_s h_s`` with bias and noise.
+        """
+        if not noisy:
+            return self._f_e.copy()
+        R = self._R
+        return -(R @ (self._R_s @ self.force_sensor(noisy=True)))
+
+    def disturbance_w(self) -> Vec3:
+        """Return the disturbance force applied during the last substep, N, in W."""
+        return self._d.copy()
