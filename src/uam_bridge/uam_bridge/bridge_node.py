@@ -112,6 +112,10 @@ PARAMETERS: Dict[str, Tuple[Any, int, str, Optional[Tuple[float, float]], bool]]
 }
 
 
+# Core field names that differ from the parameter names.
+_RENAMED = {'model': 'thrust_model', 'signing_key': 'mavlink_signing_key'}
+
+
 class BridgeNode(Node):
     """The ``mavlink_bridge`` node (see the module docstring).
 
@@ -132,22 +136,17 @@ class BridgeNode(Node):
                 desc.integer_range = [IntegerRange(
                     from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
             values[name] = self.declare_parameter(name, default, desc).value
-        self._model = ThrustModel(mass_kg=values['mass_kg'],
-                                  hover_thrust=values['hover_thrust'],
-                                  model=values['thrust_model'])
-        self._config = LinkConfig(
-            fcu_url=values['fcu_url'], baud=values['baud'], autopilot=values['autopilot'],
-            target_system=values['target_system'],
-            target_component=values['target_component'],
-            source_system=values['source_system'], source_component=values['source_component'],
-            setpoint_rate_hz=values['setpoint_rate_hz'],
-            command_timeout_s=values['command_timeout_s'],
-            failsafe_timeout_s=values['failsafe_timeout_s'],
-            failsafe_mode=values['failsafe_mode'], link_timeout_s=values['link_timeout_s'],
-            attitude_rate_hz=values['attitude_rate_hz'], ack_timeout_s=values['ack_timeout_s'],
-            command_retries=values['command_retries'],
-            signing_key=values['mavlink_signing_key'], max_tilt_rad=values['max_tilt_rad'],
-            yaw_ref_rad=values['yaw_ref_rad'], hold_current_yaw=values['hold_current_yaw'])
+        try:
+            self._model = ThrustModel(mass_kg=values['mass_kg'],
+                                      hover_thrust=values['hover_thrust'],
+                                      model=values['thrust_model'])
+            self._config = self._link_config(values)
+        except BridgeConfigError as err:
+            text = str(err)
+            for core_name, param in _RENAMED.items():
+                if text.startswith(core_name + ' '):
+                    text = param + text[len(core_name):]
+            raise BridgeConfigError(f'parameter {text}') from None
         self.link = BridgeLink(self._config, self._model)
         self.bad_commands = 0
         self._closed = False
@@ -164,6 +163,23 @@ class BridgeNode(Node):
             f'{self._model.model} thrust model, hover {self._model.hover_thrust:.3f} at '
             f'{self._model.mass_kg:.3f} kg, signing '
             f'{"on" if self._config.signing_key else "off"}); waiting for the heartbeat')
+
+    @staticmethod
+    def _link_config(values: Dict[str, Any]) -> LinkConfig:
+        """Return the session settings from the parameter values."""
+        return LinkConfig(
+            fcu_url=values['fcu_url'], baud=values['baud'], autopilot=values['autopilot'],
+            target_system=values['target_system'],
+            target_component=values['target_component'],
+            source_system=values['source_system'], source_component=values['source_component'],
+            setpoint_rate_hz=values['setpoint_rate_hz'],
+            command_timeout_s=values['command_timeout_s'],
+            failsafe_timeout_s=values['failsafe_timeout_s'],
+            failsafe_mode=values['failsafe_mode'], link_timeout_s=values['link_timeout_s'],
+            attitude_rate_hz=values['attitude_rate_hz'], ack_timeout_s=values['ack_timeout_s'],
+            command_retries=values['command_retries'],
+            signing_key=values['mavlink_signing_key'], max_tilt_rad=values['max_tilt_rad'],
+            yaw_ref_rad=values['yaw_ref_rad'], hold_current_yaw=values['hold_current_yaw'])
 
     # ------------------------------------------------------------- callbacks
     def _on_force(self, msg: Vector3Stamped) -> None:

@@ -31,6 +31,7 @@ import numpy as np
 
 from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_perception.geometry import quat_to_rot
+
 from .errors import BridgeConfigError, require_choice, require_range
 from .frames import frd_to_flu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from .mav import (ATTITUDE_THRUST_TYPE_MASK, FAILSAFE_CHOICES, FAILSAFE_MODES,

@@ -16,6 +16,7 @@ import math
 from typing import Tuple
 
 from uam_perception.geometry import GRAVITY_MPS2
+
 from .errors import require_choice, require_range
 
 THRUST_MODELS = ('linear', 'quadratic')

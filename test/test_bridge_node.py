@@ -1,0 +1,185 @@
+"""The mavlink_bridge node in-process (private Context) against a SimAutopilot over UDP."""
+
+import json
+import math
+import socket
+import threading
+import time
+
+from geometry_msgs.msg import Vector3Stamped
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+from std_msgs.msg import String
+from std_srvs.srv import SetBool
+
+from uam_bridge.bridge_node import BridgeNode
+from uam_bridge.errors import BridgeConfigError
+from uam_bridge.thrust_model import ThrustModel
+from uam_perception.geometry import quat_to_rot, rot_z
+from uam_perception.qos import LATCHED, RELIABLE
+from uam_sim.autopilot import SimAutopilot
+
+MASS_KG = 2.0
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(('127.0.0.1', 0))
+        return s.getsockname()[1]
+
+
+class SimThread:
+    """Poll a SimAutopilot every 2 ms in a background thread."""
+
+    def __init__(self, port, yaw_rad):
+        self.ap = SimAutopilot(f'udpout:127.0.0.1:{port}', 'px4',
+                               ThrustModel(mass_kg=MASS_KG, hover_thrust=0.5))
+        self.r = rot_z(yaw_rad)
+        self.lock = threading.Lock()
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._loop, daemon=True)
+        self._thread.start()
+
+    def _loop(self):
+        while not self._stop.is_set():
+            with self.lock:
+                self.ap.poll(time.monotonic(), self.r, np.array([0.1, 0.2, 0.3]))
+            time.sleep(0.002)
+
+    def stop(self):
+        self._stop.set()
+        self._thread.join(2.0)
+        self.ap.close()
+
+
+@pytest.fixture
+def graph():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    port = free_udp_port()
+    sim = SimThread(port, yaw_rad=0.5)
+    node = BridgeNode(context=ctx, parameter_overrides=[
+        Parameter('fcu_url', value=f'udpin:127.0.0.1:{port}'),
+        Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5)])
+    client = rclpy.create_node('bridge_test_client', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(client)
+    yield ex, node, client, sim
+    ex.shutdown()
+    node.destroy_node()
+    client.destroy_node()
+    sim.stop()
+    rclpy.try_shutdown(context=ctx)
+
+
+def spin_until(ex, cond, timeout_s):
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.01)
+        if cond():
+            return True
+    return cond()
+
+
+def call(ex, client, name, value, timeout_s=5.0):
+    cli = client.create_client(SetBool, name)
+    assert cli.wait_for_service(timeout_sec=2.0)
+    fut = cli.call_async(SetBool.Request(data=value))
+    assert spin_until(ex, fut.done, timeout_s)
+    return fut.result()
+
+
+def test_imu_state_services_and_force(graph):
+    ex, node, client, sim = graph
+    imus = []
+    client.create_subscription(Imu, 'imu', imus.append, RELIABLE)
+    assert spin_until(ex, lambda: len(imus) >= 10, 4.0)
+    msg = imus[-1]
+    assert msg.header.frame_id == 'base_link'
+    q = np.array([msg.orientation.w, msg.orientation.x, msg.orientation.y, msg.orientation.z])
+    np.testing.assert_allclose(quat_to_rot(q), rot_z(0.5), atol=1e-5)
+    np.testing.assert_allclose([msg.angular_velocity.x, msg.angular_velocity.y,
+                                msg.angular_velocity.z], [0.1, 0.2, 0.3], atol=1e-6)
+
+    # fcu/state is latched: a subscriber created now still receives the last state.
+    states = []
+    client.create_subscription(String, 'fcu/state', lambda m: states.append(json.loads(m.data)),
+                               LATCHED)
+    assert spin_until(ex, lambda: states and states[-1]['link_alive'], 3.0)
+    assert states[-1]['autopilot'] == 'px4' and states[-1]['mode'] == 'POSCTL'
+
+    res = call(ex, client, 'fcu/arm', True)
+    assert res.success and 'ACCEPTED' in res.message
+    with sim.lock:
+        assert sim.ap.armed
+    res = call(ex, client, 'fcu/offboard', True)
+    assert res.success and 'ACCEPTED' in res.message, res.message
+    with sim.lock:
+        assert sim.ap.mode == 'OFFBOARD'
+
+    pub = client.create_publisher(Vector3Stamped, 'cmd/force', RELIABLE)
+    f = np.array([0.0, 0.0, MASS_KG * 9.81 * 1.2])
+
+    def force_arrived():
+        msg = Vector3Stamped()
+        msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in f)
+        pub.publish(msg)
+        with sim.lock:
+            sp = sim.ap.setpoint()
+        return sp is not None and math.isclose(sp[0], f[2], rel_tol=1e-4)
+    assert spin_until(ex, force_arrived, 3.0)
+
+    bad = Vector3Stamped()
+    bad.vector.x = float('nan')
+    pub.publish(bad)
+    assert spin_until(ex, lambda: node.bad_commands == 1, 2.0)
+
+    # Last words over MAVLink: the hold request reaches the autopilot without ROS.
+    node.close_link()
+
+    def in_hold():
+        with sim.lock:
+            return sim.ap.mode == 'AUTO.LOITER'
+    end = time.monotonic() + 2.0
+    while time.monotonic() < end and not in_hold():
+        time.sleep(0.01)
+    assert in_hold()
+
+
+def test_service_refused_while_link_down():
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        node = BridgeNode(context=ctx, parameter_overrides=[
+            Parameter('fcu_url', value=f'udpin:127.0.0.1:{free_udp_port()}')])
+        client = rclpy.create_node('bridge_test_client2', context=ctx)
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(node)
+        ex.add_node(client)
+        res = call(ex, client, 'fcu/arm', True)
+        assert not res.success and 'link down' in res.message
+        ex.shutdown()
+        node.destroy_node()
+        client.destroy_node()
+    finally:
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.mark.parametrize('name,value', [('thrust_model', 'cubic'),
+                                        ('failsafe_timeout_s', 0.1),
+                                        ('autopilot', 'inav')])
+def test_bad_parameters_refused_at_start(name, value):
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    try:
+        with pytest.raises(BridgeConfigError, match=name):
+            BridgeNode(context=ctx, parameter_overrides=[
+                Parameter('fcu_url', value=f'udpin:127.0.0.1:{free_udp_port()}'),
+                Parameter(name, value=value)])
+    finally:
+        rclpy.try_shutdown(context=ctx)
