@@ -1,0 +1,85 @@
+# Paper experiment, Table IV, Task B (DESIGN §12): the board of Task A, 30 s of contact
+# under a fan-like gust (run with and without the observer).
+# R_v = Rotzyx(-90, 0, -90) deg -> z_v = +X_w (x_v = -Y_w, y_v = -Z_w).
+# The board is the plane x = 1.0 m facing -X_w; the tag (0.08 m) is on it at 1.5 m height.
+# The arm points forward 0.6 m, so the tip touches the board at the depth q_z* = 0.6 m.
+# In view: with c = 775 px the 0.08 m tag spans 103 px at 0.6 m, centred in the image
+# while holding q* = [0, 0, 0.6]; test_scenario.py checks it.
+# The fan blows from the side and slightly into the board: a 0.4 N mean along
+# (0.3, 1, 0) (normalised) varying +-30 % over 6 s, plus 0.15 N turbulence (0.3 s).
+name: paper_experiment_b
+description: Table IV Task B, 30 s of contact on the board under a fan-like gust
+duration_s: 45.0
+seed: 0
+rates: {physics_hz: 500.0, camera_hz: 50.0, control_hz: 50.0}
+camera_delay_frames: 1
+disturbance:
+  kind: none
+  gust:
+    direction_w: [0.3, 1.0, 0.0]
+    mean_n: 0.4
+    variation: 0.3
+    period_s: 6.0
+    phase_rad: 0.0
+    turbulence_std_n: 0.15
+    turbulence_tau_s: 0.3
+    start_s: 0.0
+    ramp_s: 2.0
+plant:
+  mass_kg: 3.0
+  attitude_tau_s: 0.1
+  max_thrust_n: 60.0
+  max_tilt_rad: 0.5
+  tool_offset_b: [0.6, 0.0, 0.0]
+  camera_offset_b: [0.0, 0.0, 0.0]
+  sensor_noise_n: 0.05
+  sensor_bias_n: [0.02, 0.02, 0.02]
+  surface:
+    point_w: [1.0, 0.0, 0.0]
+    normal_w: [-1.0, 0.0, 0.0]
+    stiffness_n_per_m: 2000.0   # 0.5 N -> 0.25 mm
+    damping_ns_per_m: 80.0      # damping ratio 0.52 with 3 kg
+    friction_mu: 0.1
+camera:
+  width: 640
+  height: 480
+  focal_px: 775.0
+  blur_sigma_px: 0.8
+  noise_sigma: 3.0
+  tag_family: DICT_APRILTAG_36h11
+  tag_id: 0
+  tag_size_m: 0.08
+tag:
+  center_w: [1.0, 0.0, 1.5]
+  rot_zyx_deg: [-90.0, 0.0, 90.0]   # tag x = -Y_w, y = +Z_w, z = -X_w (facing the UAM)
+virtual_camera:
+  rot_zyx_deg: [-90.0, 0.0, -90.0]
+start:
+  p0_w: [0.1, 0.05, 1.47]   # q0 = [0.05, -0.03, 0.9]: offset from the stand-off [-0.06, -0.04, 0.75]
+  yaw0_deg: 0.0
+controller:
+  mass_kg: 3.0
+  dt_s: 0.02
+  focal_px: 775.0
+  M: 5.0
+  C: 6.0
+  K: 1.0
+  k_s: 1.2
+  lambda_: 2.0
+  k_d: 2.0
+  k_c: 1.5
+  gamma: 1.5
+  k_r: 1.0
+  h_star: [0.0, 0.0, 0.5]
+  f_min: 1.0
+  f_max: 60.0
+  max_tilt: 0.5
+mission:
+  standoff_m: 0.15
+  contact_depth_m: 0.6
+  retreat_m: 0.2
+  trajectory:
+    type: hold
+    duration_s: 30.0
+    x0_m: 0.0
+    y0_m: 0.0

@@ -1,0 +1,515 @@
+"""Scenario files: strict YAML loading into frozen dataclasses (DESIGN §11, §12).
+
+A scenario is a YAML mapping whose allowed keys, types and ranges are listed in
+``SCHEMA`` below (the single source of truth; ``describe_schema()`` prints it). An unknown
+key, a missing required field, a wrong type or an out-of-range value raises
+:class:`ScenarioError` whose message starts with the dotted key (``plant.surface.friction_mu``)
+and states the allowed range or choices.
+
+Frames: W is ENU, rotations are given as ``rot_zyx_deg: [a, b, c]`` meaning
+``Rz(a) Ry(b) Rx(c)`` in degrees (DESIGN §2). The camera is rigidly mounted with
+``R_c = Rz(yaw0)^T R_v``, so a level body at the nominal yaw ``yaw0`` sees along the
+virtual camera. The tag must lie on the surface plane, its normal along the surface normal.
+
+The ``controller`` block is kept as a plain read-only mapping of finite floats (or lists of
+finite floats) under identifier-like names; the control core's dataclasses check which
+names exist and what they mean.
+
+Trajectories (image-moment references ``q*`` in the virtual frame V, metres, ``q*_z`` =
+``mission.contact_depth_m``; ``t`` from the start of sliding):
+
+- ``ramp_sine``: ``q* = [x0 + x_rate t, y_amp sin(y_omega t), depth]`` (Table I);
+- ``rectangle``: the rectangle of ``width_m`` x ``height_m`` centred at ``center_m``,
+  run at ``speed_mps`` from its (-x, -y) corner towards +x, ``laps`` times (Task A);
+- ``hold``: ``q* = [x0, y0, depth]`` (Task B).
+"""
+
+from dataclasses import dataclass
+import math
+import os
+import sys
+from types import MappingProxyType
+from typing import Any, Dict, Mapping, Optional, Tuple
+
+import numpy as np
+from numpy.typing import NDArray
+from uam_perception.geometry import rot_z, rot_zyx
+import yaml
+
+from .camera import CameraConfig, CameraConfigError, TagCamera
+from .disturbances import Disturbance, DISTURBANCE_KINDS, DisturbanceError, GustConfig
+from .plant import Plant, PlantConfig, PlantConfigError, SurfaceConfig
+
+Vec3 = NDArray[np.float64]
+
+
+class ScenarioError(ValueError):
+    """A scenario file is invalid; the message names the dotted key and the allowed range."""
+
+
+@dataclass(frozen=True)
+class Field:
+    """One leaf of the schema: a type, bounds or choices, and whether it is required."""
+
+    kind: str  # 'float', 'int', 'str', 'bool', 'vec3', 'vec2', 'choice', 'mapping'
+    lo: float = -math.inf
+    hi: float = math.inf
+    choices: Tuple[str, ...] = ()
+    required: bool = True
+    default: Any = None
+    doc: str = ''
+
+    def allowed(self) -> str:
+        """Return the allowed values as text for error messages."""
+        if self.kind == 'choice':
+            return f'one of {list(self.choices)}'
+        if self.kind in ('float', 'int'):
+            return f'{self.kind} in [{self.lo}, {self.hi}]'
+        if self.kind in ('vec3', 'vec2'):
+            return f'{self.kind[-1]} numbers each in [{self.lo}, {self.hi}]'
+        return self.kind
+
+
+def _f(lo: float, hi: float, doc: str = '', required: bool = True, default: Any = None) -> Field:
+    return Field('float', lo, hi, required=required, default=default, doc=doc)
+
+
+def _v3(bound: float, doc: str = '', required: bool = True, default: Any = None) -> Field:
+    return Field('vec3', -bound, bound, required=required, default=default, doc=doc)
+
+
+SURFACE_SCHEMA = {
+    'point_w': _v3(1e3, 'a point of the plane in W, m'),
+    'normal_w': _v3(1e3, 'outward normal in W (normalised)'),
+    'stiffness_n_per_m': _f(1.0, 1e6, 'normal stiffness, N/m'),
+    'damping_ns_per_m': _f(0.0, 1e5, 'normal damping, N s/m'),
+    'friction_mu': _f(0.1, 2.0, 'Coulomb friction coefficient (DESIGN §11: >= 0.1)'),
+    'friction_v_eps_mps': _f(1e-5, 1.0, 'friction regularisation speed, m/s',
+                             required=False, default=0.005),
+}
+
+PLANT_SCHEMA = {
+    'mass_kg': _f(0.05, 100.0, 'mass, kg'),
+    'attitude_tau_s': _f(0.05, 2.0, 'attitude loop time constant, s'),
+    'max_thrust_n': _f(0.1, 1e4, 'thrust limit, N'),
+    'max_tilt_rad': _f(0.01, 1.5, 'tilt limit, rad'),
+    'tool_offset_b': _v3(5.0, 'arm tip in the body frame, m'),
+    'camera_offset_b': _v3(5.0, 'camera centre in the body frame, m', False, (0.0, 0.0, 0.0)),
+    'sensor_rot_zyx_deg': _v3(360.0, 'force sensor frame in B, deg', False, (0.0, 0.0, 0.0)),
+    'sensor_noise_n': _f(0.05, 10.0, 'force noise std per axis, N'),
+    'sensor_bias_n': _v3(10.0, 'force bias in the sensor frame, N'),
+    'surface': SURFACE_SCHEMA,
+}
+
+CAMERA_SCHEMA = {
+    'width': Field('int', 16, 8192, required=False, default=640),
+    'height': Field('int', 16, 8192, required=False, default=480),
+    'focal_px': _f(10.0, 1e5, 'focal length c, px'),
+    'blur_sigma_px': _f(0.0, 10.0, 'optics blur, px'),
+    'noise_sigma': _f(0.0, 50.0, 'pixel noise, grey levels'),
+    'tag_family': Field('str', required=False, default='DICT_APRILTAG_36h11'),
+    'tag_id': Field('int', 0, 100000, required=False, default=0),
+    'tag_size_m': _f(0.005, 5.0, 'black-square side, m'),
+}
+
+GUST_SCHEMA = {
+    'direction_w': _v3(1e3, 'mean gust direction in W'),
+    'mean_n': _f(0.0, 50.0, 'mean force, N'),
+    'variation': _f(0.0, 1.0, 'relative slow variation', False, 0.3),
+    'period_s': _f(1e-3, 1e4, 'slow variation period, s', False, 8.0),
+    'phase_rad': _f(-1e3, 1e3, 'slow variation phase, rad', False, 0.0),
+    'turbulence_std_n': _f(0.0, 50.0, 'turbulence std per axis, N', False, 0.1),
+    'turbulence_tau_s': _f(1e-3, 1e3, 'turbulence correlation time, s', False, 0.5),
+    'start_s': _f(0.0, 1e6, 'fan start, s', False, 0.0),
+    'ramp_s': _f(0.0, 1e6, 'fan spin-up, s', False, 1.0),
+}
+
+TRAJECTORY_TYPES = ('ramp_sine', 'rectangle', 'hold')
+
+TRAJECTORY_SCHEMAS = {
+    'ramp_sine': {
+        'type': Field('choice', choices=TRAJECTORY_TYPES),
+        'duration_s': _f(0.1, 3600.0, 'sliding duration, s'),
+        'x0_m': _f(-10.0, 10.0, 'q*_x at t = 0, m'),
+        'x_rate_mps': _f(-1.0, 1.0, 'q*_x rate, m/s'),
+        'y_amp_m': _f(0.0, 10.0, 'q*_y amplitude, m'),
+        'y_omega_radps': _f(0.0, 100.0, 'q*_y angular frequency, rad/s'),
+    },
+    'rectangle': {
+        'type': Field('choice', choices=TRAJECTORY_TYPES),
+        'center_m': Field('vec2', -10.0, 10.0, doc='rectangle centre (q*_x, q*_y), m'),
+        'width_m': _f(1e-3, 10.0, 'extent along q_x, m'),
+        'height_m': _f(1e-3, 10.0, 'extent along q_y, m'),
+        'speed_mps': _f(1e-3, 2.0, 'path speed, m/s'),
+        'laps': Field('int', 1, 100, required=False, default=1),
+    },
+    'hold': {
+        'type': Field('choice', choices=TRAJECTORY_TYPES),
+        'duration_s': _f(0.1, 3600.0, 'hold duration, s'),
+        'x0_m': _f(-10.0, 10.0, 'q*_x, m', False, 0.0),
+        'y0_m': _f(-10.0, 10.0, 'q*_y, m', False, 0.0),
+    },
+}
+
+MISSION_SCHEMA = {
+    'standoff_m': _f(0.0, 5.0, 'extra depth before contact, m'),
+    'contact_depth_m': _f(0.01, 10.0, 'q*_z while in contact, m'),
+    'retreat_m': _f(0.0, 5.0, 'extra depth when retreating, m'),
+    'trajectory': 'trajectory',  # validated with TRAJECTORY_SCHEMAS[type]
+}
+
+SCHEMA: Dict[str, Any] = {
+    'name': Field('str'),
+    'description': Field('str', required=False, default=''),
+    'duration_s': _f(0.1, 3600.0, 'simulated time, s'),
+    'seed': Field('int', 0, 2 ** 31 - 1, required=False, default=0),
+    'rates': {
+        'physics_hz': _f(500.0, 1e5, 'physics rate, Hz'),
+        'camera_hz': _f(1.0, 1000.0, 'camera frame rate, Hz', False, 50.0),
+        'control_hz': _f(1.0, 1000.0, 'controller rate, Hz', False, 50.0),
+    },
+    'camera_delay_frames': Field('int', 0, 50, required=False, default=1),
+    'disturbance': {
+        'kind': Field('choice', choices=DISTURBANCE_KINDS),
+        'gust': ('optional', GUST_SCHEMA),
+    },
+    'plant': PLANT_SCHEMA,
+    'camera': CAMERA_SCHEMA,
+    'tag': {
+        'center_w': _v3(1e3, 'tag centre in W, m'),
+        'rot_zyx_deg': _v3(360.0, 'tag frame in W (x right, y up, z out of the face), deg'),
+    },
+    'virtual_camera': {'rot_zyx_deg': _v3(360.0, 'R_v, deg')},
+    'start': {
+        'p0_w': _v3(1e3, 'initial body position in W, m'),
+        'yaw0_deg': _f(-360.0, 360.0, 'nominal yaw, deg'),
+    },
+    'controller': Field('mapping'),
+    'mission': MISSION_SCHEMA,
+}
+
+
+def _type_name(v: Any) -> str:
+    return type(v).__name__
+
+
+def _leaf(path: str, spec: Field, value: Any) -> Any:
+    k = spec.kind
+    if k == 'float' or k == 'int':
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise ScenarioError(f'{path}: {value!r} ({_type_name(value)}) is not a number; '
+                                f'allowed: {spec.allowed()}')
+        if k == 'int' and not isinstance(value, int):
+            raise ScenarioError(f'{path}: {value!r} must be an integer; allowed: {spec.allowed()}')
+        v = float(value)
+        if not math.isfinite(v) or not spec.lo <= v <= spec.hi:
+            raise ScenarioError(f'{path}: {value!r} is out of range; allowed: {spec.allowed()}')
+        return int(value) if k == 'int' else v
+    if k in ('vec3', 'vec2'):
+        n = int(k[-1])
+        if not isinstance(value, (list, tuple)) or len(value) != n:
+            raise ScenarioError(f'{path}: {value!r} must be a list of {n} numbers; '
+                                f'allowed: {spec.allowed()}')
+        return tuple(_leaf(f'{path}[{i}]', _f(spec.lo, spec.hi), x) for i, x in enumerate(value))
+    if k == 'str':
+        if not isinstance(value, str) or not value.strip():
+            raise ScenarioError(f'{path}: {value!r} must be a non-empty string')
+        return value
+    if k == 'choice':
+        if value not in spec.choices:
+            raise ScenarioError(f'{path}: {value!r} is not allowed; allowed: {spec.allowed()}')
+        return value
+    if k == 'mapping':
+        return _gains(path, value)
+    raise ScenarioError(f'{path}: internal schema error (kind {k!r})')  # pragma: no cover
+
+
+def _gains(path: str, value: Any) -> Mapping[str, Any]:
+    if not isinstance(value, dict) or not value:
+        raise ScenarioError(f'{path}: must be a non-empty mapping of name -> number')
+    out = {}
+    for key, v in value.items():
+        sub = f'{path}.{key}'
+        if not isinstance(key, str) or not key.isidentifier():
+            raise ScenarioError(f'{sub}: gain names must be identifiers (letters, digits, _)')
+        if isinstance(v, (list, tuple)):
+            out[key] = tuple(_leaf(f'{sub}[{i}]', _f(-1e9, 1e9), x) for i, x in enumerate(v))
+        else:
+            out[key] = _leaf(sub, _f(-1e9, 1e9), v)
+    return MappingProxyType(out)
+
+
+def _section(path: str, schema: Dict[str, Any], data: Any) -> Dict[str, Any]:
+    if not isinstance(data, dict):
+        raise ScenarioError(f'{path or "<top>"}: must be a mapping with keys {sorted(schema)}')
+    unknown = sorted(str(k) for k in data if k not in schema)
+    if unknown:
+        where = f'{path}.{unknown[0]}' if path else unknown[0]
+        raise ScenarioError(f'{where}: unknown key; allowed keys here: {sorted(schema)}')
+    out: Dict[str, Any] = {}
+    for key, spec in schema.items():
+        sub = f'{path}.{key}' if path else key
+        if isinstance(spec, tuple) and spec[0] == 'optional':
+            out[key] = None if data.get(key) is None else _section(sub, spec[1], data[key])
+            continue
+        if key not in data:
+            if isinstance(spec, Field) and not spec.required:
+                out[key] = spec.default
+                continue
+            allowed = spec.allowed() if isinstance(spec, Field) else 'a mapping'
+            raise ScenarioError(f'{sub}: required field missing; allowed: {allowed}')
+        if isinstance(spec, dict):
+            out[key] = _section(sub, spec, data[key])
+        elif spec == 'trajectory':
+            t = data[key]
+            if not isinstance(t, dict) or t.get('type') not in TRAJECTORY_SCHEMAS:
+                got = t.get('type') if isinstance(t, dict) else t
+                raise ScenarioError(f'{sub}.type: {got!r} is not allowed; allowed: one of '
+                                    f'{list(TRAJECTORY_TYPES)}')
+            out[key] = _section(sub, TRAJECTORY_SCHEMAS[t['type']], t)
+        else:
+            out[key] = _leaf(sub, spec, data[key])
+    return out
+
+
+def describe_schema(schema: Optional[Dict[str, Any]] = None, indent: int = 0) -> str:
+    """Return the schema as indented text: key, allowed values, required/default, meaning."""
+    schema = SCHEMA if schema is None else schema
+    lines = []
+    pad = '  ' * indent
+    for key, spec in schema.items():
+        if isinstance(spec, dict):
+            lines.append(f'{pad}{key}:')
+            lines.append(describe_schema(spec, indent + 1))
+        elif isinstance(spec, tuple):
+            lines.append(f'{pad}{key}: (optional mapping)')
+            lines.append(describe_schema(spec[1], indent + 1))
+        elif spec == 'trajectory':
+            for tname, tschema in TRAJECTORY_SCHEMAS.items():
+                lines.append(f'{pad}{key}: (type: {tname})')
+                lines.append(describe_schema(tschema, indent + 1))
+        else:
+            req = 'required' if spec.required else f'default {spec.default!r}'
+            lines.append(f'{pad}{key}: {spec.allowed()}, {req}. {spec.doc}'.rstrip())
+    return '\n'.join(lines)
+
+
+@dataclass(frozen=True)
+class TrajectoryConfig:
+    """A sliding reference ``q*(t)`` in V (see the module doc for the types)."""
+
+    type: str
+    duration_s: float
+    depth_m: float
+    params: Mapping[str, Any]
+
+    def sample(self, t_s: float) -> Tuple[Vec3, Vec3, Vec3]:
+        """Return ``(q*, q*_dot, q*_ddot)`` at ``t_s`` s into sliding (clamped to the end)."""
+        t = min(max(float(t_s), 0.0), self.duration_s)
+        p = self.params
+        z = self.depth_m
+        if self.type == 'ramp_sine':
+            w, a = p['y_omega_radps'], p['y_amp_m']
+            q = np.array([p['x0_m'] + p['x_rate_mps'] * t, a * math.sin(w * t), z])
+            moving = 0.0 < float(t_s) < self.duration_s
+            qd = np.array([p['x_rate_mps'], a * w * math.cos(w * t), 0.0]) * moving
+            qdd = np.array([0.0, -a * w * w * math.sin(w * t), 0.0]) * moving
+            return q, qd, qdd
+        if self.type == 'hold':
+            return np.array([p['x0_m'], p['y0_m'], z]), np.zeros(3), np.zeros(3)
+        cx, cy = p['center_m']
+        hw, hh = 0.5 * p['width_m'], 0.5 * p['height_m']
+        corners = [(cx - hw, cy - hh), (cx + hw, cy - hh), (cx + hw, cy + hh), (cx - hw, cy + hh)]
+        perim = 2.0 * (p['width_m'] + p['height_m'])
+        s = (p['speed_mps'] * t) % perim if t < self.duration_s else 0.0
+        for i in range(4):
+            a = np.array(corners[i])
+            b = np.array(corners[(i + 1) % 4])
+            seg = float(np.linalg.norm(b - a))
+            if s <= seg or i == 3:
+                u = (b - a) / seg
+                xy = a + min(s, seg) * u
+                vel = u * p['speed_mps'] if 0.0 < float(t_s) < self.duration_s else 0.0 * u
+                return np.array([xy[0], xy[1], z]), np.array([vel[0], vel[1], 0.0]), np.zeros(3)
+            s -= seg
+        raise AssertionError('unreachable')  # pragma: no cover
+
+
+@dataclass(frozen=True)
+class MissionConfig:
+    """Stand-off, contact depth, sliding reference and retreat."""
+
+    standoff_m: float
+    contact_depth_m: float
+    retreat_m: float
+    trajectory: TrajectoryConfig
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """A validated scenario. Rotations are 3x3 numpy arrays (do not mutate them)."""
+
+    name: str
+    description: str
+    duration_s: float
+    seed: int
+    physics_hz: float
+    camera_hz: float
+    control_hz: float
+    camera_delay_frames: int
+    disturbance_kind: str
+    gust: Optional[GustConfig]
+    plant: PlantConfig
+    camera: CameraConfig
+    tag_center_w: Vec3
+    tag_R_w: np.ndarray
+    R_v: np.ndarray
+    R_v_zyx_rad: Tuple[float, float, float]
+    p0_w: Vec3
+    yaw0_rad: float
+    controller: Mapping[str, Any]
+    mission: MissionConfig
+    source: str = ''
+
+    def make_plant(self, seed: Optional[int] = None,
+                   disturbance_kind: Optional[str] = None) -> Plant:
+        """Return a fresh :class:`Plant` at the start pose with this scenario's disturbance."""
+        s = self.seed if seed is None else int(seed)
+        return Plant(self.plant, self.p0_w, rot_z(self.yaw0_rad), seed=s,
+                     disturbance=self.make_disturbance(s, disturbance_kind))
+
+    def make_disturbance(self, seed: Optional[int] = None,
+                         kind: Optional[str] = None) -> Disturbance:
+        """Return the disturbance model (kind overridable, e.g. by a CLI flag)."""
+        s = self.seed if seed is None else int(seed)
+        return Disturbance(self.disturbance_kind if kind is None else kind, seed=s + 1,
+                           gust=self.gust, sample_rate_hz=self.control_hz)
+
+    def make_camera(self, seed: Optional[int] = None) -> TagCamera:
+        """Return the :class:`~uam_sim.camera.TagCamera` for the tag of this scenario."""
+        s = self.seed if seed is None else int(seed)
+        return TagCamera(self.camera, self.tag_center_w, self.tag_R_w, seed=s + 2)
+
+    def p_star_w(self, q_v: np.ndarray) -> Vec3:
+        """Return the camera position that the moments ``q_v`` imply: ``p_tag - R_v q``."""
+        return self.tag_center_w - self.R_v @ np.asarray(q_v, dtype=float)
+
+
+def scenario_dirs() -> Tuple[str, ...]:
+    """Return the folders searched for ``<name>.yaml``: the repository's, then the installed."""
+    here = os.path.dirname(os.path.abspath(__file__))
+    repo = os.path.normpath(os.path.join(here, '..', '..', '..', 'config', 'scenarios'))
+    installed = os.path.join(sys.prefix, 'share', 'uam_sim', 'config', 'scenarios')
+    return tuple(d for d in (repo, installed) if os.path.isdir(d))
+
+
+def resolve_scenario_path(name_or_path: str) -> str:
+    """Return the file of a scenario name or path.
+
+    Raises:
+        ScenarioError: when no such file exists (the message lists the known names).
+    """
+    if os.path.sep in name_or_path or name_or_path.endswith(('.yaml', '.yml')):
+        if os.path.isfile(name_or_path):
+            return name_or_path
+        raise ScenarioError(f'scenario file {name_or_path!r} does not exist')
+    known = []
+    for d in scenario_dirs():
+        path = os.path.join(d, name_or_path + '.yaml')
+        if os.path.isfile(path):
+            return path
+        known += sorted(f[:-5] for f in os.listdir(d) if f.endswith('.yaml'))
+    raise ScenarioError(f'scenario {name_or_path!r} not found; known: {sorted(set(known))}')
+
+
+def load_scenario(name_or_path: str) -> Scenario:
+    """Load and validate a scenario by name (``config/scenarios/<name>.yaml``) or path.
+
+    Raises:
+        ScenarioError: for a missing file, bad YAML or any invalid value (message names
+            the dotted key and the allowed range).
+    """
+    path = resolve_scenario_path(name_or_path)
+    try:
+        with open(path, 'r', encoding='utf-8') as f:
+            data = yaml.safe_load(f)
+    except yaml.YAMLError as exc:
+        raise ScenarioError(f'{path}: not valid YAML: {exc}') from None
+    return scenario_from_dict(data, source=path)
+
+
+def _rot_deg(angles: Tuple[float, float, float]) -> np.ndarray:
+    return rot_zyx(*(math.radians(a) for a in angles))
+
+
+def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
+    """Validate a scenario mapping (as loaded from YAML) into a :class:`Scenario`.
+
+    Raises:
+        ScenarioError: naming the dotted key and the allowed range.
+    """
+    v = _section('', SCHEMA, data)
+    r = v['rates']
+    ratio = r['physics_hz'] / r['control_hz']
+    if abs(ratio - round(ratio)) > 1e-9:
+        raise ScenarioError(f'rates.physics_hz: {r["physics_hz"]} must be an integer multiple '
+                            f'of rates.control_hz = {r["control_hz"]}')
+    R_v = _rot_deg(v['virtual_camera']['rot_zyx_deg'])
+    yaw0 = math.radians(v['start']['yaw0_deg'])
+    R_c = rot_z(yaw0).T @ R_v
+    pl = v['plant']
+    try:
+        surface = SurfaceConfig(**pl['surface'])
+    except PlantConfigError as exc:
+        raise ScenarioError(f'plant.surface: {exc}') from None
+    try:
+        plant = PlantConfig(
+            mass_kg=pl['mass_kg'], attitude_tau_s=pl['attitude_tau_s'],
+            max_thrust_n=pl['max_thrust_n'], max_tilt_rad=pl['max_tilt_rad'],
+            physics_rate_hz=r['physics_hz'], tool_offset_b=pl['tool_offset_b'],
+            camera_offset_b=pl['camera_offset_b'], R_c=R_c,
+            sensor_R_b=_rot_deg(pl['sensor_rot_zyx_deg']), sensor_noise_n=pl['sensor_noise_n'],
+            sensor_bias_n=pl['sensor_bias_n'], surface=surface)
+    except PlantConfigError as exc:
+        raise ScenarioError(f'plant: {exc}') from None
+    try:
+        camera = CameraConfig(**v['camera'])
+    except CameraConfigError as exc:
+        raise ScenarioError(f'camera: {exc}') from None
+    gust = None
+    if v['disturbance']['gust'] is not None:
+        try:
+            gust = GustConfig(**v['disturbance']['gust'])
+        except DisturbanceError as exc:
+            raise ScenarioError(f'disturbance.gust: {exc}') from None
+    tag_c = np.asarray(v['tag']['center_w'])
+    tag_R = _rot_deg(v['tag']['rot_zyx_deg'])
+    n = np.asarray(surface.normal_w)
+    off = float(n @ (tag_c - np.asarray(surface.point_w)))
+    if abs(off) > 1e-3:
+        raise ScenarioError(f'tag.center_w: {tuple(tag_c)} is {off:.4f} m off the surface plane; '
+                            'allowed: within 0.001 m of plant.surface')
+    if float(tag_R[:, 2] @ n) < 0.999:
+        raise ScenarioError('tag.rot_zyx_deg: the tag normal (z axis) must point along '
+                            f'plant.surface.normal_w {tuple(n)} (cosine >= 0.999)')
+    ms = v['mission']
+    tr = dict(ms['trajectory'])
+    ttype = tr.pop('type')
+    if ttype == 'rectangle':
+        perim = 2.0 * (tr['width_m'] + tr['height_m'])
+        duration = tr['laps'] * perim / tr['speed_mps']
+    else:
+        duration = tr.pop('duration_s')
+    traj = TrajectoryConfig(type=ttype, duration_s=duration, depth_m=ms['contact_depth_m'],
+                            params=MappingProxyType(tr))
+    mission = MissionConfig(standoff_m=ms['standoff_m'], contact_depth_m=ms['contact_depth_m'],
+                            retreat_m=ms['retreat_m'], trajectory=traj)
+    a = v['virtual_camera']['rot_zyx_deg']
+    return Scenario(
+        name=v['name'], description=v['description'], duration_s=v['duration_s'],
+        seed=v['seed'], physics_hz=r['physics_hz'], camera_hz=r['camera_hz'],
+        control_hz=r['control_hz'], camera_delay_frames=v['camera_delay_frames'],
+        disturbance_kind=v['disturbance']['kind'], gust=gust, plant=plant, camera=camera,
+        tag_center_w=tag_c, tag_R_w=tag_R, R_v=R_v,
+        R_v_zyx_rad=tuple(math.radians(x) for x in a), p0_w=np.asarray(v['start']['p0_w']),
+        yaw0_rad=yaw0, controller=v['controller'], mission=mission, source=source)
