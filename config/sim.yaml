@@ -1,0 +1,21 @@
+# Parameters of uam_sim/sim (see sim_node.py for units and ranges).
+# uam-graph writes its own copy with the scenario, seed, actuation and MAVLink port filled in.
+sim:
+  ros__parameters:
+    scenario: 'paper_sim'            # config/scenarios/<name>.yaml, or a path; '' = built-in
+    seed: 0
+    disturbance: ''                  # '' = the scenario's; none | time_varying | constant | random
+    actuation: 'force'               # force (cmd/force) | mavlink (simulated autopilot)
+    mavlink_url: 'udpout:127.0.0.1:14540'   # the bridge listens with udpin on this port
+    autopilot_flavour: 'px4'         # px4 | ardupilot
+    hover_thrust: 0.5                # must match mavlink_bridge's thrust model
+    thrust_model: 'linear'
+    tick_rate_hz: 100.0              # physics timer; imu, contact_wrench, ground_truth/odom rate
+    max_step_s: 0.05                 # cap on one advance (no spiral after a late tick)
+    camera_rate_hz: 0.0              # 0 = the scenario's (50 Hz)
+    camera_delay_frames: 0           # the real pipeline adds its own latency in the graph
+    command_timeout_s: 0.5           # force mode: stale cmd/force -> level hover
+    f_min_n: 0.5
+    f_max_n: 30.0
+    max_tilt_rad: 0.6
+    imu_topic: 'imu'                 # uam-graph uses ground_truth/imu when the bridge runs

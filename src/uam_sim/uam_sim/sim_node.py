@@ -1,0 +1,390 @@
+"""ROS 2 node ``sim``: the simulated UAM, its camera and its force sensor (DESIGN §9, §11).
+
+The plant (``uam_sim.plant``) follows the wall clock: a timer at ``tick_rate_hz`` advances
+it by the ROS time elapsed since the last tick, capped at ``max_step_s`` (a late tick
+never makes the simulation spiral; the time lost is counted in ``overruns`` and the stamp
+origin moves forward by it, so stamps keep tracking the ROS clock). Every message is
+stamped ``t0 + plant_time``, where ``t0`` is the ROS time of the first tick.
+
+Actuation (parameter ``actuation``):
+    ``force``: subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, thrust vector in W,
+        N) and turns it into thrust + attitude with
+        ``uam_control.thrust.thrust_vector_to_attitude`` at the scenario's heading yaw0. No
+        command for ``command_timeout_s`` -> level hover at ``m g``.
+    ``mavlink``: owns a ``uam_sim.autopilot.SimAutopilot`` on ``mavlink_url`` (speaking
+        to ``mavlink_bridge``), polled at every tick and at every camera frame; the plant
+        tracks its setpoint (or its documented fallback: disarmed 0 N, armed hover).
+        Launch hold: until the autopilot is armed for the first time (and, in ``force``
+        mode, until the first command) the plant is commanded level hover at ``m g``, as
+        if a pilot held it at the start pose; after a disarm it falls.
+
+Topics (relative names):
+    publishes ``camera/image_raw`` (sensor_msgs/Image, mono8, SENSOR QoS, frame
+        ``camera_optical``, stamp = capture time) and ``camera/camera_info``
+        (sensor_msgs/CameraInfo, same stamp, RELIABLE) at the camera rate, delayed by
+        ``camera_delay_frames`` frames (default 0: the real pipeline adds its own latency);
+    publishes ``contact_wrench`` (geometry_msgs/WrenchStamped, frame ``base_link``): the
+        force ON the UAM from the surface, f_e, in body FLU, noisy (the plant's sensor
+        model: ``-R_s h_s``), torque zero; at every tick;
+    publishes ``imu`` (sensor_msgs/Imu, frame ``base_link``; topic name from
+        ``imu_topic``): body attitude in W (ENU/FLU), angular velocity (FLU), specific
+        force ``R^T (f_t R e3 + f_e + d) / m`` (FLU); at every tick. With the bridge in
+        the graph the bridge publishes ``imu`` and ``uam-graph`` moves this one to
+        ``ground_truth/imu``;
+    publishes ``ground_truth/odom`` (nav_msgs/Odometry, frame ``world``, child
+        ``base_link``): position and attitude, and the twist in W (linear velocity and
+        angular velocity both expressed in W); at every tick.
+
+Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
+``config/sim.yaml``. All are read-only (structural).
+"""
+
+import array
+import collections
+import math
+import sys
+from typing import Any, Deque, Dict, Optional, Tuple
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image, Imu
+
+from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
+                                        sec_to_stamp, vector3_to_array)
+from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat
+from uam_perception.qos import RELIABLE, SENSOR
+from uam_sim.camera import TagCamera
+from uam_sim.scenario_params import ACTUATIONS, default_world, SimWorld
+
+_F = ParameterType.PARAMETER_DOUBLE
+_I = ParameterType.PARAMETER_INTEGER
+_S = ParameterType.PARAMETER_STRING
+
+# name: (default, type, description, range (lo, hi) or None)
+PARAMETERS: Dict[str, Tuple[Any, int, str, Optional[Tuple[float, float]]]] = {
+    'scenario': ('', _S, 'scenario name (config/scenarios/<name>.yaml) or path; empty = the '
+                 'built-in paper_sim-shaped world', None),
+    'seed': (0, _I, 'seed of the force-sensor noise, the disturbance and the pixel noise',
+             (0, 2 ** 31 - 1)),
+    'disturbance': ('', _S, 'none | time_varying | constant | random; empty = the '
+                    "scenario's", None),
+    'actuation': ('force', _S, 'force (subscribe cmd/force) | mavlink (SimAutopilot on '
+                  'mavlink_url)', None),
+    'mavlink_url': ('udpout:127.0.0.1:14540', _S, 'pymavlink connection string of the '
+                    'simulated autopilot (the bridge listens with udpin on that port)', None),
+    'autopilot_flavour': ('px4', _S, 'px4 | ardupilot', None),
+    'hover_thrust': (0.5, _F, 'normalised hover thrust of the autopilot thrust model (must '
+                     "match the bridge's)", (0.01, 0.99)),
+    'thrust_model': ('linear', _S, 'linear | quadratic (must match the bridge)', None),
+    'tick_rate_hz': (100.0, _F, 'rate of the physics timer (and of imu, contact_wrench, '
+                     'ground_truth/odom), Hz', (10.0, 1000.0)),
+    'max_step_s': (0.05, _F, 'largest plant advance per tick, s', (0.001, 1.0)),
+    'camera_rate_hz': (0.0, _F, "camera frame rate, Hz; 0 = the scenario's", (0.0, 1000.0)),
+    'camera_delay_frames': (0, _I, 'frames between capture and publication', (0, 50)),
+    'command_timeout_s': (0.5, _F, 'force mode: command age giving level hover, s',
+                          (0.01, 60.0)),
+    'f_min_n': (0.5, _F, 'force mode: smallest thrust, N', (0.0, 1e4)),
+    'f_max_n': (30.0, _F, 'force mode: largest thrust, N', (0.1, 1e4)),
+    'max_tilt_rad': (0.6, _F, 'force mode: tilt limit of the attitude, rad', (0.01, 1.5)),
+    'imu_topic': ('imu', _S, 'topic of the simulated IMU', None),
+}
+
+
+class SimNodeError(ValueError):
+    """A ``sim`` parameter is invalid; the message names it."""
+
+
+def specific_force_b(R: np.ndarray, thrust_n: float, f_e_w: np.ndarray, d_w: np.ndarray,
+                     mass_kg: float) -> np.ndarray:
+    """Return the accelerometer reading (specific force) in FLU, m/s^2.
+
+    ``R^T (f_t R e3 + f_e + d) / m``: gravity is not felt, thrust and contact are.
+    """
+    f_w = thrust_n * R[:, 2] + np.asarray(f_e_w) + np.asarray(d_w)
+    return R.T @ f_w / mass_kg
+
+
+class SimClock:
+    """Maps ROS time to plant advances and plant time to stamps (pure; see module doc).
+
+    Args:
+        max_step_s: largest advance per call, s.
+    """
+
+    def __init__(self, max_step_s: float) -> None:
+        self.max_step_s = float(max_step_s)
+        self.t0_s: Optional[float] = None
+        self.overruns = 0
+        self.lost_s = 0.0
+
+    def step(self, now_s: float, plant_t_s: float) -> float:
+        """Return how far to advance the plant at ROS time ``now_s`` (>= 0, capped)."""
+        if self.t0_s is None:
+            self.t0_s = now_s - plant_t_s
+            return 0.0
+        due = now_s - (self.t0_s + plant_t_s)
+        if due > self.max_step_s:
+            self.overruns += 1
+            self.lost_s += due - self.max_step_s
+            self.t0_s += due - self.max_step_s
+            due = self.max_step_s
+        return max(0.0, due)
+
+    def stamp_s(self, plant_t_s: float) -> float:
+        """Return the ROS time of plant time ``plant_t_s``, s."""
+        return (self.t0_s or 0.0) + plant_t_s
+
+
+def load_world(scenario: str) -> SimWorld:
+    """Return the world of ``scenario`` ('' = :func:`default_world`)."""
+    if not scenario:
+        return default_world()
+    from uam_sim.scenario import load_scenario
+    from uam_sim.scenario_params import world_from_scenario
+    return world_from_scenario(load_scenario(scenario))
+
+
+class SimNode(Node):
+    """The ``sim`` node (see the module docstring).
+
+    Raises:
+        SimNodeError: for a bad parameter; the scenario's ValueError subclass for a bad
+        scenario; OSError when the MAVLink endpoint cannot be opened.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('sim', **kwargs)
+        p = self._declare()
+        if p['actuation'] not in ACTUATIONS:
+            raise SimNodeError(f'actuation = {p["actuation"]!r} must be one of {ACTUATIONS}')
+        world = load_world(p['scenario'])
+        if p['disturbance']:
+            world.disturbance_kind = p['disturbance']
+            world.__post_init__()
+        self.world = world
+        self.plant = world.make_plant(p['seed'])
+        self.mass_kg = world.plant_config.mass_kg
+        self.camera = TagCamera(world.camera_config, world.tag_center_w, world.tag_R_w,
+                                seed=p['seed'])
+        self.camera_rate_hz = p['camera_rate_hz'] or world.camera_rate_hz
+        self.camera_delay_frames = p['camera_delay_frames']
+        self.clock_map = SimClock(p['max_step_s'])
+        self.actuation = p['actuation']
+        self.command_timeout_s = p['command_timeout_s']
+        self.yaw_ref_rad = world.yaw0_rad
+        self.counters: Dict[str, int] = collections.Counter()
+        self.frames_published = 0
+        self._frame_index = 0
+        self._delay: Deque[Tuple[float, bytes]] = collections.deque()
+        self._last_cmd_s = -math.inf
+        self._autopilot = None
+        self._ever_armed = False
+        if self.actuation == 'force':
+            from uam_control.thrust import ThrustLimits
+            if p['f_max_n'] <= p['f_min_n']:
+                raise SimNodeError(f'f_max_n = {p["f_max_n"]} must be > f_min_n = '
+                                   f'{p["f_min_n"]}')
+            self._limits = ThrustLimits(p['f_min_n'], p['f_max_n'], p['max_tilt_rad'])
+            self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
+        else:
+            from uam_bridge.thrust_model import ThrustModel
+            from uam_sim.autopilot import SimAutopilot
+            model = ThrustModel(mass_kg=self.mass_kg, hover_thrust=p['hover_thrust'],
+                                model=p['thrust_model'])
+            self._autopilot = SimAutopilot(p['mavlink_url'], flavour=p['autopilot_flavour'],
+                                           thrust_model=model)
+        self._hover()
+        self._image_pub = self.create_publisher(Image, 'camera/image_raw', SENSOR)
+        self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', RELIABLE)
+        self._wrench_pub = self.create_publisher(WrenchStamped, 'contact_wrench', RELIABLE)
+        self._imu_pub = self.create_publisher(Imu, p['imu_topic'], RELIABLE)
+        self._odom_pub = self.create_publisher(Odometry, 'ground_truth/odom', RELIABLE)
+        self._info_template = self._camera_info_msg()
+        self._next_frame_t_s = 0.0
+        self._timer = self.create_timer(1.0 / p['tick_rate_hz'], self._tick)
+        self.get_logger().info(
+            f'sim: scenario {p["scenario"] or "(built-in)"}, actuation {self.actuation}'
+            + (f' on {p["mavlink_url"]}' if self._autopilot else '')
+            + f', camera {self.camera_rate_hz:g} Hz delay {self.camera_delay_frames} frames, '
+            f'tick {p["tick_rate_hz"]:g} Hz, disturbance {world.disturbance_kind}, '
+            f'seed {p["seed"]}')
+
+    # ------------------------------------------------------------------ set-up
+    def _declare(self) -> Dict[str, Any]:
+        values = {}
+        for name, (default, ptype, text, bounds) in PARAMETERS.items():
+            desc = ParameterDescriptor(name=name, type=ptype, description=text, read_only=True)
+            if bounds is not None and ptype == _F:
+                desc.floating_point_range = [FloatingPointRange(
+                    from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
+            elif bounds is not None and ptype == _I:
+                desc.integer_range = [IntegerRange(
+                    from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
+            try:
+                values[name] = self.declare_parameter(name, default, desc).value
+            except Exception as err:  # rclpy raises several unrelated types here
+                raise SimNodeError(f'parameter {name}: {err}') from None
+        return values
+
+    def _camera_info_msg(self) -> CameraInfo:
+        info = self.camera.camera_info()
+        msg = CameraInfo()
+        msg.header.frame_id = 'camera_optical'
+        msg.width = int(info['width'])
+        msg.height = int(info['height'])
+        msg.distortion_model = 'plumb_bob'
+        K = np.asarray(info['K'], dtype=float)
+        msg.k = [float(x) for x in K.reshape(9)]
+        msg.d = [float(x) for x in np.asarray(info['D'], dtype=float)]
+        msg.r = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0]
+        P = np.hstack([K, np.zeros((3, 1))])
+        msg.p = [float(x) for x in P.reshape(12)]
+        return msg
+
+    # --------------------------------------------------------------- actuation
+    def _hover(self) -> None:
+        yaw = self.yaw_ref_rad
+        q = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
+        self.plant.command(self.mass_kg * GRAVITY_MPS2, q)
+
+    def _on_force(self, msg: Vector3Stamped) -> None:
+        from uam_control.thrust import thrust_vector_to_attitude
+        f_w = vector3_to_array(msg.vector)
+        if not all_finite(f_w):
+            self.counters['bad_command'] += 1
+            self.get_logger().warning(
+                f'cmd/force not finite, dropped ({self.counters["bad_command"]} so far)',
+                throttle_duration_sec=2.0)
+            return
+        sp = thrust_vector_to_attitude(f_w, self.yaw_ref_rad, self._limits)
+        self.plant.command(sp.thrust_n, sp.q_wxyz)
+        self._last_cmd_s = self.plant.t_s
+        self.counters['commands'] += 1
+
+    def _actuate(self) -> None:
+        st = self.plant
+        if self._autopilot is not None:
+            state = st.state
+            self._autopilot.poll(st.t_s, state.R, state.omega_b)
+            self._ever_armed = self._ever_armed or self._autopilot.armed
+            if not self._ever_armed:
+                self._hover()  # launch hold: hovered in place until the first arming
+                return
+            thrust, q = self._autopilot.actuation(state.R)
+            self.plant.command(thrust, q)
+        elif st.t_s - self._last_cmd_s > self.command_timeout_s:
+            if math.isfinite(self._last_cmd_s):
+                self.counters['command_timeouts'] += 1
+                self.get_logger().warning('cmd/force stale: level hover',
+                                          throttle_duration_sec=2.0)
+                self._last_cmd_s = -math.inf
+            self._hover()
+
+    # -------------------------------------------------------------------- loop
+    def _tick(self) -> None:
+        now_s = self.get_clock().now().nanoseconds * 1e-9
+        dt = self.clock_map.step(now_s, self.plant.t_s)
+        end_t = self.plant.t_s + dt
+        self._actuate()
+        # Advance in segments that end exactly at the camera instants.
+        while self._next_frame_t_s <= end_t + 1e-9:
+            self.plant.advance(max(0.0, self._next_frame_t_s - self.plant.t_s))
+            self._capture()
+            self._frame_index += 1
+            self._next_frame_t_s = self._frame_index / self.camera_rate_hz
+            self._actuate()
+        self.plant.advance(max(0.0, end_t - self.plant.t_s))
+        self._publish_state()
+
+    def _capture(self) -> None:
+        p_cam, R_cam = self.plant.camera_pose_w()
+        frame = self.camera.render(p_cam, R_cam)
+        self._delay.append((self.plant.t_s, frame.tobytes()))
+        while len(self._delay) > self.camera_delay_frames:
+            t_s, data = self._delay.popleft()
+            self._publish_frame(t_s, data)
+
+    def _publish_frame(self, t_s: float, data: bytes) -> None:
+        stamp = sec_to_stamp(self.clock_map.stamp_s(t_s))
+        cfg = self.camera.config
+        img = Image()
+        img.header.stamp = stamp
+        img.header.frame_id = 'camera_optical'
+        img.height = cfg.height
+        img.width = cfg.width
+        img.encoding = 'mono8'
+        img.is_bigendian = 0
+        img.step = cfg.width
+        img.data = array.array('B', data)
+        info = self._info_template
+        info.header.stamp = stamp
+        self._image_pub.publish(img)
+        self._info_pub.publish(info)
+        self.frames_published += 1
+
+    def _publish_state(self) -> None:
+        st = self.plant.state
+        stamp = sec_to_stamp(self.clock_map.stamp_s(st.t_s))
+        q = array_to_quaternion(rot_to_quat(st.R))
+        wrench = WrenchStamped()
+        wrench.header.stamp = stamp
+        wrench.header.frame_id = 'base_link'
+        R_s = np.asarray(self.world.plant_config.sensor_R_b)
+        wrench.wrench.force = array_to_vector3(-(R_s @ self.plant.force_sensor(noisy=True)))
+        self._wrench_pub.publish(wrench)
+        imu = Imu()
+        imu.header.stamp = stamp
+        imu.header.frame_id = 'base_link'
+        imu.orientation = q
+        imu.angular_velocity = array_to_vector3(st.omega_b)
+        imu.linear_acceleration = array_to_vector3(specific_force_b(
+            st.R, st.thrust_n, st.f_e_w, self.plant.disturbance_w(), self.mass_kg))
+        self._imu_pub.publish(imu)
+        odom = Odometry()
+        odom.header.stamp = stamp
+        odom.header.frame_id = 'world'
+        odom.child_frame_id = 'base_link'
+        odom.pose.pose.position.x = float(st.p_w[0])
+        odom.pose.pose.position.y = float(st.p_w[1])
+        odom.pose.pose.position.z = float(st.p_w[2])
+        odom.pose.pose.orientation = q
+        odom.twist.twist.linear = array_to_vector3(st.v_w)
+        odom.twist.twist.angular = array_to_vector3(st.R @ st.omega_b)
+        self._odom_pub.publish(odom)
+
+    def close(self) -> None:
+        """Close the MAVLink endpoint (idempotent)."""
+        if self._autopilot is not None:
+            self._autopilot.close()
+            self._autopilot = None
+
+
+def main(args=None) -> int:
+    """Run the ``sim`` node until Ctrl-C; return 1 on a bad configuration."""
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = SimNode()
+    except (ValueError, OSError, ImportError) as err:
+        rclpy.logging.get_logger('sim').error(f'sim: bad configuration: {err}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.close()
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())
