@@ -311,7 +311,7 @@ class TrajectoryConfig:
         if self.type == 'ramp_sine':
             w, a = p['y_omega_radps'], p['y_amp_m']
             q = np.array([p['x0_m'] + p['x_rate_mps'] * t, a * math.sin(w * t), z])
-            moving = 0.0 < float(t_s) < self.duration_s
+            moving = 0.0 <= float(t_s) < self.duration_s
             qd = np.array([p['x_rate_mps'], a * w * math.cos(w * t), 0.0]) * moving
             qdd = np.array([0.0, -a * w * w * math.sin(w * t), 0.0]) * moving
             return q, qd, qdd
@@ -329,7 +329,7 @@ class TrajectoryConfig:
             if s <= seg or i == 3:
                 u = (b - a) / seg
                 xy = a + min(s, seg) * u
-                vel = u * p['speed_mps'] if 0.0 < float(t_s) < self.duration_s else 0.0 * u
+                vel = u * p['speed_mps'] if 0.0 <= float(t_s) < self.duration_s else 0.0 * u
                 return np.array([xy[0], xy[1], z]), np.array([vel[0], vel[1], 0.0]), np.zeros(3)
             s -= seg
         raise AssertionError('unreachable')  # pragma: no cover
