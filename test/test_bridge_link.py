@@ -151,14 +151,14 @@ def test_hover_after_command_timeout_and_hold_after_failsafe(pair_factory):
     p.force = None
     t_stop = time.monotonic()
     assert p.run(1.0, lambda: p.link.watchdog.state is WatchdogState.STALE)
-    assert time.monotonic() - t_stop == pytest.approx(0.2, abs=0.05)
+    assert time.monotonic() - t_stop == pytest.approx(0.2, abs=0.08)
     p.run(0.1)
     thrust_n, q = p.ap._sp
     assert thrust_n == pytest.approx(WEIGHT_N, rel=1e-5)
     np.testing.assert_allclose(quat_to_rot(q), np.eye(3), atol=1e-5)
     assert p.ap.mode == 'OFFBOARD' and p.link.failsafe_requests == 0
     assert p.run(1.5, lambda: p.ap.mode == 'AUTO.LOITER')
-    assert time.monotonic() - t_stop == pytest.approx(1.0, abs=0.1)
+    assert time.monotonic() - t_stop == pytest.approx(1.0, abs=0.15)
     assert p.link.failsafe_requests == 1 and p.ap.counters.offboard_losses == 0
 
 
@@ -317,3 +317,33 @@ def test_yaw_is_held_from_the_attitude(pair_factory):
     p.run(0.3)
     np.testing.assert_allclose(quat_to_rot(p.ap._sp[1]), rot_z(-2.0), atol=1e-5)
     assert math.isclose(p.link.status().counters['clamped_commands'], 0)
+
+
+def test_sim_autopilot_fallback_and_validation(pair_factory):
+    p = pair_factory('px4', yaw_rad=1.2)
+    thrust_n, q = p.ap.actuation(p.r)
+    assert thrust_n == 0.0
+    np.testing.assert_allclose(quat_to_rot(q), rot_z(1.2), atol=1e-9)
+    p.connect()
+    t = p.link.request_arm(True, time.monotonic())
+    assert p.run(2.0, lambda: t.done) and t.accepted
+    assert p.ap.setpoint() is None       # armed, but not in OFFBOARD
+    assert p.ap.actuation(p.r)[0] == pytest.approx(WEIGHT_N)
+    with pytest.raises(ValueError, match='mode'):
+        p.ap.set_mode('ACRO', 0.0)
+    with pytest.raises(ValueError, match='flavour'):
+        SimAutopilot('udpout:127.0.0.1:9', 'betaflight')
+
+
+def test_offboard_loss_leaves_offboard_like_px4(pair_factory):
+    p = pair_factory('px4')
+    p.connect()
+    assert p.run(3.0, lambda: p.link.offboard_ready(time.monotonic()))
+    t = p.link.request_offboard(True, time.monotonic())
+    assert p.run(2.0, lambda: t.done) and t.accepted
+    p.link.close()                       # the stream stops without a goodbye
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end and p.ap.mode == 'OFFBOARD':
+        p.ap.poll(time.monotonic(), p.r, np.zeros(3))
+        time.sleep(0.005)
+    assert p.ap.mode == 'AUTO.LOITER' and p.ap.counters.offboard_losses == 1

@@ -2,7 +2,12 @@
 
 import json
 import math
+import os
+import random
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
 
@@ -35,9 +40,9 @@ def free_udp_port() -> int:
 class SimThread:
     """Poll a SimAutopilot every 2 ms in a background thread."""
 
-    def __init__(self, port, yaw_rad):
+    def __init__(self, port, yaw_rad, **kwargs):
         self.ap = SimAutopilot(f'udpout:127.0.0.1:{port}', 'px4',
-                               ThrustModel(mass_kg=MASS_KG, hover_thrust=0.5))
+                               ThrustModel(mass_kg=MASS_KG, hover_thrust=0.5), **kwargs)
         self.r = rot_z(yaw_rad)
         self.lock = threading.Lock()
         self._stop = threading.Event()
@@ -183,3 +188,41 @@ def test_bad_parameters_refused_at_start(name, value):
                 Parameter(name, value=value)])
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_ctrl_c_last_words_go_over_mavlink():
+    """SIGINT to a bridge process: the hold request still reaches the autopilot."""
+    port = free_udp_port()
+    sim = SimThread(port, yaw_rad=0.0, offboard_loss_timeout_s=60.0)
+    with sim.lock:
+        sim.ap.armed = True
+        sim.ap.set_mode('OFFBOARD', time.monotonic())
+    env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)))
+    proc = subprocess.Popen(
+        [sys.executable, '-m', 'uam_bridge.bridge_node', '--ros-args', '-p',
+         f'fcu_url:=udpin:127.0.0.1:{port}', '-p', f'mass_kg:={MASS_KG}'],
+        env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    try:
+        def streaming():
+            with sim.lock:
+                return sim.ap.counters.setpoints > 20
+        end = time.monotonic() + 10.0
+        while time.monotonic() < end and not streaming() and proc.poll() is None:
+            time.sleep(0.02)
+        assert streaming(), proc.stdout.read().decode() if proc.poll() is not None else ''
+        with sim.lock:
+            commands_before = sim.ap.counters.commands
+            assert sim.ap.mode == 'OFFBOARD'
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=10.0) == 0
+        time.sleep(0.1)
+        with sim.lock:
+            assert sim.ap.mode == 'AUTO.LOITER'
+            assert sim.ap.counters.commands == commands_before + 1
+            assert sim.ap.counters.offboard_losses == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait(5.0)
+        proc.stdout.close()
+        sim.stop()

@@ -125,6 +125,7 @@ class SimAutopilot:
         self._last_sp_s = -math.inf
         self._stream_start_s: Optional[float] = None
         self._now_s = 0.0
+        self._mode_since_s = -math.inf
 
     # ---------------------------------------------------------------- state
     @property
@@ -173,6 +174,19 @@ class SimAutopilot:
         q = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
         return (self.thrust_model.hover_thrust_n if self.armed else 0.0), q
 
+    def set_mode(self, mode: str, now_s: float) -> None:
+        """Switch to ``mode`` (a name of the flavour's table) at ``now_s``, as a pilot would.
+
+        Raises:
+            AutopilotConfigError: for a mode the flavour does not have.
+        """
+        try:
+            custom_mode_of(self.flavour, mode)
+        except KeyError:
+            raise AutopilotConfigError(f'mode = {mode!r} is not a {self.flavour} mode') from None
+        self.mode = mode
+        self._mode_since_s = now_s
+
     # ----------------------------------------------------------------- poll
     def poll(self, now_s: float, attitude_r_enu_flu: np.ndarray,
              angular_velocity_flu: np.ndarray) -> None:
@@ -188,8 +202,8 @@ class SimAutopilot:
         self._now_s = now_s
         for msg in self._reader.read(self._accept):
             self._handle(msg, now_s)
-        if (self.flavour == 'px4' and self.offboard
-                and now_s - self._last_sp_s > self.offboard_loss_timeout_s):
+        if (self.flavour == 'px4' and self.offboard and now_s - max(
+                self._last_sp_s, self._mode_since_s) > self.offboard_loss_timeout_s):
             self.mode = 'AUTO.LOITER'
             self.counters.offboard_losses += 1
         if now_s >= self._next_heartbeat_s:
@@ -253,7 +267,7 @@ class SimAutopilot:
                   and self.stream_duration_s(now_s) < self.offboard_prestream_s):
                 result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
             else:
-                self.mode = mode
+                self.set_mode(mode, now_s)
                 result = mavlink.MAV_RESULT_ACCEPTED
         elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             if int(msg.param1) == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
