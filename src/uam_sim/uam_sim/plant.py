@@ -208,40 +208,6 @@ class PlantState:
         return rot_to_quat(self.R)
 
 
-def _exp_quat(rotvec: Vec3) -> np.ndarray:
-    theta = math.sqrt(float(rotvec @ rotvec))
-    if theta < 1e-12:
-        return np.array([1.0, 0.5 * rotvec[0], 0.5 * rotvec[1], 0.5 * rotvec[2]])
-    s = math.sin(0.5 * theta) / theta
-    return np.array([math.cos(0.5 * theta), s * rotvec[0], s * rotvec[1], s * rotvec[2]])
-
-
-def _log_quat(q: np.ndarray) -> Vec3:
-    w = q[0]
-    v = q[1:]
-    if w < 0.0:
-        w, v = -w, -v
-    sv = math.sqrt(float(v @ v))
-    if sv < 1e-12:
-        return 2.0 * v
-    return (2.0 * math.atan2(sv, w) / sv) * v
-
-
-def _qmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    aw, ax, ay, az = a
-    bw, bx, by, bz = b
-    return np.array([
-        aw * bw - ax * bx - ay * by - az * bz,
-        aw * bx + ax * bw + ay * bz - az * by,
-        aw * by - ax * bz + ay * bw + az * bx,
-        aw * bz + ax * by - ay * bx + az * bw,
-    ])
-
-
-def _qconj(q: np.ndarray) -> np.ndarray:
-    return np.array([q[0], -q[1], -q[2], -q[3]])
-
-
 def clamp_attitude_tilt(R_cmd: Mat3, max_tilt_rad: float) -> Tuple[Mat3, bool]:
     """Return ``(R, clamped)``: ``R_cmd`` with its body-z tilt limited, heading kept.
 
@@ -305,6 +271,7 @@ class Plant:
         self._rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
         self._thrust_cmd = self._m * GRAVITY_MPS2
         self._q_cmd = self._q.copy()
+        self._att_active = False
         self.thrust_clamped = False
         self.tilt_clamped = False
         self._d = np.zeros(3) if disturbance is None else disturbance.at(0.0)
@@ -330,6 +297,7 @@ class Plant:
         self._thrust_cmd = min(max(t, 0.0), self.config.max_thrust_n)
         R_cmd, self.tilt_clamped = clamp_attitude_tilt(quat_to_rot(q), self.config.max_tilt_rad)
         self._q_cmd = rot_to_quat(R_cmd) if self.tilt_clamped else q
+        self._att_active = True
 
     # ------------------------------------------------------------------------ integration
     def _contact_force(self, p: Vec3, v: Vec3, R: Mat3, omega_b: Vec3) -> Vec3:
@@ -366,14 +334,45 @@ class Plant:
         self._v = self._v + dt * acc
         self._p = self._p + dt * self._v
         # Attitude inner loop: exact first-order decay of the rotation-vector error.
-        err = _log_quat(_qmul(_qconj(self._q), self._q_cmd))
-        self._omega = err / cfg.attitude_tau_s
-        q = _qmul(self._q, _exp_quat(self._att_frac * err))
-        self._q = q / math.sqrt(float(q @ q))
-        self._R = quat_to_rot(self._q)
+        if self._att_active:
+            self._attitude_step(cfg.attitude_tau_s)
         self._step_index += 1
         self._t = self._step_index * dt
         self._f_e = self._contact_force(self._p, self._v, self._R, self._omega)
+
+    def _attitude_step(self, tau_s: float) -> None:
+        """Advance the attitude one substep (scalar float math: 4-vectors are slow in numpy)."""
+        qw, qx, qy, qz = self._q
+        cw, cx, cy, cz = self._q_cmd
+        # e = conj(q) * q_cmd
+        ew = qw * cw + qx * cx + qy * cy + qz * cz
+        ex = qw * cx - qx * cw - qy * cz + qz * cy
+        ey = qw * cy + qx * cz - qy * cw - qz * cx
+        ez = qw * cz - qx * cy + qy * cx - qz * cw
+        if ew < 0.0:
+            ew, ex, ey, ez = -ew, -ex, -ey, -ez
+        sv = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if sv < 1e-12:
+            self._omega = np.zeros(3)
+            self._att_active = False
+            return
+        k = 2.0 * math.atan2(sv, ew) / sv  # rotation vector = k * (ex, ey, ez)
+        self._omega = np.array([ex, ey, ez]) * (k / tau_s)
+        half = 0.5 * self._att_frac * k * sv  # half of the rotation angle applied
+        sh = math.sin(half) / sv
+        dw, dx, dy, dz = math.cos(half), sh * ex, sh * ey, sh * ez
+        nw = qw * dw - qx * dx - qy * dy - qz * dz
+        nx = qw * dx + qx * dw + qy * dz - qz * dy
+        ny = qw * dy - qx * dz + qy * dw + qz * dx
+        nz = qw * dz + qx * dy - qy * dx + qz * dw
+        n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+        w, x, y, z = nw * n, nx * n, ny * n, nz * n
+        self._q = np.array([w, x, y, z])
+        self._R = np.array([
+            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
+            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
+            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
+        ])
 
     def advance(self, dt_s: float) -> int:
         """Integrate ``dt_s`` seconds in fixed physics substeps; return the substep count.
