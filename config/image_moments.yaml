@@ -1,0 +1,21 @@
+# Parameters of uam_perception/image_moments (see image_moments_node.py for units and ranges).
+# Defaults: the paper's simulation, Table I (c = 220 px, R_v = Rotzyx(-pi/2, 0, pi), m = 1.5 kg).
+image_moments:
+  ros__parameters:
+    focal_px: 220.0
+    tag_size_m: 0.1
+    z_star_m: 0.35
+    a_star_px2: 0.0                                     # 0 = 2 c^2 s^2 / z*^2
+    r_v_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]
+    r_c_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]   # camera looking down
+    sensor_rotation_zyx_rad: [0.0, 0.0, 0.0]            # force sensor = base_link (FLU)
+    mass_kg: 1.5
+    use_model_input: true
+    model_input_timeout_s: 0.2
+    accel_noise_mps2: 0.2
+    meas_noise_m: 0.002
+    max_gap_s: 0.5
+    init_rate_std_mps: 0.5
+    imu_buffer_s: 1.0
+    attitude_tolerance_s: 0.05
+    max_future_s: 0.5

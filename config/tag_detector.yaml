@@ -1,0 +1,17 @@
+# Parameters of uam_perception/tag_detector (see tag_detector_node.py for units and ranges).
+# The paper_sim tag: AprilTag 36h11 id 0.
+tag_detector:
+  ros__parameters:
+    family: 'DICT_APRILTAG_36h11'
+    tag_id: 0                    # -1 = the first tag found
+    refine: 'edge'               # edge | none | subpix | contour | apriltag
+    edge_samples: 12
+    subpix_win_px: 4
+    roi_margin_px: 24.0
+    roi_margin_frac: 0.5
+    track: true
+    min_side_px: 8.0
+    thresh_win_min_px: 5
+    thresh_win_max_px: 15
+    publish_debug_image: false
+    max_future_s: 0.5            # images stamped further ahead of the clock are dropped

@@ -1,0 +1,330 @@
+"""ROS 2 node ``image_moments``: image moments q and their rate q_dot (DESIGN §3, §9).
+
+Thin shell around ``uam_perception.virtual_camera`` (5)-(6), ``uam_perception.moments`` (7)-(8)
+and ``uam_perception.rate_estimator`` (the q_dot Kalman filter driven by the model (11)).
+
+Topics (relative names, RELIABLE QoS):
+    subscribes ``tag/corners`` (geometry_msgs/PolygonStamped): 4 corners in pixels.
+    subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo): K and D (undistortion).
+    subscribes ``imu`` (sensor_msgs/Imu): orientation of base_link (FLU) in W (ENU); a short
+        buffer gives the attitude at the corners' stamp (slerp between the samples around
+        it, or the nearest one within ``attitude_tolerance_s``).
+    subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, W, N), ``contact_wrench``
+        (geometry_msgs/WrenchStamped, force ON the UAM in the sensor frame) and
+        ``disturbance`` (geometry_msgs/Vector3Stamped, W, N): the model acceleration
+        ``q_ddot = -R_v^T ((f + f_e + d)/m - g e3)`` (11) that drives the estimator when
+        ``use_model_input`` is true; each is used only while younger than
+        ``model_input_timeout_s``, otherwise its term is left out (f missing: no model).
+    publishes ``image_moments`` (geometry_msgs/Vector3Stamped): measured q (m) in V, frame
+        ``virtual_camera``, stamp = the image stamp, for every corners message giving a
+        valid q.
+    publishes ``image_moments/rate`` (geometry_msgs/Vector3Stamped): estimated q_dot (m/s),
+        same frame and stamp. The estimator predicts through frames without a tag.
+
+Parameters: see ``PARAMETERS`` and ``config/image_moments.yaml``. Frames: ``r_v_zyx_rad``
+(R_v = Rz(a) Ry(b) Rx(c) in W), ``r_c_zyx_rad`` (camera optical frame in base_link),
+``sensor_rotation_zyx_rad`` (force sensor in base_link); all read-only.
+
+Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
+``bad_corners`` (not 4 finite points), ``bad_camera_info`` (zero focal length ...),
+``no_camera_info``, ``no_attitude`` (no IMU sample near the stamp), ``bad_imu`` /
+``bad_wrench`` / ``bad_force`` / ``bad_disturbance`` (NaN or inf), ``future_stamp``,
+``out_of_order``, ``projection`` (corner behind the virtual image plane), ``degenerate``
+(zero-area moments), ``estimator_refused``.
+"""
+
+from collections import deque
+import math
+import sys
+from typing import Deque, Optional, Sequence, Tuple
+
+from geometry_msgs.msg import PolygonStamped, Vector3Stamped, WrenchStamped
+import numpy as np
+from numpy.typing import NDArray
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Imu
+
+from uam_perception.conversions import (all_finite, array_to_vector3, quaternion_to_array,
+                                        stamp_to_sec, vector3_to_array)
+from uam_perception.geometry import E3, GRAVITY_MPS2, quat_normalize, quat_to_rot, rot_zyx
+from uam_perception.moments import image_moments, MomentsConfig, MomentsConfigError
+from uam_perception.qos import RELIABLE
+from uam_perception.rate_estimator import (RateEstimator, RateEstimatorConfig,
+                                           RateEstimatorConfigError)
+from uam_perception.tag_detector_node import (camera_info_problem, declare_table, DropCounter,
+                                              node_now_s, NodeConfigError, ParamTable,
+                                              StampGate)
+from uam_perception.virtual_camera import (camera_to_virtual, corners_to_virtual,
+                                           ProjectionError)
+
+_PI = math.pi
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> NDArray:
+    """Return the spherical interpolation of unit quaternions (w, x, y, z) at ``u`` in [0, 1]."""
+    a, b = quat_normalize(q0), quat_normalize(q1)
+    dot = float(np.dot(a, b))
+    if dot < 0.0:
+        b, dot = -b, -dot
+    if dot > 0.9995:
+        return quat_normalize(a + u * (b - a))
+    theta = math.acos(min(1.0, dot))
+    s = math.sin(theta)
+    return quat_normalize((math.sin((1.0 - u) * theta) * a + math.sin(u * theta) * b) / s)
+
+
+class AttitudeBuffer:
+    """The last ``horizon_s`` of IMU attitudes; ``at(t_s)`` interpolates between them."""
+
+    def __init__(self, horizon_s: float, tolerance_s: float) -> None:
+        self.horizon_s = horizon_s
+        self.tolerance_s = tolerance_s
+        self._samples: Deque[Tuple[float, NDArray]] = deque()
+
+    def add(self, t_s: float, q_wxyz: np.ndarray) -> None:
+        """Append a sample (stamps must not decrease; the caller checks the order)."""
+        self._samples.append((t_s, quat_normalize(q_wxyz)))
+        while len(self._samples) > 2 and self._samples[0][0] < t_s - self.horizon_s:
+            self._samples.popleft()
+
+    @property
+    def latest(self) -> Optional[Tuple[float, NDArray]]:
+        """Return the newest ``(t_s, q_wxyz)`` or None."""
+        return self._samples[-1] if self._samples else None
+
+    def at(self, t_s: float) -> Optional[NDArray]:
+        """Return the attitude quaternion at ``t_s``, or None if no sample is close enough."""
+        if not self._samples:
+            return None
+        prev = None
+        for t_k, q_k in self._samples:
+            if t_k >= t_s:
+                if prev is not None and t_k - prev[0] <= 2.0 * self.tolerance_s + 1e-9:
+                    u = (t_s - prev[0]) / (t_k - prev[0]) if t_k > prev[0] else 0.0
+                    return slerp(prev[1], q_k, u)
+                if t_k - t_s <= self.tolerance_s:
+                    return q_k
+                if prev is not None and t_s - prev[0] <= self.tolerance_s:
+                    return prev[1]
+                return None
+            prev = (t_k, q_k)
+        t_k, q_k = self._samples[-1]
+        return q_k if t_s - t_k <= self.tolerance_s else None
+
+
+def wrench_force_in_w(r_wb: np.ndarray, r_bs: np.ndarray, f_s: np.ndarray) -> NDArray:
+    """Return ``f_e_w = R_wb R_bs f_s``: the sensor-frame force on the UAM in W, N."""
+    return np.asarray(r_wb) @ np.asarray(r_bs) @ np.asarray(f_s, dtype=float)
+
+
+PARAMETERS: ParamTable = {
+    'focal_px': (220.0, 'virtual camera focal length c, px', (1e-3, 1e5), True),
+    'tag_size_m': (0.1, 'side of the square tag (outer black border), m', (1e-4, 100.0), True),
+    'z_star_m': (0.35, 'reference depth z* of (7), m', (1e-4, 100.0), True),
+    'a_star_px2': (0.0, 'reference a* of (7)-(8), px^2; 0 = 2 c^2 s^2 / z*^2', (0.0, 1e12),
+                   True),
+    'r_v_zyx_rad': ([-_PI / 2, 0.0, _PI], 'virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) '
+                    'in W, rad', None, True),
+    'r_c_zyx_rad': ([-_PI / 2, 0.0, _PI], 'camera optical frame in base_link, Rotzyx, rad',
+                    None, True),
+    'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
+                                'rad (zero: the wrench is in FLU)', None, True),
+    'mass_kg': (1.5, 'UAM mass m of the model (11), kg', (1e-3, 1000.0), True),
+    'use_model_input': (True, 'drive the q_dot estimator by (11) with cmd/force, '
+                        'contact_wrench and disturbance', None, True),
+    'model_input_timeout_s': (0.2, 'model inputs older than this are left out, s',
+                              (1e-3, 10.0), True),
+    'accel_noise_mps2': (0.2, 'estimator: unmodelled acceleration std, m/s^2', (1e-6, 1e3),
+                         True),
+    'meas_noise_m': (0.002, 'estimator: moment measurement std, m', (1e-7, 10.0), True),
+    'max_gap_s': (0.5, 'estimator: a longer gap restarts it, s', (1e-3, 60.0), True),
+    'init_rate_std_mps': (0.5, 'estimator: q_dot std after a restart, m/s', (1e-6, 100.0),
+                          True),
+    'imu_buffer_s': (1.0, 'IMU attitude history kept, s', (0.01, 60.0), True),
+    'attitude_tolerance_s': (0.05, 'largest distance of an IMU sample from the corners '
+                             'stamp, s', (1e-4, 5.0), True),
+    'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
+                     (0.0, 60.0), True),
+}
+
+
+class ImageMomentsNode(Node):
+    """The ``image_moments`` node (see the module docstring).
+
+    Raises:
+        NodeConfigError: for a bad parameter.
+    """
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('image_moments', **kwargs)
+        p = declare_table(self, PARAMETERS)
+        try:
+            self.moments_config = MomentsConfig(
+                focal_px=p['focal_px'], tag_size_m=p['tag_size_m'], z_star_m=p['z_star_m'],
+                a_star_px2=p['a_star_px2'] if p['a_star_px2'] > 0.0 else None)
+            self.estimator = RateEstimator(RateEstimatorConfig(
+                accel_noise_mps2=p['accel_noise_mps2'], meas_noise_m=p['meas_noise_m'],
+                max_gap_s=p['max_gap_s'], init_rate_std_mps=p['init_rate_std_mps']))
+        except (MomentsConfigError, RateEstimatorConfigError) as exc:
+            raise NodeConfigError(str(exc)) from None
+        self.r_v = rot_zyx(*p['r_v_zyx_rad'])
+        self.r_c = rot_zyx(*p['r_c_zyx_rad'])
+        self.r_bs = rot_zyx(*p['sensor_rotation_zyx_rad'])
+        self.mass_kg = p['mass_kg']
+        self._use_model = p['use_model_input']
+        self._input_timeout_s = p['model_input_timeout_s']
+        self._drops = DropCounter(self)
+        self.drops = self._drops.counts
+        self._gate = StampGate(self._drops, p['max_future_s'])
+        self.attitude = AttitudeBuffer(p['imu_buffer_s'], p['attitude_tolerance_s'])
+        self._k: Optional[NDArray] = None
+        self._dist: Optional[NDArray] = None
+        self._force: Optional[Tuple[float, NDArray]] = None
+        self._wrench_w: Optional[Tuple[float, NDArray]] = None
+        self._d_hat: Optional[Tuple[float, NDArray]] = None
+        self.published = 0
+        self._pub_q = self.create_publisher(Vector3Stamped, 'image_moments', RELIABLE)
+        self._pub_rate = self.create_publisher(Vector3Stamped, 'image_moments/rate', RELIABLE)
+        self.create_subscription(PolygonStamped, 'tag/corners', self._on_corners, RELIABLE)
+        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
+        self.create_subscription(Imu, 'imu', self._on_imu, RELIABLE)
+        self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
+        self.create_subscription(WrenchStamped, 'contact_wrench', self._on_wrench, RELIABLE)
+        self.create_subscription(Vector3Stamped, 'disturbance', self._on_disturbance, RELIABLE)
+        self.get_logger().info(
+            f'image_moments: c = {p["focal_px"]} px, a* = {self.moments_config.a_star:.1f} '
+            f'px^2, z* = {p["z_star_m"]} m, model input {self._use_model}')
+
+    # ----- inputs ---------------------------------------------------------------------
+    def _on_info(self, msg: CameraInfo) -> None:
+        problem = camera_info_problem(msg)
+        if problem is not None:
+            self._drops.drop('bad_camera_info', problem)
+            return
+        self._k = np.asarray(msg.k, dtype=float).reshape(3, 3)
+        self._dist = np.asarray(msg.d, dtype=float) if len(msg.d) else None
+
+    def _on_imu(self, msg: Imu) -> None:
+        q = quaternion_to_array(msg.orientation)
+        if not all_finite(q) or np.linalg.norm(q) < 1e-6:
+            self._drops.drop('bad_imu', f'orientation {q.tolist()} is not a finite rotation')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if self._gate.accept('imu', t_s, node_now_s(self)):
+            self.attitude.add(t_s, q)
+
+    def _on_force(self, msg: Vector3Stamped) -> None:
+        f = vector3_to_array(msg.vector)
+        if not all_finite(f):
+            self._drops.drop('bad_force', f'cmd/force {f.tolist()} is not finite')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if self._gate.accept('cmd/force', t_s, node_now_s(self)):
+            self._force = (t_s, f)
+
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        f = vector3_to_array(msg.wrench.force)
+        if not all_finite(f, vector3_to_array(msg.wrench.torque)):
+            self._drops.drop('bad_wrench', f'contact_wrench force {f.tolist()} is not finite')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if not self._gate.accept('contact_wrench', t_s, node_now_s(self)):
+            return
+        q = self.attitude.at(t_s)
+        if q is None and self.attitude.latest is not None:
+            q = self.attitude.latest[1]
+        if q is None:
+            self._drops.drop('no_attitude', 'contact_wrench before any imu sample')
+            return
+        self._wrench_w = (t_s, wrench_force_in_w(quat_to_rot(q), self.r_bs, f))
+
+    def _on_disturbance(self, msg: Vector3Stamped) -> None:
+        d = vector3_to_array(msg.vector)
+        if not all_finite(d):
+            self._drops.drop('bad_disturbance', f'disturbance {d.tolist()} is not finite')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if self._gate.accept('disturbance', t_s, node_now_s(self)):
+            self._d_hat = (t_s, d)
+
+    # ----- the moments ----------------------------------------------------------------
+    def _fresh(self, sample: Optional[Tuple[float, NDArray]], t_s: float) -> Optional[NDArray]:
+        if sample is None or abs(t_s - sample[0]) > self._input_timeout_s:
+            return None
+        return sample[1]
+
+    def model_acceleration(self, t_s: float) -> Optional[NDArray]:
+        """Return ``q_ddot`` of (11) from the inputs fresh at ``t_s``, or None without f."""
+        if not self._use_model:
+            return None
+        f = self._fresh(self._force, t_s)
+        if f is None:
+            return None
+        f_e = self._fresh(self._wrench_w, t_s)
+        d = self._fresh(self._d_hat, t_s)
+        total = f + (np.zeros(3) if f_e is None else f_e) + (np.zeros(3) if d is None else d)
+        return -self.r_v.T @ (total / self.mass_kg - GRAVITY_MPS2 * E3)
+
+    def _on_corners(self, msg: PolygonStamped) -> None:
+        pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float).reshape(-1, 2)
+        if len(pts) != 4 or not all_finite(pts):
+            self._drops.drop('bad_corners', f'{len(pts)} points, finite: {all_finite(pts)}')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if not self._gate.accept('tag/corners', t_s, node_now_s(self), strict=True):
+            return
+        if self._k is None:
+            self._drops.drop('no_camera_info', 'no valid camera_info yet')
+            return
+        q_att = self.attitude.at(t_s)
+        if q_att is None:
+            self._drops.drop('no_attitude', f'no imu sample within '
+                             f'{self.attitude.tolerance_s} s of the corners stamp {t_s:.3f}')
+            return
+        r_vc = camera_to_virtual(self.r_v, quat_to_rot(q_att), self.r_c)
+        try:
+            vpx = corners_to_virtual(pts, self._k, self._dist, r_vc,
+                                     self.moments_config.focal_px)
+        except ProjectionError as exc:
+            self._drops.drop('projection', str(exc))
+            return
+        try:
+            q = image_moments(vpx, self.moments_config)
+        except ValueError as exc:
+            self._drops.drop('degenerate', str(exc))
+            return
+        if not self.estimator.update(t_s, q, self.model_acceleration(t_s)):
+            self._drops.drop('estimator_refused', f'q = {q.tolist()} at {t_s:.3f} s')
+            return
+        for pub, vec in ((self._pub_q, q), (self._pub_rate, self.estimator.q_dot)):
+            out = Vector3Stamped()
+            out.header.stamp = msg.header.stamp
+            out.header.frame_id = 'virtual_camera'
+            out.vector = array_to_vector3(vec)
+            pub.publish(out)
+        self.published += 1
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Run the node until Ctrl-C; return 1 for a bad configuration."""
+    rclpy.init(args=args)
+    try:
+        node = ImageMomentsNode()
+    except (NodeConfigError, ValueError) as exc:
+        rclpy.logging.get_logger('image_moments').error(f'bad configuration: {exc}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

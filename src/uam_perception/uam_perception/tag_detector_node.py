@@ -1,0 +1,312 @@
+"""ROS 2 node ``tag_detector``: fiducial corners in the camera image (DESIGN §9).
+
+Thin shell around ``uam_perception.detector.TagDetector``; images are decoded by the pure
+``uam_perception.image_codec``.
+
+Topics (relative names):
+    subscribes ``camera/image_raw`` (sensor_msgs/Image, SENSOR QoS): mono8, mono16, rgb8,
+        bgr8, rgba8 or bgra8, row padding (``step``) and ``is_bigendian`` honoured.
+    subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo, RELIABLE): only checked
+        (focal length > 0, size equal to the images'); the detector works in pixels.
+    publishes ``tag/corners`` (geometry_msgs/PolygonStamped, RELIABLE): the four corners
+        (x = u px, y = v px, z = 0) in cv2.aruco order (top-left, top-right, bottom-right,
+        bottom-left of the marker bitmap); header = the image header (stamp and frame_id).
+        Nothing is published for a frame without the tag.
+    publishes ``tag/debug_image`` (sensor_msgs/Image mono8, SENSOR QoS) when
+        ``publish_debug_image`` is true and someone subscribes: the frame with the corners.
+
+Parameters: see ``PARAMETERS`` (units and ranges in each description) and
+``config/tag_detector.yaml``; all read-only (they build the detector).
+
+Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
+``bad_encoding``, ``bad_size``, ``future_stamp`` (more than ``max_future_s`` ahead of the
+node clock), ``out_of_order`` (older than the last accepted image), ``bad_camera_info``,
+``camera_info_size_mismatch`` (the image is still processed).
+
+This module also holds the small node helpers shared by the graph's node shells:
+``declare_table`` (parameter table -> ParameterDescriptors), ``DropCounter`` (per-reason
+counters with a per-reason 2 s warning throttle) and ``StampGate`` (future / out-of-order
+stamps).
+"""
+
+import math
+import sys
+import time
+from typing import Any, Dict, Optional, Sequence, Tuple
+
+import cv2
+from geometry_msgs.msg import Point32, PolygonStamped
+import numpy as np
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import CameraInfo, Image
+
+from uam_perception.conversions import stamp_to_sec
+from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
+from uam_perception.image_codec import (decode_gray, encode_mono8, ImageSizeError,
+                                        UnsupportedEncodingError)
+from uam_perception.qos import RELIABLE, SENSOR
+
+WARN_THROTTLE_S = 2.0
+
+# name: (default, description, (lo, hi) or None, read_only)
+ParamTable = Dict[str, Tuple[Any, str, Optional[Tuple[float, float]], bool]]
+
+
+class NodeConfigError(ValueError):
+    """A node parameter is invalid; the message names it, its value and the allowed range."""
+
+
+def _ptype(value: Any) -> int:
+    if isinstance(value, bool):
+        return ParameterType.PARAMETER_BOOL
+    if isinstance(value, int):
+        return ParameterType.PARAMETER_INTEGER
+    if isinstance(value, float):
+        return ParameterType.PARAMETER_DOUBLE
+    if isinstance(value, str):
+        return ParameterType.PARAMETER_STRING
+    if isinstance(value, (list, tuple)) and all(isinstance(v, float) for v in value):
+        return ParameterType.PARAMETER_DOUBLE_ARRAY
+    raise TypeError(f'no parameter type for default {value!r}')
+
+
+def declare_table(node: Node, table: ParamTable) -> Dict[str, Any]:
+    """Declare every parameter of ``table`` with a descriptor; return ``{name: value}``.
+
+    Ranges are enforced by rclpy (a bad override raises at declaration, a bad runtime set
+    is refused); descriptions carry the units.
+
+    Raises:
+        NodeConfigError: for an override of the wrong type or outside its range.
+    """
+    values = {}
+    for name, (default, text, bounds, read_only) in table.items():
+        ptype = _ptype(default)
+        desc = ParameterDescriptor(name=name, type=ptype, description=text,
+                                   read_only=read_only)
+        if bounds is not None and ptype == ParameterType.PARAMETER_DOUBLE:
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
+        elif bounds is not None and ptype == ParameterType.PARAMETER_INTEGER:
+            desc.integer_range = [IntegerRange(
+                from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
+        try:
+            value = node.declare_parameter(name, default, desc).value
+        except Exception as exc:  # rclpy raises several unrelated types here
+            raise NodeConfigError(f'parameter {name}: {exc}') from None
+        if ptype == ParameterType.PARAMETER_DOUBLE_ARRAY:
+            value = [float(v) for v in value]
+            if len(value) != len(default):
+                raise NodeConfigError(f'parameter {name} = {value} must have '
+                                      f'{len(default)} numbers')
+            if not all(math.isfinite(v) for v in value):
+                raise NodeConfigError(f'parameter {name} = {value} must be finite')
+        values[name] = value
+    return values
+
+
+class DropCounter:
+    """Per-reason drop counters with a per-reason throttled warning.
+
+    ``counts`` is the dict exposed as ``node.drops``. The throttle uses the monotonic wall
+    clock (logging only, never the math).
+    """
+
+    def __init__(self, node: Node, throttle_s: float = WARN_THROTTLE_S) -> None:
+        self._node = node
+        self._throttle_s = throttle_s
+        self.counts: Dict[str, int] = {}
+        self._last_warn: Dict[str, float] = {}
+
+    def drop(self, reason: str, detail: str) -> None:
+        """Count one dropped message for ``reason`` and warn (at most every 2 s per reason)."""
+        self.counts[reason] = self.counts.get(reason, 0) + 1
+        now = time.monotonic()
+        if now - self._last_warn.get(reason, -math.inf) >= self._throttle_s:
+            self._last_warn[reason] = now
+            self._node.get_logger().warning(
+                f'dropped ({reason}, {self.counts[reason]} so far): {detail}')
+
+
+class StampGate:
+    """Refuse stamps in the future of the node clock or older than the last accepted one."""
+
+    def __init__(self, drops: DropCounter, max_future_s: float) -> None:
+        self._drops = drops
+        self._max_future_s = max_future_s
+        self._last: Dict[str, float] = {}
+
+    def accept(self, topic: str, t_s: float, now_s: float, strict: bool = False) -> bool:
+        """Return True if ``t_s`` may be used; count and warn otherwise.
+
+        Args:
+            topic: the key of the per-topic order check.
+            t_s: the message stamp, s.
+            now_s: the node clock, s.
+            strict: also refuse a stamp equal to the last accepted one (a duplicate).
+        """
+        if not math.isfinite(t_s):
+            self._drops.drop('bad_stamp', f'{topic}: stamp {t_s}')
+            return False
+        if t_s > now_s + self._max_future_s:
+            self._drops.drop('future_stamp', f'{topic}: stamp {t_s:.3f} s is '
+                             f'{t_s - now_s:.3f} s ahead of the clock')
+            return False
+        last = self._last.get(topic)
+        if last is not None and (t_s < last or (strict and t_s == last)):
+            self._drops.drop('out_of_order', f'{topic}: stamp {t_s:.6f} s is not after the '
+                             f'last accepted {last:.6f} s')
+            return False
+        self._last[topic] = t_s
+        return True
+
+
+def node_now_s(node: Node) -> float:
+    """Return the node clock in seconds (ROS time, simulated when use_sim_time is set)."""
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+def camera_info_problem(msg: CameraInfo) -> Optional[str]:
+    """Return why a CameraInfo cannot be used (zero or non-finite focal length), or None."""
+    k = [float(v) for v in msg.k]
+    if len(k) != 9 or not all(math.isfinite(v) for v in k):
+        return f'K = {k} must be 9 finite numbers'
+    if k[0] <= 0.0 or k[4] <= 0.0:
+        return f'focal length fx = {k[0]}, fy = {k[4]} must be > 0'
+    if not all(math.isfinite(float(v)) for v in msg.d):
+        return f'D = {list(msg.d)} must be finite'
+    return None
+
+
+PARAMETERS: ParamTable = {
+    'family': ('DICT_APRILTAG_36h11', 'cv2.aruco dictionary of the tag', None, True),
+    'tag_id': (0, 'id of the tag to track, -1 = the first one found', (-1, 4095), True),
+    'refine': ('edge', 'corner refinement: edge | none | subpix | contour | apriltag', None,
+               True),
+    'edge_samples': (12, 'normals sampled per edge by the edge refinement', (3, 100), True),
+    'subpix_win_px': (4, 'half window of the sub-pixel refinement, px', (1, 20), True),
+    'roi_margin_px': (24.0, 'fixed margin of the tracking region, px', (0.0, 1000.0), True),
+    'roi_margin_frac': (0.5, 'tracking-region margin relative to the tag size', (0.0, 5.0),
+                        True),
+    'track': (True, 'search around the last detection first', None, True),
+    'min_side_px': (8.0, 'smallest accepted tag side, px', (4.0, 1000.0), True),
+    'thresh_win_min_px': (5, 'smallest adaptive-threshold window, px (odd)', (3, 99), True),
+    'thresh_win_max_px': (15, 'largest adaptive-threshold window, px (odd)', (3, 99), True),
+    'publish_debug_image': (False, 'publish tag/debug_image (mono8 with the corners)', None,
+                            True),
+    'max_future_s': (0.5, 'images stamped further ahead of the node clock are dropped, s',
+                     (0.0, 60.0), True),
+}
+
+
+class TagDetectorNode(Node):
+    """The ``tag_detector`` node (see the module docstring).
+
+    Raises:
+        NodeConfigError: for a bad parameter (the detector settings are validated too).
+    """
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('tag_detector', **kwargs)
+        p = declare_table(self, PARAMETERS)
+        try:
+            cfg = DetectorConfig(
+                family=p['family'], tag_id=p['tag_id'], refine=p['refine'],
+                edge_samples=p['edge_samples'], subpix_win_px=p['subpix_win_px'],
+                roi_margin_px=p['roi_margin_px'], roi_margin_frac=p['roi_margin_frac'],
+                track=p['track'], min_side_px=p['min_side_px'],
+                thresh_win_px=(p['thresh_win_min_px'], p['thresh_win_max_px']))
+        except DetectorConfigError as exc:
+            raise NodeConfigError(str(exc)) from None
+        self.detector = TagDetector(cfg)
+        self._debug = bool(p['publish_debug_image'])
+        self._drops = DropCounter(self)
+        self.drops = self._drops.counts
+        self._gate = StampGate(self._drops, p['max_future_s'])
+        self._info_size: Optional[Tuple[int, int]] = None
+        self.images = 0
+        self.published = 0
+        self._pub = self.create_publisher(PolygonStamped, 'tag/corners', RELIABLE)
+        self._pub_debug = self.create_publisher(Image, 'tag/debug_image', SENSOR) \
+            if self._debug else None
+        self.create_subscription(Image, 'camera/image_raw', self._on_image, SENSOR)
+        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
+        self.get_logger().info(f'tag_detector: {cfg.family} id {cfg.tag_id}, refine '
+                               f'{cfg.refine}, debug image {self._debug}')
+
+    def _on_info(self, msg: CameraInfo) -> None:
+        problem = camera_info_problem(msg)
+        if problem is not None:
+            self._drops.drop('bad_camera_info', problem)
+            return
+        self._info_size = (int(msg.width), int(msg.height))
+
+    def _on_image(self, msg: Image) -> None:
+        self.images += 1
+        if not self._gate.accept('camera/image_raw', stamp_to_sec(msg.header.stamp),
+                                 node_now_s(self)):
+            return
+        try:
+            gray = decode_gray(msg.encoding, msg.width, msg.height, msg.step, msg.data,
+                               bool(msg.is_bigendian))
+        except UnsupportedEncodingError as exc:
+            self._drops.drop('bad_encoding', str(exc))
+            return
+        except ImageSizeError as exc:
+            self._drops.drop('bad_size', str(exc))
+            return
+        if self._info_size is not None and self._info_size != (0, 0) and \
+                self._info_size != (msg.width, msg.height):
+            self._drops.drop('camera_info_size_mismatch',
+                             f'image {msg.width}x{msg.height} but camera_info '
+                             f'{self._info_size[0]}x{self._info_size[1]} (image still used)')
+        corners = self.detector.detect(gray)
+        if corners is not None:
+            out = PolygonStamped()
+            out.header = msg.header
+            out.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in corners]
+            self._pub.publish(out)
+            self.published += 1
+        if self._pub_debug is not None and self._pub_debug.get_subscription_count() > 0:
+            self._pub_debug.publish(self._debug_image(msg, gray, corners))
+
+    @staticmethod
+    def _debug_image(msg: Image, gray: np.ndarray,
+                     corners: Optional[Sequence[Sequence[float]]]) -> Image:
+        img = gray.copy()
+        if corners is not None:
+            pts = np.round(np.asarray(corners) * 16).astype(np.int32).reshape(-1, 1, 2)
+            cv2.polylines(img, [pts], True, 255, 1, cv2.LINE_AA, shift=4)
+            cv2.circle(img, tuple(int(v) for v in pts[0, 0]), 5 * 16, 0, 1, cv2.LINE_AA, 4)
+        enc, w, h, step, data = encode_mono8(img)
+        out = Image(encoding=enc, width=w, height=h, step=step, is_bigendian=0)
+        out.header = msg.header
+        out.data = data
+        return out
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Run the node until Ctrl-C; return 1 for a bad configuration."""
+    rclpy.init(args=args)
+    try:
+        node = TagDetectorNode()
+    except (NodeConfigError, ValueError) as exc:
+        rclpy.logging.get_logger('tag_detector').error(f'bad configuration: {exc}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,383 @@
+"""In-process tests of the ``tag_detector`` and ``image_moments`` nodes (private Context).
+
+Each test builds the node with ``context=`` and ``parameter_overrides=``, a test node that
+publishes synthetic messages, and spins a SingleThreadedExecutor in bounded loops.
+"""
+
+import math
+import pathlib
+import time
+
+import cv2
+from geometry_msgs.msg import Point32, PolygonStamped, Vector3Stamped, WrenchStamped
+import numpy as np
+import pytest
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import CameraInfo, Image, Imu
+
+from uam_perception.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
+                                        stamp_to_sec, vector3_to_array)
+from uam_perception.geometry import quat_to_rot, rot_to_quat, rot_x, rot_zyx
+from uam_perception.image_moments_node import (AttitudeBuffer, ImageMomentsNode,
+                                               PARAMETERS as MOMENTS_PARAMETERS, slerp)
+from uam_perception.qos import RELIABLE, SENSOR
+from uam_perception.tag_detector_node import (NodeConfigError, PARAMETERS as DET_PARAMETERS,
+                                              TagDetectorNode)
+import yaml
+
+CONFIG = pathlib.Path(__file__).resolve().parent.parent / 'config'
+W, H = 320, 240
+R_V = rot_zyx(-math.pi / 2, 0.0, math.pi)
+
+
+def tag_image(x0: int = 100, y0: int = 60, side: int = 96):
+    """Return a mono8 image with AprilTag 36h11 id 0 and its true corners (cv2.aruco order)."""
+    dictionary = cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11)
+    marker = cv2.aruco.generateImageMarker(dictionary, 0, side)
+    img = np.full((H, W), 255, dtype=np.uint8)
+    img[y0:y0 + side, x0:x0 + side] = marker
+    # The black square spans pixel centres x0 .. x0 + side - 1: its outer edges are half a
+    # pixel outside them.
+    lo, hi = -0.5, side - 0.5
+    corners = np.array([[x0 + lo, y0 + lo], [x0 + hi, y0 + lo], [x0 + hi, y0 + hi],
+                        [x0 + lo, y0 + hi]])
+    return img, corners
+
+
+def image_msg(gray: np.ndarray, t_s: float, encoding: str = 'mono8') -> Image:
+    if encoding == 'mono8':
+        data, step = gray.tobytes(), gray.shape[1]
+    elif encoding == 'bgr8':
+        data, step = np.repeat(gray[..., None], 3, axis=2).tobytes(), 3 * gray.shape[1]
+    else:
+        raise ValueError(encoding)
+    msg = Image(encoding=encoding, width=gray.shape[1], height=gray.shape[0], step=step)
+    msg.header.stamp = sec_to_stamp(t_s)
+    msg.header.frame_id = 'camera_optical'
+    msg.data = data
+    return msg
+
+
+def camera_info(f: float = 220.0, t_s: float = 0.0) -> CameraInfo:
+    msg = CameraInfo(width=W, height=H)
+    msg.header.stamp = sec_to_stamp(t_s)
+    msg.k = [f, 0.0, W / 2.0, 0.0, f, H / 2.0, 0.0, 0.0, 1.0]
+    msg.d = [0.0] * 5
+    return msg
+
+
+class Harness:
+    """A test node with publishers/collectors and a bounded spin."""
+
+    def __init__(self, context, node):
+        self.node = node
+        self.tester = Node('tester', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(node)
+        self.executor.add_node(self.tester)
+        self.got = {}
+        self.pubs = {}
+
+    def pub(self, topic, msg_type, qos=RELIABLE):
+        self.pubs[topic] = self.tester.create_publisher(msg_type, topic, qos)
+        return self.pubs[topic]
+
+    def collect(self, topic, msg_type, qos=RELIABLE):
+        self.got[topic] = []
+        self.tester.create_subscription(msg_type, topic, self.got[topic].append, qos)
+
+    def wait_matched(self, timeout_s: float = 3.0):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            ok = all(p.get_subscription_count() > 0 for p in self.pubs.values())
+            if ok:
+                return
+            self.executor.spin_once(timeout_sec=0.02)
+        raise AssertionError('publishers never matched')
+
+    def spin_until(self, cond, timeout_s: float = 3.0) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.executor.spin_once(timeout_sec=0.02)
+        return cond()
+
+    def spin_for(self, duration_s: float):
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.01)
+
+    def now_s(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.tester.destroy_node()
+
+
+@pytest.fixture
+def detector(rclpy_context):
+    node = TagDetectorNode(context=rclpy_context, parameter_overrides=[
+        Parameter('publish_debug_image', value=True)])
+    h = Harness(rclpy_context, node)
+    h.pub('camera/image_raw', Image, SENSOR)
+    h.pub('camera/camera_info', CameraInfo)
+    h.collect('tag/corners', PolygonStamped)
+    h.collect('tag/debug_image', Image, SENSOR)
+    h.wait_matched()
+    yield h
+    h.close()
+
+
+def test_detector_publishes_corners_with_the_image_header(detector):
+    img, truth = tag_image()
+    detector.pubs['camera/camera_info'].publish(camera_info())
+    t = detector.now_s() - 0.01
+    detector.pubs['camera/image_raw'].publish(image_msg(img, t))
+    assert detector.spin_until(lambda: detector.got['tag/corners'])
+    msg = detector.got['tag/corners'][0]
+    assert msg.header.frame_id == 'camera_optical'
+    assert abs(stamp_to_sec(msg.header.stamp) - t) < 1e-6
+    pts = np.array([[p.x, p.y] for p in msg.polygon.points])
+    assert pts.shape == (4, 2) and all(p.z == 0.0 for p in msg.polygon.points)
+    np.testing.assert_allclose(pts, truth, atol=0.6)
+    assert detector.spin_until(lambda: detector.got['tag/debug_image'])
+    dbg = detector.got['tag/debug_image'][0]
+    assert (dbg.encoding, dbg.width, dbg.height) == ('mono8', W, H)
+
+
+def test_detector_bad_images_are_dropped_and_counted_node_keeps_running(detector):
+    img, truth = tag_image()
+    t0 = detector.now_s() - 1.0
+    pub = detector.pubs['camera/image_raw']
+    bad_enc = image_msg(img, t0)
+    bad_enc.encoding = 'yuv422'
+    pub.publish(bad_enc)
+    short = image_msg(img, t0 + 0.01)
+    short.data = bytes(W * H - 7)
+    pub.publish(short)
+    pub.publish(image_msg(img, t0 + 100.0))           # far in the future
+    assert detector.spin_until(lambda: sum(detector.node.drops.values()) >= 3)
+    assert detector.node.drops['bad_encoding'] == 1
+    assert detector.node.drops['bad_size'] == 1
+    assert detector.node.drops['future_stamp'] == 1
+    assert detector.got['tag/corners'] == []
+    detector.pubs['camera/camera_info'].publish(camera_info(f=0.0))
+    pub.publish(image_msg(img, t0 + 0.2, 'bgr8'))     # a good colour frame still works
+    assert detector.spin_until(lambda: detector.got['tag/corners'])
+    pts = np.array([[p.x, p.y] for p in detector.got['tag/corners'][0].polygon.points])
+    np.testing.assert_allclose(pts, truth, atol=0.6)
+    pub.publish(image_msg(img, t0 + 0.1))             # older than the last accepted one
+    assert detector.spin_until(lambda: detector.node.drops.get('out_of_order', 0) == 1)
+    assert detector.node.drops['bad_camera_info'] == 1
+    assert len(detector.got['tag/corners']) == 1
+
+
+def test_detector_publishes_nothing_without_a_tag(detector):
+    blank = np.full((H, W), 200, dtype=np.uint8)
+    detector.pubs['camera/image_raw'].publish(image_msg(blank, detector.now_s()))
+    assert detector.spin_until(lambda: detector.node.images == 1)
+    detector.spin_for(0.1)
+    assert detector.got['tag/corners'] == [] and detector.node.drops == {}
+
+
+def test_detector_bad_parameter_raises_a_named_error(rclpy_context):
+    with pytest.raises(NodeConfigError, match='family'):
+        TagDetectorNode(context=rclpy_context,
+                        parameter_overrides=[Parameter('family', value='APRIL')])
+    with pytest.raises(NodeConfigError, match='min_side_px'):
+        TagDetectorNode(context=rclpy_context,
+                        parameter_overrides=[Parameter('min_side_px', value=1.0)])
+
+
+@pytest.mark.parametrize('name,table', [('tag_detector', DET_PARAMETERS),
+                                        ('image_moments', MOMENTS_PARAMETERS)])
+def test_parameter_files_match_the_tables(name, table):
+    values = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())[name]['ros__parameters']
+    assert set(values) == set(table)
+    for key, value in values.items():
+        default = table[key][0]
+        assert type(value) is type(default), key
+        if isinstance(default, list):
+            np.testing.assert_allclose(value, default, err_msg=key)
+        else:
+            assert value == default, key
+
+
+# ----- image_moments --------------------------------------------------------------------
+
+def square_corners(q_v: np.ndarray, s: float = 0.1, f: float = 220.0) -> np.ndarray:
+    """Return the pixel corners (camera = virtual camera, R_vc = I) of a tag centred at q_v."""
+    pts = []
+    for dx, dy in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+        p = q_v + np.array([dx * s / 2, dy * s / 2, 0.0])
+        pts.append([f * p[0] / p[2] + W / 2.0, f * p[1] / p[2] + H / 2.0])
+    return np.array(pts)
+
+
+def corners_msg(px: np.ndarray, t_s: float) -> PolygonStamped:
+    msg = PolygonStamped()
+    msg.header.stamp = sec_to_stamp(t_s)
+    msg.header.frame_id = 'camera_optical'
+    msg.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in px]
+    return msg
+
+
+def imu_msg(r_wb: np.ndarray, t_s: float) -> Imu:
+    msg = Imu()
+    msg.header.stamp = sec_to_stamp(t_s)
+    msg.header.frame_id = 'base_link'
+    msg.orientation = array_to_quaternion(rot_to_quat(r_wb))
+    return msg
+
+
+def vec_msg(v, t_s: float, frame: str = 'world') -> Vector3Stamped:
+    msg = Vector3Stamped()
+    msg.header.stamp = sec_to_stamp(t_s)
+    msg.header.frame_id = frame
+    msg.vector = array_to_vector3(v)
+    return msg
+
+
+@pytest.fixture
+def moments(rclpy_context):
+    node = ImageMomentsNode(context=rclpy_context)
+    h = Harness(rclpy_context, node)
+    for topic, typ in (('tag/corners', PolygonStamped), ('camera/camera_info', CameraInfo),
+                       ('imu', Imu), ('cmd/force', Vector3Stamped),
+                       ('contact_wrench', WrenchStamped), ('disturbance', Vector3Stamped)):
+        h.pub(topic, typ)
+    h.collect('image_moments', Vector3Stamped)
+    h.collect('image_moments/rate', Vector3Stamped)
+    h.wait_matched()
+    yield h
+    h.close()
+
+
+def test_moments_of_a_frontal_tag_and_the_rate_of_a_moving_one(moments):
+    h = moments
+    h.pubs['camera/camera_info'].publish(camera_info())
+    assert h.spin_until(lambda: h.node._k is not None)
+    level = np.eye(3)
+    t0 = h.now_s() - 2.0
+    dt, v = 0.02, np.array([0.1, -0.05, 0.0])      # q_dot in V, m/s
+    n = 40
+    h.pubs['imu'].publish(imu_msg(level, t0 - dt))
+    assert h.spin_until(lambda: h.node.attitude.latest is not None)
+    for k in range(n):
+        h.pubs['imu'].publish(imu_msg(level, t0 + k * dt))
+        q = np.array([-0.05, 0.02, 0.35]) + v * k * dt
+        h.pubs['tag/corners'].publish(corners_msg(square_corners(q), t0 + k * dt))
+        h.spin_for(0.005)
+    assert h.spin_until(lambda: len(h.got['image_moments/rate']) == n)
+    qs = h.got['image_moments']
+    assert qs[0].header.frame_id == 'virtual_camera'
+    assert abs(stamp_to_sec(qs[5].header.stamp) - (t0 + 5 * dt)) < 1e-6
+    np.testing.assert_allclose(vector3_to_array(qs[0].vector), [-0.05, 0.02, 0.35], atol=1e-6)
+    last = np.array([-0.05, 0.02, 0.35]) + v * (n - 1) * dt
+    np.testing.assert_allclose(vector3_to_array(qs[-1].vector), last, atol=1e-6)
+    rate = vector3_to_array(h.got['image_moments/rate'][-1].vector)
+    np.testing.assert_allclose(rate, v, atol=0.01)
+    assert h.node.drops == {}
+
+
+def test_tilted_body_is_derotated_by_the_imu_attitude(moments):
+    h = moments
+    h.pubs['camera/camera_info'].publish(camera_info())
+    assert h.spin_until(lambda: h.node._k is not None)
+    tilt = rot_x(0.2)                       # body roll 0.2 rad
+    q_true = np.array([0.03, -0.02, 0.4])   # tag centre relative to the camera in V
+    # Camera frame = R_c = R_v at a level body; with the tilt, camera vectors map to V by
+    # R_vc = R_v^T R R_v, so the camera sees p_c = R_vc^T p_v.
+    r_vc = R_V.T @ tilt @ R_V
+    corners_v = [q_true + np.array([dx * 0.05, dy * 0.05, 0.0])
+                 for dx, dy in ((-1, -1), (1, -1), (1, 1), (-1, 1))]
+    px = []
+    for p_v in corners_v:
+        p_c = r_vc.T @ p_v
+        px.append([220.0 * p_c[0] / p_c[2] + W / 2.0, 220.0 * p_c[1] / p_c[2] + H / 2.0])
+    t0 = h.now_s() - 1.0
+    h.pubs['imu'].publish(imu_msg(tilt, t0 - 0.01))
+    h.pubs['imu'].publish(imu_msg(tilt, t0 + 0.01))
+    h.spin_for(0.1)
+    h.pubs['tag/corners'].publish(corners_msg(np.array(px), t0))
+    assert h.spin_until(lambda: h.got['image_moments'])
+    np.testing.assert_allclose(vector3_to_array(h.got['image_moments'][0].vector), q_true,
+                               atol=1e-6)
+
+
+def test_moments_bad_inputs_are_dropped_and_counted(moments):
+    h = moments
+    t0 = h.now_s() - 1.0
+    good = square_corners(np.array([0.0, 0.0, 0.35]))
+    h.pubs['tag/corners'].publish(corners_msg(good, t0))            # no camera_info yet
+    assert h.spin_until(lambda: h.node.drops.get('no_camera_info') == 1)
+    h.pubs['camera/camera_info'].publish(camera_info(f=0.0))
+    assert h.spin_until(lambda: h.node.drops.get('bad_camera_info') == 1)
+    h.pubs['tag/corners'].publish(corners_msg(good, t0 + 0.01))
+    assert h.spin_until(lambda: h.node.drops.get('no_camera_info') == 2)
+    h.pubs['camera/camera_info'].publish(camera_info())
+    assert h.spin_until(lambda: h.node._k is not None)
+    h.pubs['tag/corners'].publish(corners_msg(good, t0 + 0.02))     # no imu yet
+    assert h.spin_until(lambda: h.node.drops.get('no_attitude') == 1)
+    bad_imu = imu_msg(np.eye(3), t0)
+    bad_imu.orientation.x = math.nan
+    h.pubs['imu'].publish(bad_imu)
+    assert h.spin_until(lambda: h.node.drops.get('bad_imu') == 1)
+    for k in range(5):
+        h.pubs['imu'].publish(imu_msg(np.eye(3), t0 + 0.02 * k))
+    assert h.spin_until(lambda: h.node.attitude.latest is not None
+                        and h.node.attitude.latest[0] >= t0 + 0.08 - 1e-6)
+    h.pubs['cmd/force'].publish(vec_msg([math.inf, 0.0, 14.7], t0))
+    wrench = WrenchStamped()
+    wrench.header.stamp = sec_to_stamp(t0)
+    wrench.wrench.force.z = math.nan
+    h.pubs['contact_wrench'].publish(wrench)
+    h.pubs['disturbance'].publish(vec_msg([0.0, math.nan, 0.0], t0))
+    nan_pts = good.copy()
+    nan_pts[2, 0] = math.nan
+    h.pubs['tag/corners'].publish(corners_msg(nan_pts, t0 + 0.03))
+    h.pubs['tag/corners'].publish(corners_msg(good[:3], t0 + 0.03))
+    h.pubs['tag/corners'].publish(corners_msg(np.zeros((4, 2)) + 5.0, t0 + 0.04))
+    h.pubs['tag/corners'].publish(corners_msg(good, t0 + 0.06))    # accepted
+    h.pubs['tag/corners'].publish(corners_msg(good, t0 + 0.05))    # out of order
+    h.pubs['tag/corners'].publish(corners_msg(good, t0 + 50.0))    # future
+    d = h.node.drops
+    want = {'future_stamp': 1, 'bad_force': 1, 'bad_wrench': 1, 'bad_disturbance': 1,
+            'bad_corners': 2, 'degenerate': 1, 'out_of_order': 1}
+    assert h.spin_until(lambda: all(d.get(k) == v for k, v in want.items()))
+    assert d['bad_force'] == 1 and d['bad_wrench'] == 1 and d['bad_disturbance'] == 1
+    assert d['bad_corners'] == 2 and d['degenerate'] == 1 and d['out_of_order'] == 1
+    assert len(h.got['image_moments']) == 1
+    np.testing.assert_allclose(vector3_to_array(h.got['image_moments'][0].vector),
+                               [0.0, 0.0, 0.35], atol=1e-6)
+
+
+def test_model_input_drives_the_rate_estimate(moments):
+    """With the model (11) the rate follows an accelerating tag between measurements."""
+    h = moments
+    node = h.node
+    t0 = h.now_s() - 1.0
+    f = np.array([1.5, 0.0, 1.5 * 9.81])              # 1 m/s^2 along +x of W
+    h.pubs['imu'].publish(imu_msg(np.eye(3), t0))
+    h.pubs['cmd/force'].publish(vec_msg(f, t0))
+    assert h.spin_until(lambda: node._force is not None and node.attitude.latest is not None)
+    a = node.model_acceleration(t0 + 0.01)
+    np.testing.assert_allclose(a, -R_V.T @ np.array([1.0, 0.0, 0.0]), atol=1e-9)
+    assert node.model_acceleration(t0 + 1.0) is None   # the command is stale by then
+
+
+def test_attitude_buffer_interpolates_and_refuses_far_stamps():
+    buf = AttitudeBuffer(horizon_s=1.0, tolerance_s=0.05)
+    assert buf.at(0.0) is None
+    q0, q1 = rot_to_quat(np.eye(3)), rot_to_quat(rot_x(0.2))
+    buf.add(1.0, q0)
+    buf.add(1.02, q1)
+    np.testing.assert_allclose(quat_to_rot(buf.at(1.01)), rot_x(0.1), atol=1e-9)
+    np.testing.assert_allclose(buf.at(1.05), q1)          # newest, within tolerance
+    assert buf.at(1.2) is None and buf.at(0.5) is None
+    np.testing.assert_allclose(slerp(q0, q1, 0.25), rot_to_quat(rot_x(0.05)), atol=1e-9)
