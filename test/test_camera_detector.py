@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
 from uam_perception.geometry import rot_zyx
-from uam_sim.camera import CameraConfig, CameraConfigError, TagCamera
+from uam_sim.camera import CameraConfig, CameraConfigError, FrameDelay, TagCamera
 
 R_V_SIM = rot_zyx(-np.pi / 2, 0.0, np.pi)        # looking down (Table I)
 R_V_EXP = rot_zyx(-np.pi / 2, 0.0, -np.pi / 2)   # looking forward (Table IV)
@@ -157,3 +157,21 @@ def test_cores_do_not_import_rclpy():
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 0, result.stderr
+
+
+@pytest.mark.parametrize('delay', [0, 1, 3])
+def test_frame_delay_delivers_frames_late_with_their_capture_stamp(delay):
+    line = FrameDelay(delay)
+    buf = np.zeros(3)
+    out = []
+    for k in range(6):
+        buf[:] = k
+        got = line.push(0.02 * k, buf)
+        out.append(got)
+    assert out[:delay] == [None] * delay
+    for k in range(delay, 6):
+        stamp, frame = out[k]
+        assert stamp == pytest.approx(0.02 * (k - delay))
+        np.testing.assert_array_equal(frame, k - delay)  # copied, not the reused buffer
+    with pytest.raises(CameraConfigError, match='delay_frames'):
+        FrameDelay(-1)

@@ -24,7 +24,7 @@ per frame. Lens distortion is not rendered: ``D`` is all zeros.
 
 from dataclasses import dataclass
 import math
-from typing import Dict, Optional
+from typing import Dict, Optional, Tuple
 
 import cv2
 import numpy as np
@@ -282,3 +282,34 @@ class TagCamera:
             noise = self._noise_bank[off:off + h * w].reshape(h, w)
             cv2.add(frame, noise, dst=frame, dtype=cv2.CV_8U)
         return frame
+
+
+class FrameDelay:
+    """Deliver camera frames ``delay_frames`` frames after their capture (DESIGN §11).
+
+    ``push(stamp_s, item)`` stores a frame captured at ``stamp_s`` and returns the
+    ``(stamp_s, item)`` pushed ``delay_frames`` calls earlier, or ``None`` while the line
+    fills. ``delay_frames = 0`` passes frames straight through. NumPy arrays are copied on
+    push, since :meth:`TagCamera.render` reuses its buffer. The stamp stays the capture
+    time, so the consumer sees the true latency.
+
+    Raises:
+        CameraConfigError: for a negative or non-integer delay.
+    """
+
+    def __init__(self, delay_frames: int = 1) -> None:
+        self.delay_frames = _int('delay_frames', delay_frames, 0, 1000)
+        self._line: list = []
+
+    def push(self, stamp_s: float, item: object) -> Optional[Tuple[float, object]]:
+        """Store a frame and return the one due now (or ``None``)."""
+        if isinstance(item, np.ndarray):
+            item = item.copy()
+        self._line.append((float(stamp_s), item))
+        if len(self._line) > self.delay_frames:
+            return self._line.pop(0)
+        return None
+
+    def clear(self) -> None:
+        """Drop the frames in flight."""
+        self._line.clear()
