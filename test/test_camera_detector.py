@@ -15,7 +15,9 @@ R_V_EXP = rot_zyx(-np.pi / 2, 0.0, -np.pi / 2)   # looking forward (Table IV)
 
 
 def _sim_camera(**kw) -> TagCamera:
-    # Tag on the blade at the origin, facing up, upright in the virtual image.
+    # Tag on the blade at the origin, facing up, upright in the virtual image; no jitter
+    # unless asked, so that the rendered corners are the projected truth.
+    kw.setdefault('corner_jitter_px', 0.0)
     return TagCamera(CameraConfig(**kw), np.zeros(3), R_V_SIM @ rot_zyx(0.0, 0.0, np.pi), seed=1)
 
 
@@ -56,8 +58,24 @@ def test_render_then_detect_recovers_true_corners(blur, noise):
     assert np.mean(errors) < 0.2
 
 
+def test_corner_jitter_gives_the_design_noise_floor():
+    cam = _sim_camera(corner_jitter_px=CameraConfig().corner_jitter_px)
+    det = TagDetector()
+    rng = np.random.default_rng(4)
+    vs_truth, vs_drawn = [], []
+    for p_cam, R_cam in _random_poses(rng, 40, lateral=0.1):
+        found = det.detect(cam.render(p_cam, R_cam))
+        assert found is not None
+        vs_truth.append(found - cam.project_corners(p_cam, R_cam))
+        vs_drawn.append(found - cam.last_rendered_corners)
+    rms_truth = float(np.sqrt(np.mean(np.square(vs_truth))))
+    # DESIGN §11: corner noise >= 0.3 px equivalent; the detector follows what was drawn.
+    assert 0.3 <= rms_truth < 0.45
+    assert float(np.max(np.abs(vs_drawn))) < 0.5
+
+
 def test_experiment_geometry_large_focal_length():
-    cfg = CameraConfig(focal_px=775.0, tag_size_m=0.08)
+    cfg = CameraConfig(focal_px=775.0, tag_size_m=0.08, corner_jitter_px=0.0)
     board_tag_R = R_V_EXP @ rot_zyx(0.0, 0.0, np.pi)
     cam = TagCamera(cfg, np.array([1.0, 0.0, 1.5]), board_tag_R, seed=3)
     det = TagDetector()
@@ -100,7 +118,8 @@ def test_lost_tag_returns_none_and_counts():
 
 
 def test_wrong_id_is_not_reported():
-    cam = TagCamera(CameraConfig(tag_id=5), np.zeros(3), R_V_SIM @ rot_zyx(0.0, 0.0, np.pi))
+    cam = TagCamera(CameraConfig(tag_id=5, corner_jitter_px=0.0), np.zeros(3),
+                    R_V_SIM @ rot_zyx(0.0, 0.0, np.pi))
     img = cam.render(np.array([0.0, 0.0, 0.4]), R_V_SIM)
     det = TagDetector(DetectorConfig(tag_id=0))
     assert det.detect(img) is None

@@ -46,6 +46,7 @@ camera:
   focal_px: 775.0
   blur_sigma_px: 0.8
   noise_sigma: 3.0
+  corner_jitter_px: 0.35  # corner noise >= 0.3 px (DESIGN §11); pixel noise alone: ~0.1 px
   tag_family: DICT_APRILTAG_36h11
   tag_id: 0
   tag_size_m: 0.08

@@ -19,7 +19,9 @@ approximated by a Gaussian of variance 1/12 px^2) applied to the bitmap before s
 at the scale of the chosen level of a box-filtered mip pyramid (so edges keep their
 sub-pixel position instead of snapping to the pixel grid), and given pixel noise (Gaussian,
 ``noise_sigma`` grey levels) from a precomputed, seeded noise bank read at a random offset
-per frame. Lens distortion is not rendered: ``D`` is all zeros.
+per frame. Each rendered corner is displaced by ``corner_jitter_px`` (Gaussian, per frame)
+so the corner noise reaches the DESIGN §11 floor. Lens distortion is not rendered:
+``D`` is all zeros.
 """
 
 from dataclasses import dataclass
@@ -89,6 +91,10 @@ class CameraConfig:
         quiet_zone_cells: white border around the marker, in marker cells, [1, 4].
         background_level: mean grey of the background, [0, 255].
         background_texture: standard deviation of the static background texture, [0, 60].
+        corner_jitter_px: per-frame Gaussian displacement of each rendered corner, px,
+            [0, 5] (vibration, rolling shutter, print flatness); gives the corner noise
+            floor of DESIGN §11 (>= 0.3 px), which pixel noise alone does not reach with
+            a sub-pixel detector. ``project_corners`` stays the unjittered truth.
     """
 
     width: int = 640
@@ -104,6 +110,7 @@ class CameraConfig:
     quiet_zone_cells: int = 1
     background_level: float = 110.0
     background_texture: float = 12.0
+    corner_jitter_px: float = 0.35
 
     def __post_init__(self) -> None:
         w = _int('width', self.width, 16, 8192)
@@ -123,6 +130,7 @@ class CameraConfig:
         _int('quiet_zone_cells', self.quiet_zone_cells, 1, 4)
         _num('background_level', self.background_level, 0.0, 255.0)
         _num('background_texture', self.background_texture, 0.0, 60.0)
+        _num('corner_jitter_px', self.corner_jitter_px, 0.0, 5.0)
 
     @property
     def K(self) -> Mat3:
@@ -203,6 +211,7 @@ class TagCamera:
         self._rng = rng
         self.frames_rendered = 0
         self.frames_tag_visible = 0
+        self.last_rendered_corners: Optional[np.ndarray] = None
 
     def camera_info(self) -> Dict[str, object]:
         """Return ``{'K', 'D', 'width', 'height'}`` (plumb-bob model, ``D`` zeros)."""
@@ -247,6 +256,7 @@ class TagCamera:
         frame = self._frame
         np.copyto(frame, self._background)
         self.frames_rendered += 1
+        self.last_rendered_corners = None
         p_cam = np.asarray(p_cam_w, dtype=float)
         facing = float(self.tag_R_w[:, 2] @ (p_cam - self.tag_center_w)) > 0.0
         outer = self._project(self._outer_w, p_cam, R_cam_w) if facing else None
@@ -264,6 +274,9 @@ class TagCamera:
             if sigma_src > 0.25:
                 bitmap = cv2.GaussianBlur(bitmap, (0, 0), sigma_src,
                                           borderType=cv2.BORDER_REPLICATE)
+            if cfg.corner_jitter_px > 0.0:
+                corners = corners + self._rng.standard_normal((4, 2)) * cfg.corner_jitter_px
+            self.last_rendered_corners = corners
             H = cv2.getPerspectiveTransform(src, corners.astype(np.float32))
             pad = 2
             x0 = max(0, int(math.floor(outer[:, 0].min())) - pad)

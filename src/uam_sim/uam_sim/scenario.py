@@ -110,6 +110,7 @@ CAMERA_SCHEMA = {
     'tag_family': Field('str', required=False, default='DICT_APRILTAG_36h11'),
     'tag_id': Field('int', 0, 100000, required=False, default=0),
     'tag_size_m': _f(0.005, 5.0, 'black-square side, m'),
+    'corner_jitter_px': _f(0.3, 5.0, 'per-frame corner jitter, px (DESIGN §11: >= 0.3)'),
 }
 
 GUST_SCHEMA = {
