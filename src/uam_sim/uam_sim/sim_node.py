@@ -59,7 +59,6 @@ from uam_perception.conversions import (all_finite, array_to_quaternion, array_t
                                         sec_to_stamp, vector3_to_array)
 from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat
 from uam_perception.qos import RELIABLE, SENSOR
-from uam_sim.camera import TagCamera
 from uam_sim.scenario_params import ACTUATIONS, default_world, SimWorld
 
 _F = ParameterType.PARAMETER_DOUBLE
@@ -170,8 +169,7 @@ class SimNode(Node):
         self.world = world
         self.plant = world.make_plant(p['seed'])
         self.mass_kg = world.plant_config.mass_kg
-        self.camera = TagCamera(world.camera_config, world.tag_center_w, world.tag_R_w,
-                                seed=p['seed'])
+        self.camera = world.make_camera(p['seed'])
         self.camera_rate_hz = p['camera_rate_hz'] or world.camera_rate_hz
         self.camera_delay_frames = p['camera_delay_frames']
         self.clock_map = SimClock(p['max_step_s'])

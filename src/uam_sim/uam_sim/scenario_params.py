@@ -1,0 +1,382 @@
+"""Scenario -> what each process of the graph needs (pure: no rclpy, no messages).
+
+One scenario file (``config/scenarios/<name>.yaml``, read by ``uam_sim.scenario``) drives
+both the headless runner and the multi-process graph. This module turns it into
+
+- a :class:`SimWorld`: the plant, camera, tag pose, start pose and disturbance the ``sim``
+  node simulates (:func:`world_from_scenario`, or :func:`default_world` for a small
+  built-in world shaped like ``paper_sim`` when no scenario is named);
+- per-node ROS parameter dicts (:func:`node_parameters`), each merged over the node's
+  ``config/<node>.yaml`` and written to a temporary params file
+  (:func:`write_params_files`) that ``<exe> --ros-args --params-file F`` reads.
+
+Frames: W is ENU, B is FLU, the camera an optical frame; rotations map child into parent.
+"""
+
+from dataclasses import dataclass, field
+import math
+import os
+import pathlib
+import sys
+import tempfile
+from typing import Any, Dict, Mapping, Optional, Tuple
+
+import numpy as np
+from uam_perception.geometry import rot_z, rot_zyx
+import yaml
+
+from .camera import CameraConfig, TagCamera
+from .disturbances import Disturbance, DISTURBANCE_KINDS, GustConfig
+from .plant import Plant, PlantConfig, SurfaceConfig
+
+Vec3 = Tuple[float, float, float]
+
+NODES = ('sim', 'tag_detector', 'image_moments', 'disturbance_observer',
+         'hybrid_controller', 'mavlink_bridge')
+ACTUATIONS = ('force', 'mavlink')
+
+# R_v of the paper's simulation (Table I): the camera looks down at a horizontal blade.
+_PAPER_SIM_R_V_ZYX = (-math.pi / 2, 0.0, math.pi)
+
+
+class ScenarioParamsError(ValueError):
+    """A scenario cannot be turned into node parameters; the message names the field."""
+
+
+@dataclass
+class SimWorld:
+    """Everything the ``sim`` node simulates.
+
+    Attributes:
+        plant_config: physics of the UAM and the surface.
+        camera_config: intrinsics, image formation and the fiducial.
+        tag_center_w: tag centre in W, m.
+        tag_R_w: tag frame in W (columns: tag x, tag y, outward normal).
+        p0_w: initial body position in W, m.
+        yaw0_rad: initial (and nominal) heading, rad.
+        r_v: virtual camera attitude ``R_v`` in W (3x3).
+        disturbance_kind: one of ``DISTURBANCE_KINDS``.
+        gust: optional fan-like gust.
+        camera_rate_hz: camera frame rate, Hz.
+        control_rate_hz: rate of the controller (and of the disturbance's random draws), Hz.
+    """
+
+    plant_config: PlantConfig = field(default_factory=PlantConfig)
+    camera_config: CameraConfig = field(default_factory=CameraConfig)
+    tag_center_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    tag_R_w: np.ndarray = field(default_factory=lambda: np.eye(3))
+    p0_w: np.ndarray = field(default_factory=lambda: np.array([0.05, -0.15, 0.6]))
+    yaw0_rad: float = 0.0
+    r_v: np.ndarray = field(default_factory=lambda: rot_zyx(*_PAPER_SIM_R_V_ZYX))
+    disturbance_kind: str = 'none'
+    gust: Optional[GustConfig] = None
+    camera_rate_hz: float = 50.0
+    control_rate_hz: float = 50.0
+
+    def __post_init__(self) -> None:
+        if self.disturbance_kind not in DISTURBANCE_KINDS:
+            raise ScenarioParamsError(f'disturbance = {self.disturbance_kind!r} must be one of '
+                                      f'{DISTURBANCE_KINDS}')
+        for name in ('camera_rate_hz', 'control_rate_hz'):
+            value = float(getattr(self, name))
+            if not (math.isfinite(value) and 1.0 <= value <= 1000.0):
+                raise ScenarioParamsError(f'{name} = {value!r} must be in [1, 1000] Hz')
+
+    def make_plant(self, seed: int) -> Plant:
+        """Return a fresh plant at the start pose, level at ``yaw0_rad``, seeded.
+
+        Seeds as ``uam_sim.scenario.Scenario``: plant ``seed``, disturbance ``seed + 1``.
+        """
+        disturbance = Disturbance(self.disturbance_kind, seed=seed + 1, gust=self.gust,
+                                  sample_rate_hz=self.control_rate_hz)
+        return Plant(self.plant_config, self.p0_w, rot_z(self.yaw0_rad), seed=seed,
+                     disturbance=disturbance)
+
+    def make_camera(self, seed: int) -> TagCamera:
+        """Return the tag camera, seeded ``seed + 2`` (as ``Scenario.make_camera``)."""
+        return TagCamera(self.camera_config, self.tag_center_w, self.tag_R_w, seed=seed + 2)
+
+
+def default_world() -> SimWorld:
+    """Return the built-in world: ``paper_sim``'s geometry with the library defaults.
+
+    Blade top surface z = 0 (normal +z), the tag lying on it at the origin, ``R_v =
+    Rotzyx(-pi/2, 0, pi)`` and ``R_c = R_v`` (yaw0 = 0), the tool 0.35 m below the body
+    along z_v, start 0.6 m above the blade. Used by tests and when ``scenario`` is empty.
+    """
+    r_v = rot_zyx(*_PAPER_SIM_R_V_ZYX)
+    plant = PlantConfig(R_c=tuple(map(tuple, r_v)), surface=SurfaceConfig())
+    return SimWorld(plant_config=plant, camera_config=CameraConfig(), r_v=r_v)
+
+
+def world_from_scenario(scn: 'Scenario') -> SimWorld:  # noqa: F821 - lazy import
+    """Return the world a ``uam_sim.scenario.Scenario`` describes."""
+    return SimWorld(plant_config=scn.plant, camera_config=scn.camera,
+                    tag_center_w=np.asarray(scn.tag_center_w, dtype=float),
+                    tag_R_w=np.asarray(scn.tag_R_w, dtype=float),
+                    p0_w=np.asarray(scn.p0_w, dtype=float), yaw0_rad=float(scn.yaw0_rad),
+                    r_v=np.asarray(scn.R_v, dtype=float), disturbance_kind=scn.disturbance_kind,
+                    gust=scn.gust, camera_rate_hz=float(scn.camera_hz),
+                    control_rate_hz=float(scn.control_hz))
+
+
+def zyx_from_rot(r: np.ndarray) -> Tuple[float, float, float]:
+    """Return ``(a, b, c)`` rad with ``Rz(a) Ry(b) Rx(c) = r`` (b in [-pi/2, pi/2])."""
+    r = np.asarray(r, dtype=float)
+    b = -math.asin(max(-1.0, min(1.0, float(r[2, 0]))))
+    if abs(math.cos(b)) < 1e-9:  # gimbal lock: put everything into a
+        return (math.atan2(-float(r[0, 1]), float(r[1, 1])), b, 0.0)
+    return (math.atan2(float(r[1, 0]), float(r[0, 0])), b,
+            math.atan2(float(r[2, 1]), float(r[2, 2])))
+
+
+def config_dirs() -> Tuple[pathlib.Path, ...]:
+    """Return where node parameter files live: the repository's config/, then installed."""
+    here = pathlib.Path(__file__).resolve().parent
+    dirs = [here.parent.parent.parent / 'config']
+    share = pathlib.Path(sys.prefix) / 'share'
+    dirs += [share / pkg / 'config' for pkg in
+             ('uam_sim', 'uam_perception', 'uam_control', 'uam_bridge')]
+    return tuple(d for d in dirs if d.is_dir())
+
+
+def base_parameters(node: str) -> Optional[Dict[str, Any]]:
+    """Return the flat ``ros__parameters`` of ``config/<node>.yaml``, or None if missing.
+
+    Raises:
+        ScenarioParamsError: when the file is not a ``<node>: ros__parameters:`` mapping.
+    """
+    for d in config_dirs():
+        path = d / f'{node}.yaml'
+        if path.is_file():
+            try:
+                data = yaml.safe_load(path.read_text(encoding='utf-8'))
+                params = data[node]['ros__parameters']
+            except (yaml.YAMLError, KeyError, TypeError) as exc:
+                raise ScenarioParamsError(f'{path}: not a "{node}: ros__parameters:" '
+                                          f'file ({exc})') from None
+            return flatten(params)
+    return None
+
+
+def flatten(params: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
+    """Return nested parameter mappings as dotted names (``trajectory.type``)."""
+    out: Dict[str, Any] = {}
+    for key, value in params.items():
+        name = f'{prefix}{key}'
+        if isinstance(value, Mapping):
+            out.update(flatten(value, name + '.'))
+        else:
+            out[name] = value
+    return out
+
+
+def unflatten(params: Mapping[str, Any]) -> Dict[str, Any]:
+    """Return dotted names as nested mappings (the ROS params-file layout)."""
+    out: Dict[str, Any] = {}
+    for name, value in sorted(params.items()):
+        node = out
+        parts = name.split('.')
+        for part in parts[:-1]:
+            node = node.setdefault(part, {})
+        node[parts[-1]] = value
+    return out
+
+
+def _ros_value(value: Any) -> Any:
+    """Return ``value`` as a plain YAML scalar or list a ROS params file accepts."""
+    if isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, np.integer)):
+        return int(value)
+    if isinstance(value, (float, np.floating)):
+        return float(value)
+    if isinstance(value, (list, tuple, np.ndarray)):
+        return [_ros_value(v) for v in np.asarray(value).tolist()]
+    raise ScenarioParamsError(f'{value!r} is not a ROS parameter value')
+
+
+def _match_type(name: str, value: Any, base: Any) -> Any:
+    """Return ``value`` coerced to the type of the base file's ``base`` (int -> float...)."""
+    if isinstance(base, bool) or base is None:
+        return value
+    if isinstance(base, float) and isinstance(value, int) and not isinstance(value, bool):
+        return float(value)
+    if isinstance(base, list) and base and isinstance(base[0], float) and isinstance(
+            value, list):
+        return [float(v) for v in value]
+    return value
+
+
+@dataclass(frozen=True)
+class GraphOptions:
+    """How ``uam-graph`` runs a scenario.
+
+    Attributes:
+        actuation: ``mavlink`` (through the bridge, the default) or ``force``.
+        mavlink_port: UDP port on 127.0.0.1 between the sim autopilot and the bridge.
+        seed: seed of the run (None = the scenario's).
+        disturbance: disturbance kind override ('' = the scenario's).
+        camera_rate_hz: camera rate override (0 = the scenario's), Hz.
+        camera_delay_frames: frames between capture and publication in the sim.
+        overrides: extra ``{node: {param: value}}`` applied last.
+    """
+
+    actuation: str = 'mavlink'
+    mavlink_port: int = 14540
+    seed: Optional[int] = None
+    disturbance: str = ''
+    camera_rate_hz: float = 0.0
+    camera_delay_frames: int = 0
+    overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.actuation not in ACTUATIONS:
+            raise ScenarioParamsError(f'actuation = {self.actuation!r} must be one of '
+                                      f'{ACTUATIONS}')
+        if not 1 <= int(self.mavlink_port) <= 65535:
+            raise ScenarioParamsError(f'mavlink_port = {self.mavlink_port!r} must be in '
+                                      '[1, 65535]')
+        if self.disturbance and self.disturbance not in DISTURBANCE_KINDS:
+            raise ScenarioParamsError(f'disturbance = {self.disturbance!r} must be one of '
+                                      f'{DISTURBANCE_KINDS}')
+        if not (math.isfinite(self.camera_rate_hz) and 0.0 <= self.camera_rate_hz <= 1000.0):
+            raise ScenarioParamsError(f'camera_rate_hz = {self.camera_rate_hz!r} must be in '
+                                      '[0, 1000]')
+        if not 0 <= int(self.camera_delay_frames) <= 50:
+            raise ScenarioParamsError(f'camera_delay_frames = {self.camera_delay_frames!r} '
+                                      'must be in [0, 50]')
+        unknown = sorted(set(self.overrides) - set(NODES))
+        if unknown:
+            raise ScenarioParamsError(f'overrides for unknown node(s) {unknown}; nodes: '
+                                      f'{list(NODES)}')
+
+
+def graph_nodes(options: GraphOptions) -> Tuple[str, ...]:
+    """Return the nodes of the graph, in start order."""
+    nodes = list(NODES)
+    if options.actuation != 'mavlink':
+        nodes.remove('mavlink_bridge')
+    return tuple(nodes)
+
+
+def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
+                       ) -> Dict[str, Dict[str, Any]]:
+    """Return what the scenario sets in each node, ``{node: {dotted_param: value}}``.
+
+    The sim reads the scenario file itself (so plant, camera and tag stay one source);
+    the other nodes get the scenario's gains, geometry and mission as parameters.
+    """
+    from .scenario_control import controller_mapping, mission_config, moments_config
+    ctrl = controller_mapping(scn)
+    r_v_zyx = [float(a) for a in scn.R_v_zyx_rad]
+    r_c_zyx = list(zyx_from_rot(np.asarray(scn.plant.R_c)))
+    sensor_zyx = list(zyx_from_rot(np.asarray(scn.plant.sensor_R_b)))
+    moments = moments_config(scn)
+    mission = mission_config(scn)
+    mavlink = options.actuation == 'mavlink'
+    bridge_base = base_parameters('mavlink_bridge') or {}
+    seed = scn.seed if options.seed is None else int(options.seed)
+    sim = {
+        'scenario': os.path.abspath(scn.source) if scn.source else scn.name,
+        'seed': seed, 'disturbance': options.disturbance, 'actuation': options.actuation,
+        'mavlink_url': f'udpout:127.0.0.1:{options.mavlink_port}',
+        'hover_thrust': bridge_base.get('hover_thrust', 0.5),
+        'thrust_model': bridge_base.get('thrust_model', 'linear'),
+        'camera_rate_hz': float(options.camera_rate_hz),
+        'camera_delay_frames': int(options.camera_delay_frames),
+        'imu_topic': 'ground_truth/imu' if mavlink else 'imu',
+    }
+    for src, dst in (('f_min_n', 'f_min_n'), ('f_max_n', 'f_max_n'),
+                     ('max_tilt_rad', 'max_tilt_rad')):
+        if src in ctrl:
+            sim[dst] = ctrl[src]
+    detector = {'family': scn.camera.tag_family, 'tag_id': int(scn.camera.tag_id)}
+    image_moments = {
+        'focal_px': moments.focal_px, 'tag_size_m': moments.tag_size_m,
+        'z_star_m': moments.z_star_m, 'r_v_zyx_rad': r_v_zyx, 'r_c_zyx_rad': r_c_zyx,
+        'sensor_rotation_zyx_rad': sensor_zyx, 'mass_kg': float(scn.plant.mass_kg),
+    }
+    gains = {k: v for k, v in ctrl.items()}
+    gains['sensor_rotation_zyx_rad'] = sensor_zyx
+    controller = dict(gains)
+    for name in ('contact_depth_m', 'standoff_m', 'tol_m', 't_settle_s', 'f_detect_n',
+                 't_detect_s', 'force_tol_n', 't_force_settle_s', 't_contact_timeout_s',
+                 't_lost_s', 'f_abort_n', 't_stale_s', 'retreat_depth_m', 'retreat_time_s'):
+        controller[name] = float(getattr(mission, name))
+    controller['approach_xy_m'] = [float(x) for x in mission.approach_xy_m]
+    controller['control_rate_hz'] = float(scn.control_hz)
+    traj = scn.mission.trajectory
+    controller['trajectory.type'] = traj.type
+    controller['trajectory.duration_s'] = float(traj.duration_s)
+    for key, value in traj.params.items():
+        controller[f'trajectory.{key}'] = value
+    bridge = {
+        'fcu_url': f'udpin:127.0.0.1:{options.mavlink_port}',
+        'mass_kg': float(scn.plant.mass_kg),
+        'max_tilt_rad': float(ctrl.get('max_tilt_rad', scn.plant.max_tilt_rad)),
+        'yaw_ref_rad': float(scn.yaw0_rad),
+    }
+    out = {'sim': sim, 'tag_detector': detector, 'image_moments': image_moments,
+           'disturbance_observer': gains, 'hybrid_controller': controller,
+           'mavlink_bridge': bridge}
+    return {n: out[n] for n in graph_nodes(options)}
+
+
+@dataclass
+class NodeParams:
+    """The parameters of one node and what of the scenario it could not take.
+
+    Attributes:
+        node: node name.
+        params: flat parameters (base file merged with the scenario and the overrides).
+        ignored: scenario keys the node's parameter file does not declare (not applied).
+        base_found: whether ``config/<node>.yaml`` was found.
+    """
+
+    node: str
+    params: Dict[str, Any]
+    ignored: Tuple[str, ...] = ()
+    base_found: bool = True
+
+
+def node_parameters(scn: 'Scenario', options: GraphOptions  # noqa: F821
+                    ) -> Dict[str, NodeParams]:
+    """Return every node's parameters: ``config/<node>.yaml`` <- scenario <- overrides.
+
+    A scenario key the node's file does not declare is not applied (a node ignores
+    undeclared parameters anyway) but listed in ``ignored`` so the caller can warn;
+    ``options.overrides`` are always applied. Without a base file, all keys are applied.
+    """
+    result: Dict[str, NodeParams] = {}
+    for node, scen in scenario_overrides(scn, options).items():
+        base = base_parameters(node)
+        params = dict(base or {})
+        ignored = []
+        for name, value in scen.items():
+            if base is not None and name not in base:
+                ignored.append(name)
+                continue
+            params[name] = _match_type(name, _ros_value(value), params.get(name))
+        for name, value in options.overrides.get(node, {}).items():
+            params[name] = _match_type(name, _ros_value(value), params.get(name))
+        result[node] = NodeParams(node, params, tuple(ignored), base is not None)
+    return result
+
+
+def write_params_files(params: Mapping[str, NodeParams], out_dir: Optional[str] = None
+                       ) -> Dict[str, str]:
+    """Write ``<out_dir>/<node>.yaml`` params files; return ``{node: path}``.
+
+    ``out_dir`` None makes a fresh temporary folder (the caller removes it).
+    """
+    folder = pathlib.Path(out_dir or tempfile.mkdtemp(prefix='uam_graph_'))
+    folder.mkdir(parents=True, exist_ok=True)
+    paths = {}
+    for node, np_ in params.items():
+        path = folder / f'{node}.yaml'
+        doc = {node: {'ros__parameters': unflatten(np_.params)}}
+        path.write_text(yaml.safe_dump(doc, sort_keys=True, default_flow_style=False),
+                        encoding='utf-8')
+        paths[node] = str(path)
+    return paths
