@@ -11,7 +11,7 @@ reference at the stand-off; zero image acceleration while the tag is lost).
 """
 
 from dataclasses import dataclass, field
-from typing import List, Optional, Tuple
+from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -90,8 +90,21 @@ class HybridController:
     """The hybrid law of §7 driven by the mode machine of §8."""
 
     def __init__(self, config: ControllerConfig, mission: MissionConfig,
-                 trajectory: Trajectory) -> None:
+                 trajectory: Trajectory,
+                 positioning: Callable[..., NDArray] = positioning_accel,
+                 feedforward: bool = True) -> None:
+        """Create the controller in IDLE.
+
+        Args:
+            config, mission: gains and mode-machine settings.
+            trajectory: the sliding reference.
+            positioning: the positioning law ``(err, q*_ddot, k_c, gamma) -> a`` (the
+                comparison methods swap it; default the corrected (26)).
+            feedforward: use the reference acceleration ``q*_ddot`` (False for ref23).
+        """
         self.config = config
+        self.positioning = positioning
+        self.feedforward = feedforward
         self.mission = mission
         self.trajectory = trajectory
         self.r_v = config.R_v
@@ -270,7 +283,9 @@ class HybridController:
             accel = np.zeros(3)   # no image feedback: hold the attitude that cancels d_hat
         else:
             c = self.config
-            a_pos = positioning_accel(err, qdd_star, c.k_c, c.gamma)
+            if not self.feedforward:
+                qdd_star = np.zeros(3)
+            a_pos = self.positioning(err, qdd_star, c.k_c, c.gamma)
             if contact_axis:
                 a_imp = impedance_accel(err, sigma, e_f, qdd_star, c.k_r, self.lam, self.gam, c.M)
                 accel = hybrid_accel(a_pos, a_imp, SELECT_PLANE)

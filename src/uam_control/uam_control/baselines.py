@@ -1,0 +1,86 @@
+"""Comparison methods of the paper's Table III, in the same image terms as the core.
+
+- ``no_observer``: the proposed laws with ``d_hat = 0``.
+- ``ref23``: image-based impedance force tracking without disturbance compensation and PD
+  image positioning, ``a_pos = k_p e + k_v e_dot`` with ``k_p = k_c gamma``,
+  ``k_v = k_c + gamma`` (the same closed-loop poles as the proposed positioning), no
+  reference feed-forward ``q*_ddot`` and ``d_hat = 0``.
+- ``ref25``: the proposed laws with a first-order nonlinear disturbance observer (NDO)
+  instead of the sliding-mode observer: ``d_hat_dot = L (m v_dot - f - f_e + m g e3 - d_hat)``
+  with ``v = -R_v q_dot`` (9), realised without the acceleration through
+  ``z = d_hat - L m v``: ``z_dot = -L (z + L m v + f + f_e - m g e3)``.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+from uam_perception.geometry import E3, GRAVITY_MPS2
+
+from .errors import require_positive
+from .laws import Errors
+
+METHODS = ('proposed', 'no_observer', 'ref23', 'ref25')
+
+
+def pd_positioning_accel(err: Errors, q_star_ddot: np.ndarray, k_c: float,
+                         gamma: float) -> NDArray:
+    """Return the ``ref23`` PD positioning ``a = k_c gamma e + (k_c + gamma) e_dot``.
+
+    ``q_star_ddot`` is ignored: ref23 has no reference feed-forward.
+    """
+    return k_c * gamma * err.e + (k_c + gamma) * err.e_dot
+
+
+@dataclass(frozen=True)
+class NdoConfig:
+    """First-order NDO settings: ``mass_kg`` (> 0), bandwidth ``gain_l`` (1/s, > 0), ``r_v``."""
+
+    mass_kg: float
+    r_v: tuple
+    gain_l: float = 2.0
+    d_limit_n: float = 10.0
+
+    def __post_init__(self) -> None:
+        for name in ('mass_kg', 'gain_l', 'd_limit_n'):
+            require_positive(name, getattr(self, name))
+
+
+class NonlinearDisturbanceObserver:
+    """The ``ref25`` observer; same ``update`` signature as ``DisturbanceObserver``."""
+
+    def __init__(self, config: NdoConfig) -> None:
+        self.config = config
+        self.r_v = np.asarray(config.r_v, dtype=float)
+        self.z = None
+        self._d_hat = np.zeros(3)
+
+    @property
+    def d_hat(self) -> NDArray:
+        """Return the disturbance estimate in W (3,), N."""
+        return self._d_hat.copy()
+
+    def reset(self) -> None:
+        """Forget the state."""
+        self.z = None
+        self._d_hat = np.zeros(3)
+
+    def update(self, dt_s: float, q: np.ndarray, q_dot: np.ndarray, f_w: np.ndarray,
+               f_e_w: np.ndarray, known_w=None) -> NDArray:
+        """Advance by ``dt_s`` (s) and return ``d_hat`` (W, N); ``q`` is unused."""
+        c = self.config
+        v = -self.r_v @ np.asarray(q_dot, dtype=float)
+        p = c.gain_l * c.mass_kg * v
+        if self.z is None:
+            self.z = -p                       # d_hat starts at 0
+        if dt_s > 0.0:
+            ext = np.asarray(f_w, dtype=float) + np.asarray(f_e_w, dtype=float)
+            if known_w is not None:
+                ext = ext + np.asarray(known_w, dtype=float)
+            zdot = -c.gain_l * (self.z + p + ext - c.mass_kg * GRAVITY_MPS2 * E3)
+            # exact for z over the step with v and the inputs held
+            decay = np.exp(-c.gain_l * dt_s)
+            target = self.z + zdot / c.gain_l
+            self.z = target + (self.z - target) * decay
+        self._d_hat = np.clip(self.z + p, -c.d_limit_n, c.d_limit_n)
+        return self.d_hat

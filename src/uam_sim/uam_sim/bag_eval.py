@@ -1,0 +1,132 @@
+"""A recorded flight (rosbag2) -> the arrays of the metrics and the plots (pure, no rclpy).
+
+Reads ``ground_truth/odom`` (camera position = body pose + camera offset), ``image_moments``
+(q as the perception saw it), ``controller/error`` (e = q - q*, so q* = q - e),
+``contact_wrench`` (force on the UAM in the body frame, turned into ``h = -R_v^T R f``),
+``controller/mode``, ``disturbance`` and ``tag/corners``, and samples them all at the stamps
+of ``image_moments`` (the last value at or before each stamp).
+"""
+
+import bisect
+from typing import Dict, List, Optional, Tuple
+
+import numpy as np
+from uam_perception.geometry import quat_to_rot
+
+from .bag.reader import read_bag
+from .metrics import MetricsError, Series
+from .scenario import Scenario
+
+TOPICS = ('/ground_truth/odom', '/image_moments', '/controller/error', '/contact_wrench',
+          '/controller/mode', '/disturbance', '/tag/corners')
+
+
+def _stamp(msg) -> float:
+    st = msg.header.stamp
+    return float(st.sec) + 1e-9 * float(st.nanosec)
+
+
+def _v3(v) -> np.ndarray:
+    return np.array([v.x, v.y, v.z], dtype=float)
+
+
+class _Track:
+    """Samples of one topic, looked up by 'last at or before t'."""
+
+    def __init__(self) -> None:
+        self.t: List[float] = []
+        self.v: List[object] = []
+
+    def add(self, t: float, v: object) -> None:
+        if self.t and t < self.t[-1]:
+            i = bisect.bisect_right(self.t, t)
+            self.t.insert(i, t)
+            self.v.insert(i, v)
+        else:
+            self.t.append(t)
+            self.v.append(v)
+
+    def at(self, t: float, default=None):
+        i = bisect.bisect_right(self.t, t + 1e-9) - 1
+        return self.v[i] if i >= 0 else default
+
+
+def bag_arrays(path: str, scn: Scenario) -> Tuple[Dict[str, np.ndarray], List[Tuple]]:
+    """Return ``(arrays, transitions)`` of a recorded run (see the module doc).
+
+    Raises:
+        BagError: for a missing or unreadable bag.
+        MetricsError: if the bag lacks ``image_moments`` or ``ground_truth/odom``.
+    """
+    tr = {t: _Track() for t in TOPICS}
+    transitions: List[Tuple[float, str, str]] = []
+    for topic, t_ns, _, msg in read_bag(path, TOPICS):
+        if topic == '/controller/mode':
+            text = str(msg.data)
+            mode, _, reason = text.partition(': ')
+            t = t_ns * 1e-9
+            tr[topic].add(t, mode.strip())
+            transitions.append((t, mode.strip(), reason))
+            continue
+        t = _stamp(msg)
+        if topic == '/ground_truth/odom':
+            p = msg.pose.pose.position
+            o = msg.pose.pose.orientation
+            tr[topic].add(t, (np.array([p.x, p.y, p.z]), quat_to_rot([o.w, o.x, o.y, o.z])))
+        elif topic == '/contact_wrench':
+            tr[topic].add(t, _v3(msg.wrench.force))
+        elif topic == '/tag/corners':
+            pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float)
+            if pts.shape == (4, 2):
+                tr[topic].add(t, pts)
+        else:
+            tr[topic].add(t, _v3(msg.vector))
+    if not tr['/image_moments'].t or not tr['/ground_truth/odom'].t:
+        raise MetricsError(f'{path}: the bag needs image_moments and ground_truth/odom '
+                           'to be evaluated')
+    r_v = scn.R_v
+    cam_b = np.asarray(scn.plant.camera_offset_b)
+    tool_b = np.asarray(scn.plant.tool_offset_b)
+    h_star = np.asarray(scn.controller.get('h_star', [0.0, 0.0, 0.0]), dtype=float)
+    out: Dict[str, list] = {k: [] for k in ('t_s', 'mode', 'p_cam_w', 'tool_w', 'q_meas',
+                                             'q_star', 'h_true', 'd_hat_w', 'corners_px')}
+    nan3 = np.full(3, np.nan)
+    t_first_mode = tr['/controller/mode'].t[0] if tr['/controller/mode'].t else None
+    for t, q in zip(tr['/image_moments'].t, tr['/image_moments'].v):
+        odom = tr['/ground_truth/odom'].at(t)
+        if odom is None:
+            continue
+        p, rot = odom
+        e = tr['/controller/error'].at(t)
+        f_b = tr['/contact_wrench'].at(t)
+        mode = tr['/controller/mode'].at(t, 'IDLE' if t_first_mode is None else 'IDLE')
+        out['t_s'].append(t)
+        out['mode'].append(mode)
+        out['p_cam_w'].append(p + rot @ cam_b)
+        out['tool_w'].append(p + rot @ tool_b)
+        out['q_meas'].append(q)
+        out['q_star'].append(q - e if e is not None else nan3)
+        out['h_true'].append(-r_v.T @ (rot @ f_b) if f_b is not None else nan3)
+        d = tr['/disturbance'].at(t)
+        out['d_hat_w'].append(d if d is not None else nan3)
+        c = tr['/tag/corners'].at(t)
+        out['corners_px'].append(c if c is not None else np.full((4, 2), np.nan))
+    arrays = {k: np.asarray(v, dtype=float if k != 'mode' else object)
+              for k, v in out.items()}
+    arrays['mode'] = np.asarray(out['mode'], dtype=str)
+    t0 = arrays['t_s'][0]
+    arrays['t_s'] = arrays['t_s'] - t0
+    transitions = [(t - t0, m, r) for t, m, r in transitions]
+    arrays['h_star'] = h_star
+    return arrays, transitions
+
+
+def series_from_arrays(a: Dict[str, np.ndarray], scn: Scenario,
+                       h_star_z: Optional[float] = None) -> Series:
+    """Return the metrics ``Series`` of a log's or a bag's arrays."""
+    hz = a['h_z'] if 'h_z' in a else a['h_true'][:, 2]
+    if h_star_z is None:
+        h_star_z = float(np.asarray(scn.controller.get('h_star', [0, 0, 0]))[2])
+    return Series(t_s=a['t_s'], mode=a['mode'], p_cam_w=a['p_cam_w'], q_meas=a['q_meas'],
+                  q_star=a['q_star'], h_z=hz, p_tag_w=np.asarray(scn.tag_center_w),
+                  r_v=scn.R_v, h_star_z=h_star_z)

@@ -1,0 +1,151 @@
+"""``uam-eval``: the paper's tables from headless closed-loop runs or from a recorded bag.
+
+    uam-eval --scenario paper_sim --disturbance time_varying --method proposed --seed 0 \
+             [--seeds K] [--ideal] [--json FILE] [--plots DIR]
+    uam-eval --bag DIR [--scenario paper_sim] [--json FILE] [--plots DIR] [--vs DIR2]
+
+Prints the table (x, y, z, qx, qy in cm, fez in N; RMSE / STD over the steady-state sliding
+window, stated) beside the paper's Table II row; ``--json`` writes the issue's document
+(means over seeds when K > 1); ``--plots`` writes PNGs like the paper's Figs 4-9 (17-19 with
+``--vs``). Ordinary mistakes (unknown scenario, bad bag) print one line and exit 2.
+"""
+
+import argparse
+from concurrent.futures import ProcessPoolExecutor
+import sys
+from typing import List, Optional, Sequence
+
+from uam_control.baselines import METHODS
+from uam_control.errors import ConfigError
+
+from .bag.errors import BagError
+from .bag_eval import bag_arrays, series_from_arrays
+from .disturbances import DISTURBANCE_KINDS
+from .metrics import (compute_metrics, format_table, mean_metrics, MetricsError,
+                      PAPER_TABLE_II, to_json)
+from .runner import run_closed_loop, RunError, RunOptions
+from .scenario import load_scenario, ScenarioError
+
+
+def _parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog='uam-eval', description=__doc__.split('\n')[0])
+    p.add_argument('--scenario', default='paper_sim', help='scenario name or YAML path')
+    p.add_argument('--disturbance', choices=DISTURBANCE_KINDS, default=None,
+                   help='override the scenario disturbance')
+    p.add_argument('--method', choices=METHODS, default='proposed')
+    p.add_argument('--seed', type=int, default=0, help='first seed')
+    p.add_argument('--seeds', type=int, default=1, help='number of seeds (means reported)')
+    p.add_argument('--ideal', action='store_true',
+                   help='ideal features: skip rendering/detection (corners + 0.3 px noise)')
+    p.add_argument('--duration', type=float, default=None, help='override duration, s')
+    p.add_argument('--jobs', type=int, default=1, help='parallel runs (processes)')
+    p.add_argument('--json', metavar='FILE', help='write the metrics as JSON')
+    p.add_argument('--plots', metavar='DIR', help='write PNG figures into DIR')
+    p.add_argument('--bag', metavar='DIR', help='evaluate a recorded run instead')
+    p.add_argument('--vs', metavar='DIR2', help='with --bag: a second bag to compare')
+    return p
+
+
+def _one(args) -> tuple:
+    scenario, opts = args
+    log = run_closed_loop(load_scenario(scenario), opts)
+    scn = load_scenario(scenario)
+    from .bag_eval import series_from_arrays as to_series
+    arrays = log.arrays()
+    try:
+        m = compute_metrics(to_series(arrays, scn))
+    except MetricsError as exc:
+        m = {'error': str(exc)}
+    return m, log.transitions, arrays, log.detections, log.frames
+
+
+def _headless(ns) -> int:
+    scn = load_scenario(ns.scenario)
+    dist = ns.disturbance or scn.disturbance_kind
+    jobs = [(ns.scenario, RunOptions(method=ns.method, disturbance=dist, seed=ns.seed + i,
+                                     ideal_features=ns.ideal, duration_s=ns.duration))
+            for i in range(max(1, ns.seeds))]
+    if ns.jobs > 1 and len(jobs) > 1:
+        with ProcessPoolExecutor(max_workers=ns.jobs) as pool:
+            results = list(pool.map(_one, jobs))
+    else:
+        results = [_one(j) for j in jobs]
+    failed = [(i, r[0]['error']) for i, r in enumerate(results) if 'error' in r[0]]
+    for i, err in failed:
+        print(f'seed {ns.seed + i}: {err}', file=sys.stderr)
+    good = [r for r in results if 'error' not in r[0]]
+    if not good:
+        print('uam-eval: no run reached a steady sliding window', file=sys.stderr)
+        return 1
+    metrics = mean_metrics([r[0] for r in good]) if len(good) > 1 else dict(good[0][0],
+                                                                             seeds=1)
+    det = sum(r[3] for r in results)
+    frames = sum(r[4] for r in results)
+    feats = 'ideal features' if ns.ideal else f'pixels: {det}/{frames} frames detected'
+    title = (f'scenario {scn.name}, disturbance {dist}, method {ns.method}, '
+             f'seeds {ns.seed}..{ns.seed + len(jobs) - 1} ({len(good)} used), {feats}\n'
+             f'window: sliding phase after its first 2 s, t = {metrics["window_s"][0]:.2f}..'
+             f'{metrics["window_s"][1]:.2f} s (seed {ns.seed}); surface k = '
+             f'{scn.plant.surface.stiffness_n_per_m:g} N/m, mu = '
+             f'{scn.plant.surface.friction_mu:g}, sensor noise '
+             f'{scn.plant.sensor_noise_n:g} N, attitude tau {scn.plant.attitude_tau_s:g} s')
+    label = f'{ns.method} (mean of {len(good)})' if len(good) > 1 else ns.method
+    print(format_table([(label, metrics)], PAPER_TABLE_II.get(dist), title))
+    transitions = good[0][1]
+    print('modes (first seed):')
+    for t, m, r in transitions:
+        print(f'  {t:7.2f} s  {m:<12} {r}')
+    if ns.json:
+        with open(ns.json, 'w', encoding='utf-8') as f:
+            f.write(to_json(metrics, transitions, len(good)) + '\n')
+    if ns.plots:
+        from .plots import write_plots
+        paths = write_plots(good[0][2], ns.plots, float(scn.controller['h_star'][2]))
+        print(f'plots: {", ".join(paths)}')
+    return 0
+
+
+def _from_bag(ns) -> int:
+    scn = load_scenario(ns.scenario)
+    arrays, transitions = bag_arrays(ns.bag, scn)
+    metrics = dict(compute_metrics(series_from_arrays(arrays, scn)), seeds=1)
+    title = (f'bag {ns.bag} (scenario {scn.name}), window: sliding after its first 2 s, '
+             f't = {metrics["window_s"][0]:.2f}..{metrics["window_s"][1]:.2f} s from the '
+             f'first image_moments stamp')
+    rows = [('bag', metrics)]
+    vs = None
+    if ns.vs:
+        vs, _ = bag_arrays(ns.vs, scn)
+        try:
+            rows.append(('vs', compute_metrics(series_from_arrays(vs, scn))))
+        except MetricsError as exc:
+            print(f'{ns.vs}: {exc}', file=sys.stderr)
+    print(format_table(rows, PAPER_TABLE_II.get(scn.disturbance_kind), title))
+    print('modes:')
+    for t, m, r in transitions:
+        print(f'  {t:7.2f} s  {m:<12} {r}')
+    if ns.json:
+        with open(ns.json, 'w', encoding='utf-8') as f:
+            f.write(to_json(metrics, transitions, 1) + '\n')
+    if ns.plots:
+        from .plots import write_plots
+        paths = write_plots(arrays, ns.plots, float(scn.controller['h_star'][2]), vs=vs,
+                            labels=('bag', 'vs'))
+        print(f'plots: {", ".join(paths)}')
+    return 0
+
+
+def main(argv: Optional[Sequence[str]] = None) -> int:
+    """Run ``uam-eval``; return the exit code (2 for an ordinary mistake)."""
+    ns = _parser().parse_args(argv)
+    try:
+        if ns.seeds < 1 or ns.jobs < 1:
+            raise RunError('--seeds and --jobs must be >= 1')
+        return _from_bag(ns) if ns.bag else _headless(ns)
+    except (ScenarioError, ConfigError, RunError, BagError, MetricsError, OSError) as exc:
+        print(f'uam-eval: {exc}', file=sys.stderr)
+        return 2
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,235 @@
+"""Headless closed loop: the very cores the nodes wrap, on the simulator's pixels (DESIGN §11-§12).
+
+One control period (``1 / control_hz``):
+
+1. the camera captures a frame at the camera rate: the tag is rendered into a grayscale
+   image (or, with ``ideal_features``, its true corners are projected and given 0.3 px of
+   Gaussian noise), the detector finds its corners, the corners are rotated into the
+   virtual camera with the attitude at capture time (5)-(6) and reduced to moments (7);
+2. the frame reaches the controller ``camera_delay_frames`` frames later; the q_dot Kalman
+   filter fuses it, driven by the model acceleration (11);
+3. the observer (proposed: sliding mode (14)-(16); ref25: NDO; no_observer/ref23: none)
+   updates ``d_hat``; the hybrid controller steps its mode machine and law;
+4. the thrust vector becomes an attitude + thrust setpoint for the plant's attitude loop;
+   the plant integrates at its physics rate with contact, friction, noise and disturbance.
+
+Nothing in the loop reads the ground truth except the log used for the metrics.
+"""
+
+from collections import deque
+from dataclasses import dataclass, field
+from typing import Deque, Dict, List, Optional, Tuple
+
+import numpy as np
+from uam_control.baselines import (METHODS, NdoConfig, NonlinearDisturbanceObserver,
+                                   pd_positioning_accel)
+from uam_control.controller import ControlInput, HybridController
+from uam_control.dynamics import image_acceleration
+from uam_control.observer import DisturbanceObserver, ObserverConfig
+from uam_control.thrust import thrust_vector_to_attitude
+from uam_perception.detector import DetectorConfig, TagDetector
+from uam_perception.geometry import E3, GRAVITY_MPS2
+from uam_perception.moments import image_moments
+from uam_perception.rate_estimator import RateEstimator, RateEstimatorConfig
+from uam_perception.virtual_camera import (camera_to_virtual, corners_to_virtual,
+                                           ProjectionError)
+
+from .scenario import Scenario
+from .scenario_control import controller_config, mission_config, moments_config
+
+
+class RunError(ValueError):
+    """Invalid run options; the message names the option and the allowed values."""
+
+
+@dataclass(frozen=True)
+class RunOptions:
+    """How to run a scenario.
+
+    Attributes:
+        method: one of ``METHODS``.
+        disturbance: overrides the scenario's disturbance kind (None keeps it).
+        seed: seeds the plant noise, the disturbance and the camera noise.
+        ideal_features: skip rendering and detection (true corners + 0.3 px noise).
+        duration_s: overrides the scenario's duration (None keeps it).
+        corner_noise_px: corner noise of the ideal features, px.
+    """
+
+    method: str = 'proposed'
+    disturbance: Optional[str] = None
+    seed: int = 0
+    ideal_features: bool = False
+    duration_s: Optional[float] = None
+    corner_noise_px: float = 0.3
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise RunError(f'method = {self.method!r}; allowed: {", ".join(METHODS)}')
+
+
+@dataclass
+class RunLog:
+    """Per control period, arrays over time (``t_s`` (N,)), plus the mode transitions."""
+
+    scenario: str
+    options: RunOptions
+    t_s: List[float] = field(default_factory=list)
+    mode: List[str] = field(default_factory=list)
+    p_cam_w: List[np.ndarray] = field(default_factory=list)
+    tool_w: List[np.ndarray] = field(default_factory=list)
+    q_true: List[np.ndarray] = field(default_factory=list)
+    q_meas: List[np.ndarray] = field(default_factory=list)
+    q_dot_est: List[np.ndarray] = field(default_factory=list)
+    q_star: List[np.ndarray] = field(default_factory=list)
+    h_true: List[np.ndarray] = field(default_factory=list)
+    h_star: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    d_true_w: List[np.ndarray] = field(default_factory=list)
+    d_hat_w: List[np.ndarray] = field(default_factory=list)
+    f_cmd_w: List[np.ndarray] = field(default_factory=list)
+    corners_px: List[np.ndarray] = field(default_factory=list)
+    transitions: List[Tuple[float, str, str]] = field(default_factory=list)
+    frames: int = 0
+    detections: int = 0
+    lost_frames: int = 0
+    p_tag_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    r_v: np.ndarray = field(default_factory=lambda: np.eye(3))
+
+    def arrays(self) -> Dict[str, np.ndarray]:
+        """Return every per-period series as a numpy array."""
+        names = ('t_s', 'p_cam_w', 'tool_w', 'q_true', 'q_meas', 'q_dot_est', 'q_star',
+                 'h_true', 'd_true_w', 'd_hat_w', 'f_cmd_w', 'corners_px')
+        out = {n: np.asarray(getattr(self, n), dtype=float) for n in names}
+        out['mode'] = np.asarray(self.mode)
+        return out
+
+
+class _Perception:
+    """Detector -> virtual moments -> Kalman q_dot; the same cores as the perception nodes."""
+
+    def __init__(self, scn: Scenario, opts: RunOptions) -> None:
+        self.scn = scn
+        self.opts = opts
+        self.camera = scn.make_camera(opts.seed)
+        info = self.camera.camera_info()
+        self.k = np.asarray(info['K'], dtype=float)
+        self.dist = np.asarray(info['D'], dtype=float)
+        self.detector = TagDetector(DetectorConfig(family=scn.camera.tag_family,
+                                                   tag_id=scn.camera.tag_id))
+        self.moments_cfg = moments_config(scn)
+        self.r_v = scn.R_v
+        self.r_c = np.asarray(scn.plant.R_c)
+        self.rng = np.random.default_rng(np.random.SeedSequence([opts.seed, 7]))
+
+    def corners(self, p_cam: np.ndarray, r_cam: np.ndarray) -> Optional[np.ndarray]:
+        """Return the tag corners seen in a frame captured at this pose, or None."""
+        if self.opts.ideal_features:
+            if not self.camera.tag_visible(p_cam, r_cam):
+                return None
+            c = self.camera.project_corners(p_cam, r_cam)
+            return c + self.rng.normal(0.0, self.opts.corner_noise_px, c.shape)
+        return self.detector.detect(self.camera.render(p_cam, r_cam))
+
+    def moments(self, corners: np.ndarray, r_wb: np.ndarray) -> Optional[np.ndarray]:
+        """Return q of the corners with the body attitude at capture time, or None."""
+        r_vc = camera_to_virtual(self.r_v, r_wb, self.r_c)
+        try:
+            vpx = corners_to_virtual(corners, self.k, self.dist, r_vc,
+                                     self.moments_cfg.focal_px)
+            return image_moments(vpx, self.moments_cfg)
+        except (ProjectionError, ValueError):
+            return None
+
+
+def _make_observer(method: str, cfg) -> Optional[object]:
+    if method in ('proposed',):
+        return DisturbanceObserver(ObserverConfig.from_controller(cfg))
+    if method == 'ref25':
+        return NonlinearDisturbanceObserver(NdoConfig(mass_kg=cfg.mass_kg, r_v=cfg.r_v))
+    return None
+
+
+def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
+    """Fly a scenario headless and return the log (see the module doc for the loop)."""
+    cfg = controller_config(scn)
+    mission = mission_config(scn)
+    plant = scn.make_plant(opts.seed, opts.disturbance)
+    perception = _Perception(scn, opts)
+    estimator = RateEstimator(RateEstimatorConfig())
+    observer = _make_observer(opts.method, cfg)
+    if opts.method == 'ref23':
+        controller = HybridController(cfg, mission, scn.mission.trajectory,
+                                      positioning=pd_positioning_accel, feedforward=False)
+    else:
+        controller = HybridController(cfg, mission, scn.mission.trajectory)
+    r_v = scn.R_v
+    dt = 1.0 / scn.control_hz
+    cam_period = 1.0 / scn.camera_hz
+    delay_s = scn.camera_delay_frames * cam_period
+    duration = scn.duration_s if opts.duration_s is None else float(opts.duration_s)
+    queue: Deque[Tuple[float, Optional[np.ndarray], Optional[np.ndarray]]] = deque()
+    log = RunLog(scenario=scn.name, options=opts, h_star=cfg.h_star, p_tag_w=scn.tag_center_w,
+                 r_v=r_v)
+    f_cmd = cfg.mass_kg * GRAVITY_MPS2 * E3
+    d_hat = np.zeros(3)
+    next_frame = 0.0
+    t_obs: Optional[float] = None
+    q_last: Optional[np.ndarray] = None
+    controller.start('scenario start')
+    n_steps = int(round(duration / dt))
+    for k in range(n_steps + 1):
+        t = k * dt
+        st = plant.state
+        if t + 1e-9 >= next_frame:
+            next_frame += cam_period
+            p_cam, r_cam = plant.camera_pose_w()
+            corners = perception.corners(p_cam, r_cam)
+            log.frames += 1
+            q = None if corners is None else perception.moments(corners, st.R)
+            log.detections += corners is not None
+            queue.append((t, q, corners))
+        f_e_meas = plant.contact_force_w(noisy=True)
+        new_q = None
+        shown = None
+        while queue and queue[0][0] + delay_s <= t + 1e-9:
+            t_cap, q, corners = queue.popleft()
+            shown = corners
+            accel = image_acceleration(r_v, cfg.mass_kg, f_cmd, f_e_meas, d_hat)
+            if q is None:
+                log.lost_frames += 1
+                estimator.predict(t_cap, accel)
+                new_q = None
+            elif estimator.update(t_cap, q, accel):
+                new_q = (estimator.q, estimator.q_dot, t_cap)
+        have = new_q is not None
+        if have:
+            q_m, qd_m, t_cap = new_q
+            q_last = q_m
+            if observer is not None:
+                d_hat = observer.update(0.0 if t_obs is None else t_cap - t_obs, q_m, qd_m,
+                                        f_cmd, f_e_meas)
+            t_obs = t_cap
+        out = controller.step(ControlInput(
+            t, new_q[0] if have else None, new_q[1] if have else None, f_e_meas, d_hat,
+            q_age_s=(t - new_q[2]) if have else 0.0))
+        if out.f_w is not None:
+            f_cmd = out.f_w
+        sp = thrust_vector_to_attitude(f_cmd, scn.yaw0_rad, cfg.thrust)
+        plant.command(sp.thrust_n, sp.q_wxyz)
+        p_cam, _ = plant.camera_pose_w()
+        log.t_s.append(t)
+        log.mode.append(out.mode)
+        log.p_cam_w.append(p_cam)
+        log.tool_w.append(plant.tool_tip_w())
+        log.q_true.append(r_v.T @ (scn.tag_center_w - p_cam))
+        log.q_meas.append(q_last.copy() if q_last is not None else np.full(3, np.nan))
+        log.q_dot_est.append(estimator.q_dot)
+        log.q_star.append(out.q_star)
+        log.h_true.append(-r_v.T @ st.f_e_w)
+        log.d_true_w.append(plant.disturbance_w())
+        log.d_hat_w.append(d_hat.copy())
+        log.f_cmd_w.append(f_cmd.copy())
+        log.corners_px.append(shown if shown is not None else np.full((4, 2), np.nan))
+        if k < n_steps:
+            plant.advance(dt)
+    log.transitions = list(controller.log.entries)
+    return log

@@ -1,0 +1,74 @@
+"""Scenario -> control-core settings (pure): one mapping shared by the runner and the graph.
+
+The scenario's ``controller`` block uses the paper's names (``lambda_``, ``h_star``,
+``f_min``, ``f_max``, ``max_tilt``, ``focal_px``, ``dt_s``); this module turns it, with the
+scenario's ``R_v`` and ``mission`` block, into the core's ``ControllerConfig``,
+``MissionConfig`` and ``MomentsConfig``.
+"""
+
+from typing import Any, Dict, Mapping
+
+from uam_control.config import ControllerConfig, MissionConfig
+from uam_control.errors import ConfigError
+from uam_control.thrust import ThrustLimits
+from uam_perception.moments import MomentsConfig
+
+from .scenario import Scenario
+
+GAIN_KEYS = ('mass_kg', 'M', 'C', 'K', 'k_s', 'lambda_', 'k_d', 'k_c', 'gamma', 'k_r')
+OTHER_KEYS = ('h_star', 'f_min', 'f_max', 'max_tilt', 'focal_px', 'dt_s', 'd_hat_limit_n')
+
+
+def controller_mapping(scn: Scenario) -> Dict[str, Any]:
+    """Return the flat ``ControllerConfig.from_mapping`` dict of a scenario.
+
+    Raises:
+        ConfigError: for a key of the ``controller`` block that the core does not know.
+    """
+    block: Mapping[str, Any] = scn.controller
+    unknown = sorted(set(block) - set(GAIN_KEYS) - set(OTHER_KEYS))
+    if unknown:
+        raise ConfigError(f'{scn.source}: controller.{unknown[0]} is not a controller '
+                          f'setting; allowed: {sorted(GAIN_KEYS + OTHER_KEYS)}')
+    out: Dict[str, Any] = {k: float(block[k]) for k in GAIN_KEYS if k in block}
+    out['r_v_zyx_rad'] = list(scn.R_v_zyx_rad)
+    if 'h_star' in block:
+        out['h_star_n'] = [float(x) for x in block['h_star']]
+    for src, dst in (('f_min', 'f_min_n'), ('f_max', 'f_max_n'), ('max_tilt', 'max_tilt_rad'),
+                     ('d_hat_limit_n', 'd_hat_limit_n')):
+        if src in block:
+            out[dst] = float(block[src])
+    return out
+
+
+def controller_config(scn: Scenario) -> ControllerConfig:
+    """Return the validated ``ControllerConfig`` of a scenario (errors name the field)."""
+    try:
+        return ControllerConfig.from_mapping(controller_mapping(scn))
+    except ConfigError as exc:
+        raise ConfigError(f'{scn.source}: controller: {exc}') from None
+
+
+def thrust_limits(scn: Scenario) -> ThrustLimits:
+    """Return the thrust limits of a scenario's controller."""
+    return controller_config(scn).thrust
+
+
+def mission_config(scn: Scenario, **overrides: Any) -> MissionConfig:
+    """Return the mode-machine settings of a scenario (approach at the trajectory's start)."""
+    m = scn.mission
+    q0 = m.trajectory.sample(0.0)[0]
+    values: Dict[str, Any] = dict(
+        contact_depth_m=m.contact_depth_m, standoff_m=max(m.standoff_m, 1e-3),
+        approach_xy_m=(float(q0[0]), float(q0[1])),
+        retreat_depth_m=m.contact_depth_m + max(m.retreat_m, 1e-3),
+        f_abort_n=max(25.0, 5.0 * float(scn.controller.get('h_star', [0, 0, 5])[2])))
+    values.update(overrides)
+    return MissionConfig(**values)
+
+
+def moments_config(scn: Scenario) -> MomentsConfig:
+    """Return the moment settings: virtual focal ``c``, tag side, ``z*`` = contact depth."""
+    focal = float(scn.controller.get('focal_px', scn.camera.focal_px))
+    return MomentsConfig(focal_px=focal, tag_size_m=scn.camera.tag_size_m,
+                         z_star_m=scn.mission.contact_depth_m)
