@@ -57,6 +57,8 @@ class DetectorConfig:
         thresh_win_px: smallest and largest adaptive-threshold window, px, odd, [3, 99];
             windows are tried from the smallest in steps of 10 px (cv2.aruco's defaults
             are (3, 23); two windows halve the search time).
+        roi_thresh_win_px: the single adaptive-threshold window used in the tracking region,
+            px, odd, [3, 99] (one pass: 2-3x faster; a miss falls back to the full search).
     """
 
     family: str = 'DICT_APRILTAG_36h11'
@@ -69,6 +71,7 @@ class DetectorConfig:
     track: bool = True
     min_side_px: float = 8.0
     thresh_win_px: Tuple[int, int] = (5, 15)
+    roi_thresh_win_px: int = 7
 
     def __post_init__(self) -> None:
         if not isinstance(self.family, str) or not self.family.startswith('DICT_') or \
@@ -109,6 +112,11 @@ class DetectorConfig:
             raise DetectorConfigError(
                 f'thresh_win_px = {tw!r} must be two odd integers in [3, 99], min <= max')
         object.__setattr__(self, 'thresh_win_px', (int(tw[0]), int(tw[1])))
+        rw = self.roi_thresh_win_px
+        if isinstance(rw, bool) or not isinstance(rw, (int, np.integer)) or rw % 2 == 0 \
+                or not 3 <= rw <= 99:
+            raise DetectorConfigError(
+                f'roi_thresh_win_px = {rw!r} must be an odd integer in [3, 99]')
         if not isinstance(self.track, bool):
             raise DetectorConfigError(f'track = {self.track!r} must be true or false')
 
@@ -135,6 +143,14 @@ class TagDetector:
         params.adaptiveThreshWinSizeMax = int(config.thresh_win_px[1])
         params.adaptiveThreshWinSizeStep = 10
         self._detector = cv2.aruco.ArucoDetector(dictionary, params)
+        roi_params = cv2.aruco.DetectorParameters()
+        roi_params.cornerRefinementMethod = params.cornerRefinementMethod
+        roi_params.cornerRefinementWinSize = params.cornerRefinementWinSize
+        roi_params.cornerRefinementMinAccuracy = params.cornerRefinementMinAccuracy
+        roi_params.cornerRefinementMaxIterations = params.cornerRefinementMaxIterations
+        roi_params.adaptiveThreshWinSizeMin = int(config.roi_thresh_win_px)
+        roi_params.adaptiveThreshWinSizeMax = int(config.roi_thresh_win_px)
+        self._roi_detector = cv2.aruco.ArucoDetector(dictionary, roi_params)
         self._cells = int(dictionary.markerSize) + 2
         n = int(config.edge_samples)
         self._edge_t = np.linspace(0.15, 0.85, n)
@@ -224,8 +240,9 @@ class TagDetector:
             return pts
         return out
 
-    def _search(self, gray: np.ndarray, x0: int, y0: int) -> Optional[np.ndarray]:
-        corners, ids, _ = self._detector.detectMarkers(gray)
+    def _search(self, gray: np.ndarray, x0: int, y0: int,
+                detector: 'cv2.aruco.ArucoDetector') -> Optional[np.ndarray]:
+        corners, ids, _ = detector.detectMarkers(gray)
         if ids is None or len(ids) == 0:
             return None
         want = int(self.config.tag_id)
@@ -265,12 +282,12 @@ class TagDetector:
             x0, y0 = max(0, int(lo[0] - m)), max(0, int(lo[1] - m))
             x1, y1 = min(w, int(math.ceil(hi[0] + m)) + 1), min(h, int(math.ceil(hi[1] + m)) + 1)
             if x1 - x0 >= 16 and y1 - y0 >= 16 and (x1 - x0) * (y1 - y0) < 0.8 * w * h:
-                found = self._search(img[y0:y1, x0:x1], x0, y0)
+                found = self._search(img[y0:y1, x0:x1], x0, y0, self._roi_detector)
                 if found is not None:
                     self.roi_hits += 1
         if found is None:
             self.full_searches += 1
-            found = self._search(img, 0, 0)
+            found = self._search(img, 0, 0, self._detector)
         self._last = found
         if found is None:
             self.misses += 1

@@ -308,7 +308,9 @@ class Plant:
             return np.zeros(3)
         s = self.config.surface
         self._penetration = -dist
-        v_tip = v + R @ np.cross(omega_b, self._tool_b)
+        wx, wy, wz = omega_b
+        bx, by, bz = self._tool_b
+        v_tip = v + R @ np.array([wy * bz - wz * by, wz * bx - wx * bz, wx * by - wy * bx])
         vn = float(self._n @ v_tip)
         normal = s.stiffness_n_per_m * self._penetration - s.damping_ns_per_m * vn
         if normal <= 0.0:
