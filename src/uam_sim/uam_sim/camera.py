@@ -204,14 +204,38 @@ class TagCamera:
         self._frame = np.empty((h, w), np.uint8)
         self._noise_extra = 4096
         if config.noise_sigma > 0.0:
-            bank = rng.standard_normal(h * w + self._noise_extra) * config.noise_sigma
-            self._noise_bank = np.clip(np.round(bank), -127, 127).astype(np.int16)
+            bank = np.clip(np.round(rng.standard_normal(h * w + self._noise_extra)
+                                    * config.noise_sigma), -255, 255)
+            # Signed noise as two saturating uint8 images (one of them is 0 at each pixel):
+            # frame + pos - neg equals the clipped signed sum, at uint8 speed.
+            self._noise_pos = np.maximum(bank, 0).astype(np.uint8)
+            self._noise_neg = np.maximum(-bank, 0).astype(np.uint8)
+            self._has_noise = True
         else:
-            self._noise_bank = None
+            self._has_noise = False
         self._rng = rng
+        self._blur_cache = {}
         self.frames_rendered = 0
         self.frames_tag_visible = 0
         self.last_rendered_corners: Optional[np.ndarray] = None
+
+    def _blurred(self, cell_src: float, bitmap: np.ndarray, sigma_src: float) -> np.ndarray:
+        """Return the bitmap blurred by ``sigma_src`` (cached, sigma quantised to 5 %).
+
+        A symmetric blur does not move an edge's mid-level crossing, so the quantisation
+        changes only the edge width, never the corner positions.
+        """
+        if sigma_src <= 0.25:
+            return bitmap
+        key = (cell_src, int(round(math.log(sigma_src) / 0.05)))
+        hit = self._blur_cache.get(key)
+        if hit is None:
+            if len(self._blur_cache) > 64:
+                self._blur_cache.clear()
+            hit = cv2.GaussianBlur(bitmap, (0, 0), math.exp(key[1] * 0.05),
+                                   borderType=cv2.BORDER_REPLICATE)
+            self._blur_cache[key] = hit
+        return hit
 
     def camera_info(self) -> Dict[str, object]:
         """Return ``{'K', 'D', 'width', 'height'}`` (plumb-bob model, ``D`` zeros)."""
@@ -271,9 +295,7 @@ class TagCamera:
                     cell_src, bitmap, src = cell_px, bm, sc
             # Optics blur and pixel-area integration applied before sampling, in bitmap px.
             sigma_src = (cell_src / cell_img) * math.sqrt(cfg.blur_sigma_px ** 2 + 1.0 / 12.0)
-            if sigma_src > 0.25:
-                bitmap = cv2.GaussianBlur(bitmap, (0, 0), sigma_src,
-                                          borderType=cv2.BORDER_REPLICATE)
+            bitmap = self._blurred(cell_src, bitmap, sigma_src)
             if cfg.corner_jitter_px > 0.0:
                 corners = corners + self._rng.standard_normal((4, 2)) * cfg.corner_jitter_px
             self.last_rendered_corners = corners
@@ -290,10 +312,10 @@ class TagCamera:
                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
                 if self.tag_visible(p_cam, R_cam_w):
                     self.frames_tag_visible += 1
-        if self._noise_bank is not None:
+        if self._has_noise:
             off = int(self._rng.integers(0, self._noise_extra))
-            noise = self._noise_bank[off:off + h * w].reshape(h, w)
-            cv2.add(frame, noise, dst=frame, dtype=cv2.CV_8U)
+            cv2.add(frame, self._noise_pos[off:off + h * w].reshape(h, w), dst=frame)
+            cv2.subtract(frame, self._noise_neg[off:off + h * w].reshape(h, w), dst=frame)
         return frame
 
 
