@@ -97,6 +97,20 @@ class RateEstimator:
         qn = self.config.accel_noise_mps2 ** 2 * np.outer(g, g)
         self.p = f @ self.p @ f.T + qn
 
+    def extrapolate(self, t_s: float, accel: Optional[np.ndarray] = None) -> tuple:
+        """Return ``(q, q_dot)`` predicted to ``t_s`` by the model, without changing the state.
+
+        Compensates the camera latency: the filter's state is at the last frame's stamp,
+        the controller acts at ``t_s``. Before the first frame, or for ``t_s`` not after
+        the state time, it returns the current estimate.
+        """
+        if self.t_s is None or t_s <= self.t_s:
+            return self.q, self.q_dot
+        dt = t_s - self.t_s
+        a = np.zeros(3) if accel is None or not np.all(np.isfinite(accel)) else \
+            np.asarray(accel, dtype=float)
+        return self.x[:, 0] + dt * self.x[:, 1] + 0.5 * dt * dt * a, self.x[:, 1] + dt * a
+
     def predict(self, t_s: float, accel: Optional[np.ndarray] = None) -> None:
         """Advance the state to ``t_s`` without a measurement (``accel`` in m/s^2, or None)."""
         if self.t_s is None or t_s <= self.t_s:

@@ -88,8 +88,9 @@ def bag_arrays(path: str, scn: Scenario) -> Tuple[Dict[str, np.ndarray], List[Tu
     cam_b = np.asarray(scn.plant.camera_offset_b)
     tool_b = np.asarray(scn.plant.tool_offset_b)
     h_star = np.asarray(scn.controller.get('h_star', [0.0, 0.0, 0.0]), dtype=float)
-    out: Dict[str, list] = {k: [] for k in ('t_s', 'mode', 'p_cam_w', 'tool_w', 'q_meas',
-                                             'q_star', 'h_true', 'd_hat_w', 'corners_px')}
+    keys = ('t_s', 'mode', 'p_cam_w', 'tool_w', 'q_meas', 'q_star', 'h_true', 'd_hat_w',
+            'corners_px')
+    out: Dict[str, list] = {k: [] for k in keys}
     nan3 = np.full(3, np.nan)
     t_first_mode = tr['/controller/mode'].t[0] if tr['/controller/mode'].t else None
     for t, q in zip(tr['/image_moments'].t, tr['/image_moments'].v):

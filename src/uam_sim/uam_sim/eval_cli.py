@@ -13,7 +13,7 @@ window, stated) beside the paper's Table II row; ``--json`` writes the issue's d
 import argparse
 from concurrent.futures import ProcessPoolExecutor
 import sys
-from typing import List, Optional, Sequence
+from typing import Optional, Sequence
 
 from uam_control.baselines import METHODS
 from uam_control.errors import ConfigError
@@ -77,8 +77,10 @@ def _headless(ns) -> int:
     if not good:
         print('uam-eval: no run reached a steady sliding window', file=sys.stderr)
         return 1
-    metrics = mean_metrics([r[0] for r in good]) if len(good) > 1 else dict(good[0][0],
-                                                                             seeds=1)
+    if len(good) > 1:
+        metrics = mean_metrics([r[0] for r in good])
+    else:
+        metrics = dict(good[0][0], seeds=1)
     det = sum(r[3] for r in results)
     frames = sum(r[4] for r in results)
     feats = 'ideal features' if ns.ideal else f'pixels: {det}/{frames} frames detected'

@@ -61,6 +61,7 @@ class RunOptions:
     ideal_features: bool = False
     duration_s: Optional[float] = None
     corner_noise_px: float = 0.3
+    latency_compensation: bool = False
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
@@ -199,7 +200,11 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
                 estimator.predict(t_cap, accel)
                 new_q = None
             elif estimator.update(t_cap, q, accel):
-                new_q = (estimator.q, estimator.q_dot, t_cap)
+                if opts.latency_compensation:
+                    q_now, qd_now = estimator.extrapolate(t, accel)
+                    new_q = (q_now, qd_now, t_cap)
+                else:
+                    new_q = (estimator.q, estimator.q_dot, t_cap)
         have = new_q is not None
         if have:
             q_m, qd_m, t_cap = new_q
