@@ -37,6 +37,10 @@ _REFINE = {
 }
 
 
+_NEXT = np.array([1, 2, 3, 0])
+_PREV = np.array([3, 0, 1, 2])
+
+
 class DetectorConfigError(ValueError):
     """A detector setting is invalid; the message names the field, the value and the range."""
 
@@ -178,62 +182,60 @@ class TagDetector:
 
     def _refine_edges(self, gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
         """Return corners refined by fitting the four outer edges (see the module doc)."""
-        side = float(np.mean(np.linalg.norm(np.roll(pts, -1, axis=0) - pts, axis=1)))
-        cell = side / self._cells
-        if cell < 2.5:
+        b = pts[_NEXT]
+        ab = b - pts
+        length = np.sqrt((ab * ab).sum(axis=1))
+        cell = float(length.mean()) / self._cells
+        if cell < 2.5 or np.any(length < 1e-6):
             self.edge_fallbacks += 1
             return pts
         reach = min(0.7 * cell, 6.0)
-        a = pts
-        b = np.roll(pts, -1, axis=0)
-        d = b - a
-        d /= np.linalg.norm(d, axis=1, keepdims=True)
-        normal = np.stack([d[:, 1], -d[:, 0]], axis=1)
-        centre = pts.mean(axis=0)
-        flip = np.einsum('ij,ij->i', normal, 0.5 * (a + b) - centre) < 0.0
-        normal[flip] *= -1.0
-        base = a[:, None, :] + self._edge_t[None, :, None] * (b - a)[:, None, :]  # (4, S, 2)
+        d = ab / length[:, None]
+        normal = np.column_stack([d[:, 1], -d[:, 0]])
+        outward = ((0.5 * (pts + b) - pts.mean(axis=0)) * normal).sum(axis=1)
+        normal[outward < 0.0] *= -1.0
+        base = pts[:, None, :] + self._edge_t[None, :, None] * ab[:, None, :]  # (4, S, 2)
         offs = reach * self._prof_u  # (M,)
+        n_s, n_m = self._edge_t.size, offs.size
         samp = base[:, :, None, :] + offs[None, None, :, None] * normal[:, None, None, :]
-        n_edges, n_s, n_m, _ = samp.shape
-        maps = samp.reshape(n_edges * n_s, n_m, 2).astype(np.float32)
-        prof = cv2.remap(gray, maps[..., 0], maps[..., 1], cv2.INTER_LINEAR,
+        maps = samp.reshape(4 * n_s, n_m, 2).astype(np.float32)
+        prof = cv2.remap(gray, maps, None, cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
-        half = prof.shape[1] // 2
+        half = n_m // 2
         lo = prof[:, :half].min(axis=1)
         hi = prof[:, half + 1:].max(axis=1)
         mid = 0.5 * (lo + hi)
         above = prof >= mid[:, None]
         # First index from the dark side at which the profile reaches the mid level.
         idx = np.argmax(above, axis=1)
-        ok = (hi - lo > 20.0) & (idx > 0) & above[np.arange(len(idx)), idx]
-        i1 = np.clip(idx, 1, n_m - 1)
-        rows = np.arange(len(idx))
+        rows = np.arange(idx.size)
+        i1 = np.maximum(idx, 1)
         v0, v1 = prof[rows, i1 - 1], prof[rows, i1]
-        frac = np.where(v1 > v0, (mid - v0) / np.maximum(v1 - v0, 1e-9), 0.5)
-        o_edge = offs[i1 - 1] + frac * (offs[1] - offs[0])
-        o_edge = o_edge.reshape(n_edges, n_s)
-        ok = ok.reshape(n_edges, n_s)
+        ok = ((hi - lo > 20.0) & (idx > 0) & (v1 > v0)).reshape(4, n_s)
         counts = ok.sum(axis=1)
         if np.any(counts < 3):
             self.edge_fallbacks += 1
             return pts
-        # Total-least-squares line per edge, batched: centroid + principal direction.
+        frac = (mid - v0) / np.maximum(v1 - v0, 1e-9)
+        o_edge = (offs[i1 - 1] + frac * (offs[1] - offs[0])).reshape(4, n_s)
+        # Total-least-squares line per edge: centroid + principal direction (closed form).
         q = base + o_edge[..., None] * normal[:, None, :]  # (4, S, 2)
-        w = ok[..., None].astype(np.float64)
-        c = (q * w).sum(axis=1) / counts[:, None]
-        r = (q - c[:, None, :]) * w
-        cov = np.einsum('esi,esj->eij', r, r)
-        _, vecs = np.linalg.eigh(cov)
-        t = vecs[:, :, 1]  # (4, 2) direction of the largest eigenvalue
-        # Corner i = intersection of edge i-1 and edge i: c1 + s t1 = c2 + u t2.
-        c1, t1 = np.roll(c, 1, axis=0), np.roll(t, 1, axis=0)
-        det = -t1[:, 0] * t[:, 1] + t1[:, 1] * t[:, 0]
+        w = ok.astype(np.float64)
+        c = (q * w[..., None]).sum(axis=1) / counts[:, None]
+        r = (q - c[:, None, :]) * w[..., None]
+        sxx = (r[..., 0] ** 2).sum(axis=1)
+        syy = (r[..., 1] ** 2).sum(axis=1)
+        sxy = (r[..., 0] * r[..., 1]).sum(axis=1)
+        ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+        t = np.column_stack([np.cos(ang), np.sin(ang)])
+        # Corner i = intersection of edge i-1 and edge i: c1 + s t1 = c + u t.
+        c1, t1 = c[_PREV], t[_PREV]
+        det = t1[:, 1] * t[:, 0] - t1[:, 0] * t[:, 1]
         if np.any(np.abs(det) < 1e-6):
             self.edge_fallbacks += 1
             return pts
         dc = c - c1
-        s1 = (-dc[:, 0] * t[:, 1] + dc[:, 1] * t[:, 0]) / det
+        s1 = (dc[:, 1] * t[:, 0] - dc[:, 0] * t[:, 1]) / det
         out = c1 + s1[:, None] * t1
         if np.max(np.abs(out - pts)) > max(2.0, cell):
             self.edge_fallbacks += 1
