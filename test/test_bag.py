@@ -428,3 +428,38 @@ def test_cli_record_sigterm_closes_and_sigkill_is_repairable(tmp_path):
     finally:
         node.destroy_node()
         rclpy.try_shutdown(context=context)
+
+
+def test_player_clock_loop_and_latched_replay(tmp_path):
+    path = tmp_path / 'bag'
+    with BagWriter(path) as writer:
+        chatter = writer.add_topic('/chatter', STRING, [to_bag_qos(RELIABLE)])
+        mode = writer.add_topic('/controller/mode', STRING, [to_bag_qos(LATCHED)])
+        writer.write(mode, 5 * 10**9, _string('SLIDING'))
+        for k in range(10):
+            writer.write(chatter, 5 * 10**9 + k * 10**7, _string(f'm{k}'))
+    graph = _Graph()
+    try:
+        from rosgraph_msgs.msg import Clock
+        probe = graph.add(rclpy.create_node('probe', context=graph.context))
+        clocks = []
+        probe.create_subscription(Clock, '/clock', lambda m: clocks.append(
+            m.clock.sec * 10**9 + m.clock.nanosec), 10)
+        player = Player(path, clock=True, loop=True, delay_s=0.0, rate=1.0,
+                        context=graph.context)
+        assert graph.spin_until(lambda: player._clock_pub.get_subscription_count() > 0, 10.0)
+        thread = threading.Thread(target=player.run, args=(lambda: player.published >= 33,))
+        thread.start()
+        graph.spin_until(lambda: not thread.is_alive(), 10.0)
+        thread.join()
+        assert player.published == 33  # looped: 11 messages per pass
+        assert graph.spin_until(lambda: len(clocks) > 10, 2.0)
+        assert all(5 * 10**9 <= c <= 5 * 10**9 + 10**8 for c in clocks)
+        # A subscriber that joins after the replay still gets the latched mode.
+        got = []
+        probe.create_subscription(String, '/controller/mode', lambda m: got.append(m.data),
+                                  LATCHED)
+        assert graph.spin_until(lambda: got == ['SLIDING'], 5.0), got
+        player.destroy_node()
+    finally:
+        graph.close()

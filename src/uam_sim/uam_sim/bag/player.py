@@ -89,31 +89,37 @@ class Player(Node):
         if self._clock_pub is not None:
             self._clock_pub.publish(_ns_to_time_msg(t_ns))
 
-    def _wait_until(self, wall_target: float, wall0: float, should_stop: Callable[[], bool]
-                    ) -> bool:
-        """Sleep until ``wall_target`` (monotonic s); return False if asked to stop."""
+    def _wait_until(self, wall_target: float, wall0: float, should_stop: Callable[[], bool],
+                    bag_target_ns: int) -> bool:
+        """Sleep until ``wall_target`` (monotonic s); return False if asked to stop.
+
+        ``/clock`` runs with the wall time scaled by ``rate`` but never passes
+        ``bag_target_ns``, the time of the next message, so it never steps back.
+        """
         while True:
             if should_stop():
                 return False
             now = time.monotonic()
             remaining = wall_target - now
             if self._clock_pub is not None:
-                self._publish_clock(self.start_ns + int((now - wall0) * self.rate * 1e9))
+                elapsed_ns = max(0, int((now - wall0) * self.rate * 1e9))
+                self._publish_clock(min(self.start_ns + elapsed_ns, bag_target_ns))
             if remaining <= 0.0:
                 return True
             time.sleep(min(remaining, CLOCK_PERIOD_S))
 
     def run(self, should_stop: Callable[[], bool] = lambda: False) -> int:
         """Play the bag (repeatedly with ``loop``) until done or ``should_stop()``."""
-        if not self._wait_until(time.monotonic() + self.delay_s, time.monotonic(),
-                                lambda: should_stop()):
+        now = time.monotonic()
+        if not self._wait_until(now + self.delay_s, now + self.delay_s, should_stop,
+                                self.start_ns):
             return self.published
         topics = list(self._pubs)
         while True:
             wall0 = time.monotonic()
             for rec in read_raw(self.path, topics, self.start_ns):
                 target = wall0 + (rec.t_ns - self.start_ns) * 1e-9 / self.rate
-                if not self._wait_until(target, wall0, should_stop):
+                if not self._wait_until(target, wall0, should_stop, rec.t_ns):
                     return self.published
                 self._publish_clock(rec.t_ns)
                 self._pubs[rec.topic].publish(rec.data)
