@@ -156,7 +156,8 @@ class MissionConfig:
         t_settle_s: time within tolerance before CONTACT, s (>= 0).
         f_detect_n: contact detected when ``h_z`` exceeds this, N (> 0).
         t_detect_s: ... for this long, s (>= 0).
-        force_tol_n: contact settled when |e_f,z| stays below this, N (> 0).
+        force_tol_n: contact settled when the low-passed |e_f,z| stays below this, N (> 0).
+        force_filter_s: time constant of that low-pass, s (> 0).
         t_force_settle_s: ... for this long, s (>= 0).
         t_contact_timeout_s: no contact within this -> RETREAT, s (> 0).
         t_lost_s: tag lost longer than this -> HOLD, s (> 0).
@@ -174,6 +175,7 @@ class MissionConfig:
     f_detect_n: float = 1.0
     t_detect_s: float = 0.1
     force_tol_n: float = 0.5
+    force_filter_s: float = 0.5
     t_force_settle_s: float = 1.0
     t_contact_timeout_s: float = 15.0
     t_lost_s: float = 0.5
@@ -184,6 +186,7 @@ class MissionConfig:
 
     def __post_init__(self) -> None:
         for name in ('contact_depth_m', 'standoff_m', 'tol_m', 'f_detect_n', 'force_tol_n',
+                     'force_filter_s',
                      't_contact_timeout_s', 't_lost_s', 't_stale_s', 'retreat_time_s'):
             require_positive(name, getattr(self, name))
         for name in ('t_settle_s', 't_detect_s', 't_force_settle_s'):

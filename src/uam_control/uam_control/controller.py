@@ -77,6 +77,7 @@ class _Timers:
     lost_since: Optional[float] = None
     mode_since: float = 0.0
     in_contact: bool = False
+    e_f_lp: float = 0.0
 
 
 @dataclass
@@ -206,7 +207,7 @@ class HybridController:
             return HOLD, f'tag lost for more than t_lost = {m.t_lost_s} s'
         return None
 
-    def _progress(self, t_s: float, err: Errors, e_f: NDArray, h: NDArray,
+    def _progress(self, t_s: float, dt: float, err: Errors, e_f: NDArray, h: NDArray,
                   have_q: bool) -> Optional[Tuple[str, str]]:
         m = self.mission
         tm = self._t
@@ -224,12 +225,16 @@ class HybridController:
                     tm.detect_since = t_s if tm.detect_since is None else tm.detect_since
                     if t_s - tm.detect_since >= m.t_detect_s:
                         tm.in_contact = True
+                        tm.e_f_lp = float(e_f[2])
                         self.filter.reset()          # sigma resets on contact onset (§7)
                 else:
                     tm.detect_since = None
                 if not tm.in_contact and t_s - tm.mode_since > m.t_contact_timeout_s:
                     return RETREAT, f'no contact within {m.t_contact_timeout_s} s'
-            elif abs(e_f[2]) < m.force_tol_n:
+                return None
+            # the settle test looks at the low-passed force error, not at its noise
+            tm.e_f_lp += (1.0 - np.exp(-dt / m.force_filter_s)) * (float(e_f[2]) - tm.e_f_lp)
+            if abs(tm.e_f_lp) < m.force_tol_n:
                 tm.force_since = t_s if tm.force_since is None else tm.force_since
                 if t_s - tm.force_since >= m.t_force_settle_s:
                     return SLIDING, f'force settled within {m.force_tol_n} N'
@@ -269,7 +274,7 @@ class HybridController:
         err = image_errors(inp.q, inp.q_dot, q_star, qd_star) if have_q else \
             Errors(np.zeros(3), np.zeros(3))
         if nxt is None:
-            nxt = self._progress(t_s, err, e_f, h, have_q)
+            nxt = self._progress(t_s, dt, err, e_f, h, have_q)
         if nxt is not None:
             transition = self._enter(t_s, *nxt)
             q_star, qd_star, qdd_star = self._reference(t_s)
