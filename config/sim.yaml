@@ -10,7 +10,8 @@ sim:
     autopilot_flavour: 'px4'         # px4 | ardupilot
     hover_thrust: 0.5                # must match mavlink_bridge's thrust model
     thrust_model: 'linear'
-    tick_rate_hz: 100.0              # physics timer; imu, contact_wrench, ground_truth/odom rate
+    tick_rate_hz: 200.0              # physics timer; frames at the tick nearest each camera instant
+    state_rate_hz: 100.0             # imu, contact_wrench, ground_truth/odom
     max_step_s: 0.05                 # cap on one advance (no spiral after a late tick)
     camera_rate_hz: 0.0              # 0 = the scenario's (50 Hz)
     camera_delay_frames: 0           # the real pipeline adds its own latency in the graph

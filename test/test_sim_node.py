@@ -95,9 +95,11 @@ def test_outputs_frames_stamps_and_hover(graph):
     assert stamp_to_sec(img.header.stamp) in stamps, 'camera_info carries the image stamp'
     info = sink.infos[-1]
     assert info.k[0] == pytest.approx(220.0) and info.k[2] == pytest.approx(320.0)
-    # Frames 20 ms apart in plant time, stamps near the ROS clock.
+    # Frames 20 ms apart on average (ticks of 10 ms), stamps near the ROS clock.
     image_stamps = np.array([stamp_to_sec(i.header.stamp) for i in sink.images])
-    np.testing.assert_allclose(np.diff(image_stamps), 0.02, atol=1e-6)
+    gaps = np.diff(image_stamps)
+    assert np.all(gaps > 0.005) and np.all(gaps < 0.045)
+    assert np.mean(gaps) == pytest.approx(0.02, abs=0.002)
     now = sim.get_clock().now().nanoseconds * 1e-9
     assert t_start - 0.1 <= image_stamps[0] and image_stamps[-1] <= now + 1e-3
     assert now - image_stamps[-1] < 0.3

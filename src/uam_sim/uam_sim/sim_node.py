@@ -4,7 +4,12 @@ The plant (``uam_sim.plant``) follows the wall clock: a timer at ``tick_rate_hz`
 it by the ROS time elapsed since the last tick, capped at ``max_step_s`` (a late tick
 never makes the simulation spiral; the time lost is counted in ``overruns`` and the stamp
 origin moves forward by it, so stamps keep tracking the ROS clock). Every message is
-stamped ``t0 + plant_time``, where ``t0`` is the ROS time of the first tick.
+stamped ``t0 + plant_time``, where ``t0`` is the ROS time of the first tick. A camera
+frame is captured at the tick nearest to each camera instant (``k / camera rate``), at the
+plant time that tick reached, and published at once: its stamp is its capture time and the
+publication follows within the render time (about 1 ms), so the graph's latency figures do
+not include the tick's phase; frame intervals jitter by up to one tick (5 ms at 200 Hz).
+The state topics follow the same rule at ``state_rate_hz``.
 
 Actuation (parameter ``actuation``):
     ``force``: subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, thrust vector in W,
@@ -25,15 +30,15 @@ Topics (relative names):
         ``camera_delay_frames`` frames (default 0: the real pipeline adds its own latency);
     publishes ``contact_wrench`` (geometry_msgs/WrenchStamped, frame ``base_link``): the
         force ON the UAM from the surface, f_e, in body FLU, noisy (the plant's sensor
-        model: ``-R_s h_s``), torque zero; at every tick;
+        model: ``-R_s h_s``), torque zero; at ``state_rate_hz``;
     publishes ``imu`` (sensor_msgs/Imu, frame ``base_link``; topic name from
         ``imu_topic``): body attitude in W (ENU/FLU), angular velocity (FLU), specific
-        force ``R^T (f_t R e3 + f_e + d) / m`` (FLU); at every tick. With the bridge in
+        force ``R^T (f_t R e3 + f_e + d) / m`` (FLU); at ``state_rate_hz``. With the bridge in
         the graph the bridge publishes ``imu`` and ``uam-graph`` moves this one to
         ``ground_truth/imu``;
     publishes ``ground_truth/odom`` (nav_msgs/Odometry, frame ``world``, child
         ``base_link``): position and attitude, and the twist in W (linear velocity and
-        angular velocity both expressed in W); at every tick.
+        angular velocity both expressed in W); at ``state_rate_hz``.
 
 Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
 ``config/sim.yaml``. All are read-only (structural).
@@ -81,8 +86,10 @@ PARAMETERS: Dict[str, Tuple[Any, int, str, Optional[Tuple[float, float]]]] = {
     'hover_thrust': (0.5, _F, 'normalised hover thrust of the autopilot thrust model (must '
                      "match the bridge's)", (0.01, 0.99)),
     'thrust_model': ('linear', _S, 'linear | quadratic (must match the bridge)', None),
-    'tick_rate_hz': (100.0, _F, 'rate of the physics timer (and of imu, contact_wrench, '
-                     'ground_truth/odom), Hz', (10.0, 1000.0)),
+    'tick_rate_hz': (200.0, _F, 'rate of the physics timer, Hz (frames are captured at the '
+                     'tick nearest to each camera instant)', (10.0, 1000.0)),
+    'state_rate_hz': (100.0, _F, 'rate of imu, contact_wrench and ground_truth/odom, Hz (at '
+                      'most the tick rate)', (1.0, 1000.0)),
     'max_step_s': (0.05, _F, 'largest plant advance per tick, s', (0.001, 1.0)),
     'camera_rate_hz': (0.0, _F, "camera frame rate, Hz; 0 = the scenario's", (0.0, 1000.0)),
     'camera_delay_frames': (0, _I, 'frames between capture and publication', (0, 50)),
@@ -178,7 +185,6 @@ class SimNode(Node):
         self.yaw_ref_rad = world.yaw0_rad
         self.counters: Dict[str, int] = collections.Counter()
         self.frames_published = 0
-        self._frame_index = 0
         self._delay: Deque[Tuple[float, bytes]] = collections.deque()
         self._last_cmd_s = -math.inf
         self._autopilot = None
@@ -205,6 +211,9 @@ class SimNode(Node):
         self._odom_pub = self.create_publisher(Odometry, 'ground_truth/odom', RELIABLE)
         self._info_template = self._camera_info_msg()
         self._next_frame_t_s = 0.0
+        self._tick_s = 1.0 / p['tick_rate_hz']
+        self._state_period_s = 1.0 / min(p['state_rate_hz'], p['tick_rate_hz'])
+        self._next_state_t_s = 0.0
         self._timer = self.create_timer(1.0 / p['tick_rate_hz'], self._tick)
         self.get_logger().info(
             f'sim: scenario {p["scenario"] or "(built-in)"}, actuation {self.actuation}'
@@ -288,17 +297,22 @@ class SimNode(Node):
     def _tick(self) -> None:
         now_s = self.get_clock().now().nanoseconds * 1e-9
         dt = self.clock_map.step(now_s, self.plant.t_s)
-        end_t = self.plant.t_s + dt
         self._actuate()
-        # Advance in segments that end exactly at the camera instants.
-        while self._next_frame_t_s <= end_t + 1e-9:
-            self.plant.advance(max(0.0, self._next_frame_t_s - self.plant.t_s))
+        self.plant.advance(dt)
+        # A frame is captured at the tick nearest to each camera instant, at the plant time
+        # reached (= now): published at once, its stamp is its capture time.
+        if self.plant.t_s + 0.5 * self._tick_s >= self._next_frame_t_s:
             self._capture()
-            self._frame_index += 1
-            self._next_frame_t_s = self._frame_index / self.camera_rate_hz
+            period = 1.0 / self.camera_rate_hz
+            self._next_frame_t_s += period
+            if self._next_frame_t_s < self.plant.t_s - 0.5 * period:
+                self.counters['frames_skipped'] += 1  # late: do not burst to catch up
+                self._next_frame_t_s = self.plant.t_s + 0.5 * period
             self._actuate()
-        self.plant.advance(max(0.0, end_t - self.plant.t_s))
-        self._publish_state()
+        if self.plant.t_s + 0.5 * self._tick_s >= self._next_state_t_s:
+            self._publish_state()
+            self._next_state_t_s = max(self._next_state_t_s + self._state_period_s,
+                                       self.plant.t_s - 0.5 * self._state_period_s)
 
     def _capture(self) -> None:
         p_cam, R_cam = self.plant.camera_pose_w()

@@ -1,0 +1,163 @@
+"""The whole graph as separate processes over DDS on an isolated domain (``uam-graph``).
+
+A short ``paper_sim`` (start near the stand-off, 4 s of sliding) flown through the bridge:
+controller -> cmd/force -> mavlink_bridge -> MAVLink over UDP -> sim autopilot -> plant.
+A listener on the graph's domain checks the mode sequence, the contact force while sliding
+and the image error; afterwards no process of the run may be left.
+"""
+
+import math
+import pathlib
+import threading
+import time
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from nav_msgs.msg import Odometry
+import numpy as np
+import pytest
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.signals import SignalHandlerOptions
+from std_msgs.msg import String
+
+from uam_perception.conversions import quaternion_to_array, vector3_to_array
+from uam_perception.geometry import quat_to_rot
+from uam_perception.qos import LATCHED, RELIABLE
+from uam_sim.graph import GraphProcess, pid_alive
+from uam_sim.scenario import load_scenario
+import yaml
+
+WALL_LIMIT_S = 75.0
+
+
+@pytest.fixture
+def short_scenario(tmp_path, repo_root) -> pathlib.Path:
+    """paper_sim with the start 6 cm from the stand-off and a 4 s slide."""
+    data = yaml.safe_load((repo_root / 'config/scenarios/paper_sim.yaml').read_text())
+    scn = load_scenario('paper_sim')
+    q_stand = np.array([-0.1, 0.0, 0.35 + 0.15])
+    p_stand = scn.p_star_w(q_stand)
+    data['name'] = 'paper_sim_short'
+    data['start']['p0_w'] = [float(x) for x in p_stand + np.array([0.03, -0.02, 0.04])]
+    data['mission']['trajectory']['duration_s'] = 4.0
+    data['duration_s'] = 30.0
+    path = tmp_path / 'paper_sim_short.yaml'
+    path.write_text(yaml.safe_dump(data))
+    return path
+
+
+class _Listener:
+    """Collects mode, wrench, odometry and image error on the graph's domain (own thread)."""
+
+    def __init__(self, domain: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('graph_test_listener', context=self.context)
+        self.modes, self.wrenches, self.odoms, self.errors = [], [], [], []
+        self.node.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
+        self.node.create_subscription(WrenchStamped, 'contact_wrench', self._stamp(
+            self.wrenches), RELIABLE)
+        self.node.create_subscription(Odometry, 'ground_truth/odom', self._stamp(self.odoms),
+                                      RELIABLE)
+        self.node.create_subscription(Vector3Stamped, 'controller/error', self._stamp(
+            self.errors), RELIABLE)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._run = True
+        self._thread = threading.Thread(target=self._spin, daemon=True)
+        self._thread.start()
+
+    def _stamp(self, sink):
+        return lambda msg: sink.append((time.monotonic(), msg))
+
+    def _on_mode(self, msg) -> None:
+        self.modes.append((time.monotonic(), msg.data.split(':', 1)[0].strip()))
+
+    def _spin(self) -> None:
+        while self._run:
+            self.executor.spin_once(timeout_sec=0.05)
+
+    def close(self) -> None:
+        self._run = False
+        self._thread.join(5.0)
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def _window(modes, name):
+    """Return (t_start, t_end) of the first stay in mode ``name`` (end = inf if last)."""
+    for i, (t, m) in enumerate(modes):
+        if m == name:
+            return t, modes[i + 1][0] if i + 1 < len(modes) else math.inf
+    return None
+
+
+def test_graph_flies_the_short_scenario_through_the_bridge(short_scenario, tmp_path):
+    scn = load_scenario(str(short_scenario))
+    r_v = scn.R_v
+    h_star = float(scn.controller['h_star'][2])
+    t0 = time.monotonic()
+    graph = GraphProcess(['--scenario', str(short_scenario), '--isolated', '--duration', '30',
+                          '--log-dir', str(tmp_path / 'logs')])
+    listener = None
+    try:
+        listener = _Listener(graph.domain_id())
+        code = graph.wait(WALL_LIMIT_S)
+    finally:
+        if listener is not None:
+            listener.close()
+        graph.stop()
+    out = '\n'.join(graph.lines)
+    logs = ''.join(f'\n== {p.name}\n' + p.read_text(errors='replace')[-1500:]
+                   for p in sorted((tmp_path / 'logs').glob('*.log')))
+    assert code == 0, out + logs
+    assert time.monotonic() - t0 < WALL_LIMIT_S + 5
+    # Every process of the run is gone.
+    pids = graph.pids()
+    assert set(pids) == {'sim', 'tag_detector', 'image_moments', 'disturbance_observer',
+                         'hybrid_controller', 'mavlink_bridge'}
+    assert not [n for n, pid in pids.items() if pid_alive(pid)]
+    assert not pid_alive(graph.proc.pid)
+    # The mode sequence, from the latched topic.
+    names = [m for _, m in listener.modes]
+    order = [n for n in names if n in ('POSITIONING', 'CONTACT', 'SLIDING')]
+    assert order[:3] == ['POSITIONING', 'CONTACT', 'SLIDING'], (names, out)
+    assert 'HOLD' not in names[:names.index('SLIDING')], names
+    # While sliding (after 0.5 s of it): the tool force within 1 N of h*.
+    t_a, t_b = _window(listener.modes, 'SLIDING')
+    t_a += 0.5
+    odom_t = np.array([t for t, _ in listener.odoms])
+    forces = []
+    for t, w in listener.wrenches:
+        if not t_a <= t <= t_b or not len(odom_t):
+            continue
+        odom = listener.odoms[int(np.argmin(np.abs(odom_t - t)))][1]
+        R = quat_to_rot(quaternion_to_array(odom.pose.pose.orientation))
+        f_e_w = R @ vector3_to_array(w.wrench.force)
+        forces.append(float(-(r_v.T @ f_e_w)[2]))
+    forces = np.asarray(forces)
+    assert len(forces) > 100, 'wrench samples while sliding'
+    assert np.all(np.abs(forces - h_star) <= 1.0), (forces.min(), forces.max())
+    # The image error stays bounded while sliding.
+    errs = np.array([np.linalg.norm(vector3_to_array(e.vector)[:2])
+                     for t, e in listener.errors if t_a <= t <= t_b])
+    assert len(errs) > 50
+    assert errs.max() < 0.05, errs.max()
+
+
+def test_a_node_that_dies_stops_the_graph(tmp_path):
+    graph = GraphProcess(['--isolated', '--actuation', 'force', '--duration', '20',
+                          '--set', 'tag_detector.family=DICT_NOT_A_FAMILY',
+                          '--log-dir', str(tmp_path / 'logs')])
+    try:
+        code = graph.wait(40.0)
+    finally:
+        graph.stop()
+    out = '\n'.join(graph.lines)
+    assert code == 1, out
+    assert 'tag_detector died with exit code 1' in out, out
+    pids = graph.pids()
+    assert 'mavlink_bridge' not in pids and len(pids) == 5
+    assert not [n for n, pid in pids.items() if pid_alive(pid)]
