@@ -1,0 +1,60 @@
+# Parameters of uam_control/hybrid_controller (see controller_node.py; units and ranges in
+# uam_control/params.py). Defaults: the paper simulation, Table I; the sliding reference is
+# the paper's q* = [0.05 t - 0.1, 0.1 sin t, 0.35] m for 10 s. Gains may change at run time.
+hybrid_controller:
+  ros__parameters:
+    mass_kg: 1.5                                  # UAM mass m, kg
+    r_v_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]  # virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) in W, rad
+    k_s: 2.0                                      # observer gain k_s of (14), 1/s
+    lambda_: 2.0                                  # observer gain lambda of s = q_dot + lambda q (12), 1/s
+    k_d: 3.0                                      # observer gain k_d of (15)
+    k_c: 1.5                                      # positioning gain k_c of (26), 1/s
+    gamma: 1.5                                    # positioning gain gamma of (26), 1/s
+    M: 10.0                                       # target impedance inertia M of (30)
+    C: 30.0                                       # target impedance damping C of (30) (needs C^2 >= 4 M K)
+    K: 3.0                                        # target impedance stiffness K of (30)
+    k_r: 2.0                                      # impedance gain k_r of (38), 1/s
+    h_star_n: [0.0, 0.0, 5.0]                     # desired tool force h* in V, N
+    f_min_n: 0.5                                  # smallest commanded thrust, N
+    f_max_n: 30.0                                 # largest commanded thrust, N (> m g)
+    max_tilt_rad: 0.6                             # tilt limit of the thrust direction, rad
+    d_hat_limit_n: 10.0                           # bound on |d_hat| per axis, N
+    contact_depth_m: 0.35                         # q*_z in contact and sliding, m
+    standoff_m: 0.15                              # extra depth while positioning and in HOLD, m
+    approach_xy_m: [-0.1, 0.0]                    # q*_x, q*_y while positioning, m
+    tol_m: 0.02                                   # positioning tolerance on |e|, m
+    t_settle_s: 1.0                               # time within tolerance before CONTACT, s
+    f_detect_n: 1.0                               # contact detected when h_z exceeds this, N
+    t_detect_s: 0.1                               # contact detected after h_z > f_detect_n for this long, s
+    force_tol_n: 0.5                              # contact settled when |e_f,z| stays below this, N
+    t_force_settle_s: 1.0                         # time the force stays settled before SLIDING, s
+    t_contact_timeout_s: 15.0                     # no contact within this -> RETREAT, s
+    t_lost_s: 0.5                                 # tag lost longer than this -> HOLD, s
+    f_abort_n: 25.0                               # contact force above this -> RETREAT, N
+    t_stale_s: 0.3                                # attitude or force data older than this -> HOLD, s
+    retreat_depth_m: 0.6                          # q*_z of the retreat, m (> contact_depth_m)
+    retreat_time_s: 4.0                           # RETREAT lasts this long before DONE, s
+    trajectory.type: 'ramp_sine'                  # sliding reference: ramp_sine | rectangle | raster | hold | file
+    trajectory.file: ''                           # taught trajectory file (YAML/CSV) for type file
+    trajectory.duration_s: 10.0                   # ramp_sine / hold: sliding duration, s
+    trajectory.x0_m: -0.1                         # ramp_sine: q*_x at t = 0; hold: q*_x, m
+    trajectory.x_rate_mps: 0.05                   # ramp_sine: q*_x rate, m/s
+    trajectory.y_amp_m: 0.1                       # ramp_sine: q*_y amplitude, m
+    trajectory.y_omega_radps: 1.0                 # ramp_sine: q*_y angular frequency, rad/s
+    trajectory.y0_m: 0.0                          # hold: q*_y, m
+    trajectory.center_m: [0.0, 0.0]               # rectangle: centre (q*_x, q*_y), m
+    trajectory.origin_m: [-0.1, -0.05]            # raster: first corner (q*_x, q*_y), m
+    trajectory.width_m: 0.12                      # rectangle / raster: extent along q_x, m
+    trajectory.height_m: 0.08                     # rectangle / raster: extent along q_y, m
+    trajectory.speed_mps: 0.02                    # rectangle: mean path speed, m/s
+    trajectory.laps: 1                            # rectangle: number of laps
+    trajectory.lines: 4                           # raster: number of passes
+    trajectory.segment_s: 3.0                     # raster: duration of each segment, s
+    control_rate_hz: 50.0                         # control rate of the tag-loss timer and of taught trajectories, Hz
+    auto_start: false                             # start (IDLE -> POSITIONING) on the first valid sample
+    teach_output: 'taught_trajectory.yaml'        # file written when teaching ends (.yaml, .yml or .csv)
+    teach_hold: false                             # in TEACH command the hover thrust m g e3 instead of nothing
+    teach_smoothing_window_s: 0.5                 # local-polynomial smoothing window of the taught trajectory, s
+    teach_a_star_px2: 0.0                         # a* stored with a taught trajectory, px^2 (0 = none)
+    sensor_rotation_zyx_rad: [0.0, 0.0, 0.0]      # force-sensor frame in base_link, Rotzyx, rad (zero: the wrench is in FLU)
+    max_future_s: 0.5                             # messages stamped further ahead of the node clock are dropped, s

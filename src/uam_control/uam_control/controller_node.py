@@ -1,0 +1,313 @@
+"""ROS 2 node ``hybrid_controller``: the hybrid law and the mode machine (DESIGN §7-§9).
+
+Thin shell around ``uam_control.controller.HybridController`` (and ``uam_control.teach``).
+
+Topics (relative names):
+    subscribes ``image_moments``, ``image_moments/rate`` (geometry_msgs/Vector3Stamped, V,
+        RELIABLE): one control step per (q, q_dot) pair with the same stamp.
+    subscribes ``disturbance`` (geometry_msgs/Vector3Stamped, W, N): the newest d_hat
+        (zero before the first one).
+    subscribes ``contact_wrench`` (geometry_msgs/WrenchStamped): force ON the UAM in the
+        sensor frame (base_link rotated by ``sensor_rotation_zyx_rad``), to W with the
+        ``imu`` attitude, ``f_e_w = R_wb R_bs f_s``.
+    subscribes ``imu`` (sensor_msgs/Imu): attitude of base_link in W (ENU).
+    publishes ``cmd/force`` (geometry_msgs/Vector3Stamped, RELIABLE): thrust vector in W,
+        N, frame ``world``, stamp = the stamp of the image_moments sample it was computed
+        from; nothing in IDLE and TEACH (in TEACH the hover thrust m g e3 when
+        ``teach_hold``).
+    publishes ``controller/mode`` (std_msgs/String, LATCHED): ``'<MODE>: <reason>'`` with
+        the core's transition text, at start-up (IDLE) and on every transition.
+    publishes ``controller/error`` (geometry_msgs/Vector3Stamped, V): e = q - q*.
+
+Timer: at ``control_rate_hz`` the controller steps with q = None when no moment arrived
+for more than 1.5 periods, so tag loss leads to HOLD after ``t_lost_s`` (and a clean
+recovery when the tag returns). Such a step is stamped on the moments' timeline: the
+node clock minus the latency of the last sample. Data ages (q, force, attitude) are the
+node clock minus the newest stamp.
+
+Services:
+    ``controller/start`` (std_srvs/Trigger): IDLE / HOLD / DONE -> POSITIONING.
+    ``controller/abort`` (std_srvs/Trigger): any flying mode -> RETREAT.
+    ``controller/teach`` (std_srvs/SetBool): true -> TEACH, records q(t) from
+        image_moments; false -> the recording is smoothed, resampled to
+        ``control_rate_hz``, saved to ``teach_output`` (YAML or CSV by extension, with
+        timestamps, a*, z* = ``contact_depth_m`` and the source) and becomes the SLIDING
+        reference (the controller returns to IDLE).
+
+Parameters: the tables of ``uam_control.params`` (gains, mission, ``trajectory.*``) and
+``NODE_PARAMETERS`` below; see ``config/hybrid_controller.yaml``. The gains of
+``uam_control.params.TUNABLE_GAINS`` may change at run time; every change is validated by
+rebuilding the ``ControllerConfig`` and refused with its reason if invalid.
+
+Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
+``bad_moments``, ``bad_rate``, ``bad_disturbance``, ``bad_wrench``, ``bad_imu``,
+``future_stamp``, ``out_of_order``, ``no_attitude``.
+"""
+
+import sys
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+import numpy as np
+from numpy.typing import NDArray
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+from std_msgs.msg import String
+from std_srvs.srv import SetBool, Trigger
+
+from uam_control.controller import ControlInput, HybridController, TEACH
+from uam_control.errors import ConfigError
+from uam_control.observer_node import InputCache, moment_handler, MomentPairs
+from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
+                                mission_config_from_params, MISSION_PARAMETERS,
+                                trajectory_from_params, TRAJECTORY_PARAMETERS, TUNABLE_GAINS)
+from uam_control.teach import TeachConfig, Teacher, TeachError
+from uam_perception.conversions import (all_finite, array_to_vector3, sec_to_stamp,
+                                        stamp_to_sec, vector3_to_array)
+from uam_perception.geometry import E3, GRAVITY_MPS2, rot_zyx
+from uam_perception.qos import LATCHED, RELIABLE
+from uam_perception.tag_detector_node import (declare_table, DropCounter, node_now_s,
+                                              NodeConfigError, ParamTable, StampGate)
+
+NODE_PARAMETERS: ParamTable = {
+    'control_rate_hz': (50.0, 'control rate of the tag-loss timer and of taught '
+                        'trajectories, Hz', (1.0, 1000.0), True),
+    'auto_start': (False, 'start (IDLE -> POSITIONING) on the first valid sample', None,
+                   True),
+    'teach_output': ('taught_trajectory.yaml', 'file written when teaching ends (.yaml, '
+                     '.yml or .csv)', None, True),
+    'teach_hold': (False, 'in TEACH command the hover thrust m g e3 instead of nothing',
+                   None, True),
+    'teach_smoothing_window_s': (0.5, 'local-polynomial smoothing window of the taught '
+                                 'trajectory, s', (1e-3, 10.0), True),
+    'teach_a_star_px2': (0.0, 'a* stored with a taught trajectory, px^2 (0 = none)',
+                         (0.0, 1e12), True),
+    'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
+                                'rad (zero: the wrench is in FLU)', None, True),
+    'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
+                     (0.0, 60.0), True),
+}
+PARAMETERS: ParamTable = {**GAIN_PARAMETERS, **MISSION_PARAMETERS, **TRAJECTORY_PARAMETERS,
+                          **NODE_PARAMETERS}
+_LOST_PERIODS = 1.5
+
+
+class ControllerNode(Node):
+    """The ``hybrid_controller`` node (see the module docstring).
+
+    Raises:
+        NodeConfigError: for a bad parameter or trajectory (the message names it).
+    """
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('hybrid_controller', **kwargs)
+        p = declare_table(self, PARAMETERS)
+        self._params: Dict[str, Any] = dict(p)
+        try:
+            cfg = controller_config_from_params(p)
+            mission = mission_config_from_params(p)
+            trajectory = trajectory_from_params(p, mission.contact_depth_m)
+            self._teach_config = TeachConfig(rate_hz=p['control_rate_hz'],
+                                             smoothing_window_s=p['teach_smoothing_window_s'])
+        except (ConfigError, OSError, ValueError) as exc:
+            raise NodeConfigError(str(exc)) from None
+        if p['teach_output'].rsplit('.', 1)[-1].lower() not in ('yaml', 'yml', 'csv'):
+            raise NodeConfigError(f'teach_output = {p["teach_output"]!r} must end in .yaml, '
+                                  '.yml or .csv')
+        self.controller = HybridController(cfg, mission, trajectory)
+        self.teacher = Teacher(self._teach_config)
+        self._period_s = 1.0 / p['control_rate_hz']
+        self._auto_start = p['auto_start']
+        self._auto_started = False
+        self._teach_hold = p['teach_hold']
+        self._drops = DropCounter(self)
+        self.drops = self._drops.counts
+        self._gate = StampGate(self._drops, p['max_future_s'])
+        self.inputs = InputCache(self, self._drops, self._gate,
+                                 rot_zyx(*p['sensor_rotation_zyx_rad']))
+        self._d_hat: Optional[Tuple[float, NDArray]] = None
+        self._pairs = MomentPairs()
+        self._last_rx_s: Optional[float] = None
+        self._latency_s = 0.0
+        self._logged = 0
+        self.steps = 0
+        self.lost_steps = 0
+        self.commands = 0
+        self._pub_force = self.create_publisher(Vector3Stamped, 'cmd/force', RELIABLE)
+        self._pub_mode = self.create_publisher(String, 'controller/mode', LATCHED)
+        self._pub_error = self.create_publisher(Vector3Stamped, 'controller/error', RELIABLE)
+        self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
+            self, self._drops, self._gate, self._pairs, 'q', self._on_pair), RELIABLE)
+        self.create_subscription(Vector3Stamped, 'image_moments/rate', moment_handler(
+            self, self._drops, self._gate, self._pairs, 'rate', self._on_pair), RELIABLE)
+        self.create_subscription(Vector3Stamped, 'disturbance', self._on_disturbance,
+                                 RELIABLE)
+        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
+                                 RELIABLE)
+        self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
+        self.create_service(Trigger, 'controller/start', self._on_start)
+        self.create_service(Trigger, 'controller/abort', self._on_abort)
+        self.create_service(SetBool, 'controller/teach', self._on_teach)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.create_timer(self._period_s, self._on_timer)
+        self.mode_text = f'{self.controller.mode}: start-up'
+        self._pub_mode.publish(String(data=self.mode_text))
+        self.get_logger().info(f'hybrid_controller: m {cfg.mass_kg} kg, {p["trajectory.type"]} '
+                               f'trajectory of {trajectory.duration_s:.1f} s, '
+                               f'{p["control_rate_hz"]} Hz')
+
+    # ----- parameters -----------------------------------------------------------------
+    def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
+        new = dict(self._params)
+        for prm in params:
+            if prm.name in TUNABLE_GAINS:
+                new[prm.name] = list(prm.value) if prm.name == 'h_star_n' else prm.value
+        try:
+            cfg = controller_config_from_params(new)
+        except (ConfigError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        c = self.controller
+        c.config = cfg
+        c.lam, c.gam = cfg.Lambda, cfg.Gamma
+        c.filter.gamma_imp, c.filter.m_imp = c.gam, cfg.M     # sigma is kept (bumpless)
+        self._params = new
+        self.get_logger().info(f'gains now k_c {cfg.k_c}, gamma {cfg.gamma}, k_r {cfg.k_r}, '
+                               f'M {cfg.M}, C {cfg.C}, K {cfg.K}, h* {list(cfg.h_star_n)}')
+        return SetParametersResult(successful=True)
+
+    # ----- services -------------------------------------------------------------------
+    def _on_start(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        response.success, response.message = self.controller.start('start service')
+        return response
+
+    def _on_abort(self, request: Trigger.Request, response: Trigger.Response
+                  ) -> Trigger.Response:
+        response.success, response.message = self.controller.abort('abort service')
+        return response
+
+    def _on_teach(self, request: SetBool.Request, response: SetBool.Response
+                  ) -> SetBool.Response:
+        c = self.controller
+        if request.data:
+            ok, text = c.teach(True)
+            if ok:
+                self.teacher.reset()
+            response.success, response.message = ok, text
+            return response
+        if c.mode != TEACH:
+            response.success, response.message = c.teach(False)
+            return response
+        p = self._params
+        a_star = p['teach_a_star_px2'] if p['teach_a_star_px2'] > 0.0 else None
+        try:
+            traj = self.teacher.finish(
+                a_star=a_star, z_star=c.mission.contact_depth_m,
+                source=f'hybrid_controller teach, {self.teacher.n_samples} samples of '
+                       'image_moments')
+            path = traj.save(p['teach_output'])
+        except (TeachError, OSError, ValueError) as exc:
+            response.success = False
+            response.message = f'nothing saved, still teaching: {exc}'
+            return response
+        c.teach(False)
+        c.set_trajectory(traj)
+        response.success = True
+        response.message = f'saved {traj.duration_s:.2f} s to {path}; it is the sliding ' \
+                           'reference now'
+        self.get_logger().info(response.message)
+        return response
+
+    # ----- inputs ---------------------------------------------------------------------
+    def _on_disturbance(self, msg: Vector3Stamped) -> None:
+        d = vector3_to_array(msg.vector)
+        if not all_finite(d):
+            self._drops.drop('bad_disturbance', f'disturbance {d.tolist()} is not finite')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if self._gate.accept('disturbance', t_s, node_now_s(self)):
+            self._d_hat = (t_s, d)
+
+    def _ages(self, now_s: float) -> Tuple[float, float]:
+        wrench, att = self.inputs.wrench, self.inputs.attitude.latest
+        force_age = float('inf') if wrench is None else max(0.0, now_s - wrench[0])
+        att_age = float('inf') if att is None else max(0.0, now_s - att[0])
+        return force_age, att_age
+
+    def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
+        now = node_now_s(self)
+        self._last_rx_s = now
+        self._latency_s = max(0.0, now - t_s)
+        if self._auto_start and not self._auto_started and self.controller.mode == 'IDLE':
+            self._auto_started = True
+            self.controller.start('auto_start: first valid sample')
+        if self.controller.mode == TEACH:
+            self.teacher.add(t_s, q)
+        self._step(t_s, q, q_dot, now, msg.header.stamp)
+
+    def _on_timer(self) -> None:
+        now = node_now_s(self)
+        if self._last_rx_s is not None and now - self._last_rx_s <= _LOST_PERIODS * \
+                self._period_s:
+            return
+        self.lost_steps += 1
+        t_s = now - self._latency_s
+        self._step(t_s, None, None, now, sec_to_stamp(t_s))
+
+    # ----- the step -------------------------------------------------------------------
+    def _step(self, t_s: float, q: Optional[NDArray], q_dot: Optional[NDArray], now_s: float,
+              stamp: Any) -> None:
+        force_age, att_age = self._ages(now_s)
+        d_hat = np.zeros(3) if self._d_hat is None else self._d_hat[1]
+        out = self.controller.step(ControlInput(
+            t_s=t_s, q=q, q_dot=q_dot, f_e_w=self.inputs.f_e_w(), d_hat_w=d_hat,
+            q_age_s=max(0.0, now_s - t_s), force_age_s=force_age, attitude_age_s=att_age))
+        self.steps += 1
+        entries = self.controller.log.entries
+        for _, mode, reason in entries[self._logged:]:
+            self.mode_text = f'{mode}: {reason}'
+            self._pub_mode.publish(String(data=self.mode_text))
+            self.get_logger().info(f'mode {self.mode_text}')
+        self._logged = len(entries)
+        f_w = out.f_w
+        if f_w is None and out.mode == TEACH and self._teach_hold:
+            f_w = self.controller.config.mass_kg * GRAVITY_MPS2 * E3
+        if f_w is not None:
+            cmd = Vector3Stamped()
+            cmd.header.stamp = stamp
+            cmd.header.frame_id = 'world'
+            cmd.vector = array_to_vector3(f_w)
+            self._pub_force.publish(cmd)
+            self.commands += 1
+        if q is not None:
+            err = Vector3Stamped()
+            err.header.stamp = stamp
+            err.header.frame_id = 'virtual_camera'
+            err.vector = array_to_vector3(out.e)
+            self._pub_error.publish(err)
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Run the node until Ctrl-C; return 1 for a bad configuration."""
+    rclpy.init(args=args)
+    try:
+        node = ControllerNode()
+    except (NodeConfigError, ValueError) as exc:
+        rclpy.logging.get_logger('hybrid_controller').error(f'bad configuration: {exc}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

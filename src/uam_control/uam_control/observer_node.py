@@ -1,0 +1,263 @@
+"""ROS 2 node ``disturbance_observer``: the sliding-mode observer (14)-(16) (DESIGN §4, §9).
+
+Thin shell around ``uam_control.observer.DisturbanceObserver``.
+
+Topics (relative names, RELIABLE QoS):
+    subscribes ``image_moments`` and ``image_moments/rate`` (geometry_msgs/Vector3Stamped,
+        V): the observer steps once per (q, q_dot) pair with the same stamp, with
+        ``dt`` = the stamp difference to the previous pair.
+    subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, W, N): the thrust applied
+        during the step (the newest command; without one younger than
+        ``input_timeout_s`` the observer does not run and restarts when commands resume).
+    subscribes ``contact_wrench`` (geometry_msgs/WrenchStamped): force ON the UAM in the
+        sensor frame (base_link rotated by ``sensor_rotation_zyx_rad``), converted to W
+        with the ``imu`` attitude: ``f_e_w = R_wb R_bs f_s`` (zero while none arrived).
+    subscribes ``imu`` (sensor_msgs/Imu): attitude of base_link in W.
+    publishes ``disturbance`` (geometry_msgs/Vector3Stamped): d_hat in W, N, frame
+        ``world``, stamp = the image_moments stamp.
+
+Parameters: the ``ControllerConfig`` table of ``uam_control.params`` (the observer uses
+``mass_kg``, ``r_v_zyx_rad``, ``k_s``, ``lambda_``, ``k_d``, ``d_hat_limit_n``; the gains
+can be changed at run time and are validated), plus ``sensor_rotation_zyx_rad``,
+``input_timeout_s``, ``max_future_s``; see ``config/disturbance_observer.yaml``.
+
+Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
+``bad_moments``, ``bad_rate``, ``bad_force``, ``bad_wrench``, ``bad_imu`` (NaN / inf),
+``future_stamp``, ``out_of_order``, ``no_attitude``; ``node.skipped`` counts steps without
+a fresh command.
+"""
+
+import sys
+from typing import Any, Dict, List, Optional, Sequence, Tuple
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+import numpy as np
+from numpy.typing import NDArray
+from rcl_interfaces.msg import SetParametersResult
+import rclpy
+from rclpy.executors import ExternalShutdownException
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+
+from uam_control.errors import ConfigError
+from uam_control.observer import DisturbanceObserver, ObserverConfig
+from uam_control.params import controller_config_from_params, GAIN_PARAMETERS, TUNABLE_GAINS
+from uam_perception.conversions import (all_finite, array_to_vector3, quaternion_to_array,
+                                        stamp_to_sec, vector3_to_array)
+from uam_perception.geometry import quat_to_rot, rot_zyx
+from uam_perception.image_moments_node import AttitudeBuffer, wrench_force_in_w
+from uam_perception.qos import RELIABLE
+from uam_perception.tag_detector_node import (declare_table, DropCounter, node_now_s,
+                                              NodeConfigError, ParamTable, StampGate)
+
+OBSERVER_PARAMETERS: ParamTable = {
+    'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
+                                'rad (zero: the wrench is in FLU)', None, True),
+    'input_timeout_s': (0.3, 'cmd/force older than this (vs the moments stamp) stops the '
+                        'observer, s', (1e-3, 60.0), True),
+    'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
+                     (0.0, 60.0), True),
+}
+PARAMETERS: ParamTable = {**GAIN_PARAMETERS, **OBSERVER_PARAMETERS}
+
+
+class MomentPairs:
+    """Match ``image_moments`` and ``image_moments/rate`` samples by stamp."""
+
+    def __init__(self, keep: int = 20) -> None:
+        self._keep = keep
+        self._q: Dict[float, NDArray] = {}
+        self._rate: Dict[float, NDArray] = {}
+
+    def add(self, kind: str, t_s: float, v: NDArray) -> Optional[Tuple[NDArray, NDArray]]:
+        """Store ``v`` (kind ``'q'`` or ``'rate'``); return ``(q, q_dot)`` once both exist."""
+        mine, other = (self._q, self._rate) if kind == 'q' else (self._rate, self._q)
+        if t_s in other:
+            w = other.pop(t_s)
+            for old in [t for t in other if t < t_s]:
+                del other[old]
+            for old in [t for t in mine if t <= t_s]:
+                del mine[old]
+            return (v, w) if kind == 'q' else (w, v)
+        mine[t_s] = v
+        while len(mine) > self._keep:
+            del mine[min(mine)]
+        return None
+
+
+class InputCache:
+    """The attitude buffer, the newest wrench in W and the newest command; shared handlers."""
+
+    def __init__(self, node: Node, drops: DropCounter, gate: StampGate, r_bs: NDArray) -> None:
+        self._node = node
+        self._drops = drops
+        self._gate = gate
+        self.r_bs = r_bs
+        self.attitude = AttitudeBuffer(horizon_s=1.0, tolerance_s=0.1)
+        self.wrench: Optional[Tuple[float, NDArray]] = None
+        self.force: Optional[Tuple[float, NDArray]] = None
+
+    def on_imu(self, msg: Imu) -> None:
+        """Buffer a finite attitude."""
+        q = quaternion_to_array(msg.orientation)
+        if not all_finite(q) or np.linalg.norm(q) < 1e-6:
+            self._drops.drop('bad_imu', f'orientation {q.tolist()} is not a finite rotation')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if self._gate.accept('imu', t_s, node_now_s(self._node)):
+            self.attitude.add(t_s, q)
+
+    def on_wrench(self, msg: WrenchStamped) -> None:
+        """Keep the newest finite contact force, converted to W."""
+        f = vector3_to_array(msg.wrench.force)
+        if not all_finite(f, vector3_to_array(msg.wrench.torque)):
+            self._drops.drop('bad_wrench', f'contact_wrench force {f.tolist()} is not finite')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if not self._gate.accept('contact_wrench', t_s, node_now_s(self._node)):
+            return
+        q = self.attitude.at(t_s)
+        if q is None and self.attitude.latest is not None:
+            q = self.attitude.latest[1]
+        if q is None:
+            self._drops.drop('no_attitude', 'contact_wrench before any imu sample')
+            return
+        self.wrench = (t_s, wrench_force_in_w(quat_to_rot(q), self.r_bs, f))
+
+    def on_force(self, msg: Vector3Stamped) -> None:
+        """Keep the newest finite thrust command."""
+        f = vector3_to_array(msg.vector)
+        if not all_finite(f):
+            self._drops.drop('bad_force', f'cmd/force {f.tolist()} is not finite')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if self._gate.accept('cmd/force', t_s, node_now_s(self._node)):
+            self.force = (t_s, f)
+
+    def f_e_w(self) -> NDArray:
+        """Return the newest contact force in W (zero before the first wrench)."""
+        return np.zeros(3) if self.wrench is None else self.wrench[1].copy()
+
+
+def moment_handler(node: Node, drops: DropCounter, gate: StampGate, pairs: MomentPairs,
+                   kind: str, on_pair) -> Any:
+    """Return a callback for ``image_moments`` (kind 'q') or its rate (kind 'rate')."""
+    topic = 'image_moments' if kind == 'q' else 'image_moments/rate'
+    reason = 'bad_moments' if kind == 'q' else 'bad_rate'
+
+    def callback(msg: Vector3Stamped) -> None:
+        v = vector3_to_array(msg.vector)
+        if not all_finite(v):
+            drops.drop(reason, f'{topic} {v.tolist()} is not finite')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if not gate.accept(topic, t_s, node_now_s(node), strict=True):
+            return
+        pair = pairs.add(kind, t_s, v)
+        if pair is not None:
+            on_pair(msg, t_s, pair[0], pair[1])
+    return callback
+
+
+class ObserverNode(Node):
+    """The ``disturbance_observer`` node (see the module docstring).
+
+    Raises:
+        NodeConfigError: for a bad parameter (the controller config is validated).
+    """
+
+    def __init__(self, **kwargs) -> None:
+        super().__init__('disturbance_observer', **kwargs)
+        p = declare_table(self, PARAMETERS)
+        self._params: Dict[str, Any] = dict(p)
+        try:
+            cfg = controller_config_from_params(p)
+        except ConfigError as exc:
+            raise NodeConfigError(str(exc)) from None
+        self.observer = DisturbanceObserver(ObserverConfig.from_controller(cfg))
+        self._timeout_s = p['input_timeout_s']
+        self._drops = DropCounter(self)
+        self.drops = self._drops.counts
+        self._gate = StampGate(self._drops, p['max_future_s'])
+        self.inputs = InputCache(self, self._drops, self._gate,
+                                 rot_zyx(*p['sensor_rotation_zyx_rad']))
+        self._pairs = MomentPairs()
+        self._t_prev: Optional[float] = None
+        self.skipped = 0
+        self.updates = 0
+        self._pub = self.create_publisher(Vector3Stamped, 'disturbance', RELIABLE)
+        self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
+            self, self._drops, self._gate, self._pairs, 'q', self._on_pair), RELIABLE)
+        self.create_subscription(Vector3Stamped, 'image_moments/rate', moment_handler(
+            self, self._drops, self._gate, self._pairs, 'rate', self._on_pair), RELIABLE)
+        self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
+        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
+                                 RELIABLE)
+        self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.get_logger().info(f'disturbance_observer: k_s {cfg.k_s}, lambda {cfg.lambda_}, '
+                               f'k_d {cfg.k_d}, m {cfg.mass_kg} kg')
+
+    def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
+        new = dict(self._params)
+        for prm in params:
+            if prm.name not in TUNABLE_GAINS:
+                continue
+            value = prm.value
+            new[prm.name] = list(value) if prm.name == 'h_star_n' else value
+        try:
+            cfg = controller_config_from_params(new)
+        except (ConfigError, TypeError, ValueError) as exc:
+            return SetParametersResult(successful=False, reason=str(exc))
+        s_hat, d_o = self.observer.s_hat, self.observer.d_o.copy()
+        self.observer = DisturbanceObserver(ObserverConfig.from_controller(cfg))
+        self.observer.s_hat, self.observer.d_o = s_hat, d_o     # bumpless: keep the state
+        self._params = new
+        self.get_logger().info(f'observer gains now k_s {cfg.k_s}, lambda {cfg.lambda_}, '
+                               f'k_d {cfg.k_d}')
+        return SetParametersResult(successful=True)
+
+    def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
+        force = self.inputs.force
+        if force is None or abs(t_s - force[0]) > self._timeout_s:
+            self.skipped += 1
+            if self.observer.s_hat is not None:
+                self.observer.reset()
+            self._t_prev = None
+            return
+        dt = 0.0 if self._t_prev is None else t_s - self._t_prev
+        self._t_prev = t_s
+        d_hat = self.observer.update(dt, q, q_dot, force[1], self.inputs.f_e_w())
+        if not all_finite(d_hat):
+            self._drops.drop('observer_diverged', f'd_hat = {d_hat.tolist()}; restarting')
+            self.observer.reset()
+            return
+        self.updates += 1
+        out = Vector3Stamped()
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = 'world'
+        out.vector = array_to_vector3(d_hat)
+        self._pub.publish(out)
+
+
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Run the node until Ctrl-C; return 1 for a bad configuration."""
+    rclpy.init(args=args)
+    try:
+        node = ObserverNode()
+    except (NodeConfigError, ValueError) as exc:
+        rclpy.logging.get_logger('disturbance_observer').error(f'bad configuration: {exc}')
+        rclpy.try_shutdown()
+        return 1
+    try:
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+if __name__ == '__main__':
+    sys.exit(main())

@@ -1,0 +1,499 @@
+"""Tests of ``uam_control.params`` and the ``disturbance_observer`` / ``hybrid_controller`` nodes.
+
+The nodes run in-process on a private Context with a SingleThreadedExecutor; a test node
+publishes synthetic moments, wrenches, attitudes and commands and collects the outputs.
+"""
+
+import math
+import os
+import pathlib
+import subprocess
+import time
+
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+import numpy as np
+import pytest
+from rcl_interfaces.srv import SetParametersAtomically
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.parameter import Parameter
+from sensor_msgs.msg import Imu
+from std_msgs.msg import String
+from std_srvs.srv import SetBool, Trigger
+
+from uam_control.config import ControllerConfig, MissionConfig
+from uam_control.controller import ControlInput, HybridController
+from uam_control.controller_node import ControllerNode, PARAMETERS as CTRL_PARAMETERS
+from uam_control.errors import ConfigError
+from uam_control.observer_node import ObserverNode, PARAMETERS as OBS_PARAMETERS
+from uam_control.params import (controller_config_from_params, mission_config_from_params,
+                                params_from_controller_config, params_from_mission_config,
+                                trajectory_from_params, trajectory_spec_from_params)
+from uam_control.teach import load_trajectory
+from uam_control.trajectory import RampSine
+from uam_perception.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
+                                        stamp_to_sec, vector3_to_array)
+from uam_perception.geometry import E3, GRAVITY_MPS2, rot_to_quat, rot_z, rot_zyx
+from uam_perception.qos import LATCHED, RELIABLE
+from uam_perception.tag_detector_node import NodeConfigError
+import yaml
+
+CONFIG = pathlib.Path(__file__).resolve().parent.parent / 'config'
+R_V = rot_zyx(-math.pi / 2, 0.0, math.pi)
+M_KG = 1.5
+
+
+# ----- params (pure) --------------------------------------------------------------------
+
+def test_default_parameters_are_table_i():
+    assert controller_config_from_params({}) == ControllerConfig()
+    m = mission_config_from_params({})
+    assert m == MissionConfig()
+    cfg = ControllerConfig(k_c=2.5, M=5.0, C=6.0, K=1.0)
+    assert controller_config_from_params(params_from_controller_config(cfg)) == cfg
+    assert mission_config_from_params(params_from_mission_config(m)) == m
+
+
+@pytest.mark.parametrize('key,value,match', [
+    ('C', 1.0, 'complex'), ('k_s', -1.0, 'k_s'), ('h_star_n', [0.0, math.nan, 1.0], 'h_star'),
+    ('f_max_n', 10.0, 'weight')])
+def test_bad_gains_name_the_field(key, value, match):
+    with pytest.raises(ConfigError, match=match):
+        controller_config_from_params({key: value})
+
+
+def test_bad_mission_names_the_field():
+    with pytest.raises(ConfigError, match='retreat_depth_m'):
+        mission_config_from_params({'retreat_depth_m': 0.1})
+    with pytest.raises(ConfigError, match='approach_xy_m'):
+        mission_config_from_params({'approach_xy_m': [0.0]})
+
+
+def test_trajectories_from_parameters():
+    paper = trajectory_from_params({}, 0.35)
+    ref = RampSine(x0_m=-0.1, vx_mps=0.05, amp_y_m=0.1, omega_radps=1.0, z_m=0.35,
+                   duration_s=10.0)
+    for t in (0.0, 1.3, 7.7):
+        for a, b in zip(paper.sample(t), ref.sample(t)):
+            np.testing.assert_allclose(a, b)
+    rect = trajectory_from_params({'trajectory.type': 'rectangle', 'trajectory.laps': 2,
+                                   'trajectory.width_m': 0.12, 'trajectory.height_m': 0.08,
+                                   'trajectory.speed_mps': 0.02}, 0.3)
+    assert rect.duration_s == pytest.approx(2 * 0.4 / 0.02)
+    np.testing.assert_allclose(rect.sample(0.0)[0], [-0.06, -0.04, 0.3])
+    np.testing.assert_allclose(rect.sample(5.0)[0], [0.06, -0.04, 0.3])      # first corner
+    np.testing.assert_allclose(rect.sample(25.0)[0], [0.06, -0.04, 0.3])     # second lap
+    raster = trajectory_from_params({'trajectory.type': 'raster', 'trajectory.lines': 3,
+                                     'trajectory.segment_s': 2.0}, 0.3)
+    assert raster.duration_s == pytest.approx(2.0 * 5)
+    np.testing.assert_allclose(raster.sample(10.0)[0], [-0.1 + 0.12, -0.05 + 0.08, 0.3])
+    hold = trajectory_from_params({'trajectory.type': 'hold', 'trajectory.x0_m': 0.01,
+                                   'trajectory.y0_m': 0.02, 'trajectory.duration_s': 5.0}, 0.4)
+    np.testing.assert_allclose(hold.sample(2.0)[0], [0.01, 0.02, 0.4])
+    with pytest.raises(ConfigError, match='trajectory.type'):
+        trajectory_spec_from_params({'trajectory.type': 'spiral'}, 0.3)
+    with pytest.raises(ConfigError, match='trajectory.file'):
+        trajectory_spec_from_params({'trajectory.type': 'file'}, 0.3)
+
+
+@pytest.mark.parametrize('name,table', [('disturbance_observer', OBS_PARAMETERS),
+                                        ('hybrid_controller', CTRL_PARAMETERS)])
+def test_parameter_files_match_the_tables(name, table):
+    values = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())[name]['ros__parameters']
+    assert set(values) == set(table)
+    for key, value in values.items():
+        default = table[key][0]
+        assert type(value) is type(default), key
+        if isinstance(default, list):
+            np.testing.assert_allclose(value, default, err_msg=key)
+        else:
+            assert value == default, key
+
+
+# ----- node harness ---------------------------------------------------------------------
+
+class Harness:
+    """A test node that publishes inputs, collects outputs and spins in bounded loops."""
+
+    def __init__(self, context, node):
+        self.node = node
+        self.tester = Node('tester', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(node)
+        self.executor.add_node(self.tester)
+        self.got = {}
+        self.pubs = {}
+        for topic, typ in (('image_moments', Vector3Stamped),
+                           ('image_moments/rate', Vector3Stamped),
+                           ('cmd/force', Vector3Stamped), ('disturbance', Vector3Stamped),
+                           ('contact_wrench', WrenchStamped), ('imu', Imu)):
+            self.pubs[topic] = self.tester.create_publisher(typ, topic, RELIABLE)
+        self.r_wb = np.eye(3)
+        self.f_s = np.zeros(3)
+        self.feed_sensors = True
+        self.tester.create_timer(0.02, self._sensors)
+
+    def _sensors(self):
+        if not self.feed_sensors:
+            return
+        t = self.now_s()
+        imu = Imu()
+        imu.header.stamp = sec_to_stamp(t)
+        imu.orientation = array_to_quaternion(rot_to_quat(self.r_wb))
+        self.pubs['imu'].publish(imu)
+        w = WrenchStamped()
+        w.header.stamp = sec_to_stamp(t)
+        w.header.frame_id = 'base_link'
+        w.wrench.force = array_to_vector3(self.f_s)
+        self.pubs['contact_wrench'].publish(w)
+
+    def collect(self, topic, typ, qos=RELIABLE):
+        self.got[topic] = []
+        self.tester.create_subscription(typ, topic, self.got[topic].append, qos)
+
+    def now_s(self):
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def publish_vec(self, topic, v, t_s):
+        msg = Vector3Stamped()
+        msg.header.stamp = sec_to_stamp(t_s)
+        msg.vector = array_to_vector3(v)
+        self.pubs[topic].publish(msg)
+
+    def publish_pair(self, q, q_dot, t_s):
+        self.publish_vec('image_moments', q, t_s)
+        self.publish_vec('image_moments/rate', q_dot, t_s)
+
+    def spin_until(self, cond, timeout_s=3.0):
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return cond()
+
+    def spin_for(self, duration_s):
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def wait_matched(self):
+        assert self.spin_until(lambda: all(p.get_subscription_count() > 0
+                                           for p in self.pubs.values()))
+        assert self.spin_until(lambda: self.node.inputs.attitude.latest is not None
+                               and self.node.inputs.wrench is not None)
+        self.node.drops.clear()     # a wrench may beat the first imu sample at start-up
+
+    def call(self, srv_type, name, request, timeout_s=3.0):
+        client = self.tester.create_client(srv_type, name)
+        assert self.spin_until(client.service_is_ready)
+        future = client.call_async(request)
+        assert self.spin_until(future.done, timeout_s)
+        self.tester.destroy_client(client)
+        return future.result()
+
+    def set_params(self, node_name, params):
+        req = SetParametersAtomically.Request(parameters=[p.to_parameter_msg() for p in params])
+        return self.call(SetParametersAtomically, f'/{node_name}/set_parameters_atomically',
+                         req).result
+
+    def close(self):
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.tester.destroy_node()
+
+
+# ----- disturbance_observer ---------------------------------------------------------------
+
+@pytest.fixture
+def observer(rclpy_context):
+    node = ObserverNode(context=rclpy_context)
+    h = Harness(rclpy_context, node)
+    h.collect('disturbance', Vector3Stamped)
+    h.wait_matched()
+    yield h
+    h.close()
+
+
+def run_static(h, f_w, n=150, dt=0.04):
+    """Feed a UAM at rest (q constant, q_dot 0) with the command ``f_w``; return d_hat msgs."""
+    q = np.array([0.01, -0.02, 0.4])
+    t0 = h.now_s() - n * dt - 0.5
+    start = len(h.got['disturbance'])
+    done0 = h.node.updates + h.node.skipped
+    h.publish_vec('cmd/force', f_w, t0 - dt)
+    assert h.spin_until(lambda: h.node.inputs.force is not None
+                        and h.node.inputs.force[0] == pytest.approx(t0 - dt))
+    for k in range(n):
+        t = t0 + k * dt
+        h.publish_vec('cmd/force', f_w, t)
+        h.publish_pair(q, np.zeros(3), t)
+        assert h.spin_until(lambda: h.node.updates + h.node.skipped >= done0 + k + 1, 1.0)
+    assert h.spin_until(lambda: len(h.got['disturbance']) >= start + n, 1.0)
+    return h.got['disturbance'][start:]
+
+
+def test_observer_converges_to_a_constant_disturbance_with_contact_in_body(observer):
+    h = observer
+    # Body yawed by 90 deg: a sensor force along body x is along W +y.
+    h.r_wb = rot_z(math.pi / 2)
+    h.f_s = np.array([0.4, 0.0, 0.0])
+    h.spin_until(lambda: h.node.inputs.wrench is not None and abs(
+        h.node.inputs.wrench[1][1] - 0.4) < 1e-9)
+    np.testing.assert_allclose(h.node.inputs.f_e_w(), [0.0, 0.4, 0.0], atol=1e-9)
+    d_true = np.array([0.05, -0.1, 0.2])
+    f_e_w = np.array([0.0, 0.4, 0.0])
+    f_w = M_KG * GRAVITY_MPS2 * E3 - d_true - f_e_w      # at rest: f + f_e + d = m g e3
+    out = run_static(h, f_w)
+    assert len(out) == 150
+    assert out[-1].header.frame_id == 'world'
+    d_hat = vector3_to_array(out[-1].vector)
+    np.testing.assert_allclose(d_hat, d_true, atol=0.01)
+    assert np.linalg.norm(vector3_to_array(out[5].vector) - d_true) > 0.02   # it converged
+    assert h.node.drops == {}
+
+
+def test_observer_bad_inputs_and_runtime_gains(observer):
+    h = observer
+    t0 = h.now_s() - 1.0
+    h.publish_vec('cmd/force', [math.nan, 0.0, 14.0], t0)
+    h.publish_vec('image_moments', [0.0, math.inf, 0.3], t0)
+    h.publish_vec('image_moments/rate', [math.nan, 0.0, 0.0], t0)
+    h.publish_vec('image_moments', [0.0, 0.0, 0.3], t0 + 30.0)
+    bad = WrenchStamped()
+    bad.header.stamp = sec_to_stamp(t0)
+    bad.wrench.torque.x = math.inf
+    h.pubs['contact_wrench'].publish(bad)
+    bad_imu = Imu()
+    bad_imu.header.stamp = sec_to_stamp(t0)
+    bad_imu.orientation.w = math.nan
+    h.pubs['imu'].publish(bad_imu)
+    want = {'bad_force': 1, 'bad_moments': 1, 'bad_rate': 1, 'future_stamp': 1,
+            'bad_wrench': 1, 'bad_imu': 1}
+    assert h.spin_until(lambda: all(h.node.drops.get(k) == v for k, v in want.items()))
+    # No command: the observer waits (counted), then runs once commands come.
+    h.publish_pair([0.0, 0.0, 0.3], [0.0, 0.0, 0.0], t0 + 0.1)
+    assert h.spin_until(lambda: h.node.skipped == 1)
+    res = h.set_params('disturbance_observer', [Parameter('k_s', value=-1.0)])
+    assert not res.successful
+    res = h.set_params('disturbance_observer', [Parameter('mass_kg', value=2.0)])
+    assert not res.successful and 'read-only' in res.reason
+    res = h.set_params('disturbance_observer', [Parameter('k_d', value=5.0)])
+    assert res.successful and h.node.observer.config.k_d == 5.0
+    out = run_static(h, M_KG * GRAVITY_MPS2 * E3, n=5)
+    assert len(out) == 5
+
+
+# ----- hybrid_controller ------------------------------------------------------------------
+
+def make_controller(context, **overrides):
+    params = [Parameter(k, value=v) for k, v in overrides.items()]
+    node = ControllerNode(context=context, parameter_overrides=params)
+    h = Harness(context, node)
+    h.collect('cmd/force', Vector3Stamped)
+    h.collect('controller/error', Vector3Stamped)
+    h.collect('controller/mode', String, LATCHED)
+    h.wait_matched()
+    return h
+
+
+@pytest.fixture
+def controller(rclpy_context):
+    h = make_controller(rclpy_context, t_settle_s=0.2, tol_m=0.05)
+    yield h
+    h.close()
+
+
+def modes(h):
+    return [m.data for m in h.got['controller/mode']]
+
+
+def feed(h, q, n, dt=0.02, q_dot=(0.0, 0.0, 0.0)):
+    """Publish ``n`` pairs at the controller rate stamped just behind the clock."""
+    for _ in range(n):
+        h.publish_pair(q, q_dot, h.now_s() - 0.005)
+        h.spin_for(dt)
+
+
+def test_controller_latched_mode_start_and_commands_with_the_moment_stamp(controller):
+    h = controller
+    assert h.spin_until(lambda: modes(h) == ['IDLE: start-up'])
+    q = np.array([-0.1, 0.0, 0.5])                   # the approach pose: e = 0
+    t = h.now_s() - 0.01
+    h.publish_pair(q, [0.0, 0.0, 0.0], t)
+    h.spin_for(0.1)
+    assert h.got['cmd/force'] == []                 # IDLE commands nothing
+    res = h.call(Trigger, 'controller/start', Trigger.Request())
+    assert res.success and 'POSITIONING' in res.message
+    t = h.now_s() - 0.01
+    h.publish_pair(q, [0.0, 0.0, 0.0], t)
+
+    def stamped_t():
+        return [c for c in h.got['cmd/force'] if abs(stamp_to_sec(c.header.stamp) - t) < 1e-6]
+    assert h.spin_until(stamped_t)
+    cmd = stamped_t()[0]
+    assert cmd.header.frame_id == 'world'
+    # The same sample through the core: at e = 0, no d_hat, no contact -> hover.
+    ref = HybridController(ControllerConfig(), h.node.controller.mission,
+                           h.node.controller.trajectory)
+    ref.start()
+    expect = ref.step(ControlInput(t, q, np.zeros(3), np.zeros(3), np.zeros(3))).f_w
+    np.testing.assert_allclose(vector3_to_array(cmd.vector), expect, atol=1e-9)
+    np.testing.assert_allclose(expect, M_KG * GRAVITY_MPS2 * E3, atol=1e-9)
+    assert h.spin_until(lambda: any(
+        m.startswith('POSITIONING: IDLE -> POSITIONING: start service') for m in modes(h)))
+    res = h.call(Trigger, 'controller/start', Trigger.Request())
+    assert not res.success
+    # A late joiner still gets the last mode (latched).
+    late = []
+    h.tester.create_subscription(String, 'controller/mode', late.append, LATCHED)
+    assert h.spin_until(lambda: late)
+    assert late[-1].data.startswith('POSITIONING')
+
+
+def test_controller_tag_lost_goes_to_hold_and_recovers(controller):
+    h = controller
+    h.call(Trigger, 'controller/start', Trigger.Request())
+    q_pos = np.array([-0.1, 0.0, 0.5])
+    feed(h, q_pos, 5)
+    assert h.node.controller.mode == 'POSITIONING'
+    t_lost = time.monotonic()
+    assert h.spin_until(lambda: any(m.startswith('HOLD') for m in modes(h)), 3.0)
+    assert time.monotonic() - t_lost >= 0.45
+    hold = [m for m in modes(h) if m.startswith('HOLD')][0]
+    assert 'tag lost for more than t_lost = 0.5 s' in hold
+    assert h.node.lost_steps > 10
+    n_cmd = len(h.got['cmd/force'])
+    h.spin_for(0.1)
+    assert len(h.got['cmd/force']) > n_cmd          # HOLD keeps commanding
+    feed(h, q_pos, 25)                              # the tag is back, at the stand-off
+    assert h.spin_until(lambda: any('tag back and settled: resuming' in m for m in modes(h)))
+    assert h.node.controller.mode in ('POSITIONING', 'CONTACT')
+
+
+def test_controller_force_above_f_abort_retreats(controller):
+    h = controller
+    h.call(Trigger, 'controller/start', Trigger.Request())
+    feed(h, [-0.1, 0.0, 0.5], 3)
+    h.f_s = np.array([0.0, 0.0, 30.0])              # surface pushes the UAM up: h_z = 30 N
+    assert h.spin_until(lambda: h.node.inputs.f_e_w()[2] == 30.0)
+    feed(h, [-0.1, 0.0, 0.5], 3)
+    assert h.spin_until(lambda: any(
+        m.startswith('RETREAT') and 'above f_abort' in m for m in modes(h)))
+    res = h.call(Trigger, 'controller/abort', Trigger.Request())
+    assert not res.success                          # already retreating
+
+
+def test_controller_stale_force_data_holds(controller):
+    h = controller
+    h.call(Trigger, 'controller/start', Trigger.Request())
+    feed(h, [-0.1, 0.0, 0.5], 3)
+    h.feed_sensors = False
+    feed(h, [-0.1, 0.0, 0.5], 25)
+    assert h.spin_until(lambda: any(m.startswith('HOLD') and 'stale' in m for m in modes(h)))
+
+
+def test_controller_teach_records_saves_and_replays(rclpy_context, tmp_path):
+    out_file = tmp_path / 'taught.yaml'
+    h = make_controller(rclpy_context, teach_output=str(out_file), teach_hold=True)
+    try:
+        res = h.call(SetBool, 'controller/teach', SetBool.Request(data=True))
+        assert res.success
+        q0 = np.array([0.0, 0.0, 0.35])
+        t_start = h.now_s()
+        for _ in range(40):
+            t = h.now_s() - 0.005
+            q = q0 + np.array([0.05 * (t - t_start), 0.0, 0.0])
+            h.publish_pair(q, [0.05, 0.0, 0.0], t)
+            h.spin_for(0.02)
+        assert h.node.controller.mode == 'TEACH'
+        assert h.node.teacher.n_samples >= 35
+        hold = vector3_to_array(h.got['cmd/force'][-1].vector)
+        np.testing.assert_allclose(hold, M_KG * GRAVITY_MPS2 * E3)
+        res = h.call(SetBool, 'controller/teach', SetBool.Request(data=False))
+        assert res.success, res.message
+        assert out_file.exists() and str(out_file) in res.message
+        traj = load_trajectory(out_file)
+        assert traj.z_star == pytest.approx(0.35)
+        assert traj.duration_s == pytest.approx(h.now_s() - t_start, abs=0.3)
+        q_first = h.node.controller.trajectory.sample(0.0)[0]
+        q_end = traj.sample(traj.duration_s)[0]
+        assert q_end[0] - q_first[0] == pytest.approx(0.05 * traj.duration_s, abs=0.003)
+        assert traj.sample(0.5 * traj.duration_s)[1][0] == pytest.approx(0.05, abs=0.005)
+        assert h.node.controller.trajectory is not None
+        assert h.node.controller.trajectory.duration_s == pytest.approx(traj.duration_s)
+        feed(h, q0, 2)
+        assert h.spin_until(lambda: modes(h)[-1] == 'IDLE: TEACH -> IDLE: teach finished')
+        res = h.call(SetBool, 'controller/teach', SetBool.Request(data=False))
+        assert not res.success
+    finally:
+        h.close()
+
+
+def test_controller_teach_too_short_is_refused(rclpy_context, tmp_path):
+    h = make_controller(rclpy_context, teach_output=str(tmp_path / 'x.csv'))
+    try:
+        assert h.call(SetBool, 'controller/teach', SetBool.Request(data=True)).success
+        feed(h, [0.0, 0.0, 0.35], 2)
+        res = h.call(SetBool, 'controller/teach', SetBool.Request(data=False))
+        assert not res.success and 'still teaching' in res.message
+        assert h.node.controller.mode == 'TEACH'
+        assert h.got['cmd/force'] == []                 # teach_hold false: nothing
+    finally:
+        h.close()
+
+
+def test_controller_runtime_gains_are_validated(controller):
+    h = controller
+    res = h.set_params('hybrid_controller', [Parameter('k_c', value=2.5)])
+    assert res.successful and h.node.controller.config.k_c == 2.5
+    res = h.set_params('hybrid_controller', [Parameter('C', value=1.0)])
+    assert not res.successful and 'complex' in res.reason
+    assert h.node.controller.config.C == 30.0
+    res = h.set_params('hybrid_controller', [Parameter('M', value=5.0),
+                                             Parameter('C', value=6.0),
+                                             Parameter('K', value=1.0)])
+    assert res.successful, res.reason
+    assert h.node.controller.lam == pytest.approx(1.0)
+    assert h.node.controller.filter.gamma_imp == pytest.approx(0.2)
+    res = h.set_params('hybrid_controller', [Parameter('t_lost_s', value=2.0)])
+    assert not res.successful
+
+
+def test_controller_bad_moments_are_dropped(controller):
+    h = controller
+    t = h.now_s() - 0.5
+    h.publish_pair([math.nan, 0.0, 0.3], [0.0, 0.0, 0.0], t)
+    h.publish_pair([0.0, 0.0, 0.3], [0.0, 0.0, 0.0], t + 0.1)
+    h.publish_pair([0.0, 0.0, 0.3], [0.0, 0.0, 0.0], t + 0.05)        # out of order
+    h.publish_pair([0.0, 0.0, 0.3], [0.0, 0.0, 0.0], t + 20.0)        # future
+    h.publish_vec('disturbance', [0.0, math.inf, 0.0], t)
+    want = {'bad_moments': 1, 'out_of_order': 2, 'future_stamp': 2, 'bad_disturbance': 1}
+    assert h.spin_until(lambda: all(h.node.drops.get(k) == v for k, v in want.items()))
+    assert len(h.got['controller/error']) == 1
+
+
+@pytest.mark.parametrize('overrides,match', [
+    ({'C': 1.0}, 'complex'), ({'trajectory.type': 'spiral'}, 'trajectory.type'),
+    ({'trajectory.type': 'file', 'trajectory.file': '/nonexistent/t.yaml'}, 't.yaml'),
+    ({'teach_output': 'out.txt'}, 'teach_output'), ({'tol_m': -1.0}, 'tol_m')])
+def test_controller_bad_configuration_raises(rclpy_context, overrides, match):
+    with pytest.raises(NodeConfigError, match=match):
+        ControllerNode(context=rclpy_context,
+                       parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
+
+
+def test_observer_bad_configuration_raises(rclpy_context):
+    with pytest.raises(NodeConfigError, match='weight'):
+        ObserverNode(context=rclpy_context,
+                     parameter_overrides=[Parameter('f_max_n', value=5.0)])
+
+
+def test_executable_exits_non_zero_on_bad_parameters(venv_bin, ros_domain_id):
+    exe = venv_bin / 'hybrid_controller'
+    assert exe.exists(), exe
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
+    proc = subprocess.run([str(exe), '--ros-args', '-p', 'C:=1.0'], env=env,
+                          capture_output=True, text=True, timeout=30)
+    assert proc.returncode == 1
+    assert 'bad configuration' in proc.stderr and 'complex' in proc.stderr
