@@ -182,14 +182,15 @@ def bag_info(path: PathLike) -> BagInfo:
             topics.append(TopicSummary(conn.topic, conn.msgtype, int(conn.msgcount),
                                        str(conn.digest or ''),
                                        tuple(conn.ext.offered_qos_profiles)))
-        storage = reader.storage
-        files = tuple(sorted(p.name for p in Path(path).glob('*.mcap'))) or tuple(
-            sorted(p.name for p in Path(path).glob('*.db3')))
+        files = tuple(sorted(p.name for p in Path(path).glob('*.mcap')))
+        storage = 'mcap'
+        if not files:
+            files, storage = tuple(sorted(p.name for p in Path(path).glob('*.db3'))), 'sqlite3'
         count = int(reader.message_count)
         # rosbags reports end_time as last + 1 ns.
         end = int(reader.end_time) - 1 if count else 0
         start = int(reader.start_time) if count else 0
-        return BagInfo(str(path), type(storage).__name__, files, count, start, end,
+        return BagInfo(str(path), storage, files, count, start, end,
                        tuple(topics))
 
 
@@ -201,15 +202,20 @@ def _qos_text(qos: Sequence[Qos]) -> str:
     return text + (f' (+{len(qos) - 1})' if len(qos) > 1 else '')
 
 
+def _ns_text(t_ns: int) -> str:
+    sec, nsec = divmod(int(t_ns), 1_000_000_000)
+    return f'{sec}.{nsec:09d}'
+
+
 def format_info(info: BagInfo) -> str:
     """Return ``info`` as the text ``uam-bag info`` prints."""
     lines = [
         f'Bag:        {info.path}',
-        f'Files:      {", ".join(info.files)}',
+        f'Storage:    {info.storage} ({", ".join(info.files)})',
         f'Messages:   {info.message_count}',
         f'Duration:   {info.duration_s:.3f} s',
-        f'Start:      {info.start_ns * 1e-9:.9f} s',
-        f'End:        {info.end_ns * 1e-9:.9f} s',
+        f'Start:      {_ns_text(info.start_ns)} s',
+        f'End:        {_ns_text(info.end_ns)} s',
         f'Topics:     {len(info.topics)}',
     ]
     width = max([len(t.name) for t in info.topics] + [5])
