@@ -463,3 +463,37 @@ def test_player_clock_loop_and_latched_replay(tmp_path):
         player.destroy_node()
     finally:
         graph.close()
+
+
+def test_recorder_all_topics_skips_hidden_and_unknown_types(tmp_path):
+    graph = _Graph()
+    try:
+        source = graph.add(rclpy.create_node('source', namespace='uam', context=graph.context))
+        pub = source.create_publisher(Vector3Stamped, 'image_moments', RELIABLE)
+        writer = BagWriter(tmp_path / 'all', flush_period_s=0.2).open()
+        rec = graph.add(Recorder(writer, all_topics=True, context=graph.context,
+                                 discovery_period_s=0.1))
+        assert graph.spin_until(lambda: '/uam/image_moments' in rec.subscribed
+                                and pub.get_subscription_count() > 0, 10.0), rec.subscribed
+        for k in range(5):
+            msg = Vector3Stamped()
+            msg.vector.x = float(k)
+            pub.publish(msg)
+        assert graph.spin_until(lambda: rec.counts.get('/uam/image_moments') == 5, 5.0)
+        assert '/rosout' not in rec.subscribed and '/parameter_events' not in rec.subscribed
+        writer.close()
+    finally:
+        graph.close()
+    xs = [m.vector.x for _, _, _, m in read_bag(tmp_path / 'all', ['/uam/image_moments'])]
+    assert xs == [0.0, 1.0, 2.0, 3.0, 4.0]
+
+
+def test_pure_modules_import_without_rclpy():
+    code = ('import sys\n'
+            'for name in ("rclpy", "std_msgs", "geometry_msgs", "sensor_msgs"):\n'
+            '    sys.modules[name] = None\n'
+            'import uam_sim.bag.writer, uam_sim.bag.reader, uam_sim.bag.repair\n'
+            'import uam_control.teach\n')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0, proc.stderr
