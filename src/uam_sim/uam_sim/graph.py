@@ -16,8 +16,9 @@ Flow:
 5. a small in-process supervisor node waits for the services; with ``--actuation mavlink``
    (the default: controller -> ``cmd/force`` -> bridge -> MAVLink over UDP loopback -> the
    sim's autopilot -> plant) it waits for the autopilot link (``fcu/state``), calls
-   ``fcu/arm`` then ``fcu/offboard`` and checks the answers; then ``controller/start``
-   (unless ``--no-start``), and follows ``controller/mode``, printing each transition;
+   ``fcu/arm`` then ``fcu/offboard`` and checks the answers; once ``image_moments`` and
+   ``contact_wrench`` stream it calls ``controller/start`` (unless ``--no-start``), and
+   follows ``controller/mode``, printing each transition;
 6. the run ends at DONE, after ``--duration`` seconds (default: the scenario's), on
    Ctrl-C / SIGTERM, or when a node dies (reported with its exit code); then SIGINT to
    every child (the recorder last), a wait, SIGKILL for stragglers.
@@ -266,7 +267,9 @@ class _Watch:
         from std_msgs.msg import String
         from std_srvs.srv import SetBool, Trigger
 
-        from uam_perception.qos import LATCHED
+        from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+
+        from uam_perception.qos import LATCHED, RELIABLE
 
         self.rclpy = rclpy
         self.context = rclpy.Context()
@@ -279,11 +282,27 @@ class _Watch:
         self.fcu: Dict[str, object] = {}
         self.node.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
         self.node.create_subscription(String, 'fcu/state', self._on_fcu, LATCHED)
+        # Data flow: the controller is started only once moments and wrenches stream.
+        self.last_rx: Dict[str, float] = {}
+        for topic, kind in (('image_moments', Vector3Stamped),
+                            ('contact_wrench', WrenchStamped)):
+            self.node.create_subscription(kind, topic, self._seen(topic), RELIABLE)
         self.arm = self.node.create_client(SetBool, 'fcu/arm')
         self.offboard = self.node.create_client(SetBool, 'fcu/offboard')
         self.start = self.node.create_client(Trigger, 'controller/start')
         self.SetBool, self.Trigger = SetBool, Trigger
         self.t0 = time.monotonic()
+
+    def _seen(self, topic: str):
+        def callback(_msg) -> None:
+            self.last_rx[topic] = time.monotonic()
+        return callback
+
+    def streaming(self, max_age_s: float = 0.5) -> bool:
+        """Return True when image_moments and contact_wrench arrived in the last max_age_s."""
+        now = time.monotonic()
+        return all(now - self.last_rx.get(t, -1e9) < max_age_s
+                   for t in ('image_moments', 'contact_wrench'))
 
     def _on_mode(self, msg) -> None:
         if self.modes and self.modes[-1][1] == msg.data:
@@ -354,6 +373,8 @@ def _bring_up(watch: _Watch, args, alive) -> None:
             _say(f'{what}: {answer.message or "ok"}')
     _wait('controller/start', watch.start.service_is_ready, watch, alive, t_out)
     _wait('controller/mode', lambda: bool(watch.modes), watch, alive, t_out)
+    _wait('image_moments and contact_wrench to stream', watch.streaming, watch, alive, t_out)
+    watch.spin(0.5)
     if args.no_start:
         return
     answer = watch.call(watch.start, watch.Trigger.Request(), t_out, alive)
