@@ -497,3 +497,41 @@ def test_executable_exits_non_zero_on_bad_parameters(venv_bin, ros_domain_id):
                           capture_output=True, text=True, timeout=30)
     assert proc.returncode == 1
     assert 'bad configuration' in proc.stderr and 'complex' in proc.stderr
+
+
+@pytest.mark.parametrize('name', ['disturbance_observer', 'hybrid_controller', 'tag_detector',
+                                  'image_moments'])
+def test_nodes_load_their_parameter_file_through_rcl(name, ros_domain_id, tmp_path):
+    """The files parse with rcl's YAML parser (dotted names included) and take effect."""
+    import rclpy
+    from rclpy.signals import SignalHandlerOptions
+    from uam_perception.image_moments_node import ImageMomentsNode
+    from uam_perception.tag_detector_node import TagDetectorNode
+
+    cls = {'disturbance_observer': ObserverNode, 'hybrid_controller': ControllerNode,
+           'tag_detector': TagDetectorNode, 'image_moments': ImageMomentsNode}[name]
+    text = (CONFIG / f'{name}.yaml').read_text()
+    text = text.replace('max_future_s: 0.5', 'max_future_s: 0.25')
+    text = text.replace('trajectory.duration_s: 10.0', 'trajectory.duration_s: 7.0')
+    path = tmp_path / f'{name}.yaml'
+    path.write_text(text)
+    values = yaml.safe_load(text)[name]['ros__parameters']
+    assert values['max_future_s'] == 0.25
+    context = rclpy.Context()
+    rclpy.init(args=['--ros-args', '--params-file', str(path)], context=context,
+               domain_id=ros_domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        node = cls(context=context)
+        try:
+            for key, value in values.items():
+                got = node.get_parameter(key).value
+                if isinstance(value, list):
+                    np.testing.assert_allclose(list(got), value, err_msg=key)
+                else:
+                    assert got == value, key
+            if name == 'hybrid_controller':
+                assert node.controller.trajectory.duration_s == 7.0
+        finally:
+            node.destroy_node()
+    finally:
+        context.try_shutdown()
