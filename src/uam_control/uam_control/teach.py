@@ -69,25 +69,32 @@ def local_poly(t_src: NDArray, y_src: NDArray, t_eval: NDArray, window_s: float,
     deg = min(int(order), n - 1)
     need = min(n, deg + 2)
     half = 0.5 * float(window_s)
-    lo_idx = np.searchsorted(t_src, t_eval - half, side='left')
-    hi_idx = np.searchsorted(t_src, t_eval + half, side='right')
-    out = [np.empty((t_eval.size, y_src.shape[1])) for _ in range(3)]
-    for i, te in enumerate(t_eval):
-        lo, hi = int(lo_idx[i]), int(hi_idx[i])
-        while hi - lo < need:  # widen towards the side that has samples left
-            if lo > 0 and (hi >= n or te - t_src[lo - 1] <= t_src[hi] - te):
-                lo -= 1
+    lo = np.searchsorted(t_src, t_eval - half, side='left')
+    hi = np.searchsorted(t_src, t_eval + half, side='right')
+    for i in np.flatnonzero(hi - lo < need):  # rare: the ends, gaps in the samples
+        te = t_eval[i]
+        while hi[i] - lo[i] < need:  # widen towards the nearer remaining sample
+            if lo[i] > 0 and (hi[i] >= n or te - t_src[lo[i] - 1] <= t_src[hi[i]] - te):
+                lo[i] -= 1
             else:
-                hi += 1
-        dt = t_src[lo:hi] - te
-        scale = max(float(np.max(np.abs(dt))), 1e-9)
-        x = dt / scale
-        vander = np.vander(x, deg + 1, increasing=True)
-        coef, *_ = np.linalg.lstsq(vander, y_src[lo:hi], rcond=None)
-        out[0][i] = coef[0]
-        out[1][i] = coef[1] / scale if deg >= 1 else 0.0
-        out[2][i] = 2.0 * coef[2] / scale ** 2 if deg >= 2 else 0.0
-    return out[0], out[1], out[2]
+                hi[i] += 1
+    width = int(np.max(hi - lo))
+    idx = lo[:, None] + np.arange(width)[None, :]
+    mask = idx < hi[:, None]
+    idx = np.minimum(idx, n - 1)
+    dt = t_src[idx] - t_eval[:, None]
+    scale = np.maximum(np.max(np.abs(dt) * mask, axis=1), 1e-9)
+    x = dt / scale[:, None]
+    vander = x[..., None] ** np.arange(deg + 1)          # (m, width, deg + 1)
+    weighted = vander * mask[..., None]
+    normal = np.einsum('mkd,mke->mde', weighted, vander)
+    rhs = np.einsum('mkd,mkc->mdc', weighted, y_src[idx])
+    coef = np.linalg.solve(normal, rhs)                  # (m, deg + 1, k)
+    zeros = np.zeros((t_eval.size, y_src.shape[1]))
+    value = coef[:, 0, :]
+    first = coef[:, 1, :] / scale[:, None] if deg >= 1 else zeros
+    second = 2.0 * coef[:, 2, :] / scale[:, None] ** 2 if deg >= 2 else zeros
+    return value, first, second
 
 
 # -- configuration ---------------------------------------------------------------------------
