@@ -381,3 +381,46 @@ def test_attitude_buffer_interpolates_and_refuses_far_stamps():
     np.testing.assert_allclose(buf.at(1.05), q1)          # newest, within tolerance
     assert buf.at(1.2) is None and buf.at(0.5) is None
     np.testing.assert_allclose(slerp(q0, q1, 0.25), rot_to_quat(rot_x(0.05)), atol=1e-9)
+
+
+def test_rendered_tag_through_detector_and_moments_gives_the_true_q(rclpy_context):
+    """The perception chain on pixels: sim camera render -> tag_detector -> image_moments."""
+    from uam_sim.camera import CameraConfig, TagCamera
+
+    cam_cfg = CameraConfig(width=W, height=H, focal_px=220.0, noise_sigma=1.0,
+                           corner_jitter_px=0.0)
+    tag_w = np.array([0.3, -0.2, 0.0])
+    camera = TagCamera(cam_cfg, tag_w, np.eye(3), seed=0)   # tag flat on the ground, face up
+    det = TagDetectorNode(context=rclpy_context)
+    mom = ImageMomentsNode(context=rclpy_context)           # R_c = R_v: the camera looks down
+    h = Harness(rclpy_context, det)
+    h.executor.add_node(mom)
+    try:
+        h.pub('camera/image_raw', Image, SENSOR)
+        info_pub = h.pub('camera/camera_info', CameraInfo)
+        imu_pub = h.pub('imu', Imu)
+        h.collect('image_moments', Vector3Stamped)
+        h.wait_matched()
+        assert h.spin_until(lambda: mom.count_subscribers('tag/corners') > 0
+                            and det.count_publishers('tag/corners') > 0)
+        info_pub.publish(camera_info())
+        assert h.spin_until(lambda: mom._k is not None)
+        cases = [(np.array([0.33, -0.17, 0.40]), rot_x(0.08)),
+                 (np.array([0.27, -0.22, 0.35]), rot_zyx(0.3, -0.06, 0.0))]
+        for k, (p_cam, r_wb) in enumerate(cases):
+            t = h.now_s() - 0.2 + 0.05 * k
+            imu_pub.publish(imu_msg(r_wb, t - 0.01))
+            imu_pub.publish(imu_msg(r_wb, t + 0.01))
+            assert h.spin_until(lambda: mom.attitude.latest is not None
+                                and mom.attitude.latest[0] > t)
+            img = camera.render(p_cam, r_wb @ R_V).copy()
+            n = len(h.got['image_moments'])
+            h.pubs['camera/image_raw'].publish(image_msg(img, t))
+            assert h.spin_until(lambda: len(h.got['image_moments']) == n + 1), det.detector.stats
+            q = vector3_to_array(h.got['image_moments'][-1].vector)
+            q_true = R_V.T @ (tag_w - p_cam)
+            np.testing.assert_allclose(q, q_true, atol=2e-3)
+        assert det.drops == {} and mom.drops == {}
+    finally:
+        h.close()
+        mom.destroy_node()
