@@ -497,3 +497,47 @@ def test_pure_modules_import_without_rclpy():
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 0, proc.stderr
+
+
+class _FullDisk:
+    """A file object whose writes fail as on a full disk."""
+
+    def __init__(self, real) -> None:
+        self._real = real
+
+    def write(self, data):
+        raise OSError(28, 'No space left on device')
+
+    def __getattr__(self, name):
+        return getattr(self._real, name)
+
+
+def test_full_disk_during_recording_is_a_clear_error(tmp_path):
+    writer = BagWriter(tmp_path / 'full').open()
+    conn = writer.add_topic('/chatter', STRING)
+    writer.write(conn, 10**9, _string('before'))
+    writer.flush()
+    storage = writer._writer.storage
+    storage.bio = _FullDisk(storage.bio)
+    writer.write(conn, 2 * 10**9, _string('after'))
+    with pytest.raises(BagError, match='No space left on device') as info:
+        writer.flush()
+    assert str(tmp_path / 'full') in str(info.value)
+    storage.bio._real.close()
+    # What was flushed before the failure is still recoverable.
+    report = repair_bag(tmp_path / 'full')
+    assert report.messages == 1
+
+
+def test_cli_record_duration_then_info_and_play_of_an_empty_bag(tmp_path):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(_domain()))
+    out = tmp_path / 'short'
+    t0 = time.monotonic()
+    proc = _cli('record', '-o', str(out), '--duration', '1', '/nobody_publishes_this',
+                env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert time.monotonic() - t0 < 30.0
+    assert bag_info(out).message_count == 0
+    play = _cli('play', str(out), env=env)
+    assert play.returncode == 2 and 'holds no messages' in play.stderr
+    assert 'Traceback' not in play.stderr
