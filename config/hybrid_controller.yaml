@@ -51,6 +51,7 @@ hybrid_controller:
     trajectory.lines: 4                           # raster: number of passes
     trajectory.segment_s: 3.0                     # raster: duration of each segment, s
     control_rate_hz: 50.0                         # control rate of the tag-loss timer and of taught trajectories, Hz
+    lost_periods: 1.5                             # the timer steps with q = None after this many control periods without a moment
     auto_start: false                             # start (IDLE -> POSITIONING) on the first valid sample
     teach_output: 'taught_trajectory.yaml'        # file written when teaching ends (.yaml, .yml or .csv)
     teach_hold: false                             # in TEACH command the hover thrust m g e3 instead of nothing

@@ -20,8 +20,8 @@ Topics (relative names):
     publishes ``controller/error`` (geometry_msgs/Vector3Stamped, V): e = q - q*.
 
 Timer: at ``control_rate_hz`` the controller steps with q = None when no moment arrived
-for more than 1.5 periods, so tag loss leads to HOLD after ``t_lost_s`` (and a clean
-recovery when the tag returns). Such a step is stamped on the moments' timeline: the
+for more than ``lost_periods`` (1.5) periods, so tag loss leads to HOLD after ``t_lost_s``
+(and a clean recovery when the tag returns). Such a step is stamped on the moments' timeline: the
 node clock minus the latency of the last sample. Data ages (q, force, attitude) are the
 node clock minus the newest stamp.
 
@@ -75,6 +75,8 @@ from uam_perception.tag_detector_node import (declare_table, DropCounter, node_n
 NODE_PARAMETERS: ParamTable = {
     'control_rate_hz': (50.0, 'control rate of the tag-loss timer and of taught '
                         'trajectories, Hz', (1.0, 1000.0), True),
+    'lost_periods': (1.5, 'the timer steps with q = None after this many control periods '
+                     'without a moment', (1.0, 100.0), True),
     'auto_start': (False, 'start (IDLE -> POSITIONING) on the first valid sample', None,
                    True),
     'teach_output': ('taught_trajectory.yaml', 'file written when teaching ends (.yaml, '
@@ -92,7 +94,6 @@ NODE_PARAMETERS: ParamTable = {
 }
 PARAMETERS: ParamTable = {**GAIN_PARAMETERS, **MISSION_PARAMETERS, **TRAJECTORY_PARAMETERS,
                           **NODE_PARAMETERS}
-_LOST_PERIODS = 1.5
 
 
 class ControllerNode(Node):
@@ -120,6 +121,7 @@ class ControllerNode(Node):
         self.controller = HybridController(cfg, mission, trajectory)
         self.teacher = Teacher(self._teach_config)
         self._period_s = 1.0 / p['control_rate_hz']
+        self._lost_after_s = p['lost_periods'] * self._period_s
         self._auto_start = p['auto_start']
         self._auto_started = False
         self._teach_hold = p['teach_hold']
@@ -250,8 +252,7 @@ class ControllerNode(Node):
 
     def _on_timer(self) -> None:
         now = node_now_s(self)
-        if self._last_rx_s is not None and now - self._last_rx_s <= _LOST_PERIODS * \
-                self._period_s:
+        if self._last_rx_s is not None and now - self._last_rx_s <= self._lost_after_s:
             return
         self.lost_steps += 1
         t_s = now - self._latency_s
