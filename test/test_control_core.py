@@ -197,8 +197,13 @@ def test_force_abort_and_stale_inputs():
     ctl = HybridController(cfg, MissionConfig(f_abort_n=20.0), Hold((0.0, 0.0, 0.35)))
     ctl.start()
     push = -cfg.R_v @ np.array([0.0, 0.0, 25.0])
-    ctl.step(ControlInput(0.0, np.zeros(3), np.zeros(3), push, np.zeros(3)))
+    spike = ControlInput(0.0, np.zeros(3), np.zeros(3), push, np.zeros(3))
+    ctl.step(spike)                       # a single-sample impact spike is not an overload
+    assert ctl.mode == POSITIONING
+    for k in range(1, 15):                # a sustained 25 N is
+        ctl.step(ControlInput(k * DT, np.zeros(3), np.zeros(3), push, np.zeros(3)))
     assert ctl.mode == RETREAT
+    assert 'f_abort' in ctl.log.entries[-1][2]
     ctl2 = HybridController(cfg, MissionConfig(), Hold((0.0, 0.0, 0.35)))
     ctl2.start()
     ctl2.step(ControlInput(0.0, np.zeros(3), np.zeros(3), np.zeros(3), np.zeros(3),

@@ -159,9 +159,16 @@ class MissionConfig:
         force_tol_n: contact settled when the low-passed |e_f,z| stays below this, N (> 0).
         force_filter_s: time constant of that low-pass, s (> 0).
         t_force_settle_s: ... for this long, s (>= 0).
+        f_approach_n: desired force while approaching, before contact is detected, N (> 0;
+            capped at h*_z): a reduced approach force limits the impact speed to about
+            ``f_approach / C`` (the impedance's terminal velocity).
+        t_force_ramp_s: after contact onset h*_z ramps from ``f_approach`` to h*_z over
+            this, s (>= 0).
         t_contact_timeout_s: no contact within this -> RETREAT, s (> 0).
         t_lost_s: tag lost longer than this -> HOLD, s (> 0).
         f_abort_n: contact force above this -> RETREAT, N (> f_detect_n).
+        t_abort_s: time constant of the low-pass the abort test applies, s (> 0): an
+            impact spike of a few ms is not an overload.
         t_stale_s: attitude or force data older than this -> HOLD, s (> 0).
         retreat_depth_m: ``q*_z`` of the retreat, m (> contact_depth_m).
         retreat_time_s: RETREAT lasts this long before DONE, s (> 0).
@@ -177,19 +184,22 @@ class MissionConfig:
     force_tol_n: float = 0.5
     force_filter_s: float = 0.5
     t_force_settle_s: float = 1.0
+    f_approach_n: float = 2.0
+    t_force_ramp_s: float = 1.0
     t_contact_timeout_s: float = 15.0
     t_lost_s: float = 0.5
     f_abort_n: float = 25.0
+    t_abort_s: float = 0.05
     t_stale_s: float = 0.3
     retreat_depth_m: float = 0.6
     retreat_time_s: float = 4.0
 
     def __post_init__(self) -> None:
         for name in ('contact_depth_m', 'standoff_m', 'tol_m', 'f_detect_n', 'force_tol_n',
-                     'force_filter_s',
+                     'force_filter_s', 'f_approach_n', 't_abort_s',
                      't_contact_timeout_s', 't_lost_s', 't_stale_s', 'retreat_time_s'):
             require_positive(name, getattr(self, name))
-        for name in ('t_settle_s', 't_detect_s', 't_force_settle_s'):
+        for name in ('t_settle_s', 't_detect_s', 't_force_settle_s', 't_force_ramp_s'):
             require_range(name, getattr(self, name), 0.0, 1e4)
         xy = np.asarray(self.approach_xy_m, dtype=float).reshape(2)
         for i, v in enumerate(xy):

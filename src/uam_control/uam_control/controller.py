@@ -77,6 +77,7 @@ class _Timers:
     lost_since: Optional[float] = None
     mode_since: float = 0.0
     in_contact: bool = False
+    contact_since: Optional[float] = None
     e_f_lp: float = 0.0
 
 
@@ -118,6 +119,7 @@ class HybridController:
         self._pending: List[Tuple[str, str]] = []
         self._last_q_star = self._approach_reference()
         self.last_good_q: Optional[NDArray] = None
+        self._h_lp = 0.0
 
     # ----- commands (services) -------------------------------------------------------
     def start(self, reason: str = 'start requested') -> Tuple[bool, str]:
@@ -193,8 +195,9 @@ class HybridController:
         m = self.mission
         if self.mode not in (POSITIONING, CONTACT, SLIDING, RETREAT, DONE, HOLD):
             return None
-        if h[2] > m.f_abort_n and self.mode != RETREAT:
-            return RETREAT, f'contact force {h[2]:.2f} N above f_abort {m.f_abort_n} N'
+        if self._h_lp > m.f_abort_n and self.mode != RETREAT:
+            return RETREAT, (f'contact force {self._h_lp:.2f} N (low-passed) above f_abort '
+                             f'{m.f_abort_n} N')
         if self.mode == HOLD:
             return None
         if inp.attitude_age_s > m.t_stale_s:
@@ -225,6 +228,7 @@ class HybridController:
                     tm.detect_since = t_s if tm.detect_since is None else tm.detect_since
                     if t_s - tm.detect_since >= m.t_detect_s:
                         tm.in_contact = True
+                        tm.contact_since = t_s
                         tm.e_f_lp = float(e_f[2])
                         self.filter.reset()          # sigma resets on contact onset (§7)
                 else:
@@ -232,9 +236,11 @@ class HybridController:
                 if not tm.in_contact and t_s - tm.mode_since > m.t_contact_timeout_s:
                     return RETREAT, f'no contact within {m.t_contact_timeout_s} s'
                 return None
-            # the settle test looks at the low-passed force error, not at its noise
+            # the settle test looks at the low-passed force error, not at its noise, and
+            # only once h* has ramped up to its final value
             tm.e_f_lp += (1.0 - np.exp(-dt / m.force_filter_s)) * (float(e_f[2]) - tm.e_f_lp)
-            if abs(tm.e_f_lp) < m.force_tol_n:
+            ramped = t_s - tm.contact_since >= m.t_force_ramp_s
+            if ramped and abs(tm.e_f_lp) < m.force_tol_n:
                 tm.force_since = t_s if tm.force_since is None else tm.force_since
                 if t_s - tm.force_since >= m.t_force_settle_s:
                     return SLIDING, f'force settled within {m.force_tol_n} N'
@@ -248,6 +254,20 @@ class HybridController:
                 return DONE, 'retreated'
         return None
 
+    def _h_star_now(self, t_s: float) -> NDArray:
+        """Return the desired force: reduced while approaching, ramped after contact onset."""
+        h_star = self.config.h_star.copy()
+        if self.mode != CONTACT:
+            return h_star
+        m = self.mission
+        f_app = min(m.f_approach_n, h_star[2])
+        if not self._t.in_contact:
+            h_star[2] = f_app
+        elif m.t_force_ramp_s > 0.0:
+            x = min(1.0, (t_s - self._t.contact_since) / m.t_force_ramp_s)
+            h_star[2] = f_app + x * (h_star[2] - f_app)
+        return h_star
+
     def step(self, inp: ControlInput) -> ControlOutput:
         """Run one control step on ``inp`` and return the command."""
         t_s = inp.t_s
@@ -256,7 +276,8 @@ class HybridController:
         f_e = np.asarray(inp.f_e_w, dtype=float)
         d_hat = np.asarray(inp.d_hat_w, dtype=float)
         h = tool_force_in_v(self.r_v, f_e)
-        e_f = h - self.config.h_star
+        if dt > 0.0:
+            self._h_lp += (1.0 - np.exp(-dt / self.mission.t_abort_s)) * (h[2] - self._h_lp)
         have_q = inp.q is not None and inp.q_dot is not None
         transition = None
         for mode, reason in self._pending:
@@ -270,6 +291,7 @@ class HybridController:
             self._t.lost_since = t_s
 
         nxt = self._failsafe(inp, h)
+        e_f = h - self._h_star_now(t_s)
         q_star, qd_star, qdd_star = self._reference(t_s)
         err = image_errors(inp.q, inp.q_dot, q_star, qd_star) if have_q else \
             Errors(np.zeros(3), np.zeros(3))
@@ -277,6 +299,7 @@ class HybridController:
             nxt = self._progress(t_s, dt, err, e_f, h, have_q)
         if nxt is not None:
             transition = self._enter(t_s, *nxt)
+            e_f = h - self._h_star_now(t_s)
             q_star, qd_star, qdd_star = self._reference(t_s)
             err = image_errors(inp.q, inp.q_dot, q_star, qd_star) if have_q else err
 
