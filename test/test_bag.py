@@ -224,7 +224,10 @@ def test_writer_survives_sigkill_of_its_process(tmp_path):
     repair_bag(path)
     got = [(int(m.data), t) for _, t, _, m in read_bag(path)]
     assert [k for k, _ in got] == list(range(len(got)))
-    assert kill_ns - got[-1][1] < 1.0e9
+    # Lost: at most the last second the process wrote (its own timeline: a loaded machine
+    # may starve it before the kill).
+    assert written[-1][1] - got[-1][1] < 1.0e9
+    assert kill_ns >= written[-1][1]
 
 
 # -- nodes ----------------------------------------------------------------------------------------
