@@ -8,7 +8,7 @@ stamped ``t0 + plant_time``, where ``t0`` is the ROS time of the first tick. A c
 frame is captured at the tick nearest to each camera instant (``k / camera rate``), at the
 plant time that tick reached, and published at once: its stamp is its capture time and the
 publication follows within the render time (about 1 ms), so the graph's latency figures do
-not include the tick's phase; frame intervals jitter by up to one tick (5 ms at 200 Hz).
+not include the tick's phase; frame intervals jitter by up to one tick (10 ms at 100 Hz).
 The state topics follow the same rule at ``state_rate_hz``.
 
 Actuation (parameter ``actuation``):
@@ -56,6 +56,7 @@ import numpy as np
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 import rclpy
+from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, Imu
@@ -86,7 +87,7 @@ PARAMETERS: Dict[str, Tuple[Any, int, str, Optional[Tuple[float, float]]]] = {
     'hover_thrust': (0.5, _F, 'normalised hover thrust of the autopilot thrust model (must '
                      "match the bridge's)", (0.01, 0.99)),
     'thrust_model': ('linear', _S, 'linear | quadratic (must match the bridge)', None),
-    'tick_rate_hz': (200.0, _F, 'rate of the physics timer, Hz (frames are captured at the '
+    'tick_rate_hz': (100.0, _F, 'rate of the physics timer, Hz (frames are captured at the '
                      'tick nearest to each camera instant)', (10.0, 1000.0)),
     'state_rate_hz': (100.0, _F, 'rate of imu, contact_wrench and ground_truth/odom, Hz (at '
                       'most the tick rate)', (1.0, 1000.0)),
@@ -195,7 +196,9 @@ class SimNode(Node):
                 raise SimNodeError(f'f_max_n = {p["f_max_n"]} must be > f_min_n = '
                                    f'{p["f_min_n"]}')
             self._limits = ThrustLimits(p['f_min_n'], p['f_max_n'], p['max_tilt_rad'])
-            self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
+            self.create_subscription(
+                Vector3Stamped, 'cmd/force', self._on_force, RELIABLE,
+                event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         else:
             from uam_bridge.thrust_model import ThrustModel
             from uam_sim.autopilot import SimAutopilot
@@ -204,11 +207,18 @@ class SimNode(Node):
             self._autopilot = SimAutopilot(p['mavlink_url'], flavour=p['autopilot_flavour'],
                                            thrust_model=model)
         self._hover()
-        self._image_pub = self.create_publisher(Image, 'camera/image_raw', SENSOR)
-        self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', RELIABLE)
-        self._wrench_pub = self.create_publisher(WrenchStamped, 'contact_wrench', RELIABLE)
-        self._imu_pub = self.create_publisher(Imu, p['imu_topic'], RELIABLE)
-        self._odom_pub = self.create_publisher(Odometry, 'ground_truth/odom', RELIABLE)
+        # No QoS event handlers: each one joins the executor's wait set at every tick.
+        quiet = PublisherEventCallbacks(use_default_callbacks=False)
+        self._image_pub = self.create_publisher(Image, 'camera/image_raw', SENSOR,
+                                                event_callbacks=quiet)
+        self._info_pub = self.create_publisher(CameraInfo, 'camera/camera_info', RELIABLE,
+                                               event_callbacks=quiet)
+        self._wrench_pub = self.create_publisher(WrenchStamped, 'contact_wrench', RELIABLE,
+                                                 event_callbacks=quiet)
+        self._imu_pub = self.create_publisher(Imu, p['imu_topic'], RELIABLE,
+                                              event_callbacks=quiet)
+        self._odom_pub = self.create_publisher(Odometry, 'ground_truth/odom', RELIABLE,
+                                               event_callbacks=quiet)
         self._info_template = self._camera_info_msg()
         self._next_frame_t_s = 0.0
         self._tick_s = 1.0 / p['tick_rate_hz']
