@@ -38,6 +38,8 @@ _CONSTANT_N = np.array([0.05, 0.05, 0.1])
 _RANDOM_STD_N = np.array([0.05, 0.05, 0.1])
 _TIME_VARYING_AMP_N = 0.05
 _TIME_VARYING_Z_STD_N = 0.1
+_CONSTANT_XYZ = tuple(float(x) for x in _CONSTANT_N)
+_RANDOM_STD_XYZ = tuple(float(x) for x in _RANDOM_STD_N)
 _BLOCK = 4096
 
 
@@ -135,6 +137,8 @@ class Disturbance:
         self._white = np.zeros((0, 3))
         self._ou = np.zeros((0, 3))
         self._ou_last = np.zeros(3)
+        self._white_k, self._white_row = -1, (0.0, 0.0, 0.0)
+        self._ou_k, self._ou_row = -1, (0.0, 0.0, 0.0)
         if gust is not None:
             # Start the turbulence in its stationary distribution.
             self._ou_last = self._rng_gust.standard_normal(3) * gust.turbulence_std_n
@@ -164,18 +168,43 @@ class Disturbance:
 
     def at(self, t_s: float) -> Vec3:
         """Return the disturbance force at time ``t_s`` (s, >= 0), N, in W, shape (3,)."""
-        d = np.zeros(3)
-        if self.kind == 'time_varying':
-            n = self._white_sample(self._index(t_s))
-            d[0] = _TIME_VARYING_AMP_N * math.sin(t_s)
-            d[1] = _TIME_VARYING_AMP_N * math.cos(t_s)
-            d[2] = _TIME_VARYING_Z_STD_N * n[2]
-        elif self.kind == 'constant':
-            d[:] = _CONSTANT_N
-        elif self.kind == 'random':
-            d[:] = _RANDOM_STD_N * self._white_sample(self._index(t_s))
-        if self.gust is not None:
-            d += self.gust.mean_w(t_s)
-            if t_s >= self.gust.start_s and self.gust.turbulence_std_n > 0.0:
-                d += self._ou_sample(self._index(t_s))
-        return d
+        return np.array(self.at_xyz(t_s))
+
+    def at_xyz(self, t_s: float) -> Tuple[float, float, float]:
+        """Return :meth:`at` as three floats ``(dx, dy, dz)``, N (cheap for hot loops)."""
+        kind = self.kind
+        if kind == 'time_varying':
+            n = self._held(t_s)
+            dx = _TIME_VARYING_AMP_N * math.sin(t_s)
+            dy = _TIME_VARYING_AMP_N * math.cos(t_s)
+            dz = _TIME_VARYING_Z_STD_N * n[2]
+        elif kind == 'constant':
+            dx, dy, dz = _CONSTANT_XYZ
+        elif kind == 'random':
+            n = self._held(t_s)
+            dx, dy, dz = _RANDOM_STD_XYZ[0] * n[0], _RANDOM_STD_XYZ[1] * n[1], \
+                _RANDOM_STD_XYZ[2] * n[2]
+        else:
+            dx = dy = dz = 0.0
+        g = self.gust
+        if g is not None:
+            if t_s >= g.start_s:
+                ramp = 1.0 if g.ramp_s <= 0.0 else min(1.0, (t_s - g.start_s) / g.ramp_s)
+                a = ramp * (g.mean_n * (1.0 + g.variation * math.sin(
+                    2.0 * math.pi * t_s / g.period_s + g.phase_rad)))
+                ux, uy, uz = g.direction_w
+                dx, dy, dz = dx + a * ux, dy + a * uy, dz + a * uz
+            if t_s >= g.start_s and g.turbulence_std_n > 0.0:
+                k = self._index(t_s)
+                if k != self._ou_k:
+                    self._ou_k, self._ou_row = k, tuple(self._ou_sample(k).tolist())
+                ox, oy, oz = self._ou_row
+                dx, dy, dz = dx + ox, dy + oy, dz + oz
+        return dx, dy, dz
+
+    def _held(self, t_s: float) -> Tuple[float, float, float]:
+        """Return the white draw of the hold interval containing ``t_s``, as floats."""
+        k = self._index(t_s)
+        if k != self._white_k:
+            self._white_k, self._white_row = k, tuple(self._white_sample(k).tolist())
+        return self._white_row

@@ -39,7 +39,7 @@ Integration: semi-implicit (symplectic) Euler at ``physics_rate_hz`` (>= 500 Hz)
 
 from dataclasses import dataclass, field
 import math
-from typing import Optional, Tuple
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -233,6 +233,98 @@ def clamp_attitude_tilt(R_cmd: Mat3, max_tilt_rad: float) -> Tuple[Mat3, bool]:
     return np.column_stack([x_new, y_new, z_new]), True
 
 
+def _disturbance_xyz(disturbance) -> Optional[Callable[[float], Tuple[float, float, float]]]:
+    """Return ``t -> (dx, dy, dz)`` for a disturbance model (None for none).
+
+    Uses the model's ``at_xyz`` when it has one, else wraps its ``at``.
+    """
+    if disturbance is None:
+        return None
+    fast = getattr(disturbance, 'at_xyz', None)
+    if fast is not None:
+        return fast
+
+    def at_xyz(t_s: float) -> Tuple[float, float, float]:
+        dx, dy, dz = (float(x) for x in np.asarray(disturbance.at(t_s), dtype=float))
+        return dx, dy, dz
+
+    return at_xyz
+
+
+def _contact(params: tuple, px: float, py: float, pz: float, vx: float, vy: float,
+             vz: float, R9: tuple, wx: float, wy: float,
+             wz: float) -> Tuple[float, float, float, float]:
+    """Return ``(fx, fy, fz, penetration)``: the contact force on the UAM in W, N, and m.
+
+    ``params`` is ``(n, p_surf, tool_b, k, c, mu, v_eps, dt / m)`` with 3-tuples of floats;
+    ``R9`` the body attitude row-major. Plain float arithmetic (see the module doc).
+    """
+    (nx, ny, nz), (sx, sy, sz), (bx, by, bz), k, c, mu, v_eps0, dt_m = params
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R9
+    tx = px + (r00 * bx + r01 * by + r02 * bz)
+    ty = py + (r10 * bx + r11 * by + r12 * bz)
+    tz = pz + (r20 * bx + r21 * by + r22 * bz)
+    dist = nx * (tx - sx) + ny * (ty - sy) + nz * (tz - sz)
+    if dist >= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    pen = -dist
+    # Tip velocity v + R (omega x b).
+    cx, cy, cz = wy * bz - wz * by, wz * bx - wx * bz, wx * by - wy * bx
+    ux = vx + (r00 * cx + r01 * cy + r02 * cz)
+    uy = vy + (r10 * cx + r11 * cy + r12 * cz)
+    uz = vz + (r20 * cx + r21 * cy + r22 * cz)
+    vn = nx * ux + ny * uy + nz * uz
+    normal = k * pen - c * vn
+    if normal <= 0.0:
+        return 0.0, 0.0, 0.0, pen
+    fx, fy, fz = normal * nx, normal * ny, normal * nz
+    if mu > 0.0:
+        ex, ey, ez = ux - vn * nx, uy - vn * ny, uz - vn * nz
+        speed = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if speed > 1e-12:
+            fric = mu * normal
+            v_eps = max(v_eps0, fric * dt_m)
+            a = fric * math.tanh(speed / v_eps) / speed
+            fx, fy, fz = fx - a * ex, fy - a * ey, fz - a * ez
+    return fx, fy, fz, pen
+
+
+def _attitude_step(q: tuple, q_cmd: tuple, frac: float, tau_s: float) -> Optional[tuple]:
+    """Advance the attitude one substep: ``(q, R9, wx, wy, wz)``, or None once converged.
+
+    Moves ``q`` a fraction ``frac = 1 - exp(-dt / tau)`` of the rotation-vector error
+    ``log(conj(q) q_cmd)`` towards ``q_cmd``; ``omega_b = log(...) / tau``. ``R9`` is the new
+    attitude matrix, row-major. Plain float arithmetic (see the module doc).
+    """
+    qw, qx, qy, qz = q
+    cw, cx, cy, cz = q_cmd
+    # e = conj(q) * q_cmd
+    ew = qw * cw + qx * cx + qy * cy + qz * cz
+    ex = qw * cx - qx * cw - qy * cz + qz * cy
+    ey = qw * cy + qx * cz - qy * cw - qz * cx
+    ez = qw * cz - qx * cy + qy * cx - qz * cw
+    if ew < 0.0:
+        ew, ex, ey, ez = -ew, -ex, -ey, -ez
+    sv = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if sv < 1e-12:
+        return None
+    k = 2.0 * math.atan2(sv, ew) / sv  # rotation vector = k * (ex, ey, ez)
+    kt = k / tau_s
+    half = 0.5 * frac * k * sv  # half of the rotation angle applied
+    sh = math.sin(half) / sv
+    dw, dx, dy, dz = math.cos(half), sh * ex, sh * ey, sh * ez
+    nw = qw * dw - qx * dx - qy * dy - qz * dz
+    nx = qw * dx + qx * dw + qy * dz - qz * dy
+    ny = qw * dy - qx * dz + qy * dw + qz * dx
+    nz = qw * dz + qx * dy - qy * dx + qz * dw
+    n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
+    w, x, y, z = nw * n, nx * n, ny * n, nz * n
+    R9 = (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+          2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+          2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
+    return (w, x, y, z), R9, ex * kt, ey * kt, ez * kt
+
+
 class Plant:
     """The simulated UAM: integrate with :meth:`advance`, command with :meth:`command`.
 
@@ -274,10 +366,17 @@ class Plant:
         self._att_active = False
         self.thrust_clamped = False
         self.tilt_clamped = False
-        self._d = np.zeros(3) if disturbance is None else disturbance.at(0.0)
+        self._disturbance_at = _disturbance_xyz(disturbance)
+        self._d_xyz = (0.0, 0.0, 0.0) if disturbance is None else self._disturbance_at(0.0)
+        self._d = np.array(self._d_xyz)
         self._penetration = 0.0
         self._R = quat_to_rot(self._q)
         self._att_frac = 1.0 - math.exp(-self._dt / config.attitude_tau_s)
+        self._contact_params = (
+            tuple(float(x) for x in s.normal_w), tuple(float(x) for x in s.point_w),
+            tuple(float(x) for x in config.tool_offset_b), float(s.stiffness_n_per_m),
+            float(s.damping_ns_per_m), float(s.friction_mu), float(s.friction_v_eps_mps),
+            self._dt / self._m)
         self._f_e = self._contact_force(self._p, self._v, self._R, self._omega)
         self._noise = self._rng.standard_normal(3) * config.sensor_noise_n
 
@@ -301,80 +400,73 @@ class Plant:
 
     # ------------------------------------------------------------------------ integration
     def _contact_force(self, p: Vec3, v: Vec3, R: Mat3, omega_b: Vec3) -> Vec3:
-        tip = p + R @ self._tool_b
-        dist = float(self._n @ (tip - self._p_surf))
-        if dist >= 0.0:
-            self._penetration = 0.0
-            return np.zeros(3)
-        s = self.config.surface
-        self._penetration = -dist
-        wx, wy, wz = omega_b
-        bx, by, bz = self._tool_b
-        v_tip = v + R @ np.array([wy * bz - wz * by, wz * bx - wx * bz, wx * by - wy * bx])
-        vn = float(self._n @ v_tip)
-        normal = s.stiffness_n_per_m * self._penetration - s.damping_ns_per_m * vn
-        if normal <= 0.0:
-            return np.zeros(3)
-        f = normal * self._n
-        if s.friction_mu > 0.0:
-            vt = v_tip - vn * self._n
-            speed = math.sqrt(float(vt @ vt))
-            if speed > 1e-12:
-                fric = s.friction_mu * normal
-                v_eps = max(s.friction_v_eps_mps, fric * self._dt / self._m)
-                f = f - (fric * math.tanh(speed / v_eps) / speed) * vt
-        return f
+        """Return the contact force on the UAM in W for a state; sets ``_penetration``."""
+        fx, fy, fz, self._penetration = _contact(
+            self._contact_params, *(float(x) for x in p), *(float(x) for x in v),
+            tuple(float(x) for x in np.asarray(R).ravel()), *(float(x) for x in omega_b))
+        return np.array([fx, fy, fz])
 
-    def _step(self) -> None:
-        """One semi-implicit Euler substep; ``self._f_e`` holds the force at the step start."""
+    def _integrate(self, n: int) -> None:
+        """Run ``n`` semi-implicit Euler substeps on plain floats (numpy is slow on 3-vectors).
+
+        Per substep, with ``f_e`` the contact force at the step start and ``d`` the
+        disturbance at the step start: ``v += dt ((f_t R e3 + f_e + d) / m - g e3)``,
+        ``p += dt v``; then the attitude loop's exact first-order step; then the contact
+        force at the new state.
+        """
         dt = self._dt
-        cfg = self.config
-        R = self._R
-        self._d = np.zeros(3) if self._disturbance is None else self._disturbance.at(self._t)
-        acc = (self._thrust_cmd * R[:, 2] + self._f_e + self._d) / self._m
-        acc[2] -= GRAVITY_MPS2
-        self._v = self._v + dt * acc
-        self._p = self._p + dt * self._v
-        # Attitude inner loop: exact first-order decay of the rotation-vector error.
-        if self._att_active:
-            self._attitude_step(cfg.attitude_tau_s)
-        self._step_index += 1
-        self._t = self._step_index * dt
-        self._f_e = self._contact_force(self._p, self._v, self._R, self._omega)
-
-    def _attitude_step(self, tau_s: float) -> None:
-        """Advance the attitude one substep (scalar float math: 4-vectors are slow in numpy)."""
-        qw, qx, qy, qz = self._q
-        cw, cx, cy, cz = self._q_cmd
-        # e = conj(q) * q_cmd
-        ew = qw * cw + qx * cx + qy * cy + qz * cz
-        ex = qw * cx - qx * cw - qy * cz + qz * cy
-        ey = qw * cy + qx * cz - qy * cw - qz * cx
-        ez = qw * cz - qx * cy + qy * cx - qz * cw
-        if ew < 0.0:
-            ew, ex, ey, ez = -ew, -ex, -ey, -ez
-        sv = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if sv < 1e-12:
-            self._omega = np.zeros(3)
-            self._att_active = False
-            return
-        k = 2.0 * math.atan2(sv, ew) / sv  # rotation vector = k * (ex, ey, ez)
-        self._omega = np.array([ex, ey, ez]) * (k / tau_s)
-        half = 0.5 * self._att_frac * k * sv  # half of the rotation angle applied
-        sh = math.sin(half) / sv
-        dw, dx, dy, dz = math.cos(half), sh * ex, sh * ey, sh * ez
-        nw = qw * dw - qx * dx - qy * dy - qz * dz
-        nx = qw * dx + qx * dw + qy * dz - qz * dy
-        ny = qw * dy - qx * dz + qy * dw + qz * dx
-        nz = qw * dz + qx * dy - qy * dx + qz * dw
-        n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-        w, x, y, z = nw * n, nx * n, ny * n, nz * n
-        self._q = np.array([w, x, y, z])
-        self._R = np.array([
-            [1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-            [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-            [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)],
-        ])
+        m = self._m
+        g = GRAVITY_MPS2
+        thrust = self._thrust_cmd
+        at = self._disturbance_at
+        contact = _contact
+        cp = self._contact_params
+        tau = self.config.attitude_tau_s
+        frac = self._att_frac
+        px, py, pz = self._p.tolist()
+        vx, vy, vz = self._v.tolist()
+        fx, fy, fz = self._f_e.tolist()
+        wx, wy, wz = self._omega.tolist()
+        q = tuple(self._q.tolist())
+        q_cmd = tuple(self._q_cmd.tolist())
+        R9 = tuple(self._R.ravel().tolist())
+        active = self._att_active
+        pen = self._penetration
+        d = self._d_xyz
+        index = self._step_index
+        for _ in range(n):
+            d = (0.0, 0.0, 0.0) if at is None else at(index * dt)
+            ax = (thrust * R9[2] + fx + d[0]) / m
+            ay = (thrust * R9[5] + fy + d[1]) / m
+            az = (thrust * R9[8] + fz + d[2]) / m - g
+            vx = vx + dt * ax
+            vy = vy + dt * ay
+            vz = vz + dt * az
+            px = px + dt * vx
+            py = py + dt * vy
+            pz = pz + dt * vz
+            # Attitude inner loop: exact first-order decay of the rotation-vector error.
+            if active:
+                step = _attitude_step(q, q_cmd, frac, tau)
+                if step is None:
+                    wx = wy = wz = 0.0
+                    active = False
+                else:
+                    q, R9, wx, wy, wz = step
+            index += 1
+            fx, fy, fz, pen = contact(cp, px, py, pz, vx, vy, vz, R9, wx, wy, wz)
+        self._step_index = index
+        self._t = index * dt
+        self._p = np.array([px, py, pz])
+        self._v = np.array([vx, vy, vz])
+        self._f_e = np.array([fx, fy, fz])
+        self._omega = np.array([wx, wy, wz])
+        self._q = np.array(q)
+        self._R = np.array(R9).reshape(3, 3)
+        self._att_active = active
+        self._penetration = pen
+        self._d_xyz = d
+        self._d = np.array(d)
 
     def advance(self, dt_s: float) -> int:
         """Integrate ``dt_s`` seconds in fixed physics substeps; return the substep count.
@@ -391,8 +483,8 @@ class Plant:
             raise ValueError(f'dt_s = {dt_s!r} must be finite and >= 0')
         target = int(round((self._t + dt) * self.config.physics_rate_hz + 1e-9))
         n = max(0, target - self._step_index)
-        for _ in range(n):
-            self._step()
+        if n > 0:
+            self._integrate(n)
         self._noise = self._rng.standard_normal(3) * self.config.sensor_noise_n
         return n
 
