@@ -171,3 +171,56 @@ def test_a_node_that_dies_stops_the_graph(tmp_path):
     pids = graph.pids()
     assert 'mavlink_bridge' not in pids and len(pids) == 5
     assert not [n for n, pid in pids.items() if pid_alive(pid)]
+
+
+# ----------------------------------------------------------------- pure parts of uam-graph
+def test_scenario_params_drive_every_node(tmp_path):
+    from uam_perception.geometry import rot_zyx
+    from uam_sim.graph import parse_set
+    from uam_sim.scenario_params import (GraphOptions, node_parameters, write_params_files,
+                                         zyx_from_rot)
+
+    scn = load_scenario('paper_sim')
+    overrides = parse_set(['hybrid_controller.t_lost_s=0.8', 'sim.seed=7'])
+    params = node_parameters(scn, GraphOptions(mavlink_port=15123, overrides=overrides))
+    assert list(params) == ['sim', 'tag_detector', 'image_moments', 'disturbance_observer',
+                            'hybrid_controller', 'mavlink_bridge']
+    sim = params['sim'].params
+    assert sim['actuation'] == 'mavlink' and sim['imu_topic'] == 'ground_truth/imu'
+    assert sim['mavlink_url'] == 'udpout:127.0.0.1:15123' and sim['seed'] == 7
+    assert params['mavlink_bridge'].params['fcu_url'] == 'udpin:127.0.0.1:15123'
+    ctrl = params['hybrid_controller'].params
+    assert ctrl['t_lost_s'] == 0.8 and ctrl['k_r'] == 2.0 and ctrl['h_star_n'] == [0, 0, 5]
+    assert ctrl['trajectory.type'] == 'ramp_sine' and ctrl['trajectory.duration_s'] == 10.0
+    im = params['image_moments'].params
+    np.testing.assert_allclose(rot_zyx(*im['r_c_zyx_rad']), scn.plant.R_c, atol=1e-12)
+    np.testing.assert_allclose(rot_zyx(*zyx_from_rot(scn.R_v)), scn.R_v, atol=1e-12)
+    assert isinstance(im['mass_kg'], float)
+    # Written files parse back as <node>: ros__parameters: with nested dotted names.
+    paths = write_params_files(params, str(tmp_path))
+    doc = yaml.safe_load(pathlib.Path(paths['hybrid_controller']).read_text())
+    assert doc['hybrid_controller']['ros__parameters']['trajectory']['type'] == 'ramp_sine'
+    # Force actuation: no bridge, the sim takes cmd/force and publishes imu itself.
+    forced = node_parameters(scn, GraphOptions(actuation='force'))
+    assert 'mavlink_bridge' not in forced and forced['sim'].params['imu_topic'] == 'imu'
+
+
+@pytest.mark.parametrize('kwargs, match', [
+    ({'actuation': 'warp'}, 'actuation'),
+    ({'disturbance': 'storm'}, 'disturbance'),
+    ({'camera_rate_hz': -1.0}, 'camera_rate_hz'),
+    ({'overrides': {'nobody': {'x': 1}}}, 'unknown node'),
+])
+def test_graph_options_are_validated(kwargs, match):
+    from uam_sim.scenario_params import GraphOptions, ScenarioParamsError
+
+    with pytest.raises(ScenarioParamsError, match=match):
+        GraphOptions(**kwargs)
+
+
+def test_bad_arguments_exit_2_before_starting_anything():
+    for args in (['--scenario', 'no_such_scenario'], ['--duration', '-3'],
+                 ['--set', 'sim_without_dot']):
+        graph = GraphProcess(['--isolated', *args])
+        assert graph.wait(30.0) == 2, graph.lines
+        assert not graph.pids()

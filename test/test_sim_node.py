@@ -168,3 +168,26 @@ def test_bad_parameters_are_refused(rclpy_context, name, value, match):
         node = SimNode(context=rclpy_context, parameter_overrides=[Parameter(name, value=value)])
         node.destroy_node()
     assert issubclass(SimNodeError, ValueError)
+
+
+def test_scenario_world_is_the_headless_runners(graph):
+    from uam_sim.scenario import load_scenario
+
+    scn = load_scenario('paper_sim')
+    sim, sink, executor = graph(scenario='paper_sim', seed=3)
+    _spin(executor, 0.6, until=lambda: len(sink.odoms) > 20 and len(sink.images) > 5)
+    assert sim.world.disturbance_kind == scn.disturbance_kind == 'time_varying'
+    np.testing.assert_allclose(sim.world.p0_w, scn.p0_w)
+    np.testing.assert_allclose(sim.world.plant_config.R_c, scn.plant.R_c)
+    odom = sink.odoms[0]
+    p = [odom.pose.pose.position.x, odom.pose.pose.position.y, odom.pose.pose.position.z]
+    np.testing.assert_allclose(p, scn.p0_w, atol=0.01)
+    # The same camera (and seed offset) as the runner renders the same first frame.
+    img = np.frombuffer(bytes(sink.images[0].data), np.uint8).reshape(480, 640)
+    p_cam, r_cam = scn.make_plant(3).camera_pose_w()
+    ref = scn.make_camera(3).render(p_cam, r_cam)
+    corners = TagDetector(DetectorConfig()).detect(img)
+    ref_corners = TagDetector(DetectorConfig()).detect(ref)
+    assert corners is not None and ref_corners is not None
+    np.testing.assert_allclose(corners, ref_corners, atol=1.0)
+    assert sink.infos[0].k[0] == pytest.approx(scn.camera.focal_px)
