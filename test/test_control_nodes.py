@@ -10,14 +10,14 @@ import pathlib
 import subprocess
 import time
 
-from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import Point32, PolygonStamped, Vector3Stamped, WrenchStamped
 import numpy as np
 import pytest
 from rcl_interfaces.srv import SetParametersAtomically
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.parameter import Parameter
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import CameraInfo, Imu
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
@@ -30,12 +30,16 @@ from uam_control.params import (controller_config_from_params, mission_config_fr
                                 params_from_controller_config, params_from_mission_config,
                                 trajectory_from_params, trajectory_spec_from_params)
 from uam_control.teach import load_trajectory
+from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_control.trajectory import RampSine
 from uam_perception.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
                                         stamp_to_sec, vector3_to_array)
-from uam_perception.geometry import E3, GRAVITY_MPS2, rot_to_quat, rot_z, rot_zyx
+from uam_perception.geometry import E3, GRAVITY_MPS2, quat_to_rot, rot_to_quat, rot_z, rot_zyx
+from uam_perception.image_moments_node import ImageMomentsNode
 from uam_perception.qos import LATCHED, RELIABLE
 from uam_perception.tag_detector_node import NodeConfigError
+from uam_sim.camera import CameraConfig, TagCamera
+from uam_sim.plant import Plant, PlantConfig
 import yaml
 
 CONFIG = pathlib.Path(__file__).resolve().parent.parent / 'config'
@@ -505,7 +509,6 @@ def test_nodes_load_their_parameter_file_through_rcl(name, ros_domain_id, tmp_pa
     """The files parse with rcl's YAML parser (dotted names included) and take effect."""
     import rclpy
     from rclpy.signals import SignalHandlerOptions
-    from uam_perception.image_moments_node import ImageMomentsNode
     from uam_perception.tag_detector_node import TagDetectorNode
 
     cls = {'disturbance_observer': ObserverNode, 'hybrid_controller': ControllerNode,
@@ -535,3 +538,81 @@ def test_nodes_load_their_parameter_file_through_rcl(name, ros_domain_id, tmp_pa
             node.destroy_node()
     finally:
         context.try_shutdown()
+
+
+def test_closed_loop_in_process_positions_then_makes_contact(rclpy_context):
+    """image_moments + disturbance_observer + hybrid_controller close the loop on the plant.
+
+    The test node plays the simulator: it advances ``uam_sim.plant.Plant`` by the elapsed
+    clock time at 50 Hz, publishes the attitude, the contact wrench (force on the UAM in
+    base_link) and the projected tag corners, and applies every ``cmd/force``. Starting 6 cm
+    off the approach pose, the UAM must settle there and go on to CONTACT and touch the
+    surface: a sign or frame error anywhere in the chain makes it diverge instead.
+    """
+    plant = Plant(PlantConfig(R_c=tuple(map(tuple, R_V)), sensor_noise_n=0.05),
+                  p0_w=np.array([-0.1 - 0.04, 0.0 + 0.03, 0.55 + 0.35]), R0=np.eye(3),
+                  seed=0)
+    camera = TagCamera(CameraConfig(width=640, height=480), np.zeros(3), np.eye(3))
+    mom = ImageMomentsNode(context=rclpy_context)
+    obs = ObserverNode(context=rclpy_context)
+    h = make_controller(rclpy_context, auto_start=True, t_settle_s=0.3, tol_m=0.02)
+    h.executor.add_node(mom)
+    h.executor.add_node(obs)
+    h.feed_sensors = False
+    limits = ThrustLimits()
+    corners_pub = h.tester.create_publisher(PolygonStamped, 'tag/corners', RELIABLE)
+    info_pub = h.tester.create_publisher(CameraInfo, 'camera/camera_info', RELIABLE)
+
+    def on_cmd(msg):
+        sp = thrust_vector_to_attitude(vector3_to_array(msg.vector), 0.0, limits)
+        plant.command(sp.thrust_n, sp.q_wxyz)
+
+    h.tester.create_subscription(Vector3Stamped, 'cmd/force', on_cmd, RELIABLE)
+    clock = {'t': None}
+    log = []
+
+    def tick():
+        now = h.now_s()
+        if clock['t'] is not None:
+            plant.advance(min(0.05, now - clock['t']))
+        clock['t'] = now
+        stamp = sec_to_stamp(now)
+        r_wb = quat_to_rot(plant.attitude_q())
+        imu = Imu()
+        imu.header.stamp = stamp
+        imu.orientation = array_to_quaternion(plant.attitude_q())
+        h.pubs['imu'].publish(imu)
+        w = WrenchStamped()
+        w.header.stamp = stamp
+        w.header.frame_id = 'base_link'
+        w.wrench.force = array_to_vector3(r_wb.T @ plant.contact_force_w(noisy=True))
+        h.pubs['contact_wrench'].publish(w)
+        p_cam, r_cam = plant.camera_pose_w()
+        px = camera.project_corners(p_cam, r_cam)
+        if px is not None:
+            msg = PolygonStamped()
+            msg.header.stamp = stamp
+            msg.polygon.points = [Point32(x=float(u), y=float(v)) for u, v in px]
+            corners_pub.publish(msg)
+        info = CameraInfo(width=640, height=480)
+        info.k = [220.0, 0.0, 320.0, 0.0, 220.0, 240.0, 0.0, 0.0, 1.0]
+        info_pub.publish(info)
+        log.append((h.node.controller.mode, p_cam.copy(), plant.tool_tip_w()[2]))
+
+    try:
+        h.tester.create_timer(0.02, tick)
+        reached = h.spin_until(lambda: h.node.controller.mode == 'CONTACT' and any(
+            tip < 0.0 for mode, _, tip in log if mode == 'CONTACT'), 8.0)
+        assert reached, (modes(h), log[-1] if log else None)
+        p_settled = [p for mode, p, _ in log if mode == 'CONTACT'][0]
+        # Settled at the approach pose: camera 0.5 m above the tag, at q* = (-0.1, 0).
+        q_cam = R_V.T @ (np.zeros(3) - p_settled)
+        np.testing.assert_allclose(q_cam, [-0.1, 0.0, 0.5], atol=0.03)
+        assert mom.drops.get('no_camera_info', 0) <= 2 and obs.updates > 50
+        # Commands keep the moments' stamps in order: nothing downstream is refused as late.
+        assert 'out_of_order' not in mom.drops and 'out_of_order' not in obs.drops
+        assert not any(m.startswith('HOLD') or m.startswith('RETREAT') for m in modes(h))
+    finally:
+        h.close()
+        mom.destroy_node()
+        obs.destroy_node()

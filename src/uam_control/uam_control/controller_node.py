@@ -13,16 +13,21 @@ Topics (relative names):
     subscribes ``imu`` (sensor_msgs/Imu): attitude of base_link in W (ENU).
     publishes ``cmd/force`` (geometry_msgs/Vector3Stamped, RELIABLE): thrust vector in W,
         N, frame ``world``, stamp = the stamp of the image_moments sample it was computed
-        from; nothing in IDLE and TEACH (in TEACH the hover thrust m g e3 when
-        ``teach_hold``).
+        from (see Timer for steps without a sample); nothing in IDLE and TEACH (in TEACH
+        the hover thrust m g e3 when ``teach_hold``).
     publishes ``controller/mode`` (std_msgs/String, LATCHED): ``'<MODE>: <reason>'`` with
         the core's transition text, at start-up (IDLE) and on every transition.
     publishes ``controller/error`` (geometry_msgs/Vector3Stamped, V): e = q - q*.
 
 Timer: at ``control_rate_hz`` the controller steps with q = None when no moment arrived
 for more than ``lost_periods`` (1.5) periods, so tag loss leads to HOLD after ``t_lost_s``
-(and a clean recovery when the tag returns). Such a step is stamped on the moments' timeline: the
-node clock minus the latency of the last sample. Data ages (q, force, attitude) are the
+(and a clean recovery when the tag returns). Such a step publishes its command only once
+no moment arrived for ``command_gap_s`` (0.1 s): a frame that is merely late keeps the last
+command (zero-order hold) instead of interleaving a blind q = None command with the real
+ones. A blind command carries the stamp of the last moments sample (no newer image went
+into it), so ``cmd/force`` stamps never go backwards when a late frame arrives after it.
+The core steps such a sample on the moments' timeline: the node clock minus the latency of
+the last sample. Data ages (q, force, attitude) are the
 node clock minus the newest stamp.
 
 Services:
@@ -77,6 +82,8 @@ NODE_PARAMETERS: ParamTable = {
                         'trajectories, Hz', (1.0, 1000.0), True),
     'lost_periods': (1.5, 'the timer steps with q = None after this many control periods '
                      'without a moment', (1.0, 100.0), True),
+    'command_gap_s': (0.1, 'a timer step publishes its command only after this long without '
+                      'moments (shorter gaps keep the last command), s', (0.0, 10.0), True),
     'auto_start': (False, 'start (IDLE -> POSITIONING) on the first valid sample', None,
                    True),
     'teach_output': ('taught_trajectory.yaml', 'file written when teaching ends (.yaml, '
@@ -122,6 +129,7 @@ class ControllerNode(Node):
         self.teacher = Teacher(self._teach_config)
         self._period_s = 1.0 / p['control_rate_hz']
         self._lost_after_s = p['lost_periods'] * self._period_s
+        self._command_gap_s = p['command_gap_s']
         self._auto_start = p['auto_start']
         self._auto_started = False
         self._teach_hold = p['teach_hold']
@@ -133,6 +141,7 @@ class ControllerNode(Node):
         self._d_hat: Optional[Tuple[float, NDArray]] = None
         self._pairs = MomentPairs()
         self._last_rx_s: Optional[float] = None
+        self._last_stamp: Optional[Any] = None
         self._latency_s = 0.0
         self._logged = 0
         self.steps = 0
@@ -242,6 +251,7 @@ class ControllerNode(Node):
     def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
         now = node_now_s(self)
         self._last_rx_s = now
+        self._last_stamp = msg.header.stamp
         self._latency_s = max(0.0, now - t_s)
         if self._auto_start and not self._auto_started and self.controller.mode == 'IDLE':
             self._auto_started = True
@@ -256,11 +266,13 @@ class ControllerNode(Node):
             return
         self.lost_steps += 1
         t_s = now - self._latency_s
-        self._step(t_s, None, None, now, sec_to_stamp(t_s))
+        publish = self._last_rx_s is None or now - self._last_rx_s > self._command_gap_s
+        stamp = sec_to_stamp(t_s) if self._last_stamp is None else self._last_stamp
+        self._step(t_s, None, None, now, stamp, publish)
 
     # ----- the step -------------------------------------------------------------------
     def _step(self, t_s: float, q: Optional[NDArray], q_dot: Optional[NDArray], now_s: float,
-              stamp: Any) -> None:
+              stamp: Any, publish: bool = True) -> None:
         force_age, att_age = self._ages(now_s)
         d_hat = np.zeros(3) if self._d_hat is None else self._d_hat[1]
         out = self.controller.step(ControlInput(
@@ -276,7 +288,7 @@ class ControllerNode(Node):
         f_w = out.f_w
         if f_w is None and out.mode == TEACH and self._teach_hold:
             f_w = self.controller.config.mass_kg * GRAVITY_MPS2 * E3
-        if f_w is not None:
+        if f_w is not None and publish:
             cmd = Vector3Stamped()
             cmd.header.stamp = stamp
             cmd.header.frame_id = 'world'
