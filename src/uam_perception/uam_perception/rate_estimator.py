@@ -9,6 +9,7 @@ than its state (late, out-of-order frames) or non-finite, counting each.
 """
 
 from dataclasses import dataclass
+import math
 from typing import Optional
 
 import numpy as np
@@ -86,16 +87,34 @@ class RateEstimator:
         self.p[:] = np.diag([c.meas_noise_m ** 2, c.init_rate_std_mps ** 2])
 
     def _propagate(self, dt: float, accel: Optional[np.ndarray]) -> None:
+        """Predict by ``dt``: ``x <- F x + g a``, ``P <- F P F^T + sigma_a^2 g g^T``.
+
+        ``F = [[1, dt], [0, 1]]``, ``g = [dt^2 / 2, dt]``, per axis, on plain floats (the
+        3 x 2 x 2 numpy version spends its time in call overhead).
+        """
         if dt <= 0.0:
             return
-        a = np.zeros(3) if accel is None else np.asarray(accel, dtype=float)
-        if not np.all(np.isfinite(a)):
-            a = np.zeros(3)
-        f = np.array([[1.0, dt], [0.0, 1.0]])
-        g = np.array([0.5 * dt * dt, dt])
-        self.x = self.x @ f.T + a[:, None] * g[None, :]
-        qn = self.config.accel_noise_mps2 ** 2 * np.outer(g, g)
-        self.p = f @ self.p @ f.T + qn
+        x, p = self._predicted(dt, accel)
+        self.x = np.array(x)
+        self.p = np.array(p)
+
+    def _predicted(self, dt: float, accel: Optional[np.ndarray]) -> tuple:
+        """Return ``(x, P)`` predicted by ``dt`` > 0, as nested lists (see ``_propagate``)."""
+        a = (0.0, 0.0, 0.0) if accel is None else _finite3(accel)
+        g0, g1 = 0.5 * dt * dt, dt
+        qa = self.config.accel_noise_mps2 ** 2
+        q00, q01, q11 = qa * (g0 * g0), qa * (g0 * g1), qa * (g1 * g1)
+        x = self.x.tolist()
+        p = self.p.tolist()
+        for i in range(3):
+            xi, vi = x[i]
+            ai = a[i]
+            x[i] = [xi + vi * dt + ai * g0, vi + ai * g1]
+            (p00, p01), (p10, p11) = p[i]
+            # F P: rows [p00 + dt p10, p01 + dt p11], [p10, p11]; then (F P) F^T.
+            a00, a01 = p00 + dt * p10, p01 + dt * p11
+            p[i] = [[a00 + a01 * dt + q00, a01 + q01], [p10 + p11 * dt + q01, p11 + q11]]
+        return x, p
 
     def extrapolate(self, t_s: float, accel: Optional[np.ndarray] = None) -> tuple:
         """Return ``(q, q_dot)`` predicted to ``t_s`` by the model, without changing the state.
@@ -125,8 +144,8 @@ class RateEstimator:
         a non-finite one is refused (counted); one after a gap longer than ``max_gap_s``
         restarts the filter from it.
         """
-        q = np.asarray(q, dtype=float).reshape(3)
-        if not np.all(np.isfinite(q)) or not np.isfinite(t_s):
+        q = np.asarray(q, dtype=float).reshape(3).tolist()
+        if not all(math.isfinite(v) for v in q) or not math.isfinite(t_s):
             self.rejected_nonfinite += 1
             return False
         if self.t_s is None:
@@ -139,16 +158,29 @@ class RateEstimator:
             self.resets += 1
             self._start(t_s, q)
             return True
-        self._propagate(t_s - self.t_s, accel)
+        x, p = self._predicted(t_s - self.t_s, accel)
         self.t_s = t_s
         r = self.config.meas_noise_m ** 2
-        s = self.p[:, 0, 0] + r                       # innovation variance per axis
-        k = self.p[:, :, 0] / s[:, None]              # gain (3, 2)
-        innov = q - self.x[:, 0]
-        self.x += k * innov[:, None]
-        # Joseph form keeps P symmetric positive definite.
-        h = np.array([1.0, 0.0])
-        for i in range(3):
-            ikh = np.eye(2) - np.outer(k[i], h)
-            self.p[i] = ikh @ self.p[i] @ ikh.T + r * np.outer(k[i], k[i])
+        for i, qi in enumerate(q):
+            (p00, p01), (p10, p11) = p[i]
+            s = p00 + r                                # innovation variance
+            k0, k1 = p00 / s, p10 / s                  # gain
+            innov = qi - x[i][0]
+            x[i] = [x[i][0] + k0 * innov, x[i][1] + k1 * innov]
+            # Joseph form keeps P symmetric positive definite: (I - k h) P (I - k h)^T + r k k^T
+            # with h = [1, 0], I - k h = [[1 - k0, 0], [-k1, 1]].
+            b00, b01 = (1.0 - k0) * p00, (1.0 - k0) * p01
+            b10, b11 = -k1 * p00 + p10, -k1 * p01 + p11
+            p[i] = [[b00 * (1.0 - k0) + r * (k0 * k0), b00 * -k1 + b01 + r * (k0 * k1)],
+                    [b10 * (1.0 - k0) + r * (k1 * k0), b10 * -k1 + b11 + r * (k1 * k1)]]
+        self.x = np.array(x)
+        self.p = np.array(p)
         return True
+
+
+def _finite3(accel) -> tuple:
+    """Return ``accel`` as three floats, or zeros if any is not finite."""
+    a = np.asarray(accel, dtype=float).reshape(3).tolist()
+    if all(math.isfinite(v) for v in a):
+        return tuple(a)
+    return (0.0, 0.0, 0.0)
