@@ -224,3 +224,24 @@ def test_bad_arguments_exit_2_before_starting_anything():
         graph = GraphProcess(['--isolated', *args])
         assert graph.wait(30.0) == 2, graph.lines
         assert not graph.pids()
+
+
+def test_ctrl_c_stops_every_process(tmp_path):
+    graph = GraphProcess(['--isolated', '--no-start', '--duration', '60',
+                          '--log-dir', str(tmp_path / 'logs')])
+    try:
+        assert graph.wait_line('fcu/offboard:', 40.0) is not None, graph.lines
+        time.sleep(1.0)
+        pids = graph.pids()
+        assert len(pids) == 6 and all(pid_alive(p) for p in pids.values())
+        t0 = time.monotonic()
+        graph.stop()
+        code = graph.wait(30.0)
+    finally:
+        graph.stop()
+    out = '\n'.join(graph.lines)
+    assert code == 0, out
+    assert 'stopping on signal 2' in out
+    assert time.monotonic() - t0 < 15.0
+    assert not [n for n, pid in pids.items() if pid_alive(pid)]
+    assert all(f'exit {n} 0' in out for n in pids), out

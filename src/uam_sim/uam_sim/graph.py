@@ -459,8 +459,10 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         elif not sup.died:
             _say(f'duration {duration:g} s reached in mode {watch.mode}')
     except GraphError as err:
-        _say(f'uam-graph: {err}')
-        if not stop.event.is_set():
+        if stop.event.is_set():
+            _say(f'stopping on signal {stop.signal} (during start-up)')
+        else:
+            _say(f'uam-graph: {err}')
             code = EXIT_FAILED
     finally:
         if watch is not None:
