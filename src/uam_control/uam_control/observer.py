@@ -8,16 +8,18 @@
 
 The error dynamics ``s_tilde_dot = -k_s s_tilde - R_v^T d_tilde / m``,
 ``d_tilde_dot = d_dot + R_v s_tilde - (k_d/m) d_tilde`` are stable for all gains > 0.
-The observer is integrated with explicit Euler steps of at most ``max_step_s``.
+The observer is integrated with explicit Euler steps of at most ``max_step_s`` (on plain
+floats: the exact discretisation would change the closed-loop results for no gain here).
 An optional known force (e.g. a friction model) can be added to the model term.
 """
 
 from dataclasses import dataclass
+import math
 from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import E3, GRAVITY_MPS2
+from uam_perception.geometry import GRAVITY_MPS2
 
 from .errors import require_positive
 
@@ -61,6 +63,11 @@ class DisturbanceObserver:
         self.d_o = np.zeros(3)
         self._d_hat = np.zeros(3)
         self.s_tilde = np.zeros(3)
+        k = config.k_s * config.k_d + 1.0
+        self._kd_rv_m = config.k_d * self.r_v
+        self._kd_rv = tuple(self._kd_rv_m.ravel().tolist())
+        self._nrv_t = tuple((-self.r_v.T).ravel().tolist())
+        self._do_gain = tuple((-k * self.r_v).ravel().tolist())
 
     @property
     def d_hat(self) -> NDArray:
@@ -85,8 +92,8 @@ class DisturbanceObserver:
             known_w: an optional modelled force (W), N, added to the model of (14).
         """
         c = self.config
-        q = np.asarray(q, dtype=float)
-        q_dot = np.asarray(q_dot, dtype=float)
+        q = np.asarray(q, dtype=float).reshape(3)
+        q_dot = np.asarray(q_dot, dtype=float).reshape(3)
         s = q_dot + c.lambda_ * q
         if self.s_hat is None:
             self.s_hat = s.copy()
@@ -95,16 +102,34 @@ class DisturbanceObserver:
         ext = np.asarray(f_w, dtype=float) + np.asarray(f_e_w, dtype=float)
         if known_w is not None:
             ext = ext + np.asarray(known_w, dtype=float)
-        n = max(1, int(np.ceil(dt_s / c.max_step_s)))
+        n = max(1, int(math.ceil(dt_s / c.max_step_s)))
         h = dt_s / n
         # q and q_dot are held over the interval; s_hat and d_o are integrated (14), (16).
+        # Plain floats: numpy's call overhead dominates 3-vector arithmetic.
+        s0, s1, s2 = s.tolist()
+        lq0, lq1, lq2 = (c.lambda_ * q_dot).tolist()
+        e0, e1, e2 = ext.tolist()
+        h0, h1, h2 = self.s_hat.tolist()
+        o0, o1, o2 = self.d_o.tolist()
+        a00, a01, a02, a10, a11, a12, a20, a21, a22 = self._kd_rv      # k_d R_v
+        b00, b01, b02, b10, b11, b12, b20, b21, b22 = self._nrv_t      # -R_v^T
+        c00, c01, c02, c10, c11, c12, c20, c21, c22 = self._do_gain    # -(k_s k_d + 1) R_v
+        m, ks, g = c.mass_kg, c.k_s, GRAVITY_MPS2
         for _ in range(n):
-            s_tilde = s - self.s_hat
-            d_hat = self.d_o - c.k_d * self.r_v @ s_tilde                              # (15)
-            model = -self.r_v.T @ ((ext + d_hat) / c.mass_kg - GRAVITY_MPS2 * E3)
-            self.s_hat = self.s_hat + h * (c.lambda_ * q_dot + model + c.k_s * s_tilde)  # (14)
-            self.d_o = self.d_o + h * (-(c.k_s * c.k_d + 1.0) * self.r_v @ s_tilde)    # (16)
+            t0, t1, t2 = s0 - h0, s1 - h1, s2 - h2                               # s_tilde
+            d0 = o0 - (a00 * t0 + a01 * t1 + a02 * t2)                            # (15)
+            d1 = o1 - (a10 * t0 + a11 * t1 + a12 * t2)
+            d2 = o2 - (a20 * t0 + a21 * t1 + a22 * t2)
+            u0, u1, u2 = (e0 + d0) / m, (e1 + d1) / m, (e2 + d2) / m - g
+            h0 = h0 + h * (lq0 + (b00 * u0 + b01 * u1 + b02 * u2) + ks * t0)      # (14)
+            h1 = h1 + h * (lq1 + (b10 * u0 + b11 * u1 + b12 * u2) + ks * t1)
+            h2 = h2 + h * (lq2 + (b20 * u0 + b21 * u1 + b22 * u2) + ks * t2)
+            o0 = o0 + h * (c00 * t0 + c01 * t1 + c02 * t2)                        # (16)
+            o1 = o1 + h * (c10 * t0 + c11 * t1 + c12 * t2)
+            o2 = o2 + h * (c20 * t0 + c21 * t1 + c22 * t2)
+        self.s_hat = np.array([h0, h1, h2])
+        self.d_o = np.array([o0, o1, o2])
         self.s_tilde = s - self.s_hat
-        self._d_hat = np.clip(self.d_o - c.k_d * self.r_v @ self.s_tilde,
+        self._d_hat = np.clip(self.d_o - self._kd_rv_m @ self.s_tilde,
                               -c.d_limit_n, c.d_limit_n)
         return self.d_hat
