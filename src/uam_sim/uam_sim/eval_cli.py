@@ -3,11 +3,14 @@
     uam-eval --scenario paper_sim --disturbance time_varying --method proposed --seed 0 \
              [--seeds K] [--ideal] [--json FILE] [--plots DIR]
     uam-eval --bag DIR [--scenario paper_sim] [--json FILE] [--plots DIR] [--vs DIR2]
+    uam-eval --scenario paper_experiment_a --teach [TRAJ.yaml] [--seed S] [--json FILE]
 
 Prints the table (x, y, z, qx, qy in cm, fez in N; RMSE / STD over the steady-state sliding
 window, stated) beside the paper's Table II row; ``--json`` writes the issue's document
 (means over seeds when K > 1); ``--plots`` writes PNGs like the paper's Figs 4-9 (17-19 with
-``--vs``). Ordinary mistakes (unknown scenario, bad bag) print one line and exit 2.
+``--vs``). ``--teach`` flies the paper's Task A (``uam_sim.teach_run``): teach the scenario's
+path by hand, save it (to TRAJ.yaml if given), repeat it in contact, print the table.
+Ordinary mistakes (unknown scenario, bad bag) print one line and exit 2.
 """
 
 import argparse
@@ -43,6 +46,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--plots', metavar='DIR', help='write PNG figures into DIR')
     p.add_argument('--bag', metavar='DIR', help='evaluate a recorded run instead')
     p.add_argument('--vs', metavar='DIR2', help='with --bag: a second bag to compare')
+    p.add_argument('--teach', nargs='?', const='', default=None, metavar='TRAJ',
+                   help='Task A: teach by hand, then repeat in contact (taught file to TRAJ)')
     return p
 
 
@@ -137,12 +142,30 @@ def _from_bag(ns) -> int:
     return 0
 
 
+def _teach(ns) -> int:
+    from .teach_run import format_report, report_json, task_a
+    opts = RunOptions(method=ns.method, disturbance=ns.disturbance, seed=ns.seed,
+                      ideal_features=ns.ideal, duration_s=ns.duration)
+    try:
+        res = task_a(load_scenario(ns.scenario), ns.teach or None, opts)
+    except MetricsError as exc:
+        print(f'uam-eval: {exc}', file=sys.stderr)
+        return 1
+    print(format_report(res))
+    if ns.json:
+        with open(ns.json, 'w', encoding='utf-8') as f:
+            f.write(report_json(res) + '\n')
+    return 0
+
+
 def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run ``uam-eval``; return the exit code (2 for an ordinary mistake)."""
     ns = _parser().parse_args(argv)
     try:
         if ns.seeds < 1 or ns.jobs < 1:
             raise RunError('--seeds and --jobs must be >= 1')
+        if ns.teach is not None:
+            return _teach(ns)
         return _from_bag(ns) if ns.bag else _headless(ns)
     except (ScenarioError, ConfigError, RunError, BagError, MetricsError, OSError) as exc:
         print(f'uam-eval: {exc}', file=sys.stderr)
