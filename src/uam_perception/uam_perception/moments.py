@@ -7,6 +7,7 @@ so ``qz`` is the depth and ``q`` is the tag centroid relative to the camera in V
 """
 
 from dataclasses import dataclass
+import math
 from typing import Optional
 
 import numpy as np
@@ -50,11 +51,21 @@ class MomentsConfig:
         return 2.0 * self.focal_px ** 2 * self.tag_size_m ** 2 / self.z_star_m ** 2
 
 
+def _centroid_area(pts: list) -> tuple:
+    """Return ``(ug, ng, a)`` of points given as ``[[u, n], ...]`` (plain floats)."""
+    n = len(pts)
+    ug = sum(p[0] for p in pts) / n
+    ng = sum(p[1] for p in pts) / n
+    a = sum((u - ug) * (u - ug) + (v - ng) * (v - ng) for u, v in pts)
+    return ug, ng, a
+
+
 def moment_area(virtual_px: np.ndarray) -> float:
     """Return ``a = mu20 + mu02`` (px^2) of the points (N, 2): central moments summed over N."""
-    pts = np.asarray(virtual_px, dtype=np.float64).reshape(-1, 2)
-    d = pts - pts.mean(axis=0)
-    return float(np.sum(d * d))
+    pts = np.asarray(virtual_px, dtype=np.float64).reshape(-1, 2).tolist()
+    if not pts:
+        return 0.0
+    return float(_centroid_area(pts)[2])
 
 
 def image_moments(virtual_px: np.ndarray, config: MomentsConfig) -> NDArray:
@@ -63,12 +74,11 @@ def image_moments(virtual_px: np.ndarray, config: MomentsConfig) -> NDArray:
     Raises:
         ValueError: for fewer than 3 points, non-finite points or a degenerate (zero-area) set.
     """
-    pts = np.asarray(virtual_px, dtype=np.float64).reshape(-1, 2)
-    if len(pts) < 3 or not np.all(np.isfinite(pts)):
+    pts = np.asarray(virtual_px, dtype=np.float64).reshape(-1, 2).tolist()
+    if len(pts) < 3 or not all(math.isfinite(u) and math.isfinite(v) for u, v in pts):
         raise ValueError(f'need >= 3 finite points, got {len(pts)}')
-    a = moment_area(pts)
+    ug, ng, a = _centroid_area(pts)
     if a < 1e-9:
         raise ValueError('the points are degenerate (zero spread)')
-    ug, ng = pts.mean(axis=0)
-    qz = config.z_star_m * np.sqrt(config.a_star / a)
+    qz = config.z_star_m * math.sqrt(config.a_star / a)
     return np.array([qz * ug / config.focal_px, qz * ng / config.focal_px, qz])

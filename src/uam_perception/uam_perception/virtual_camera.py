@@ -41,10 +41,13 @@ def normalize_pixels(corners_px: np.ndarray, k: np.ndarray,
     """
     pts = np.asarray(corners_px, dtype=np.float64).reshape(-1, 2)
     k = np.asarray(k, dtype=np.float64)
-    if dist is not None and np.any(np.asarray(dist) != 0.0):
+    if dist is not None and np.count_nonzero(np.asarray(dist)):
         und = cv2.undistortPoints(pts.reshape(-1, 1, 2), k, np.asarray(dist, dtype=np.float64))
         return und.reshape(-1, 2)
-    return np.column_stack([(pts[:, 0] - k[0, 2]) / k[0, 0], (pts[:, 1] - k[1, 2]) / k[1, 1]])
+    # A handful of corners: plain floats beat numpy's per-call overhead.
+    fx, cx, fy, cy = float(k[0, 0]), float(k[0, 2]), float(k[1, 1]), float(k[1, 2])
+    out = [((u - cx) / fx, (v - cy) / fy) for u, v in pts.tolist()]
+    return np.array(out, dtype=np.float64).reshape(-1, 2)
 
 
 def virtual_pixels(normalized: np.ndarray, r_vc: np.ndarray, focal_px: float) -> NDArray:
@@ -55,11 +58,16 @@ def virtual_pixels(normalized: np.ndarray, r_vc: np.ndarray, focal_px: float) ->
     Raises:
         ProjectionError: if a rotated ray does not point in front of the virtual camera.
     """
-    xy = np.asarray(normalized, dtype=np.float64).reshape(-1, 2)
-    rays = np.column_stack([xy, np.ones(len(xy))]) @ np.asarray(r_vc).T
-    if np.any(rays[:, 2] <= 1e-6):
-        raise ProjectionError('a tag corner lies behind the virtual image plane')
-    return focal_px * rays[:, :2] / rays[:, 2:3]
+    xy = np.asarray(normalized, dtype=np.float64).reshape(-1, 2).tolist()
+    (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(r_vc, dtype=float).tolist()
+    c = float(focal_px)
+    out = []
+    for x, y in xy:
+        zr = r20 * x + r21 * y + r22
+        if zr <= 1e-6:
+            raise ProjectionError('a tag corner lies behind the virtual image plane')
+        out.append((c * (r00 * x + r01 * y + r02) / zr, c * (r10 * x + r11 * y + r12) / zr))
+    return np.array(out, dtype=np.float64).reshape(-1, 2)
 
 
 def corners_to_virtual(corners_px: np.ndarray, k: np.ndarray, dist: Optional[np.ndarray],
