@@ -244,11 +244,24 @@ class TagCamera:
 
     def _project(self, pts_w: np.ndarray, p_cam_w: np.ndarray,
                  R_cam_w: np.ndarray) -> Optional[np.ndarray]:
-        pc = (np.asarray(pts_w) - np.asarray(p_cam_w, dtype=float)) @ np.asarray(R_cam_w)
-        if np.any(pc[:, 2] < _NEAR_M):
-            return None
-        uv = pc[:, :2] / pc[:, 2:3]
-        return uv * self.config.focal_px + np.array([self.config.cx, self.config.cy])
+        """Return pixels (N, 2) of points in W, or None if one is nearer than ``_NEAR_M``.
+
+        A handful of points: plain floats beat numpy's per-call overhead.
+        """
+        px, py, pz = np.asarray(p_cam_w, dtype=float).reshape(3).tolist()
+        (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(
+            R_cam_w, dtype=float).tolist()
+        pts = pts_w.tolist() if isinstance(pts_w, np.ndarray) else np.asarray(pts_w).tolist()
+        f, cx, cy = self.config.focal_px, self.config.cx, self.config.cy
+        out = []
+        for x, y, z in pts:
+            dx, dy, dz = x - px, y - py, z - pz
+            zc = dx * r02 + dy * r12 + dz * r22
+            if zc < _NEAR_M:
+                return None
+            out.append(((dx * r00 + dy * r10 + dz * r20) / zc * f + cx,
+                        (dx * r01 + dy * r11 + dz * r21) / zc * f + cy))
+        return np.array(out)
 
     def project_corners(self, p_cam_w: np.ndarray, R_cam_w: np.ndarray) -> Optional[np.ndarray]:
         """Return the true tag corners in pixels, shape (4, 2), cv2.aruco order.
@@ -264,9 +277,9 @@ class TagCamera:
         uv = self.project_corners(p_cam_w, R_cam_w)
         if uv is None:
             return False
-        w, h = self.config.width, self.config.height
-        return bool(np.all(uv[:, 0] >= margin_px) and np.all(uv[:, 0] <= w - 1 - margin_px)
-                    and np.all(uv[:, 1] >= margin_px) and np.all(uv[:, 1] <= h - 1 - margin_px))
+        u_hi = self.config.width - 1 - margin_px
+        v_hi = self.config.height - 1 - margin_px
+        return all(margin_px <= u <= u_hi and margin_px <= v <= v_hi for u, v in uv.tolist())
 
     def render(self, p_cam_w: np.ndarray, R_cam_w: np.ndarray) -> np.ndarray:
         """Return the grayscale image (uint8, shape (height, width)) seen from the pose.
