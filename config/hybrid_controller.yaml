@@ -53,6 +53,7 @@ hybrid_controller:
     control_rate_hz: 50.0                         # control rate of the tag-loss timer and of taught trajectories, Hz
     lost_periods: 1.5                             # the timer steps with q = None after this many control periods without a moment
     command_gap_s: 0.1                            # a timer step publishes its command only after this long without moments, s
+    approach_at_trajectory_start: true            # position to the start (q*_x, q*_y) of the sliding trajectory instead of approach_xy_m
     auto_start: false                             # start (IDLE -> POSITIONING) on the first valid sample
     teach_output: 'taught_trajectory.yaml'        # file written when teaching ends (.yaml, .yml or .csv)
     teach_hold: false                             # in TEACH command the hover thrust m g e3 instead of nothing

@@ -29,7 +29,7 @@ from uam_control.observer_node import ObserverNode, PARAMETERS as OBS_PARAMETERS
 from uam_control.params import (controller_config_from_params, mission_config_from_params,
                                 params_from_controller_config, params_from_mission_config,
                                 trajectory_from_params, trajectory_spec_from_params)
-from uam_control.teach import load_trajectory
+from uam_control.teach import load_trajectory, TaughtTrajectory
 from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_control.trajectory import RampSine
 from uam_perception.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
@@ -98,6 +98,26 @@ def test_trajectories_from_parameters():
         trajectory_spec_from_params({'trajectory.type': 'spiral'}, 0.3)
     with pytest.raises(ConfigError, match='trajectory.file'):
         trajectory_spec_from_params({'trajectory.type': 'file'}, 0.3)
+
+
+def test_file_trajectory_replays_a_taught_one(rclpy_context, tmp_path):
+    t = np.linspace(0.0, 2.0, 101)
+    q = np.column_stack([0.02 + 0.03 * t, 0.01 * np.sin(t), np.full_like(t, 0.35)])
+    TaughtTrajectory(t, q, z_star=0.35, source='test').save(tmp_path / 'taught.csv')
+    params = {'trajectory.type': 'file', 'trajectory.file': str(tmp_path / 'taught.csv')}
+    traj = trajectory_from_params(params, 0.35)
+    assert traj.duration_s == pytest.approx(2.0)
+    q_star, qd_star, _ = traj.sample(1.0)
+    np.testing.assert_allclose(q_star, [0.05, 0.01 * math.sin(1.0), 0.35], atol=1e-3)
+    np.testing.assert_allclose(qd_star[0], 0.03, atol=1e-3)
+    node = ControllerNode(context=rclpy_context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in params.items()])
+    try:
+        np.testing.assert_allclose(node.controller.mission.approach_xy_m, [0.02, 0.0],
+                                   atol=1e-3)
+        assert node.controller.trajectory.duration_s == pytest.approx(2.0)
+    finally:
+        node.destroy_node()
 
 
 @pytest.mark.parametrize('name,table', [('disturbance_observer', OBS_PARAMETERS),
@@ -405,13 +425,15 @@ def test_controller_teach_records_saves_and_replays(rclpy_context, tmp_path):
         assert res.success
         q0 = np.array([0.0, 0.0, 0.35])
         t_start = h.now_s()
+        stamps = []
         for _ in range(40):
             t = h.now_s() - 0.005
             q = q0 + np.array([0.05 * (t - t_start), 0.0, 0.0])
             h.publish_pair(q, [0.05, 0.0, 0.0], t)
+            stamps.append(t)
             h.spin_for(0.02)
         assert h.node.controller.mode == 'TEACH'
-        assert h.node.teacher.n_samples >= 35
+        assert h.spin_until(lambda: h.node.teacher.n_samples == 40)
         hold = vector3_to_array(h.got['cmd/force'][-1].vector)
         np.testing.assert_allclose(hold, M_KG * GRAVITY_MPS2 * E3)
         res = h.call(SetBool, 'controller/teach', SetBool.Request(data=False))
@@ -419,10 +441,13 @@ def test_controller_teach_records_saves_and_replays(rclpy_context, tmp_path):
         assert out_file.exists() and str(out_file) in res.message
         traj = load_trajectory(out_file)
         assert traj.z_star == pytest.approx(0.35)
-        assert traj.duration_s == pytest.approx(h.now_s() - t_start, abs=0.3)
+        assert traj.duration_s == pytest.approx(stamps[-1] - stamps[0], abs=0.03)
         q_first = h.node.controller.trajectory.sample(0.0)[0]
         q_end = traj.sample(traj.duration_s)[0]
         assert q_end[0] - q_first[0] == pytest.approx(0.05 * traj.duration_s, abs=0.003)
+        # The approach pose moved to the taught start (approach_at_trajectory_start).
+        np.testing.assert_allclose(h.node.controller.mission.approach_xy_m, q_first[:2])
+        assert abs(q_first[0]) < 0.003
         assert traj.sample(0.5 * traj.duration_s)[1][0] == pytest.approx(0.05, abs=0.005)
         assert h.node.controller.trajectory is not None
         assert h.node.controller.trajectory.duration_s == pytest.approx(traj.duration_s)

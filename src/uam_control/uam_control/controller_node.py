@@ -37,7 +37,8 @@ Services:
         image_moments; false -> the recording is smoothed, resampled to
         ``control_rate_hz``, saved to ``teach_output`` (YAML or CSV by extension, with
         timestamps, a*, z* = ``contact_depth_m`` and the source) and becomes the SLIDING
-        reference (the controller returns to IDLE).
+        reference (the controller returns to IDLE); with ``approach_at_trajectory_start``
+        the approach pose moves to its start.
 
 Parameters: the tables of ``uam_control.params`` (gains, mission, ``trajectory.*``) and
 ``NODE_PARAMETERS`` below; see ``config/hybrid_controller.yaml``. The gains of
@@ -49,6 +50,7 @@ Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never 
 ``future_stamp``, ``out_of_order``, ``no_attitude``.
 """
 
+import dataclasses
 import sys
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -63,6 +65,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from uam_control.config import MissionConfig
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.errors import ConfigError
 from uam_control.observer_node import InputCache, moment_handler, MomentPairs
@@ -84,6 +87,9 @@ NODE_PARAMETERS: ParamTable = {
                      'without a moment', (1.0, 100.0), True),
     'command_gap_s': (0.1, 'a timer step publishes its command only after this long without '
                       'moments (shorter gaps keep the last command), s', (0.0, 10.0), True),
+    'approach_at_trajectory_start': (True, 'position to the start (q*_x, q*_y) of the sliding '
+                                     'trajectory instead of approach_xy_m (also after '
+                                     'teaching)', None, True),
     'auto_start': (False, 'start (IDLE -> POSITIONING) on the first valid sample', None,
                    True),
     'teach_output': ('taught_trajectory.yaml', 'file written when teaching ends (.yaml, '
@@ -118,6 +124,8 @@ class ControllerNode(Node):
             cfg = controller_config_from_params(p)
             mission = mission_config_from_params(p)
             trajectory = trajectory_from_params(p, mission.contact_depth_m)
+            self._approach_at_start = p['approach_at_trajectory_start']
+            mission = self._mission_for(mission, trajectory)
             self._teach_config = TeachConfig(rate_hz=p['control_rate_hz'],
                                              smoothing_window_s=p['teach_smoothing_window_s'])
         except (ConfigError, OSError, ValueError) as exc:
@@ -169,6 +177,13 @@ class ControllerNode(Node):
         self.get_logger().info(f'hybrid_controller: m {cfg.mass_kg} kg, {p["trajectory.type"]} '
                                f'trajectory of {trajectory.duration_s:.1f} s, '
                                f'{p["control_rate_hz"]} Hz')
+
+    def _mission_for(self, mission: MissionConfig, trajectory: Any) -> MissionConfig:
+        """Return ``mission`` approaching the trajectory's start when so configured."""
+        if not self._approach_at_start:
+            return mission
+        q0 = np.asarray(trajectory.sample(0.0)[0], dtype=float)
+        return dataclasses.replace(mission, approach_xy_m=(float(q0[0]), float(q0[1])))
 
     # ----- parameters -----------------------------------------------------------------
     def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
@@ -226,6 +241,7 @@ class ControllerNode(Node):
             return response
         c.teach(False)
         c.set_trajectory(traj)
+        c.mission = self._mission_for(c.mission, traj)
         response.success = True
         response.message = f'saved {traj.duration_s:.2f} s to {path}; it is the sliding ' \
                            'reference now'
@@ -256,9 +272,9 @@ class ControllerNode(Node):
         if self._auto_start and not self._auto_started and self.controller.mode == 'IDLE':
             self._auto_started = True
             self.controller.start('auto_start: first valid sample')
-        if self.controller.mode == TEACH:
-            self.teacher.add(t_s, q)
         self._step(t_s, q, q_dot, now, msg.header.stamp)
+        if self.controller.mode == TEACH:      # after the step: it applies a pending TEACH
+            self.teacher.add(t_s, q)
 
     def _on_timer(self) -> None:
         now = node_now_s(self)
