@@ -356,6 +356,8 @@ class Plant:
         self._cam_b = np.asarray(config.camera_offset_b)
         self._R_c = np.asarray(config.R_c)
         self._R_s = np.asarray(config.sensor_R_b)
+        self._bias = np.asarray(config.sensor_bias_n, dtype=float)
+        self._pose_w: Optional[Tuple[Vec3, Mat3]] = None
         s = config.surface
         self._n = np.asarray(s.normal_w)
         self._p_surf = np.asarray(s.point_w)
@@ -394,8 +396,16 @@ class Plant:
         q = quat_normalize(attitude_q)
         self.thrust_clamped = not 0.0 <= t <= self.config.max_thrust_n
         self._thrust_cmd = min(max(t, 0.0), self.config.max_thrust_n)
-        R_cmd, self.tilt_clamped = clamp_attitude_tilt(quat_to_rot(q), self.config.max_tilt_rad)
-        self._q_cmd = rot_to_quat(R_cmd) if self.tilt_clamped else q
+        # The tilt needs only R[2, 2] (as quat_to_rot computes it); build R when clamping.
+        _, x, y, _ = quat_normalize(q).tolist()
+        r22 = 1 - 2 * (x * x + y * y)
+        if math.acos(max(-1.0, min(1.0, r22))) <= self.config.max_tilt_rad:
+            self.tilt_clamped = False
+            self._q_cmd = q
+        else:
+            R_cmd, self.tilt_clamped = clamp_attitude_tilt(quat_to_rot(q),
+                                                           self.config.max_tilt_rad)
+            self._q_cmd = rot_to_quat(R_cmd) if self.tilt_clamped else q
         self._att_active = True
 
     # ------------------------------------------------------------------------ integration
@@ -467,6 +477,7 @@ class Plant:
         self._penetration = pen
         self._d_xyz = d
         self._d = np.array(d)
+        self._pose_w = None
 
     def advance(self, dt_s: float) -> int:
         """Integrate ``dt_s`` seconds in fixed physics substeps; return the substep count.
@@ -509,8 +520,11 @@ class Plant:
 
     def camera_pose_w(self) -> Tuple[Vec3, Mat3]:
         """Return ``(p_cam_w, R_cam_w)``: the camera optical frame's origin and attitude in W."""
-        R = self._R
-        return self._p + R @ self._cam_b, R @ self._R_c
+        if self._pose_w is None:
+            R = self._R
+            self._pose_w = (self._p + R @ self._cam_b, R @ self._R_c)
+        p_cam, R_cam = self._pose_w
+        return p_cam.copy(), R_cam.copy()
 
     def tool_tip_w(self) -> Vec3:
         """Return the arm tip position in W, m."""
@@ -526,7 +540,7 @@ class Plant:
         truth = self._R_s.T @ (R.T @ (-self._f_e))
         if not noisy:
             return truth
-        return truth + np.asarray(self.config.sensor_bias_n) + self._noise
+        return truth + self._bias + self._noise
 
     def contact_force_w(self, noisy: bool = False) -> Vec3:
         """Return the contact force on the UAM in W, ``f_e``, N.
