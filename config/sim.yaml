@@ -10,7 +10,7 @@ sim:
     autopilot_flavour: 'px4'         # px4 | ardupilot
     hover_thrust: 0.5                # must match mavlink_bridge's thrust model
     thrust_model: 'linear'
-    tick_rate_hz: 100.0              # physics timer; frames at the tick nearest each camera instant
+    tick_rate_hz: 200.0              # physics timer; frames at the tick nearest each camera instant
     state_rate_hz: 100.0             # imu, contact_wrench, ground_truth/odom
     max_step_s: 0.05                 # cap on one advance (no spiral after a late tick)
     camera_rate_hz: 0.0              # 0 = the scenario's (50 Hz)

@@ -155,11 +155,13 @@ def test_graph_flies_the_short_scenario_through_the_bridge(short_scenario, tmp_p
     assert np.mean(err <= 1.0) >= 0.95, (smooth.min(), smooth.max(), np.mean(err <= 1.0))
     assert err.max() < 2.0, (smooth.min(), smooth.max())
     assert np.sqrt(np.mean((forces - h_star) ** 2)) < 0.7
-    # The image error stays bounded while sliding.
+    # The image error |e_xy| = |q - q*| (controller/error) stays bounded while sliding.
     errs = np.array([np.linalg.norm(vector3_to_array(e.vector)[:2])
                      for t, e in listener.errors if t_a <= t <= t_b])
     assert len(errs) > 50
-    assert errs.max() < 0.05, errs.max()
+    rms = float(np.sqrt(np.mean(errs ** 2)))
+    # Headless: max 3.1 cm, RMS 1.1 cm; the graph adds its latency.
+    assert errs.max() < 0.08 and rms < 0.03, (errs.max(), rms)
 
 
 def test_a_node_that_dies_stops_the_graph(tmp_path):

@@ -8,8 +8,9 @@ stamped ``t0 + plant_time``, where ``t0`` is the ROS time of the first tick. A c
 frame is captured at the tick nearest to each camera instant (``k / camera rate``), at the
 plant time that tick reached, and published at once: its stamp is its capture time and the
 publication follows within the render time (about 1 ms), so the graph's latency figures do
-not include the tick's phase; frame intervals jitter by up to one tick (10 ms at 100 Hz).
-The state topics follow the same rule at ``state_rate_hz``.
+not include the tick's phase; frame intervals jitter by up to one tick (5 ms at 200 Hz,
+the default; the MAVLink endpoint is polled at every tick too). The state topics follow
+the same rule at ``state_rate_hz``.
 
 Actuation (parameter ``actuation``):
     ``force``: subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, thrust vector in W,
@@ -87,7 +88,7 @@ PARAMETERS: Dict[str, Tuple[Any, int, str, Optional[Tuple[float, float]]]] = {
     'hover_thrust': (0.5, _F, 'normalised hover thrust of the autopilot thrust model (must '
                      "match the bridge's)", (0.01, 0.99)),
     'thrust_model': ('linear', _S, 'linear | quadratic (must match the bridge)', None),
-    'tick_rate_hz': (100.0, _F, 'rate of the physics timer, Hz (frames are captured at the '
+    'tick_rate_hz': (200.0, _F, 'rate of the physics timer, Hz (frames are captured at the '
                      'tick nearest to each camera instant)', (10.0, 1000.0)),
     'state_rate_hz': (100.0, _F, 'rate of imu, contact_wrench and ground_truth/odom, Hz (at '
                       'most the tick rate)', (1.0, 1000.0)),
