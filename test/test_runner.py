@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 from uam_sim.eval_cli import main as eval_main
-from uam_sim.metrics import compute_metrics, COLUMNS, MetricsError, sliding_window
+from uam_sim.metrics import COLUMNS, compute_metrics, MetricsError, sliding_window
 from uam_sim.runner import run_closed_loop, RunError, RunOptions
 from uam_sim.scenario import load_scenario, resolve_scenario_path, scenario_from_dict
 import yaml

@@ -55,14 +55,22 @@ def thrust_limits(scn: Scenario) -> ThrustLimits:
 
 
 def mission_config(scn: Scenario, **overrides: Any) -> MissionConfig:
-    """Return the mode-machine settings of a scenario (approach at the trajectory's start)."""
+    """Return the mode-machine settings of a scenario (approach at the trajectory's start).
+
+    The force thresholds scale with the desired force ``h*_z``: contact is detected at
+    ``min(1 N, h*_z / 2)`` (Table IV's 0.5 N would never exceed a fixed 1 N once the impact
+    has died out), the approach force is ``min(2 N, h*_z)`` and the abort threshold
+    ``max(25 N, 5 h*_z)``.
+    """
     m = scn.mission
     q0 = m.trajectory.sample(0.0)[0]
+    h_z = float(scn.controller.get('h_star', [0.0, 0.0, 5.0])[2])
     values: Dict[str, Any] = dict(
         contact_depth_m=m.contact_depth_m, standoff_m=max(m.standoff_m, 1e-3),
         approach_xy_m=(float(q0[0]), float(q0[1])),
         retreat_depth_m=m.contact_depth_m + max(m.retreat_m, 1e-3),
-        f_abort_n=max(25.0, 5.0 * float(scn.controller.get('h_star', [0, 0, 5])[2])))
+        f_detect_n=min(1.0, 0.5 * h_z), f_approach_n=min(2.0, h_z),
+        f_abort_n=max(25.0, 5.0 * h_z))
     values.update(overrides)
     return MissionConfig(**values)
 

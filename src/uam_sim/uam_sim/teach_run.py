@@ -35,16 +35,14 @@ DESIGN §1, §8, §12. Two flights of the same scenario:
    the taught path in contact (true camera path vs ``q*``, force while sliding).
 """
 
-from contextlib import contextmanager
 from dataclasses import dataclass, field, replace
 import json
 import math
 from pathlib import Path
-from typing import Any, Dict, Iterator, List, Optional, Tuple, Union
+from typing import Dict, List, Optional, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_control.config import MissionConfig as ControlMission
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.teach import (local_poly, TaughtTrajectory, TeachConfig, Teacher, TeachError,
                                TrajectoryFileError)
@@ -434,55 +432,17 @@ def repeat_duration_s(scn: Scenario, trajectory: TaughtTrajectory) -> float:
     return APPROACH_BUDGET_S + trajectory.duration_s + mission_config(scn).retreat_time_s + 1.0
 
 
-def contact_detect_override(scn: Scenario) -> Dict[str, float]:
-    """Return the mode-machine overrides the repeat flight needs for ``scn`` (may be empty).
-
-    ``scenario_control.mission_config`` keeps the core's ``f_detect_n`` (1 N); with
-    Table IV's ``h*_z = 0.5 N`` the contact force never exceeds it once the impact has
-    died out, and CONTACT times out. Here ``f_detect_n = h*_z / 2`` when the default is
-    not below ``0.8 h*_z`` (a workaround until the scenario mapping derives it).
-    """
-    h_z = float(scn.controller.get('h_star', (0.0, 0.0, 5.0))[2])
-    if ControlMission().f_detect_n >= 0.8 * h_z > 0.0:
-        return {'f_detect_n': 0.5 * h_z}
-    return {}
-
-
-@contextmanager
-def _mission_overrides(overrides: Dict[str, Any]) -> Iterator[None]:
-    """Make ``run_closed_loop`` build its mode machine with ``overrides`` (restored after).
-
-    The runner has no hook for mission settings; this swaps the ``mission_config`` name
-    the runner module calls for the duration of one run (single-threaded use only).
-    """
-    if not overrides:
-        yield
-        return
-    original = _runner.mission_config
-
-    def patched(scn: Scenario, **kw: Any) -> ControlMission:
-        return original(scn, **{**overrides, **kw})
-
-    _runner.mission_config = patched
-    try:
-        yield
-    finally:
-        _runner.mission_config = original
-
-
 def repeat(scn: Scenario, trajectory: TaughtTrajectory, opts: RunOptions = RunOptions()
            ) -> Tuple[Scenario, RunLog]:
     """Fly ``scn`` from its start with ``trajectory`` as the sliding reference.
 
-    ``opts.duration_s`` None means :func:`repeat_duration_s`. The mode machine gets
-    :func:`contact_detect_override`. Returns the scenario actually flown (for the
-    metrics) and the run's log.
+    ``opts.duration_s`` None means :func:`repeat_duration_s`. Returns the scenario
+    actually flown (for the metrics) and the run's log.
     """
     flown = with_trajectory(scn, trajectory)
     if opts.duration_s is None:
         opts = replace(opts, duration_s=repeat_duration_s(scn, trajectory))
-    with _mission_overrides(contact_detect_override(scn)):
-        return flown, _runner.run_closed_loop(flown, opts)
+    return flown, _runner.run_closed_loop(flown, opts)
 
 
 def contact_tracking(log: RunLog, skip_s: float = 2.0) -> Dict[str, float]:
