@@ -204,7 +204,10 @@ class Disturbance:
 
     def _held(self, t_s: float) -> Tuple[float, float, float]:
         """Return the white draw of the hold interval containing ``t_s``, as floats."""
-        k = self._index(t_s)
-        if k != self._white_k:
-            self._white_k, self._white_row = k, tuple(self._white_sample(k).tolist())
+        x = t_s * self.sample_rate_hz + 1e-9        # as in _index, without the calls
+        k = self._white_k
+        if k < 0 or not k <= x < k + 1:
+            k = max(0, int(math.floor(x)))
+            if k != self._white_k:
+                self._white_k, self._white_row = k, tuple(self._white_sample(k).tolist())
         return self._white_row
