@@ -243,10 +243,10 @@ def vec_msg(v, t_s: float, frame: str = 'world') -> Vector3Stamped:
     return msg
 
 
-@pytest.fixture
-def moments(rclpy_context):
-    node = ImageMomentsNode(context=rclpy_context)
-    h = Harness(rclpy_context, node)
+def make_moments(context, **overrides):
+    node = ImageMomentsNode(context=context, parameter_overrides=[
+        Parameter(k, value=v) for k, v in overrides.items()])
+    h = Harness(context, node)
     for topic, typ in (('tag/corners', PolygonStamped), ('camera/camera_info', CameraInfo),
                        ('imu', Imu), ('cmd/force', Vector3Stamped),
                        ('contact_wrench', WrenchStamped), ('disturbance', Vector3Stamped)):
@@ -254,6 +254,19 @@ def moments(rclpy_context):
     h.collect('image_moments', Vector3Stamped)
     h.collect('image_moments/rate', Vector3Stamped)
     h.wait_matched()
+    return h
+
+
+@pytest.fixture
+def moments(rclpy_context):
+    h = make_moments(rclpy_context)
+    yield h
+    h.close()
+
+
+@pytest.fixture
+def moments_no_wait(rclpy_context):
+    h = make_moments(rclpy_context, attitude_wait_s=0.0)
     yield h
     h.close()
 
@@ -310,8 +323,8 @@ def test_tilted_body_is_derotated_by_the_imu_attitude(moments):
                                atol=1e-6)
 
 
-def test_moments_bad_inputs_are_dropped_and_counted(moments):
-    h = moments
+def test_moments_bad_inputs_are_dropped_and_counted(moments_no_wait):
+    h = moments_no_wait
     t0 = h.now_s() - 1.0
     good = square_corners(np.array([0.0, 0.0, 0.35]))
     h.pubs['tag/corners'].publish(corners_msg(good, t0))            # no camera_info yet
@@ -355,6 +368,31 @@ def test_moments_bad_inputs_are_dropped_and_counted(moments):
     assert len(h.got['image_moments']) == 1
     np.testing.assert_allclose(vector3_to_array(h.got['image_moments'][0].vector),
                                [0.0, 0.0, 0.35], atol=1e-6)
+
+
+@pytest.mark.parametrize('wait_s', [0.0, 0.5])
+def test_corners_wait_for_the_attitude_at_their_stamp(rclpy_context, wait_s):
+    h = make_moments(rclpy_context, attitude_wait_s=wait_s)
+    try:
+        h.pubs['camera/camera_info'].publish(camera_info())
+        assert h.spin_until(lambda: h.node._k is not None)
+        t0 = h.now_s() - 1.0
+        h.pubs['imu'].publish(imu_msg(np.eye(3), t0 - 0.2))         # too old for t0
+        assert h.spin_until(lambda: h.node.attitude.latest is not None)
+        h.pubs['tag/corners'].publish(corners_msg(square_corners(np.array([0, 0, 0.35])), t0))
+        h.spin_for(0.05)
+        tilt = rot_x(0.1)
+        h.pubs['imu'].publish(imu_msg(tilt, t0 + 0.01))             # arrives after the corners
+        if wait_s == 0.0:
+            assert h.spin_until(lambda: h.node.drops.get('no_attitude') == 1)
+            assert h.got['image_moments'] == []
+        else:
+            assert h.spin_until(lambda: h.got['image_moments'])
+            q = vector3_to_array(h.got['image_moments'][0].vector)
+            # Derotated by the attitude that arrived late (0.1 rad roll), not by the old one.
+            assert abs(q[0]) + abs(q[1]) > 0.01 and h.node.drops == {}
+    finally:
+        h.close()
 
 
 def test_model_input_drives_the_rate_estimate(moments):

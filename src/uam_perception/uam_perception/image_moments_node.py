@@ -8,7 +8,8 @@ Topics (relative names, RELIABLE QoS):
     subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo): K and D (undistortion).
     subscribes ``imu`` (sensor_msgs/Imu): orientation of base_link (FLU) in W (ENU); a short
         buffer gives the attitude at the corners' stamp (slerp between the samples around
-        it, or the nearest one within ``attitude_tolerance_s``).
+        it, or the nearest one within ``attitude_tolerance_s``); corners wait up to
+        ``attitude_wait_s`` for a sample at or after their stamp.
     subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, W, N), ``contact_wrench``
         (geometry_msgs/WrenchStamped, force ON the UAM in the sensor frame) and
         ``disturbance`` (geometry_msgs/Vector3Stamped, W, N): the model acceleration
@@ -36,7 +37,7 @@ Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never 
 from collections import deque
 import math
 import sys
-from typing import Deque, Optional, Sequence, Tuple
+from typing import Any, Deque, Optional, Sequence, Tuple
 
 from geometry_msgs.msg import PolygonStamped, Vector3Stamped, WrenchStamped
 import numpy as np
@@ -145,6 +146,8 @@ PARAMETERS: ParamTable = {
     'imu_buffer_s': (1.0, 'IMU attitude history kept, s', (0.01, 60.0), True),
     'attitude_tolerance_s': (0.05, 'largest distance of an IMU sample from the corners '
                              'stamp, s', (1e-4, 5.0), True),
+    'attitude_wait_s': (0.02, 'corners wait at most this long for an IMU sample at or after '
+                        'their stamp (0 = never wait), s', (0.0, 1.0), True),
     'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
                      (0.0, 60.0), True),
 }
@@ -180,6 +183,8 @@ class ImageMomentsNode(Node):
         self._gate = StampGate(self._drops, p['max_future_s'])
         self.attitude = AttitudeBuffer(p['imu_buffer_s'], p['attitude_tolerance_s'])
         self._k: Optional[NDArray] = None
+        self._attitude_wait_s = p['attitude_wait_s']
+        self._pending: Deque[Tuple[float, NDArray, Any, float]] = deque()
         self._dist: Optional[NDArray] = None
         self._force: Optional[Tuple[float, NDArray]] = None
         self._wrench_w: Optional[Tuple[float, NDArray]] = None
@@ -187,12 +192,14 @@ class ImageMomentsNode(Node):
         self.published = 0
         self._pub_q = self.create_publisher(Vector3Stamped, 'image_moments', RELIABLE)
         self._pub_rate = self.create_publisher(Vector3Stamped, 'image_moments/rate', RELIABLE)
-        self.create_subscription(PolygonStamped, 'tag/corners', self._on_corners, RELIABLE)
-        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
+        # Created in this order so that, with several messages ready, the executor hands
+        # over the attitude and the model inputs before the corners that need them.
         self.create_subscription(Imu, 'imu', self._on_imu, RELIABLE)
+        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
         self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
         self.create_subscription(WrenchStamped, 'contact_wrench', self._on_wrench, RELIABLE)
         self.create_subscription(Vector3Stamped, 'disturbance', self._on_disturbance, RELIABLE)
+        self.create_subscription(PolygonStamped, 'tag/corners', self._on_corners, RELIABLE)
         self.get_logger().info(
             f'image_moments: c = {p["focal_px"]} px, a* = {self.moments_config.a_star:.1f} '
             f'px^2, z* = {p["z_star_m"]} m, model input {self._use_model}')
@@ -214,6 +221,7 @@ class ImageMomentsNode(Node):
         t_s = stamp_to_sec(msg.header.stamp)
         if self._gate.accept('imu', t_s, node_now_s(self)):
             self.attitude.add(t_s, q)
+            self._drain()
 
     def _on_force(self, msg: Vector3Stamped) -> None:
         f = vector3_to_array(msg.vector)
@@ -278,6 +286,27 @@ class ImageMomentsNode(Node):
         if self._k is None:
             self._drops.drop('no_camera_info', 'no valid camera_info yet')
             return
+        self._pending.append((t_s, pts, msg.header.stamp, node_now_s(self)))
+        self._drain()
+
+    def _drain(self) -> None:
+        """Process the waiting corners in stamp order once the attitude at their stamp is known.
+
+        A corners message waits (at most ``attitude_wait_s``) while no IMU sample at or after
+        its stamp has arrived, so that its attitude is interpolated rather than extrapolated;
+        a newer corners message or the timeout releases it.
+        """
+        while self._pending:
+            t_s, pts, stamp, arrived_s = self._pending[0]
+            latest = self.attitude.latest
+            bracketed = latest is not None and latest[0] >= t_s
+            waited = node_now_s(self) - arrived_s >= self._attitude_wait_s
+            if not (bracketed or waited or len(self._pending) > 1):
+                return
+            self._pending.popleft()
+            self._process(t_s, pts, stamp)
+
+    def _process(self, t_s: float, pts: NDArray, stamp: Any) -> None:
         q_att = self.attitude.at(t_s)
         if q_att is None:
             self._drops.drop('no_attitude', f'no imu sample within '
@@ -300,7 +329,7 @@ class ImageMomentsNode(Node):
             return
         for pub, vec in ((self._pub_q, q), (self._pub_rate, self.estimator.q_dot)):
             out = Vector3Stamped()
-            out.header.stamp = msg.header.stamp
+            out.header.stamp = stamp
             out.header.frame_id = 'virtual_camera'
             out.vector = array_to_vector3(vec)
             pub.publish(out)
