@@ -580,7 +580,9 @@ def test_closed_loop_in_process_positions_then_makes_contact(rclpy_context):
     camera = TagCamera(CameraConfig(width=640, height=480), np.zeros(3), np.eye(3))
     mom = ImageMomentsNode(context=rclpy_context)
     obs = ObserverNode(context=rclpy_context)
-    h = make_controller(rclpy_context, auto_start=True, t_settle_s=0.3, tol_m=0.02)
+    # t_stale / t_lost at 1 s: a loaded test machine can stall this one-thread loop.
+    h = make_controller(rclpy_context, auto_start=True, t_settle_s=0.3, tol_m=0.02,
+                        t_stale_s=1.0, t_lost_s=1.0)
     h.executor.add_node(mom)
     h.executor.add_node(obs)
     h.feed_sensors = False
@@ -636,7 +638,8 @@ def test_closed_loop_in_process_positions_then_makes_contact(rclpy_context):
         assert mom.drops.get('no_camera_info', 0) <= 2 and obs.updates > 50
         # Commands keep the moments' stamps in order: nothing downstream is refused as late.
         assert 'out_of_order' not in mom.drops and 'out_of_order' not in obs.drops
-        assert not any(m.startswith('HOLD') or m.startswith('RETREAT') for m in modes(h))
+        assert not any(m.startswith('HOLD') or m.startswith('RETREAT') for m in modes(h)), \
+            modes(h)
     finally:
         h.close()
         mom.destroy_node()

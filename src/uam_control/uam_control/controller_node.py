@@ -158,15 +158,16 @@ class ControllerNode(Node):
         self._pub_force = self.create_publisher(Vector3Stamped, 'cmd/force', RELIABLE)
         self._pub_mode = self.create_publisher(String, 'controller/mode', LATCHED)
         self._pub_error = self.create_publisher(Vector3Stamped, 'controller/error', RELIABLE)
+        # Inputs first: with several messages ready the executor serves them in this order.
+        self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
+        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
+                                 RELIABLE)
+        self.create_subscription(Vector3Stamped, 'disturbance', self._on_disturbance,
+                                 RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
             self, self._drops, self._gate, self._pairs, 'q', self._on_pair), RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments/rate', moment_handler(
             self, self._drops, self._gate, self._pairs, 'rate', self._on_pair), RELIABLE)
-        self.create_subscription(Vector3Stamped, 'disturbance', self._on_disturbance,
-                                 RELIABLE)
-        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
-                                 RELIABLE)
-        self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
         self.create_service(Trigger, 'controller/start', self._on_start)
         self.create_service(Trigger, 'controller/abort', self._on_abort)
         self.create_service(SetBool, 'controller/teach', self._on_teach)

@@ -186,14 +186,15 @@ class ObserverNode(Node):
         self.skipped = 0
         self.updates = 0
         self._pub = self.create_publisher(Vector3Stamped, 'disturbance', RELIABLE)
+        # Inputs first: with several messages ready the executor serves them in this order.
+        self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
+        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
+                                 RELIABLE)
+        self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
             self, self._drops, self._gate, self._pairs, 'q', self._on_pair), RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments/rate', moment_handler(
             self, self._drops, self._gate, self._pairs, 'rate', self._on_pair), RELIABLE)
-        self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
-        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
-                                 RELIABLE)
-        self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.get_logger().info(f'disturbance_observer: k_s {cfg.k_s}, lambda {cfg.lambda_}, '
                                f'k_d {cfg.k_d}, m {cfg.mass_kg} kg')
