@@ -190,6 +190,7 @@ class SimNode(Node):
         self._delay: Deque[Tuple[float, bytes]] = collections.deque()
         self._last_cmd_s = -math.inf
         self._autopilot = None
+        self._closed = False
         self._ever_armed = False
         if self.actuation == 'force':
             from uam_control.thrust import ThrustLimits
@@ -382,7 +383,15 @@ class SimNode(Node):
         self._odom_pub.publish(odom)
 
     def close(self) -> None:
-        """Close the MAVLink endpoint (idempotent)."""
+        """Log the run's counters and close the MAVLink endpoint (idempotent)."""
+        if not self._closed:
+            self._closed = True
+            # Not the node's logger: at Ctrl-C its rosout publisher is already gone.
+            rclpy.logging.get_logger('sim_summary').info(
+                f'sim: {self.frames_published} frames published, '
+                f'{self.counters["frames_skipped"]} skipped, {self.clock_map.overruns} late '
+                f'ticks ({self.clock_map.lost_s:.3f} s not simulated), counters '
+                f'{dict(self.counters)}')
         if self._autopilot is not None:
             self._autopilot.close()
             self._autopilot = None
