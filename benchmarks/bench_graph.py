@@ -9,13 +9,14 @@ Two runs of ``paper_sim`` through the bridge (the default actuation), each flown
    against ``image_moments`` received, matched by stamp (target: none dropped), and the
    same latency figures.
 
-    python benchmarks/bench_graph.py [--seconds S]
+    python benchmarks/bench_graph.py [--seconds S] [--actuation mavlink|force]
 
 Prints each figure with its unit; MISSED beside a figure over its target; always exits 0.
 The listener runs in this process on the graph's domain; it does not subscribe to images.
 """
 
 import argparse
+import os
 import sys
 import tempfile
 import threading
@@ -97,10 +98,11 @@ class _Listener:
         self.context.try_shutdown()
 
 
-def _run_graph(camera_hz: float, seconds: float, log_dir: str) -> dict:
+def _run_graph(camera_hz: float, seconds: float, log_dir: str, actuation: str) -> dict:
     from uam_sim.graph import GraphProcess
 
-    args = ['--isolated', '--duration', str(seconds + 5.0), '--log-dir', log_dir]
+    args = ['--isolated', '--duration', str(seconds + 5.0), '--log-dir', log_dir,
+            '--actuation', actuation]
     if camera_hz:
         args += ['--camera-rate-hz', str(camera_hz)]
     graph = GraphProcess(args)
@@ -142,12 +144,16 @@ def main(argv=None) -> int:
     """Command-line entry; always returns 0."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--seconds', type=float, default=10.0)
+    ap.add_argument('--actuation', choices=('mavlink', 'force'), default='mavlink',
+                    help='mavlink: through the bridge (default); force: sim takes cmd/force')
     args = ap.parse_args(argv)
-    print('bench_graph: uam-graph --isolated, paper_sim through the bridge, '
-          f'{args.seconds:g} s measured per run')
+    how = 'through the bridge' if args.actuation == 'mavlink' else 'with cmd/force to the sim'
+    print(f'bench_graph: uam-graph --isolated, paper_sim {how}, {args.seconds:g} s measured '
+          f'per run; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs')
     with tempfile.TemporaryDirectory(prefix='bench_graph_') as tmp:
         for hz in (50.0, 100.0):
-            res = _run_graph(0.0 if hz == 50.0 else hz, args.seconds, f'{tmp}/{int(hz)}')
+            res = _run_graph(0.0 if hz == 50.0 else hz, args.seconds, f'{tmp}/{int(hz)}',
+                             args.actuation)
             if 'error' in res:
                 print(f'  camera {hz:g} Hz: {res["error"]}   MISSED')
                 continue
