@@ -19,6 +19,7 @@ hybrid_controller:
     f_max_n: 30.0                                 # largest commanded thrust, N (> m g)
     max_tilt_rad: 0.6                             # tilt limit of the thrust direction, rad
     d_hat_limit_n: 10.0                           # bound on |d_hat| per axis, N
+    force_filter_tau_s: 0.04                      # low-pass on the measured contact force, s
     contact_depth_m: 0.35                         # q*_z in contact and sliding, m
     standoff_m: 0.15                              # extra depth while positioning and in HOLD, m
     approach_xy_m: [-0.1, 0.0]                    # q*_x, q*_y while positioning, m
@@ -28,6 +29,10 @@ hybrid_controller:
     t_detect_s: 0.1                               # contact detected after h_z > f_detect_n for this long, s
     force_tol_n: 0.5                              # contact settled when |e_f,z| stays below this, N
     t_force_settle_s: 1.0                         # time the force stays settled before SLIDING, s
+    force_filter_s: 0.5                           # low-pass of e_f used by the settle test, s
+    f_approach_n: 2.0                             # desired force while approaching, N
+    t_force_ramp_s: 1.0                           # h* ramp after contact onset, s
+    t_abort_s: 0.05                               # low-pass of the force for the f_abort test, s
     t_contact_timeout_s: 15.0                     # no contact within this -> RETREAT, s
     t_lost_s: 0.5                                 # tag lost longer than this -> HOLD, s
     f_abort_n: 25.0                               # contact force above this -> RETREAT, N

@@ -12,7 +12,7 @@ image_moments:
     mass_kg: 1.5
     use_model_input: true
     model_input_timeout_s: 0.2
-    accel_noise_mps2: 0.2
+    accel_noise_mps2: 0.8
     meas_noise_m: 0.002
     max_gap_s: 0.5
     init_rate_std_mps: 0.5

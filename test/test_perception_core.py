@@ -126,7 +126,7 @@ def test_rate_estimator_dropped_frames_irregular_dt_and_late_frames():
     dts = rng.uniform(0.01, 0.04, 800)
     t, qm, qd, qdd = _noisy_track(dts)
     drop = set(range(300, 310)) | set(range(500, 800, 7))
-    est = RateEstimator()
+    est = RateEstimator(RateEstimatorConfig(accel_noise_mps2=0.2))
     out = _run(est, t, qm, qdd, True, drop=drop)
     err = np.abs(out - qd)
     assert np.sqrt(np.mean(err[100:] ** 2)) < 0.015

@@ -17,8 +17,8 @@ import numpy as np
 from numpy.typing import NDArray
 from uam_perception.geometry import E3, GRAVITY_MPS2
 
-from .errors import require_positive
-from .laws import Errors
+from .errors import require_positive, require_range
+from .laws import Errors, ForceFilter
 
 METHODS = ('proposed', 'no_observer', 'ref23', 'ref25')
 
@@ -40,10 +40,12 @@ class NdoConfig:
     r_v: tuple
     gain_l: float = 2.0
     d_limit_n: float = 10.0
+    force_filter_tau_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ('mass_kg', 'gain_l', 'd_limit_n'):
             require_positive(name, getattr(self, name))
+        require_range('force_filter_tau_s', self.force_filter_tau_s, 0.0, 1.0)
 
 
 class NonlinearDisturbanceObserver:
@@ -54,6 +56,7 @@ class NonlinearDisturbanceObserver:
         self.r_v = np.asarray(config.r_v, dtype=float)
         self.z = None
         self._d_hat = np.zeros(3)
+        self._force_filter = ForceFilter(config.force_filter_tau_s)
 
     @property
     def d_hat(self) -> NDArray:
@@ -64,6 +67,7 @@ class NonlinearDisturbanceObserver:
         """Forget the state."""
         self.z = None
         self._d_hat = np.zeros(3)
+        self._force_filter.reset()
 
     def update(self, dt_s: float, q: np.ndarray, q_dot: np.ndarray, f_w: np.ndarray,
                f_e_w: np.ndarray, known_w=None) -> NDArray:
@@ -74,7 +78,7 @@ class NonlinearDisturbanceObserver:
         if self.z is None:
             self.z = -p                       # d_hat starts at 0
         if dt_s > 0.0:
-            ext = np.asarray(f_w, dtype=float) + np.asarray(f_e_w, dtype=float)
+            ext = np.asarray(f_w, dtype=float) + self._force_filter.update(dt_s, f_e_w)
             if known_w is not None:
                 ext = ext + np.asarray(known_w, dtype=float)
             zdot = -c.gain_l * (self.z + p + ext - c.mass_kg * GRAVITY_MPS2 * E3)

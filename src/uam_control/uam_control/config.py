@@ -61,6 +61,8 @@ class ControllerConfig:
         h_star_n: desired force in V, N.
         thrust: thrust and tilt limits.
         d_hat_limit_n: bound on |d_hat| used by the laws (saturation), N (> 0).
+        force_filter_tau_s: time constant of the low-pass on the measured contact force
+            used by the laws and the observer, s ([0, 1]; 0 = raw).
     """
 
     mass_kg: float = 1.5
@@ -77,9 +79,11 @@ class ControllerConfig:
     h_star_n: Vec3T = (0.0, 0.0, 5.0)
     thrust: ThrustLimits = field(default_factory=ThrustLimits)
     d_hat_limit_n: float = 10.0
+    force_filter_tau_s: float = 0.04
 
     def __post_init__(self) -> None:
         require_positive('mass_kg', self.mass_kg)
+        require_range('force_filter_tau_s', self.force_filter_tau_s, 0.0, 1.0)
         for name in ('k_s', 'lambda_', 'k_d', 'k_c', 'gamma', 'k_r', 'd_hat_limit_n'):
             require_positive(name, getattr(self, name))
         impedance_roots(self.M, self.C, self.K)

@@ -18,8 +18,9 @@ from numpy.typing import NDArray
 
 from .config import ControllerConfig, MissionConfig
 from .dynamics import tool_force_in_v
-from .laws import (Errors, hybrid_accel, image_errors, impedance_accel, ImpedanceFilter,
-                   positioning_accel, SELECT_ALL, SELECT_PLANE, thrust_vector)
+from .laws import (Errors, ForceFilter, hybrid_accel, image_errors, impedance_accel,
+                   ImpedanceFilter, positioning_accel, SELECT_ALL, SELECT_PLANE,
+                   thrust_vector)
 from .trajectory import Trajectory
 
 IDLE = 'IDLE'
@@ -112,6 +113,7 @@ class HybridController:
         self.r_v = config.R_v
         self.lam, self.gam = config.Lambda, config.Gamma
         self.filter = ImpedanceFilter(self.gam, config.M)
+        self.force_filter = ForceFilter(config.force_filter_tau_s)
         self.mode = IDLE
         self.log = ModeLog()
         self._t = _Timers()
@@ -273,7 +275,7 @@ class HybridController:
         t_s = inp.t_s
         dt = 0.0 if self._t_prev is None else max(0.0, t_s - self._t_prev)
         self._t_prev = t_s
-        f_e = np.asarray(inp.f_e_w, dtype=float)
+        f_e = self.force_filter.update(dt, inp.f_e_w)
         d_hat = np.asarray(inp.d_hat_w, dtype=float)
         h = tool_force_in_v(self.r_v, f_e)
         if dt > 0.0:

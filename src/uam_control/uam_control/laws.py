@@ -73,6 +73,35 @@ class ImpedanceFilter:
         return self.sigma.copy()
 
 
+class ForceFilter:
+    """First-order low-pass of the measured contact force (N, W), ``tau_s`` = 0 passes through.
+
+    The paper is silent on force-signal conditioning. With the sensor-noise floor of the
+    simulator (0.05 N) the raw reading, fed forward in ``-f_e`` and into ``e_f``, excites
+    the lightly damped contact mode of the impedance on a stiff surface
+    (``sqrt(k_env / M)``); a 40 ms time constant removes most of it (README, evaluation).
+    """
+
+    def __init__(self, tau_s: float) -> None:
+        self.tau_s = float(tau_s)
+        self.y: NDArray = np.zeros(3)
+        self._started = False
+
+    def reset(self) -> None:
+        """Restart from the next sample."""
+        self._started = False
+
+    def update(self, dt_s: float, f: np.ndarray) -> NDArray:
+        """Advance by ``dt_s`` with the new sample ``f`` and return the filtered force."""
+        f = np.asarray(f, dtype=float)
+        if not self._started or self.tau_s <= 0.0:
+            self.y = f.copy()
+            self._started = True
+        elif dt_s > 0.0:
+            self.y = self.y + (1.0 - np.exp(-dt_s / self.tau_s)) * (f - self.y)
+        return self.y.copy()
+
+
 def impedance_accel(err: Errors, sigma: np.ndarray, e_f: np.ndarray, q_star_ddot: np.ndarray,
                     k_r: float, lam: float, gam: float, m_imp: float) -> NDArray:
     """Return ``a_imp = k_r r + Lambda e_dot + Gamma sigma - e_f/M - q*_ddot``, (38) fixed."""

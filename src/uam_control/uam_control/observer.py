@@ -21,7 +21,8 @@ import numpy as np
 from numpy.typing import NDArray
 from uam_perception.geometry import GRAVITY_MPS2
 
-from .errors import require_positive
+from .errors import require_positive, require_range
+from .laws import ForceFilter
 
 
 @dataclass(frozen=True)
@@ -32,6 +33,8 @@ class ObserverConfig:
         mass_kg: m, kg; k_s, lambda_, k_d: gains of (14)-(16) (> 0);
         r_v: (3, 3) virtual camera attitude (rows); max_step_s: Euler sub-step, s;
         d_limit_n: |d_hat| is clipped to this per axis, N.
+        force_filter_tau_s: low-pass of the measured contact force, as the controller's
+            (``ControllerConfig.force_filter_tau_s``), s (0 = raw).
     """
 
     mass_kg: float
@@ -41,16 +44,19 @@ class ObserverConfig:
     k_d: float = 3.0
     max_step_s: float = 0.005
     d_limit_n: float = 10.0
+    force_filter_tau_s: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ('mass_kg', 'k_s', 'lambda_', 'k_d', 'max_step_s', 'd_limit_n'):
             require_positive(name, getattr(self, name))
+        require_range('force_filter_tau_s', self.force_filter_tau_s, 0.0, 1.0)
 
     @classmethod
     def from_controller(cls, cfg) -> 'ObserverConfig':
         """Take the observer part of a ``ControllerConfig``."""
         return cls(mass_kg=cfg.mass_kg, r_v=cfg.r_v, k_s=cfg.k_s, lambda_=cfg.lambda_,
-                   k_d=cfg.k_d, d_limit_n=cfg.d_hat_limit_n)
+                   k_d=cfg.k_d, d_limit_n=cfg.d_hat_limit_n,
+                   force_filter_tau_s=cfg.force_filter_tau_s)
 
 
 class DisturbanceObserver:
@@ -63,6 +69,7 @@ class DisturbanceObserver:
         self.d_o = np.zeros(3)
         self._d_hat = np.zeros(3)
         self.s_tilde = np.zeros(3)
+        self._force_filter = ForceFilter(config.force_filter_tau_s)
         k = config.k_s * config.k_d + 1.0
         self._kd_rv_m = config.k_d * self.r_v
         self._kd_rv = tuple(self._kd_rv_m.ravel().tolist())
@@ -79,6 +86,7 @@ class DisturbanceObserver:
         self.s_hat = None
         self.d_o = np.zeros(3)
         self._d_hat = np.zeros(3)
+        self._force_filter.reset()
 
     def update(self, dt_s: float, q: np.ndarray, q_dot: np.ndarray, f_w: np.ndarray,
                f_e_w: np.ndarray, known_w: Optional[np.ndarray] = None) -> NDArray:
@@ -97,9 +105,10 @@ class DisturbanceObserver:
         s = q_dot + c.lambda_ * q
         if self.s_hat is None:
             self.s_hat = s.copy()
+        f_e = self._force_filter.update(dt_s, f_e_w)
         if dt_s <= 0.0:
             return self.d_hat
-        ext = np.asarray(f_w, dtype=float) + np.asarray(f_e_w, dtype=float)
+        ext = np.asarray(f_w, dtype=float) + f_e
         if known_w is not None:
             ext = ext + np.asarray(known_w, dtype=float)
         n = max(1, int(math.ceil(dt_s / c.max_step_s)))

@@ -48,6 +48,8 @@ GAIN_PARAMETERS: Dict[str, ParamSpec] = {
     'f_max_n': (30.0, 'largest commanded thrust, N (> m g)', (1e-3, 1e4), True),
     'max_tilt_rad': (0.6, 'tilt limit of the thrust direction, rad', (1e-3, 1.57), True),
     'd_hat_limit_n': (10.0, 'bound on |d_hat| per axis, N', (1e-3, 1e4), True),
+    'force_filter_tau_s': (0.04, 'low-pass time constant on the measured contact force, s '
+                           '(0 = raw)', (0.0, 1.0), True),
 }
 
 MISSION_PARAMETERS: Dict[str, ParamSpec] = {
@@ -63,6 +65,12 @@ MISSION_PARAMETERS: Dict[str, ParamSpec] = {
                     True),
     't_force_settle_s': (1.0, 'time the force stays settled before SLIDING, s', (0.0, 1e4),
                          True),
+    'force_filter_s': (0.5, 'low-pass of e_f used by the settle test, s', (1e-3, 1e3), True),
+    'f_approach_n': (2.0, 'desired force while approaching, before contact, N (<= h*_z)',
+                     (1e-3, 1e4), True),
+    't_force_ramp_s': (1.0, 'h*_z ramps from f_approach_n to h*_z after contact onset, s',
+                       (0.0, 1e3), True),
+    't_abort_s': (0.05, 'low-pass of the force for the f_abort test, s', (1e-3, 10.0), True),
     't_contact_timeout_s': (15.0, 'no contact within this -> RETREAT, s', (1e-3, 1e4), True),
     't_lost_s': (0.5, 'tag lost longer than this -> HOLD, s', (1e-3, 1e4), True),
     'f_abort_n': (25.0, 'contact force above this -> RETREAT, N', (1e-3, 1e4), True),
@@ -123,7 +131,7 @@ def params_from_controller_config(cfg: ControllerConfig) -> Dict[str, Any]:
         'k_c': cfg.k_c, 'gamma': cfg.gamma, 'M': cfg.M, 'C': cfg.C, 'K': cfg.K, 'k_r': cfg.k_r,
         'h_star_n': list(cfg.h_star_n), 'f_min_n': cfg.thrust.f_min_n,
         'f_max_n': cfg.thrust.f_max_n, 'max_tilt_rad': cfg.thrust.max_tilt_rad,
-        'd_hat_limit_n': cfg.d_hat_limit_n,
+        'd_hat_limit_n': cfg.d_hat_limit_n, 'force_filter_tau_s': cfg.force_filter_tau_s,
     }
 
 

@@ -137,7 +137,7 @@ PARAMETERS: ParamTable = {
                         'contact_wrench and disturbance', None, True),
     'model_input_timeout_s': (0.2, 'model inputs older than this are left out, s',
                               (1e-3, 10.0), True),
-    'accel_noise_mps2': (0.2, 'estimator: unmodelled acceleration std, m/s^2', (1e-6, 1e3),
+    'accel_noise_mps2': (0.8, 'estimator: unmodelled acceleration std, m/s^2', (1e-6, 1e3),
                          True),
     'meas_noise_m': (0.002, 'estimator: moment measurement std, m', (1e-7, 10.0), True),
     'max_gap_s': (0.5, 'estimator: a longer gap restarts it, s', (1e-3, 60.0), True),

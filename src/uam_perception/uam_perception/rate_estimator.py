@@ -31,7 +31,7 @@ class RateEstimatorConfig:
         init_rate_std_mps: initial std of ``q_dot`` after a (re)start, m/s.
     """
 
-    accel_noise_mps2: float = 0.2
+    accel_noise_mps2: float = 0.8
     meas_noise_m: float = 0.002
     max_gap_s: float = 0.5
     init_rate_std_mps: float = 0.5

@@ -13,7 +13,7 @@ both the headless runner and the multi-process graph. This module turns it into
 Frames: W is ENU, B is FLU, the camera an optical frame; rotations map child into parent.
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 import math
 import os
 import pathlib
@@ -300,11 +300,10 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     gains = {k: v for k, v in ctrl.items()}
     gains['sensor_rotation_zyx_rad'] = sensor_zyx
     controller = dict(gains)
-    for name in ('contact_depth_m', 'standoff_m', 'tol_m', 't_settle_s', 'f_detect_n',
-                 't_detect_s', 'force_tol_n', 't_force_settle_s', 't_contact_timeout_s',
-                 't_lost_s', 'f_abort_n', 't_stale_s', 'retreat_depth_m', 'retreat_time_s'):
-        controller[name] = float(getattr(mission, name))
-    controller['approach_xy_m'] = [float(x) for x in mission.approach_xy_m]
+    # Every MissionConfig field, so new mode-machine settings reach the node unchanged.
+    for f in fields(mission):
+        value = getattr(mission, f.name)
+        controller[f.name] = list(value) if isinstance(value, tuple) else value
     controller['control_rate_hz'] = float(scn.control_hz)
     traj = scn.mission.trajectory
     controller['trajectory.type'] = traj.type
