@@ -6,6 +6,7 @@ World W is ENU, body B is FLU; the quaternion is ``(w, x, y, z)`` of the body in
 """
 
 from dataclasses import dataclass
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -75,12 +76,14 @@ def attitude_from_z_yaw(body_z_w: np.ndarray, yaw_rad: float) -> np.ndarray:
     The body x axis is the projection of the heading direction ``[cos yaw, sin yaw, 0]`` onto
     the plane normal to ``body_z_w`` (the usual geometric-control construction).
     """
-    z = np.asarray(body_z_w, dtype=float)
-    x_c = np.array([np.cos(yaw_rad), np.sin(yaw_rad), 0.0])
-    y = np.cross(z, x_c)
-    y /= np.linalg.norm(y)
-    x = np.cross(y, z)
-    return np.column_stack([x, y, z])
+    # Plain floats: numpy's call overhead dominates 3-vector cross products.
+    zx, zy, zz = np.asarray(body_z_w, dtype=float).reshape(3).tolist()
+    cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)
+    yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx             # y = z x x_c
+    n = math.sqrt(yx * yx + yy * yy + yz * yz)
+    yx, yy, yz = yx / n, yy / n, yz / n
+    xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx   # x = y x z
+    return np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
 
 
 def thrust_vector_to_attitude(f_w: np.ndarray, yaw_rad: float,
