@@ -18,5 +18,5 @@ image_moments:
     init_rate_std_mps: 0.5
     imu_buffer_s: 1.0
     attitude_tolerance_s: 0.05
-    attitude_wait_s: 0.02          # corners wait this long for an imu sample after their stamp
+    attitude_wait_s: 0.0           # corners wait this long for an imu sample after their stamp
     max_future_s: 0.5

@@ -146,7 +146,7 @@ PARAMETERS: ParamTable = {
     'imu_buffer_s': (1.0, 'IMU attitude history kept, s', (0.01, 60.0), True),
     'attitude_tolerance_s': (0.05, 'largest distance of an IMU sample from the corners '
                              'stamp, s', (1e-4, 5.0), True),
-    'attitude_wait_s': (0.02, 'corners wait at most this long for an IMU sample at or after '
+    'attitude_wait_s': (0.0, 'corners wait at most this long for an IMU sample at or after '
                         'their stamp (0 = never wait), s', (0.0, 1.0), True),
     'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
                      (0.0, 60.0), True),
