@@ -122,8 +122,10 @@ def test_setpoints_rate_quaternion_and_thrust(pair_factory):
     p = pair_factory('px4', yaw_rad=0.3, setpoint_rate_hz=50.0)
     p.connect()
     # No command: the hover stream runs at the configured rate, level at the current yaw.
+    # Counted over 2 s so one tick at either end of the window moves the rate by 0.5 Hz,
+    # not 1 Hz (a single late tick on a loaded 2-core machine read 44.98 Hz over 1 s).
     n0, t0 = p.ap.counters.setpoints, time.monotonic()
-    p.run(1.0)
+    p.run(2.0)
     rate = (p.ap.counters.setpoints - n0) / (time.monotonic() - t0)
     assert 45.0 <= rate <= 55.0, rate
     thrust_n, q = p.ap._sp

@@ -26,8 +26,8 @@ plant:
   surface:
     point_w: [0.0, 0.0, 0.0]
     normal_w: [0.0, 0.0, 1.0]
-    stiffness_n_per_m: 2000.0   # 5 N -> 2.5 mm
-    damping_ns_per_m: 80.0      # damping ratio 0.73 with 1.5 kg
+    stiffness_n_per_m: 2500.0   # 5 N -> 2.0 mm (the static penetration is most of the z error)
+    damping_ns_per_m: 90.0      # damping ratio 0.73 with 1.5 kg
     friction_mu: 0.1
 camera:
   width: 640
