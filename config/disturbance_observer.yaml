@@ -19,7 +19,7 @@ disturbance_observer:
     f_max_n: 30.0                                 # largest commanded thrust, N (> m g)
     max_tilt_rad: 0.6                             # tilt limit of the thrust direction, rad
     d_hat_limit_n: 10.0                           # bound on |d_hat| per axis, N
-    force_filter_tau_s: 0.04                      # low-pass on the measured contact force, s
+    force_filter_tau_s: 0.04                      # force low-pass of the laws, s (the observer takes the raw force)
     sensor_rotation_zyx_rad: [0.0, 0.0, 0.0]      # force-sensor frame in base_link, Rotzyx, rad (zero: the wrench is in FLU)
     input_timeout_s: 0.3                          # cmd/force older than this (vs the moments stamp) stops the observer, s
     max_future_s: 0.5                             # messages stamped further ahead of the node clock are dropped, s

@@ -80,6 +80,7 @@ class ForceFilter:
     simulator (0.05 N) the raw reading, fed forward in ``-f_e`` and into ``e_f``, excites
     the lightly damped contact mode of the impedance on a stiff surface
     (``sqrt(k_env / M)``); a 40 ms time constant removes most of it (README, evaluation).
+    Only the laws use it; the observers take the raw force.
     """
 
     def __init__(self, tau_s: float) -> None:

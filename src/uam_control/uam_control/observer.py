@@ -33,8 +33,9 @@ class ObserverConfig:
         mass_kg: m, kg; k_s, lambda_, k_d: gains of (14)-(16) (> 0);
         r_v: (3, 3) virtual camera attitude (rows); max_step_s: Euler sub-step, s;
         d_limit_n: |d_hat| is clipped to this per axis, N.
-        force_filter_tau_s: low-pass of the measured contact force, as the controller's
-            (``ControllerConfig.force_filter_tau_s``), s (0 = raw).
+        force_filter_tau_s: low-pass of the measured contact force, s (0 = raw, the
+            default: the observer's own dynamics low-pass ``d_hat``; a filtered force here
+            only reappears in ``d_hat`` as ``f_e - f_e_filtered``).
     """
 
     mass_kg: float
@@ -55,8 +56,7 @@ class ObserverConfig:
     def from_controller(cls, cfg) -> 'ObserverConfig':
         """Take the observer part of a ``ControllerConfig``."""
         return cls(mass_kg=cfg.mass_kg, r_v=cfg.r_v, k_s=cfg.k_s, lambda_=cfg.lambda_,
-                   k_d=cfg.k_d, d_limit_n=cfg.d_hat_limit_n,
-                   force_filter_tau_s=cfg.force_filter_tau_s)
+                   k_d=cfg.k_d, d_limit_n=cfg.d_hat_limit_n)
 
 
 class DisturbanceObserver:

@@ -145,8 +145,7 @@ def _make_observer(method: str, cfg) -> Optional[object]:
     if method in ('proposed',):
         return DisturbanceObserver(ObserverConfig.from_controller(cfg))
     if method == 'ref25':
-        return NonlinearDisturbanceObserver(NdoConfig(
-            mass_kg=cfg.mass_kg, r_v=cfg.r_v, force_filter_tau_s=cfg.force_filter_tau_s))
+        return NonlinearDisturbanceObserver(NdoConfig(mass_kg=cfg.mass_kg, r_v=cfg.r_v))
     return None
 
 
