@@ -121,24 +121,15 @@ def test_graph_flies_the_short_scenario_through_the_bridge(short_scenario, tmp_p
                          'hybrid_controller', 'mavlink_bridge'}
     assert not [n for n, pid in pids.items() if pid_alive(pid)]
     assert not pid_alive(graph.proc.pid)
-    # The mode sequence, from the latched topic: POSITIONING -> CONTACT -> SLIDING. A HOLD
-    # on the way (the failsafe on stale data, when the machine stalls the graph) must be
-    # followed by a recovery through POSITIONING; no RETREAT before SLIDING.
+    # The mode sequence, from the latched topic: IDLE -> POSITIONING -> CONTACT -> SLIDING,
+    # no failsafe on the way.
     names = [m for _, m in listener.modes]
-    assert 'SLIDING' in names, out
-    before = names[:names.index('SLIDING') + 1]
-    assert 'RETREAT' not in before, out
-    assert before[-2:] == ['CONTACT', 'SLIDING'], out
-    assert before[1] == 'POSITIONING' and 'CONTACT' in before, out
-    # While sliding (after 0.5 s of it, until 0.3 s before its end): the tool force,
-    # averaged over 0.1 s as a force sensor's filter would (the raw 100 Hz samples also
-    # carry the tool's bouncing on the stiff blade), within 1 N of h* for 95 % of the time
-    # and never 2 N away; its RMS error well inside 1 N. (Headless, with the paper's gains,
-    # friction and the time-varying disturbance, this short run stays within 1 N 99.4 %
-    # of the time with one frame of delay, 96.8 % with two, 90.4 % with three: the bound
-    # holds here only while the graph's latency stays low, i.e. on a machine not starved.)
+    assert names[:4] == ['IDLE', 'POSITIONING', 'CONTACT', 'SLIDING'], (names, out)
+    # While sliding (after 0.5 s of it, until 0.3 s before its end, since the mode message
+    # may trail the force by a few ticks): every force sample (the noisy 100 Hz
+    # contact_wrench) within 1 N of h*. Measured on a quiet machine: max 0.56 N, RMS 0.20 N.
     t_a, t_b = _window(listener.modes, 'SLIDING')
-    t_a, t_b = t_a + 0.5, t_b - 0.3  # the mode message may trail the force by a few ticks
+    t_a, t_b = t_a + 0.5, t_b - 0.3
     odom_t = np.array([t for t, _ in listener.odoms])
     forces = []
     for t, w in listener.wrenches:
@@ -150,11 +141,9 @@ def test_graph_flies_the_short_scenario_through_the_bridge(short_scenario, tmp_p
         forces.append(float(-(r_v.T @ f_e_w)[2]))
     forces = np.asarray(forces)
     assert len(forces) > 100, 'wrench samples while sliding'
-    smooth = np.convolve(forces, np.ones(10) / 10.0, mode='valid')
-    err = np.abs(smooth - h_star)
-    assert np.mean(err <= 1.0) >= 0.95, (smooth.min(), smooth.max(), np.mean(err <= 1.0))
-    assert err.max() < 2.0, (smooth.min(), smooth.max())
-    assert np.sqrt(np.mean((forces - h_star) ** 2)) < 0.7
+    err = np.abs(forces - h_star)
+    assert err.max() <= 1.0, (forces.min(), forces.max(), np.mean(err <= 1.0))
+    assert np.sqrt(np.mean(err ** 2)) < 0.5
     # The image error |e_xy| = |q - q*| (controller/error) stays bounded while sliding.
     errs = np.array([np.linalg.norm(vector3_to_array(e.vector)[:2])
                      for t, e in listener.errors if t_a <= t <= t_b])
