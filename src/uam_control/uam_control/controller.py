@@ -11,6 +11,7 @@ reference at the stand-off; zero image acceleration while the tag is lost).
 """
 
 from dataclasses import dataclass, field
+import math
 from typing import Callable, List, Optional, Tuple
 
 import numpy as np
@@ -240,7 +241,7 @@ class HybridController:
                 return None
             # the settle test looks at the low-passed force error, not at its noise, and
             # only once h* has ramped up to its final value
-            tm.e_f_lp += (1.0 - np.exp(-dt / m.force_filter_s)) * (float(e_f[2]) - tm.e_f_lp)
+            tm.e_f_lp += (1.0 - math.exp(-dt / m.force_filter_s)) * (float(e_f[2]) - tm.e_f_lp)
             ramped = t_s - tm.contact_since >= m.t_force_ramp_s
             if ramped and abs(tm.e_f_lp) < m.force_tol_n:
                 tm.force_since = t_s if tm.force_since is None else tm.force_since
@@ -279,7 +280,7 @@ class HybridController:
         d_hat = np.asarray(inp.d_hat_w, dtype=float)
         h = tool_force_in_v(self.r_v, f_e)
         if dt > 0.0:
-            self._h_lp += (1.0 - np.exp(-dt / self.mission.t_abort_s)) * (h[2] - self._h_lp)
+            self._h_lp += (1.0 - math.exp(-dt / self.mission.t_abort_s)) * (h[2] - self._h_lp)
         have_q = inp.q is not None and inp.q_dot is not None
         transition = None
         for mode, reason in self._pending:

@@ -16,6 +16,7 @@ Impedance (32)-(35), corrected (38): ``e_f = h - h*``, ``h = -R_v^T f_e``,
 ``Gamma sigma`` and ``e_f / M``: ``impedance_accel_printed``.
 """
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -67,7 +68,7 @@ class ImpedanceFilter:
     def update(self, dt_s: float, e_f: np.ndarray) -> NDArray:
         """Advance ``sigma`` by ``dt_s`` with ``e_f`` held (zero-order hold); return it."""
         if dt_s > 0.0:
-            decay = np.exp(-self.gamma_imp * dt_s)
+            decay = math.exp(-self.gamma_imp * dt_s)
             self.sigma = decay * self.sigma + (1.0 - decay) / self.gamma_imp * (
                 np.asarray(e_f, dtype=float) / self.m_imp)
         return self.sigma.copy()
@@ -99,7 +100,7 @@ class ForceFilter:
             self.y = f.copy()
             self._started = True
         elif dt_s > 0.0:
-            self.y = self.y + (1.0 - np.exp(-dt_s / self.tau_s)) * (f - self.y)
+            self.y = self.y + (1.0 - math.exp(-dt_s / self.tau_s)) * (f - self.y)
         return self.y.copy()
 
 
@@ -122,6 +123,10 @@ def impedance_accel_printed(err: Errors, sigma: np.ndarray, e_f: np.ndarray,
 
 def hybrid_accel(a_pos: np.ndarray, a_imp: np.ndarray, selection: np.ndarray) -> NDArray:
     """Return ``S a_pos + (I - S) a_imp`` (§7)."""
+    if selection is SELECT_PLANE:
+        return np.array([a_pos[0], a_pos[1], a_imp[2]], dtype=float)
+    if selection is SELECT_ALL:
+        return np.array(a_pos, dtype=float)
     s = np.asarray(selection)
     return s @ np.asarray(a_pos) + (np.eye(3) - s) @ np.asarray(a_imp)
 

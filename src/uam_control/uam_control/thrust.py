@@ -53,21 +53,19 @@ def clamp_tilt(direction_w: np.ndarray, max_tilt_rad: float) -> tuple:
     A direction at or below the horizon (or zero) is replaced by the most tilted direction
     in the same azimuth (or by world up for a zero or vertical-down direction).
     """
-    d = np.asarray(direction_w, dtype=float)
-    n = float(np.linalg.norm(d))
-    if not np.isfinite(n) or n < 1e-9:
+    # Plain floats: numpy's call overhead dominates 3-vector arithmetic.
+    dx, dy, dz = np.asarray(direction_w, dtype=float).reshape(3).tolist()
+    n = math.sqrt(dx * dx + dy * dy + dz * dz)
+    if not math.isfinite(n) or n < 1e-9:
         return E3.copy(), True
-    d = d / n
-    cos_tilt = float(d[2])
-    if cos_tilt >= np.cos(max_tilt_rad):
-        return d, False
-    horiz = np.array([d[0], d[1], 0.0])
-    hn = float(np.linalg.norm(horiz))
+    dx, dy, dz = dx / n, dy / n, dz / n
+    if dz >= math.cos(max_tilt_rad):
+        return np.array([dx, dy, dz]), False
+    hn = math.sqrt(dx * dx + dy * dy)
     if hn < 1e-9:
         return E3.copy(), True
-    horiz /= hn
-    out = np.cos(max_tilt_rad) * E3 + np.sin(max_tilt_rad) * horiz
-    return out, True
+    s = math.sin(max_tilt_rad) / hn
+    return np.array([s * dx, s * dy, math.cos(max_tilt_rad)]), True
 
 
 def attitude_from_z_yaw(body_z_w: np.ndarray, yaw_rad: float) -> np.ndarray:
@@ -101,11 +99,12 @@ def thrust_vector_to_attitude(f_w: np.ndarray, yaw_rad: float,
         level attitude at ``f_min_n`` with both clamp flags set (callers count it).
     """
     f = np.asarray(f_w, dtype=float).reshape(3)
-    if not np.all(np.isfinite(f)) or not np.isfinite(yaw_rad):
-        r = attitude_from_z_yaw(E3, 0.0 if not np.isfinite(yaw_rad) else yaw_rad)
+    fx, fy, fz = f.tolist()
+    if not all(map(math.isfinite, (fx, fy, fz, yaw_rad))):
+        r = attitude_from_z_yaw(E3, yaw_rad if math.isfinite(yaw_rad) else 0.0)
         return AttitudeSetpoint(limits.f_min_n, rot_to_quat(r), E3.copy(), True, True)
-    mag = float(np.linalg.norm(f))
-    thrust = float(np.clip(mag, limits.f_min_n, limits.f_max_n))
+    mag = math.sqrt(fx * fx + fy * fy + fz * fz)
+    thrust = min(max(mag, limits.f_min_n), limits.f_max_n)
     z, tilted = clamp_tilt(f, limits.max_tilt_rad)
     r = attitude_from_z_yaw(z, yaw_rad)
     return AttitudeSetpoint(thrust, rot_to_quat(r), z, thrust != mag, tilted)

@@ -6,6 +6,7 @@ the child frame into the parent frame (``v_w = R v_b``), quaternions are
 ``Rotzyx(a, b, c) = Rz(a) Ry(b) Rx(c)``.
 """
 
+import math
 from typing import Tuple
 
 import numpy as np
@@ -56,12 +57,13 @@ def quat_normalize(q: np.ndarray) -> Quat:
     Raises:
         ValueError: for a zero or non-finite quaternion.
     """
-    q = np.asarray(q, dtype=float).reshape(4)
-    n = float(np.linalg.norm(q))
-    if not np.isfinite(n) or n < 1e-12:
-        raise ValueError(f'quaternion {q.tolist()} cannot be normalised')
-    q = q / n
-    return -q if q[0] < 0.0 else q
+    w, x, y, z = np.asarray(q, dtype=float).reshape(4).tolist()
+    n = math.sqrt(w * w + x * x + y * y + z * z)
+    if not math.isfinite(n) or n < 1e-12:
+        raise ValueError(f'quaternion {[w, x, y, z]} cannot be normalised')
+    if w < 0.0:
+        n = -n
+    return np.array([w / n, x / n, y / n, z / n])
 
 
 def quat_to_rot(q: np.ndarray) -> Mat3:
@@ -76,21 +78,21 @@ def quat_to_rot(q: np.ndarray) -> Mat3:
 
 def rot_to_quat(r: np.ndarray) -> Quat:
     """Return the unit quaternion ``(w, x, y, z)``, ``w >= 0``, of a rotation matrix."""
-    m = np.asarray(r, dtype=float)
-    tr = m[0, 0] + m[1, 1] + m[2, 2]
+    (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(r, dtype=float).tolist()
+    tr = m00 + m11 + m22
     if tr > 0.0:
-        s = 2.0 * np.sqrt(tr + 1.0)
-        q = [0.25 * s, (m[2, 1] - m[1, 2]) / s, (m[0, 2] - m[2, 0]) / s, (m[1, 0] - m[0, 1]) / s]
-    elif m[0, 0] > m[1, 1] and m[0, 0] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[0, 0] - m[1, 1] - m[2, 2])
-        q = [(m[2, 1] - m[1, 2]) / s, 0.25 * s, (m[0, 1] + m[1, 0]) / s, (m[0, 2] + m[2, 0]) / s]
-    elif m[1, 1] > m[2, 2]:
-        s = 2.0 * np.sqrt(1.0 + m[1, 1] - m[0, 0] - m[2, 2])
-        q = [(m[0, 2] - m[2, 0]) / s, (m[0, 1] + m[1, 0]) / s, 0.25 * s, (m[1, 2] + m[2, 1]) / s]
+        s = 2.0 * math.sqrt(tr + 1.0)
+        q = [0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s]
+    elif m00 > m11 and m00 > m22:
+        s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
+        q = [(m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s]
+    elif m11 > m22:
+        s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
+        q = [(m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s]
     else:
-        s = 2.0 * np.sqrt(1.0 + m[2, 2] - m[0, 0] - m[1, 1])
-        q = [(m[1, 0] - m[0, 1]) / s, (m[0, 2] + m[2, 0]) / s, (m[1, 2] + m[2, 1]) / s, 0.25 * s]
-    return quat_normalize(np.array(q))
+        s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
+        q = [(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s]
+    return quat_normalize(q)
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> Quat:

@@ -175,17 +175,19 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     next_frame = 0.0
     t_obs: Optional[float] = None
     q_last: Optional[np.ndarray] = None
+    nan3 = np.full(3, np.nan)
+    nan42 = np.full((4, 2), np.nan)
     controller.start('scenario start')
     n_steps = int(round(duration / dt))
     for k in range(n_steps + 1):
         t = k * dt
-        st = plant.state
+        f_e_true = plant.contact_force_w()
         if t + 1e-9 >= next_frame:
             next_frame += cam_period
             p_cam, r_cam = plant.camera_pose_w()
             corners = perception.corners(p_cam, r_cam)
             log.frames += 1
-            q = None if corners is None else perception.moments(corners, st.R)
+            q = None if corners is None else perception.moments(corners, plant.state.R)
             log.detections += corners is not None
             queue.append((t, q, corners))
         f_e_meas = plant.contact_force_w(noisy=True)
@@ -225,16 +227,19 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
         log.mode.append(out.mode)
         log.p_cam_w.append(p_cam)
         log.tool_w.append(plant.tool_tip_w())
-        log.q_true.append(r_v.T @ (scn.tag_center_w - p_cam))
-        log.q_meas.append(q_last.copy() if q_last is not None else np.full(3, np.nan))
+        # (the arrays appended are fresh copies from the cores: no further copy needed)
+        log.q_meas.append(q_last if q_last is not None else nan3)
         log.q_dot_est.append(estimator.q_dot)
         log.q_star.append(out.q_star)
-        log.h_true.append(-r_v.T @ st.f_e_w)
+        log.h_true.append(f_e_true)
         log.d_true_w.append(plant.disturbance_w())
-        log.d_hat_w.append(d_hat.copy())
-        log.f_cmd_w.append(f_cmd.copy())
-        log.corners_px.append(shown if shown is not None else np.full((4, 2), np.nan))
+        log.d_hat_w.append(d_hat)
+        log.f_cmd_w.append(f_cmd)
+        log.corners_px.append(shown if shown is not None else nan42)
         if k < n_steps:
             plant.advance(dt)
+    # q_true = R_v^T (p_tag - p_cam) and h = -R_v^T f_e, for the whole run at once
+    log.q_true = list((scn.tag_center_w[None, :] - np.asarray(log.p_cam_w)) @ r_v)
+    log.h_true = list(-np.asarray(log.h_true) @ r_v)
     log.transitions = list(controller.log.entries)
     return log
