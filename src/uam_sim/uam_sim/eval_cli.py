@@ -29,6 +29,9 @@ from .metrics import (compute_metrics, format_table, mean_metrics, MetricsError,
 from .runner import run_closed_loop, RunError, RunOptions
 from .scenario import load_scenario, ScenarioError
 
+# controller/mode has no stamp: a bag's window ends this much before the last SLIDING sample
+BAG_END_TRIM_S = 0.2
+
 
 def _parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog='uam-eval', description=__doc__.split('\n')[0])
@@ -115,8 +118,10 @@ def _headless(ns) -> int:
 def _from_bag(ns) -> int:
     scn = load_scenario(ns.scenario)
     arrays, transitions = bag_arrays(ns.bag, scn)
-    metrics = dict(compute_metrics(series_from_arrays(arrays, scn)), seeds=1)
-    title = (f'bag {ns.bag} (scenario {scn.name}), window: sliding after its first 2 s, '
+    metrics = dict(compute_metrics(series_from_arrays(arrays, scn),
+                                   end_trim_s=BAG_END_TRIM_S), seeds=1)
+    title = (f'bag {ns.bag} (scenario {scn.name}), window: sliding after its first 2 s '
+             f'to {BAG_END_TRIM_S} s before its end, '
              f't = {metrics["window_s"][0]:.2f}..{metrics["window_s"][1]:.2f} s from the '
              f'first image_moments stamp')
     rows = [('bag', metrics)]
@@ -124,7 +129,8 @@ def _from_bag(ns) -> int:
     if ns.vs:
         vs, _ = bag_arrays(ns.vs, scn)
         try:
-            rows.append(('vs', compute_metrics(series_from_arrays(vs, scn))))
+            rows.append(('vs', compute_metrics(series_from_arrays(vs, scn),
+                                               end_trim_s=BAG_END_TRIM_S)))
         except MetricsError as exc:
             print(f'{ns.vs}: {exc}', file=sys.stderr)
     print(format_table(rows, PAPER_TABLE_II.get(scn.disturbance_kind), title))

@@ -59,8 +59,13 @@ class Series:
     h_star_z: float
 
 
-def sliding_window(t_s: np.ndarray, mode: np.ndarray, skip_s: float = 2.0) -> Tuple[float, float]:
+def sliding_window(t_s: np.ndarray, mode: np.ndarray, skip_s: float = 2.0,
+                   end_trim_s: float = 0.0) -> Tuple[float, float]:
     """Return ``(t0, t1)``: the first SLIDING phase after its first ``skip_s``.
+
+    ``end_trim_s`` ends the window that much before the last SLIDING sample: in a bag the
+    mode topic carries no stamp (its receive time is used), so the last samples of the
+    phase may already hold the next mode's reference.
 
     Raises:
         MetricsError: if the run never slid for longer than ``skip_s``.
@@ -72,7 +77,7 @@ def sliding_window(t_s: np.ndarray, mode: np.ndarray, skip_s: float = 2.0) -> Tu
     end = start
     while end + 1 < len(mode) and mode[end + 1] == 'SLIDING':
         end += 1
-    t0, t1 = float(t_s[start]) + skip_s, float(t_s[end])
+    t0, t1 = float(t_s[start]) + skip_s, float(t_s[end]) - end_trim_s
     if t1 <= t0:
         raise MetricsError(f'SLIDING lasted {t1 - t0 + skip_s:.2f} s, not more than {skip_s} s')
     return t0, t1
@@ -85,9 +90,10 @@ def _rmse_std(x: np.ndarray) -> Dict[str, float]:
     return {'rmse': float(np.sqrt(np.mean(x ** 2))), 'std': float(np.std(x))}
 
 
-def compute_metrics(s: Series, skip_s: float = 2.0) -> Dict[str, object]:
+def compute_metrics(s: Series, skip_s: float = 2.0, end_trim_s: float = 0.0
+                    ) -> Dict[str, object]:
     """Return ``{column: {'rmse', 'std'}, 'window_s': [t0, t1]}`` (see the module doc)."""
-    t0, t1 = sliding_window(s.t_s, s.mode, skip_s)
+    t0, t1 = sliding_window(s.t_s, s.mode, skip_s, end_trim_s)
     w = (s.t_s >= t0) & (s.t_s <= t1)
     p_star = s.p_tag_w[None, :] - s.q_star[w] @ s.r_v.T
     ep = (s.p_cam_w[w] - p_star) * 100.0
