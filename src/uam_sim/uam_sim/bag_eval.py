@@ -13,12 +13,13 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 from uam_perception.geometry import quat_to_rot
 
-from .bag.reader import read_bag
+from .bag.reader import bag_info, read_bag
 from .metrics import MetricsError, Series
 from .scenario import Scenario
 
 TOPICS = ('/ground_truth/odom', '/image_moments', '/controller/error', '/contact_wrench',
           '/controller/mode', '/disturbance', '/tag/corners')
+REQUIRED = ('/ground_truth/odom', '/image_moments')
 
 
 def _stamp(msg) -> float:
@@ -60,7 +61,12 @@ def bag_arrays(path: str, scn: Scenario) -> Tuple[Dict[str, np.ndarray], List[Tu
     """
     tr = {t: _Track() for t in TOPICS}
     transitions: List[Tuple[float, str, str]] = []
-    for topic, t_ns, _, msg in read_bag(path, TOPICS):
+    present = {s.name for s in bag_info(path).topics}
+    missing = [t for t in REQUIRED if t not in present]
+    if missing:
+        raise MetricsError(f'{path}: the bag needs {" and ".join(missing)} to be evaluated '
+                           f'(it has {", ".join(sorted(present)) or "no topics"})')
+    for topic, t_ns, _, msg in read_bag(path, [t for t in TOPICS if t in present]):
         if topic == '/controller/mode':
             text = str(msg.data)
             mode, _, reason = text.partition(': ')
