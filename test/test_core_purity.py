@@ -33,6 +33,7 @@ BLOCKED = (
 SHELL_MODULES: Dict[str, str] = {
     'uam_perception.qos': 'defines the rclpy QoS profiles, once for every node',
     'uam_perception.conversions': 'converts between ROS messages and numpy arrays',
+    'uam_perception.node_util': 'parameter tables, drop counters and main() of the node shells',
     'uam_sim.graph': 'uam-graph: starts and supervises the node processes',
     'uam_sim.demo': 'uam-demo: runs the whole graph and writes the figures',
     'uam_sim.bag.ros_qos': 'maps stored rosbag2 QoS to rclpy QoS profiles',

@@ -41,15 +41,13 @@ import json
 import math
 import sys
 import time
-from typing import Any, Dict, Optional, Tuple
+from typing import Any, Dict, Optional, Sequence, Tuple
 
 from geometry_msgs.msg import Vector3Stamped
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
-import rclpy
 from rclpy.exceptions import (InvalidParameterTypeException,
                               InvalidParameterValueException)
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
@@ -60,6 +58,7 @@ from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM
 from uam_bridge.thrust_model import ThrustModel
 from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         vector3_to_array)
+from uam_perception.node_util import run_node
 from uam_perception.qos import LATCHED, RELIABLE
 
 _F = ParameterType.PARAMETER_DOUBLE
@@ -286,25 +285,12 @@ class BridgeNode(Node):
         super().destroy_node()
 
 
-def main(args=None) -> None:
-    """Run the bridge until Ctrl-C; exit code 2 for bad parameters."""
-    rclpy.init(args=args)
-    try:
-        node = BridgeNode()
-    except (BridgeConfigError, ValueError, InvalidParameterTypeException,
-            InvalidParameterValueException) as err:
-        rclpy.logging.get_logger('mavlink_bridge').fatal(f'bad configuration: {err}')
-        rclpy.try_shutdown()
-        sys.exit(2)
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.close_link()
-        node.destroy_node()
-        rclpy.try_shutdown()
+def main(args: Optional[Sequence[str]] = None) -> int:
+    """Run the bridge until Ctrl-C (its last words go over MAVLink); 2 for bad parameters."""
+    return run_node(BridgeNode, 'mavlink_bridge', args,
+                    (BridgeConfigError, ValueError, InvalidParameterTypeException,
+                     InvalidParameterValueException), bad_config_code=2)
 
 
 if __name__ == '__main__':
-    main()
+    sys.exit(main())

@@ -58,8 +58,6 @@ from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 import numpy as np
 from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
@@ -76,9 +74,9 @@ from uam_control.teach import TeachConfig, Teacher, TeachError
 from uam_perception.conversions import (all_finite, array_to_vector3, sec_to_stamp,
                                         stamp_to_sec, vector3_to_array)
 from uam_perception.geometry import E3, GRAVITY_MPS2, rot_zyx
+from uam_perception.node_util import (declare_table, DropCounter, node_now_s, NodeConfigError,
+                                      ParamTable, run_node, StampGate)
 from uam_perception.qos import LATCHED, RELIABLE
-from uam_perception.tag_detector_node import (declare_table, DropCounter, node_now_s,
-                                              NodeConfigError, ParamTable, StampGate)
 
 NODE_PARAMETERS: ParamTable = {
     'control_rate_hz': (50.0, 'control rate of the tag-loss timer and of taught '
@@ -322,21 +320,7 @@ class ControllerNode(Node):
 
 def main(args: Optional[Sequence[str]] = None) -> int:
     """Run the node until Ctrl-C; return 1 for a bad configuration."""
-    rclpy.init(args=args)
-    try:
-        node = ControllerNode()
-    except (NodeConfigError, ValueError) as exc:
-        rclpy.logging.get_logger('hybrid_controller').error(f'bad configuration: {exc}')
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ControllerNode, 'hybrid_controller', args, (NodeConfigError, ValueError))
 
 
 if __name__ == '__main__':

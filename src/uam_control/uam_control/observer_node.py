@@ -34,8 +34,6 @@ from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 import numpy as np
 from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
@@ -46,9 +44,9 @@ from uam_perception.conversions import (all_finite, array_to_vector3, quaternion
                                         stamp_to_sec, vector3_to_array)
 from uam_perception.geometry import quat_to_rot, rot_zyx
 from uam_perception.image_moments_node import AttitudeBuffer, wrench_force_in_w
+from uam_perception.node_util import (declare_table, DropCounter, node_now_s, NodeConfigError,
+                                      ParamTable, run_node, StampGate)
 from uam_perception.qos import RELIABLE
-from uam_perception.tag_detector_node import (declare_table, DropCounter, node_now_s,
-                                              NodeConfigError, ParamTable, StampGate)
 
 OBSERVER_PARAMETERS: ParamTable = {
     'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
@@ -243,21 +241,7 @@ class ObserverNode(Node):
 
 def main(args: Optional[Sequence[str]] = None) -> int:
     """Run the node until Ctrl-C; return 1 for a bad configuration."""
-    rclpy.init(args=args)
-    try:
-        node = ObserverNode()
-    except (NodeConfigError, ValueError) as exc:
-        rclpy.logging.get_logger('disturbance_observer').error(f'bad configuration: {exc}')
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ObserverNode, 'disturbance_observer', args, (NodeConfigError, ValueError))
 
 
 if __name__ == '__main__':

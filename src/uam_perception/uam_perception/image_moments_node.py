@@ -42,8 +42,6 @@ from typing import Any, Deque, Optional, Sequence, Tuple
 from geometry_msgs.msg import PolygonStamped, Vector3Stamped, WrenchStamped
 import numpy as np
 from numpy.typing import NDArray
-import rclpy
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Imu
 
@@ -51,12 +49,11 @@ from uam_perception.conversions import (all_finite, array_to_vector3, quaternion
                                         stamp_to_sec, vector3_to_array)
 from uam_perception.geometry import E3, GRAVITY_MPS2, quat_normalize, quat_to_rot, rot_zyx
 from uam_perception.moments import image_moments, MomentsConfig, MomentsConfigError
+from uam_perception.node_util import (camera_info_problem, declare_table, DropCounter, node_now_s,
+                                      NodeConfigError, ParamTable, run_node, StampGate)
 from uam_perception.qos import RELIABLE
 from uam_perception.rate_estimator import (RateEstimator, RateEstimatorConfig,
                                            RateEstimatorConfigError)
-from uam_perception.tag_detector_node import (camera_info_problem, declare_table, DropCounter,
-                                              node_now_s, NodeConfigError, ParamTable,
-                                              StampGate)
 from uam_perception.virtual_camera import (camera_to_virtual, corners_to_virtual,
                                            ProjectionError)
 
@@ -338,21 +335,7 @@ class ImageMomentsNode(Node):
 
 def main(args: Optional[Sequence[str]] = None) -> int:
     """Run the node until Ctrl-C; return 1 for a bad configuration."""
-    rclpy.init(args=args)
-    try:
-        node = ImageMomentsNode()
-    except (NodeConfigError, ValueError) as exc:
-        rclpy.logging.get_logger('image_moments').error(f'bad configuration: {exc}')
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(ImageMomentsNode, 'image_moments', args, (NodeConfigError, ValueError))
 
 
 if __name__ == '__main__':

@@ -49,7 +49,7 @@ import array
 import collections
 import math
 import sys
-from typing import Any, Deque, Dict, Optional, Tuple
+from typing import Any, Deque, Dict, Optional, Sequence, Tuple
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
@@ -58,13 +58,13 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType)
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
-from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image, Imu
 
 from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         sec_to_stamp, vector3_to_array)
 from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat
+from uam_perception.node_util import run_node
 from uam_perception.qos import RELIABLE, SENSOR
 from uam_sim.scenario_params import ACTUATIONS, default_world, SimWorld
 
@@ -397,25 +397,10 @@ class SimNode(Node):
             self._autopilot = None
 
 
-def main(args=None) -> int:
+def main(args: Optional[Sequence[str]] = None) -> int:
     """Run the ``sim`` node until Ctrl-C; return 1 on a bad configuration."""
-    rclpy.init(args=args)
-    node = None
-    try:
-        node = SimNode()
-    except (ValueError, OSError, ImportError) as err:
-        rclpy.logging.get_logger('sim').error(f'sim: bad configuration: {err}')
-        rclpy.try_shutdown()
-        return 1
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    finally:
-        node.close()
-        node.destroy_node()
-        rclpy.try_shutdown()
-    return 0
+    return run_node(SimNode, 'sim', args, (ValueError, OSError, ImportError),
+                    on_close=lambda node: node.close())
 
 
 if __name__ == '__main__':
