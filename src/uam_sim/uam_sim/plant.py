@@ -431,6 +431,8 @@ class Plant:
         at = self._disturbance_at
         contact = _contact
         cp = self._contact_params
+        (nx, ny, nz), (sx, sy, sz) = cp[0], cp[1]
+        reach = math.sqrt(sum(b * b for b in cp[2])) + 0.01
         tau = self.config.attitude_tau_s
         frac = self._att_frac
         px, py, pz = self._p.tolist()
@@ -441,6 +443,27 @@ class Plant:
         q_cmd = tuple(self._q_cmd.tolist())
         R9 = tuple(self._R.ravel().tolist())
         active = self._att_active
+        if active:
+            # The command is constant over this advance, so the rotation-vector error keeps
+            # its axis u and shrinks by (1 - frac) per substep: e_k = exp(theta_k u / 2) with
+            # theta_k = (1 - frac)^k theta_0, and q_k = q_cmd conj(e_k) - the same recursion
+            # as _attitude_step, in closed form (cos and sin per substep, no log).
+            qw, qx, qy, qz = q
+            cw, cx, cy, cz = q_cmd
+            ew = qw * cw + qx * cx + qy * cy + qz * cz
+            ex = qw * cx - qx * cw - qy * cz + qz * cy
+            ey = qw * cy + qx * cz - qy * cw - qz * cx
+            ez = qw * cz - qx * cy + qy * cx - qz * cw
+            if ew < 0.0:
+                ew, ex, ey, ez = -ew, -ex, -ey, -ez
+            sv = math.sqrt(ex * ex + ey * ey + ez * ez)
+            if sv < 1e-12:
+                active = False
+                wx = wy = wz = 0.0
+            else:
+                theta = 2.0 * math.atan2(sv, ew)
+                ux, uy, uz = ex / sv, ey / sv, ez / sv
+                keep = 1.0 - frac
         pen = self._penetration
         d = self._d_xyz
         index = self._step_index
@@ -457,14 +480,31 @@ class Plant:
             pz = pz + dt * vz
             # Attitude inner loop: exact first-order decay of the rotation-vector error.
             if active:
-                step = _attitude_step(q, q_cmd, frac, tau)
-                if step is None:
+                if math.sin(0.5 * theta) < 1e-12:
                     wx = wy = wz = 0.0
                     active = False
                 else:
-                    q, R9, wx, wy, wz = step
+                    k = theta / tau                     # omega_b = error before the step / tau
+                    wx, wy, wz = k * ux, k * uy, k * uz
+                    theta *= keep
+                    half = 0.5 * theta
+                    dw, sh = math.cos(half), -math.sin(half)
+                    dx, dy, dz = sh * ux, sh * uy, sh * uz
+                    w = cw * dw - cx * dx - cy * dy - cz * dz
+                    x = cw * dx + cx * dw + cy * dz - cz * dy
+                    y = cw * dy - cx * dz + cy * dw + cz * dx
+                    z = cw * dz + cx * dy - cy * dx + cz * dw
+                    q = (w, x, y, z)
+                    R9 = (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
+                          2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
+                          2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
             index += 1
-            fx, fy, fz, pen = contact(cp, px, py, pz, vx, vy, vz, R9, wx, wy, wz)
+            # The tip is within |tool_offset_b| of the body origin: farther from the plane
+            # than that (plus a margin), there is no contact to compute.
+            if nx * (px - sx) + ny * (py - sy) + nz * (pz - sz) > reach:
+                fx = fy = fz = pen = 0.0
+            else:
+                fx, fy, fz, pen = contact(cp, px, py, pz, vx, vy, vz, R9, wx, wy, wz)
         self._step_index = index
         self._t = index * dt
         self._p = np.array([px, py, pz])
