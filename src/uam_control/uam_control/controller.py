@@ -207,7 +207,8 @@ class HybridController:
             return HOLD, f'attitude data stale ({inp.attitude_age_s:.2f} s)'
         if inp.force_age_s > m.t_stale_s:
             return HOLD, f'force data stale ({inp.force_age_s:.2f} s)'
-        if np.max(np.abs(inp.d_hat_w)) >= self.config.d_hat_limit_n:
+        if max(map(abs, np.asarray(inp.d_hat_w, dtype=float).tolist())) >= \
+                self.config.d_hat_limit_n:
             return HOLD, 'disturbance estimate at its bound'
         if self._t.lost_since is not None and inp.t_s - self._t.lost_since > m.t_lost_s:
             return HOLD, f'tag lost for more than t_lost = {m.t_lost_s} s'

@@ -274,7 +274,10 @@ class TagCamera:
     def tag_visible(self, p_cam_w: np.ndarray, R_cam_w: np.ndarray,
                     margin_px: float = 0.0) -> bool:
         """Return True when all four corners project inside the image, ``margin_px`` in."""
-        uv = self.project_corners(p_cam_w, R_cam_w)
+        return self.corners_visible(self.project_corners(p_cam_w, R_cam_w), margin_px)
+
+    def corners_visible(self, uv: Optional[np.ndarray], margin_px: float = 0.0) -> bool:
+        """Return True when the projected corners ``uv`` (or None) lie inside the image."""
         if uv is None:
             return False
         u_hi = self.config.width - 1 - margin_px

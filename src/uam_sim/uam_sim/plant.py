@@ -554,6 +554,10 @@ class Plant:
             in_contact=self._penetration > 0.0, penetration_m=self._penetration,
             thrust_n=self._thrust_cmd)
 
+    def attitude_matrix(self) -> Mat3:
+        """Return the body attitude in W as a 3x3 rotation (a copy; cheaper than ``state``)."""
+        return self._R.copy()
+
     def attitude_q(self) -> np.ndarray:
         """Return the body attitude ``(w, x, y, z)`` in W."""
         return quat_normalize(self._q)

@@ -124,9 +124,9 @@ class _Perception:
     def corners(self, p_cam: np.ndarray, r_cam: np.ndarray) -> Optional[np.ndarray]:
         """Return the tag corners seen in a frame captured at this pose, or None."""
         if self.opts.ideal_features:
-            if not self.camera.tag_visible(p_cam, r_cam):
-                return None
             c = self.camera.project_corners(p_cam, r_cam)
+            if not self.camera.corners_visible(c):
+                return None
             return c + self.rng.normal(0.0, self.opts.corner_noise_px, c.shape)
         return self.detector.detect(self.camera.render(p_cam, r_cam))
 
@@ -187,7 +187,7 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
             p_cam, r_cam = plant.camera_pose_w()
             corners = perception.corners(p_cam, r_cam)
             log.frames += 1
-            q = None if corners is None else perception.moments(corners, plant.state.R)
+            q = None if corners is None else perception.moments(corners, plant.attitude_matrix())
             log.detections += corners is not None
             queue.append((t, q, corners))
         f_e_meas = plant.contact_force_w(noisy=True)
