@@ -284,14 +284,25 @@ class _Watch:
         self.node.create_subscription(String, 'fcu/state', self._on_fcu, LATCHED)
         # Data flow: the controller is started only once moments and wrenches stream.
         self.last_rx: Dict[str, float] = {}
-        for topic, kind in (('image_moments', Vector3Stamped),
-                            ('contact_wrench', WrenchStamped)):
+        self._data_subs = [
             self.node.create_subscription(kind, topic, self._seen(topic), RELIABLE)
+            for topic, kind in (('image_moments', Vector3Stamped),
+                                ('contact_wrench', WrenchStamped))]
         self.arm = self.node.create_client(SetBool, 'fcu/arm')
         self.offboard = self.node.create_client(SetBool, 'fcu/offboard')
         self.start = self.node.create_client(Trigger, 'controller/start')
         self.SetBool, self.Trigger = SetBool, Trigger
         self.t0 = time.monotonic()
+
+    def stop_watching_data(self) -> None:
+        """Drop the start-up data subscriptions once the controller is started.
+
+        They bring 150 messages/s the supervisor no longer needs; on 2 cores its CPU
+        competes with the graph's own latency.
+        """
+        for sub in self._data_subs:
+            self.node.destroy_subscription(sub)
+        self._data_subs = []
 
     def _seen(self, topic: str):
         def callback(_msg) -> None:
@@ -383,6 +394,7 @@ def _bring_up(watch: _Watch, args, alive) -> None:
     if not answer.success:
         raise GraphError(f'controller/start refused: {answer.message}')
     _say(f'controller/start: {answer.message or "ok"}')
+    watch.stop_watching_data()
 
 
 def run(argv: Optional[Sequence[str]] = None) -> int:
