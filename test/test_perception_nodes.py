@@ -20,8 +20,8 @@ from sensor_msgs.msg import CameraInfo, Image, Imu
 from uam_perception.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
                                         stamp_to_sec, vector3_to_array)
 from uam_perception.geometry import quat_to_rot, rot_to_quat, rot_x, rot_zyx
-from uam_perception.image_moments_node import (AttitudeBuffer, ImageMomentsNode,
-                                               PARAMETERS as MOMENTS_PARAMETERS, slerp)
+from uam_perception.image_moments_node import ImageMomentsNode, PARAMETERS as MOMENTS_PARAMETERS
+from uam_perception.node_util import AttitudeBuffer, slerp
 from uam_perception.qos import RELIABLE, SENSOR
 from uam_perception.tag_detector_node import (NodeConfigError, PARAMETERS as DET_PARAMETERS,
                                               TagDetectorNode)
@@ -403,7 +403,7 @@ def test_model_input_drives_the_rate_estimate(moments):
     f = np.array([1.5, 0.0, 1.5 * 9.81])              # 1 m/s^2 along +x of W
     h.pubs['imu'].publish(imu_msg(np.eye(3), t0))
     h.pubs['cmd/force'].publish(vec_msg(f, t0))
-    assert h.spin_until(lambda: node._force is not None and node.attitude.latest is not None)
+    assert h.spin_until(lambda: node.inputs.force is not None and node.attitude.latest is not None)
     a = node.model_acceleration(t0 + 0.01)
     np.testing.assert_allclose(a, -R_V.T @ np.array([1.0, 0.0, 0.0]), atol=1e-9)
     assert node.model_acceleration(t0 + 1.0) is None   # the command is stale by then

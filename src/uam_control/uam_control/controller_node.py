@@ -66,16 +66,15 @@ from std_srvs.srv import SetBool, Trigger
 from uam_control.config import MissionConfig
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.errors import ConfigError
-from uam_control.observer_node import InputCache, moment_handler, MomentPairs
+from uam_control.observer_node import moment_handler, MomentPairs
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 mission_config_from_params, MISSION_PARAMETERS,
                                 trajectory_from_params, TRAJECTORY_PARAMETERS, TUNABLE_GAINS)
 from uam_control.teach import TeachConfig, Teacher, TeachError
-from uam_perception.conversions import (all_finite, array_to_vector3, sec_to_stamp,
-                                        stamp_to_sec, vector3_to_array)
+from uam_perception.conversions import array_to_vector3, sec_to_stamp
 from uam_perception.geometry import E3, GRAVITY_MPS2, rot_zyx
-from uam_perception.node_util import (declare_table, DropCounter, node_now_s, NodeConfigError,
-                                      ParamTable, run_node, StampGate)
+from uam_perception.node_util import (declare_table, DropCounter, InputCache, node_now_s,
+                                      NodeConfigError, ParamTable, run_node, StampGate)
 from uam_perception.qos import LATCHED, RELIABLE
 
 NODE_PARAMETERS: ParamTable = {
@@ -144,7 +143,6 @@ class ControllerNode(Node):
         self._gate = StampGate(self._drops, p['max_future_s'])
         self.inputs = InputCache(self, self._drops, self._gate,
                                  rot_zyx(*p['sensor_rotation_zyx_rad']))
-        self._d_hat: Optional[Tuple[float, NDArray]] = None
         self._pairs = MomentPairs()
         self._last_rx_s: Optional[float] = None
         self._last_stamp: Optional[Any] = None
@@ -160,7 +158,7 @@ class ControllerNode(Node):
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
         self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
                                  RELIABLE)
-        self.create_subscription(Vector3Stamped, 'disturbance', self._on_disturbance,
+        self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
                                  RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
             self, self._drops, self._gate, self._pairs, 'q', self._on_pair), RELIABLE)
@@ -248,15 +246,6 @@ class ControllerNode(Node):
         return response
 
     # ----- inputs ---------------------------------------------------------------------
-    def _on_disturbance(self, msg: Vector3Stamped) -> None:
-        d = vector3_to_array(msg.vector)
-        if not all_finite(d):
-            self._drops.drop('bad_disturbance', f'disturbance {d.tolist()} is not finite')
-            return
-        t_s = stamp_to_sec(msg.header.stamp)
-        if self._gate.accept('disturbance', t_s, node_now_s(self)):
-            self._d_hat = (t_s, d)
-
     def _ages(self, now_s: float) -> Tuple[float, float]:
         wrench, att = self.inputs.wrench, self.inputs.attitude.latest
         force_age = float('inf') if wrench is None else max(0.0, now_s - wrench[0])
@@ -289,7 +278,7 @@ class ControllerNode(Node):
     def _step(self, t_s: float, q: Optional[NDArray], q_dot: Optional[NDArray], now_s: float,
               stamp: Any, publish: bool = True) -> None:
         force_age, att_age = self._ages(now_s)
-        d_hat = np.zeros(3) if self._d_hat is None else self._d_hat[1]
+        d_hat = np.zeros(3) if self.inputs.d_hat is None else self.inputs.d_hat[1]
         out = self.controller.step(ControlInput(
             t_s=t_s, q=q, q_dot=q_dot, f_e_w=self.inputs.f_e_w(), d_hat_w=d_hat,
             q_age_s=max(0.0, now_s - t_s), force_age_s=force_age, attitude_age_s=att_age))

@@ -31,7 +31,6 @@ import sys
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
-import numpy as np
 from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -40,12 +39,11 @@ from sensor_msgs.msg import Imu
 from uam_control.errors import ConfigError
 from uam_control.observer import DisturbanceObserver, ObserverConfig
 from uam_control.params import controller_config_from_params, GAIN_PARAMETERS, TUNABLE_GAINS
-from uam_perception.conversions import (all_finite, array_to_vector3, quaternion_to_array,
-                                        stamp_to_sec, vector3_to_array)
-from uam_perception.geometry import quat_to_rot, rot_zyx
-from uam_perception.image_moments_node import AttitudeBuffer, wrench_force_in_w
-from uam_perception.node_util import (declare_table, DropCounter, node_now_s, NodeConfigError,
-                                      ParamTable, run_node, StampGate)
+from uam_perception.conversions import (all_finite, array_to_vector3, stamp_to_sec,
+                                        vector3_to_array)
+from uam_perception.geometry import rot_zyx
+from uam_perception.node_util import (declare_table, DropCounter, InputCache, node_now_s,
+                                      NodeConfigError, ParamTable, run_node, StampGate)
 from uam_perception.qos import RELIABLE
 
 OBSERVER_PARAMETERS: ParamTable = {
@@ -81,60 +79,6 @@ class MomentPairs:
         while len(mine) > self._keep:
             del mine[min(mine)]
         return None
-
-
-class InputCache:
-    """The attitude buffer, the newest wrench in W and the newest command; shared handlers."""
-
-    def __init__(self, node: Node, drops: DropCounter, gate: StampGate, r_bs: NDArray) -> None:
-        self._node = node
-        self._drops = drops
-        self._gate = gate
-        self.r_bs = r_bs
-        self.attitude = AttitudeBuffer(horizon_s=1.0, tolerance_s=0.1)
-        self.wrench: Optional[Tuple[float, NDArray]] = None
-        self.force: Optional[Tuple[float, NDArray]] = None
-
-    def on_imu(self, msg: Imu) -> None:
-        """Buffer a finite attitude."""
-        q = quaternion_to_array(msg.orientation)
-        if not all_finite(q) or np.linalg.norm(q) < 1e-6:
-            self._drops.drop('bad_imu', f'orientation {q.tolist()} is not a finite rotation')
-            return
-        t_s = stamp_to_sec(msg.header.stamp)
-        if self._gate.accept('imu', t_s, node_now_s(self._node)):
-            self.attitude.add(t_s, q)
-
-    def on_wrench(self, msg: WrenchStamped) -> None:
-        """Keep the newest finite contact force, converted to W."""
-        f = vector3_to_array(msg.wrench.force)
-        if not all_finite(f, vector3_to_array(msg.wrench.torque)):
-            self._drops.drop('bad_wrench', f'contact_wrench force {f.tolist()} is not finite')
-            return
-        t_s = stamp_to_sec(msg.header.stamp)
-        if not self._gate.accept('contact_wrench', t_s, node_now_s(self._node)):
-            return
-        q = self.attitude.at(t_s)
-        if q is None and self.attitude.latest is not None:
-            q = self.attitude.latest[1]
-        if q is None:
-            self._drops.drop('no_attitude', 'contact_wrench before any imu sample')
-            return
-        self.wrench = (t_s, wrench_force_in_w(quat_to_rot(q), self.r_bs, f))
-
-    def on_force(self, msg: Vector3Stamped) -> None:
-        """Keep the newest finite thrust command."""
-        f = vector3_to_array(msg.vector)
-        if not all_finite(f):
-            self._drops.drop('bad_force', f'cmd/force {f.tolist()} is not finite')
-            return
-        t_s = stamp_to_sec(msg.header.stamp)
-        if self._gate.accept('cmd/force', t_s, node_now_s(self._node)):
-            self.force = (t_s, f)
-
-    def f_e_w(self) -> NDArray:
-        """Return the newest contact force in W (zero before the first wrench)."""
-        return np.zeros(3) if self.wrench is None else self.wrench[1].copy()
 
 
 def moment_handler(node: Node, drops: DropCounter, gate: StampGate, pairs: MomentPairs,

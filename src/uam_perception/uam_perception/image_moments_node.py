@@ -45,12 +45,12 @@ from numpy.typing import NDArray
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Imu
 
-from uam_perception.conversions import (all_finite, array_to_vector3, quaternion_to_array,
-                                        stamp_to_sec, vector3_to_array)
-from uam_perception.geometry import E3, GRAVITY_MPS2, quat_normalize, quat_to_rot, rot_zyx
+from uam_perception.conversions import all_finite, array_to_vector3, stamp_to_sec
+from uam_perception.geometry import E3, GRAVITY_MPS2, quat_to_rot, rot_zyx
 from uam_perception.moments import image_moments, MomentsConfig, MomentsConfigError
-from uam_perception.node_util import (camera_info_problem, declare_table, DropCounter, node_now_s,
-                                      NodeConfigError, ParamTable, run_node, StampGate)
+from uam_perception.node_util import (AttitudeBuffer, camera_info_problem, declare_table,
+                                      DropCounter, InputCache, node_now_s, NodeConfigError,
+                                      ParamTable, run_node, StampGate)
 from uam_perception.qos import RELIABLE
 from uam_perception.rate_estimator import (RateEstimator, RateEstimatorConfig,
                                            RateEstimatorConfigError)
@@ -58,63 +58,6 @@ from uam_perception.virtual_camera import (camera_to_virtual, corners_to_virtual
                                            ProjectionError)
 
 _PI = math.pi
-
-
-def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> NDArray:
-    """Return the spherical interpolation of unit quaternions (w, x, y, z) at ``u`` in [0, 1]."""
-    a, b = quat_normalize(q0), quat_normalize(q1)
-    dot = float(np.dot(a, b))
-    if dot < 0.0:
-        b, dot = -b, -dot
-    if dot > 0.9995:
-        return quat_normalize(a + u * (b - a))
-    theta = math.acos(min(1.0, dot))
-    s = math.sin(theta)
-    return quat_normalize((math.sin((1.0 - u) * theta) * a + math.sin(u * theta) * b) / s)
-
-
-class AttitudeBuffer:
-    """The last ``horizon_s`` of IMU attitudes; ``at(t_s)`` interpolates between them."""
-
-    def __init__(self, horizon_s: float, tolerance_s: float) -> None:
-        self.horizon_s = horizon_s
-        self.tolerance_s = tolerance_s
-        self._samples: Deque[Tuple[float, NDArray]] = deque()
-
-    def add(self, t_s: float, q_wxyz: np.ndarray) -> None:
-        """Append a sample (stamps must not decrease; the caller checks the order)."""
-        self._samples.append((t_s, quat_normalize(q_wxyz)))
-        while len(self._samples) > 2 and self._samples[0][0] < t_s - self.horizon_s:
-            self._samples.popleft()
-
-    @property
-    def latest(self) -> Optional[Tuple[float, NDArray]]:
-        """Return the newest ``(t_s, q_wxyz)`` or None."""
-        return self._samples[-1] if self._samples else None
-
-    def at(self, t_s: float) -> Optional[NDArray]:
-        """Return the attitude quaternion at ``t_s``, or None if no sample is close enough."""
-        if not self._samples:
-            return None
-        prev = None
-        for t_k, q_k in self._samples:
-            if t_k >= t_s:
-                if prev is not None and t_k - prev[0] <= 2.0 * self.tolerance_s + 1e-9:
-                    u = (t_s - prev[0]) / (t_k - prev[0]) if t_k > prev[0] else 0.0
-                    return slerp(prev[1], q_k, u)
-                if t_k - t_s <= self.tolerance_s:
-                    return q_k
-                if prev is not None and t_s - prev[0] <= self.tolerance_s:
-                    return prev[1]
-                return None
-            prev = (t_k, q_k)
-        t_k, q_k = self._samples[-1]
-        return q_k if t_s - t_k <= self.tolerance_s else None
-
-
-def wrench_force_in_w(r_wb: np.ndarray, r_bs: np.ndarray, f_s: np.ndarray) -> NDArray:
-    """Return ``f_e_w = R_wb R_bs f_s``: the sensor-frame force on the UAM in W, N."""
-    return np.asarray(r_wb) @ np.asarray(r_bs) @ np.asarray(f_s, dtype=float)
 
 
 PARAMETERS: ParamTable = {
@@ -178,30 +121,37 @@ class ImageMomentsNode(Node):
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
-        self.attitude = AttitudeBuffer(p['imu_buffer_s'], p['attitude_tolerance_s'])
+        self.inputs = InputCache(self, self._drops, self._gate, self.r_bs,
+                                 horizon_s=p['imu_buffer_s'],
+                                 tolerance_s=p['attitude_tolerance_s'],
+                                 on_attitude=self._drain)
         self._k: Optional[NDArray] = None
         self._attitude_wait_s = p['attitude_wait_s']
         self._pending: Deque[Tuple[float, NDArray, Any, float]] = deque()
         self._dist: Optional[NDArray] = None
-        self._force: Optional[Tuple[float, NDArray]] = None
-        self._wrench_w: Optional[Tuple[float, NDArray]] = None
-        self._d_hat: Optional[Tuple[float, NDArray]] = None
         self.published = 0
         self._pub_q = self.create_publisher(Vector3Stamped, 'image_moments', RELIABLE)
         self._pub_rate = self.create_publisher(Vector3Stamped, 'image_moments/rate', RELIABLE)
         # Created in this order so that, with several messages ready, the executor hands
         # over the attitude and the model inputs before the corners that need them.
-        self.create_subscription(Imu, 'imu', self._on_imu, RELIABLE)
+        self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
-        self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
-        self.create_subscription(WrenchStamped, 'contact_wrench', self._on_wrench, RELIABLE)
-        self.create_subscription(Vector3Stamped, 'disturbance', self._on_disturbance, RELIABLE)
+        self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
+        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
+                                 RELIABLE)
+        self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
+                                 RELIABLE)
         self.create_subscription(PolygonStamped, 'tag/corners', self._on_corners, RELIABLE)
         self.get_logger().info(
             f'image_moments: c = {p["focal_px"]} px, a* = {self.moments_config.a_star:.1f} '
             f'px^2, z* = {p["z_star_m"]} m, model input {self._use_model}')
 
     # ----- inputs ---------------------------------------------------------------------
+    @property
+    def attitude(self) -> AttitudeBuffer:
+        """Return the IMU attitude buffer (``inputs.attitude``)."""
+        return self.inputs.attitude
+
     def _on_info(self, msg: CameraInfo) -> None:
         problem = camera_info_problem(msg)
         if problem is not None:
@@ -209,50 +159,6 @@ class ImageMomentsNode(Node):
             return
         self._k = np.asarray(msg.k, dtype=float).reshape(3, 3)
         self._dist = np.asarray(msg.d, dtype=float) if len(msg.d) else None
-
-    def _on_imu(self, msg: Imu) -> None:
-        q = quaternion_to_array(msg.orientation)
-        if not all_finite(q) or np.linalg.norm(q) < 1e-6:
-            self._drops.drop('bad_imu', f'orientation {q.tolist()} is not a finite rotation')
-            return
-        t_s = stamp_to_sec(msg.header.stamp)
-        if self._gate.accept('imu', t_s, node_now_s(self)):
-            self.attitude.add(t_s, q)
-            self._drain()
-
-    def _on_force(self, msg: Vector3Stamped) -> None:
-        f = vector3_to_array(msg.vector)
-        if not all_finite(f):
-            self._drops.drop('bad_force', f'cmd/force {f.tolist()} is not finite')
-            return
-        t_s = stamp_to_sec(msg.header.stamp)
-        if self._gate.accept('cmd/force', t_s, node_now_s(self)):
-            self._force = (t_s, f)
-
-    def _on_wrench(self, msg: WrenchStamped) -> None:
-        f = vector3_to_array(msg.wrench.force)
-        if not all_finite(f, vector3_to_array(msg.wrench.torque)):
-            self._drops.drop('bad_wrench', f'contact_wrench force {f.tolist()} is not finite')
-            return
-        t_s = stamp_to_sec(msg.header.stamp)
-        if not self._gate.accept('contact_wrench', t_s, node_now_s(self)):
-            return
-        q = self.attitude.at(t_s)
-        if q is None and self.attitude.latest is not None:
-            q = self.attitude.latest[1]
-        if q is None:
-            self._drops.drop('no_attitude', 'contact_wrench before any imu sample')
-            return
-        self._wrench_w = (t_s, wrench_force_in_w(quat_to_rot(q), self.r_bs, f))
-
-    def _on_disturbance(self, msg: Vector3Stamped) -> None:
-        d = vector3_to_array(msg.vector)
-        if not all_finite(d):
-            self._drops.drop('bad_disturbance', f'disturbance {d.tolist()} is not finite')
-            return
-        t_s = stamp_to_sec(msg.header.stamp)
-        if self._gate.accept('disturbance', t_s, node_now_s(self)):
-            self._d_hat = (t_s, d)
 
     # ----- the moments ----------------------------------------------------------------
     def _fresh(self, sample: Optional[Tuple[float, NDArray]], t_s: float) -> Optional[NDArray]:
@@ -264,11 +170,11 @@ class ImageMomentsNode(Node):
         """Return ``q_ddot`` of (11) from the inputs fresh at ``t_s``, or None without f."""
         if not self._use_model:
             return None
-        f = self._fresh(self._force, t_s)
+        f = self._fresh(self.inputs.force, t_s)
         if f is None:
             return None
-        f_e = self._fresh(self._wrench_w, t_s)
-        d = self._fresh(self._d_hat, t_s)
+        f_e = self._fresh(self.inputs.wrench, t_s)
+        d = self._fresh(self.inputs.d_hat, t_s)
         total = f + (np.zeros(3) if f_e is None else f_e) + (np.zeros(3) if d is None else d)
         return -self.r_v.T @ (total / self.mass_kg - GRAVITY_MPS2 * E3)
 

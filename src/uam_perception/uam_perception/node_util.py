@@ -5,21 +5,31 @@
 - ``DropCounter``: per-reason drop counters with a per-reason 2 s warning throttle;
 - ``StampGate``: refuses stamps in the future of the node clock or out of order;
 - ``camera_info_problem``: what is wrong with a CameraInfo, or None;
+- ``AttitudeBuffer`` (IMU attitudes, slerp at a stamp) and ``InputCache`` (the imu,
+  contact_wrench, cmd/force and disturbance inputs that several nodes share);
 - ``run_node``: the Jazzy ``main`` of every node (STYLE.md): init, build (a bad
   configuration is logged and gives a non-zero exit code), spin until Ctrl-C or an
   external shutdown, then the node's last words, destroy, try_shutdown.
 """
 
+from collections import deque
 import math
 import time
-from typing import Any, Callable, Dict, Optional, Sequence, Tuple, Type
+from typing import Any, Callable, Deque, Dict, Optional, Sequence, Tuple, Type
 
+from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+import numpy as np
+from numpy.typing import NDArray
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 import rclpy
 from rclpy.executors import ExternalShutdownException
 from rclpy.node import Node
-from sensor_msgs.msg import CameraInfo
+from sensor_msgs.msg import CameraInfo, Imu
+
+from uam_perception.conversions import (all_finite, quaternion_to_array, stamp_to_sec,
+                                        vector3_to_array)
+from uam_perception.geometry import quat_normalize, quat_to_rot
 
 WARN_THROTTLE_S = 2.0
 
@@ -191,3 +201,133 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
         node.destroy_node()
         rclpy.try_shutdown()
     return 0
+
+
+def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> NDArray:
+    """Return the spherical interpolation of unit quaternions (w, x, y, z) at ``u`` in [0, 1]."""
+    a, b = quat_normalize(q0), quat_normalize(q1)
+    dot = float(np.dot(a, b))
+    if dot < 0.0:
+        b, dot = -b, -dot
+    if dot > 0.9995:
+        return quat_normalize(a + u * (b - a))
+    theta = math.acos(min(1.0, dot))
+    s = math.sin(theta)
+    return quat_normalize((math.sin((1.0 - u) * theta) * a + math.sin(u * theta) * b) / s)
+
+
+class AttitudeBuffer:
+    """The last ``horizon_s`` of IMU attitudes; ``at(t_s)`` interpolates between them."""
+
+    def __init__(self, horizon_s: float, tolerance_s: float) -> None:
+        self.horizon_s = horizon_s
+        self.tolerance_s = tolerance_s
+        self._samples: Deque[Tuple[float, NDArray]] = deque()
+
+    def add(self, t_s: float, q_wxyz: np.ndarray) -> None:
+        """Append a sample (stamps must not decrease; the caller checks the order)."""
+        self._samples.append((t_s, quat_normalize(q_wxyz)))
+        while len(self._samples) > 2 and self._samples[0][0] < t_s - self.horizon_s:
+            self._samples.popleft()
+
+    @property
+    def latest(self) -> Optional[Tuple[float, NDArray]]:
+        """Return the newest ``(t_s, q_wxyz)`` or None."""
+        return self._samples[-1] if self._samples else None
+
+    def at(self, t_s: float) -> Optional[NDArray]:
+        """Return the attitude quaternion at ``t_s``, or None if no sample is close enough."""
+        if not self._samples:
+            return None
+        prev = None
+        for t_k, q_k in self._samples:
+            if t_k >= t_s:
+                if prev is not None and t_k - prev[0] <= 2.0 * self.tolerance_s + 1e-9:
+                    u = (t_s - prev[0]) / (t_k - prev[0]) if t_k > prev[0] else 0.0
+                    return slerp(prev[1], q_k, u)
+                if t_k - t_s <= self.tolerance_s:
+                    return q_k
+                if prev is not None and t_s - prev[0] <= self.tolerance_s:
+                    return prev[1]
+                return None
+            prev = (t_k, q_k)
+        t_k, q_k = self._samples[-1]
+        return q_k if t_s - t_k <= self.tolerance_s else None
+
+
+def wrench_force_in_w(r_wb: np.ndarray, r_bs: np.ndarray, f_s: np.ndarray) -> NDArray:
+    """Return ``f_e_w = R_wb R_bs f_s``: the sensor-frame force on the UAM in W, N."""
+    return np.asarray(r_wb) @ np.asarray(r_bs) @ np.asarray(f_s, dtype=float)
+
+
+class InputCache:
+    """The inputs several nodes share: imu, contact_wrench, cmd/force and disturbance.
+
+    Each message is checked (finite, ``StampGate``) and dropped with a count otherwise; the
+    wrench is kept in W (attitude at its stamp). ``on_attitude`` (optional) runs after every
+    accepted IMU sample.
+    """
+
+    def __init__(self, node: Node, drops: 'DropCounter', gate: 'StampGate', r_bs: NDArray,
+                 horizon_s: float = 1.0, tolerance_s: float = 0.1,
+                 on_attitude: Optional[Callable[[], None]] = None) -> None:
+        self._node = node
+        self._drops = drops
+        self._gate = gate
+        self._on_attitude = on_attitude
+        self.r_bs = r_bs
+        self.attitude = AttitudeBuffer(horizon_s=horizon_s, tolerance_s=tolerance_s)
+        self.wrench: Optional[Tuple[float, NDArray]] = None
+        self.force: Optional[Tuple[float, NDArray]] = None
+        self.d_hat: Optional[Tuple[float, NDArray]] = None
+
+    def on_imu(self, msg: Imu) -> None:
+        """Buffer a finite attitude."""
+        q = quaternion_to_array(msg.orientation)
+        if not all_finite(q) or np.linalg.norm(q) < 1e-6:
+            self._drops.drop('bad_imu', f'orientation {q.tolist()} is not a finite rotation')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if self._gate.accept('imu', t_s, node_now_s(self._node)):
+            self.attitude.add(t_s, q)
+            if self._on_attitude is not None:
+                self._on_attitude()
+
+    def on_wrench(self, msg: WrenchStamped) -> None:
+        """Keep the newest finite contact force, converted to W."""
+        f = vector3_to_array(msg.wrench.force)
+        if not all_finite(f, vector3_to_array(msg.wrench.torque)):
+            self._drops.drop('bad_wrench', f'contact_wrench force {f.tolist()} is not finite')
+            return
+        t_s = stamp_to_sec(msg.header.stamp)
+        if not self._gate.accept('contact_wrench', t_s, node_now_s(self._node)):
+            return
+        q = self.attitude.at(t_s)
+        if q is None and self.attitude.latest is not None:
+            q = self.attitude.latest[1]
+        if q is None:
+            self._drops.drop('no_attitude', 'contact_wrench before any imu sample')
+            return
+        self.wrench = (t_s, wrench_force_in_w(quat_to_rot(q), self.r_bs, f))
+
+    def _vector(self, msg: Vector3Stamped, topic: str, reason: str
+                ) -> Optional[Tuple[float, NDArray]]:
+        """Return ``(t_s, vector)`` of a finite, in-order Vector3Stamped, else count it."""
+        v = vector3_to_array(msg.vector)
+        if not all_finite(v):
+            self._drops.drop(reason, f'{topic} {v.tolist()} is not finite')
+            return None
+        t_s = stamp_to_sec(msg.header.stamp)
+        return (t_s, v) if self._gate.accept(topic, t_s, node_now_s(self._node)) else None
+
+    def on_force(self, msg: Vector3Stamped) -> None:
+        """Keep the newest finite thrust command."""
+        self.force = self._vector(msg, 'cmd/force', 'bad_force') or self.force
+
+    def on_disturbance(self, msg: Vector3Stamped) -> None:
+        """Keep the newest finite disturbance estimate."""
+        self.d_hat = self._vector(msg, 'disturbance', 'bad_disturbance') or self.d_hat
+
+    def f_e_w(self) -> NDArray:
+        """Return the newest contact force in W (zero before the first wrench)."""
+        return np.zeros(3) if self.wrench is None else self.wrench[1].copy()
