@@ -1,7 +1,7 @@
 """Reference image trajectories ``q*(t)`` with ``q*_dot`` and ``q*_ddot`` (DESIGN §8, §12).
 
 Every trajectory has ``duration_s`` and ``sample(t_s) -> (q*, q*_dot, q*_ddot)`` with ``t_s``
-the time since the trajectory started; before 0 and after ``duration_s`` it holds its end
+the time since the trajectory started; before 0 and from ``duration_s`` on it holds its end
 points with zero derivatives. Taught trajectories (``uam_control.teach``) share the interface.
 """
 
@@ -26,7 +26,12 @@ class Trajectory(Protocol):
 
 
 def _clamped(t_s: float, duration_s: float) -> Tuple[float, bool]:
-    if t_s <= 0.0:
+    """Return ``(t, moving)``: ``t_s`` clamped to [0, duration]; moving on [0, duration).
+
+    The derivatives are right-continuous: at the start instant the reference already has
+    its velocity, so the feed-forward acts from the first control step of SLIDING.
+    """
+    if t_s < 0.0:
         return 0.0, False
     if t_s >= duration_s:
         return duration_s, False

@@ -24,7 +24,7 @@ Trajectories (image-moment references ``q*`` in the virtual frame V, metres, ``q
 - ``hold``: ``q* = [x0, y0, depth]`` (Task B).
 """
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 import math
 import os
 import sys
@@ -297,43 +297,29 @@ def describe_schema(schema: Optional[Dict[str, Any]] = None, indent: int = 0) ->
 
 @dataclass(frozen=True)
 class TrajectoryConfig:
-    """A sliding reference ``q*(t)`` in V (see the module doc for the types)."""
+    """A sliding reference ``q*(t)`` in V (see the module doc for the types).
+
+    ``sample`` is the trajectory the ``hybrid_controller`` node builds from the same keys
+    (``uam_control.params.trajectory_from_params`` with ``trajectory.<key>`` parameters),
+    so the headless runner and the graph slide along one and the same reference.
+    """
 
     type: str
     duration_s: float
     depth_m: float
     params: Mapping[str, Any]
+    _core: Any = field(default=None, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        from uam_control.params import trajectory_from_params
+        flat = {f'trajectory.{k}': v for k, v in self.params.items()}
+        flat['trajectory.type'] = self.type
+        flat['trajectory.duration_s'] = self.duration_s
+        object.__setattr__(self, '_core', trajectory_from_params(flat, self.depth_m))
 
     def sample(self, t_s: float) -> Tuple[Vec3, Vec3, Vec3]:
         """Return ``(q*, q*_dot, q*_ddot)`` at ``t_s`` s into sliding (clamped to the end)."""
-        t = min(max(float(t_s), 0.0), self.duration_s)
-        p = self.params
-        z = self.depth_m
-        if self.type == 'ramp_sine':
-            w, a = p['y_omega_radps'], p['y_amp_m']
-            q = np.array([p['x0_m'] + p['x_rate_mps'] * t, a * math.sin(w * t), z])
-            moving = 0.0 <= float(t_s) < self.duration_s
-            qd = np.array([p['x_rate_mps'], a * w * math.cos(w * t), 0.0]) * moving
-            qdd = np.array([0.0, -a * w * w * math.sin(w * t), 0.0]) * moving
-            return q, qd, qdd
-        if self.type == 'hold':
-            return np.array([p['x0_m'], p['y0_m'], z]), np.zeros(3), np.zeros(3)
-        cx, cy = p['center_m']
-        hw, hh = 0.5 * p['width_m'], 0.5 * p['height_m']
-        corners = [(cx - hw, cy - hh), (cx + hw, cy - hh), (cx + hw, cy + hh), (cx - hw, cy + hh)]
-        perim = 2.0 * (p['width_m'] + p['height_m'])
-        s = (p['speed_mps'] * t) % perim if t < self.duration_s else 0.0
-        for i in range(4):
-            a = np.array(corners[i])
-            b = np.array(corners[(i + 1) % 4])
-            seg = float(np.linalg.norm(b - a))
-            if s <= seg or i == 3:
-                u = (b - a) / seg
-                xy = a + min(s, seg) * u
-                vel = u * p['speed_mps'] if 0.0 <= float(t_s) < self.duration_s else 0.0 * u
-                return np.array([xy[0], xy[1], z]), np.array([vel[0], vel[1], 0.0]), np.zeros(3)
-            s -= seg
-        raise AssertionError('unreachable')  # pragma: no cover
+        return self._core.sample(t_s)
 
 
 @dataclass(frozen=True)
