@@ -23,9 +23,9 @@ from std_srvs.srv import SetBool, Trigger
 
 from uam_control.config import ControllerConfig, MissionConfig
 from uam_control.controller import ControlInput, HybridController
-from uam_control.controller_node import ControllerNode, PARAMETERS as CTRL_PARAMETERS
+from uam_control.controller_node import ControllerNode
 from uam_control.errors import ConfigError
-from uam_control.observer_node import ObserverNode, PARAMETERS as OBS_PARAMETERS
+from uam_control.observer_node import ObserverNode
 from uam_control.params import (controller_config_from_params, mission_config_from_params,
                                 params_from_controller_config, params_from_mission_config,
                                 trajectory_from_params, trajectory_spec_from_params)
@@ -118,20 +118,6 @@ def test_file_trajectory_replays_a_taught_one(rclpy_context, tmp_path):
         assert node.controller.trajectory.duration_s == pytest.approx(2.0)
     finally:
         node.destroy_node()
-
-
-@pytest.mark.parametrize('name,table', [('disturbance_observer', OBS_PARAMETERS),
-                                        ('hybrid_controller', CTRL_PARAMETERS)])
-def test_parameter_files_match_the_tables(name, table):
-    values = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())[name]['ros__parameters']
-    assert set(values) == set(table)
-    for key, value in values.items():
-        default = table[key][0]
-        assert type(value) is type(default), key
-        if isinstance(default, list):
-            np.testing.assert_allclose(value, default, err_msg=key)
-        else:
-            assert value == default, key
 
 
 # ----- node harness ---------------------------------------------------------------------

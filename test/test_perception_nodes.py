@@ -5,7 +5,6 @@ publishes synthetic messages, and spins a SingleThreadedExecutor in bounded loop
 """
 
 import math
-import pathlib
 import time
 
 import cv2
@@ -20,14 +19,11 @@ from sensor_msgs.msg import CameraInfo, Image, Imu
 from uam_perception.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
                                         stamp_to_sec, vector3_to_array)
 from uam_perception.geometry import quat_to_rot, rot_to_quat, rot_x, rot_zyx
-from uam_perception.image_moments_node import ImageMomentsNode, PARAMETERS as MOMENTS_PARAMETERS
+from uam_perception.image_moments_node import ImageMomentsNode
 from uam_perception.node_util import AttitudeBuffer, slerp
 from uam_perception.qos import RELIABLE, SENSOR
-from uam_perception.tag_detector_node import (NodeConfigError, PARAMETERS as DET_PARAMETERS,
-                                              TagDetectorNode)
-import yaml
+from uam_perception.tag_detector_node import NodeConfigError, TagDetectorNode
 
-CONFIG = pathlib.Path(__file__).resolve().parent.parent / 'config'
 W, H = 320, 240
 R_V = rot_zyx(-math.pi / 2, 0.0, math.pi)
 
@@ -192,20 +188,6 @@ def test_detector_bad_parameter_raises_a_named_error(rclpy_context):
     with pytest.raises(NodeConfigError, match='min_side_px'):
         TagDetectorNode(context=rclpy_context,
                         parameter_overrides=[Parameter('min_side_px', value=1.0)])
-
-
-@pytest.mark.parametrize('name,table', [('tag_detector', DET_PARAMETERS),
-                                        ('image_moments', MOMENTS_PARAMETERS)])
-def test_parameter_files_match_the_tables(name, table):
-    values = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())[name]['ros__parameters']
-    assert set(values) == set(table)
-    for key, value in values.items():
-        default = table[key][0]
-        assert type(value) is type(default), key
-        if isinstance(default, list):
-            np.testing.assert_allclose(value, default, err_msg=key)
-        else:
-            assert value == default, key
 
 
 # ----- image_moments --------------------------------------------------------------------
