@@ -95,11 +95,17 @@ def test_outputs_frames_stamps_and_hover(graph):
     assert stamp_to_sec(img.header.stamp) in stamps, 'camera_info carries the image stamp'
     info = sink.infos[-1]
     assert info.k[0] == pytest.approx(220.0) and info.k[2] == pytest.approx(320.0)
-    # Frames 20 ms apart on average (ticks of 10 ms), stamps near the ROS clock.
+    # Frames 20 ms apart (ticks of 10 ms), stamps near the ROS clock. The sim runs on the
+    # wall clock: on a loaded machine a tick can be late; the node then counts the late
+    # tick and the skipped frame and does not burst to catch up. Only gaps the node itself
+    # reported may leave the schedule.
     image_stamps = np.array([stamp_to_sec(i.header.stamp) for i in sink.images])
     gaps = np.diff(image_stamps)
-    assert np.all(gaps > 0.005) and np.all(gaps < 0.045)
-    assert np.mean(gaps) == pytest.approx(0.02, abs=0.002)
+    assert np.all(gaps > 0.005), 'no burst of frames after a late tick'
+    reported = sim.counters['frames_skipped'] + sim.clock_map.overruns
+    off_schedule = gaps >= 0.045
+    assert np.count_nonzero(off_schedule) <= reported
+    assert np.mean(gaps[~off_schedule]) == pytest.approx(0.02, abs=0.002)
     now = sim.get_clock().now().nanoseconds * 1e-9
     assert t_start - 0.1 <= image_stamps[0] and image_stamps[-1] <= now + 1e-3
     assert now - image_stamps[-1] < 0.3
