@@ -8,12 +8,23 @@
 - ``AttitudeBuffer`` (IMU attitudes, slerp at a stamp) and ``InputCache`` (the imu,
   contact_wrench, cmd/force and disturbance inputs that several nodes share);
 - ``run_node``: the Jazzy ``main`` of every node (STYLE.md): init, build (a bad
-  configuration is logged and gives a non-zero exit code), spin until Ctrl-C or an
-  external shutdown, then the node's last words, destroy, try_shutdown.
+  configuration is logged and gives a non-zero exit code), spin until SIGINT, SIGTERM or
+  an external shutdown, then the node's last words, destroy, try_shutdown;
+- ``make_executor``: the executor ``run_node`` spins in, chosen by ``UAM_EXECUTOR``.
+
+Executors: rclpy's ``SingleThreadedExecutor`` rebuilds its wait set in Python on every
+wake-up; profiled in the graph (py-spy, 50 Hz camera), that was about 60 % of each node's
+CPU and, with six nodes on two cores, most of the image -> cmd/force latency. Jazzy's
+``rclpy.experimental.EventsExecutor`` dispatches from C++ and is the default here
+(``UAM_EXECUTOR=events``); ``UAM_EXECUTOR=single`` falls back to the classic executor.
+The EventsExecutor is spun with ``spin_once`` in a loop: its ``spin()`` in rclpy 7.1.6
+dispatched nothing here (no timer or service callback ran).
 """
 
 from collections import deque
 import math
+import os
+import signal
 import time
 from typing import Any, Callable, Deque, Dict, Optional, Sequence, Tuple, Type
 
@@ -23,8 +34,10 @@ from numpy.typing import NDArray
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
 import rclpy
-from rclpy.executors import ExternalShutdownException
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
 from sensor_msgs.msg import CameraInfo, Imu
 
 from uam_perception.conversions import (all_finite, quaternion_to_array, stamp_to_sec,
@@ -32,6 +45,9 @@ from uam_perception.conversions import (all_finite, quaternion_to_array, stamp_t
 from uam_perception.geometry import quat_normalize, quat_to_rot
 
 WARN_THROTTLE_S = 2.0
+EXECUTOR_ENV = 'UAM_EXECUTOR'
+EXECUTORS = ('events', 'single')
+SPIN_TIMEOUT_S = 0.1      # the longest a signal waits for the spin loop to notice it
 
 # name: (default, description, (lo, hi) or None, read_only)
 ParamTable = Dict[str, Tuple[Any, str, Optional[Tuple[float, float]], bool]]
@@ -167,7 +183,11 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
              config_errors: Tuple[Type[BaseException], ...] = (ValueError,),
              bad_config_code: int = 1,
              on_close: Optional[Callable[[Node], None]] = None) -> int:
-    """Run one node until Ctrl-C; return 0, or ``bad_config_code`` for a bad configuration.
+    """Run one node until SIGINT/SIGTERM; return 0, or ``bad_config_code`` for a bad configuration.
+
+    The signals only set a flag: the spin loop ends between two callbacks and the ROS
+    context is shut down after it, so no callback ever runs (or publishes) on a context
+    that a signal shut down under it.
 
     Args:
         factory: builds the node (raises one of ``config_errors`` for bad parameters).
@@ -176,31 +196,65 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
         config_errors: exceptions that mean "bad configuration" (logged, not raised).
         bad_config_code: the exit code for a bad configuration.
         on_close: the node's last words before it is destroyed (e.g. the bridge's final
-            MAVLink setpoint), called after Ctrl-C has shut the ROS context down.
+            MAVLink setpoint), called once the spin loop has stopped.
     """
-    rclpy.init(args=args)
+    stop = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.append(signum)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     try:
-        node = factory()
-    except config_errors as exc:
-        rclpy.logging.get_logger(name).error(f'bad configuration: {exc}')
-        rclpy.try_shutdown()
-        return bad_config_code
-    try:
-        rclpy.spin(node)
-    except (KeyboardInterrupt, ExternalShutdownException):
-        pass
-    except RuntimeError:
-        # Ctrl-C shuts the context down; a callback that was taking a message just then
-        # raises RuntimeError (seen as exit code 1 of image_moments under uam-graph). That
-        # is a normal shutdown; with the context still valid it is a real error.
-        if rclpy.ok(context=node.context):
-            raise
+        try:
+            executor = make_executor()
+            node = factory()
+        except (NodeConfigError,) + tuple(config_errors) as exc:
+            rclpy.logging.get_logger(name).error(f'bad configuration: {exc}')
+            return bad_config_code
+        try:
+            executor.add_node(node)
+            while not stop and rclpy.ok(context=node.context):
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        except ExternalShutdownException:
+            pass
+        finally:
+            if on_close is not None:
+                on_close(node)
+            executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
     finally:
-        if on_close is not None:
-            on_close(node)
-        node.destroy_node()
         rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
     return 0
+
+
+def make_executor(kind: Optional[str] = None, context: Optional[Context] = None) -> Executor:
+    """Return the executor for one node process: ``events`` (default) or ``single``.
+
+    Args:
+        kind: ``events`` (rclpy.experimental.EventsExecutor) or ``single``
+            (SingleThreadedExecutor); None reads ``UAM_EXECUTOR`` (default ``events``).
+        context: the ROS context (None: the default one).
+
+    Raises:
+        NodeConfigError: for any other value (the node refuses to start).
+    """
+    if kind is None:
+        kind = os.environ.get(EXECUTOR_ENV, '') or 'events'
+    kind = kind.strip().lower()
+    if kind not in EXECUTORS:
+        raise NodeConfigError(f'{EXECUTOR_ENV}={kind!r}: expected one of {", ".join(EXECUTORS)}')
+    if kind == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:   # rclpy before 7.1.4 (Jazzy) has none
+            rclpy.logging.get_logger('run_node').warning(
+                'this rclpy has no EventsExecutor: using the SingleThreadedExecutor')
+        else:
+            return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
 
 
 def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> NDArray:
