@@ -137,8 +137,8 @@ def _print_latency(title: str, lat_ms: np.ndarray, target: bool) -> None:
         return
     p99 = float(np.percentile(lat_ms, 99))
     if target:
-        goal = f' (target p99 <= {TARGET_P99_MS} ms)' + ('' if p99 <= TARGET_P99_MS
-                                                          else '   MISSED')
+        missed = '' if p99 <= TARGET_P99_MS else '   MISSED'
+        goal = f' (target p99 <= {TARGET_P99_MS} ms){missed}'
     else:
         goal = ' (no latency target at this rate)'
     print(f'  {title}: {len(lat_ms)} commands, p50 {np.percentile(lat_ms, 50):.2f} ms, '

@@ -64,3 +64,16 @@ def test_signal_stops_a_busy_node_cleanly(venv_bin, ros_domain_id, executor, sig
     assert 'frames published' in out
     for bad in ('Traceback', 'FATAL', 'Exception', 'context is invalid'):
         assert bad not in out, out
+
+
+@pytest.mark.parametrize('cli', [['uam-graph', '--isolated', '--duration', '5'],
+                                 ['uam-bag', 'record', '--all', '-o', 'bag']])
+def test_unknown_executor_is_an_ordinary_mistake_for_the_tools(venv_bin, cli, tmp_path):
+    """uam-graph and uam-bag refuse a bad UAM_EXECUTOR up front (exit 2, nothing started)."""
+    env = dict(os.environ, **{EXECUTOR_ENV: 'fast'})
+    proc = subprocess.run([str(venv_bin / cli[0])] + cli[1:], env=env, cwd=tmp_path,
+                          capture_output=True, text=True, timeout=60)
+    assert proc.returncode == 2, proc.stdout + proc.stderr
+    assert EXECUTOR_ENV in proc.stdout + proc.stderr
+    assert 'started' not in proc.stdout + proc.stderr
+    assert not (tmp_path / 'bag').exists()

@@ -230,6 +230,20 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
     return 0
 
 
+def executor_kind(kind: Optional[str] = None) -> str:
+    """Return the executor name, ``events`` or ``single``; None reads ``UAM_EXECUTOR``.
+
+    Raises:
+        NodeConfigError: for any other value.
+    """
+    if kind is None:
+        kind = os.environ.get(EXECUTOR_ENV, '') or 'events'
+    kind = kind.strip().lower()
+    if kind not in EXECUTORS:
+        raise NodeConfigError(f'{EXECUTOR_ENV}={kind!r}: expected one of {", ".join(EXECUTORS)}')
+    return kind
+
+
 def make_executor(kind: Optional[str] = None, context: Optional[Context] = None) -> Executor:
     """Return the executor for one node process: ``events`` (default) or ``single``.
 
@@ -241,12 +255,7 @@ def make_executor(kind: Optional[str] = None, context: Optional[Context] = None)
     Raises:
         NodeConfigError: for any other value (the node refuses to start).
     """
-    if kind is None:
-        kind = os.environ.get(EXECUTOR_ENV, '') or 'events'
-    kind = kind.strip().lower()
-    if kind not in EXECUTORS:
-        raise NodeConfigError(f'{EXECUTOR_ENV}={kind!r}: expected one of {", ".join(EXECUTORS)}')
-    if kind == 'events':
+    if executor_kind(kind) == 'events':
         try:
             from rclpy.experimental import EventsExecutor
         except ImportError:   # rclpy before 7.1.4 (Jazzy) has none

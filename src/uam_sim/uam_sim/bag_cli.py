@@ -107,14 +107,18 @@ def _record(args: argparse.Namespace, stop: _Stop) -> int:
     import time
 
     import rclpy
-    from rclpy.executors import SingleThreadedExecutor
     from rclpy.signals import SignalHandlerOptions
 
+    from uam_perception.node_util import executor_kind, make_executor
     from uam_sim.bag.recorder import Recorder
     from uam_sim.bag.writer import BagWriter
 
     if not args.all and not args.topics:
         raise BagError(args.output or '.', 'no topics to record: give topic names or --all')
+    try:
+        executor_kind()
+    except ValueError as err:
+        raise BagError('environment', str(err)) from None
     out = args.output or datetime.datetime.now().strftime('uam_bag_%Y%m%d_%H%M%S')
     writer = BagWriter(out, flush_period_s=args.flush_period, fsync=args.fsync)
     writer.open()
@@ -122,7 +126,7 @@ def _record(args: argparse.Namespace, stop: _Stop) -> int:
     try:
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
         node = Recorder(writer, args.topics, all_topics=args.all)
-        executor = SingleThreadedExecutor()
+        executor = make_executor()   # the nodes' executor (UAM_EXECUTOR)
         executor.add_node(node)
         deadline = None if args.duration is None else time.monotonic() + args.duration
         print(f'recording into {out} (Ctrl-C to stop)', file=sys.stderr)

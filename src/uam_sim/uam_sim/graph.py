@@ -262,13 +262,13 @@ class _Watch:
 
     def __init__(self, domain: int) -> None:
         import rclpy
-        from rclpy.executors import SingleThreadedExecutor
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import String
         from std_srvs.srv import SetBool, Trigger
 
         from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 
+        from uam_perception.node_util import make_executor
         from uam_perception.qos import LATCHED, RELIABLE
 
         self.rclpy = rclpy
@@ -276,7 +276,7 @@ class _Watch:
         rclpy.init(context=self.context, domain_id=domain,
                    signal_handler_options=SignalHandlerOptions.NO)
         self.node = rclpy.create_node('uam_graph', context=self.context)
-        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor = make_executor(context=self.context)   # the nodes' (UAM_EXECUTOR)
         self.executor.add_node(self.node)
         self.modes: List[Tuple[float, str]] = []
         self.fcu: Dict[str, object] = {}
@@ -400,12 +400,15 @@ def _bring_up(watch: _Watch, args, alive) -> None:
 def run(argv: Optional[Sequence[str]] = None) -> int:
     """Run the graph (see the module docstring); return the exit code."""
     args = _build_parser().parse_args(argv)
+    from uam_perception.node_util import executor_kind
+
     from .scenario import load_scenario
     from .scenario_params import (GraphOptions, graph_nodes, node_parameters,
                                   write_params_files)
     try:
         if args.duration is not None and not args.duration > 0:
             raise ValueError(f'--duration {args.duration} must be > 0')
+        executor_kind()      # a bad UAM_EXECUTOR stops here, not in every child
         scn = load_scenario(args.scenario)
         options = GraphOptions(
             actuation=args.actuation, mavlink_port=free_udp_port(), seed=args.seed,
