@@ -29,7 +29,12 @@ def free_udp_port() -> int:
 
 
 class Pair:
-    """A BridgeLink (udpin) and a SimAutopilot (udpout) on a fresh loopback port."""
+    """A BridgeLink (udpin) and a SimAutopilot (udpout) on a fresh loopback port.
+
+    Both ends take the time as an argument; the pair drives them on a virtual clock
+    (``now()``) that advances by ``step_s`` per iteration, so the rates and timeouts the
+    tests assert are the link's own, not the scheduling of a loaded machine.
+    """
 
     def __init__(self, flavour='px4', bridge_key='', sim_key=None, yaw_rad=0.0, **cfg):
         self.port = free_udp_port()
@@ -41,19 +46,31 @@ class Pair:
         self.r = rot_z(yaw_rad)
         self.force = None
         self.sent = 0
+        self._t = 1000.0
 
-    def run(self, duration_s, until=None, step_s=0.002):
-        """Step both ends in real time for ``duration_s`` or until ``until()``."""
-        end = time.monotonic() + duration_s
-        while time.monotonic() < end:
-            now = time.monotonic()
+    def now(self) -> float:
+        """Return the virtual time, s."""
+        return self._t
+
+    def step(self, step_s=0.002, autopilot=True, link=True):
+        """One iteration: the autopilot, the command (if any), the link; then advance."""
+        now = self._t
+        if autopilot:
             self.ap.poll(now, self.r, np.zeros(3))
+        if link:
             if self.force is not None and self.link.submit_force(self.force, now):
                 self.sent += 1
             self.link.spin(now)
+        time.sleep(0.0001)              # let the loopback datagrams through
+        self._t += step_s
+
+    def run(self, duration_s, until=None, step_s=0.002):
+        """Step both ends for ``duration_s`` of virtual time or until ``until()``."""
+        end = self._t + duration_s
+        while self._t < end - 1e-9:
+            self.step(step_s)
             if until is not None and until():
                 return True
-            time.sleep(step_s)
         return until() if until is not None else True
 
     def connect(self):
@@ -87,21 +104,21 @@ def test_heartbeat_detection_and_attitude_stream(pair_factory):
     np.testing.assert_allclose(quat_to_rot(q), rot_z(0.7), atol=1e-6)
     n0 = p.ap.counters.attitudes_sent
     p.run(0.5)
-    assert 35 <= p.ap.counters.attitudes_sent - n0 <= 55
+    assert 49 <= p.ap.counters.attitudes_sent - n0 <= 51       # 100 Hz
 
 
 def test_arm_and_offboard_px4_waits_for_stream(pair_factory):
     p = pair_factory('px4')
     p.connect()
-    t = p.link.request_arm(True, time.monotonic())
+    t = p.link.request_arm(True, p.now())
     assert p.run(2.0, lambda: t.done) and t.accepted and p.ap.armed
     # Requested right away the simulated PX4 refuses OFFBOARD, as the real one does.
-    early = p.link.request_offboard(True, time.monotonic())
+    early = p.link.request_offboard(True, p.now())
     assert p.run(2.0, lambda: early.done)
-    if p.link.stream_duration_s(time.monotonic()) < 1.0:
+    if p.link.stream_duration_s(p.now()) < 1.0:
         assert early.result_text == 'TEMPORARILY_REJECTED'
-    assert p.run(3.0, lambda: p.link.offboard_ready(time.monotonic()))
-    t = p.link.request_offboard(True, time.monotonic())
+    assert p.run(3.0, lambda: p.link.offboard_ready(p.now()))
+    t = p.link.request_offboard(True, p.now())
     assert p.run(2.0, lambda: t.done) and t.accepted, t.result_text
     assert p.ap.mode == 'OFFBOARD'
     assert p.run(2.0, lambda: p.link.in_offboard and p.link.armed)
@@ -111,8 +128,8 @@ def test_ardupilot_guided_nogps(pair_factory):
     p = pair_factory('ardupilot')
     p.connect()
     assert p.link.autopilot == 'ardupilot' and p.link.mode == 'STABILIZE'
-    assert p.link.offboard_ready(time.monotonic())
-    t = p.link.request_offboard(True, time.monotonic())
+    assert p.link.offboard_ready(p.now())
+    t = p.link.request_offboard(True, p.now())
     assert p.run(2.0, lambda: t.done) and t.accepted
     assert p.ap.mode == 'GUIDED_NOGPS'
     assert p.run(2.0, lambda: p.link.mode == 'GUIDED_NOGPS')
@@ -121,13 +138,15 @@ def test_ardupilot_guided_nogps(pair_factory):
 def test_setpoints_rate_quaternion_and_thrust(pair_factory):
     p = pair_factory('px4', yaw_rad=0.3, setpoint_rate_hz=50.0)
     p.connect()
-    # No command: the hover stream runs at the configured rate, level at the current yaw.
-    # Counted over 2 s so one tick at either end of the window moves the rate by 0.5 Hz,
-    # not 1 Hz (a single late tick on a loaded 2-core machine read 44.98 Hz over 1 s).
-    n0, t0 = p.ap.counters.setpoints, time.monotonic()
-    p.run(2.0)
-    rate = (p.ap.counters.setpoints - n0) / (time.monotonic() - t0)
-    assert 45.0 <= rate <= 55.0, rate
+    # No command: the hover stream runs at the configured rate, level at the current yaw,
+    # with 2 ms spins and with the node's 5 ms ones (one setpoint at either end of the 2 s
+    # window is 0.5 Hz). Before the stream re-sent at the spin nearest to its period, the
+    # first spin past it stretched 50 Hz to 45.0 Hz here (2 ms spins).
+    for step_s in (0.002, 0.005):
+        n0, t0 = p.ap.counters.setpoints, p.now()
+        p.run(2.0, step_s=step_s)
+        rate = (p.ap.counters.setpoints - n0) / (p.now() - t0)
+        assert 49.5 <= rate <= 50.5, (step_s, rate)
     thrust_n, q = p.ap._sp
     assert thrust_n == pytest.approx(WEIGHT_N, rel=1e-5)
     np.testing.assert_allclose(quat_to_rot(q), rot_z(0.3), atol=1e-5)
@@ -146,21 +165,21 @@ def test_hover_after_command_timeout_and_hold_after_failsafe(pair_factory):
     p = pair_factory('px4', command_timeout_s=0.2, failsafe_timeout_s=1.0)
     p.connect()
     p.force = np.array([1.5, 0.0, WEIGHT_N])
-    assert p.run(3.0, lambda: p.link.offboard_ready(time.monotonic()))
-    t = p.link.request_offboard(True, time.monotonic())
+    assert p.run(3.0, lambda: p.link.offboard_ready(p.now()))
+    t = p.link.request_offboard(True, p.now())
     assert p.run(2.0, lambda: t.done and p.link.in_offboard) and t.accepted
     assert p.ap._sp[0] == pytest.approx(np.linalg.norm(p.force), rel=1e-5)
     p.force = None
-    t_stop = time.monotonic()
+    t_stop = p.now()
     assert p.run(1.0, lambda: p.link.watchdog.state is WatchdogState.STALE)
-    assert time.monotonic() - t_stop == pytest.approx(0.2, abs=0.08)
+    assert p.now() - t_stop == pytest.approx(0.2, abs=0.005)
     p.run(0.1)
     thrust_n, q = p.ap._sp
     assert thrust_n == pytest.approx(WEIGHT_N, rel=1e-5)
     np.testing.assert_allclose(quat_to_rot(q), np.eye(3), atol=1e-5)
     assert p.ap.mode == 'OFFBOARD' and p.link.failsafe_requests == 0
     assert p.run(1.5, lambda: p.ap.mode == 'AUTO.LOITER')
-    assert time.monotonic() - t_stop == pytest.approx(1.0, abs=0.15)
+    assert p.now() - t_stop == pytest.approx(1.0, abs=0.01)
     assert p.link.failsafe_requests == 1 and p.ap.counters.offboard_losses == 0
 
 
@@ -168,9 +187,9 @@ def test_ardupilot_failsafe_land(pair_factory):
     p = pair_factory('ardupilot', command_timeout_s=0.1, failsafe_timeout_s=0.3,
                      failsafe_mode='land')
     p.connect()
-    t = p.link.request_offboard(True, time.monotonic())
+    t = p.link.request_offboard(True, p.now())
     assert p.run(2.0, lambda: t.done and p.link.in_offboard)
-    p.link.submit_force(np.array([0.0, 0.0, WEIGHT_N]), time.monotonic())
+    p.link.submit_force(np.array([0.0, 0.0, WEIGHT_N]), p.now())
     assert p.run(2.0, lambda: p.ap.mode == 'LAND')
     assert p.link.failsafe_requests == 1
 
@@ -208,7 +227,7 @@ def test_random_bytes_do_not_stop_the_link(pair_factory):
             p.run(0.002)
     assert p.link.rx.corrupt > 0
     n0 = p.ap.counters.setpoints
-    t = p.link.request_arm(True, time.monotonic())
+    t = p.link.request_arm(True, p.now())
     assert p.run(2.0, lambda: t.done) and t.accepted
     p.run(0.3)
     assert p.link.link_alive and p.ap.counters.setpoints - n0 > 10
@@ -217,7 +236,7 @@ def test_random_bytes_do_not_stop_the_link(pair_factory):
 def test_signing_accepted_and_unsigned_refused(pair_factory):
     p = pair_factory('px4', bridge_key=KEY, sim_key=KEY)
     p.connect()
-    t = p.link.request_arm(True, time.monotonic())
+    t = p.link.request_arm(True, p.now())
     assert p.run(2.0, lambda: t.done) and t.accepted and p.ap.armed
     assert p.run(2.0, lambda: p.link.armed)
     assert p.link.rx.bad_signature == 0 and p.ap.rx.bad_signature == 0
@@ -237,7 +256,7 @@ def test_unsigned_bridge_refused_by_signed_autopilot(pair_factory):
     p = pair_factory('px4', bridge_key='', sim_key=KEY)
     # An unsigned receiver reads signed packets; the signed autopilot refuses ours.
     assert p.run(2.0, lambda: p.link.link_alive)
-    t = p.link.request_arm(True, time.monotonic())
+    t = p.link.request_arm(True, p.now())
     assert p.run(2.5, lambda: t.done)
     assert t.result_text == 'TIMEOUT' and t.attempts == 3 and not p.ap.armed
     assert p.ap.rx.bad_signature > 3 and p.ap.counters.commands == 0
@@ -247,16 +266,16 @@ def test_link_loss_stops_setpoints(pair_factory):
     p = pair_factory('px4', link_timeout_s=0.3)
     p.connect()
     p.ap.close()
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end and p.link.link_alive:
-        p.link.spin(time.monotonic())
-        time.sleep(0.002)
-    assert not p.link.link_alive and not p.link.status().link_alive
+    t_close = p.now()
+    while p.now() < t_close + 1.0 and p.link.link_alive:
+        p.step(autopilot=False)
+    # Dead at most link_timeout_s after the last heartbeat, which came before the close.
+    assert not p.link.link_alive and p.now() - t_close <= 0.3 + 0.005
+    assert not p.link.status().link_alive
     n0 = p.link.tx.setpoints
     for _ in range(50):
-        p.link.spin(time.monotonic())
-        assert not p.link.submit_force(np.array([0, 0, WEIGHT_N]), time.monotonic())
-        time.sleep(0.002)
+        assert not p.link.submit_force(np.array([0, 0, WEIGHT_N]), p.now())
+        p.step(autopilot=False)
     assert p.link.tx.setpoints == n0
 
 
@@ -327,7 +346,7 @@ def test_sim_autopilot_fallback_and_validation(pair_factory):
     assert thrust_n == 0.0
     np.testing.assert_allclose(quat_to_rot(q), rot_z(1.2), atol=1e-9)
     p.connect()
-    t = p.link.request_arm(True, time.monotonic())
+    t = p.link.request_arm(True, p.now())
     assert p.run(2.0, lambda: t.done) and t.accepted
     assert p.ap.setpoint() is None       # armed, but not in OFFBOARD
     assert p.ap.actuation(p.r)[0] == pytest.approx(WEIGHT_N)
@@ -340,12 +359,11 @@ def test_sim_autopilot_fallback_and_validation(pair_factory):
 def test_offboard_loss_leaves_offboard_like_px4(pair_factory):
     p = pair_factory('px4')
     p.connect()
-    assert p.run(3.0, lambda: p.link.offboard_ready(time.monotonic()))
-    t = p.link.request_offboard(True, time.monotonic())
+    assert p.run(3.0, lambda: p.link.offboard_ready(p.now()))
+    t = p.link.request_offboard(True, p.now())
     assert p.run(2.0, lambda: t.done) and t.accepted
     p.link.close()                       # the stream stops without a goodbye
-    end = time.monotonic() + 1.0
-    while time.monotonic() < end and p.ap.mode == 'OFFBOARD':
-        p.ap.poll(time.monotonic(), p.r, np.zeros(3))
-        time.sleep(0.005)
+    end = p.now() + 1.0
+    while p.now() < end and p.ap.mode == 'OFFBOARD':
+        p.step(link=False)
     assert p.ap.mode == 'AUTO.LOITER' and p.ap.counters.offboard_losses == 1

@@ -13,7 +13,8 @@
    the level hover setpoint; for ``failsafe_timeout_s`` -> one request of the hold mode;
 6. keep the SET_ATTITUDE_TARGET stream at ``setpoint_rate_hz``: ``submit_force`` sends a
    setpoint immediately, and ``spin`` re-sends the latest (or the hover setpoint) when no
-   setpoint has gone out for one period. With the link lost, nothing is sent but heartbeats.
+   setpoint has gone out for one period (at the spin nearest to it). With the link lost,
+   nothing is sent but heartbeats.
 7. match COMMAND_ACKs to outstanding commands (``CommandTicket``), retrying up to
    ``command_retries`` times, ``ack_timeout_s`` apart.
 
@@ -286,6 +287,7 @@ class BridgeLink:
         self._link_alive = False
         self._tickets: List[CommandTicket] = []
         self._last_setpoint_tx_s = -math.inf
+        self._last_spin_s = math.inf          # no spin yet: the first spin interval is 0
         self._stream_start_s: Optional[float] = None
         self._cmd_q_ned: Optional[np.ndarray] = None
         self._cmd_u = 0.0
@@ -439,7 +441,12 @@ class BridgeLink:
         if entered_failsafe and self.in_offboard and self.failsafe_mode_name:
             self.failsafe_requests += 1
             self.request_mode(self.failsafe_mode_name, now_s)
-        if now_s - self._last_setpoint_tx_s >= 1.0 / self.config.setpoint_rate_hz:
+        # Re-send at the spin nearest to one period after the last setpoint (half a spin
+        # interval early at most): waiting for the first spin at or past it stretched the
+        # 20 ms period to 22 ms with 2 ms spins and to 25 ms with the node's 5 ms timer.
+        spin_dt = min(max(0.0, now_s - self._last_spin_s), 1.0 / self.config.setpoint_rate_hz)
+        self._last_spin_s = now_s
+        if now_s - self._last_setpoint_tx_s + 0.5 * spin_dt >= 1.0 / self.config.setpoint_rate_hz:
             if state is WatchdogState.ACTIVE and self._cmd_q_ned is not None:
                 self._send_setpoint(self._cmd_q_ned, self._cmd_u, now_s)
             else:
