@@ -1,9 +1,10 @@
 """Latency of the MAVLink bridge: ``cmd/force`` received -> SET_ATTITUDE_TARGET on the wire.
 
 One process: the ``mavlink_bridge`` node (``udpout`` to loopback) and a publisher node on a
-private rclpy Context spun by one SingleThreadedExecutor; a thread plays the autopilot with
-a UDP socket (heartbeats out, packets in). Commands go out at 100 Hz, each with a unique
-thrust so the packet carrying it can be told apart from the stream's top-up repeats.
+private rclpy Context spun by one executor, the nodes' (``UAM_EXECUTOR``, default the
+EventsExecutor); a thread plays the autopilot with a UDP socket (heartbeats out, packets
+in). Commands go out at 100 Hz, each with a unique thrust so the packet carrying it can be
+told apart from the stream's top-up repeats.
 Timestamps are ``time.perf_counter()``:
 
 - ``callback -> wire``: entry of the bridge's ``cmd/force`` callback -> datagram received;
@@ -25,11 +26,11 @@ import time
 from geometry_msgs.msg import Vector3Stamped
 import numpy as np
 import rclpy
-from rclpy.executors import SingleThreadedExecutor
 from rclpy.parameter import Parameter
 
 from uam_bridge.bridge_node import BridgeNode
 from uam_bridge.mav import mavlink, open_connection
+from uam_perception.node_util import make_executor
 from uam_perception.qos import RELIABLE
 
 MASS_KG = 1.5
@@ -112,7 +113,7 @@ def main() -> None:
         msg.vector.z = MASS_KG * 9.81 + i * STEP_N
         published[i] = time.perf_counter()
         pub.publish(msg)
-    ex = SingleThreadedExecutor(context=ctx)
+    ex = make_executor(context=ctx)
     ex.add_node(node)
     ex.add_node(client)
     end = time.perf_counter() + 3.0
