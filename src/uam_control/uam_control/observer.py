@@ -100,11 +100,13 @@ class DisturbanceObserver:
             known_w: an optional modelled force (W), N, added to the model of (14).
         """
         c = self.config
-        q = np.asarray(q, dtype=float).reshape(3)
-        q_dot = np.asarray(q_dot, dtype=float).reshape(3)
-        s = q_dot + c.lambda_ * q
+        # Plain floats: numpy's call overhead dominates 3-vector arithmetic.
+        q0, q1, q2 = np.asarray(q, dtype=float).reshape(3).tolist()
+        v0, v1, v2 = np.asarray(q_dot, dtype=float).reshape(3).tolist()
+        lam = c.lambda_
+        s0, s1, s2 = v0 + lam * q0, v1 + lam * q1, v2 + lam * q2      # s = q_dot + lambda q
         if self.s_hat is None:
-            self.s_hat = s.copy()
+            self.s_hat = np.array([s0, s1, s2])
         f_e = self._force_filter.update(dt_s, f_e_w)
         if dt_s <= 0.0:
             return self.d_hat
@@ -114,9 +116,7 @@ class DisturbanceObserver:
         n = max(1, int(math.ceil(dt_s / c.max_step_s)))
         h = dt_s / n
         # q and q_dot are held over the interval; s_hat and d_o are integrated (14), (16).
-        # Plain floats: numpy's call overhead dominates 3-vector arithmetic.
-        s0, s1, s2 = s.tolist()
-        lq0, lq1, lq2 = (c.lambda_ * q_dot).tolist()
+        lq0, lq1, lq2 = lam * v0, lam * v1, lam * v2
         e0, e1, e2 = ext.tolist()
         h0, h1, h2 = self.s_hat.tolist()
         o0, o1, o2 = self.d_o.tolist()
@@ -138,7 +138,10 @@ class DisturbanceObserver:
             o2 = o2 + h * (c20 * t0 + c21 * t1 + c22 * t2)
         self.s_hat = np.array([h0, h1, h2])
         self.d_o = np.array([o0, o1, o2])
-        self.s_tilde = s - self.s_hat
-        self._d_hat = np.clip(self.d_o - self._kd_rv_m @ self.s_tilde,
-                              -c.d_limit_n, c.d_limit_n)
-        return self.d_hat
+        self.s_tilde = np.array([s0 - h0, s1 - h1, s2 - h2])
+        # (15) at the end of the interval, clipped per axis (min/max: np.clip's overhead is
+        # larger than the whole product).
+        lim = c.d_limit_n
+        self._d_hat = np.array([min(max(x, -lim), lim) for x in
+                                (self.d_o - self._kd_rv_m @ self.s_tilde).tolist()])
+        return self._d_hat.copy()
