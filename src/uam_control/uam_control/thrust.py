@@ -10,7 +10,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from uam_perception.geometry import E3, rot_to_quat
+from uam_perception.geometry import E3, rot_to_quat, rot_to_quat_floats
 
 from .errors import ConfigError, require_positive, require_range
 
@@ -53,19 +53,27 @@ def clamp_tilt(direction_w: np.ndarray, max_tilt_rad: float) -> tuple:
     A direction at or below the horizon (or zero) is replaced by the most tilted direction
     in the same azimuth (or by world up for a zero or vertical-down direction).
     """
-    # Plain floats: numpy's call overhead dominates 3-vector arithmetic.
     dx, dy, dz = np.asarray(direction_w, dtype=float).reshape(3).tolist()
+    unit, clamped = _clamp_tilt(dx, dy, dz, max_tilt_rad)
+    return np.array(unit), clamped
+
+
+def _clamp_tilt(dx: float, dy: float, dz: float, max_tilt_rad: float) -> tuple:
+    """Return :func:`clamp_tilt` on floats: ``((x, y, z), clamped)``.
+
+    Plain floats: numpy's call overhead dominates 3-vector arithmetic.
+    """
     n = math.sqrt(dx * dx + dy * dy + dz * dz)
     if not math.isfinite(n) or n < 1e-9:
-        return E3.copy(), True
+        return (0.0, 0.0, 1.0), True
     dx, dy, dz = dx / n, dy / n, dz / n
     if dz >= math.cos(max_tilt_rad):
-        return np.array([dx, dy, dz]), False
+        return (dx, dy, dz), False
     hn = math.sqrt(dx * dx + dy * dy)
     if hn < 1e-9:
-        return E3.copy(), True
+        return (0.0, 0.0, 1.0), True
     s = math.sin(max_tilt_rad) / hn
-    return np.array([s * dx, s * dy, math.cos(max_tilt_rad)]), True
+    return (s * dx, s * dy, math.cos(max_tilt_rad)), True
 
 
 def attitude_from_z_yaw(body_z_w: np.ndarray, yaw_rad: float) -> np.ndarray:
@@ -74,14 +82,21 @@ def attitude_from_z_yaw(body_z_w: np.ndarray, yaw_rad: float) -> np.ndarray:
     The body x axis is the projection of the heading direction ``[cos yaw, sin yaw, 0]`` onto
     the plane normal to ``body_z_w`` (the usual geometric-control construction).
     """
-    # Plain floats: numpy's call overhead dominates 3-vector cross products.
     zx, zy, zz = np.asarray(body_z_w, dtype=float).reshape(3).tolist()
+    return np.array(_attitude_from_z_yaw(zx, zy, zz, yaw_rad)).reshape(3, 3)
+
+
+def _attitude_from_z_yaw(zx: float, zy: float, zz: float, yaw_rad: float) -> tuple:
+    """Return :func:`attitude_from_z_yaw` as 9 floats, row by row.
+
+    Plain floats: numpy's call overhead dominates 3-vector cross products.
+    """
     cx, cy = math.cos(yaw_rad), math.sin(yaw_rad)
     yx, yy, yz = -zz * cy, zz * cx, zx * cy - zy * cx             # y = z x x_c
     n = math.sqrt(yx * yx + yy * yy + yz * yz)
     yx, yy, yz = yx / n, yy / n, yz / n
     xx, xy, xz = yy * zz - yz * zy, yz * zx - yx * zz, yx * zy - yy * zx   # x = y x z
-    return np.array([[xx, yx, zx], [xy, yy, zy], [xz, yz, zz]])
+    return xx, yx, zx, xy, yy, zy, xz, yz, zz
 
 
 def thrust_vector_to_attitude(f_w: np.ndarray, yaw_rad: float,
@@ -98,13 +113,12 @@ def thrust_vector_to_attitude(f_w: np.ndarray, yaw_rad: float,
         whose z axis is the tilt-clamped direction of ``f_w``. A non-finite ``f_w`` gives a
         level attitude at ``f_min_n`` with both clamp flags set (callers count it).
     """
-    f = np.asarray(f_w, dtype=float).reshape(3)
-    fx, fy, fz = f.tolist()
+    fx, fy, fz = np.asarray(f_w, dtype=float).reshape(3).tolist()
     if not all(map(math.isfinite, (fx, fy, fz, yaw_rad))):
         r = attitude_from_z_yaw(E3, yaw_rad if math.isfinite(yaw_rad) else 0.0)
         return AttitudeSetpoint(limits.f_min_n, rot_to_quat(r), E3.copy(), True, True)
     mag = math.sqrt(fx * fx + fy * fy + fz * fz)
     thrust = min(max(mag, limits.f_min_n), limits.f_max_n)
-    z, tilted = clamp_tilt(f, limits.max_tilt_rad)
-    r = attitude_from_z_yaw(z, yaw_rad)
-    return AttitudeSetpoint(thrust, rot_to_quat(r), z, thrust != mag, tilted)
+    z, tilted = _clamp_tilt(fx, fy, fz, limits.max_tilt_rad)
+    q = rot_to_quat_floats(*_attitude_from_z_yaw(*z, yaw_rad))
+    return AttitudeSetpoint(thrust, np.array(q), np.array(z), thrust != mag, tilted)

@@ -57,13 +57,22 @@ def quat_normalize(q: np.ndarray) -> Quat:
     Raises:
         ValueError: for a zero or non-finite quaternion.
     """
-    w, x, y, z = np.asarray(q, dtype=float).reshape(4).tolist()
+    return np.array(quat_normalize_floats(*np.asarray(q, dtype=float).reshape(4).tolist()))
+
+
+def quat_normalize_floats(w: float, x: float, y: float,
+                          z: float) -> Tuple[float, float, float, float]:
+    """Return :func:`quat_normalize` of ``(w, x, y, z)`` as four floats (cheap for hot loops).
+
+    Raises:
+        ValueError: for a zero or non-finite quaternion.
+    """
     n = math.sqrt(w * w + x * x + y * y + z * z)
     if not math.isfinite(n) or n < 1e-12:
         raise ValueError(f'quaternion {[w, x, y, z]} cannot be normalised')
     if w < 0.0:
         n = -n
-    return np.array([w / n, x / n, y / n, z / n])
+    return w / n, x / n, y / n, z / n
 
 
 def quat_to_rot(q: np.ndarray) -> Mat3:
@@ -79,20 +88,27 @@ def quat_to_rot(q: np.ndarray) -> Mat3:
 def rot_to_quat(r: np.ndarray) -> Quat:
     """Return the unit quaternion ``(w, x, y, z)``, ``w >= 0``, of a rotation matrix."""
     (m00, m01, m02), (m10, m11, m12), (m20, m21, m22) = np.asarray(r, dtype=float).tolist()
+    return np.array(rot_to_quat_floats(m00, m01, m02, m10, m11, m12, m20, m21, m22))
+
+
+def rot_to_quat_floats(m00: float, m01: float, m02: float, m10: float, m11: float,
+                       m12: float, m20: float, m21: float,
+                       m22: float) -> Tuple[float, float, float, float]:
+    """Return :func:`rot_to_quat` of the matrix given row by row, as four floats."""
     tr = m00 + m11 + m22
     if tr > 0.0:
         s = 2.0 * math.sqrt(tr + 1.0)
-        q = [0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s]
+        q = (0.25 * s, (m21 - m12) / s, (m02 - m20) / s, (m10 - m01) / s)
     elif m00 > m11 and m00 > m22:
         s = 2.0 * math.sqrt(1.0 + m00 - m11 - m22)
-        q = [(m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s]
+        q = ((m21 - m12) / s, 0.25 * s, (m01 + m10) / s, (m02 + m20) / s)
     elif m11 > m22:
         s = 2.0 * math.sqrt(1.0 + m11 - m00 - m22)
-        q = [(m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s]
+        q = ((m02 - m20) / s, (m01 + m10) / s, 0.25 * s, (m12 + m21) / s)
     else:
         s = 2.0 * math.sqrt(1.0 + m22 - m00 - m11)
-        q = [(m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s]
-    return quat_normalize(q)
+        q = ((m10 - m01) / s, (m02 + m20) / s, (m12 + m21) / s, 0.25 * s)
+    return quat_normalize_floats(*q)
 
 
 def quat_multiply(a: np.ndarray, b: np.ndarray) -> Quat:

@@ -44,7 +44,7 @@ from typing import Callable, Optional, Tuple
 import numpy as np
 from numpy.typing import NDArray
 from uam_perception.geometry import (E3, GRAVITY_MPS2, is_rotation, quat_normalize,
-                                     quat_to_rot, rot_to_quat)
+                                     quat_normalize_floats, quat_to_rot, rot_to_quat)
 
 from .disturbances import Disturbance
 
@@ -393,11 +393,12 @@ class Plant:
         t = float(thrust_n)
         if not math.isfinite(t):
             raise ValueError(f'thrust_n = {thrust_n!r} must be finite')
-        q = quat_normalize(attitude_q)
+        wxyz = quat_normalize_floats(*np.asarray(attitude_q, dtype=float).reshape(4).tolist())
+        q = np.array(wxyz)
         self.thrust_clamped = not 0.0 <= t <= self.config.max_thrust_n
         self._thrust_cmd = min(max(t, 0.0), self.config.max_thrust_n)
         # The tilt needs only R[2, 2] (as quat_to_rot computes it); build R when clamping.
-        _, x, y, _ = quat_normalize(q).tolist()
+        _, x, y, _ = quat_normalize_floats(*wxyz)
         r22 = 1 - 2 * (x * x + y * y)
         if math.acos(max(-1.0, min(1.0, r22))) <= self.config.max_tilt_rad:
             self.tilt_clamped = False
