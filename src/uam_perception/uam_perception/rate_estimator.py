@@ -48,13 +48,15 @@ class RateEstimator:
 
     ``update(t_s, q, accel)`` advances to ``t_s`` with the model acceleration (or zero) and
     fuses ``q``; ``predict(t_s, accel)`` advances without a measurement (a dropped frame).
+    The state lives in nested lists of floats (the 3 x 2 x 2 arithmetic is plain-float
+    Python; an array per step would cost more than the filter): ``x`` and ``p`` give copies.
     """
 
     def __init__(self, config: RateEstimatorConfig = RateEstimatorConfig()) -> None:
         self.config = config
         self.t_s: Optional[float] = None
-        self.x = np.zeros((3, 2))               # per axis [q, q_dot]
-        self.p = np.zeros((3, 2, 2))
+        self._x = [[0.0, 0.0] for _ in range(3)]                      # per axis [q, q_dot]
+        self._p = [[[0.0, 0.0], [0.0, 0.0]] for _ in range(3)]        # per axis 2 x 2
         self.rejected_late = 0
         self.rejected_nonfinite = 0
         self.resets = 0
@@ -65,26 +67,36 @@ class RateEstimator:
         return self.t_s is not None
 
     @property
+    def x(self) -> NDArray:
+        """Return the state (3, 2), per axis ``[q, q_dot]`` (a copy)."""
+        return np.array(self._x)
+
+    @property
+    def p(self) -> NDArray:
+        """Return the covariance (3, 2, 2), per axis (a copy)."""
+        return np.array(self._p)
+
+    @property
     def q(self) -> NDArray:
         """Return the filtered ``q`` (3,), m."""
-        return self.x[:, 0].copy()
+        return np.array([xi[0] for xi in self._x])
 
     @property
     def q_dot(self) -> NDArray:
         """Return the estimated ``q_dot`` (3,), m/s."""
-        return self.x[:, 1].copy()
+        return np.array([xi[1] for xi in self._x])
 
     def reset(self) -> None:
         """Forget the state; the next measurement restarts the filter."""
         self.t_s = None
         self.resets += 1
 
-    def _start(self, t_s: float, q: NDArray) -> None:
+    def _start(self, t_s: float, q: list) -> None:
         c = self.config
         self.t_s = t_s
-        self.x[:, 0] = q
-        self.x[:, 1] = 0.0
-        self.p[:] = np.diag([c.meas_noise_m ** 2, c.init_rate_std_mps ** 2])
+        self._x = [[qi, 0.0] for qi in q]
+        self._p = [[[c.meas_noise_m ** 2, 0.0], [0.0, c.init_rate_std_mps ** 2]]
+                   for _ in range(3)]
 
     def _propagate(self, dt: float, accel: Optional[np.ndarray]) -> None:
         """Predict by ``dt``: ``x <- F x + g a``, ``P <- F P F^T + sigma_a^2 g g^T``.
@@ -94,23 +106,21 @@ class RateEstimator:
         """
         if dt <= 0.0:
             return
-        x, p = self._predicted(dt, accel)
-        self.x = np.array(x)
-        self.p = np.array(p)
+        self._x, self._p = self._predicted(dt, accel)
 
     def _predicted(self, dt: float, accel: Optional[np.ndarray]) -> tuple:
-        """Return ``(x, P)`` predicted by ``dt`` > 0, as nested lists (see ``_propagate``)."""
+        """Return ``(x, P)`` predicted by ``dt`` > 0, as new nested lists (see ``_propagate``)."""
         a = (0.0, 0.0, 0.0) if accel is None else _finite3(accel)
         g0, g1 = 0.5 * dt * dt, dt
         qa = self.config.accel_noise_mps2 ** 2
         q00, q01, q11 = qa * (g0 * g0), qa * (g0 * g1), qa * (g1 * g1)
-        x = self.x.tolist()
-        p = self.p.tolist()
+        x = [None] * 3
+        p = [None] * 3
         for i in range(3):
-            xi, vi = x[i]
+            xi, vi = self._x[i]
             ai = a[i]
             x[i] = [xi + vi * dt + ai * g0, vi + ai * g1]
-            (p00, p01), (p10, p11) = p[i]
+            (p00, p01), (p10, p11) = self._p[i]
             # F P: rows [p00 + dt p10, p01 + dt p11], [p10, p11]; then (F P) F^T.
             a00, a01 = p00 + dt * p10, p01 + dt * p11
             p[i] = [[a00 + a01 * dt + q00, a01 + q01], [p10 + p11 * dt + q01, p11 + q11]]
@@ -128,7 +138,8 @@ class RateEstimator:
         dt = t_s - self.t_s
         a = np.zeros(3) if accel is None or not np.all(np.isfinite(accel)) else \
             np.asarray(accel, dtype=float)
-        return self.x[:, 0] + dt * self.x[:, 1] + 0.5 * dt * dt * a, self.x[:, 1] + dt * a
+        x = self.x
+        return x[:, 0] + dt * x[:, 1] + 0.5 * dt * dt * a, x[:, 1] + dt * a
 
     def predict(self, t_s: float, accel: Optional[np.ndarray] = None) -> None:
         """Advance the state to ``t_s`` without a measurement (``accel`` in m/s^2, or None)."""
@@ -173,8 +184,7 @@ class RateEstimator:
             b10, b11 = -k1 * p00 + p10, -k1 * p01 + p11
             p[i] = [[b00 * (1.0 - k0) + r * (k0 * k0), b00 * -k1 + b01 + r * (k0 * k1)],
                     [b10 * (1.0 - k0) + r * (k1 * k0), b10 * -k1 + b11 + r * (k1 * k1)]]
-        self.x = np.array(x)
-        self.p = np.array(p)
+        self._x, self._p = x, p
         return True
 
 

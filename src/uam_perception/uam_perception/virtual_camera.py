@@ -39,15 +39,19 @@ def normalize_pixels(corners_px: np.ndarray, k: np.ndarray,
         k: camera matrix (3, 3) with fx, fy, cx, cy.
         dist: OpenCV distortion coefficients, or None / all zeros for a pinhole model.
     """
+    return np.array(_normalized(corners_px, k, dist), dtype=np.float64).reshape(-1, 2)
+
+
+def _normalized(corners_px: np.ndarray, k: np.ndarray, dist: Optional[np.ndarray]) -> list:
+    """Return :func:`normalize_pixels` as a list of ``(x, y)`` pairs."""
     pts = np.asarray(corners_px, dtype=np.float64).reshape(-1, 2)
     k = np.asarray(k, dtype=np.float64)
     if dist is not None and np.count_nonzero(np.asarray(dist)):
         und = cv2.undistortPoints(pts.reshape(-1, 1, 2), k, np.asarray(dist, dtype=np.float64))
-        return und.reshape(-1, 2)
+        return und.reshape(-1, 2).tolist()
     # A handful of corners: plain floats beat numpy's per-call overhead.
     fx, cx, fy, cy = float(k[0, 0]), float(k[0, 2]), float(k[1, 1]), float(k[1, 2])
-    out = [((u - cx) / fx, (v - cy) / fy) for u, v in pts.tolist()]
-    return np.array(out, dtype=np.float64).reshape(-1, 2)
+    return [((u - cx) / fx, (v - cy) / fy) for u, v in pts.tolist()]
 
 
 def virtual_pixels(normalized: np.ndarray, r_vc: np.ndarray, focal_px: float) -> NDArray:
@@ -59,6 +63,11 @@ def virtual_pixels(normalized: np.ndarray, r_vc: np.ndarray, focal_px: float) ->
         ProjectionError: if a rotated ray does not point in front of the virtual camera.
     """
     xy = np.asarray(normalized, dtype=np.float64).reshape(-1, 2).tolist()
+    return np.array(_virtual(xy, r_vc, focal_px), dtype=np.float64).reshape(-1, 2)
+
+
+def _virtual(xy: list, r_vc: np.ndarray, focal_px: float) -> list:
+    """Return :func:`virtual_pixels` of ``(x, y)`` pairs as a list of pairs."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(r_vc, dtype=float).tolist()
     c = float(focal_px)
     out = []
@@ -67,10 +76,12 @@ def virtual_pixels(normalized: np.ndarray, r_vc: np.ndarray, focal_px: float) ->
         if zr <= 1e-6:
             raise ProjectionError('a tag corner lies behind the virtual image plane')
         out.append((c * (r00 * x + r01 * y + r02) / zr, c * (r10 * x + r11 * y + r12) / zr))
-    return np.array(out, dtype=np.float64).reshape(-1, 2)
+    return out
 
 
 def corners_to_virtual(corners_px: np.ndarray, k: np.ndarray, dist: Optional[np.ndarray],
                        r_vc: np.ndarray, focal_px: float) -> NDArray:
     """Return the virtual pixels (N, 2) of pixel corners: undistort, rotate by R_vc, project."""
-    return virtual_pixels(normalize_pixels(corners_px, k, dist), r_vc, focal_px)
+    # The two steps on lists: no array in between.
+    vpx = _virtual(_normalized(corners_px, k, dist), r_vc, focal_px)
+    return np.array(vpx, dtype=np.float64).reshape(-1, 2)
