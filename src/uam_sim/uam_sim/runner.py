@@ -113,7 +113,8 @@ class _Perception:
         self.camera = scn.make_camera(opts.seed)
         info = self.camera.camera_info()
         self.k = np.asarray(info['K'], dtype=float)
-        self.dist = np.asarray(info['D'], dtype=float)
+        dist = np.asarray(info['D'], dtype=float)
+        self.dist = dist if np.count_nonzero(dist) else None     # None: pinhole, no test per frame
         self.detector = TagDetector(DetectorConfig(family=scn.camera.tag_family,
                                                    tag_id=scn.camera.tag_id))
         self.moments_cfg = moments_config(scn)
@@ -182,9 +183,9 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     for k in range(n_steps + 1):
         t = k * dt
         f_e_true = plant.contact_force_w()
+        p_cam, r_cam = plant.camera_pose_w()       # (the pose stays until plant.advance)
         if t + 1e-9 >= next_frame:
             next_frame += cam_period
-            p_cam, r_cam = plant.camera_pose_w()
             corners = perception.corners(p_cam, r_cam)
             log.frames += 1
             q = None if corners is None else perception.moments(corners, plant.attitude_matrix())
@@ -222,7 +223,6 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
             f_cmd = out.f_w
         sp = thrust_vector_to_attitude(f_cmd, scn.yaw0_rad, cfg.thrust)
         plant.command(sp.thrust_n, sp.q_wxyz)
-        p_cam, _ = plant.camera_pose_w()
         log.t_s.append(t)
         log.mode.append(out.mode)
         log.p_cam_w.append(p_cam)
