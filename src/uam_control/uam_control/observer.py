@@ -19,7 +19,7 @@ from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import GRAVITY_MPS2
+from uam_perception.geometry import GRAVITY_MPS2, vec3_floats
 
 from .errors import require_positive, require_range
 from .laws import ForceFilter
@@ -101,8 +101,8 @@ class DisturbanceObserver:
         """
         c = self.config
         # Plain floats: numpy's call overhead dominates 3-vector arithmetic.
-        q0, q1, q2 = np.asarray(q, dtype=float).reshape(3).tolist()
-        v0, v1, v2 = np.asarray(q_dot, dtype=float).reshape(3).tolist()
+        q0, q1, q2 = vec3_floats(q)
+        v0, v1, v2 = vec3_floats(q_dot)
         lam = c.lambda_
         s0, s1, s2 = v0 + lam * q0, v1 + lam * q1, v2 + lam * q2      # s = q_dot + lambda q
         if self.s_hat is None:

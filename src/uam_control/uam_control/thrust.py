@@ -10,7 +10,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from uam_perception.geometry import E3, rot_to_quat, rot_to_quat_floats
+from uam_perception.geometry import E3, rot_to_quat, rot_to_quat_floats, vec3_floats
 
 from .errors import ConfigError, require_positive, require_range
 
@@ -53,7 +53,7 @@ def clamp_tilt(direction_w: np.ndarray, max_tilt_rad: float) -> tuple:
     A direction at or below the horizon (or zero) is replaced by the most tilted direction
     in the same azimuth (or by world up for a zero or vertical-down direction).
     """
-    dx, dy, dz = np.asarray(direction_w, dtype=float).reshape(3).tolist()
+    dx, dy, dz = vec3_floats(direction_w)
     unit, clamped = _clamp_tilt(dx, dy, dz, max_tilt_rad)
     return np.array(unit), clamped
 
@@ -82,7 +82,7 @@ def attitude_from_z_yaw(body_z_w: np.ndarray, yaw_rad: float) -> np.ndarray:
     The body x axis is the projection of the heading direction ``[cos yaw, sin yaw, 0]`` onto
     the plane normal to ``body_z_w`` (the usual geometric-control construction).
     """
-    zx, zy, zz = np.asarray(body_z_w, dtype=float).reshape(3).tolist()
+    zx, zy, zz = vec3_floats(body_z_w)
     return np.array(_attitude_from_z_yaw(zx, zy, zz, yaw_rad)).reshape(3, 3)
 
 
@@ -113,7 +113,7 @@ def thrust_vector_to_attitude(f_w: np.ndarray, yaw_rad: float,
         whose z axis is the tilt-clamped direction of ``f_w``. A non-finite ``f_w`` gives a
         level attitude at ``f_min_n`` with both clamp flags set (callers count it).
     """
-    fx, fy, fz = np.asarray(f_w, dtype=float).reshape(3).tolist()
+    fx, fy, fz = vec3_floats(f_w)
     if not all(map(math.isfinite, (fx, fy, fz, yaw_rad))):
         r = attitude_from_z_yaw(E3, yaw_rad if math.isfinite(yaw_rad) else 0.0)
         return AttitudeSetpoint(limits.f_min_n, rot_to_quat(r), E3.copy(), True, True)

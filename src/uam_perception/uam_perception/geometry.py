@@ -20,6 +20,15 @@ E3 = np.array([0.0, 0.0, 1.0])
 GRAVITY_MPS2 = 9.81
 
 
+def vec3_floats(v: np.ndarray) -> list:
+    """Return a 3-vector (any array-like of 3 numbers) as a list of three floats.
+
+    For the 3-vector arithmetic done on plain floats: numpy's per-call overhead dominates it.
+    """
+    a = np.asarray(v, dtype=float)
+    return (a if a.shape == (3,) else a.reshape(3)).tolist()   # reshape only when needed
+
+
 def rot_x(angle_rad: float) -> Mat3:
     """Return the rotation about x by ``angle_rad``."""
     c, s = np.cos(angle_rad), np.sin(angle_rad)

@@ -15,6 +15,8 @@ from typing import Optional
 import numpy as np
 from numpy.typing import NDArray
 
+from .geometry import vec3_floats
+
 
 class RateEstimatorConfigError(ValueError):
     """Invalid estimator settings; the message names the field and the allowed range."""
@@ -155,7 +157,7 @@ class RateEstimator:
         a non-finite one is refused (counted); one after a gap longer than ``max_gap_s``
         restarts the filter from it.
         """
-        q = np.asarray(q, dtype=float).reshape(3).tolist()
+        q = vec3_floats(q)
         if not all(math.isfinite(v) for v in q) or not math.isfinite(t_s):
             self.rejected_nonfinite += 1
             return False
@@ -190,7 +192,7 @@ class RateEstimator:
 
 def _finite3(accel) -> tuple:
     """Return ``accel`` as three floats, or zeros if any is not finite."""
-    a = np.asarray(accel, dtype=float).reshape(3).tolist()
+    a = vec3_floats(accel)
     if all(math.isfinite(v) for v in a):
         return tuple(a)
     return (0.0, 0.0, 0.0)

@@ -31,7 +31,7 @@ from typing import Dict, Optional, Tuple
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import is_rotation
+from uam_perception.geometry import is_rotation, vec3_floats
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -248,7 +248,7 @@ class TagCamera:
 
         A handful of points: plain floats beat numpy's per-call overhead.
         """
-        px, py, pz = np.asarray(p_cam_w, dtype=float).reshape(3).tolist()
+        px, py, pz = vec3_floats(p_cam_w)
         (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(
             R_cam_w, dtype=float).tolist()
         pts = pts_w.tolist() if isinstance(pts_w, np.ndarray) else np.asarray(pts_w).tolist()
