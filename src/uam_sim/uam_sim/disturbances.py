@@ -25,7 +25,7 @@ world axis, discretised exactly at ``sample_rate_hz`` and held between samples.
 
 from dataclasses import dataclass
 import math
-from typing import Optional, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -171,43 +171,56 @@ class Disturbance:
         return np.array(self.at_xyz(t_s))
 
     def at_xyz(self, t_s: float) -> Tuple[float, float, float]:
-        """Return :meth:`at` as three floats ``(dx, dy, dz)``, N (cheap for hot loops)."""
+        """Return :meth:`at` as three floats ``(dx, dy, dz)``, N."""
+        return self.at_xyz_many((t_s,))[0]
+
+    def at_xyz_many(self, times_s: Sequence[float]) -> List[Tuple[float, float, float]]:
+        """Return :meth:`at_xyz` at each of ``times_s`` (s, >= 0): one call per run of substeps."""
         kind = self.kind
         if kind == 'time_varying':
-            n = self._held(t_s)
-            dx = _TIME_VARYING_AMP_N * math.sin(t_s)
-            dy = _TIME_VARYING_AMP_N * math.cos(t_s)
-            dz = _TIME_VARYING_Z_STD_N * n[2]
+            amp, std = _TIME_VARYING_AMP_N, _TIME_VARYING_Z_STD_N
+            out = [(amp * math.sin(t), amp * math.cos(t), std * n[2])
+                   for t, n in zip(times_s, self._held(times_s))]
         elif kind == 'constant':
-            dx, dy, dz = _CONSTANT_XYZ
+            out = [_CONSTANT_XYZ] * len(times_s)
         elif kind == 'random':
-            n = self._held(t_s)
-            dx, dy, dz = _RANDOM_STD_XYZ[0] * n[0], _RANDOM_STD_XYZ[1] * n[1], \
-                _RANDOM_STD_XYZ[2] * n[2]
+            sx, sy, sz = _RANDOM_STD_XYZ
+            out = [(sx * n[0], sy * n[1], sz * n[2]) for n in self._held(times_s)]
         else:
-            dx = dy = dz = 0.0
+            out = [(0.0, 0.0, 0.0)] * len(times_s)
+        if self.gust is not None:
+            out = [self._plus_gust(t, d) for t, d in zip(times_s, out)]
+        return out
+
+    def _plus_gust(self, t_s: float, d: Tuple[float, float, float]) -> Tuple[float, float, float]:
+        """Return the force ``d`` plus the gust's mean and turbulence at ``t_s``."""
+        dx, dy, dz = d
         g = self.gust
-        if g is not None:
-            if t_s >= g.start_s:
-                ramp = 1.0 if g.ramp_s <= 0.0 else min(1.0, (t_s - g.start_s) / g.ramp_s)
-                a = ramp * (g.mean_n * (1.0 + g.variation * math.sin(
-                    2.0 * math.pi * t_s / g.period_s + g.phase_rad)))
-                ux, uy, uz = g.direction_w
-                dx, dy, dz = dx + a * ux, dy + a * uy, dz + a * uz
-            if t_s >= g.start_s and g.turbulence_std_n > 0.0:
-                k = self._index(t_s)
-                if k != self._ou_k:
-                    self._ou_k, self._ou_row = k, tuple(self._ou_sample(k).tolist())
-                ox, oy, oz = self._ou_row
-                dx, dy, dz = dx + ox, dy + oy, dz + oz
+        if t_s >= g.start_s:
+            ramp = 1.0 if g.ramp_s <= 0.0 else min(1.0, (t_s - g.start_s) / g.ramp_s)
+            a = ramp * (g.mean_n * (1.0 + g.variation * math.sin(
+                2.0 * math.pi * t_s / g.period_s + g.phase_rad)))
+            ux, uy, uz = g.direction_w
+            dx, dy, dz = dx + a * ux, dy + a * uy, dz + a * uz
+        if t_s >= g.start_s and g.turbulence_std_n > 0.0:
+            k = self._index(t_s)
+            if k != self._ou_k:
+                self._ou_k, self._ou_row = k, tuple(self._ou_sample(k).tolist())
+            ox, oy, oz = self._ou_row
+            dx, dy, dz = dx + ox, dy + oy, dz + oz
         return dx, dy, dz
 
-    def _held(self, t_s: float) -> Tuple[float, float, float]:
-        """Return the white draw of the hold interval containing ``t_s``, as floats."""
-        x = t_s * self.sample_rate_hz + 1e-9        # as in _index, without the calls
-        k = self._white_k
-        if k < 0 or not k <= x < k + 1:
-            k = max(0, int(math.floor(x)))
-            if k != self._white_k:
-                self._white_k, self._white_row = k, tuple(self._white_sample(k).tolist())
-        return self._white_row
+    def _held(self, times_s: Sequence[float]) -> List[Tuple[float, float, float]]:
+        """Return the white draw of the hold interval containing each of ``times_s``, as floats."""
+        rate = self.sample_rate_hz
+        k, row = self._white_k, self._white_row
+        out = []
+        for t in times_s:
+            x = t * rate + 1e-9                     # as in _index, without the calls
+            if k < 0 or not k <= x < k + 1:
+                k_new = max(0, int(math.floor(x)))
+                if k_new != k:
+                    k, row = k_new, tuple(self._white_sample(k_new).tolist())
+            out.append(row)
+        self._white_k, self._white_row = k, row
+        return out

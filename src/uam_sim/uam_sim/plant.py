@@ -39,7 +39,7 @@ Integration: semi-implicit (symplectic) Euler at ``physics_rate_hz`` (>= 500 Hz)
 
 from dataclasses import dataclass, field
 import math
-from typing import Callable, Optional, Tuple
+from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -233,14 +233,14 @@ def clamp_attitude_tilt(R_cmd: Mat3, max_tilt_rad: float) -> Tuple[Mat3, bool]:
     return np.column_stack([x_new, y_new, z_new]), True
 
 
-def _disturbance_xyz(disturbance) -> Optional[Callable[[float], Tuple[float, float, float]]]:
-    """Return ``t -> (dx, dy, dz)`` for a disturbance model (None for none).
+def _disturbance_xyz(disturbance) -> Optional[Callable[[Sequence[float]], List[tuple]]]:
+    """Return ``times -> [(dx, dy, dz), ...]`` for a disturbance model (None for none).
 
-    Uses the model's ``at_xyz`` when it has one, else wraps its ``at``.
+    Uses the model's ``at_xyz_many`` when it has one, else wraps its ``at``.
     """
     if disturbance is None:
         return None
-    fast = getattr(disturbance, 'at_xyz', None)
+    fast = getattr(disturbance, 'at_xyz_many', None)
     if fast is not None:
         return fast
 
@@ -248,7 +248,7 @@ def _disturbance_xyz(disturbance) -> Optional[Callable[[float], Tuple[float, flo
         dx, dy, dz = (float(x) for x in np.asarray(disturbance.at(t_s), dtype=float))
         return dx, dy, dz
 
-    return at_xyz
+    return lambda times_s: [at_xyz(t) for t in times_s]
 
 
 def _contact(params: tuple, px: float, py: float, pz: float, vx: float, vy: float,
@@ -369,7 +369,7 @@ class Plant:
         self.thrust_clamped = False
         self.tilt_clamped = False
         self._disturbance_at = _disturbance_xyz(disturbance)
-        self._d_xyz = (0.0, 0.0, 0.0) if disturbance is None else self._disturbance_at(0.0)
+        self._d_xyz = (0.0, 0.0, 0.0) if disturbance is None else self._disturbance_at((0.0,))[0]
         self._d = np.array(self._d_xyz)
         self._penetration = 0.0
         self._R = quat_to_rot(self._q)
@@ -468,8 +468,8 @@ class Plant:
         pen = self._penetration
         d = self._d_xyz
         index = self._step_index
-        for _ in range(n):
-            d = (0.0, 0.0, 0.0) if at is None else at(index * dt)
+        times = [(index + i) * dt for i in range(n)]
+        for d in [(0.0, 0.0, 0.0)] * n if at is None else at(times):
             ax = (thrust * R9[2] + fx + d[0]) / m
             ay = (thrust * R9[5] + fy + d[1]) / m
             az = (thrust * R9[8] + fz + d[2]) / m - g
