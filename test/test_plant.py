@@ -178,6 +178,17 @@ def test_same_seed_same_run_different_seed_different_noise():
     assert not np.allclose(a[:, :3], c[:, :3])
 
 
+def test_sensor_noise_is_one_seeded_draw_per_advance():
+    """The noise drawn in blocks is the sequence of one ``standard_normal(3)`` per advance."""
+    cfg = _free_space_config(sensor_noise_n=0.2, sensor_bias_n=(0.0, 0.0, 0.0))
+    plant = Plant(cfg, [0.0, 0.0, 1.0], np.eye(3), seed=4)
+    rng = np.random.default_rng(np.random.SeedSequence(4))
+    for _ in range(600):                       # across block boundaries
+        expected = rng.standard_normal(3) * cfg.sensor_noise_n
+        np.testing.assert_array_equal(plant.force_sensor(), expected)   # no contact, no bias
+        plant.advance(1.0 / cfg.physics_rate_hz)
+
+
 @pytest.mark.parametrize('kind, mean, std', [
     ('none', [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]),
     ('constant', [0.05, 0.05, 0.1], [0.0, 0.0, 0.0]),

@@ -52,6 +52,7 @@ Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
 
 _V_EPS_MPS = 0.005
+_NOISE_BLOCK = 256
 
 
 class PlantConfigError(ValueError):
@@ -380,7 +381,9 @@ class Plant:
             float(s.damping_ns_per_m), float(s.friction_mu), float(s.friction_v_eps_mps),
             self._dt / self._m)
         self._f_e = self._contact_force(self._p, self._v, self._R, self._omega)
-        self._noise = self._rng.standard_normal(3) * config.sensor_noise_n
+        self._noise_block = np.empty((0, 3))
+        self._noise_next = 0
+        self._noise = self._next_noise()
 
     # ----------------------------------------------------------------------------- inputs
     def command(self, thrust_n: float, attitude_q: np.ndarray) -> None:
@@ -537,8 +540,23 @@ class Plant:
         n = max(0, target - self._step_index)
         if n > 0:
             self._integrate(n)
-        self._noise = self._rng.standard_normal(3) * self.config.sensor_noise_n
+        self._noise = self._next_noise()
         return n
+
+    def _next_noise(self) -> Vec3:
+        """Return the next force-sensor noise sample, N per axis (a read-only row).
+
+        Drawn in blocks of ``_NOISE_BLOCK`` samples: the same sequence as three normal draws
+        per sample, without a call of the generator per sample.
+        """
+        i = self._noise_next
+        if i == len(self._noise_block):
+            self._noise_block = (self._rng.standard_normal((_NOISE_BLOCK, 3))
+                                 * self.config.sensor_noise_n)
+            self._noise_block.flags.writeable = False
+            i = 0
+        self._noise_next = i + 1
+        return self._noise_block[i]
 
     # ---------------------------------------------------------------------------- outputs
     @property
