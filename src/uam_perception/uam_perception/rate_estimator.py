@@ -50,8 +50,9 @@ class RateEstimator:
 
     ``update(t_s, q, accel)`` advances to ``t_s`` with the model acceleration (or zero) and
     fuses ``q``; ``predict(t_s, accel)`` advances without a measurement (a dropped frame).
-    The state lives in nested lists of floats (the 3 x 2 x 2 arithmetic is plain-float
-    Python; an array per step would cost more than the filter): ``x`` and ``p`` give copies.
+    The state is kept in nested lists of floats, which the plain-float arithmetic reads and
+    writes directly (arrays in and out of every step would cost more than the filter); the
+    properties ``x`` and ``p`` return it as arrays.
     """
 
     def __init__(self, config: RateEstimatorConfig = RateEstimatorConfig()) -> None:
@@ -116,16 +117,12 @@ class RateEstimator:
         g0, g1 = 0.5 * dt * dt, dt
         qa = self.config.accel_noise_mps2 ** 2
         q00, q01, q11 = qa * (g0 * g0), qa * (g0 * g1), qa * (g1 * g1)
-        x = [None] * 3
-        p = [None] * 3
-        for i in range(3):
-            xi, vi = self._x[i]
-            ai = a[i]
-            x[i] = [xi + vi * dt + ai * g0, vi + ai * g1]
-            (p00, p01), (p10, p11) = self._p[i]
+        x, p = [], []
+        for (xi, vi), ai, ((p00, p01), (p10, p11)) in zip(self._x, a, self._p):
+            x.append([xi + vi * dt + ai * g0, vi + ai * g1])
             # F P: rows [p00 + dt p10, p01 + dt p11], [p10, p11]; then (F P) F^T.
             a00, a01 = p00 + dt * p10, p01 + dt * p11
-            p[i] = [[a00 + a01 * dt + q00, a01 + q01], [p10 + p11 * dt + q01, p11 + q11]]
+            p.append([[a00 + a01 * dt + q00, a01 + q01], [p10 + p11 * dt + q01, p11 + q11]])
         return x, p
 
     def extrapolate(self, t_s: float, accel: Optional[np.ndarray] = None) -> tuple:

@@ -67,7 +67,7 @@ def virtual_pixels(normalized: np.ndarray, r_vc: np.ndarray, focal_px: float) ->
 
 
 def _virtual(xy: list, r_vc: np.ndarray, focal_px: float) -> list:
-    """Return :func:`virtual_pixels` of ``(x, y)`` pairs as a list of pairs."""
+    """Return :func:`virtual_pixels` (6) of ``(x, y)`` pairs as a list of pairs."""
     (r00, r01, r02), (r10, r11, r12), (r20, r21, r22) = np.asarray(r_vc, dtype=float).tolist()
     c = float(focal_px)
     out = []
