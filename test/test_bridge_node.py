@@ -177,7 +177,9 @@ def test_service_refused_while_link_down():
 
 @pytest.mark.parametrize('name,value', [('thrust_model', 'cubic'),
                                         ('failsafe_timeout_s', 0.1),
-                                        ('autopilot', 'inav')])
+                                        ('autopilot', 'inav'),
+                                        ('mass_kg', 0.0),           # outside its range
+                                        ('baud', 'fast')])          # wrong type
 def test_bad_parameters_refused_at_start(name, value):
     ctx = rclpy.Context()
     rclpy.init(context=ctx)

@@ -44,10 +44,6 @@ import time
 from typing import Any, Dict, Optional, Sequence, Tuple
 
 from geometry_msgs.msg import Vector3Stamped
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
-from rclpy.exceptions import (InvalidParameterTypeException,
-                              InvalidParameterValueException)
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
@@ -58,55 +54,50 @@ from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM
 from uam_bridge.thrust_model import ThrustModel
 from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         vector3_to_array)
-from uam_perception.node_util import run_node
+from uam_perception.node_util import declare_table, NodeConfigError, ParamTable, run_node
 from uam_perception.qos import LATCHED, RELIABLE
 
-_F = ParameterType.PARAMETER_DOUBLE
-_I = ParameterType.PARAMETER_INTEGER
-_S = ParameterType.PARAMETER_STRING
-_B = ParameterType.PARAMETER_BOOL
-
-# name: (default, type, description, range (lo, hi) or None, read_only)
-PARAMETERS: Dict[str, Tuple[Any, int, str, Optional[Tuple[float, float]], bool]] = {
-    'fcu_url': ('udpin:0.0.0.0:14540', _S,
+# name: (default, description, range (lo, hi) or None, read_only); the type is the default's
+PARAMETERS: ParamTable = {
+    'fcu_url': ('udpin:0.0.0.0:14540',
                 'pymavlink connection string: udpin:host:port, udpout:host:port, '
                 'tcp:host:port, or a serial device (with baud)', None, True),
-    'baud': (921600, _I, 'serial baud rate, bit/s', (1200, 12000000), True),
-    'autopilot': ('auto', _S, 'auto (from the heartbeat) | px4 | ardupilot', None, True),
-    'target_system': (0, _I, 'autopilot system id, 0 = from its first heartbeat', (0, 255),
+    'baud': (921600, 'serial baud rate, bit/s', (1200, 12000000), True),
+    'autopilot': ('auto', 'auto (from the heartbeat) | px4 | ardupilot', None, True),
+    'target_system': (0, 'autopilot system id, 0 = from its first heartbeat', (0, 255),
                       True),
-    'target_component': (1, _I, 'autopilot component id', (0, 255), True),
-    'source_system': (1, _I, 'our MAVLink system id', (1, 255), True),
-    'source_component': (191, _I, 'our MAVLink component id (191 = onboard computer)',
+    'target_component': (1, 'autopilot component id', (0, 255), True),
+    'source_system': (1, 'our MAVLink system id', (1, 255), True),
+    'source_component': (191, 'our MAVLink component id (191 = onboard computer)',
                          (1, 255), True),
-    'mass_kg': (1.5, _F, 'vehicle mass, kg', (0.001, 1000.0), True),
-    'hover_thrust': (0.5, _F, 'normalised thrust at hover, 0..1 (PX4 MPC_THR_HOVER, '
+    'mass_kg': (1.5, 'vehicle mass, kg', (0.001, 1000.0), True),
+    'hover_thrust': (0.5, 'normalised thrust at hover, 0..1 (PX4 MPC_THR_HOVER, '
                      'ArduPilot MOT_THST_HOVER)', (0.01, 0.99), True),
-    'thrust_model': ('linear', _S, 'linear (thrust ~ u) | quadratic (thrust ~ u^2)', None,
+    'thrust_model': ('linear', 'linear (thrust ~ u) | quadratic (thrust ~ u^2)', None,
                      True),
-    'setpoint_rate_hz': (50.0, _F, 'minimum SET_ATTITUDE_TARGET rate, Hz', (5.0, 500.0),
+    'setpoint_rate_hz': (50.0, 'minimum SET_ATTITUDE_TARGET rate, Hz', (5.0, 500.0),
                          True),
-    'command_timeout_s': (0.2, _F, 'command age giving the level hover setpoint, s',
+    'command_timeout_s': (0.2, 'command age giving the level hover setpoint, s',
                           (0.01, 10.0), True),
-    'failsafe_timeout_s': (1.0, _F, 'command age giving the hold-mode request, s',
+    'failsafe_timeout_s': (1.0, 'command age giving the hold-mode request, s',
                            (0.02, 60.0), True),
-    'failsafe_mode': ('hold', _S, 'hold (PX4 AUTO.LOITER / ArduPilot ALT_HOLD) | posctl '
+    'failsafe_mode': ('hold', 'hold (PX4 AUTO.LOITER / ArduPilot ALT_HOLD) | posctl '
                       '(PX4 POSCTL / ArduPilot ALT_HOLD) | land (AUTO.LAND / LAND)', None,
                       True),
-    'link_timeout_s': (3.0, _F, 'heartbeat silence after which the link is lost, s',
+    'link_timeout_s': (3.0, 'heartbeat silence after which the link is lost, s',
                        (0.1, 60.0), True),
-    'attitude_rate_hz': (100.0, _F, 'requested ATTITUDE_QUATERNION rate, Hz',
+    'attitude_rate_hz': (100.0, 'requested ATTITUDE_QUATERNION rate, Hz',
                          (100.0, 1000.0), True),
-    'ack_timeout_s': (0.5, _F, 'wait for COMMAND_ACK before a retry, s', (0.01, 10.0), True),
-    'command_retries': (2, _I, 'retransmissions of an unanswered command', (0, 10), True),
-    'mavlink_signing_key': ('', _S, 'MAVLink 2 signing key: 64 hex digits or a passphrase '
+    'ack_timeout_s': (0.5, 'wait for COMMAND_ACK before a retry, s', (0.01, 10.0), True),
+    'command_retries': (2, 'retransmissions of an unanswered command', (0, 10), True),
+    'mavlink_signing_key': ('', 'MAVLink 2 signing key: 64 hex digits or a passphrase '
                             '(SHA-256); empty = signing off', None, True),
-    'max_tilt_rad': (0.6, _F, 'tilt limit of the attitude setpoint, rad', (0.01, 1.5), True),
-    'yaw_ref_rad': (0.0, _F, 'yaw reference in ENU when not holding the current yaw, rad',
+    'max_tilt_rad': (0.6, 'tilt limit of the attitude setpoint, rad', (0.01, 1.5), True),
+    'yaw_ref_rad': (0.0, 'yaw reference in ENU when not holding the current yaw, rad',
                     (-6.2832, 6.2832), True),
-    'hold_current_yaw': (True, _B, 'hold the yaw measured when a command stream starts',
+    'hold_current_yaw': (True, 'hold the yaw measured when a command stream starts',
                          None, True),
-    'spin_rate_hz': (200.0, _F, 'rate at which the MAVLink link is serviced, Hz',
+    'spin_rate_hz': (200.0, 'rate at which the MAVLink link is serviced, Hz',
                      (20.0, 1000.0), True),
 }
 
@@ -124,17 +115,10 @@ class BridgeNode(Node):
 
     def __init__(self, **kwargs) -> None:
         super().__init__('mavlink_bridge', **kwargs)
-        values = {}
-        for name, (default, ptype, text, bounds, read_only) in PARAMETERS.items():
-            desc = ParameterDescriptor(name=name, type=ptype, description=text,
-                                       read_only=read_only)
-            if bounds is not None and ptype == _F:
-                desc.floating_point_range = [FloatingPointRange(
-                    from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
-            elif bounds is not None and ptype == _I:
-                desc.integer_range = [IntegerRange(
-                    from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
-            values[name] = self.declare_parameter(name, default, desc).value
+        try:
+            values = declare_table(self, PARAMETERS)
+        except NodeConfigError as err:
+            raise BridgeConfigError(str(err)) from None
         try:
             self._model = ThrustModel(mass_kg=values['mass_kg'],
                                       hover_thrust=values['hover_thrust'],
@@ -287,9 +271,8 @@ class BridgeNode(Node):
 
 def main(args: Optional[Sequence[str]] = None) -> int:
     """Run the bridge until Ctrl-C (its last words go over MAVLink); 2 for bad parameters."""
-    return run_node(BridgeNode, 'mavlink_bridge', args,
-                    (BridgeConfigError, ValueError, InvalidParameterTypeException,
-                     InvalidParameterValueException), bad_config_code=2)
+    return run_node(BridgeNode, 'mavlink_bridge', args, (BridgeConfigError, ValueError),
+                    bad_config_code=2)
 
 
 if __name__ == '__main__':

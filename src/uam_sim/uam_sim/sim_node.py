@@ -54,8 +54,6 @@ from typing import Any, Deque, Dict, Optional, Sequence, Tuple
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
-from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                ParameterType)
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
@@ -64,43 +62,40 @@ from sensor_msgs.msg import CameraInfo, Image, Imu
 from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         sec_to_stamp, vector3_to_array)
 from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat
-from uam_perception.node_util import run_node
+from uam_perception.node_util import declare_table, NodeConfigError, ParamTable, run_node
 from uam_perception.qos import RELIABLE, SENSOR
 from uam_sim.scenario_params import ACTUATIONS, default_world, SimWorld
 
-_F = ParameterType.PARAMETER_DOUBLE
-_I = ParameterType.PARAMETER_INTEGER
-_S = ParameterType.PARAMETER_STRING
-
-# name: (default, type, description, range (lo, hi) or None)
-PARAMETERS: Dict[str, Tuple[Any, int, str, Optional[Tuple[float, float]]]] = {
-    'scenario': ('', _S, 'scenario name (config/scenarios/<name>.yaml) or path; empty = the '
-                 'built-in paper_sim-shaped world', None),
-    'seed': (0, _I, 'seed of the force-sensor noise, the disturbance and the pixel noise',
-             (0, 2 ** 31 - 1)),
-    'disturbance': ('', _S, 'none | time_varying | constant | random; empty = the '
-                    "scenario's", None),
-    'actuation': ('force', _S, 'force (subscribe cmd/force) | mavlink (SimAutopilot on '
-                  'mavlink_url)', None),
-    'mavlink_url': ('udpout:127.0.0.1:14540', _S, 'pymavlink connection string of the '
-                    'simulated autopilot (the bridge listens with udpin on that port)', None),
-    'autopilot_flavour': ('px4', _S, 'px4 | ardupilot', None),
-    'hover_thrust': (0.5, _F, 'normalised hover thrust of the autopilot thrust model (must '
-                     "match the bridge's)", (0.01, 0.99)),
-    'thrust_model': ('linear', _S, 'linear | quadratic (must match the bridge)', None),
-    'tick_rate_hz': (200.0, _F, 'rate of the physics timer, Hz (frames are captured at the '
-                     'tick nearest to each camera instant)', (10.0, 1000.0)),
-    'state_rate_hz': (100.0, _F, 'rate of imu, contact_wrench and ground_truth/odom, Hz (at '
-                      'most the tick rate)', (1.0, 1000.0)),
-    'max_step_s': (0.05, _F, 'largest plant advance per tick, s', (0.001, 1.0)),
-    'camera_rate_hz': (0.0, _F, "camera frame rate, Hz; 0 = the scenario's", (0.0, 1000.0)),
-    'camera_delay_frames': (0, _I, 'frames between capture and publication', (0, 50)),
-    'command_timeout_s': (0.5, _F, 'force mode: command age giving level hover, s',
-                          (0.01, 60.0)),
-    'f_min_n': (0.5, _F, 'force mode: smallest thrust, N', (0.0, 1e4)),
-    'f_max_n': (30.0, _F, 'force mode: largest thrust, N', (0.1, 1e4)),
-    'max_tilt_rad': (0.6, _F, 'force mode: tilt limit of the attitude, rad', (0.01, 1.5)),
-    'imu_topic': ('imu', _S, 'topic of the simulated IMU', None),
+# name: (default, description, range (lo, hi) or None, read_only); the type is the default's
+PARAMETERS: ParamTable = {
+    'scenario': ('', 'scenario name (config/scenarios/<name>.yaml) or path; empty = the '
+                 'built-in paper_sim-shaped world', None, True),
+    'seed': (0, 'seed of the force-sensor noise, the disturbance and the pixel noise',
+             (0, 2 ** 31 - 1), True),
+    'disturbance': ('', 'none | time_varying | constant | random; empty = the '
+                    "scenario's", None, True),
+    'actuation': ('force', 'force (subscribe cmd/force) | mavlink (SimAutopilot on '
+                  'mavlink_url)', None, True),
+    'mavlink_url': ('udpout:127.0.0.1:14540', 'pymavlink connection string of the '
+                    'simulated autopilot (the bridge listens with udpin on that port)', None,
+                    True),
+    'autopilot_flavour': ('px4', 'px4 | ardupilot', None, True),
+    'hover_thrust': (0.5, 'normalised hover thrust of the autopilot thrust model (must '
+                     "match the bridge's)", (0.01, 0.99), True),
+    'thrust_model': ('linear', 'linear | quadratic (must match the bridge)', None, True),
+    'tick_rate_hz': (200.0, 'rate of the physics timer, Hz (frames are captured at the '
+                     'tick nearest to each camera instant)', (10.0, 1000.0), True),
+    'state_rate_hz': (100.0, 'rate of imu, contact_wrench and ground_truth/odom, Hz (at '
+                      'most the tick rate)', (1.0, 1000.0), True),
+    'max_step_s': (0.05, 'largest plant advance per tick, s', (0.001, 1.0), True),
+    'camera_rate_hz': (0.0, "camera frame rate, Hz; 0 = the scenario's", (0.0, 1000.0), True),
+    'camera_delay_frames': (0, 'frames between capture and publication', (0, 50), True),
+    'command_timeout_s': (0.5, 'force mode: command age giving level hover, s',
+                          (0.01, 60.0), True),
+    'f_min_n': (0.5, 'force mode: smallest thrust, N', (0.0, 1e4), True),
+    'f_max_n': (30.0, 'force mode: largest thrust, N', (0.1, 1e4), True),
+    'max_tilt_rad': (0.6, 'force mode: tilt limit of the attitude, rad', (0.01, 1.5), True),
+    'imu_topic': ('imu', 'topic of the simulated IMU', None, True),
 }
 
 
@@ -236,20 +231,10 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ set-up
     def _declare(self) -> Dict[str, Any]:
-        values = {}
-        for name, (default, ptype, text, bounds) in PARAMETERS.items():
-            desc = ParameterDescriptor(name=name, type=ptype, description=text, read_only=True)
-            if bounds is not None and ptype == _F:
-                desc.floating_point_range = [FloatingPointRange(
-                    from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
-            elif bounds is not None and ptype == _I:
-                desc.integer_range = [IntegerRange(
-                    from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
-            try:
-                values[name] = self.declare_parameter(name, default, desc).value
-            except Exception as err:  # rclpy raises several unrelated types here
-                raise SimNodeError(f'parameter {name}: {err}') from None
-        return values
+        try:
+            return declare_table(self, PARAMETERS)
+        except NodeConfigError as err:
+            raise SimNodeError(str(err)) from None
 
     def _camera_info_msg(self) -> CameraInfo:
         info = self.camera.camera_info()
