@@ -11,11 +11,10 @@ import subprocess
 import time
 
 from geometry_msgs.msg import Point32, PolygonStamped, Vector3Stamped, WrenchStamped
+from node_harness import NodeHarness
 import numpy as np
 import pytest
 from rcl_interfaces.srv import SetParametersAtomically
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Imu
 from std_msgs.msg import String
@@ -122,17 +121,11 @@ def test_file_trajectory_replays_a_taught_one(rclpy_context, tmp_path):
 
 # ----- node harness ---------------------------------------------------------------------
 
-class Harness:
-    """A test node that publishes inputs, collects outputs and spins in bounded loops."""
+class Harness(NodeHarness):
+    """The control nodes' harness: their input publishers and a 50 Hz imu/wrench feed."""
 
     def __init__(self, context, node):
-        self.node = node
-        self.tester = Node('tester', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(node)
-        self.executor.add_node(self.tester)
-        self.got = {}
-        self.pubs = {}
+        super().__init__(context, node)
         for topic, typ in (('image_moments', Vector3Stamped),
                            ('image_moments/rate', Vector3Stamped),
                            ('cmd/force', Vector3Stamped), ('disturbance', Vector3Stamped),
@@ -157,13 +150,6 @@ class Harness:
         w.wrench.force = array_to_vector3(self.f_s)
         self.pubs['contact_wrench'].publish(w)
 
-    def collect(self, topic, typ, qos=RELIABLE):
-        self.got[topic] = []
-        self.tester.create_subscription(typ, topic, self.got[topic].append, qos)
-
-    def now_s(self):
-        return self.node.get_clock().now().nanoseconds * 1e-9
-
     def publish_vec(self, topic, v, t_s):
         msg = Vector3Stamped()
         msg.header.stamp = sec_to_stamp(t_s)
@@ -173,19 +159,6 @@ class Harness:
     def publish_pair(self, q, q_dot, t_s):
         self.publish_vec('image_moments', q, t_s)
         self.publish_vec('image_moments/rate', q_dot, t_s)
-
-    def spin_until(self, cond, timeout_s=3.0):
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if cond():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return cond()
-
-    def spin_for(self, duration_s):
-        end = time.monotonic() + duration_s
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.005)
 
     def wait_matched(self):
         assert self.spin_until(lambda: all(p.get_subscription_count() > 0
@@ -206,11 +179,6 @@ class Harness:
         req = SetParametersAtomically.Request(parameters=[p.to_parameter_msg() for p in params])
         return self.call(SetParametersAtomically, f'/{node_name}/set_parameters_atomically',
                          req).result
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.tester.destroy_node()
 
 
 # ----- disturbance_observer ---------------------------------------------------------------

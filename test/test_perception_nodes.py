@@ -5,14 +5,12 @@ publishes synthetic messages, and spins a SingleThreadedExecutor in bounded loop
 """
 
 import math
-import time
 
 import cv2
 from geometry_msgs.msg import Point32, PolygonStamped, Vector3Stamped, WrenchStamped
+from node_harness import NodeHarness
 import numpy as np
 import pytest
-from rclpy.executors import SingleThreadedExecutor
-from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, Imu
 
@@ -64,55 +62,17 @@ def camera_info(f: float = 220.0, t_s: float = 0.0) -> CameraInfo:
     return msg
 
 
-class Harness:
-    """A test node with publishers/collectors and a bounded spin."""
-
-    def __init__(self, context, node):
-        self.node = node
-        self.tester = Node('tester', context=context)
-        self.executor = SingleThreadedExecutor(context=context)
-        self.executor.add_node(node)
-        self.executor.add_node(self.tester)
-        self.got = {}
-        self.pubs = {}
+class Harness(NodeHarness):
+    """The perception nodes' harness: publishers added one by one, matched before a test."""
 
     def pub(self, topic, msg_type, qos=RELIABLE):
         self.pubs[topic] = self.tester.create_publisher(msg_type, topic, qos)
         return self.pubs[topic]
 
-    def collect(self, topic, msg_type, qos=RELIABLE):
-        self.got[topic] = []
-        self.tester.create_subscription(msg_type, topic, self.got[topic].append, qos)
-
     def wait_matched(self, timeout_s: float = 3.0):
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            ok = all(p.get_subscription_count() > 0 for p in self.pubs.values())
-            if ok:
-                return
-            self.executor.spin_once(timeout_sec=0.02)
-        raise AssertionError('publishers never matched')
-
-    def spin_until(self, cond, timeout_s: float = 3.0) -> bool:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if cond():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-        return cond()
-
-    def spin_for(self, duration_s: float):
-        end = time.monotonic() + duration_s
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.01)
-
-    def now_s(self) -> float:
-        return self.node.get_clock().now().nanoseconds * 1e-9
-
-    def close(self):
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.tester.destroy_node()
+        if not self.spin_until(lambda: all(p.get_subscription_count() > 0
+                                           for p in self.pubs.values()), timeout_s):
+            raise AssertionError('publishers never matched')
 
 
 @pytest.fixture

@@ -1,0 +1,50 @@
+"""The in-process node harness of test_control_nodes and test_perception_nodes."""
+
+import time
+
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.node import Node
+
+from uam_perception.qos import RELIABLE
+
+
+class NodeHarness:
+    """The node under test and a ``tester`` node in one executor, spun in bounded loops.
+
+    ``collect(topic, type)`` gathers a topic's messages in ``got[topic]``; the test files
+    add their publishers and their own ``wait_matched``.
+    """
+
+    def __init__(self, context, node):
+        self.node = node
+        self.tester = Node('tester', context=context)
+        self.executor = SingleThreadedExecutor(context=context)
+        self.executor.add_node(node)
+        self.executor.add_node(self.tester)
+        self.got = {}
+        self.pubs = {}
+
+    def collect(self, topic, msg_type, qos=RELIABLE):
+        self.got[topic] = []
+        self.tester.create_subscription(msg_type, topic, self.got[topic].append, qos)
+
+    def now_s(self) -> float:
+        return self.node.get_clock().now().nanoseconds * 1e-9
+
+    def spin_until(self, cond, timeout_s: float = 3.0) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.executor.spin_once(timeout_sec=0.01)
+        return cond()
+
+    def spin_for(self, duration_s: float) -> None:
+        end = time.monotonic() + duration_s
+        while time.monotonic() < end:
+            self.executor.spin_once(timeout_sec=0.005)
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.tester.destroy_node()
