@@ -57,13 +57,6 @@ def pick_ros_domain_id(attempts: int = 20) -> int:
     return domain_id
 
 
-def get_free_udp_port(host: str = '127.0.0.1') -> int:
-    """Return a UDP port on ``host`` that the kernel reported free (it may be taken later)."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
-        sock.bind((host, 0))
-        return int(sock.getsockname()[1])
-
-
 @pytest.fixture(scope='session')
 def repo_root() -> pathlib.Path:
     """Return the repository root folder."""
@@ -106,4 +99,5 @@ def rclpy_context(ros_domain_id: int) -> Iterator['rclpy.context.Context']:  # n
 @pytest.fixture
 def free_udp_port() -> Callable[[], int]:
     """Return a callable giving a UDP port on 127.0.0.1 that is free at the time of the call."""
-    return get_free_udp_port
+    from uam_sim.graph import free_udp_port as free_port
+    return free_port

@@ -15,17 +15,11 @@ from uam_bridge.thrust_model import ThrustModel
 from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_perception.geometry import quat_to_rot, rot_z
 from uam_sim.autopilot import SimAutopilot
+from uam_sim.graph import free_udp_port
 
 MASS_KG = 1.5
 WEIGHT_N = MASS_KG * 9.81
 KEY = 'correct horse battery staple'
-
-
-def free_udp_port() -> int:
-    """Return a UDP port that is free on the loopback interface right now."""
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
 
 
 class Pair:

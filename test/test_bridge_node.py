@@ -5,7 +5,6 @@ import math
 import os
 import random
 import signal
-import socket
 import subprocess
 import sys
 import threading
@@ -27,14 +26,9 @@ from uam_bridge.thrust_model import ThrustModel
 from uam_perception.geometry import quat_to_rot, rot_z
 from uam_perception.qos import LATCHED, RELIABLE
 from uam_sim.autopilot import SimAutopilot
+from uam_sim.graph import free_udp_port
 
 MASS_KG = 2.0
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(('127.0.0.1', 0))
-        return s.getsockname()[1]
 
 
 class SimThread:
