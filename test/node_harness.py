@@ -1,4 +1,4 @@
-"""The in-process node harness of test_control_nodes and test_perception_nodes."""
+"""Bounded spins and the in-process node harness of the node tests."""
 
 import time
 
@@ -6,6 +6,23 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
 from uam_perception.qos import RELIABLE
+
+
+def spin_until(executor, cond, timeout_s: float, step_s: float = 0.01) -> bool:
+    """Spin ``executor`` until ``cond()`` holds or ``timeout_s`` passes; return ``cond()``."""
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end:
+        if cond():
+            return True
+        executor.spin_once(timeout_sec=step_s)
+    return cond()
+
+
+def spin_for(executor, duration_s: float, step_s: float = 0.005) -> None:
+    """Spin ``executor`` for ``duration_s``."""
+    end = time.monotonic() + duration_s
+    while time.monotonic() < end:
+        executor.spin_once(timeout_sec=step_s)
 
 
 class NodeHarness:
@@ -32,17 +49,10 @@ class NodeHarness:
         return self.node.get_clock().now().nanoseconds * 1e-9
 
     def spin_until(self, cond, timeout_s: float = 3.0) -> bool:
-        end = time.monotonic() + timeout_s
-        while time.monotonic() < end:
-            if cond():
-                return True
-            self.executor.spin_once(timeout_sec=0.01)
-        return cond()
+        return spin_until(self.executor, cond, timeout_s)
 
     def spin_for(self, duration_s: float) -> None:
-        end = time.monotonic() + duration_s
-        while time.monotonic() < end:
-            self.executor.spin_once(timeout_sec=0.005)
+        spin_for(self.executor, duration_s)
 
     def close(self) -> None:
         self.executor.shutdown()

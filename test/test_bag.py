@@ -10,6 +10,7 @@ import threading
 import time
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from node_harness import spin_until
 import numpy as np
 import pytest
 import rclpy
@@ -246,12 +247,7 @@ class _Graph:
         return node
 
     def spin_until(self, predicate, timeout_s: float) -> bool:
-        deadline = time.monotonic() + timeout_s
-        while time.monotonic() < deadline:
-            if predicate():
-                return True
-            self.executor.spin_once(timeout_sec=0.02)
-        return predicate()
+        return spin_until(self.executor, predicate, timeout_s)
 
     def close(self) -> None:
         for node in self.nodes:

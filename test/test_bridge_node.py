@@ -11,6 +11,7 @@ import threading
 import time
 
 from geometry_msgs.msg import Vector3Stamped
+from node_harness import spin_until
 import numpy as np
 import pytest
 import rclpy
@@ -74,15 +75,6 @@ def graph():
     client.destroy_node()
     sim.stop()
     rclpy.try_shutdown(context=ctx)
-
-
-def spin_until(ex, cond, timeout_s):
-    end = time.monotonic() + timeout_s
-    while time.monotonic() < end:
-        ex.spin_once(timeout_sec=0.01)
-        if cond():
-            return True
-    return cond()
 
 
 def call(ex, client, name, value, timeout_s=5.0):

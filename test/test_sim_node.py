@@ -5,6 +5,7 @@ import time
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
+from node_harness import spin_for, spin_until
 import numpy as np
 import pytest
 from rclpy.executors import SingleThreadedExecutor
@@ -33,14 +34,6 @@ class _Sink(Node):
         self.create_subscription(Imu, 'imu', self.imus.append, RELIABLE)
         self.create_subscription(Odometry, 'ground_truth/odom', self.odoms.append, RELIABLE)
         self.force_pub = self.create_publisher(Vector3Stamped, 'cmd/force', RELIABLE)
-
-
-def _spin(executor, seconds: float, until=None) -> None:
-    end = time.monotonic() + seconds
-    while time.monotonic() < end:
-        executor.spin_once(timeout_sec=0.01)
-        if until is not None and until():
-            return
 
 
 @pytest.fixture
@@ -85,7 +78,7 @@ def test_specific_force_at_hover_is_g_up():
 def test_outputs_frames_stamps_and_hover(graph):
     sim, sink, executor = graph(camera_rate_hz=50.0)
     t_start = sim.get_clock().now().nanoseconds * 1e-9
-    _spin(executor, 1.5, until=lambda: len(sink.images) >= 25 and len(sink.odoms) >= 60)
+    spin_until(executor, lambda: len(sink.images) >= 25 and len(sink.odoms) >= 60, 1.5)
     assert len(sink.images) >= 20, 'camera frames at 50 Hz'
     assert len(sink.odoms) >= 50 and len(sink.imus) >= 50 and len(sink.wrenches) >= 50
     img = sink.images[-1]
@@ -132,7 +125,7 @@ def test_outputs_frames_stamps_and_hover(graph):
 
 def test_force_command_moves_the_plant_and_bad_commands_are_counted(graph):
     sim, sink, executor = graph(camera_rate_hz=25.0)
-    _spin(executor, 0.3, until=lambda: len(sink.odoms) > 5)
+    spin_until(executor, lambda: len(sink.odoms) > 5, 0.3)
     # Thrust vector tilted towards +x: the UAM accelerates along +x, roll/pitch follow.
     f_w = np.array([2.0, 0.0, 1.5 * 9.81])
     bad = Vector3Stamped()
@@ -144,7 +137,7 @@ def test_force_command_moves_the_plant_and_bad_commands_are_counted(graph):
         msg.header.frame_id = 'world'
         msg.vector.x, msg.vector.y, msg.vector.z = (float(v) for v in f_w)
         sink.force_pub.publish(msg)
-        _spin(executor, 0.02)
+        spin_for(executor, 0.02, step_s=0.01)
     assert sim.counters['bad_command'] == 1
     assert sim.counters['commands'] > 20
     odom = sink.odoms[-1]
@@ -157,7 +150,7 @@ def test_mavlink_actuation_launch_hold_until_armed(graph, free_udp_port):
     port = free_udp_port()
     # Nobody answers: the autopilot stays disarmed and the plant keeps its launch hold.
     sim, sink, executor = graph(actuation='mavlink', mavlink_url=f'udpout:127.0.0.1:{port}')
-    _spin(executor, 0.8, until=lambda: len(sink.odoms) > 60)
+    spin_until(executor, lambda: len(sink.odoms) > 60, 0.8)
     assert sim._autopilot is not None and not sim._autopilot.armed
     assert sim._autopilot.counters.heartbeats_sent >= 1
     z = sink.odoms[-1].pose.pose.position.z
@@ -181,7 +174,7 @@ def test_scenario_world_is_the_headless_runners(graph):
 
     scn = load_scenario('paper_sim')
     sim, sink, executor = graph(scenario='paper_sim', seed=3)
-    _spin(executor, 0.6, until=lambda: len(sink.odoms) > 20 and len(sink.images) > 5)
+    spin_until(executor, lambda: len(sink.odoms) > 20 and len(sink.images) > 5, 0.6)
     assert sim.world.disturbance_kind == scn.disturbance_kind == 'time_varying'
     np.testing.assert_allclose(sim.world.p0_w, scn.p0_w)
     np.testing.assert_allclose(sim.world.plant_config.R_c, scn.plant.R_c)
