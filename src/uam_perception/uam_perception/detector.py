@@ -7,7 +7,18 @@ centre of the pixel in column ``j``, row ``i`` is ``(j, i)``.
 
 Tracking: after a detection the next frame is searched first in a region of interest
 around the last corners (their bounding box grown by ``roi_margin_px`` plus
-``roi_margin_frac`` of its size); on a miss there the whole frame is searched.
+``roi_margin_frac`` of its size).
+
+Reacquisition (no track, or a miss in the tracking region): the frame is shrunk by
+``reacquire_decimation`` (``cv2.INTER_AREA``, a box average) and searched with one
+adaptive-threshold window. Each marker of the wanted id found there, and each of the few
+quadrilaterals too small to decode there (a far tag), is scaled back up and searched again
+at full resolution with the full search's settings, in a window around it (its bounding
+box grown by 2.5 marker cells and a pad, see ``TagDetector.__init__``). Inside that window
+the threshold image, the contour and the refinement are the whole frame's, so the corners
+are the full search's; the decimated image only says where to look. Only when this finds
+nothing is the whole frame searched at full resolution. ``TagDetector.last_path`` says
+which path gave the last result.
 
 Corner refinement ``'edge'`` (the default): cv2.aruco's corners sit on the centres of the
 contour pixels, about half a pixel inside the true corner, and its ``subpix`` refinement
@@ -37,8 +48,29 @@ _REFINE = {
 }
 
 
+# Reacquisition: quadrilaterals the decimated search could not decode are still confirmed
+# at full resolution when their cells are below this size, decimated px (under about
+# 2.5 px per cell the shrunk bits are too blurred to decode reliably; larger ones that fail
+# are not the tag), at most _MAX_UNDECODED of them per frame.
+_MIN_DECODE_CELL_PX = 3.0
+_MAX_UNDECODED = 8
+
 _NEXT = np.array([1, 2, 3, 0])
 _PREV = np.array([3, 0, 1, 2])
+
+
+def _grown_box(pts: np.ndarray, margin_px: float,
+               shape: Tuple[int, int]) -> Tuple[int, int, int, int]:
+    """Return ``(x0, y0, x1, y1)``, px: the bounding box of ``pts`` grown, clipped to ``shape``.
+
+    ``x1``, ``y1`` are exclusive; ``shape`` is the image's ``(height, width)``.
+    """
+    h, w = shape
+    lo = pts.min(axis=0)
+    hi = pts.max(axis=0)
+    return (max(0, int(lo[0] - margin_px)), max(0, int(lo[1] - margin_px)),
+            min(w, int(math.ceil(hi[0] + margin_px)) + 1),
+            min(h, int(math.ceil(hi[1] + margin_px)) + 1))
 
 
 class DetectorConfigError(ValueError):
@@ -63,6 +95,10 @@ class DetectorConfig:
             are (3, 23); two windows halve the search time).
         roi_thresh_win_px: the single adaptive-threshold window used in the tracking region,
             px, odd, [3, 99] (one pass: 2-3x faster; a miss falls back to the full search).
+        reacquire_decimation: shrink factor of the reacquisition search, integer [1, 8];
+            1 turns it off (a lost track is searched in the full frame at once).
+        reacquire_thresh_win_px: the single adaptive-threshold window of the reacquisition
+            search, in decimated px, odd, [3, 99].
     """
 
     family: str = 'DICT_APRILTAG_36h11'
@@ -76,6 +112,8 @@ class DetectorConfig:
     min_side_px: float = 8.0
     thresh_win_px: Tuple[int, int] = (5, 15)
     roi_thresh_win_px: int = 7
+    reacquire_decimation: int = 2
+    reacquire_thresh_win_px: int = 5
 
     def __post_init__(self) -> None:
         if not isinstance(self.family, str) or not self.family.startswith('DICT_') or \
@@ -121,6 +159,16 @@ class DetectorConfig:
                 or not 3 <= rw <= 99:
             raise DetectorConfigError(
                 f'roi_thresh_win_px = {rw!r} must be an odd integer in [3, 99]')
+        rd = self.reacquire_decimation
+        if isinstance(rd, bool) or not isinstance(rd, (int, np.integer)) or not 1 <= rd <= 8:
+            raise DetectorConfigError(
+                f'reacquire_decimation = {rd!r} is outside the allowed range [1, 8] (integer)')
+        object.__setattr__(self, 'reacquire_decimation', int(rd))
+        aw = self.reacquire_thresh_win_px
+        if isinstance(aw, bool) or not isinstance(aw, (int, np.integer)) or aw % 2 == 0 \
+                or not 3 <= aw <= 99:
+            raise DetectorConfigError(
+                f'reacquire_thresh_win_px = {aw!r} must be an odd integer in [3, 99]')
         if not isinstance(self.track, bool):
             raise DetectorConfigError(f'track = {self.track!r} must be true or false')
 
@@ -129,8 +177,11 @@ class TagDetector:
     """Detect one fiducial per frame, tracking it with a region of interest.
 
     Counters (read-only use): ``frames``, ``detections``, ``misses``, ``roi_hits`` (found
-    in the tracking region), ``full_searches``, ``wrong_id`` (markers of another id seen),
-    ``bad_frames`` (images refused as malformed).
+    in the tracking region), ``decimated_searches`` and ``decimated_hits`` (reacquisition
+    searches run and found, see the module doc), ``full_searches`` (full-resolution searches
+    of the whole frame), ``wrong_id`` (markers of another id seen at full resolution),
+    ``bad_frames`` (images refused as malformed), ``edge_fallbacks``. ``last_path`` names
+    the path of the last detection: 'roi', 'decimated', 'full', or ``None`` for a miss.
     """
 
     def __init__(self, config: DetectorConfig = DetectorConfig()) -> None:
@@ -155,6 +206,33 @@ class TagDetector:
         roi_params.adaptiveThreshWinSizeMin = int(config.roi_thresh_win_px)
         roi_params.adaptiveThreshWinSizeMax = int(config.roi_thresh_win_px)
         self._roi_detector = cv2.aruco.ArucoDetector(dictionary, roi_params)
+        small_params = cv2.aruco.DetectorParameters()
+        small_params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
+        small_params.adaptiveThreshWinSizeMin = int(config.reacquire_thresh_win_px)
+        small_params.adaptiveThreshWinSizeMax = int(config.reacquire_thresh_win_px)
+        # cv2.aruco's minDistanceToBorder (3 px) stays in the full-resolution confirmation;
+        # the locator uses 1 decimated px so that it keeps tags within 3 d px of the border.
+        small_params.minDistanceToBorder = 1
+        self._small_detector = cv2.aruco.ArucoDetector(dictionary, small_params)
+        # The full search's settings for the confirmation window, its smallest perimeter
+        # rescaled per window to the whole frame's in px (cv2.aruco's is relative to the
+        # image: a small window would otherwise let dozens of noise specks through). The
+        # largest stays relative: 4 window sides bound any marker inside the window, and a
+        # larger bound lets the window's own outline in, which hides the marker.
+        self._window_params = cv2.aruco.DetectorParameters()
+        for name in ('cornerRefinementMethod', 'cornerRefinementWinSize',
+                     'cornerRefinementMinAccuracy', 'cornerRefinementMaxIterations',
+                     'adaptiveThreshWinSizeMin', 'adaptiveThreshWinSizeMax',
+                     'adaptiveThreshWinSizeStep'):
+            setattr(self._window_params, name, getattr(params, name))
+        self._window_detector = cv2.aruco.ArucoDetector(dictionary, self._window_params)
+        self._min_perimeter_rate = float(params.minMarkerPerimeterRate)
+        # Confirmation window of a reacquired marker: 2.5 cells (the quiet zone and more)
+        # plus this pad: the guess's error (2 decimated px), half the largest threshold
+        # window (so the threshold image around the marker is the whole frame's) and
+        # cv2.aruco's minDistanceToBorder (3 px) with 2 px to spare.
+        self._window_pad_px = 2.0 * config.reacquire_decimation + \
+            config.thresh_win_px[1] // 2 + 5.0
         self._cells = int(dictionary.markerSize) + 2
         n = int(config.edge_samples)
         self._edge_t = np.linspace(0.15, 0.85, n)
@@ -165,19 +243,22 @@ class TagDetector:
         self.detections = 0
         self.misses = 0
         self.roi_hits = 0
+        self.decimated_searches = 0
+        self.decimated_hits = 0
         self.full_searches = 0
         self.wrong_id = 0
         self.bad_frames = 0
+        self.last_path: Optional[str] = None
 
     @property
     def stats(self) -> Dict[str, int]:
         """Return the counters as a dict."""
         return {k: getattr(self, k) for k in (
-            'frames', 'detections', 'misses', 'roi_hits', 'full_searches', 'wrong_id',
-            'bad_frames', 'edge_fallbacks')}
+            'frames', 'detections', 'misses', 'roi_hits', 'decimated_searches',
+            'decimated_hits', 'full_searches', 'wrong_id', 'bad_frames', 'edge_fallbacks')}
 
     def reset(self) -> None:
-        """Forget the tracked corners (the next frame is searched in full)."""
+        """Forget the tracked corners (the next frame is searched without a track)."""
         self._last = None
 
     def _refine_edges(self, gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
@@ -261,6 +342,52 @@ class TagDetector:
             return pts + np.array([x0, y0], dtype=np.float64)
         return None
 
+    def _reacquire(self, gray: np.ndarray) -> Optional[np.ndarray]:
+        """Search the decimated frame, then confirm each candidate at full resolution.
+
+        Candidates are the decimated markers of the wanted id, then (at most
+        ``_MAX_UNDECODED``) the quadrilaterals the decimated search could not decode because
+        their cells are under ``_MIN_DECODE_CELL_PX`` decimated px (a far tag). Returns the
+        corners (4, 2) px of the full image, or ``None`` when no candidate is confirmed.
+        """
+        d = self.config.reacquire_decimation
+        h, w = gray.shape
+        hs, ws = h // d, w // d
+        if min(hs, ws) < 16:
+            return None
+        self.decimated_searches += 1
+        # Crop to a multiple of d so that the scale is exactly d on both axes.
+        small = cv2.resize(gray[:hs * d, :ws * d], (ws, hs), interpolation=cv2.INTER_AREA)
+        corners, ids, rejected = self._small_detector.detectMarkers(small)
+        want = int(self.config.tag_id)
+        quads = []
+        if ids is not None:
+            quads = [c for c, i in zip(corners, ids.reshape(-1)) if want < 0 or int(i) == want]
+        undecoded = 0
+        for c in rejected:
+            q = np.asarray(c, dtype=np.float64).reshape(4, 2)
+            cell = float(np.max(np.linalg.norm(q - q[_NEXT], axis=1))) / self._cells
+            if cell < _MIN_DECODE_CELL_PX and undecoded < _MAX_UNDECODED:
+                quads.append(q)
+                undecoded += 1
+        for c in quads:
+            # Decimated pixel (j, i) covers full pixels [d j, d j + d): centre d j + (d - 1) / 2.
+            guess = np.asarray(c, dtype=np.float64).reshape(4, 2) * d + 0.5 * (d - 1)
+            side = float(np.max(np.linalg.norm(guess - guess[_NEXT], axis=1)))
+            margin = 2.5 * side / self._cells + self._window_pad_px
+            x0, y0, x1, y1 = _grown_box(guess, margin, (h, w))
+            if x1 - x0 < 16 or y1 - y0 < 16:
+                continue
+            # The full search's settings: inside the window it sees the same threshold
+            # image, contour and refinement as in the whole frame, hence the same corners.
+            self._window_params.minMarkerPerimeterRate = \
+                self._min_perimeter_rate * max(h, w) / max(x1 - x0, y1 - y0)
+            self._window_detector.setDetectorParameters(self._window_params)
+            found = self._search(gray[y0:y1, x0:x1], x0, y0, self._window_detector)
+            if found is not None:
+                return found
+        return None
+
     def detect(self, gray: np.ndarray) -> Optional[np.ndarray]:
         """Return the tag corners, shape (4, 2) float64 px in cv2.aruco order, or ``None``.
 
@@ -268,6 +395,7 @@ class TagDetector:
         input returns ``None`` and counts in ``bad_frames``, it never raises.
         """
         self.frames += 1
+        self.last_path = None
         img = np.asarray(gray)
         if img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
@@ -275,22 +403,29 @@ class TagDetector:
             self.bad_frames += 1
             self.misses += 1
             return None
-        found = None
+        found, path = None, None
         if self.config.track and self._last is not None:
             h, w = img.shape
-            lo = self._last.min(axis=0)
-            hi = self._last.max(axis=0)
-            m = self.config.roi_margin_px + self.config.roi_margin_frac * float(np.max(hi - lo))
-            x0, y0 = max(0, int(lo[0] - m)), max(0, int(lo[1] - m))
-            x1, y1 = min(w, int(math.ceil(hi[0] + m)) + 1), min(h, int(math.ceil(hi[1] + m)) + 1)
+            size = float(np.max(self._last.max(axis=0) - self._last.min(axis=0)))
+            m = self.config.roi_margin_px + self.config.roi_margin_frac * size
+            x0, y0, x1, y1 = _grown_box(self._last, m, (h, w))
             if x1 - x0 >= 16 and y1 - y0 >= 16 and (x1 - x0) * (y1 - y0) < 0.8 * w * h:
                 found = self._search(img[y0:y1, x0:x1], x0, y0, self._roi_detector)
                 if found is not None:
                     self.roi_hits += 1
+                    path = 'roi'
+        if found is None and self.config.reacquire_decimation > 1:
+            found = self._reacquire(img)
+            if found is not None:
+                self.decimated_hits += 1
+                path = 'decimated'
         if found is None:
             self.full_searches += 1
             found = self._search(img, 0, 0, self._detector)
+            if found is not None:
+                path = 'full'
         self._last = found
+        self.last_path = path
         if found is None:
             self.misses += 1
         else:
