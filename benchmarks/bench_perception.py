@@ -7,7 +7,18 @@ Frames are rendered by the scenario's camera along the ``paper_sim`` sliding ref
 - moments: undistort + rotate into V + moments (7) + the q_dot Kalman update;
 - total = decode + detect + moments (target: <= 2 ms median).
 
-    python benchmarks/bench_perception.py [--frames N] [--scenario NAME]
+Then the detector alone on frames rendered at several distances (close range, the contact
+depth, the stand-off, the far start), random lateral offsets and tilts, each frame timed
+``--repeats`` times on three paths:
+- track: ``detect`` with the track of the same frame (the tracking region);
+- reacquire: ``detect`` after ``reset()`` (decimated search + full-resolution window);
+- full: ``detect`` after ``reset()`` with ``reacquire_decimation=1`` (the whole frame at
+  full resolution, the fallback), for comparison;
+with the corner error of each path against the corners the renderer drew (px, max and
+RMS of the corner distance) and the reacquisition target (<= 4 ms median per frame).
+
+    python benchmarks/bench_perception.py [--frames N] [--scenario NAME] [--poses N]
+                                          [--repeats N]
 
 Prints each figure with its unit; MISSED beside a figure over its target; always exits 0.
 """
@@ -19,6 +30,11 @@ import time
 import numpy as np
 
 TARGET_MEDIAN_MS = 2.0
+REACQUIRE_TARGET_MEDIAN_MS = 4.0
+# Distance groups of the reacquisition figures: (name, depth q_z of the tag, m).
+DEPTHS = (('close 0.15 m', 0.15), ('contact 0.35 m', 0.35), ('stand-off 0.5 m', 0.5),
+          ('far start 0.9 m', 0.9))
+PATHS = ('track', 'reacquire', 'full')
 
 
 def _poses(scn, n: int, rng: np.random.Generator):
@@ -80,8 +96,8 @@ def run(frames: int, scenario: str) -> int:
     total = np.add(np.add(t_decode, t_detect), t_moments) * 1e3
     print(f'bench_perception: {frames} frames {w}x{h} of {scn.name}, {misses} without a tag')
     st = detector.stats
-    print(f'  detector: {st["roi_hits"]} found in the tracking region, '
-          f'{st["full_searches"]} full-frame searches')
+    print(f'  detector: {st["roi_hits"]} found in the tracking region, {st["decimated_hits"]} '
+          f'reacquired decimated, {st["full_searches"]} full-frame searches')
     for name, values in (('render (sim, not counted)', t_render), ('decode', t_decode),
                          ('detect', t_detect), ('moments + q_dot', t_moments)):
         ms = np.asarray(values) * 1e3
@@ -93,13 +109,105 @@ def run(frames: int, scenario: str) -> int:
     return 0
 
 
+def _reacquire_poses(scn, camera, q_z: float, n: int, rng: np.random.Generator):
+    """Yield ``(frame copy, drawn corners)`` at depth ``q_z``: random offsets and tilts."""
+    from uam_perception.geometry import rot_z, rot_zyx
+    r_cam0 = rot_z(scn.yaw0_rad) @ np.asarray(scn.plant.R_c)
+    half_u = 0.5 * scn.camera.width / scn.camera.focal_px
+    half_v = 0.5 * scn.camera.height / scn.camera.focal_px
+    made = 0
+    while made < n:
+        q = np.array([rng.uniform(-0.8, 0.8) * half_u * q_z,
+                      rng.uniform(-0.8, 0.8) * half_v * q_z, q_z])
+        r_cam = r_cam0 @ rot_zyx(*rng.uniform(-0.1, 0.1, 3))
+        frame = camera.render(scn.p_star_w(q), r_cam)
+        drawn = camera.last_rendered_corners
+        if drawn is None or not camera.corners_visible(drawn, 4.0):
+            continue
+        made += 1
+        yield frame.copy(), drawn
+
+
+def _timed(detector, frame: np.ndarray, reset: bool):
+    """Return ``(seconds, corners, path)`` of one ``detect`` (after ``reset()`` if asked)."""
+    if reset:
+        detector.reset()
+    t0 = time.perf_counter()
+    corners = detector.detect(frame)
+    return time.perf_counter() - t0, corners, detector.last_path
+
+
+def _ms(values) -> str:
+    ms = np.asarray(values) * 1e3
+    return f'{np.median(ms):6.2f} /{np.percentile(ms, 90):6.2f}'
+
+
+def run_reacquire(scenario: str, poses: int, repeats: int) -> int:
+    """Time tracking, reacquisition and the full-frame search; print them; return 0."""
+    from uam_perception.detector import DetectorConfig, TagDetector
+    from uam_sim.scenario import load_scenario
+
+    scn = load_scenario(scenario)
+    camera = scn.make_camera(0)
+    cfg = DetectorConfig(family=scn.camera.tag_family, tag_id=scn.camera.tag_id)
+    det = TagDetector(cfg)
+    full = TagDetector(DetectorConfig(family=cfg.family, tag_id=cfg.tag_id,
+                                      reacquire_decimation=1))
+    rng = np.random.default_rng(1)
+    times = {k: [] for k in PATHS}
+    errors = {k: [] for k in PATHS}
+    paths = {k: {} for k in PATHS}
+    print(f'reacquisition: {len(DEPTHS)} distances x {poses} poses of {scn.name}, '
+          f'{scn.camera.width}x{scn.camera.height}, each timed {repeats} times; '
+          f'decimation {cfg.reacquire_decimation}')
+    print(f'  {"distance":16s} {"tag px":>6s}   ms median / p90:  {"track":>13s} '
+          f'{"reacquire":>13s} {"full":>13s}   reacquire')
+    for name, q_z in DEPTHS:
+        group = {k: [] for k in PATHS}
+        for frame, drawn in _reacquire_poses(scn, camera, q_z, poses, rng):
+            det.reset()
+            det.detect(frame)  # the track of the first 'track' timing; 'reacquire' renews it
+            for _ in range(repeats):
+                # Interleaved, so that a load change on the machine hits the three alike.
+                for key, detector, reset in (('track', det, False), ('reacquire', det, True),
+                                             ('full', full, True)):
+                    dt, corners, path = _timed(detector, frame, reset)
+                    group[key].append(dt)
+                    paths[key][path] = paths[key].get(path, 0) + 1
+                    if corners is not None:
+                        errors[key].append(np.linalg.norm(corners - drawn, axis=1))
+        med = np.median(group['reacquire']) * 1e3
+        flag = 'met' if med <= REACQUIRE_TARGET_MEDIAN_MS else 'MISSED'
+        side = scn.camera.focal_px * scn.camera.tag_size_m / q_z
+        print(f'  {name:16s} {side:6.0f}   {"":17s}{_ms(group["track"])} '
+              f'{_ms(group["reacquire"])} {_ms(group["full"])}   {flag}')
+        for k in PATHS:
+            times[k] += group[k]
+    print(f'  {"all":16s} {"":6s}   {"":17s}{_ms(times["track"])} {_ms(times["reacquire"])} '
+          f'{_ms(times["full"])}')
+    for k in PATHS:
+        err = np.concatenate(errors[k]) if errors[k] else np.array([np.nan])
+        counts = ', '.join(f'{p} {n}' for p, n in sorted(paths[k].items(), key=str))
+        print(f'  {k:9s} corner error vs drawn: max {np.max(err):5.3f} px, RMS '
+              f'{np.sqrt(np.mean(err ** 2)):5.3f} px   paths: {counts}')
+    med = float(np.median(times['reacquire'])) * 1e3
+    flag = 'met' if med <= REACQUIRE_TARGET_MEDIAN_MS else 'MISSED'
+    print(f'  reacquisition after reset(): median {med:.2f} ms '
+          f'(target median <= {REACQUIRE_TARGET_MEDIAN_MS} ms) {flag}; full-frame search '
+          f'median {np.median(times["full"]) * 1e3:.2f} ms')
+    return 0
+
+
 def main(argv=None) -> int:
     """Command-line entry."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--frames', type=int, default=500)
     ap.add_argument('--scenario', default='paper_sim')
+    ap.add_argument('--poses', type=int, default=30, help='frames per distance (reacquisition)')
+    ap.add_argument('--repeats', type=int, default=5, help='timings per frame and path')
     args = ap.parse_args(argv)
-    return run(max(10, args.frames), args.scenario)
+    run(max(10, args.frames), args.scenario)
+    return run_reacquire(args.scenario, max(3, args.poses), max(1, args.repeats))
 
 
 if __name__ == '__main__':
