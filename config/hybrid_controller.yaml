@@ -35,10 +35,29 @@ hybrid_controller:
     t_abort_s: 0.05                               # low-pass of the force for the f_abort test, s
     t_contact_timeout_s: 15.0                     # no contact within this -> RETREAT, s
     t_lost_s: 0.5                                 # tag lost longer than this -> HOLD, s
-    f_abort_n: 25.0                               # contact force above this -> RETREAT, N
+    f_abort_n: 0.0                                # contact force above this -> RETREAT, N (0 = 2 h*_z)
     t_stale_s: 0.3                                # attitude or force data older than this -> HOLD, s
     retreat_depth_m: 0.6                          # q*_z of the retreat, m (> contact_depth_m)
     retreat_time_s: 4.0                           # RETREAT lasts this long before DONE, s
+    t_lost_contact_s: 0.2                         # in or near contact, tag lost longer than this -> HOLD with a back-off, s
+    t_hold_max_s: 1.0                             # longest commanding without image feedback, then HANDOVER, s
+    backoff_speed_mps: 0.1                        # largest speed of the HOLD / RETREAT references and of the blind back-off, m/s
+    backoff_accel_mps2: 1.0                       # acceleration of the blind back-off, m/s^2
+    backoff_distance_m: 0.06                      # length of the blind back-off along the surface normal, m
+    approach_speed_mps: 0.1                       # largest approach speed in CONTACT before the touch, m/s
+    touch_speed_mps: 0.03                         # approach speed within slow_zone_m of the contact depth, m/s
+    slow_zone_m: 0.05                             # the slow part of the approach, m
+    approach_overshoot_m: 0.05                    # the approach reference goes this far past the contact depth, m
+    env_tilt_rad: 0.55                            # safety envelope: largest commanded tilt, rad
+    env_thrust_frac: 0.95                         # safety envelope: largest commanded thrust / f_max_n
+    env_accel_mps2: 4.0                           # safety envelope: largest commanded image acceleration, m/s^2
+    env_jerk_mps3: 30.0                           # safety envelope: largest rate of the low-passed acceleration, m/s^3
+    env_filter_s: 0.1                             # safety envelope: low-pass of the acceleration for its rate, s
+    env_time_s: 0.1                               # safety envelope: time outside it before the reaction, s
+    env_distance_m: 0.25                          # safety envelope: largest growth of |e| beyond its value at the mode's entry, m
+    auto_resume: false                            # HANDOVER -> POSITIONING by itself once the tag is tracked and still
+    t_resume_s: 2.0                               # auto_resume: the tag tracked and still this long, s
+    resume_rate_mps: 0.05                         # auto_resume: |q_dot| below this counts as still, m/s
     trajectory.type: 'ramp_sine'                  # sliding reference: ramp_sine | rectangle | raster | hold | file
     trajectory.file: ''                           # taught trajectory file (YAML/CSV) for type file
     trajectory.duration_s: 10.0                   # ramp_sine / hold: sliding duration, s

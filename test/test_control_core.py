@@ -200,7 +200,9 @@ def test_force_abort_and_stale_inputs():
     spike = ControlInput(0.0, np.zeros(3), np.zeros(3), push, np.zeros(3))
     ctl.step(spike)                       # a single-sample impact spike is not an overload
     assert ctl.mode == POSITIONING
-    for k in range(1, 15):                # a sustained 25 N is
+    # a sustained 25 N is (within 0.1 s; a push the thrust cannot hold then also leaves the
+    # safety envelope, a later reaction that test_failsafe.py covers)
+    for k in range(1, 8):
         ctl.step(ControlInput(k * DT, np.zeros(3), np.zeros(3), push, np.zeros(3)))
     assert ctl.mode == RETREAT
     assert 'f_abort' in ctl.log.entries[-1][2]

@@ -7,7 +7,7 @@
 # v in [137, 343] px (level body); test_scenario.py checks it along the whole reference.
 name: paper_experiment_a
 description: Table IV Task A, board in front, slide along a taught rectangle
-duration_s: 40.0
+duration_s: 45.0
 seed: 0
 rates: {physics_hz: 500.0, camera_hz: 50.0, control_hz: 50.0}
 camera_delay_frames: 1
@@ -67,6 +67,10 @@ mission:
   standoff_m: 0.15
   contact_depth_m: 0.6
   retreat_m: 0.2
+  # h* is 0.5 N and the board's damping 80 N s/m: touching at 6 mm/s keeps the onset
+  # (about c v + f_detect) under 1.5 h* (docs/safety.md)
+  touch_speed_mps: 0.006
+  slow_zone_m: 0.04
   trajectory:
     type: rectangle
     center_m: [0.0, 0.0]

@@ -9,7 +9,7 @@
 # (0.3, 1, 0) (normalised) varying +-30 % over 6 s, plus 0.15 N turbulence (0.3 s).
 name: paper_experiment_b
 description: Table IV Task B, 30 s of contact on the board under a fan-like gust
-duration_s: 45.0
+duration_s: 52.0
 seed: 0
 rates: {physics_hz: 500.0, camera_hz: 50.0, control_hz: 50.0}
 camera_delay_frames: 1
@@ -79,6 +79,13 @@ mission:
   standoff_m: 0.15
   contact_depth_m: 0.6
   retreat_m: 0.2
+  # h* is 0.5 N and the board's damping 80 N s/m: touching at 6 mm/s keeps the onset
+  # (about c v + f_detect) under 1.5 h* (docs/safety.md)
+  touch_speed_mps: 0.006
+  slow_zone_m: 0.04
+  # Task B holds 0.5 N on a board under a fan's gusts: 2 h* = 1.0 N is within the gusts'
+  # force swing (seen: 1.01 N low-passed at 19 s), so the board case aborts at 3 h*
+  f_abort_n: 1.5
   trajectory:
     type: hold
     duration_s: 30.0

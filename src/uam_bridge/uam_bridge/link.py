@@ -67,8 +67,8 @@ class LinkConfig:
             setpoint is sent, s.
         failsafe_timeout_s: age after which the hold mode is requested, s (> command
             timeout).
-        failsafe_mode: ``'hold'`` (PX4 AUTO.LOITER, ArduPilot ALT_HOLD), ``'posctl'`` (PX4
-            POSCTL, ArduPilot ALT_HOLD) or ``'land'`` (PX4 AUTO.LAND, ArduPilot LAND).
+        failsafe_mode: ``'hold'`` (PX4 AUTO.LOITER, ArduPilot LOITER), ``'posctl'`` (PX4
+            POSCTL, ArduPilot POSHOLD) or ``'land'`` (PX4 AUTO.LAND, ArduPilot LAND).
         link_timeout_s: heartbeat silence after which the link counts as lost, s.
         heartbeat_period_s: our heartbeat period, s.
         attitude_rate_hz: requested ATTITUDE_QUATERNION rate, Hz, [100, 1000].

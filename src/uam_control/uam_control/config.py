@@ -170,12 +170,39 @@ class MissionConfig:
             this, s (>= 0).
         t_contact_timeout_s: no contact within this -> RETREAT, s (> 0).
         t_lost_s: tag lost longer than this -> HOLD, s (> 0).
-        f_abort_n: contact force above this -> RETREAT, N (> f_detect_n).
+        f_abort_n: contact force above this -> RETREAT, N (> f_detect_n; 0 = 2 h*_z).
         t_abort_s: time constant of the low-pass the abort test applies, s (> 0): an
             impact spike of a few ms is not an overload.
         t_stale_s: attitude or force data older than this -> HOLD, s (> 0).
         retreat_depth_m: ``q*_z`` of the retreat, m (> contact_depth_m).
         retreat_time_s: RETREAT lasts this long before DONE, s (> 0).
+
+    Failsafes (docs/safety.md):
+        t_lost_contact_s: in or near contact, the tag lost longer than this -> HOLD with a
+            back-off, s (> 0; <= t_lost_s).
+        t_hold_max_s: the longest the controller commands without image feedback, counted
+            from the last image; then HANDOVER to the autopilot's own hold, s (> t_lost_s).
+        backoff_speed_mps: the largest speed of every reference that moves away from the
+            surface (HOLD, RETREAT) and of the blind back-off, m/s (> 0).
+        backoff_accel_mps2: acceleration of the blind back-off profile, m/s^2 (> 0).
+        backoff_distance_m: length of the blind back-off along the surface normal, m (> 0).
+        approach_speed_mps: largest approach speed in CONTACT before the touch, m/s (> 0).
+        touch_speed_mps: approach speed within ``slow_zone_m`` of the contact depth, m/s
+            (> 0, <= approach_speed_mps): the damper force at the touch is about
+            ``c_env * touch_speed``, which keeps the onset under 1.5 h*.
+        slow_zone_m: the slow part of the approach, m (> 0).
+        approach_overshoot_m: the approach reference goes this far past the contact depth
+            (so that a surface further than expected is still reached), m (>= 0).
+        env_tilt_rad, env_thrust_frac, env_accel_mps2, env_jerk_mps3, env_distance_m: the
+            safety envelope, checked in every mode that commands with image feedback: the
+            commanded tilt, the commanded thrust as a fraction of ``f_max``, the commanded
+            image acceleration and its rate (low-passed over ``env_filter_s``), and how far
+            |e| grew beyond its value at the mode's entry. Outside it for ``env_time_s``
+            (a single-sample spike is not a failure): RETREAT from CONTACT or SLIDING,
+            HANDOVER otherwise.
+        auto_resume: in HANDOVER, go back to POSITIONING by itself once the tag has been
+            tracked for ``t_resume_s`` with |q_dot| below ``resume_rate_mps``; otherwise
+            only ``start()`` resumes.
     """
 
     contact_depth_m: float = 0.35
@@ -192,26 +219,64 @@ class MissionConfig:
     t_force_ramp_s: float = 1.0
     t_contact_timeout_s: float = 15.0
     t_lost_s: float = 0.5
-    f_abort_n: float = 25.0
+    f_abort_n: float = 0.0
     t_abort_s: float = 0.05
     t_stale_s: float = 0.3
     retreat_depth_m: float = 0.6
     retreat_time_s: float = 4.0
+    t_lost_contact_s: float = 0.2
+    t_hold_max_s: float = 1.0
+    backoff_speed_mps: float = 0.1
+    backoff_accel_mps2: float = 1.0
+    backoff_distance_m: float = 0.06
+    approach_speed_mps: float = 0.1
+    touch_speed_mps: float = 0.03
+    slow_zone_m: float = 0.05
+    approach_overshoot_m: float = 0.05
+    env_tilt_rad: float = 0.55
+    env_thrust_frac: float = 0.95
+    env_accel_mps2: float = 4.0
+    env_jerk_mps3: float = 30.0
+    env_filter_s: float = 0.1
+    env_time_s: float = 0.1
+    env_distance_m: float = 0.25
+    auto_resume: bool = False
+    t_resume_s: float = 2.0
+    resume_rate_mps: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ('contact_depth_m', 'standoff_m', 'tol_m', 'f_detect_n', 'force_tol_n',
                      'force_filter_s', 'f_approach_n', 't_abort_s',
-                     't_contact_timeout_s', 't_lost_s', 't_stale_s', 'retreat_time_s'):
+                     't_contact_timeout_s', 't_lost_s', 't_stale_s', 'retreat_time_s',
+                     't_lost_contact_s', 't_hold_max_s', 'backoff_speed_mps',
+                     'backoff_accel_mps2', 'backoff_distance_m', 'approach_speed_mps',
+                     'touch_speed_mps', 'slow_zone_m', 'env_accel_mps2', 'env_jerk_mps3',
+                     'env_filter_s', 'env_time_s', 'env_distance_m', 't_resume_s',
+                     'resume_rate_mps'):
             require_positive(name, getattr(self, name))
-        for name in ('t_settle_s', 't_detect_s', 't_force_settle_s', 't_force_ramp_s'):
+        for name in ('t_settle_s', 't_detect_s', 't_force_settle_s', 't_force_ramp_s',
+                     'approach_overshoot_m'):
             require_range(name, getattr(self, name), 0.0, 1e4)
+        require_range('env_tilt_rad', self.env_tilt_rad, 1e-3, np.pi / 2)
+        require_range('env_thrust_frac', self.env_thrust_frac, 0.1, 1.0)
         xy = np.asarray(self.approach_xy_m, dtype=float).reshape(2)
         for i, v in enumerate(xy):
             require_finite(f'approach_xy_m[{i}]', v)
         object.__setattr__(self, 'approach_xy_m', (float(xy[0]), float(xy[1])))
-        if require_positive('f_abort_n', self.f_abort_n) <= self.f_detect_n:
-            raise ConfigError(f'f_abort_n = {self.f_abort_n} must be > f_detect_n = '
-                              f'{self.f_detect_n}')
+        object.__setattr__(self, 'auto_resume', bool(self.auto_resume))
+        if require_range('f_abort_n', self.f_abort_n, 0.0, 1e6) != 0.0 and \
+                self.f_abort_n <= self.f_detect_n:
+            raise ConfigError(f'f_abort_n = {self.f_abort_n} must be 0 (= 2 h*_z) or > '
+                              f'f_detect_n = {self.f_detect_n}')
+        if self.t_lost_contact_s > self.t_lost_s:
+            raise ConfigError(f't_lost_contact_s = {self.t_lost_contact_s} must be <= '
+                              f't_lost_s = {self.t_lost_s}')
+        if self.t_hold_max_s <= self.t_lost_s:
+            raise ConfigError(f't_hold_max_s = {self.t_hold_max_s} must be > t_lost_s = '
+                              f'{self.t_lost_s} (HOLD needs time to act)')
+        if self.touch_speed_mps > self.approach_speed_mps:
+            raise ConfigError(f'touch_speed_mps = {self.touch_speed_mps} must be <= '
+                              f'approach_speed_mps = {self.approach_speed_mps}')
         if require_positive('retreat_depth_m', self.retreat_depth_m) <= self.contact_depth_m:
             raise ConfigError(f'retreat_depth_m = {self.retreat_depth_m} must be > '
                               f'contact_depth_m = {self.contact_depth_m}')

@@ -36,6 +36,9 @@ class ObserverConfig:
         force_filter_tau_s: low-pass of the measured contact force, s (0 = raw, the
             default: the observer's own dynamics low-pass ``d_hat``; a filtered force here
             only reappears in ``d_hat`` as ``f_e - f_e_filtered``).
+        max_gap_s: a longer time between two image samples is not integrated (there was
+            no image rate to integrate): ``s_hat`` restarts at the new ``s`` and ``d_hat``
+            stays frozen at its last value, inside its bound, s (> 0).
     """
 
     mass_kg: float
@@ -46,9 +49,11 @@ class ObserverConfig:
     max_step_s: float = 0.005
     d_limit_n: float = 10.0
     force_filter_tau_s: float = 0.0
+    max_gap_s: float = 0.2
 
     def __post_init__(self) -> None:
-        for name in ('mass_kg', 'k_s', 'lambda_', 'k_d', 'max_step_s', 'd_limit_n'):
+        for name in ('mass_kg', 'k_s', 'lambda_', 'k_d', 'max_step_s', 'd_limit_n',
+                     'max_gap_s'):
             require_positive(name, getattr(self, name))
         require_range('force_filter_tau_s', self.force_filter_tau_s, 0.0, 1.0)
 
@@ -69,6 +74,7 @@ class DisturbanceObserver:
         self.d_o = np.zeros(3)
         self._d_hat = np.zeros(3)
         self.s_tilde = np.zeros(3)
+        self.gaps = 0          # image gaps longer than max_gap_s, not integrated
         self._force_filter = ForceFilter(config.force_filter_tau_s)
         k = config.k_s * config.k_d + 1.0
         self._kd_rv_m = config.k_d * self.r_v
@@ -110,6 +116,14 @@ class DisturbanceObserver:
         f_e = self._force_filter.update(dt_s, f_e_w)
         if dt_s <= 0.0:
             return self.d_hat
+        if dt_s > c.max_gap_s:
+            # no image rate over the gap: restart s_hat at s, keep d_o (d_hat frozen)
+            self.s_hat = np.array([s0, s1, s2])
+            self.s_tilde = np.zeros(3)
+            self.gaps += 1
+            lim = c.d_limit_n
+            self._d_hat = np.array([min(max(x, -lim), lim) for x in self.d_o.tolist()])
+            return self._d_hat.copy()
         ext = np.asarray(f_w, dtype=float) + f_e
         if known_w is not None:
             ext = ext + np.asarray(known_w, dtype=float)

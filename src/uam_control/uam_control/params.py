@@ -73,12 +73,50 @@ MISSION_PARAMETERS: Dict[str, ParamSpec] = {
     't_abort_s': (0.05, 'low-pass of the force for the f_abort test, s', (1e-3, 10.0), True),
     't_contact_timeout_s': (15.0, 'no contact within this -> RETREAT, s', (1e-3, 1e4), True),
     't_lost_s': (0.5, 'tag lost longer than this -> HOLD, s', (1e-3, 1e4), True),
-    'f_abort_n': (25.0, 'contact force above this -> RETREAT, N', (1e-3, 1e4), True),
+    'f_abort_n': (0.0, 'contact force above this -> RETREAT, N (0 = 2 h*_z)', (0.0, 1e4),
+                  True),
     't_stale_s': (0.3, 'attitude or force data older than this -> HOLD, s', (1e-3, 1e4),
                   True),
     'retreat_depth_m': (0.6, 'q*_z of the retreat, m (> contact_depth_m)', (1e-3, 100.0),
                         True),
     'retreat_time_s': (4.0, 'RETREAT lasts this long before DONE, s', (1e-3, 1e4), True),
+    't_lost_contact_s': (0.2, 'in or near contact, tag lost longer than this -> HOLD with a '
+                         'back-off, s (<= t_lost_s)', (1e-3, 1e4), True),
+    't_hold_max_s': (1.0, 'longest commanding without image feedback, then HANDOVER to the '
+                     'autopilot hold, s (> t_lost_s)', (1e-3, 1e4), True),
+    'backoff_speed_mps': (0.1, 'largest speed of the HOLD / RETREAT references and of the '
+                          'blind back-off, m/s', (1e-4, 10.0), True),
+    'backoff_accel_mps2': (1.0, 'acceleration of the blind back-off, m/s^2', (1e-3, 20.0),
+                           True),
+    'backoff_distance_m': (0.06, 'length of the blind back-off along the surface normal, m',
+                           (1e-3, 5.0), True),
+    'approach_speed_mps': (0.1, 'largest approach speed in CONTACT before the touch, m/s',
+                           (1e-4, 10.0), True),
+    'touch_speed_mps': (0.03, 'approach speed within slow_zone_m of the contact depth, m/s',
+                        (1e-4, 10.0), True),
+    'slow_zone_m': (0.05, 'the slow part of the approach, m', (1e-4, 10.0), True),
+    'approach_overshoot_m': (0.05, 'the approach reference goes this far past the contact '
+                             'depth, m', (0.0, 10.0), True),
+    'env_tilt_rad': (0.55, 'safety envelope: largest commanded tilt, rad', (1e-3, 1.5708),
+                     True),
+    'env_thrust_frac': (0.95, 'safety envelope: largest commanded thrust / f_max_n',
+                        (0.1, 1.0), True),
+    'env_accel_mps2': (4.0, 'safety envelope: largest commanded image acceleration, m/s^2',
+                       (1e-3, 1e3), True),
+    'env_jerk_mps3': (30.0, 'safety envelope: largest rate of the low-passed commanded '
+                      'acceleration, m/s^3', (1e-3, 1e5), True),
+    'env_filter_s': (0.1, 'safety envelope: low-pass of the acceleration for its rate, s',
+                     (1e-3, 10.0), True),
+    'env_time_s': (0.1, 'safety envelope: time outside it before the reaction, s',
+                   (1e-3, 10.0), True),
+    'env_distance_m': (0.25, 'safety envelope: largest growth of |e| beyond its value at the '
+                       "mode's entry, m", (1e-3, 100.0), True),
+    'auto_resume': (False, 'HANDOVER -> POSITIONING by itself once the tag is tracked and '
+                    'still (otherwise only controller/start)', None, True),
+    't_resume_s': (2.0, 'auto_resume: the tag tracked and still this long, s', (1e-3, 1e4),
+                   True),
+    'resume_rate_mps': (0.05, 'auto_resume: |q_dot| below this counts as still, m/s',
+                        (1e-4, 10.0), True),
 }
 
 TRAJECTORY_TYPES = ('ramp_sine', 'rectangle', 'raster', 'hold', 'file')

@@ -156,6 +156,11 @@ MISSION_SCHEMA = {
     'standoff_m': _f(0.0, 5.0, 'extra depth before contact, m'),
     'contact_depth_m': _f(0.01, 10.0, 'q*_z while in contact, m'),
     'retreat_m': _f(0.0, 5.0, 'extra depth when retreating, m'),
+    'touch_speed_mps': _f(1e-4, 1.0, 'approach speed within slow_zone_m of the contact '
+                          'depth, m/s (keeps the contact onset under 1.5 h*)', False, 0.03),
+    'slow_zone_m': _f(1e-3, 1.0, 'the slow part of the approach, m', False, 0.05),
+    'f_abort_n': _f(0.0, 1e3, 'contact force above this -> RETREAT, N (0 = 2 h*_z)', False,
+                    0.0),
     'trajectory': 'trajectory',  # validated with TRAJECTORY_SCHEMAS[type]
 }
 
@@ -330,6 +335,9 @@ class MissionConfig:
     contact_depth_m: float
     retreat_m: float
     trajectory: TrajectoryConfig
+    touch_speed_mps: float = 0.03
+    slow_zone_m: float = 0.05
+    f_abort_n: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -490,7 +498,9 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
     traj = TrajectoryConfig(type=ttype, duration_s=duration, depth_m=ms['contact_depth_m'],
                             params=MappingProxyType(tr))
     mission = MissionConfig(standoff_m=ms['standoff_m'], contact_depth_m=ms['contact_depth_m'],
-                            retreat_m=ms['retreat_m'], trajectory=traj)
+                            retreat_m=ms['retreat_m'], trajectory=traj,
+                            touch_speed_mps=ms['touch_speed_mps'],
+                            slow_zone_m=ms['slow_zone_m'], f_abort_n=ms['f_abort_n'])
     a = v['virtual_camera']['rot_zyx_deg']
     return Scenario(
         name=v['name'], description=v['description'], duration_s=v['duration_s'],

@@ -59,8 +59,9 @@ def mission_config(scn: Scenario, **overrides: Any) -> MissionConfig:
 
     The force thresholds scale with the desired force ``h*_z``: contact is detected at
     ``min(1 N, h*_z / 2)`` (Table IV's 0.5 N would never exceed a fixed 1 N once the impact
-    has died out), the approach force is ``min(2 N, h*_z)`` and the abort threshold
-    ``max(25 N, 5 h*_z)``.
+    has died out), the approach force is ``min(2 N, h*_z)``; the abort threshold is the
+    scenario's ``mission.f_abort_n``, by default the core's ``2 h*_z`` (the most the
+    surface may see, docs/safety.md).
     """
     m = scn.mission
     q0 = m.trajectory.sample(0.0)[0]
@@ -70,7 +71,7 @@ def mission_config(scn: Scenario, **overrides: Any) -> MissionConfig:
         approach_xy_m=(float(q0[0]), float(q0[1])),
         retreat_depth_m=m.contact_depth_m + max(m.retreat_m, 1e-3),
         f_detect_n=min(1.0, 0.5 * h_z), f_approach_n=min(2.0, h_z),
-        f_abort_n=max(25.0, 5.0 * h_z))
+        touch_speed_mps=m.touch_speed_mps, slow_zone_m=m.slow_zone_m, f_abort_n=m.f_abort_n)
     values.update(overrides)
     return MissionConfig(**values)
 

@@ -414,7 +414,7 @@ def teach(scn: Scenario, output: Optional[Union[str, Path]] = None,
 
 
 # -- repeating -------------------------------------------------------------------------------
-APPROACH_BUDGET_S = 14.0   # positioning (~4 s) + contact and force settling (~3 s), margin
+APPROACH_BUDGET_S = 20.0   # positioning (~4 s) + slow approach (~8 s) + force settling
 
 
 def with_trajectory(scn: Scenario, trajectory: TaughtTrajectory) -> Scenario:
