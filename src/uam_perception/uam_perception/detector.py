@@ -54,6 +54,9 @@ _REFINE = {
 # are not the tag), at most _MAX_UNDECODED of them per frame.
 _MIN_DECODE_CELL_PX = 3.0
 _MAX_UNDECODED = 8
+# The confirmation window: the marker's bounding box grown by this many cells (the quiet
+# zone and more) plus a pad (see TagDetector.__init__).
+_WINDOW_CELLS = 2.5
 
 _NEXT = np.array([1, 2, 3, 0])
 _PREV = np.array([3, 0, 1, 2])
@@ -98,7 +101,9 @@ class DetectorConfig:
         reacquire_decimation: shrink factor of the reacquisition search, integer [1, 8];
             1 turns it off (a lost track is searched in the full frame at once).
         reacquire_thresh_win_px: the single adaptive-threshold window of the reacquisition
-            search, in decimated px, odd, [3, 99].
+            search, in decimated px, odd, [3, 99] (3 found as many tags as 5 or 7 in
+            renders with noise up to 12 grey levels and blur up to 1.5 px, at a quarter of
+            the cost; the corners come from the full-resolution search anyway).
     """
 
     family: str = 'DICT_APRILTAG_36h11'
@@ -113,7 +118,7 @@ class DetectorConfig:
     thresh_win_px: Tuple[int, int] = (5, 15)
     roi_thresh_win_px: int = 7
     reacquire_decimation: int = 2
-    reacquire_thresh_win_px: int = 5
+    reacquire_thresh_win_px: int = 3
 
     def __post_init__(self) -> None:
         if not isinstance(self.family, str) or not self.family.startswith('DICT_') or \
@@ -227,10 +232,11 @@ class TagDetector:
             setattr(self._window_params, name, getattr(params, name))
         self._window_detector = cv2.aruco.ArucoDetector(dictionary, self._window_params)
         self._min_perimeter_rate = float(params.minMarkerPerimeterRate)
-        # Confirmation window of a reacquired marker: 2.5 cells (the quiet zone and more)
-        # plus this pad: the guess's error (2 decimated px), half the largest threshold
-        # window (so the threshold image around the marker is the whole frame's) and
-        # cv2.aruco's minDistanceToBorder (3 px) with 2 px to spare.
+        # Confirmation window of a reacquired marker: _WINDOW_CELLS cells plus this pad:
+        # the guess's error (2 decimated px), half the largest threshold window (so the
+        # threshold image around the marker is the whole frame's) and cv2.aruco's
+        # minDistanceToBorder (3 px) with 2 px to spare. On 261 random paper_sim frames
+        # 2 cells gave the same result and 1.5 cells lost one tag.
         self._window_pad_px = 2.0 * config.reacquire_decimation + \
             config.thresh_win_px[1] // 2 + 5.0
         self._cells = int(dictionary.markerSize) + 2
@@ -374,7 +380,7 @@ class TagDetector:
             # Decimated pixel (j, i) covers full pixels [d j, d j + d): centre d j + (d - 1) / 2.
             guess = np.asarray(c, dtype=np.float64).reshape(4, 2) * d + 0.5 * (d - 1)
             side = float(np.max(np.linalg.norm(guess - guess[_NEXT], axis=1)))
-            margin = 2.5 * side / self._cells + self._window_pad_px
+            margin = _WINDOW_CELLS * side / self._cells + self._window_pad_px
             x0, y0, x1, y1 = _grown_box(guess, margin, (h, w))
             if x1 - x0 < 16 or y1 - y0 < 16:
                 continue
