@@ -10,6 +10,12 @@ sim:
     autopilot_flavour: 'px4'         # px4 | ardupilot
     hover_thrust: 0.5                # must match mavlink_bridge's thrust model
     thrust_model: 'linear'
+    # mavlink: the autopilot's own position/velocity estimate its hold modes fly on
+    hold_position_noise_m: 0.03      # white noise per axis (GNSS-like)
+    hold_velocity_noise_mps: 0.03
+    hold_drift_xy_m_per_sqrt_s: 0.015  # horizontal random walk: ~0.1 m after a minute
+    hold_drift_z_m_per_sqrt_s: 0.005   # barometer drift
+    hold_seed: -1                    # -1 = seed
     tick_rate_hz: 200.0              # physics timer; frames at the tick nearest each camera instant
     state_rate_hz: 100.0             # imu, contact_wrench, ground_truth/odom
     max_step_s: 0.05                 # cap on one advance (no spiral after a late tick)

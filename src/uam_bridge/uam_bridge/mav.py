@@ -45,6 +45,7 @@ ARDUCOPTER_MODES: Dict[str, int] = {
     'GUIDED': 4,
     'LOITER': 5,
     'LAND': 9,
+    'POSHOLD': 16,
     'GUIDED_NOGPS': 20,
 }
 # The mode the bridge flies in, per autopilot.

@@ -3,8 +3,12 @@
 ``SimAutopilot`` stands in for the flight controller so the bridge is exercised with real
 bytes (DESIGN §11). It only speaks MAVLink; the caller owns the plant and, each step:
 
-    ap.poll(now_s, R_enu_flu, omega_flu)   # input, heartbeats, ATTITUDE_QUATERNION
-    thrust_n, q_enu_flu = ap.actuation(R_enu_flu)   # what the plant's attitude loop tracks
+    ap.poll(now_s, R_enu_flu, omega_flu, position_w=p_w, velocity_w=v_w)  # input, estimate
+    thrust_n, q_enu_flu = ap.actuation(R_enu_flu, p_w, v_w)  # what the attitude loop tracks
+
+``p_w``/``v_w`` are the plant's TRUE position and velocity in W (ENU); the autopilot turns
+them into its own noisy, drifting estimate (``uam_sim.hold.HoldEstimator``) and flies its
+hold modes on that, never on the truth.
 
 Behaviour:
 - HEARTBEAT every ``heartbeat_period_s`` (MAV_TYPE_QUADROTOR, MAV_AUTOPILOT_PX4 or
@@ -23,9 +27,25 @@ Behaviour:
   ``offboard_loss_timeout_s`` (COM_OF_LOSS_T); the ArduPilot flavour stays in GUIDED_NOGPS
   and levels at hover thrust (its GUID_TIMEOUT behaviour).
 
-Plant fallback (``actuation``): disarmed -> 0 N, level at the current yaw; armed but not in
-the offboard mode, or offboard without a fresh setpoint -> hover thrust ``m g``, level at the
-current yaw (an idealised hold mode); offboard with a fresh setpoint -> that setpoint.
+Plant fallback (``actuation``): disarmed -> 0 N, level at the current yaw; offboard with a
+fresh setpoint -> that setpoint. Armed otherwise, the mode decides (``HOLD_KIND``), flown by
+``uam_sim.hold.PositionHold`` on the estimate, which captures the ESTIMATED position (and
+the yaw) when the hold engages (on entering the mode, on arming in it, or on the first
+truth given in it):
+- position hold: PX4 POSCTL and AUTO.LOITER, ArduCopter LOITER, POSHOLD and GUIDED hold the
+  captured position (~1 rad/s horizontal, ~1.5 rad/s vertical, integral on both) - so the
+  vehicle stays within the estimate's error (a few cm of noise plus a drift of ~1.5
+  cm/sqrt(s)) of where it was handed over, and wanders with that drift, as a real one does;
+- altitude hold: PX4 ALTCTL, ArduCopter ALT_HOLD hold the captured altitude, level (no
+  horizontal loop: a disturbance pushes the vehicle away);
+- land: PX4 AUTO.LAND, ArduCopter LAND descend at ``land_speed_mps`` (0.5 m/s) holding the
+  captured horizontal position; when ``poll`` is told ``on_ground`` for ``LAND_DETECT_S``
+  (the plant's ground contact) the autopilot disarms; never told, it just keeps descending;
+- anything else (MANUAL, STABILIZED, STABILIZE; PX4 OFFBOARD before its loss timeout;
+  ArduPilot GUIDED_NOGPS after GUID_TIMEOUT) levels at hover thrust ``m g`` at the current
+  yaw, with no position feedback.
+A caller that never passes the truth (``position_w``/``velocity_w`` None) gets that level
+hover in every mode: without a position the hold has nothing to hold.
 """
 
 from dataclasses import dataclass
@@ -39,10 +59,25 @@ from uam_bridge.mav import (ATTITUDE_THRUST_TYPE_MASK, AUTOPILOTS, custom_mode_o
                             mode_from_set_mode, NAME_TO_MAV_AUTOPILOT, OFFBOARD_MODE,
                             open_connection, PacketReader, signing_key_bytes)
 from uam_bridge.thrust_model import ThrustModel
-from uam_perception.geometry import rot_to_quat
+from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat, yaw_of
+from uam_sim.hold import EstimateConfig, HoldConfig, HoldEstimator, PositionHold
 
 # Gaps between setpoints above this end a "stream" (PX4 wants > 2 Hz).
 STREAM_GAP_S = 0.5
+# Ground contact for this long in a landing mode is a touchdown: disarm (PX4 LNDMC_TRIG_TIME).
+LAND_DETECT_S = 1.0
+# The hold each mode flies when no offboard setpoint drives the vehicle (see the module doc).
+HOLD_KIND = {
+    ('px4', 'POSCTL'): 'position',
+    ('px4', 'AUTO.LOITER'): 'position',
+    ('px4', 'ALTCTL'): 'altitude',
+    ('px4', 'AUTO.LAND'): 'land',
+    ('ardupilot', 'LOITER'): 'position',
+    ('ardupilot', 'POSHOLD'): 'position',
+    ('ardupilot', 'GUIDED'): 'position',
+    ('ardupilot', 'ALT_HOLD'): 'altitude',
+    ('ardupilot', 'LAND'): 'land',
+}
 
 
 class AutopilotConfigError(ValueError):
@@ -60,6 +95,8 @@ class AutopilotCounters:
     heartbeats_sent: int = 0
     attitudes_sent: int = 0
     offboard_losses: int = 0
+    holds_engaged: int = 0
+    landings: int = 0
 
 
 class SimAutopilot:
@@ -77,17 +114,29 @@ class SimAutopilot:
         offboard_prestream_s: stream duration PX4 requires before OFFBOARD, s.
         heartbeat_period_s: heartbeat period, s.
         attitude_rate_hz: ATTITUDE_QUATERNION rate before any request, Hz (0 = none).
+        hold: gains and limits of the hold modes (``uam_sim.hold.HoldConfig``).
+        estimate: noise and drift of the autopilot's own position/velocity estimate
+            (``uam_sim.hold.EstimateConfig``).
+        seed: seed of the estimate's errors.
+
+    Attributes:
+        mode: the current mode name (``uam_bridge.mav`` tables); ``armed``.
+        estimator: the ``HoldEstimator``; ``estimate_position_w``/``estimate_velocity_w``
+            its last estimate (None before the first truth).
+        hold: the ``PositionHold``; ``hold_kind`` and ``hold_setpoint_w`` (None when no
+            hold is engaged).
 
     Raises:
-        AutopilotConfigError: for a bad flavour, id, timeout or key; OSError when the
-        connection cannot be opened.
+        AutopilotConfigError: for a bad flavour, id, timeout or key; HoldConfigError for a
+        bad hold; OSError when the connection cannot be opened.
     """
 
     def __init__(self, url: str = 'udpout:127.0.0.1:14540', flavour: str = 'px4',
                  thrust_model: Optional[ThrustModel] = None, system_id: int = 1,
                  signing_key: Optional[str] = None, offboard_loss_timeout_s: float = 0.5,
                  offboard_prestream_s: float = 1.0, heartbeat_period_s: float = 1.0,
-                 attitude_rate_hz: float = 0.0) -> None:
+                 attitude_rate_hz: float = 0.0, hold: Optional[HoldConfig] = None,
+                 estimate: Optional[EstimateConfig] = None, seed: int = 0) -> None:
         if flavour not in AUTOPILOTS:
             raise AutopilotConfigError(f'flavour = {flavour!r} must be one of px4, ardupilot')
         if not 1 <= int(system_id) <= 255:
@@ -100,6 +149,8 @@ class SimAutopilot:
         if not (math.isfinite(attitude_rate_hz) and 0.0 <= attitude_rate_hz <= 1000.0):
             raise AutopilotConfigError(
                 f'attitude_rate_hz = {attitude_rate_hz!r} must be in [0, 1000]')
+        if not (isinstance(seed, (int, np.integer)) and seed >= 0):
+            raise AutopilotConfigError(f'seed = {seed!r} must be an integer >= 0')
         key = None
         if signing_key:
             try:
@@ -112,6 +163,9 @@ class SimAutopilot:
         self.offboard_loss_timeout_s = float(offboard_loss_timeout_s)
         self.offboard_prestream_s = float(offboard_prestream_s)
         self.heartbeat_period_s = float(heartbeat_period_s)
+        self.estimator = HoldEstimator(estimate, seed)
+        self.hold = PositionHold(hold, self.thrust_model.hover_thrust_n / GRAVITY_MPS2,
+                                 self.thrust_model.max_thrust_n)
         self._conn = open_connection(url, 115200, self.system_id, 1, key, link_id=1)
         self._reader = PacketReader(self._conn)
         self.counters = AutopilotCounters()
@@ -126,6 +180,9 @@ class SimAutopilot:
         self._stream_start_s: Optional[float] = None
         self._now_s = 0.0
         self._mode_since_s = -math.inf
+        self._hold_mode: Optional[str] = None     # the mode the engaged hold belongs to
+        self._hold_t_s = 0.0
+        self._ground_since_s: Optional[float] = None
 
     # ---------------------------------------------------------------- state
     @property
@@ -142,6 +199,29 @@ class SimAutopilot:
     def rx(self):
         """Return the receive counters, a ``uam_bridge.mav.RxCounters``."""
         return self._reader.counters
+
+    @property
+    def estimate_position_w(self) -> Optional[np.ndarray]:
+        """Return the autopilot's position estimate in W, m (None before any truth)."""
+        p = self.estimator.position_w
+        return None if p is None else p.copy()
+
+    @property
+    def estimate_velocity_w(self) -> Optional[np.ndarray]:
+        """Return the autopilot's velocity estimate in W, m/s (None before any truth)."""
+        v = self.estimator.velocity_w
+        return None if v is None else v.copy()
+
+    @property
+    def hold_kind(self) -> Optional[str]:
+        """Return the engaged hold (``'position'``, ``'altitude'``, ``'land'``) or None."""
+        return self.hold.kind
+
+    @property
+    def hold_setpoint_w(self) -> Optional[np.ndarray]:
+        """Return the engaged hold's set-point in W, m (estimate frame), or None."""
+        sp = self.hold.setpoint_w
+        return None if sp is None else sp.copy()
 
     def stream_duration_s(self, now_s: float) -> float:
         """Return for how long setpoints have arrived without a gap > 0.5 s, s."""
@@ -161,16 +241,31 @@ class SimAutopilot:
             return None
         return self._sp[0], self._sp[1].copy()
 
-    def actuation(self, attitude_r_enu_flu: np.ndarray) -> Tuple[float, np.ndarray]:
-        """Return what the plant tracks: ``setpoint()`` or the documented fallback.
+    def actuation(self, attitude_r_enu_flu: np.ndarray,
+                  position_w: Optional[np.ndarray] = None,
+                  velocity_w: Optional[np.ndarray] = None) -> Tuple[float, np.ndarray]:
+        """Return what the plant tracks: ``setpoint()`` or the mode's fallback (module doc).
 
-        Fallback: level at the current yaw with 0 N when disarmed, ``m g`` when armed.
+        Args:
+            attitude_r_enu_flu: body attitude in W, 3x3 rotation (FLU -> ENU).
+            position_w: the plant's true position in W, m, shape (3,), or None.
+            velocity_w: the plant's true velocity in W, m/s, shape (3,), or None.
+
+        Returns:
+            ``(thrust_n, q_wxyz_enu_flu)``. The hold loop's integrals advance by the time
+            since the last call (the time of the last ``poll``).
         """
         sp = self.setpoint()
         if sp is not None:
             return sp
-        r = np.asarray(attitude_r_enu_flu, dtype=float)
-        yaw = math.atan2(r[1, 0], r[0, 0])
+        if position_w is not None and velocity_w is not None:
+            self.estimator.update(self._now_s, position_w, velocity_w)
+        self._sync_hold(attitude_r_enu_flu)
+        dt_s = max(0.0, self._now_s - self._hold_t_s)
+        self._hold_t_s = self._now_s
+        if self.hold.kind is not None:
+            return self.hold.command(dt_s, self.estimator.position_w, self.estimator.velocity_w)
+        yaw = yaw_of(attitude_r_enu_flu)
         q = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
         return (self.thrust_model.hover_thrust_n if self.armed else 0.0), q
 
@@ -189,13 +284,20 @@ class SimAutopilot:
 
     # ----------------------------------------------------------------- poll
     def poll(self, now_s: float, attitude_r_enu_flu: np.ndarray,
-             angular_velocity_flu: np.ndarray) -> None:
-        """Process all pending input, then send the heartbeat and attitude when due.
+             angular_velocity_flu: np.ndarray, position_w: Optional[np.ndarray] = None,
+             velocity_w: Optional[np.ndarray] = None,
+             on_ground: Optional[bool] = None) -> None:
+        """Process all pending input, update the estimate and the hold, send what is due.
 
         Args:
             now_s: simulation time, s (monotonic).
             attitude_r_enu_flu: body attitude in W, 3x3 rotation (FLU -> ENU).
             angular_velocity_flu: body rates in FLU, rad/s, shape (3,).
+            position_w: the plant's true position in W, m, shape (3,); None = not known
+                (the hold modes then level at hover).
+            velocity_w: the plant's true velocity in W, m/s, shape (3,), or None.
+            on_ground: the plant's ground contact; in a landing mode for ``LAND_DETECT_S``
+                it disarms. None = not known (the landing never ends).
         """
         if self._t0_s is None:
             self._t0_s = now_s
@@ -205,7 +307,12 @@ class SimAutopilot:
         if (self.flavour == 'px4' and self.offboard and now_s - max(
                 self._last_sp_s, self._mode_since_s) > self.offboard_loss_timeout_s):
             self.mode = 'AUTO.LOITER'
+            self._mode_since_s = now_s
             self.counters.offboard_losses += 1
+        if position_w is not None and velocity_w is not None:
+            self.estimator.update(now_s, position_w, velocity_w)
+        self._sync_hold(attitude_r_enu_flu)
+        self._detect_touchdown(now_s, on_ground)
         if now_s >= self._next_heartbeat_s:
             self._send_heartbeat()
             self._next_heartbeat_s = now_s + self.heartbeat_period_s
@@ -223,6 +330,34 @@ class SimAutopilot:
             pass
 
     # ------------------------------------------------------------ internals
+    def _sync_hold(self, attitude_r_enu_flu: np.ndarray) -> None:
+        """Engage the mode's hold (capturing the estimate) or release it, as the state asks."""
+        kind = HOLD_KIND.get((self.flavour, self.mode)) if self.armed else None
+        if kind is None or self.estimator.position_w is None:
+            if self.hold.kind is not None:
+                self.hold.release()
+            self._hold_mode = None
+            return
+        if self._hold_mode != self.mode or self.hold.kind is None:
+            self.hold.engage(kind, self.estimator.position_w, yaw_of(attitude_r_enu_flu))
+            self._hold_mode = self.mode
+            self._hold_t_s = self._now_s
+            self.counters.holds_engaged += 1
+
+    def _detect_touchdown(self, now_s: float, on_ground: Optional[bool]) -> None:
+        """Disarm after ``LAND_DETECT_S`` of ground contact in a landing mode."""
+        if not (self.armed and on_ground and HOLD_KIND.get((self.flavour, self.mode)) == 'land'):
+            self._ground_since_s = None
+            return
+        if self._ground_since_s is None:
+            self._ground_since_s = now_s
+        if now_s - self._ground_since_s >= LAND_DETECT_S:
+            self.armed = False
+            self._ground_since_s = None
+            self.hold.release()
+            self._hold_mode = None
+            self.counters.landings += 1
+
     def _boot_ms(self, now_s: float) -> int:
         return int(max(0.0, now_s - (self._t0_s or now_s)) * 1000.0) & 0xFFFFFFFF
 

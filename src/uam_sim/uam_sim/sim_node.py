@@ -18,8 +18,10 @@ Actuation (parameter ``actuation``):
         ``uam_control.thrust.thrust_vector_to_attitude`` at the scenario's heading yaw0. No
         command for ``command_timeout_s`` -> level hover at ``m g``.
     ``mavlink``: owns a ``uam_sim.autopilot.SimAutopilot`` on ``mavlink_url`` (speaking
-        to ``mavlink_bridge``), polled at every tick and at every camera frame; the plant
-        tracks its setpoint (or its documented fallback: disarmed 0 N, armed hover).
+        to ``mavlink_bridge``), polled at every tick and at every camera frame with the
+        plant's true position, velocity and ground contact (in contact with a surface facing
+        up); the plant tracks its setpoint or its documented fallback: disarmed 0 N, else the
+        mode's hold, flown on the autopilot's own noisy, drifting estimate (``hold_*``).
         Launch hold: until the autopilot is armed for the first time (and, in ``force``
         mode, until the first command) the plant is commanded level hover at ``m g``, as
         if a pilot held it at the start pose; after a disarm it falls.
@@ -64,6 +66,7 @@ from uam_perception.conversions import (all_finite, array_to_quaternion, array_t
 from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat
 from uam_perception.node_util import declare_table, NodeConfigError, ParamTable, run_node
 from uam_perception.qos import RELIABLE, SENSOR
+from uam_sim.hold import ESTIMATE_RANGES, EstimateConfig
 from uam_sim.scenario_params import ACTUATIONS, default_world, SimWorld
 
 # name: (default, description, range (lo, hi) or None, read_only); the type is the default's
@@ -83,6 +86,20 @@ PARAMETERS: ParamTable = {
     'hover_thrust': (0.5, 'normalised hover thrust of the autopilot thrust model (must '
                      "match the bridge's)", (0.01, 0.99), True),
     'thrust_model': ('linear', 'linear | quadratic (must match the bridge)', None, True),
+    'hold_position_noise_m': (EstimateConfig.position_noise_m, 'mavlink: white noise per '
+                              'axis of the position estimate of the autopilot, m',
+                              ESTIMATE_RANGES['position_noise_m'], True),
+    'hold_velocity_noise_mps': (EstimateConfig.velocity_noise_mps, 'mavlink: white noise per '
+                                'axis of the velocity estimate of the autopilot, m/s',
+                                ESTIMATE_RANGES['velocity_noise_mps'], True),
+    'hold_drift_xy_m_per_sqrt_s': (EstimateConfig.drift_xy_m_per_sqrt_s, 'mavlink: horizontal '
+                                   'random-walk drift of the estimate, m/sqrt(s)',
+                                   ESTIMATE_RANGES['drift_xy_m_per_sqrt_s'], True),
+    'hold_drift_z_m_per_sqrt_s': (EstimateConfig.drift_z_m_per_sqrt_s, 'mavlink: vertical '
+                                  'random-walk drift of the estimate, m/sqrt(s)',
+                                  ESTIMATE_RANGES['drift_z_m_per_sqrt_s'], True),
+    'hold_seed': (-1, "mavlink: seed of the estimate's errors; -1 = seed", (-1, 2 ** 31 - 1),
+                  True),
     'tick_rate_hz': (200.0, 'rate of the physics timer, Hz (frames are captured at the '
                      'tick nearest to each camera instant)', (10.0, 1000.0), True),
     'state_rate_hz': (100.0, 'rate of imu, contact_wrench and ground_truth/odom, Hz (at '
@@ -201,8 +218,14 @@ class SimNode(Node):
             from uam_sim.autopilot import SimAutopilot
             model = ThrustModel(mass_kg=self.mass_kg, hover_thrust=p['hover_thrust'],
                                 model=p['thrust_model'])
-            self._autopilot = SimAutopilot(p['mavlink_url'], flavour=p['autopilot_flavour'],
-                                           thrust_model=model)
+            estimate = EstimateConfig(
+                position_noise_m=p['hold_position_noise_m'],
+                velocity_noise_mps=p['hold_velocity_noise_mps'],
+                drift_xy_m_per_sqrt_s=p['hold_drift_xy_m_per_sqrt_s'],
+                drift_z_m_per_sqrt_s=p['hold_drift_z_m_per_sqrt_s'])
+            self._autopilot = SimAutopilot(
+                p['mavlink_url'], flavour=p['autopilot_flavour'], thrust_model=model,
+                estimate=estimate, seed=p['hold_seed'] if p['hold_seed'] >= 0 else p['seed'])
         self._hover()
         # No QoS event handlers: each one joins the executor's wait set at every tick.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
@@ -275,12 +298,14 @@ class SimNode(Node):
         st = self.plant
         if self._autopilot is not None:
             state = st.state
-            self._autopilot.poll(st.t_s, state.R, state.omega_b)
+            ground = state.in_contact and self.world.plant_config.surface.normal_w[2] > 0.7
+            self._autopilot.poll(st.t_s, state.R, state.omega_b, position_w=state.p_w,
+                                 velocity_w=state.v_w, on_ground=ground)
             self._ever_armed = self._ever_armed or self._autopilot.armed
             if not self._ever_armed:
                 self._hover()  # launch hold: hovered in place until the first arming
                 return
-            thrust, q = self._autopilot.actuation(state.R)
+            thrust, q = self._autopilot.actuation(state.R, state.p_w, state.v_w)
             self.plant.command(thrust, q)
         elif st.t_s - self._last_cmd_s > self.command_timeout_s:
             if math.isfinite(self._last_cmd_s):
