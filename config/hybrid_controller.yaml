@@ -52,6 +52,7 @@ hybrid_controller:
     env_thrust_frac: 0.95                         # safety envelope: largest commanded thrust / f_max_n
     env_accel_mps2: 4.0                           # safety envelope: largest commanded image acceleration, m/s^2
     env_jerk_mps3: 30.0                           # safety envelope: largest rate of the low-passed acceleration, m/s^3
+    env_speed_mps: 0.6                            # safety envelope: largest image error rate |e_dot|, m/s
     env_filter_s: 0.1                             # safety envelope: low-pass of the acceleration for its rate, s
     env_time_s: 0.1                               # safety envelope: time outside it before the reaction, s
     env_distance_m: 0.25                          # safety envelope: largest growth of |e| beyond its value at the mode's entry, m

@@ -193,11 +193,12 @@ class MissionConfig:
         slow_zone_m: the slow part of the approach, m (> 0).
         approach_overshoot_m: the approach reference goes this far past the contact depth
             (so that a surface further than expected is still reached), m (>= 0).
-        env_tilt_rad, env_thrust_frac, env_accel_mps2, env_jerk_mps3, env_distance_m: the
-            safety envelope, checked in every mode that commands with image feedback: the
-            commanded tilt, the commanded thrust as a fraction of ``f_max``, the commanded
-            image acceleration and its rate (low-passed over ``env_filter_s``), and how far
-            |e| grew beyond its value at the mode's entry. Outside it for ``env_time_s``
+        env_tilt_rad, env_thrust_frac, env_accel_mps2, env_jerk_mps3, env_speed_mps,
+        env_distance_m: the safety envelope, checked in every mode that commands with image
+            feedback: the commanded tilt, the commanded thrust as a fraction of ``f_max``,
+            the commanded image acceleration and its rate (low-passed over
+            ``env_filter_s``), the image error rate |e_dot|, and how far |e| grew beyond
+            its value at the mode's entry. Outside it for ``env_time_s``
             (a single-sample spike is not a failure): RETREAT from CONTACT or SLIDING,
             HANDOVER otherwise.
         auto_resume: in HANDOVER, go back to POSITIONING by itself once the tag has been
@@ -237,6 +238,7 @@ class MissionConfig:
     env_thrust_frac: float = 0.95
     env_accel_mps2: float = 4.0
     env_jerk_mps3: float = 30.0
+    env_speed_mps: float = 0.6
     env_filter_s: float = 0.1
     env_time_s: float = 0.1
     env_distance_m: float = 0.25
@@ -251,8 +253,8 @@ class MissionConfig:
                      't_lost_contact_s', 't_hold_max_s', 'backoff_speed_mps',
                      'backoff_accel_mps2', 'backoff_distance_m', 'approach_speed_mps',
                      'touch_speed_mps', 'slow_zone_m', 'env_accel_mps2', 'env_jerk_mps3',
-                     'env_filter_s', 'env_time_s', 'env_distance_m', 't_resume_s',
-                     'resume_rate_mps'):
+                     'env_speed_mps', 'env_filter_s', 'env_time_s', 'env_distance_m',
+                     't_resume_s', 'resume_rate_mps'):
             require_positive(name, getattr(self, name))
         for name in ('t_settle_s', 't_detect_s', 't_force_settle_s', 't_force_ramp_s',
                      'approach_overshoot_m'):

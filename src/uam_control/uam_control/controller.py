@@ -21,7 +21,7 @@ Modes: ``IDLE -> POSITIONING -> CONTACT -> SLIDING -> RETREAT -> DONE``, plus ``
 CONTACT approaches the contact depth on a speed-limited reference (``approach_speed_mps``,
 then ``touch_speed_mps`` within ``slow_zone_m``) that stops where the tool first touches,
 so the contact onset stays under 1.5 h*. A safety envelope (tilt, thrust, commanded
-acceleration and its rate, growth of |e|) is checked in every mode that commands with the
+acceleration and its rate, |e_dot|, growth of |e|) is checked in every mode that commands with the
 image; leaving it gives RETREAT from CONTACT / SLIDING and HANDOVER otherwise.
 """
 
@@ -356,7 +356,7 @@ class HybridController:
                    f'{self.f_abort_n:g} N'
             return (RETREAT, text) if have_q else (HOLD, text + ', no image: backing off')
         blind = self._blind_s(t_s)
-        if not have_q and blind > m.t_hold_max_s:
+        if not have_q and blind >= m.t_hold_max_s - 1e-9:
             return HANDOVER, (f'no image for {blind:.2f} s (t_hold_max {m.t_hold_max_s:g} s): '
                               'handing the vehicle to the autopilot hold')
         if self.mode == HOLD:
@@ -475,6 +475,9 @@ class HybridController:
         a_n = float(np.linalg.norm(a))
         if a_n > m.env_accel_mps2:
             return f'commanded acceleration {a_n:.2f} m/s^2 above {m.env_accel_mps2:g} m/s^2'
+        v_n = float(np.linalg.norm(err.e_dot))
+        if v_n > m.env_speed_mps:
+            return f'image error rate {v_n:.2f} m/s above {m.env_speed_mps:g} m/s'
         if self._jerk > m.env_jerk_mps3:
             return f'commanded acceleration rate {self._jerk:.1f} m/s^3 above ' \
                    f'{m.env_jerk_mps3:g} m/s^3'

@@ -105,6 +105,8 @@ MISSION_PARAMETERS: Dict[str, ParamSpec] = {
                        (1e-3, 1e3), True),
     'env_jerk_mps3': (30.0, 'safety envelope: largest rate of the low-passed commanded '
                       'acceleration, m/s^3', (1e-3, 1e5), True),
+    'env_speed_mps': (0.6, 'safety envelope: largest image error rate |e_dot|, m/s',
+                      (1e-3, 100.0), True),
     'env_filter_s': (0.1, 'safety envelope: low-pass of the acceleration for its rate, s',
                      (1e-3, 10.0), True),
     'env_time_s': (0.1, 'safety envelope: time outside it before the reaction, s',

@@ -12,6 +12,13 @@ One control period (``1 / control_hz``):
    updates ``d_hat``; the hybrid controller steps its mode machine and law;
 4. the thrust vector becomes an attitude + thrust setpoint for the plant's attitude loop;
    the plant integrates at its physics rate with contact, friction, noise and disturbance.
+   In HANDOVER (the controller commands nothing) the simulated autopilot's position hold
+   (``uam_sim.hold``) flies the plant on its own noisy, drifting estimate, as the sim node's
+   autopilot does after the bridge's hand-over.
+
+``RunOptions.blackout = (mode, offset_s, duration_s)`` loses every frame captured from
+``offset_s`` after the first entry into ``mode`` for ``duration_s`` (a perception stall, for
+the failsafe tests); the frames are counted as lost, as a missed detection would be.
 
 Nothing in the loop reads the ground truth except the log used for the metrics.
 """
@@ -23,7 +30,7 @@ from typing import Deque, Dict, List, Optional, Tuple
 import numpy as np
 from uam_control.baselines import (METHODS, NdoConfig, NonlinearDisturbanceObserver,
                                    pd_positioning_accel)
-from uam_control.controller import ControlInput, HybridController
+from uam_control.controller import ControlInput, HANDOVER, HybridController, MODES
 from uam_control.dynamics import image_acceleration
 from uam_control.observer import DisturbanceObserver, ObserverConfig
 from uam_control.thrust import thrust_vector_to_attitude
@@ -34,6 +41,7 @@ from uam_perception.rate_estimator import RateEstimator, RateEstimatorConfig
 from uam_perception.virtual_camera import (camera_to_virtual, corners_to_virtual,
                                            ProjectionError)
 
+from .hold import HoldEstimator, PositionHold
 from .scenario import Scenario
 from .scenario_control import controller_config, mission_config, moments_config
 
@@ -62,10 +70,20 @@ class RunOptions:
     duration_s: Optional[float] = None
     corner_noise_px: float = 0.3
     latency_compensation: bool = False
+    blackout: Optional[Tuple[str, float, float]] = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise RunError(f'method = {self.method!r}; allowed: {", ".join(METHODS)}')
+        if self.blackout is not None:
+            try:
+                mode, offset, length = self.blackout
+                ok = mode in MODES and float(offset) >= 0.0 and float(length) > 0.0
+            except (TypeError, ValueError):
+                ok = False
+            if not ok:
+                raise RunError(f'blackout = {self.blackout!r}: expected (mode, offset_s >= 0, '
+                               f'duration_s > 0) with mode one of {", ".join(MODES)}')
 
 
 @dataclass
@@ -178,15 +196,23 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     q_last: Optional[np.ndarray] = None
     nan3 = np.full(3, np.nan)
     nan42 = np.full((4, 2), np.nan)
+    hold = PositionHold(mass_kg=cfg.mass_kg, max_thrust_n=cfg.thrust.f_max_n)
+    hold_estimate = HoldEstimator(seed=opts.seed)
+    blackout_t0: Optional[float] = None
     controller.start('scenario start')
     n_steps = int(round(duration / dt))
     for k in range(n_steps + 1):
         t = k * dt
         f_e_true = plant.contact_force_w()
         p_cam, r_cam = plant.camera_pose_w()       # (the pose stays until plant.advance)
+        if opts.blackout is not None and blackout_t0 is None and \
+                controller.mode == opts.blackout[0]:
+            blackout_t0 = t + float(opts.blackout[1])
         if t + 1e-9 >= next_frame:
             next_frame += cam_period
-            corners = perception.corners(p_cam, r_cam)
+            dark = blackout_t0 is not None and \
+                blackout_t0 <= t < blackout_t0 + float(opts.blackout[2])
+            corners = None if dark else perception.corners(p_cam, r_cam)
             log.frames += 1
             q = None if corners is None else perception.moments(corners, plant.attitude_matrix())
             log.detections += corners is not None
@@ -219,10 +245,18 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
         out = controller.step(ControlInput(
             t, new_q[0] if have else None, new_q[1] if have else None, f_e_meas, d_hat,
             q_age_s=(t - new_q[2]) if have else 0.0))
-        if out.f_w is not None:
-            f_cmd = out.f_w
-        sp = thrust_vector_to_attitude(f_cmd, scn.yaw0_rad, cfg.thrust)
-        plant.command(sp.thrust_n, sp.q_wxyz)
+        if out.mode == HANDOVER:
+            st = plant.state
+            p_est, v_est = hold_estimate.update(t, st.p_w, st.v_w)
+            if hold.kind is None:
+                hold.engage('position', p_est, scn.yaw0_rad)
+            plant.command(*hold.command(dt, p_est, v_est))
+        else:
+            hold.release()
+            if out.f_w is not None:
+                f_cmd = out.f_w
+            sp = thrust_vector_to_attitude(f_cmd, scn.yaw0_rad, cfg.thrust)
+            plant.command(sp.thrust_n, sp.q_wxyz)
         log.t_s.append(t)
         log.mode.append(out.mode)
         log.p_cam_w.append(p_cam)
