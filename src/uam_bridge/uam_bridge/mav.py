@@ -55,8 +55,8 @@ FAILSAFE_MODES = {
     ('px4', 'hold'): 'AUTO.LOITER',
     ('px4', 'posctl'): 'POSCTL',
     ('px4', 'land'): 'AUTO.LAND',
-    ('ardupilot', 'hold'): 'ALT_HOLD',
-    ('ardupilot', 'posctl'): 'ALT_HOLD',
+    ('ardupilot', 'hold'): 'LOITER',
+    ('ardupilot', 'posctl'): 'POSHOLD',
     ('ardupilot', 'land'): 'LAND',
 }
 FAILSAFE_CHOICES = ('hold', 'posctl', 'land')
