@@ -17,6 +17,7 @@ image_moments:
     max_gap_s: 0.5
     init_rate_std_mps: 0.5
     imu_buffer_s: 1.0
-    attitude_tolerance_s: 0.05
+    attitude_tolerance_s: 0.05     # nearest sample / extrapolation when not interpolating
+    max_attitude_gap_s: 0.2        # longest imu gap interpolated across (slerp)
     attitude_wait_s: 0.0           # corners wait this long for an imu sample after their stamp
     max_future_s: 0.5

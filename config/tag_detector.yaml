@@ -15,3 +15,4 @@ tag_detector:
     thresh_win_max_px: 15
     publish_debug_image: false
     max_future_s: 0.5            # images stamped further ahead of the clock are dropped
+    max_input_age_s: 0.5         # older images (node clock minus stamp) are skipped

@@ -10,6 +10,7 @@ import pathlib
 import subprocess
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point32, PolygonStamped, Vector3Stamped, WrenchStamped
 from node_harness import NodeHarness
 import numpy as np
@@ -262,6 +263,28 @@ def test_observer_bad_inputs_and_runtime_gains(observer):
     assert len(out) == 5
 
 
+def diagnostics_of(h, name):
+    """Return the key/values of the DiagnosticStatus entries named ``name`` received so far."""
+    return [(st, {kv.key: kv.value for kv in st.values})
+            for m in h.got['/diagnostics'] for st in m.status if st.name == name]
+
+
+def test_observer_diagnostics_carry_its_name_input_rates_and_drops(observer):
+    h = observer
+    h.collect('/diagnostics', DiagnosticArray)
+    h.publish_vec('cmd/force', [math.nan, 0.0, 14.0], h.now_s())
+    assert h.spin_until(lambda: h.node.drops.get('bad_force') == 1)
+    assert h.spin_until(lambda: any(v.get('drop bad_force') == '1' and 'in imu (Hz)' in v
+                                    for _, v in diagnostics_of(h, 'disturbance_observer')),
+                        3.5)
+    st, values = [d for d in diagnostics_of(h, 'disturbance_observer')
+                  if d[1].get('drop bad_force') == '1'][0]
+    assert st.hardware_id == 'uam' and st.level != DiagnosticStatus.OK   # dropped this period
+    assert values['main input'] == 'image_moments'
+    assert float(values['in imu (Hz)']) > 10.0                # the harness feeds 50 Hz
+    assert float(values['in contact_wrench (Hz)']) > 10.0
+
+
 # ----- hybrid_controller ------------------------------------------------------------------
 
 def make_controller(context, **overrides):
@@ -327,6 +350,10 @@ def test_controller_latched_mode_start_and_commands_with_the_moment_stamp(contro
     h.tester.create_subscription(String, 'controller/mode', late.append, LATCHED)
     assert h.spin_until(lambda: late)
     assert late[-1].data.startswith('POSITIONING')
+    # Its /diagnostics status counts the commands it published.
+    h.collect('/diagnostics', DiagnosticArray)
+    assert h.spin_until(lambda: any('out cmd/force (Hz)' in v
+                                    for _, v in diagnostics_of(h, 'hybrid_controller')), 3.5)
 
 
 def test_controller_tag_lost_goes_to_hold_and_recovers(controller):

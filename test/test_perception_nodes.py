@@ -5,8 +5,10 @@ publishes synthetic messages, and spins a SingleThreadedExecutor in bounded loop
 """
 
 import math
+import time
 
 import cv2
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus
 from geometry_msgs.msg import Point32, PolygonStamped, Vector3Stamped, WrenchStamped
 from node_harness import NodeHarness
 import numpy as np
@@ -16,6 +18,8 @@ from sensor_msgs.msg import CameraInfo, Image, Imu
 
 from uam_perception.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
                                         stamp_to_sec, vector3_to_array)
+from uam_perception.diagnostics import (ERROR, HealthConfig, HealthConfigError, NodeHealth,
+                                        OK, WARN)
 from uam_perception.geometry import quat_to_rot, rot_to_quat, rot_x, rot_zyx
 from uam_perception.image_moments_node import ImageMomentsNode
 from uam_perception.node_util import AttitudeBuffer, slerp
@@ -108,16 +112,16 @@ def test_detector_publishes_corners_with_the_image_header(detector):
 
 def test_detector_bad_images_are_dropped_and_counted_node_keeps_running(detector):
     img, truth = tag_image()
-    t0 = detector.now_s() - 1.0
+    t0 = detector.now_s() - 0.3
     pub = detector.pubs['camera/image_raw']
     bad_enc = image_msg(img, t0)
     bad_enc.encoding = 'yuv422'
-    pub.publish(bad_enc)
     short = image_msg(img, t0 + 0.01)
     short.data = bytes(W * H - 7)
-    pub.publish(short)
-    pub.publish(image_msg(img, t0 + 100.0))           # far in the future
-    assert detector.spin_until(lambda: sum(detector.node.drops.values()) >= 3)
+    # One at a time: the subscription keeps only the newest frame.
+    for n, msg in enumerate((bad_enc, short, image_msg(img, t0 + 100.0)), 1):   # last: future
+        pub.publish(msg)
+        assert detector.spin_until(lambda: sum(detector.node.drops.values()) >= n)
     assert detector.node.drops['bad_encoding'] == 1
     assert detector.node.drops['bad_size'] == 1
     assert detector.node.drops['future_stamp'] == 1
@@ -139,6 +143,93 @@ def test_detector_publishes_nothing_without_a_tag(detector):
     assert detector.spin_until(lambda: detector.node.images == 1)
     detector.spin_for(0.1)
     assert detector.got['tag/corners'] == [] and detector.node.drops == {}
+
+
+def test_detector_takes_the_newest_frame_and_skips_stale_ones(detector):
+    img, truth = tag_image()
+    pub = detector.pubs['camera/image_raw']
+    now = detector.now_s()
+    pub.publish(image_msg(img, now - 2.0))      # a frame from a backlog, > max_input_age_s old
+    assert detector.spin_until(lambda: detector.node.drops.get('stale_frame') == 1)
+    assert detector.got['tag/corners'] == []
+    # Three frames arrive while the node is busy: only the newest is waiting afterwards.
+    stamps = [now - 0.1 + 0.01 * k for k in range(3)]
+    for t in stamps:
+        pub.publish(image_msg(img, t))
+    time.sleep(0.3)                             # not spinning: the frames queue up
+    assert detector.spin_until(lambda: detector.got['tag/corners'])
+    detector.spin_for(0.2)
+    assert detector.node.images == 2
+    assert [stamp_to_sec(m.header.stamp) for m in detector.got['tag/corners']] == \
+        pytest.approx([stamps[-1]], abs=1e-6)
+    assert detector.node.drops == {'stale_frame': 1}
+
+
+def statuses(msgs, name):
+    """Return the DiagnosticStatus entries named ``name`` in DiagnosticArray messages."""
+    return [st for m in msgs for st in m.status if st.name == name]
+
+
+def key_values(status) -> dict:
+    return {kv.key: kv.value for kv in status.values}
+
+
+def test_detector_diagnostics_carry_its_name_rates_and_drops(detector):
+    detector.collect('/diagnostics', DiagnosticArray)
+    got = detector.got['/diagnostics']
+    img, _ = tag_image()
+    bad = image_msg(img, detector.now_s())
+    bad.encoding = 'yuv422'
+    detector.pubs['camera/image_raw'].publish(bad)
+    assert detector.spin_until(lambda: detector.node.drops.get('bad_encoding') == 1)
+    detector.pubs['camera/image_raw'].publish(image_msg(img, detector.now_s()))
+    assert detector.spin_until(lambda: detector.got['tag/corners'])
+
+    def reported():
+        return [st for st in statuses(got, 'tag_detector')
+                if key_values(st).get('drop bad_encoding') == '1']
+    assert detector.spin_until(lambda: any('out tag/corners (Hz)' in key_values(st)
+                                           for st in reported()), 3.5)
+    first = reported()[0]
+    assert first.hardware_id == 'uam'
+    assert first.level in (DiagnosticStatus.WARN, DiagnosticStatus.ERROR)
+    assert 'dropped' in first.message
+    values = key_values(reported()[-1])
+    assert values['main input'] == 'camera/image_raw'
+    assert float(values['in camera/image_raw (Hz)']) >= 0.0
+    assert {'latency p50 (ms)', 'latency max (ms)', 'period (s)'} <= set(values)
+
+
+def test_node_health_levels_rates_and_latency():
+    h = NodeHealth('tag/corners', start_s=0.0)
+    for k in range(10):
+        h.input('tag/corners', latency_s=0.01 + 0.001 * k)
+        h.input('imu')
+        h.input('imu')
+        h.output('image_moments')
+    r = h.report(1.0, {})
+    assert (r.level, r.message) == (OK, 'ok')
+    assert r.value('in tag/corners (Hz)') == '10.0' and r.value('in imu (Hz)') == '20.0'
+    assert r.value('out image_moments (Hz)') == '10.0'
+    assert r.value('latency p50 (ms)') == '14.5' and r.value('latency max (ms)') == '19.0'
+    t = 1.0
+    for latency, level in ((0.2, WARN), (0.6, ERROR)):
+        h.input('tag/corners', latency_s=latency)
+        t += 1.0
+        assert h.report(t, {}).level == level
+    for drops, level in ((1, WARN), (6, ERROR)):            # 1, then 5 of 10 dropped
+        for k in range(10):
+            h.input('tag/corners', latency_s=0.01)
+        t += 1.0
+        r = h.report(t, {'no_attitude': drops})
+        assert r.level == level and r.value('drop no_attitude') == str(drops)
+        assert 'dropped' in r.message
+    r = h.report(t + 1.0, {'no_attitude': 6})               # a silent period
+    assert r.level == WARN and 'no tag/corners' in r.message
+    assert r.value('in tag/corners (Hz)') == '0.0' and r.value('latency p50 (ms)') == '-'
+    assert h.received == {'tag/corners': 32, 'imu': 20}
+    with pytest.raises(HealthConfigError, match='latency_error_s'):
+        HealthConfig(latency_warn_s=0.2, latency_error_s=0.1)
 
 
 def test_detector_bad_parameter_raises_a_named_error(rclpy_context):
@@ -223,11 +314,13 @@ def test_moments_of_a_frontal_tag_and_the_rate_of_a_moving_one(moments):
     n = 40
     h.pubs['imu'].publish(imu_msg(level, t0 - dt))
     assert h.spin_until(lambda: h.node.attitude.latest is not None)
+    received = h.node.diagnostics.health.received
     for k in range(n):
         h.pubs['imu'].publish(imu_msg(level, t0 + k * dt))
         q = np.array([-0.05, 0.02, 0.35]) + v * k * dt
         h.pubs['tag/corners'].publish(corners_msg(square_corners(q), t0 + k * dt))
-        h.spin_for(0.005)
+        # the corners subscription keeps only the newest message: let each one be taken
+        assert h.spin_until(lambda: received['tag/corners'] == k + 1)
     assert h.spin_until(lambda: len(h.got['image_moments/rate']) == n)
     qs = h.got['image_moments']
     assert qs[0].header.frame_id == 'virtual_camera'
@@ -295,12 +388,15 @@ def test_moments_bad_inputs_are_dropped_and_counted(moments_no_wait):
     h.pubs['disturbance'].publish(vec_msg([0.0, math.nan, 0.0], t0))
     nan_pts = good.copy()
     nan_pts[2, 0] = math.nan
-    h.pubs['tag/corners'].publish(corners_msg(nan_pts, t0 + 0.03))
-    h.pubs['tag/corners'].publish(corners_msg(good[:3], t0 + 0.03))
-    h.pubs['tag/corners'].publish(corners_msg(np.zeros((4, 2)) + 5.0, t0 + 0.04))
-    h.pubs['tag/corners'].publish(corners_msg(good, t0 + 0.06))    # accepted
-    h.pubs['tag/corners'].publish(corners_msg(good, t0 + 0.05))    # out of order
-    h.pubs['tag/corners'].publish(corners_msg(good, t0 + 50.0))    # future
+    # One at a time: the corners subscription keeps only the newest message.
+    received = h.node.diagnostics.health.received
+    for px, t in ((nan_pts, 0.03), (good[:3], 0.03), (np.zeros((4, 2)) + 5.0, 0.04),
+                  (good, 0.06),                                     # accepted
+                  (good, 0.05),                                     # out of order
+                  (good, 50.0)):                                    # future
+        seen = received['tag/corners']
+        h.pubs['tag/corners'].publish(corners_msg(px, t0 + t))
+        assert h.spin_until(lambda: received['tag/corners'] > seen)
     d = h.node.drops
     want = {'future_stamp': 1, 'bad_force': 1, 'bad_wrench': 1, 'bad_disturbance': 1,
             'bad_corners': 2, 'degenerate': 1, 'out_of_order': 1}
@@ -337,6 +433,56 @@ def test_corners_wait_for_the_attitude_at_their_stamp(rclpy_context, wait_s):
         h.close()
 
 
+def tilted_corners(q_v: np.ndarray, r_wb: np.ndarray, s: float = 0.1, f: float = 220.0):
+    """Return the pixel corners of a tag centred at ``q_v`` (V) seen from a body at ``r_wb``.
+
+    Camera frame = R_c = R_v at a level body; with the attitude, camera vectors map to V by
+    R_vc = R_v^T R R_v, so the camera sees p_c = R_vc^T p_v.
+    """
+    r_vc = R_V.T @ r_wb @ R_V
+    px = []
+    for dx, dy in ((-1, -1), (1, -1), (1, 1), (-1, 1)):
+        p_c = r_vc.T @ (q_v + np.array([dx * s / 2, dy * s / 2, 0.0]))
+        px.append([f * p_c[0] / p_c[2] + W / 2.0, f * p_c[1] / p_c[2] + H / 2.0])
+    return np.array(px)
+
+
+def test_moments_use_corners_half_a_second_late_when_the_imu_history_covers_them(moments):
+    h = moments
+    h.pubs['camera/camera_info'].publish(camera_info())
+    assert h.spin_until(lambda: h.node._k is not None)
+    now = h.now_s()
+    t_img = now - 0.5
+    # IMU history at 20 Hz, level before the image and rolled by 0.15 rad after it, with a
+    # 150 ms gap around the image stamp: the attitude at the stamp is 0.4 of the way.
+    before = [t_img - 0.06 - 0.05 * k for k in range(8)][::-1]
+    after = [t_img + 0.09 + 0.05 * k for k in range(9)]
+    for t in before + after:
+        h.pubs['imu'].publish(imu_msg(np.eye(3) if t < t_img else rot_x(0.15), t))
+        assert h.spin_until(lambda: h.node.attitude.latest is not None
+                            and h.node.attitude.latest[0] == pytest.approx(t, abs=1e-6))
+    q_true = np.array([0.03, -0.02, 0.4])
+    h.pubs['tag/corners'].publish(corners_msg(tilted_corners(q_true, rot_x(0.06)), t_img))
+    assert h.spin_until(lambda: h.got['image_moments'])
+    assert h.now_s() - t_img >= 0.5
+    np.testing.assert_allclose(vector3_to_array(h.got['image_moments'][0].vector), q_true,
+                               atol=1e-6)
+    assert h.node.drops == {}
+
+
+def test_moments_diagnostics_name_and_drop_counters(moments):
+    h = moments
+    h.collect('/diagnostics', DiagnosticArray)
+    h.pubs['tag/corners'].publish(corners_msg(square_corners(np.array([0, 0, 0.35])),
+                                              h.now_s()))          # no camera_info yet
+    assert h.spin_until(lambda: h.node.drops.get('no_camera_info') == 1)
+    assert h.spin_until(lambda: any(
+        key_values(st).get('drop no_camera_info') == '1'
+        for st in statuses(h.got['/diagnostics'], 'image_moments')), 3.5)
+    values = key_values(statuses(h.got['/diagnostics'], 'image_moments')[-1])
+    assert values['main input'] == 'tag/corners'
+
+
 def test_model_input_drives_the_rate_estimate(moments):
     """With the model (11) the rate follows an accelerating tag between measurements."""
     h = moments
@@ -361,6 +507,34 @@ def test_attitude_buffer_interpolates_and_refuses_far_stamps():
     np.testing.assert_allclose(buf.at(1.05), q1)          # newest, within tolerance
     assert buf.at(1.2) is None and buf.at(0.5) is None
     np.testing.assert_allclose(slerp(q0, q1, 0.25), rot_to_quat(rot_x(0.05)), atol=1e-9)
+
+
+def test_attitude_buffer_interpolates_across_a_150_ms_gap():
+    buf = AttitudeBuffer(horizon_s=1.0, tolerance_s=0.02, max_gap_s=0.2)
+    buf.add(10.0, rot_to_quat(np.eye(3)))
+    buf.add(10.15, rot_to_quat(rot_x(0.15)))
+    for t, roll in ((10.0, 0.0), (10.05, 0.05), (10.075, 0.075), (10.15, 0.15)):
+        np.testing.assert_allclose(quat_to_rot(buf.at(t)), rot_x(roll), atol=1e-9)
+    narrow = AttitudeBuffer(horizon_s=1.0, tolerance_s=0.02, max_gap_s=0.1)
+    narrow.add(10.0, rot_to_quat(np.eye(3)))
+    narrow.add(10.15, rot_to_quat(rot_x(0.15)))
+    assert narrow.at(10.075) is None                      # the gap is longer than allowed
+    np.testing.assert_allclose(narrow.at(10.01), rot_to_quat(np.eye(3)))   # nearest
+
+
+def test_attitude_buffer_serves_an_image_0_8_s_late_and_refuses_out_of_range_stamps():
+    buf = AttitudeBuffer(horizon_s=1.0, tolerance_s=0.02, max_gap_s=0.2)
+    rate_hz, t_end = 250.0, 3.0
+    for k in range(int(t_end * rate_hz) + 1):           # roll = 0.1 rad/s * t, at 250 Hz
+        buf.add(k / rate_hz, rot_to_quat(rot_x(0.1 * k / rate_hz)))
+    assert len(buf) == 251 and buf.oldest_s == pytest.approx(t_end - 1.0)
+    t_img = t_end - 0.8 + 0.0013                         # between two samples
+    np.testing.assert_allclose(quat_to_rot(buf.at(t_img)), rot_x(0.1 * t_img), atol=1e-9)
+    np.testing.assert_allclose(quat_to_rot(buf.at(t_end + 0.01)), rot_x(0.1 * t_end),
+                               atol=1e-9)                # extrapolation within tolerance
+    assert buf.at(t_end + 0.03) is None                   # past the newest sample
+    assert buf.at(t_end - 1.05) is None                   # older than the history
+    assert buf.at(-5.0) is None and buf.at(100.0) is None
 
 
 def test_rendered_tag_through_detector_and_moments_gives_the_true_q(rclpy_context):

@@ -17,6 +17,10 @@ Topics (relative names):
         ``autopilot``, ``target_system``, ``armed``, ``mode``, ``offboard``, ``watchdog``
         and ``counters`` (rx ok / foreign / corrupt / unknown / bad signature, tx ...);
         published on every change and at 1 Hz.
+    publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
+        ``mavlink_bridge`` (``uam_perception.node_util.NodeDiagnostics``): cmd/force and imu
+        rates, drops (bad commands, foreign / corrupt / badly signed packets), cmd/force
+        latency (node clock minus its image stamp: the whole pipeline).
 
 Services:
     ``fcu/arm`` (std_srvs/SetBool): arm (true) / disarm (false); answers after the
@@ -54,7 +58,8 @@ from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM
 from uam_bridge.thrust_model import ThrustModel
 from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         vector3_to_array)
-from uam_perception.node_util import declare_table, NodeConfigError, ParamTable, run_node
+from uam_perception.node_util import (declare_table, NodeConfigError, NodeDiagnostics,
+                                      ParamTable, run_node)
 from uam_perception.qos import LATCHED, RELIABLE
 
 # name: (default, description, range (lo, hi) or None, read_only); the type is the default's
@@ -135,6 +140,10 @@ class BridgeNode(Node):
         self._closed = False
         self._last_state_key: Optional[tuple] = None
         self._next_state_s = -math.inf
+        self.diagnostics = NodeDiagnostics(self, lambda: {
+            'bad_command': self.bad_commands, 'rx_foreign': self.link.rx.foreign,
+            'rx_corrupt': self.link.rx.corrupt,
+            'rx_bad_signature': self.link.rx.bad_signature}, 'cmd/force')
         self._imu_pub = self.create_publisher(Imu, 'imu', RELIABLE)
         self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
         self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
@@ -166,6 +175,7 @@ class BridgeNode(Node):
 
     # ------------------------------------------------------------- callbacks
     def _on_force(self, msg: Vector3Stamped) -> None:
+        self.diagnostics.input('cmd/force', msg.header.stamp)
         f = vector3_to_array(msg.vector)
         if not all_finite(f):
             self.bad_commands += 1
@@ -182,6 +192,7 @@ class BridgeNode(Node):
         was_alive = self.link.link_alive
         for sample in self.link.spin(now):
             self._imu_pub.publish(self._imu_msg(sample))
+            self.diagnostics.output('imu')
         if self.link.link_alive != was_alive:
             if self.link.link_alive:
                 self.get_logger().info(

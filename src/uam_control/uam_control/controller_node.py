@@ -18,6 +18,9 @@ Topics (relative names):
     publishes ``controller/mode`` (std_msgs/String, LATCHED): ``'<MODE>: <reason>'`` with
         the core's transition text, at start-up (IDLE) and on every transition.
     publishes ``controller/error`` (geometry_msgs/Vector3Stamped, V): e = q - q*.
+    publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
+        ``hybrid_controller`` (``uam_perception.node_util.NodeDiagnostics``): input rates
+        (``image_moments`` counts the pairs), cmd/force rate, drops, moments latency.
 
 Timer: at ``control_rate_hz`` the controller steps with q = None when no moment arrived
 for more than ``lost_periods`` (1.5) periods, so tag loss leads to HOLD after ``t_lost_s``
@@ -74,7 +77,8 @@ from uam_control.teach import TeachConfig, Teacher, TeachError
 from uam_perception.conversions import array_to_vector3, sec_to_stamp
 from uam_perception.geometry import E3, GRAVITY_MPS2, rot_zyx
 from uam_perception.node_util import (declare_table, DropCounter, InputCache, node_now_s,
-                                      NodeConfigError, ParamTable, run_node, StampGate)
+                                      NodeConfigError, NodeDiagnostics, ParamTable, run_node,
+                                      StampGate)
 from uam_perception.qos import LATCHED, RELIABLE
 
 NODE_PARAMETERS: ParamTable = {
@@ -141,8 +145,10 @@ class ControllerNode(Node):
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
+        self.diagnostics = NodeDiagnostics(self, self.drops, 'image_moments')
         self.inputs = InputCache(self, self._drops, self._gate,
-                                 rot_zyx(*p['sensor_rotation_zyx_rad']))
+                                 rot_zyx(*p['sensor_rotation_zyx_rad']),
+                                 diagnostics=self.diagnostics)
         self._pairs = MomentPairs()
         self._last_rx_s: Optional[float] = None
         self._last_stamp: Optional[Any] = None
@@ -253,6 +259,7 @@ class ControllerNode(Node):
         return force_age, att_age
 
     def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
+        self.diagnostics.input('image_moments', msg.header.stamp)
         now = node_now_s(self)
         self._last_rx_s = now
         self._last_stamp = msg.header.stamp
@@ -298,6 +305,7 @@ class ControllerNode(Node):
             cmd.header.frame_id = 'world'
             cmd.vector = array_to_vector3(f_w)
             self._pub_force.publish(cmd)
+            self.diagnostics.output('cmd/force')
             self.commands += 1
         if q is not None:
             err = Vector3Stamped()

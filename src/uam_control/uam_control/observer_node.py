@@ -2,19 +2,24 @@
 
 Thin shell around ``uam_control.observer.DisturbanceObserver``.
 
-Topics (relative names, RELIABLE QoS):
+Topics (relative names; RELIABLE QoS unless stated, see ``uam_perception.qos``):
     subscribes ``image_moments`` and ``image_moments/rate`` (geometry_msgs/Vector3Stamped,
         V): the observer steps once per (q, q_dot) pair with the same stamp, with
         ``dt`` = the stamp difference to the previous pair.
     subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, W, N): the thrust applied
         during the step (the newest command; without one younger than
         ``input_timeout_s`` the observer does not run and restarts when commands resume).
-    subscribes ``contact_wrench`` (geometry_msgs/WrenchStamped): force ON the UAM in the
-        sensor frame (base_link rotated by ``sensor_rotation_zyx_rad``), converted to W
-        with the ``imu`` attitude: ``f_e_w = R_wb R_bs f_s`` (zero while none arrived).
-    subscribes ``imu`` (sensor_msgs/Imu): attitude of base_link in W.
+    subscribes ``contact_wrench`` (geometry_msgs/WrenchStamped, LATEST: keep last 1): force
+        ON the UAM in the sensor frame (base_link rotated by ``sensor_rotation_zyx_rad``),
+        converted to W with the ``imu`` attitude: ``f_e_w = R_wb R_bs f_s`` (zero while none
+        arrived); only the newest is kept.
+    subscribes ``imu`` (sensor_msgs/Imu, LATEST): attitude of base_link in W, the newest.
     publishes ``disturbance`` (geometry_msgs/Vector3Stamped): d_hat in W, N, frame
         ``world``, stamp = the image_moments stamp.
+    publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
+        ``disturbance_observer`` (``uam_perception.node_util.NodeDiagnostics``): input
+        rates (``image_moments`` counts the (q, q_dot) pairs), disturbance rate, drop
+        counters, moments latency (p50, max).
 
 Parameters: the ``ControllerConfig`` table of ``uam_control.params`` (the observer uses
 ``mass_kg``, ``r_v_zyx_rad``, ``k_s``, ``lambda_``, ``k_d``, ``d_hat_limit_n``; the gains
@@ -43,8 +48,9 @@ from uam_perception.conversions import (all_finite, array_to_vector3, stamp_to_s
                                         vector3_to_array)
 from uam_perception.geometry import rot_zyx
 from uam_perception.node_util import (declare_table, DropCounter, InputCache, node_now_s,
-                                      NodeConfigError, ParamTable, run_node, StampGate)
-from uam_perception.qos import RELIABLE
+                                      NodeConfigError, NodeDiagnostics, ParamTable, run_node,
+                                      StampGate)
+from uam_perception.qos import LATEST, RELIABLE
 
 OBSERVER_PARAMETERS: ParamTable = {
     'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
@@ -121,17 +127,19 @@ class ObserverNode(Node):
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
+        self.diagnostics = NodeDiagnostics(self, self.drops, 'image_moments')
         self.inputs = InputCache(self, self._drops, self._gate,
-                                 rot_zyx(*p['sensor_rotation_zyx_rad']))
+                                 rot_zyx(*p['sensor_rotation_zyx_rad']),
+                                 diagnostics=self.diagnostics)
         self._pairs = MomentPairs()
         self._t_prev: Optional[float] = None
         self.skipped = 0
         self.updates = 0
         self._pub = self.create_publisher(Vector3Stamped, 'disturbance', RELIABLE)
         # Inputs first: with several messages ready the executor serves them in this order.
-        self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
+        self.create_subscription(Imu, 'imu', self.inputs.on_imu, LATEST)
         self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
-                                 RELIABLE)
+                                 LATEST)
         self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
             self, self._drops, self._gate, self._pairs, 'q', self._on_pair), RELIABLE)
@@ -161,6 +169,7 @@ class ObserverNode(Node):
         return SetParametersResult(successful=True)
 
     def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
+        self.diagnostics.input('image_moments', msg.header.stamp)
         force = self.inputs.force
         if force is None or abs(t_s - force[0]) > self._timeout_s:
             self.skipped += 1
@@ -181,6 +190,7 @@ class ObserverNode(Node):
         out.header.frame_id = 'world'
         out.vector = array_to_vector3(d_hat)
         self._pub.publish(out)
+        self.diagnostics.output('disturbance')
 
 
 def main(args: Optional[Sequence[str]] = None) -> int:

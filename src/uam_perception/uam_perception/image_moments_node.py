@@ -3,16 +3,21 @@
 Thin shell around ``uam_perception.virtual_camera`` (5)-(6), ``uam_perception.moments`` (7)-(8)
 and ``uam_perception.rate_estimator`` (the q_dot Kalman filter driven by the model (11)).
 
-Topics (relative names, RELIABLE QoS):
-    subscribes ``tag/corners`` (geometry_msgs/PolygonStamped): 4 corners in pixels.
-    subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo): K and D (undistortion).
-    subscribes ``imu`` (sensor_msgs/Imu): orientation of base_link (FLU) in W (ENU); a short
-        buffer gives the attitude at the corners' stamp (slerp between the samples around
-        it, or the nearest one within ``attitude_tolerance_s``); corners wait up to
-        ``attitude_wait_s`` for a sample at or after their stamp.
-    subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, W, N), ``contact_wrench``
-        (geometry_msgs/WrenchStamped, force ON the UAM in the sensor frame) and
-        ``disturbance`` (geometry_msgs/Vector3Stamped, W, N): the model acceleration
+Topics (relative names; QoS per topic in ``uam_perception.qos``):
+    subscribes ``tag/corners`` (geometry_msgs/PolygonStamped, LATEST: keep last 1): 4
+        corners in pixels; when several are waiting only the newest is taken.
+    subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo, RELIABLE): K and D.
+    subscribes ``imu`` (sensor_msgs/Imu, RELIABLE): orientation of base_link (FLU) in W
+        (ENU). Every sample received is buffered for ``imu_buffer_s`` (the whole latency
+        budget), and the attitude at the corners' stamp is the slerp between the two
+        samples around it when they are at most ``max_attitude_gap_s`` apart (so a late
+        image is used, not dropped), else the nearest sample within
+        ``attitude_tolerance_s`` (also the longest extrapolation past the newest sample).
+        Corners wait up to ``attitude_wait_s`` for a sample at or after their stamp.
+    subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, W, N, RELIABLE),
+        ``contact_wrench`` (geometry_msgs/WrenchStamped, LATEST, force ON the UAM in the
+        sensor frame) and ``disturbance`` (geometry_msgs/Vector3Stamped, W, N, RELIABLE):
+        the newest of each drives the model acceleration
         ``q_ddot = -R_v^T ((f + f_e + d)/m - g e3)`` (11) that drives the estimator when
         ``use_model_input`` is true; each is used only while younger than
         ``model_input_timeout_s``, otherwise its term is left out (f missing: no model).
@@ -21,6 +26,9 @@ Topics (relative names, RELIABLE QoS):
         valid q.
     publishes ``image_moments/rate`` (geometry_msgs/Vector3Stamped): estimated q_dot (m/s),
         same frame and stamp. The estimator predicts through frames without a tag.
+    publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
+        ``image_moments`` (``uam_perception.node_util.NodeDiagnostics``): input rates,
+        moments rate, drop counters, corners latency (p50, max).
 
 Parameters: see ``PARAMETERS`` and ``config/image_moments.yaml``. Frames: ``r_v_zyx_rad``
 (R_v = Rz(a) Ry(b) Rx(c) in W), ``r_c_zyx_rad`` (camera optical frame in base_link),
@@ -28,7 +36,9 @@ Parameters: see ``PARAMETERS`` and ``config/image_moments.yaml``. Frames: ``r_v_
 
 Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
 ``bad_corners`` (not 4 finite points), ``bad_camera_info`` (zero focal length ...),
-``no_camera_info``, ``no_attitude`` (no IMU sample near the stamp), ``bad_imu`` /
+``no_camera_info``, ``no_attitude`` (the stamp outside the IMU history, past its newest
+sample by more than ``attitude_tolerance_s``, or in a gap longer than
+``max_attitude_gap_s``), ``bad_imu`` /
 ``bad_wrench`` / ``bad_force`` / ``bad_disturbance`` (NaN or inf), ``future_stamp``,
 ``out_of_order``, ``projection`` (corner behind the virtual image plane), ``degenerate``
 (zero-area moments), ``estimator_refused``.
@@ -50,8 +60,8 @@ from uam_perception.geometry import E3, GRAVITY_MPS2, quat_to_rot, rot_zyx
 from uam_perception.moments import image_moments, MomentsConfig, MomentsConfigError
 from uam_perception.node_util import (AttitudeBuffer, camera_info_problem, declare_table,
                                       DropCounter, InputCache, node_now_s, NodeConfigError,
-                                      ParamTable, run_node, StampGate)
-from uam_perception.qos import RELIABLE
+                                      NodeDiagnostics, ParamTable, run_node, StampGate)
+from uam_perception.qos import LATEST, RELIABLE
 from uam_perception.rate_estimator import (RateEstimator, RateEstimatorConfig,
                                            RateEstimatorConfigError)
 from uam_perception.virtual_camera import (camera_to_virtual, corners_to_virtual,
@@ -83,9 +93,13 @@ PARAMETERS: ParamTable = {
     'max_gap_s': (0.5, 'estimator: a longer gap restarts it, s', (1e-3, 60.0), True),
     'init_rate_std_mps': (0.5, 'estimator: q_dot std after a restart, m/s', (1e-6, 100.0),
                           True),
-    'imu_buffer_s': (1.0, 'IMU attitude history kept, s', (0.01, 60.0), True),
+    'imu_buffer_s': (1.0, 'IMU attitude history kept (covers the latency budget), s',
+                     (0.01, 60.0), True),
     'attitude_tolerance_s': (0.05, 'largest distance of an IMU sample from the corners '
-                             'stamp, s', (1e-4, 5.0), True),
+                             'stamp when not interpolating (extrapolation past the newest '
+                             'sample included), s', (1e-4, 5.0), True),
+    'max_attitude_gap_s': (0.2, 'longest gap between two IMU samples that the attitude is '
+                           'interpolated across, s', (1e-4, 5.0), True),
     'attitude_wait_s': (0.0, 'corners wait at most this long for an IMU sample at or after '
                         'their stamp (0 = never wait), s', (0.0, 1.0), True),
     'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
@@ -121,10 +135,13 @@ class ImageMomentsNode(Node):
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
+        self.diagnostics = NodeDiagnostics(self, self.drops, 'tag/corners')
         self.inputs = InputCache(self, self._drops, self._gate, self.r_bs,
                                  horizon_s=p['imu_buffer_s'],
                                  tolerance_s=p['attitude_tolerance_s'],
-                                 on_attitude=self._drain)
+                                 on_attitude=self._drain,
+                                 max_gap_s=p['max_attitude_gap_s'],
+                                 diagnostics=self.diagnostics)
         self._k: Optional[NDArray] = None
         self._attitude_wait_s = p['attitude_wait_s']
         self._pending: Deque[Tuple[float, NDArray, Any, float]] = deque()
@@ -138,10 +155,10 @@ class ImageMomentsNode(Node):
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
         self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
         self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
-                                 RELIABLE)
+                                 LATEST)
         self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
                                  RELIABLE)
-        self.create_subscription(PolygonStamped, 'tag/corners', self._on_corners, RELIABLE)
+        self.create_subscription(PolygonStamped, 'tag/corners', self._on_corners, LATEST)
         self.get_logger().info(
             f'image_moments: c = {p["focal_px"]} px, a* = {self.moments_config.a_star:.1f} '
             f'px^2, z* = {p["z_star_m"]} m, model input {self._use_model}')
@@ -153,6 +170,7 @@ class ImageMomentsNode(Node):
         return self.inputs.attitude
 
     def _on_info(self, msg: CameraInfo) -> None:
+        self.diagnostics.input('camera/camera_info')
         problem = camera_info_problem(msg)
         if problem is not None:
             self._drops.drop('bad_camera_info', problem)
@@ -179,6 +197,7 @@ class ImageMomentsNode(Node):
         return -self.r_v.T @ (total / self.mass_kg - GRAVITY_MPS2 * E3)
 
     def _on_corners(self, msg: PolygonStamped) -> None:
+        self.diagnostics.input('tag/corners', msg.header.stamp)
         pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float).reshape(-1, 2)
         if len(pts) != 4 or not all_finite(pts):
             self._drops.drop('bad_corners', f'{len(pts)} points, finite: {all_finite(pts)}')
@@ -212,8 +231,12 @@ class ImageMomentsNode(Node):
     def _process(self, t_s: float, pts: NDArray, stamp: Any) -> None:
         q_att = self.attitude.at(t_s)
         if q_att is None:
-            self._drops.drop('no_attitude', f'no imu sample within '
-                             f'{self.attitude.tolerance_s} s of the corners stamp {t_s:.3f}')
+            buf, latest = self.attitude, self.attitude.latest
+            span = 'no imu sample' if latest is None else \
+                f'imu history {buf.oldest_s:.3f}..{latest[0]:.3f} s'
+            self._drops.drop('no_attitude', f'{span}: no attitude at the corners stamp '
+                             f'{t_s:.3f} (gap > {buf.max_gap_s} s or more than '
+                             f'{buf.tolerance_s} s outside)')
             return
         r_vc = camera_to_virtual(self.r_v, quat_to_rot(q_att), self.r_c)
         try:
@@ -236,6 +259,7 @@ class ImageMomentsNode(Node):
             out.header.frame_id = 'virtual_camera'
             out.vector = array_to_vector3(vec)
             pub.publish(out)
+        self.diagnostics.output('image_moments')
         self.published += 1
 
 

@@ -7,6 +7,8 @@
 - ``camera_info_problem``: what is wrong with a CameraInfo, or None;
 - ``AttitudeBuffer`` (IMU attitudes, slerp at a stamp) and ``InputCache`` (the imu,
   contact_wrench, cmd/force and disturbance inputs that several nodes share);
+- ``NodeDiagnostics``: the node's ``/diagnostics`` status at 1 Hz (input and output rates,
+  drop counters, main-input latency), the shell of ``uam_perception.diagnostics``;
 - ``run_node``: the Jazzy ``main`` of every node (STYLE.md): init, build (a bad
   configuration is logged and gives a non-zero exit code), spin until SIGINT, SIGTERM or
   an external shutdown, then the node's last words, destroy, try_shutdown;
@@ -21,13 +23,14 @@ The EventsExecutor is spun with ``spin_once`` in a loop: its ``spin()`` in rclpy
 dispatched nothing here (no timer or service callback ran).
 """
 
-from collections import deque
+import bisect
 import math
 import os
 import signal
 import time
-from typing import Any, Callable, Deque, Dict, Optional, Sequence, Tuple, Type
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple, Type, Union
 
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 import numpy as np
 from numpy.typing import NDArray
@@ -35,6 +38,7 @@ from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescr
                                 ParameterType)
 import rclpy
 from rclpy.context import Context
+from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
@@ -42,7 +46,9 @@ from sensor_msgs.msg import CameraInfo, Imu
 
 from uam_perception.conversions import (all_finite, quaternion_to_array, stamp_to_sec,
                                         vector3_to_array)
+from uam_perception.diagnostics import HealthConfig, HealthReport, NodeHealth
 from uam_perception.geometry import quat_normalize, quat_to_rot
+from uam_perception.qos import DIAGNOSTICS_TOPIC, TOPIC_QOS
 
 WARN_THROTTLE_S = 2.0
 EXECUTOR_ENV = 'UAM_EXECUTOR'
@@ -280,42 +286,69 @@ def slerp(q0: np.ndarray, q1: np.ndarray, u: float) -> NDArray:
 
 
 class AttitudeBuffer:
-    """The last ``horizon_s`` of IMU attitudes; ``at(t_s)`` interpolates between them."""
+    """The last ``horizon_s`` of IMU attitudes; ``at(t_s)`` interpolates between them.
 
-    def __init__(self, horizon_s: float, tolerance_s: float) -> None:
+    ``at`` bisects the stamps (O(log n): a second at 250 Hz is 250 samples) and slerps
+    between the two samples around the stamp when they are at most ``max_gap_s`` apart,
+    so a late image still gets the attitude of its own instant. Outside such a pair it
+    takes a sample within ``tolerance_s`` of the stamp (before the oldest sample, past the
+    newest one, or beside a longer gap), else nothing.
+
+    Args:
+        horizon_s: history kept behind the newest sample, s (at least two samples stay).
+        tolerance_s: the farthest a sample may be from the stamp when not interpolating
+            (so also the longest extrapolation past the newest sample), s.
+        max_gap_s: the longest gap between two samples that is interpolated across, s
+            (None: ``2 * tolerance_s``).
+    """
+
+    def __init__(self, horizon_s: float, tolerance_s: float,
+                 max_gap_s: Optional[float] = None) -> None:
         self.horizon_s = horizon_s
         self.tolerance_s = tolerance_s
-        self._samples: Deque[Tuple[float, NDArray]] = deque()
+        self.max_gap_s = 2.0 * tolerance_s if max_gap_s is None else max_gap_s
+        self._t: List[float] = []
+        self._q: List[NDArray] = []
+        self._head = 0      # samples before it are older than the horizon
+
+    def __len__(self) -> int:
+        return len(self._t) - self._head
 
     def add(self, t_s: float, q_wxyz: np.ndarray) -> None:
         """Append a sample (stamps must not decrease; the caller checks the order)."""
-        self._samples.append((t_s, quat_normalize(q_wxyz)))
-        while len(self._samples) > 2 and self._samples[0][0] < t_s - self.horizon_s:
-            self._samples.popleft()
+        self._t.append(float(t_s))
+        self._q.append(quat_normalize(q_wxyz))
+        old = bisect.bisect_left(self._t, t_s - self.horizon_s, self._head)
+        self._head = max(self._head, min(old, len(self._t) - 2))
+        if self._head > 64 and 2 * self._head > len(self._t):     # amortised O(1)
+            del self._t[:self._head]
+            del self._q[:self._head]
+            self._head = 0
 
     @property
     def latest(self) -> Optional[Tuple[float, NDArray]]:
         """Return the newest ``(t_s, q_wxyz)`` or None."""
-        return self._samples[-1] if self._samples else None
+        return (self._t[-1], self._q[-1]) if len(self) else None
+
+    @property
+    def oldest_s(self) -> Optional[float]:
+        """Return the stamp of the oldest sample kept, or None."""
+        return self._t[self._head] if len(self) else None
 
     def at(self, t_s: float) -> Optional[NDArray]:
-        """Return the attitude quaternion at ``t_s``, or None if no sample is close enough."""
-        if not self._samples:
+        """Return the attitude quaternion (w, x, y, z) at ``t_s``, or None (see the class)."""
+        if not len(self):
             return None
-        prev = None
-        for t_k, q_k in self._samples:
-            if t_k >= t_s:
-                if prev is not None and t_k - prev[0] <= 2.0 * self.tolerance_s + 1e-9:
-                    u = (t_s - prev[0]) / (t_k - prev[0]) if t_k > prev[0] else 0.0
-                    return slerp(prev[1], q_k, u)
-                if t_k - t_s <= self.tolerance_s:
-                    return q_k
-                if prev is not None and t_s - prev[0] <= self.tolerance_s:
-                    return prev[1]
-                return None
-            prev = (t_k, q_k)
-        t_k, q_k = self._samples[-1]
-        return q_k if t_s - t_k <= self.tolerance_s else None
+        i = bisect.bisect_left(self._t, t_s, self._head)
+        if i < len(self._t) and self._t[i] == t_s:
+            return self._q[i]
+        if self._head < i < len(self._t):
+            t0, t1 = self._t[i - 1], self._t[i]
+            if t1 - t0 <= self.max_gap_s + 1e-9:
+                return slerp(self._q[i - 1], self._q[i], (t_s - t0) / (t1 - t0))
+        near = [k for k in (i - 1, i) if self._head <= k < len(self._t)]
+        k = min(near, key=lambda j: abs(self._t[j] - t_s))
+        return self._q[k] if abs(self._t[k] - t_s) <= self.tolerance_s + 1e-9 else None
 
 
 def wrench_force_in_w(r_wb: np.ndarray, r_bs: np.ndarray, f_s: np.ndarray) -> NDArray:
@@ -328,24 +361,31 @@ class InputCache:
 
     Each message is checked (finite, ``StampGate``) and dropped with a count otherwise; the
     wrench is kept in W (attitude at its stamp). ``on_attitude`` (optional) runs after every
-    accepted IMU sample.
+    accepted IMU sample. With ``diagnostics`` every message received is counted there under
+    its topic.
     """
 
     def __init__(self, node: Node, drops: 'DropCounter', gate: 'StampGate', r_bs: NDArray,
                  horizon_s: float = 1.0, tolerance_s: float = 0.1,
-                 on_attitude: Optional[Callable[[], None]] = None) -> None:
+                 on_attitude: Optional[Callable[[], None]] = None,
+                 max_gap_s: float = 0.2,
+                 diagnostics: Optional['NodeDiagnostics'] = None) -> None:
         self._node = node
         self._drops = drops
         self._gate = gate
         self._on_attitude = on_attitude
+        self._diag = diagnostics
         self.r_bs = r_bs
-        self.attitude = AttitudeBuffer(horizon_s=horizon_s, tolerance_s=tolerance_s)
+        self.attitude = AttitudeBuffer(horizon_s=horizon_s, tolerance_s=tolerance_s,
+                                       max_gap_s=max_gap_s)
         self.wrench: Optional[Tuple[float, NDArray]] = None
         self.force: Optional[Tuple[float, NDArray]] = None
         self.d_hat: Optional[Tuple[float, NDArray]] = None
 
     def on_imu(self, msg: Imu) -> None:
         """Buffer a finite attitude."""
+        if self._diag is not None:
+            self._diag.input('imu', msg.header.stamp)
         q = quaternion_to_array(msg.orientation)
         if not all_finite(q) or np.linalg.norm(q) < 1e-6:
             self._drops.drop('bad_imu', f'orientation {q.tolist()} is not a finite rotation')
@@ -358,6 +398,8 @@ class InputCache:
 
     def on_wrench(self, msg: WrenchStamped) -> None:
         """Keep the newest finite contact force, converted to W."""
+        if self._diag is not None:
+            self._diag.input('contact_wrench', msg.header.stamp)
         f = vector3_to_array(msg.wrench.force)
         if not all_finite(f, vector3_to_array(msg.wrench.torque)):
             self._drops.drop('bad_wrench', f'contact_wrench force {f.tolist()} is not finite')
@@ -376,6 +418,8 @@ class InputCache:
     def _vector(self, msg: Vector3Stamped, topic: str, reason: str
                 ) -> Optional[Tuple[float, NDArray]]:
         """Return ``(t_s, vector)`` of a finite, in-order Vector3Stamped, else count it."""
+        if self._diag is not None:
+            self._diag.input(topic, msg.header.stamp)
         v = vector3_to_array(msg.vector)
         if not all_finite(v):
             self._drops.drop(reason, f'{topic} {v.tolist()} is not finite')
@@ -394,3 +438,66 @@ class InputCache:
     def f_e_w(self) -> NDArray:
         """Return the newest contact force in W (zero before the first wrench)."""
         return np.zeros(3) if self.wrench is None else self.wrench[1].copy()
+
+
+DropSource = Union[Mapping[str, int], Callable[[], Mapping[str, int]]]
+
+
+class NodeDiagnostics:
+    """The node's health on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every period.
+
+    One DiagnosticStatus named after the node (``hardware_id`` e.g. ``uam``), with the
+    level, message and key/values of ``uam_perception.diagnostics.NodeHealth``: input rates
+    per topic, output rates, the drop counters by reason (cumulative) and the latency of
+    ``main_input`` (node clock at arrival minus its stamp, p50 and max). The callbacks call
+    ``input(topic, stamp)`` for every message received and ``output(topic)`` for every one
+    published.
+
+    Args:
+        node: the node that publishes (the timer runs on its clock).
+        drops: the node's drop counters (a dict such as ``DropCounter.counts``, or a
+            callable returning one).
+        main_input: the topic whose latency and silence are watched, or None.
+        hardware_id: the DiagnosticStatus ``hardware_id``.
+        period_s: the reporting period, s.
+        config: the level thresholds.
+    """
+
+    def __init__(self, node: Node, drops: DropSource, main_input: Optional[str] = None,
+                 hardware_id: str = 'uam', period_s: float = 1.0,
+                 config: HealthConfig = HealthConfig()) -> None:
+        self._node = node
+        self._drops = drops if callable(drops) else (lambda: drops)
+        self._main = main_input
+        self.hardware_id = hardware_id
+        self.health = NodeHealth(main_input, node_now_s(node), config)
+        self.last: Optional[HealthReport] = None
+        self._pub = node.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, TOPIC_QOS[DIAGNOSTICS_TOPIC],
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        self._timer = node.create_timer(period_s, self.publish)
+
+    def input(self, topic: str, stamp: Any = None) -> None:
+        """Count a message received on ``topic``; its header ``stamp`` gives the latency."""
+        latency = None
+        if stamp is not None and topic == self._main:
+            latency = node_now_s(self._node) - stamp_to_sec(stamp)
+        self.health.input(topic, latency)
+
+    def output(self, topic: str) -> None:
+        """Count a message published on ``topic``."""
+        self.health.output(topic)
+
+    def publish(self) -> HealthReport:
+        """Publish the status of the period that ends now; return it."""
+        now = self._node.get_clock().now()
+        report = self.health.report(now.nanoseconds * 1e-9, dict(self._drops()))
+        status = DiagnosticStatus(
+            level=bytes([report.level]), name=self._node.get_name(),
+            message=report.message, hardware_id=self.hardware_id,
+            values=[KeyValue(key=k, value=v) for k, v in report.values])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = now.to_msg()
+        self._pub.publish(msg)
+        self.last = report
+        return report

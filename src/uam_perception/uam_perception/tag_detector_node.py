@@ -4,8 +4,11 @@ Thin shell around ``uam_perception.detector.TagDetector``; images are decoded by
 ``uam_perception.image_codec``.
 
 Topics (relative names):
-    subscribes ``camera/image_raw`` (sensor_msgs/Image, SENSOR QoS): mono8, mono16, rgb8,
-        bgr8, rgba8 or bgra8, row padding (``step``) and ``is_bigendian`` honoured.
+    subscribes ``camera/image_raw`` (sensor_msgs/Image, LATEST QoS: best effort, keep last
+        1): mono8, mono16, rgb8, bgr8, rgba8 or bgra8, row padding (``step``) and
+        ``is_bigendian`` honoured. A newer frame replaces one still waiting, so a detector
+        that fell behind takes the newest frame instead of working through a backlog; a
+        frame older than ``max_input_age_s`` (node clock minus its stamp) is skipped.
     subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo, RELIABLE): only checked
         (focal length > 0, size equal to the images'); the detector works in pixels.
     publishes ``tag/corners`` (geometry_msgs/PolygonStamped, RELIABLE): the four corners
@@ -14,14 +17,18 @@ Topics (relative names):
         Nothing is published for a frame without the tag.
     publishes ``tag/debug_image`` (sensor_msgs/Image mono8, SENSOR QoS) when
         ``publish_debug_image`` is true and someone subscribes: the frame with the corners.
+    publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
+        ``tag_detector`` (``uam_perception.node_util.NodeDiagnostics``): image and corners
+        rates, drop counters, image latency (p50, max).
 
 Parameters: see ``PARAMETERS`` (units and ranges in each description) and
 ``config/tag_detector.yaml``; all read-only (they build the detector).
 
 Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
 ``bad_encoding``, ``bad_size``, ``future_stamp`` (more than ``max_future_s`` ahead of the
-node clock), ``out_of_order`` (older than the last accepted image), ``bad_camera_info``,
-``camera_info_size_mismatch`` (the image is still processed).
+node clock), ``out_of_order`` (older than the last accepted image), ``stale_frame`` (older
+than ``max_input_age_s``), ``bad_camera_info``, ``camera_info_size_mismatch`` (the image is
+still processed).
 
 The node helpers it uses (parameter tables, drop counters, stamp gate, ``run_node``) live
 in ``uam_perception.node_util``.
@@ -41,9 +48,9 @@ from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDete
 from uam_perception.image_codec import (decode_gray, encode_mono8, ImageSizeError,
                                         UnsupportedEncodingError)
 from uam_perception.node_util import (camera_info_problem, declare_table, DropCounter,
-                                      node_now_s, NodeConfigError, ParamTable, run_node,
-                                      StampGate)
-from uam_perception.qos import RELIABLE, SENSOR
+                                      node_now_s, NodeConfigError, NodeDiagnostics,
+                                      ParamTable, run_node, StampGate)
+from uam_perception.qos import LATEST, RELIABLE, SENSOR
 
 PARAMETERS: ParamTable = {
     'family': ('DICT_APRILTAG_36h11', 'cv2.aruco dictionary of the tag', None, True),
@@ -63,6 +70,9 @@ PARAMETERS: ParamTable = {
                             True),
     'max_future_s': (0.5, 'images stamped further ahead of the node clock are dropped, s',
                      (0.0, 60.0), True),
+    'max_input_age_s': (0.5, 'images older than this (node clock minus stamp) are skipped, '
+                        's (default: the tag-loss time t_lost_s of the controller)',
+                        (0.001, 60.0), True),
 }
 
 
@@ -90,18 +100,21 @@ class TagDetectorNode(Node):
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
+        self._max_age_s = p['max_input_age_s']
+        self.diagnostics = NodeDiagnostics(self, self.drops, 'camera/image_raw')
         self._info_size: Optional[Tuple[int, int]] = None
         self.images = 0
         self.published = 0
         self._pub = self.create_publisher(PolygonStamped, 'tag/corners', RELIABLE)
         self._pub_debug = self.create_publisher(Image, 'tag/debug_image', SENSOR) \
             if self._debug else None
-        self.create_subscription(Image, 'camera/image_raw', self._on_image, SENSOR)
+        self.create_subscription(Image, 'camera/image_raw', self._on_image, LATEST)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
         self.get_logger().info(f'tag_detector: {cfg.family} id {cfg.tag_id}, refine '
                                f'{cfg.refine}, debug image {self._debug}')
 
     def _on_info(self, msg: CameraInfo) -> None:
+        self.diagnostics.input('camera/camera_info')
         problem = camera_info_problem(msg)
         if problem is not None:
             self._drops.drop('bad_camera_info', problem)
@@ -110,8 +123,13 @@ class TagDetectorNode(Node):
 
     def _on_image(self, msg: Image) -> None:
         self.images += 1
-        if not self._gate.accept('camera/image_raw', stamp_to_sec(msg.header.stamp),
-                                 node_now_s(self)):
+        self.diagnostics.input('camera/image_raw', msg.header.stamp)
+        t_s, now_s = stamp_to_sec(msg.header.stamp), node_now_s(self)
+        if not self._gate.accept('camera/image_raw', t_s, now_s):
+            return
+        if now_s - t_s > self._max_age_s:
+            self._drops.drop('stale_frame', f'image stamped {t_s:.3f} s is {now_s - t_s:.3f} s '
+                             f'old (> max_input_age_s = {self._max_age_s} s)')
             return
         try:
             gray = decode_gray(msg.encoding, msg.width, msg.height, msg.step, msg.data,
@@ -133,6 +151,7 @@ class TagDetectorNode(Node):
             out.header = msg.header
             out.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in corners]
             self._pub.publish(out)
+            self.diagnostics.output('tag/corners')
             self.published += 1
         if self._pub_debug is not None and self._pub_debug.get_subscription_count() > 0:
             self._pub_debug.publish(self._debug_image(msg, gray, corners))

@@ -41,7 +41,10 @@ Topics (relative names):
         ``ground_truth/imu``;
     publishes ``ground_truth/odom`` (nav_msgs/Odometry, frame ``world``, child
         ``base_link``): position and attitude, and the twist in W (linear velocity and
-        angular velocity both expressed in W); at ``state_rate_hz``.
+        angular velocity both expressed in W); at ``state_rate_hz``;
+    publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status ``sim``
+        (``uam_perception.node_util.NodeDiagnostics``): cmd/force rate and latency (force
+        mode), image and state rates, drops (bad commands, skipped frames).
 
 Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
 ``config/sim.yaml``. All are read-only (structural).
@@ -64,7 +67,8 @@ from sensor_msgs.msg import CameraInfo, Image, Imu
 from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         sec_to_stamp, vector3_to_array)
 from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat
-from uam_perception.node_util import declare_table, NodeConfigError, ParamTable, run_node
+from uam_perception.node_util import (declare_table, NodeConfigError, NodeDiagnostics,
+                                      ParamTable, run_node)
 from uam_perception.qos import RELIABLE, SENSOR
 from uam_sim.hold import ESTIMATE_RANGES, EstimateConfig
 from uam_sim.scenario_params import ACTUATIONS, default_world, SimWorld
@@ -198,6 +202,9 @@ class SimNode(Node):
         self.command_timeout_s = p['command_timeout_s']
         self.yaw_ref_rad = world.yaw0_rad
         self.counters: Dict[str, int] = collections.Counter()
+        self.diagnostics = NodeDiagnostics(self, lambda: {
+            k: self.counters[k] for k in ('bad_command', 'frames_skipped')},
+            'cmd/force' if self.actuation == 'force' else None)
         self.frames_published = 0
         self._delay: Deque[Tuple[float, bytes]] = collections.deque()
         self._last_cmd_s = -math.inf
@@ -281,6 +288,7 @@ class SimNode(Node):
         self.plant.command(self.mass_kg * GRAVITY_MPS2, q)
 
     def _on_force(self, msg: Vector3Stamped) -> None:
+        self.diagnostics.input('cmd/force', msg.header.stamp)
         from uam_control.thrust import thrust_vector_to_attitude
         f_w = vector3_to_array(msg.vector)
         if not all_finite(f_w):
@@ -359,6 +367,7 @@ class SimNode(Node):
         info = self._info_template
         info.header.stamp = stamp
         self._image_pub.publish(img)
+        self.diagnostics.output('camera/image_raw')
         self._info_pub.publish(info)
         self.frames_published += 1
 
@@ -372,6 +381,7 @@ class SimNode(Node):
         R_s = np.asarray(self.world.plant_config.sensor_R_b)
         wrench.wrench.force = array_to_vector3(-(R_s @ self.plant.force_sensor(noisy=True)))
         self._wrench_pub.publish(wrench)
+        self.diagnostics.output('contact_wrench')
         imu = Imu()
         imu.header.stamp = stamp
         imu.header.frame_id = 'base_link'
