@@ -5,15 +5,23 @@ Reads ``ground_truth/odom`` (camera position = body pose + camera offset), ``ima
 ``contact_wrench`` (force on the UAM in the body frame, turned into ``h = -R_v^T R f``),
 ``controller/mode``, ``disturbance`` and ``tag/corners``, and samples them all at the stamps
 of ``image_moments`` (the last value at or before each stamp).
+
+``stage_latencies`` measures the pipeline of a recorded run: for each stage
+(``camera/image_raw``, ``tag/corners``, ``image_moments``, ``disturbance``, ``cmd/force``)
+the latency from the image stamp to the message's arrival in the bag (its receive time
+minus its header stamp, which every stage copies from the image), and the images for
+which no corners arrived.
 """
 
 import bisect
-from typing import Dict, List, Optional, Tuple
+from dataclasses import dataclass
+import struct
+from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
 from uam_perception.geometry import quat_to_rot
 
-from .bag.reader import bag_info, read_bag
+from .bag.reader import bag_info, read_bag, read_raw
 from .metrics import MetricsError, Series
 from .scenario import Scenario
 
@@ -137,3 +145,89 @@ def series_from_arrays(a: Dict[str, np.ndarray], scn: Scenario,
     return Series(t_s=a['t_s'], mode=a['mode'], p_cam_w=a['p_cam_w'], q_meas=a['q_meas'],
                   q_star=a['q_star'], h_z=hz, p_tag_w=np.asarray(scn.tag_center_w),
                   r_v=scn.R_v, h_star_z=h_star_z)
+
+
+IMAGE_TOPIC = '/camera/image_raw'
+LATENCY_STAGES = (IMAGE_TOPIC, '/tag/corners', '/image_moments', '/disturbance', '/cmd/force')
+
+
+@dataclass(frozen=True)
+class StageLatency:
+    """The latency of one stage: ``count`` messages, percentiles in ms (NaN without any)."""
+
+    topic: str
+    count: int
+    p50_ms: float
+    p99_ms: float
+    max_ms: float
+
+
+@dataclass(frozen=True)
+class LatencyReport:
+    """The stages of a run, and the images (None if not recorded) and those without corners."""
+
+    stages: Tuple[StageLatency, ...]
+    images: Optional[int]
+    images_without_corners: Optional[int]
+
+
+def _header_stamp_ns(data: bytes) -> int:
+    """Return ``header.stamp`` in ns of a serialized message that starts with a Header.
+
+    CDR: a 4-byte encapsulation header (byte 1 odd = little endian), then the stamp as
+    int32 sec and uint32 nanosec.
+    """
+    sec, nsec = struct.unpack_from('<iI' if data[1] & 1 else '>iI', data, 4)
+    return sec * 1_000_000_000 + nsec
+
+
+def stage_latencies(path: str, stages: Sequence[str] = LATENCY_STAGES) -> LatencyReport:
+    """Return the image-stamp-to-bag latency of each stage of a recorded run.
+
+    A stage's message is matched to its image by the header stamp; only the first message
+    per stamp counts (the controller repeats the last stamp on commands without a new
+    image). With the images in the bag, stamps that are not an image's are left out.
+
+    Raises:
+        BagError: for a missing or unreadable bag.
+    """
+    present = {t.name for t in bag_info(path).topics}
+    wanted = [t for t in stages if t in present]
+    first: Dict[str, Dict[int, int]] = {t: {} for t in stages}
+    for rec in read_raw(path, wanted) if wanted else ():
+        arrivals = first[rec.topic]
+        stamp = _header_stamp_ns(rec.data)
+        if stamp not in arrivals or rec.t_ns < arrivals[stamp]:
+            arrivals[stamp] = rec.t_ns
+    images = first.get(IMAGE_TOPIC) if IMAGE_TOPIC in present else None
+    rows = []
+    for topic in stages:
+        lat = np.array([t_ns - stamp for stamp, t_ns in first[topic].items()
+                        if images is None or stamp in images], dtype=float) * 1e-6
+        if lat.size:
+            rows.append(StageLatency(topic, int(lat.size), float(np.percentile(lat, 50)),
+                                     float(np.percentile(lat, 99)), float(lat.max())))
+        else:
+            rows.append(StageLatency(topic, 0, np.nan, np.nan, np.nan))
+    without = None
+    if images is not None:
+        without = sum(1 for stamp in images if stamp not in first.get('/tag/corners', {}))
+    return LatencyReport(tuple(rows), None if images is None else len(images), without)
+
+
+def format_latency(report: LatencyReport) -> str:
+    """Return the latency table ``uam-eval --bag`` prints."""
+    def ms(v: float) -> str:
+        return f'{v:9.1f}' if np.isfinite(v) else f'{"-":>9}'
+    lines = ['latency from the image stamp to the arrival in the bag (first message per '
+             'image stamp):',
+             f'| {"stage":<20} | {"n":>6} | {"p50 ms":>9} | {"p99 ms":>9} | {"max ms":>9} |']
+    for st in report.stages:
+        lines.append(f'| {st.topic.lstrip("/"):<20} | {st.count:>6} | {ms(st.p50_ms)} | '
+                     f'{ms(st.p99_ms)} | {ms(st.max_ms)} |')
+    if report.images is None:
+        lines.append('images without corners: - (camera/image_raw not recorded)')
+    else:
+        lines.append(f'images without corners: {report.images_without_corners} of '
+                     f'{report.images}')
+    return '\n'.join(lines)

@@ -8,8 +8,11 @@
 Prints the table (x, y, z, qx, qy in cm, fez in N; RMSE / STD over the steady-state sliding
 window, stated) beside the paper's Table II row; ``--json`` writes the issue's document
 (means over seeds when K > 1); ``--plots`` writes PNGs like the paper's Figs 4-9 (17-19 with
-``--vs``). ``--teach`` flies the paper's Task A (``uam_sim.teach_run``): teach the scenario's
-path by hand, save it (to TRAJ.yaml if given), repeat it in contact, print the table.
+``--vs``). ``--bag`` first prints the latency of each pipeline stage (image stamp to the
+arrival in the bag of camera/image_raw, tag/corners, image_moments, disturbance and
+cmd/force: p50 / p99 / max in ms) and the images without corners. ``--teach`` flies the
+paper's Task A (``uam_sim.teach_run``): teach the scenario's path by hand, save it (to
+TRAJ.yaml if given), repeat it in contact, print the table.
 Ordinary mistakes (unknown scenario, bad bag) print one line and exit 2.
 """
 
@@ -22,7 +25,7 @@ from uam_control.baselines import METHODS
 from uam_control.errors import ConfigError
 
 from .bag.errors import BagError
-from .bag_eval import bag_arrays, series_from_arrays
+from .bag_eval import bag_arrays, format_latency, series_from_arrays, stage_latencies
 from .disturbances import DISTURBANCE_KINDS
 from .metrics import (compute_metrics, format_table, mean_metrics, MetricsError,
                       PAPER_TABLE_II, to_json)
@@ -117,6 +120,7 @@ def _headless(ns) -> int:
 
 def _from_bag(ns) -> int:
     scn = load_scenario(ns.scenario)
+    print(format_latency(stage_latencies(ns.bag)))     # also for a run too short to evaluate
     arrays, transitions = bag_arrays(ns.bag, scn)
     metrics = dict(compute_metrics(series_from_arrays(arrays, scn),
                                    end_trim_s=BAG_END_TRIM_S), seeds=1)
