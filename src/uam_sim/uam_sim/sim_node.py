@@ -47,21 +47,24 @@ Topics (relative names):
         mode), image and state rates, drops (bad commands, skipped frames).
 
 Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
-``config/sim.yaml``. All are read-only (structural).
+``config/sim.yaml``. All are read-only (structural) except ``camera_rate_hz``, which may be
+set at run time (``uam-graph --fault camera:...`` drops the camera rate that way).
 """
 
 import array
 import collections
 import math
 import sys
-from typing import Any, Deque, Dict, Optional, Sequence, Tuple
+from typing import Any, Deque, Dict, List, Optional, Sequence, Tuple
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from nav_msgs.msg import Odometry
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
 import rclpy
 from rclpy.event_handler import PublisherEventCallbacks, SubscriptionEventCallbacks
 from rclpy.node import Node
+from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, Imu
 
 from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
@@ -109,7 +112,9 @@ PARAMETERS: ParamTable = {
     'state_rate_hz': (100.0, 'rate of imu, contact_wrench and ground_truth/odom, Hz (at '
                       'most the tick rate)', (1.0, 1000.0), True),
     'max_step_s': (0.05, 'largest plant advance per tick, s', (0.001, 1.0), True),
-    'camera_rate_hz': (0.0, "camera frame rate, Hz; 0 = the scenario's", (0.0, 1000.0), True),
+    'camera_rate_hz': (0.0, "camera frame rate, Hz; 0 = the scenario's; settable at run time "
+                       '(0 or [1, 1000]; the next frame comes at most one new period later)',
+                       (0.0, 1000.0), False),
     'camera_delay_frames': (0, 'frames between capture and publication', (0, 50), True),
     'command_timeout_s': (0.5, 'force mode: command age giving level hover, s',
                           (0.01, 60.0), True),
@@ -252,6 +257,8 @@ class SimNode(Node):
         self._state_period_s = 1.0 / min(p['state_rate_hz'], p['tick_rate_hz'])
         self._next_state_t_s = 0.0
         self._timer = self.create_timer(1.0 / p['tick_rate_hz'], self._tick)
+        self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(
             f'sim: scenario {p["scenario"] or "(built-in)"}, actuation {self.actuation}'
             + (f' on {p["mavlink_url"]}' if self._autopilot else '')
@@ -265,6 +272,24 @@ class SimNode(Node):
             return declare_table(self, PARAMETERS)
         except NodeConfigError as err:
             raise SimNodeError(str(err)) from None
+
+    def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
+        for prm in params:
+            if prm.name == 'camera_rate_hz' and 0.0 < prm.value < 1.0:
+                return SetParametersResult(successful=False, reason=(
+                    f'camera_rate_hz = {prm.value} must be 0 (the scenario rate) or in '
+                    '[1, 1000] Hz'))
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, params: List[Parameter]) -> None:
+        for prm in params:
+            if prm.name == 'camera_rate_hz':
+                self.camera_rate_hz = float(prm.value) or self.world.camera_rate_hz
+                # A slower rate takes effect after the frame already scheduled; a faster one
+                # does not wait out the old, longer period.
+                self._next_frame_t_s = min(self._next_frame_t_s,
+                                           self.plant.t_s + 1.0 / self.camera_rate_hz)
+                self.get_logger().info(f'camera rate now {self.camera_rate_hz:g} Hz')
 
     def _camera_info_msg(self) -> CameraInfo:
         info = self.camera.camera_info()
