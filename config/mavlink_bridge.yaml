@@ -24,4 +24,5 @@ mavlink_bridge:
     max_tilt_rad: 0.6
     yaw_ref_rad: 0.0
     hold_current_yaw: true
+    resume_offboard: true            # after a hand-over, offboard again when the controller commands again
     spin_rate_hz: 200.0

@@ -142,6 +142,37 @@ def test_imu_state_services_and_force(graph):
     assert in_hold()
 
 
+def test_controller_handover_requests_the_hold_and_resume_requests_offboard(graph):
+    ex, node, client, sim = graph
+    states = []
+    client.create_subscription(String, 'fcu/state', lambda m: states.append(json.loads(m.data)),
+                               LATCHED)
+    assert spin_until(ex, lambda: states and states[-1]['link_alive'], 3.0)
+    assert call(ex, client, 'fcu/arm', True).success
+    assert call(ex, client, 'fcu/offboard', True).success
+    pub = client.create_publisher(Vector3Stamped, 'cmd/force', RELIABLE)
+    mode_pub = client.create_publisher(String, 'controller/mode', LATCHED)
+
+    def ap_mode():
+        with sim.lock:
+            return sim.ap.mode
+
+    def stream(cond):
+        def step():
+            msg = Vector3Stamped()
+            msg.vector.z = MASS_KG * 9.81
+            pub.publish(msg)
+            return cond()
+        return step
+    mode_pub.publish(String(data='HANDOVER: no image for 1.00 s (t_hold_max 1 s)'))
+    # at once, not after the watchdog's failsafe_timeout: commands still stream meanwhile
+    assert spin_until(ex, stream(lambda: ap_mode() == 'AUTO.LOITER'), 0.8)
+    assert node.handovers == 1
+    # the controller commands again (controller/start): offboard once the stream allows it
+    mode_pub.publish(String(data='POSITIONING: start service'))
+    assert spin_until(ex, stream(lambda: ap_mode() == 'OFFBOARD'), 4.0)
+
+
 def test_service_refused_while_link_down():
     ctx = rclpy.Context()
     rclpy.init(context=ctx)

@@ -34,6 +34,14 @@ Services:
 Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
 ``config/mavlink_bridge.yaml``. Structural ones (connection, ids, key) are read-only.
 
+Hand-over (docs/safety.md): subscribes ``controller/mode`` (std_msgs/String, LATCHED).
+When the controller enters ``HANDOVER`` (it stopped commanding: no image for
+``t_hold_max_s``, or the safety envelope) and the autopilot is not in the hold mode yet,
+the bridge requests the hold mode (``failsafe_mode``: PX4 AUTO.LOITER, ArduPilot LOITER, or
+LAND) at once, without waiting for its watchdog. With ``resume_offboard`` true, when the
+controller commands again after a hand-over (``controller/start`` or its ``auto_resume``),
+the bridge requests the offboard mode again once the setpoint stream allows it.
+
 Watchdog: no command for ``command_timeout_s`` -> level hover setpoint at the held yaw;
 for ``failsafe_timeout_s`` -> the hold mode (``failsafe_mode``) is requested once;
 autopilot heartbeat silent for ``link_timeout_s`` -> ``fcu/state`` says ``link_alive``
@@ -102,6 +110,8 @@ PARAMETERS: ParamTable = {
                     (-6.2832, 6.2832), True),
     'hold_current_yaw': (True, 'hold the yaw measured when a command stream starts',
                          None, True),
+    'resume_offboard': (True, 'after a hand-over, request the offboard mode again when the '
+                        'controller commands again', None, True),
     'spin_rate_hz': (200.0, 'rate at which the MAVLink link is serviced, Hz',
                      (20.0, 1000.0), True),
 }
@@ -147,6 +157,11 @@ class BridgeNode(Node):
         self._imu_pub = self.create_publisher(Imu, 'imu', RELIABLE)
         self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
         self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
+        self._resume_offboard = values['resume_offboard']
+        self._handed_over = False        # the controller handed the vehicle over
+        self._resume_pending = False     # ... and commands again: offboard requested
+        self.handovers = 0
+        self.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
         self.create_service(SetBool, 'fcu/arm', self._on_arm)
         self.create_service(SetBool, 'fcu/offboard', self._on_offboard)
         self._timer = self.create_timer(1.0 / values['spin_rate_hz'], self._tick)
@@ -187,8 +202,41 @@ class BridgeNode(Node):
             self.get_logger().warning('cmd/force while the autopilot link is down: not sent',
                                       throttle_duration_sec=2.0)
 
+    def _on_mode(self, msg: String) -> None:
+        """Hand the vehicle to the autopilot when the controller enters HANDOVER."""
+        mode = msg.data.split(':', 1)[0].strip()
+        now = time.monotonic()
+        if mode == 'HANDOVER':
+            self._handed_over, self._resume_pending = True, False
+            self.handovers += 1
+            if self.link.link_alive and self.link.mode != self.link.failsafe_mode_name:
+                self.link.request_offboard(False, now)
+                self.get_logger().warning(
+                    f'controller handed over ({msg.data}): requesting '
+                    f'{self.link.failsafe_mode_name}')
+            else:
+                self.get_logger().warning(f'controller handed over ({msg.data}); the '
+                                          f'autopilot is in {self.link.mode or "no mode"}')
+        elif self._handed_over and mode in ('POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT'):
+            self._handed_over = False
+            self._resume_pending = self._resume_offboard
+            self.get_logger().info(f'controller commands again ({msg.data})' + (
+                ': offboard requested once the stream allows' if self._resume_pending
+                else ''))
+
+    def _resume(self, now: float) -> None:
+        """Request the offboard mode after a hand-over once PX4 would accept it."""
+        if not self._resume_pending or not self.link.link_alive:
+            return
+        if self.link.in_offboard:
+            self._resume_pending = False
+        elif self.link.offboard_ready(now):
+            self._resume_pending = False
+            self.link.request_offboard(True, now)
+
     def _tick(self) -> None:
         now = time.monotonic()
+        self._resume(now)
         was_alive = self.link.link_alive
         for sample in self.link.spin(now):
             self._imu_pub.publish(self._imu_msg(sample))
