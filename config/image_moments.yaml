@@ -19,5 +19,5 @@ image_moments:
     imu_buffer_s: 1.0
     attitude_tolerance_s: 0.05     # nearest sample / extrapolation when not interpolating
     max_attitude_gap_s: 0.2        # longest imu gap interpolated across (slerp)
-    attitude_wait_s: 0.0           # corners wait this long for an imu sample after their stamp
+    attitude_wait_s: 0.2           # corners wait this long for an imu sample after their stamp
     max_future_s: 0.5

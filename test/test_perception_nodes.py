@@ -483,6 +483,27 @@ def test_moments_diagnostics_name_and_drop_counters(moments):
     assert values['main input'] == 'tag/corners'
 
 
+def test_corners_released_together_only_the_newest_is_used(moments):
+    h = moments                                 # attitude_wait_s: 0.2 s by default
+    h.pubs['camera/camera_info'].publish(camera_info())
+    assert h.spin_until(lambda: h.node._k is not None)
+    t0 = h.now_s() - 0.1
+    h.pubs['imu'].publish(imu_msg(np.eye(3), t0 - 0.01))
+    assert h.spin_until(lambda: h.node.attitude.latest is not None)
+    received = h.node.diagnostics.health.received
+    for k in range(2):                          # the IMU stream stalls: both corners wait
+        h.pubs['tag/corners'].publish(corners_msg(square_corners(np.array([0, 0, 0.35])),
+                                                  t0 + 0.02 * k))
+        assert h.spin_until(lambda: received['tag/corners'] == k + 1)
+    assert h.got['image_moments'] == []
+    h.pubs['imu'].publish(imu_msg(np.eye(3), t0 + 0.03))
+    assert h.spin_until(lambda: h.got['image_moments'])
+    h.spin_for(0.05)
+    assert [stamp_to_sec(m.header.stamp) for m in h.got['image_moments']] == \
+        pytest.approx([t0 + 0.02], abs=1e-6)
+    assert h.node.drops == {'stale_corners': 1}
+
+
 def test_model_input_drives_the_rate_estimate(moments):
     """With the model (11) the rate follows an accelerating tag between measurements."""
     h = moments

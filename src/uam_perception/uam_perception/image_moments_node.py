@@ -13,7 +13,9 @@ Topics (relative names; QoS per topic in ``uam_perception.qos``):
         samples around it when they are at most ``max_attitude_gap_s`` apart (so a late
         image is used, not dropped), else the nearest sample within
         ``attitude_tolerance_s`` (also the longest extrapolation past the newest sample).
-        Corners wait up to ``attitude_wait_s`` for a sample at or after their stamp.
+        Corners wait up to ``attitude_wait_s`` for a sample at or after their stamp (the
+        bridge's IMU stream stalls for up to ~0.1 s under load); when several are released
+        together only the newest is used.
     subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, W, N, RELIABLE),
         ``contact_wrench`` (geometry_msgs/WrenchStamped, LATEST, force ON the UAM in the
         sensor frame) and ``disturbance`` (geometry_msgs/Vector3Stamped, W, N, RELIABLE):
@@ -38,10 +40,10 @@ Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never 
 ``bad_corners`` (not 4 finite points), ``bad_camera_info`` (zero focal length ...),
 ``no_camera_info``, ``no_attitude`` (the stamp outside the IMU history, past its newest
 sample by more than ``attitude_tolerance_s``, or in a gap longer than
-``max_attitude_gap_s``), ``bad_imu`` /
-``bad_wrench`` / ``bad_force`` / ``bad_disturbance`` (NaN or inf), ``future_stamp``,
-``out_of_order``, ``projection`` (corner behind the virtual image plane), ``degenerate``
-(zero-area moments), ``estimator_refused``.
+``max_attitude_gap_s``), ``bad_imu`` / ``bad_wrench`` / ``bad_force`` / ``bad_disturbance``
+(NaN or inf), ``future_stamp``, ``out_of_order``, ``stale_corners`` (older corners released
+together with newer ones), ``projection`` (corner behind the virtual image plane),
+``degenerate`` (zero-area moments), ``estimator_refused``.
 """
 
 from collections import deque
@@ -100,8 +102,8 @@ PARAMETERS: ParamTable = {
                              'sample included), s', (1e-4, 5.0), True),
     'max_attitude_gap_s': (0.2, 'longest gap between two IMU samples that the attitude is '
                            'interpolated across, s', (1e-4, 5.0), True),
-    'attitude_wait_s': (0.0, 'corners wait at most this long for an IMU sample at or after '
-                        'their stamp (0 = never wait), s', (0.0, 1.0), True),
+    'attitude_wait_s': (0.2, 'corners wait at most this long for an IMU sample at or after '
+                        'their stamp, to interpolate (0 = never wait), s', (0.0, 1.0), True),
     'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
                      (0.0, 60.0), True),
 }
@@ -212,21 +214,29 @@ class ImageMomentsNode(Node):
         self._drain()
 
     def _drain(self) -> None:
-        """Process the waiting corners in stamp order once the attitude at their stamp is known.
+        """Process the newest waiting corners once the attitude at their stamp is known.
 
         A corners message waits (at most ``attitude_wait_s``) while no IMU sample at or after
-        its stamp has arrived, so that its attitude is interpolated rather than extrapolated;
-        a newer corners message or the timeout releases it.
+        its stamp has arrived, so that its attitude is interpolated rather than extrapolated.
+        When several are released at once (the IMU stream stalled), only the newest is
+        turned into moments; the older ones are dropped as ``stale_corners``.
         """
-        while self._pending:
-            t_s, pts, stamp, arrived_s = self._pending[0]
-            latest = self.attitude.latest
+        latest = self.attitude.latest
+        now_s = node_now_s(self)
+        ready = 0       # the released ones are a prefix: stamps and arrivals are in order
+        for t_s, _, _, arrived_s in self._pending:
             bracketed = latest is not None and latest[0] >= t_s
-            waited = node_now_s(self) - arrived_s >= self._attitude_wait_s
-            if not (bracketed or waited or len(self._pending) > 1):
-                return
-            self._pending.popleft()
-            self._process(t_s, pts, stamp)
+            if not (bracketed or now_s - arrived_s >= self._attitude_wait_s):
+                break
+            ready += 1
+        if ready == 0:
+            return
+        for _ in range(ready - 1):
+            t_s = self._pending.popleft()[0]
+            self._drops.drop('stale_corners', f'corners stamped {t_s:.3f} s: newer corners '
+                             'got their attitude at the same time')
+        t_s, pts, stamp, _ = self._pending.popleft()
+        self._process(t_s, pts, stamp)
 
     def _process(self, t_s: float, pts: NDArray, stamp: Any) -> None:
         q_att = self.attitude.at(t_s)
