@@ -561,9 +561,10 @@ def test_closed_loop_in_process_positions_then_makes_contact(rclpy_context):
     camera = TagCamera(CameraConfig(width=640, height=480), np.zeros(3), np.eye(3))
     mom = ImageMomentsNode(context=rclpy_context)
     obs = ObserverNode(context=rclpy_context)
-    # t_stale / t_lost at 1 s: a loaded test machine can stall this one-thread loop.
+    # t_stale / t_lost at 1 s: a loaded test machine can stall this one-thread loop (and
+    # t_hold_max, the blind limit, must stay above t_lost).
     h = make_controller(rclpy_context, auto_start=True, t_settle_s=0.3, tol_m=0.02,
-                        t_stale_s=1.0, t_lost_s=1.0)
+                        t_stale_s=1.0, t_lost_s=1.0, t_hold_max_s=2.0)
     h.executor.add_node(mom)
     h.executor.add_node(obs)
     h.feed_sensors = False

@@ -368,9 +368,12 @@ class HybridController:
         if max(map(abs, np.asarray(inp.d_hat_w, dtype=float).tolist())) >= \
                 self.config.d_hat_limit_n:
             return HOLD, 'disturbance estimate at its bound'
-        t_lost = m.t_lost_contact_s if self._near_contact() else m.t_lost_s
+        near = self._near_contact()
+        t_lost = m.t_lost_contact_s if near else m.t_lost_s
         if self._t.lost_since is not None and t_s - self._t.lost_since > t_lost:
-            return HOLD, f'tag lost for more than {t_lost:g} s'
+            name = 't_lost_contact' if near else 't_lost'
+            return HOLD, f'tag lost for more than {name} = {t_lost:g} s' + (
+                ' near the surface: backing off' if near else '')
         return None
 
     def _progress(self, t_s: float, dt: float, err: Errors, e_f: NDArray, h: NDArray,
@@ -384,7 +387,7 @@ class HybridController:
             fresh = inp.attitude_age_s <= m.t_stale_s and inp.force_age_s <= m.t_stale_s
             if self._ramp is not None and self._ramp.done(t_s) and fresh and \
                     self._settled(t_s, err):
-                return POSITIONING, 'tag and inputs back, settled: resuming'
+                return POSITIONING, 'tag back and settled: resuming'
         elif self.mode == HANDOVER:
             if not (m.auto_resume and have_q and inp.q_dot is not None and
                     float(np.linalg.norm(inp.q_dot)) < m.resume_rate_mps):

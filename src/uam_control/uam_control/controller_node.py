@@ -10,7 +10,8 @@ Topics (relative names):
     subscribes ``contact_wrench`` (geometry_msgs/WrenchStamped): force ON the UAM in the
         sensor frame (base_link rotated by ``sensor_rotation_zyx_rad``), to W with the
         ``imu`` attitude, ``f_e_w = R_wb R_bs f_s``.
-    subscribes ``imu`` (sensor_msgs/Imu): attitude of base_link in W (ENU).
+    subscribes ``imu`` (sensor_msgs/Imu, LATEST: keep last 1): attitude of base_link in W
+        (ENU); ``contact_wrench`` is LATEST too.
     publishes ``cmd/force`` (geometry_msgs/Vector3Stamped, RELIABLE): thrust vector in W,
         N, frame ``world``, stamp = the stamp of the image_moments sample it was computed
         from (see Timer for steps without a sample); nothing in IDLE and TEACH (in TEACH
@@ -79,7 +80,7 @@ from uam_perception.geometry import E3, GRAVITY_MPS2, rot_zyx
 from uam_perception.node_util import (declare_table, DropCounter, InputCache, node_now_s,
                                       NodeConfigError, NodeDiagnostics, ParamTable, run_node,
                                       StampGate)
-from uam_perception.qos import LATCHED, RELIABLE
+from uam_perception.qos import LATCHED, LATEST, RELIABLE
 
 NODE_PARAMETERS: ParamTable = {
     'control_rate_hz': (50.0, 'control rate of the tag-loss timer and of taught '
@@ -161,9 +162,10 @@ class ControllerNode(Node):
         self._pub_mode = self.create_publisher(String, 'controller/mode', LATCHED)
         self._pub_error = self.create_publisher(Vector3Stamped, 'controller/error', RELIABLE)
         # Inputs first: with several messages ready the executor serves them in this order.
-        self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
+        # Sensor inputs keep the newest sample only (a backlog is stale by definition).
+        self.create_subscription(Imu, 'imu', self.inputs.on_imu, LATEST)
         self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
-                                 RELIABLE)
+                                 LATEST)
         self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
                                  RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
