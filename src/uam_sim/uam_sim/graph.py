@@ -4,6 +4,7 @@
               [--actuation mavlink|force] [--seed N] [--disturbance KIND]
               [--camera-rate-hz HZ] [--camera-delay-frames N] [--set NODE.PARAM=VALUE ...]
               [--log-dir DIR] [--params-dir DIR] [--no-start]
+              [--fault KIND:NODE:AT:FOR ...] [--respawn] [--busy N] [--report]
 
 Flow:
 1. the ROS domain: ``ROS_DOMAIN_ID`` of the environment, or with ``--isolated`` a random
@@ -20,19 +21,49 @@ Flow:
    ``contact_wrench`` stream it calls ``controller/start`` (unless ``--no-start``), and
    follows ``controller/mode``, printing each transition;
 6. the run ends at DONE, after ``--duration`` seconds (default: the scenario's), on
-   Ctrl-C / SIGTERM, or when a node dies (reported with its exit code); then SIGINT to
-   every child (the recorder last), a wait, SIGKILL for stragglers.
+   Ctrl-C / SIGTERM, or when a node dies (reported with its exit code); then SIGCONT and
+   SIGINT to every child (the recorder last), a wait, SIGKILL for stragglers.
+
+Fault injection (issue 9; specs parsed by ``uam_sim.faults``):
+- ``--fault KIND:NODE:AT:FOR`` (repeatable). ``AT`` is ``MODE[+S]`` (S seconds after the
+  first entry into MODE as printed on ``controller/mode``, e.g. ``SLIDING+1.5``) or plain
+  seconds from ``controller/start``; faults act from controller/start on. KIND:
+  ``stop`` SIGSTOP the node, SIGCONT after FOR s; ``kill`` SIGKILL it (FOR ignored);
+  ``link`` (NODE ``sim`` or ``mavlink_bridge``) the MAVLink link silent for FOR s, both
+  ways: with a link fault the sim talks to the bridge through a UDP relay inside uam-graph
+  (``uam_sim.faults.UdpRelay``) that drops the datagrams, otherwise they talk directly;
+  ``camera`` (NODE ``sim``) the camera at 10 Hz for FOR s, set through the sim's
+  ``set_parameters`` service (``camera_rate_hz``) and set back after; ``mark`` no action,
+  only the report (a fault-free reference). One ``fault <t> <kind> <node> ...`` line per
+  action.
+- ``--respawn``: a node that dies is restarted with the same argv and params (launch's
+  respawn), printed ``respawn <node> pid <pid>``; the recorder is not restarted.
+- ``--busy N``: N competing busy loops (``sh -c 'while :; do :; done'``) for the whole run,
+  printed ``busy <i> pid <pid>``, killed first at the end.
+- The report (with ``--fault``, ``--busy`` or ``--report``; the supervisor then listens to
+  ``ground_truth/odom`` and ``contact_wrench``): per fault the ground-truth position at its
+  start, the largest distance from it over the next 10 s and the peak force in that window;
+  the peak ``|force|`` of ``contact_wrench`` and of the low-passed normal force over the
+  run; the autopilot modes of ``fcu/state`` and whether one was a hold / land mode after
+  OFFBOARD (a hand-over). With faults, the run goes on after DONE until every fault has
+  ended and its 10 s window is observed, and it also ends once a mode other than
+  POSITIONING / CONTACT / SLIDING / RETREAT has lasted 5 s (HOLD, HANDOVER, a respawned
+  controller's IDLE); ``--duration`` caps it.
+- Last line of every run: ``summary {json}`` (modes, final mode, faults with their report,
+  respawns, deaths, pids, peak forces, autopilot modes, hand-over, hold drift when known).
 
 Exit codes: 0 on a clean run; 1 when a node died or the start-up failed (service missing,
 arming refused, ...); 2 for bad arguments or a bad scenario. Lines printed on stdout are
 meant to be read by people and by the graph test: ``ROS_DOMAIN_ID=<n>``,
-``started <node> pid <pid>``, ``mode <t> <MODE>: <reason>``, ``bag: <DIR>``,
-``exit <node> <code>``.
+``started <node> pid <pid>``, ``respawn <node> pid <pid>``, ``busy <i> pid <pid>``,
+``mode <t> <MODE>: <reason>``, ``fault <t> <kind> <node> ...``, ``bag: <DIR>``,
+``exit <node> <code>``, ``summary {json}``.
 """
 
 import argparse
 import ctypes
 import json
+import math
 import os
 import pathlib
 import random
@@ -47,6 +78,9 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
+from .faults import (CAMERA_FAULT_HZ, FaultError, FaultReport, FaultSpec, parse_fault,
+                     UdpRelay)
+
 EXECUTABLES = {
     'sim': 'sim', 'tag_detector': 'tag_detector', 'image_moments': 'image_moments',
     'disturbance_observer': 'disturbance_observer', 'hybrid_controller': 'hybrid_controller',
@@ -56,6 +90,10 @@ EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 DOMAIN_RANGE = (100, 200)
 _RTPS_PORT = (7400, 250, 10)  # port base, domain gain, participant 0 unicast offset
 _PR_SET_PDEATHSIG = 1
+BUSY_ARGV = ('sh', '-c', 'while :; do :; done')
+FLYING = ('POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT')
+SETTLED_S = 5.0          # with faults: a non-flying mode held this long ends the run
+FAULT_STEP_S = 0.02      # supervisor loop period while faults are scheduled, s
 
 
 class GraphError(RuntimeError):
@@ -117,13 +155,13 @@ class Child:
     """One supervised process."""
 
     def __init__(self, name: str, argv: List[str], env: Dict[str, str],
-                 log_dir: Optional[pathlib.Path]) -> None:
+                 log_dir: Optional[pathlib.Path], append: bool = False) -> None:
         self.name = name
         self.argv = argv
         self._log = None
         out = None
         if log_dir is not None:
-            self._log = open(log_dir / f'{name}.log', 'wb')
+            self._log = open(log_dir / f'{name}.log', 'ab' if append else 'wb')
             out = self._log
         self.proc = subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT
                                      if out is not None else None, stdin=subprocess.DEVNULL,
@@ -149,11 +187,16 @@ class Child:
 class Supervisor:
     """Starts, watches and stops the children (see the module docstring)."""
 
-    def __init__(self, env: Dict[str, str], log_dir: Optional[pathlib.Path]) -> None:
+    def __init__(self, env: Dict[str, str], log_dir: Optional[pathlib.Path],
+                 respawn: bool = False) -> None:
         self.env = env
         self.log_dir = log_dir
+        self.respawn = respawn
         self.children: List[Child] = []
         self.died: List[Tuple[str, int]] = []
+        self.respawns: Dict[str, int] = {}
+        self.pids: List[int] = []          # every process started, respawns and busy loops too
+        self.busy: List[subprocess.Popen] = []
 
     def start(self, name: str, argv: List[str]) -> Child:
         """Start one child and print its pid."""
@@ -163,21 +206,79 @@ class Supervisor:
                              'installed in this environment?)')
         child = Child(name, argv, self.env, self.log_dir)
         self.children.append(child)
+        self.pids.append(child.pid)
         _say(f'started {name} pid {child.pid}')
         return child
 
-    def check(self) -> Optional[Tuple[str, int]]:
-        """Return ``(name, code)`` of a child that exited on its own, else None."""
+    def start_busy(self, count: int) -> None:
+        """Start ``count`` competing busy loops (killed first by :meth:`stop`)."""
+        for i in range(count):
+            proc = subprocess.Popen(BUSY_ARGV, stdin=subprocess.DEVNULL,
+                                    stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+                                    start_new_session=True, preexec_fn=_die_with_parent)
+            self.busy.append(proc)
+            self.pids.append(proc.pid)
+            _say(f'busy {i} pid {proc.pid}')
+
+    def child(self, name: str) -> Optional[Child]:
+        """Return the running (latest) process of ``name``, or None."""
         for child in self.children:
-            code = child.poll()
-            if code is not None and not child.stopping:
-                child.stopping = True
-                self.died.append((child.name, code))
-                return child.name, code
+            if child.name == name:
+                return child
         return None
 
+    def signal(self, name: str, sig: int) -> Optional[int]:
+        """Send ``sig`` to the process of ``name``; return its pid (None if it is gone)."""
+        child = self.child(name)
+        if child is None or child.poll() is not None:
+            return None
+        try:
+            os.kill(child.pid, sig)
+        except ProcessLookupError:
+            return None
+        return child.pid
+
+    def check(self) -> Optional[Tuple[str, int]]:
+        """Return ``(name, code)`` of a child that exited on its own, else None.
+
+        With ``respawn`` a node (not the recorder) that exited is started again with the
+        same argv instead, its log appended to.
+        """
+        for i, child in enumerate(self.children):
+            code = child.poll()
+            if code is None or child.stopping:
+                continue
+            if self.respawn and child.name != 'bag':
+                child.close_log()
+                _say(f'{child.name} exited with code {code}')
+                new = Child(child.name, child.argv, self.env, self.log_dir, append=True)
+                self.children[i] = new
+                self.pids.append(new.pid)
+                self.respawns[child.name] = self.respawns.get(child.name, 0) + 1
+                _say(f'respawn {child.name} pid {new.pid}')
+                continue
+            child.stopping = True
+            self.died.append((child.name, code))
+            return child.name, code
+        return None
+
+    def _stop_busy(self) -> None:
+        for proc in self.busy:
+            if proc.poll() is None:
+                proc.kill()
+        for proc in self.busy:
+            try:
+                proc.wait(5.0)
+            except subprocess.TimeoutExpired:
+                _say(f'busy loop pid {proc.pid} did not die on SIGKILL')
+
     def stop(self, timeout_s: float = 8.0) -> Dict[str, int]:
-        """SIGINT every child (the recorder last), wait, SIGKILL stragglers; return codes."""
+        """Stop everything; return the children's exit codes.
+
+        The busy loops are killed first; then SIGCONT (a stopped child) and SIGINT to every
+        child (the recorder last), a wait, SIGKILL for stragglers.
+        """
+        self._stop_busy()
         nodes = [c for c in self.children if c.name != 'bag']
         bags = [c for c in self.children if c.name == 'bag']
         codes: Dict[str, int] = {}
@@ -186,6 +287,7 @@ class Supervisor:
                 child.stopping = True
                 if child.poll() is None:
                     try:
+                        child.proc.send_signal(signal.SIGCONT)   # a stopped child: wake it
                         child.proc.send_signal(signal.SIGINT)
                     except ProcessLookupError:
                         pass
@@ -254,19 +356,40 @@ def _build_parser() -> argparse.ArgumentParser:
                     help='do not call controller/start (the graph idles until --duration)')
     ap.add_argument('--startup-timeout', type=float, default=30.0,
                     help='seconds to wait for services and the autopilot link')
+    ap.add_argument('--fault', action='append', default=[], metavar='KIND:NODE:AT:FOR',
+                    help='inject a fault, repeatable. KIND: stop (SIGSTOP, SIGCONT after FOR '
+                    's), kill (SIGKILL; FOR ignored), link (NODE sim or mavlink_bridge: the '
+                    'MAVLink link silent for FOR s), camera (NODE sim: 10 Hz for FOR s), mark '
+                    '(no action, report only). AT: MODE[+S] (S s after the first entry into '
+                    'MODE, e.g. SLIDING+1.5) or seconds from controller/start. Example: '
+                    'stop:tag_detector:SLIDING+1:2')
+    ap.add_argument('--respawn', action='store_true',
+                    help='restart a node that dies, with the same argv and params')
+    ap.add_argument('--busy', type=int, default=0, metavar='N',
+                    help='run N competing busy loops for the whole run')
+    ap.add_argument('--report', action='store_true',
+                    help='record the fault report (ground truth, contact force) without '
+                    'faults; implied by --fault and --busy')
     return ap
 
 
 class _Watch:
-    """The in-process rclpy supervisor node: services, fcu/state and controller/mode."""
+    """The in-process rclpy supervisor node: services, fcu/state and controller/mode.
 
-    def __init__(self, domain: int) -> None:
+    For the fault report it also listens to ground_truth/odom and contact_wrench, and calls
+    the sim's set_parameters for a camera fault.
+    """
+
+    def __init__(self, domain: int, report: Optional[FaultReport] = None,
+                 normal_w: Sequence[float] = (0.0, 0.0, 1.0),
+                 parameter_node: Optional[str] = None) -> None:
         import rclpy
         from rclpy.signals import SignalHandlerOptions
         from std_msgs.msg import String
         from std_srvs.srv import SetBool, Trigger
 
         from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+        from nav_msgs.msg import Odometry
 
         from uam_perception.node_util import make_executor
         from uam_perception.qos import LATCHED, RELIABLE
@@ -279,7 +402,17 @@ class _Watch:
         self.executor = make_executor(context=self.context)   # the nodes' (UAM_EXECUTOR)
         self.executor.add_node(self.node)
         self.modes: List[Tuple[float, str]] = []
+        self.mode_entries: Dict[str, float] = {}     # first entry of each mode name
+        self.mode_since = 0.0
         self.fcu: Dict[str, object] = {}
+        self.report = report
+        self._normal_w = tuple(float(x) for x in normal_w)
+        self._q_wxyz: Optional[Tuple[float, float, float, float]] = None
+        self._param_client = None
+        if parameter_node:      # made now, so that it is matched long before it is used
+            from rcl_interfaces.srv import SetParameters
+            self._param_client = self.node.create_client(
+                SetParameters, f'{parameter_node}/set_parameters')
         self.node.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
         self.node.create_subscription(String, 'fcu/state', self._on_fcu, LATCHED)
         # Data flow: the controller is started only once moments and wrenches stream.
@@ -292,7 +425,41 @@ class _Watch:
         self.offboard = self.node.create_client(SetBool, 'fcu/offboard')
         self.start = self.node.create_client(Trigger, 'controller/start')
         self.SetBool, self.Trigger = SetBool, Trigger
+        if report is not None:
+            self.node.create_subscription(Odometry, 'ground_truth/odom', self._on_odom, RELIABLE)
+            self.node.create_subscription(WrenchStamped, 'contact_wrench', self._on_wrench,
+                                          RELIABLE)
         self.t0 = time.monotonic()
+
+    def now(self) -> float:
+        """Return the supervisor's time (s since this node started, as the mode lines)."""
+        return time.monotonic() - self.t0
+
+    def _on_odom(self, msg) -> None:
+        p, o = msg.pose.pose.position, msg.pose.pose.orientation
+        self._q_wxyz = (o.w, o.x, o.y, o.z)
+        self.report.on_position(self.now(), (p.x, p.y, p.z))
+
+    def _on_wrench(self, msg) -> None:
+        f = msg.wrench.force
+        normal = 0.0
+        if self._q_wxyz is not None:
+            from uam_perception.geometry import quat_to_rot
+            r = quat_to_rot(self._q_wxyz)
+            n = self._normal_w
+            normal = sum(n[i] * (r[i][0] * f.x + r[i][1] * f.y + r[i][2] * f.z)
+                         for i in range(3))
+        st = msg.header.stamp
+        self.report.on_force(self.now(), st.sec + 1e-9 * st.nanosec,
+                             math.sqrt(f.x * f.x + f.y * f.y + f.z * f.z), normal)
+
+    def set_parameter(self, name: str, value: float):
+        """Send ``set_parameters`` of the ``parameter_node`` with one double; return the future."""
+        from rcl_interfaces.srv import SetParameters
+        from rclpy.parameter import Parameter
+        request = SetParameters.Request(parameters=[
+            Parameter(name, Parameter.Type.DOUBLE, float(value)).to_parameter_msg()])
+        return self._param_client.call_async(request)
 
     def stop_watching_data(self) -> None:
         """Drop the start-up data subscriptions once the controller is started.
@@ -320,6 +487,8 @@ class _Watch:
             return
         t = time.monotonic() - self.t0
         self.modes.append((t, msg.data))
+        self.mode_entries.setdefault(self.mode, t)
+        self.mode_since = t
         _say(f'mode {t:.2f} {msg.data}')
 
     def _on_fcu(self, msg) -> None:
@@ -327,6 +496,8 @@ class _Watch:
             self.fcu = json.loads(msg.data)
         except ValueError:
             self.fcu = {}
+        if self.report is not None and isinstance(self.fcu, dict) and self.fcu.get('mode'):
+            self.report.on_fcu_mode(str(self.fcu['mode']), bool(self.fcu.get('armed')))
 
     @property
     def mode(self) -> str:
@@ -355,6 +526,132 @@ class _Watch:
         self.executor.shutdown()
         self.node.destroy_node()
         self.context.try_shutdown()
+
+
+class _Faults:
+    """Acts the ``--fault`` specs out at their time and keeps what each one did."""
+
+    def __init__(self, specs: Sequence[FaultSpec], sup: Supervisor, watch: _Watch,
+                 relay: Optional[UdpRelay], camera_rate_hz: float) -> None:
+        self.specs = list(specs)
+        self.sup, self.watch, self.relay = sup, watch, relay
+        self.camera_rate_hz = float(camera_rate_hz)        # what the sim was started with
+        self.state = ['pending'] * len(self.specs)          # pending | active | done
+        self.t_start: List[Optional[float]] = [None] * len(self.specs)
+        self.t_end: List[Optional[float]] = [None] * len(self.specs)
+        self.detail: List[Dict[str, object]] = [{} for _ in self.specs]
+        self._answers: List[Tuple[int, str, float, object]] = []
+
+    def _say(self, i: int, now: float, text: str) -> None:
+        spec = self.specs[i]
+        _say(f'fault {now:.2f} {spec.kind} {spec.node} {text}')
+
+    def step(self, now: float, flight_start: Optional[float]) -> None:
+        """Start and end the faults that are due at ``now`` (supervisor time, s)."""
+        for i, spec in enumerate(self.specs):
+            if self.state[i] == 'pending':
+                t = spec.start_s(flight_start, self.watch.mode_entries)
+                if t is not None and now >= t:
+                    self._begin(i, now)
+            elif self.state[i] == 'active' and now >= self.t_start[i] + spec.for_s:
+                self._end(i, now)
+        for item in list(self._answers):
+            i, what, t_sent, future = item
+            if future.done():
+                self._answers.remove(item)
+                result = future.result()
+                ok = bool(result and result.results and result.results[0].successful)
+                reason = '' if ok or not result or not result.results else \
+                    f': {result.results[0].reason}'
+                self.detail[i][f'{what}_ok'] = ok
+                self._say(i, now, f'set_parameters ({what}) {"ok" if ok else "refused"}'
+                          f'{reason} after {now - t_sent:.2f} s')
+            elif now - t_sent > 5.0:
+                self._answers.remove(item)
+                self.detail[i][f'{what}_ok'] = False
+                self._say(i, now, f'set_parameters ({what}): no answer in 5 s')
+
+    def _set_camera(self, i: int, now: float, hz: float, what: str) -> None:
+        self._answers.append((i, what, now, self.watch.set_parameter('camera_rate_hz', hz)))
+
+    def _begin(self, i: int, now: float) -> None:
+        spec = self.specs[i]
+        self.t_start[i] = now
+        self.state[i] = 'active'
+        if self.watch.report is not None:
+            self.watch.report.fault_started(i, now)
+        if spec.kind == 'stop':
+            pid = self.sup.signal(spec.node, signal.SIGSTOP)
+            self.detail[i]['pid'] = pid
+            self._say(i, now, f'SIGSTOP pid {pid} for {spec.for_s:g} s' if pid else
+                      'not running: nothing stopped')
+        elif spec.kind == 'kill':
+            pid = self.sup.signal(spec.node, signal.SIGKILL)
+            self.detail[i]['pid'] = pid
+            self._say(i, now, f'SIGKILL pid {pid}' if pid else 'not running: nothing killed')
+            self._finish(i, now)
+        elif spec.kind == 'link':
+            self.relay.silence(spec.for_s)
+            self.detail[i]['dropped_before'] = self.relay.counts['dropped']
+            self._say(i, now, f'MAVLink link sim <-> mavlink_bridge silent for {spec.for_s:g} s')
+        elif spec.kind == 'camera':
+            self._set_camera(i, now, CAMERA_FAULT_HZ, 'drop')
+            self._say(i, now, f'camera_rate_hz {CAMERA_FAULT_HZ:g} for {spec.for_s:g} s')
+        else:
+            self._say(i, now, 'mark (no action)')
+            self._finish(i, now)
+
+    def _end(self, i: int, now: float, why: str = '') -> None:
+        spec = self.specs[i]
+        if spec.kind == 'stop':
+            pid = self.detail[i].get('pid')
+            if pid:
+                try:
+                    os.kill(int(pid), signal.SIGCONT)
+                    self._say(i, now, f'SIGCONT pid {pid}{why}')
+                except ProcessLookupError:
+                    self._say(i, now, f'pid {pid} gone before SIGCONT{why}')
+        elif spec.kind == 'link':
+            self.relay.silence(0.0)
+            dropped = self.relay.counts['dropped'] - int(self.detail[i]['dropped_before'])
+            self.detail[i]['dropped'] = dropped
+            self._say(i, now, f'link restored ({dropped} datagrams dropped){why}')
+        elif spec.kind == 'camera':
+            self._set_camera(i, now, self.camera_rate_hz, 'restore')
+            self._say(i, now, f'camera_rate_hz back to {self.camera_rate_hz:g}'
+                      f'{" (the scenario rate)" if not self.camera_rate_hz else ""}{why}')
+        self._finish(i, now)
+
+    def _finish(self, i: int, now: float) -> None:
+        self.state[i] = 'done'
+        self.t_end[i] = now
+
+    def finish_all(self, now: float) -> None:
+        """End the active faults (SIGCONT, link back) because the run ends."""
+        for i, state in enumerate(self.state):
+            if state == 'active':
+                self._end(i, now, ' (run ending)')
+
+    def busy(self) -> bool:
+        """Return True while a fault is active or a timed one is still to come."""
+        return any(st == 'active' or (st == 'pending' and spec.mode is None)
+                   for st, spec in zip(self.state, self.specs))
+
+    def summary(self) -> List[Dict[str, object]]:
+        """Return one dict per fault: the spec, when it acted and the report's window."""
+        out = []
+        for i, spec in enumerate(self.specs):
+            item: Dict[str, object] = {
+                'spec': spec.text, 'kind': spec.kind, 'node': spec.node,
+                'fired': self.t_start[i] is not None, 't_start_s': self.t_start[i],
+                't_end_s': self.t_end[i]}
+            item.update(self.detail[i])
+            item.pop('dropped_before', None)
+            window = self.watch.report.window_summary(i) if self.watch.report else None
+            item.update(window or {'p_w': None, 'max_dist_m': None, 'peak_force_n': None,
+                                   'peak_after_n': None, 'window_s': None})
+            out.append(item)
+        return out
 
 
 def _wait(what: str, cond, watch: _Watch, alive, timeout_s: float) -> None:
@@ -397,8 +694,70 @@ def _bring_up(watch: _Watch, args, alive) -> None:
     watch.stop_watching_data()
 
 
+def _parse_faults(args, options, nodes: Sequence[str]) -> List[FaultSpec]:
+    """Return the ``--fault`` specs, checked against this graph.
+
+    Raises:
+        ValueError: for a bad spec or one this graph cannot act out.
+    """
+    from uam_control.controller import MODES
+    specs = [parse_fault(text, nodes, MODES) for text in args.fault]
+    if any(f.kind == 'link' for f in specs) and options.actuation != 'mavlink':
+        raise FaultError('--fault link:...: needs --actuation mavlink (there is no MAVLink '
+                         'link with --actuation force)')
+    if args.busy < 0 or args.busy > 64:
+        raise ValueError(f'--busy {args.busy} must be in [0, 64]')
+    return specs
+
+
+def _relay_options(args, overrides: Dict[str, Dict[str, object]]
+                   ) -> Tuple[int, Optional[int]]:
+    """Return ``(sim port, bridge port or None)``; with a relay, route the bridge to it."""
+    sim_port = free_udp_port()
+    if not any(f.split(':', 1)[0] == 'link' for f in args.fault):
+        return sim_port, None
+    for node, name in (('sim', 'mavlink_url'), ('mavlink_bridge', 'fcu_url')):
+        if name in overrides.get(node, {}):
+            raise FaultError(f'--set {node}.{name} cannot be combined with a link fault (the '
+                             'link then goes through the relay)')
+    bridge_port = free_udp_port()
+    overrides.setdefault('mavlink_bridge', {})['fcu_url'] = f'udpin:127.0.0.1:{bridge_port}'
+    return sim_port, bridge_port
+
+
+def _summary(code: int, sup: Supervisor, watch: Optional[_Watch], faults: Optional[_Faults],
+             flight_start: Optional[float], fcu_final: Dict[str, object], h_star_n: float,
+             relay: Optional[UdpRelay], t_wall0: float) -> Dict[str, object]:
+    report = watch.report if watch is not None else None
+    modes = [[round(t, 3), m.split(':', 1)[0].strip()] for t, m in watch.modes] if watch else []
+    out: Dict[str, object] = {
+        'exit_code': code, 'final_mode': modes[-1][1] if modes else '', 'modes': modes,
+        'flight_start_s': flight_start, 'faults': faults.summary() if faults else [],
+        'respawns': dict(sup.respawns), 'died': [list(d) for d in sup.died],
+        'busy': len(sup.busy), 'pids': list(sup.pids), 'h_star_n': h_star_n,
+        'fcu_mode_final': str(fcu_final.get('mode', '')),
+        'fcu_armed_final': bool(fcu_final.get('armed')), 'recorded': report is not None,
+        'relay': dict(relay.counts) if relay is not None else None,
+        'wall_s': round(time.monotonic() - t_wall0, 2),
+        # The sim does not publish its autopilot's own position estimate (yet): the hold
+        # drift cannot be told from the truth, distances are from the truth only.
+        'hold_drift_m': None,
+        'hold_drift_note': 'not exposed by the sim; distances are from the ground truth only',
+    }
+    if report is not None:
+        out.update({'peak_force_n': report.peak_force_n,
+                    'peak_normal_force_n': report.peak_normal_n,
+                    'force_samples': report.force_samples, 'fcu_modes': report.fcu_modes,
+                    'handover': report.handover})
+    else:
+        out.update({'peak_force_n': None, 'peak_normal_force_n': None, 'force_samples': 0,
+                    'fcu_modes': [], 'handover': None})
+    return out
+
+
 def run(argv: Optional[Sequence[str]] = None) -> int:
     """Run the graph (see the module docstring); return the exit code."""
+    t_wall0 = time.monotonic()
     args = _build_parser().parse_args(argv)
     from uam_perception.node_util import executor_kind
 
@@ -410,10 +769,13 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             raise ValueError(f'--duration {args.duration} must be > 0')
         executor_kind()      # a bad UAM_EXECUTOR stops here, not in every child
         scn = load_scenario(args.scenario)
+        overrides = parse_set(args.set)
+        sim_port, bridge_port = _relay_options(args, overrides)
         options = GraphOptions(
-            actuation=args.actuation, mavlink_port=free_udp_port(), seed=args.seed,
+            actuation=args.actuation, mavlink_port=sim_port, seed=args.seed,
             disturbance=args.disturbance, camera_rate_hz=args.camera_rate_hz,
-            camera_delay_frames=args.camera_delay_frames, overrides=parse_set(args.set))
+            camera_delay_frames=args.camera_delay_frames, overrides=overrides)
+        specs = _parse_faults(args, options, graph_nodes(options))
         params = node_parameters(scn, options)
     except ValueError as err:
         _say(f'uam-graph: {err}')
@@ -444,11 +806,16 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         log_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
     bin_dir = pathlib.Path(sys.executable).parent
-    sup = Supervisor(env, log_dir)
+    sup = Supervisor(env, log_dir, respawn=args.respawn)
     stop = _Stop()
     stop.install()
-    watch = None
+    watch: Optional[_Watch] = None
+    faults: Optional[_Faults] = None
+    relay: Optional[UdpRelay] = None
+    flight_start: Optional[float] = None
+    fcu_final: Dict[str, object] = {}
     code = EXIT_OK
+    record = bool(specs or args.busy or args.report)
 
     def alive() -> bool:
         died = sup.check()
@@ -456,23 +823,49 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             _say(f'{died[0]} died with exit code {died[1]}')
         return not sup.died and not stop.event.is_set()
 
+    def finished(now: float) -> bool:
+        if not specs:
+            return watch.mode == 'DONE'
+        if faults.busy() or not watch.report.windows_done(now):
+            return False
+        return watch.mode == 'DONE' or (watch.mode not in FLYING
+                                        and now - watch.mode_since >= SETTLED_S)
+
     try:
+        if bridge_port is not None:
+            try:
+                relay = UdpRelay(sim_port, bridge_port)
+            except OSError as err:
+                raise GraphError(f'MAVLink relay on 127.0.0.1:{sim_port}: {err}') from None
+            _say(f'relay: sim -> 127.0.0.1:{sim_port} -> mavlink_bridge 127.0.0.1:'
+                 f'{bridge_port}')
+        sup.start_busy(args.busy)
         if args.bag:
             sup.start('bag', [str(bin_dir / 'uam-bag'), 'record', '-o', args.bag, '--all'])
         for node in graph_nodes(options):
             sup.start(node, [str(bin_dir / EXECUTABLES[node]), '--ros-args', '--params-file',
                              paths[node]])
-        watch = _Watch(domain)
+        watch = _Watch(domain, FaultReport() if record else None, scn.plant.surface.normal_w,
+                       'sim' if any(f.kind == 'camera' for f in specs) else None)
+        faults = _Faults(specs, sup, watch, relay, args.camera_rate_hz)
         _bring_up(watch, args, alive)
+        flight_start = watch.now()
         end = time.monotonic() + duration
-        while alive() and time.monotonic() < end and watch.mode != 'DONE':
-            watch.spin(0.1)
+        step = FAULT_STEP_S if specs else 0.1
+        while alive() and time.monotonic() < end:
+            faults.step(watch.now(), flight_start)
+            if finished(watch.now()):
+                break
+            watch.spin(step)
+        fcu_final = dict(watch.fcu) if isinstance(watch.fcu, dict) else {}
         if stop.event.is_set():
             _say(f'stopping on signal {stop.signal}')
         elif watch.mode == 'DONE':
             _say('scenario done')
-        elif not sup.died:
+        elif not sup.died and time.monotonic() >= end:
             _say(f'duration {duration:g} s reached in mode {watch.mode}')
+        elif not sup.died:
+            _say(f'run settled in mode {watch.mode} (faults over, windows observed)')
     except GraphError as err:
         if stop.event.is_set():
             _say(f'stopping on signal {stop.signal} (during start-up)')
@@ -480,9 +873,13 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             _say(f'uam-graph: {err}')
             code = EXIT_FAILED
     finally:
+        if faults is not None:
+            faults.finish_all(watch.now())
         if watch is not None:
             watch.close()
         sup.stop()
+        if relay is not None:
+            relay.close()
         if own_dir:
             shutil.rmtree(params_dir, ignore_errors=True)
     if sup.died:
@@ -491,6 +888,9 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         code = EXIT_FAILED
     if args.bag:
         _say(f'bag: {os.path.abspath(args.bag)}')
+    h_star = float(scn.controller['h_star'][2]) if 'h_star' in scn.controller else 0.0
+    _say('summary ' + json.dumps(_summary(code, sup, watch, faults, flight_start, fcu_final,
+                                          h_star, relay, t_wall0), sort_keys=True))
     return code
 
 
@@ -552,6 +952,23 @@ class GraphProcess:
             if len(parts) == 4 and parts[0] == 'started' and parts[2] == 'pid':
                 out[parts[1]] = int(parts[3])
         return out
+
+    def all_pids(self) -> List[int]:
+        """Return every pid the run printed: nodes, respawned nodes, busy loops, recorder."""
+        out = []
+        for line in list(self.lines):
+            parts = line.split()
+            if len(parts) == 4 and parts[0] in ('started', 'respawn', 'busy') \
+                    and parts[2] == 'pid':
+                out.append(int(parts[3]))
+        return out
+
+    def summary(self) -> Optional[Dict[str, object]]:
+        """Return the ``summary {json}`` of the run (None before the run printed it)."""
+        for line in reversed(list(self.lines)):
+            if line.startswith('summary {'):
+                return json.loads(line.split(' ', 1)[1])
+        return None
 
     def wait(self, timeout_s: float) -> int:
         """Wait for the exit and return the code; SIGINT then SIGKILL it on timeout."""
