@@ -3,11 +3,14 @@
 A short ``paper_sim`` (start near the stand-off, 4 s of sliding) flown through the bridge:
 controller -> cmd/force -> mavlink_bridge -> MAVLink over UDP -> sim autopilot -> plant.
 A listener on the graph's domain checks the mode sequence, the contact force while sliding
-and the image error; afterwards no process of the run may be left.
+and the image error; afterwards no process of the run may be left. Then the whole
+``paper_sim`` beside one competing busy process (its bag must still meet the RMSE bounds),
+and one fault (``--fault stop:tag_detector:SLIDING+1:2``) judged by the run's summary.
 """
 
 import math
 import pathlib
+import subprocess
 import threading
 import time
 
@@ -241,3 +244,75 @@ def test_ctrl_c_stops_every_process(tmp_path):
     assert time.monotonic() - t0 < 15.0
     assert not [n for n, pid in pids.items() if pid_alive(pid)]
     assert all(f'exit {n} 0' in out for n in pids), out
+
+
+# ------------------------------------------------------------- under load and under faults
+def _busy_loop() -> subprocess.Popen:
+    """Start one competing busy process (own session, so it can be killed whole)."""
+    return subprocess.Popen(['sh', '-c', 'while :; do :; done'], stdin=subprocess.DEVNULL,
+                            stdout=subprocess.DEVNULL, start_new_session=True)
+
+
+def test_graph_flies_paper_sim_beside_a_busy_process(tmp_path):
+    """The whole paper_sim through the bridge with one core-eating process beside it."""
+    from uam_sim.bag_eval import bag_arrays, series_from_arrays
+    from uam_sim.eval_cli import BAG_END_TRIM_S
+    from uam_sim.metrics import compute_metrics
+
+    scn = load_scenario('paper_sim')
+    bag = tmp_path / 'bag'
+    busy = _busy_loop()
+    try:
+        graph = GraphProcess(['--scenario', 'paper_sim', '--isolated', '--bag', str(bag),
+                              '--log-dir', str(tmp_path / 'logs')])
+        try:
+            code = graph.wait(scn.duration_s + 60.0)
+        finally:
+            graph.stop()
+    finally:
+        busy.kill()
+        busy.wait(5.0)
+    out = '\n'.join(graph.lines)
+    assert code == 0, out
+    summary = graph.summary()
+    assert [m for _, m in summary['modes']] == ['IDLE', 'POSITIONING', 'CONTACT', 'SLIDING',
+                                                'RETREAT', 'DONE'], out
+    assert not [p for p in graph.all_pids() + [graph.proc.pid] if pid_alive(p)]
+    arrays, _ = bag_arrays(str(bag), scn)
+    m = compute_metrics(series_from_arrays(arrays, scn), end_trim_s=BAG_END_TRIM_S)
+    rmse = {c: m[c]['rmse'] for c in ('fez_n', 'qx_cm', 'qy_cm')}
+    # Unloaded (README, the demo bag): fez 0.21-0.24 N, qx 0.37-0.42, qy 0.50-0.71 cm.
+    assert rmse['fez_n'] <= 0.4 and rmse['qx_cm'] <= 1.2 and rmse['qy_cm'] <= 1.2, (rmse, out)
+
+
+def test_a_stopped_tag_detector_while_sliding_is_survived(short_scenario, tmp_path):
+    """SIGSTOP of tag_detector 1 s into SLIDING for 2 s: no overload, no flyaway (DESIGN §8).
+
+    The blade never sees more than 2 h*, the vehicle stays within 0.5 m beyond the mission's
+    own motion, and no process is left behind.
+    """
+    from uam_sim.faults import judge
+
+    scn = load_scenario(str(short_scenario))
+    h_star = float(scn.controller['h_star'][2])
+    graph = GraphProcess(['--scenario', str(short_scenario), '--isolated', '--duration', '40',
+                          '--fault', 'stop:tag_detector:SLIDING+1:2',
+                          '--log-dir', str(tmp_path / 'logs')])
+    try:
+        code = graph.wait(WALL_LIMIT_S)
+    finally:
+        graph.stop()
+    out = '\n'.join(graph.lines)
+    assert code == 0, out
+    assert not [p for p in graph.all_pids() + [graph.proc.pid] if pid_alive(p)], out
+    summary = graph.summary()
+    fault = summary['faults'][0]
+    assert fault['fired'] and fault['window_s'] > 5.0, out
+    assert [ln.split()[4] for ln in graph.lines if ln.startswith('fault ')] == [
+        'SIGSTOP', 'SIGCONT'], out
+    # The short slide's own motion from SLIDING+1 over 10 s is ~0.3 m (a `mark` run);
+    # a flyaway is more than 0.5 m beyond it.
+    checks = judge(dict(summary, peak_force_n=fault['peak_after_n']), 2.0 * h_star,
+                   nominal_m=0.3)
+    assert checks['force'], (fault['peak_after_n'], out)
+    assert checks['flyaway'], (fault['max_dist_m'], out)
