@@ -35,7 +35,9 @@ the last sample. Data ages (q, force, attitude) are the
 node clock minus the newest stamp.
 
 Services:
-    ``controller/start`` (std_srvs/Trigger): IDLE / HOLD / DONE -> POSITIONING.
+    ``controller/start`` (std_srvs/Trigger): IDLE / HOLD / HANDOVER / DONE -> POSITIONING;
+        refused with ``not ready: ...`` while the imu or contact_wrench input is older
+        than ``t_stale_s`` (it would only trip the stale-input failsafe).
     ``controller/abort`` (std_srvs/Trigger): any flying mode -> RETREAT.
     ``controller/teach`` (std_srvs/SetBool): true -> TEACH, records q(t) from
         image_moments; false -> the recording is smoothed, resampled to
@@ -212,6 +214,14 @@ class ControllerNode(Node):
     # ----- services -------------------------------------------------------------------
     def _on_start(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
+        force_age, att_age = self._ages(node_now_s(self))
+        limit = self.controller.mission.t_stale_s
+        if att_age > limit or force_age > limit:
+            # starting now would only trip the stale-input failsafe on the first step
+            response.success = False
+            response.message = (f'not ready: imu {att_age:.2f} s, contact_wrench '
+                                f'{force_age:.2f} s old (t_stale {limit:g} s)')
+            return response
         response.success, response.message = self.controller.start('start service')
         return response
 

@@ -685,11 +685,19 @@ def _bring_up(watch: _Watch, args, alive) -> None:
     watch.spin(0.5)
     if args.no_start:
         return
-    answer = watch.call(watch.start, watch.Trigger.Request(), t_out, alive)
-    if answer is None:
-        raise GraphError(f'controller/start: no answer within {t_out:.0f} s')
-    if not answer.success:
-        raise GraphError(f'controller/start refused: {answer.message}')
+    # The controller refuses to start until its own imu and contact_wrench inputs are
+    # fresh ('not ready: ...'): ask again until then (discovery can match its subscriptions
+    # later than image_moments').
+    deadline = time.monotonic() + t_out
+    while True:
+        answer = watch.call(watch.start, watch.Trigger.Request(), t_out, alive)
+        if answer is None:
+            raise GraphError(f'controller/start: no answer within {t_out:.0f} s')
+        if answer.success:
+            break
+        if not answer.message.startswith('not ready') or time.monotonic() > deadline:
+            raise GraphError(f'controller/start refused: {answer.message}')
+        watch.spin(0.2)
     _say(f'controller/start: {answer.message or "ok"}')
     watch.stop_watching_data()
 
