@@ -149,6 +149,19 @@ def test_stale_force_in_contact_backs_off_at_the_bounded_speed():
     assert ctl.mode == HOLD                    # no resume while the force is stale
 
 
+def test_a_stalled_controller_backs_off_when_it_runs_again_in_contact():
+    ctl = _core()
+    q = np.array([-0.1, 0.0, 0.35])
+    ctl._pending.clear()
+    ctl.mode = SLIDING
+    ctl._t.mode_since = 0.0
+    ctl.step(ControlInput(0.0, q, np.zeros(3), np.zeros(3), np.zeros(3)))
+    ctl.step(ControlInput(DT, q, np.zeros(3), np.zeros(3), np.zeros(3)))
+    assert ctl.mode == SLIDING
+    ctl.step(ControlInput(DT + 0.5, q, np.zeros(3), np.zeros(3), np.zeros(3)))   # SIGSTOP
+    assert ctl.mode == HOLD and 'no control step' in ctl.log.entries[-1][2]
+
+
 def test_handover_resumes_only_on_start_or_auto_resume():
     ctl = _core()
     q = np.array([-0.1, 0.0, 0.5])

@@ -229,6 +229,7 @@ class HybridController:
         self._a_lp: Optional[NDArray] = None
         self._jerk = 0.0
         self._env_since: Optional[float] = None
+        self._gap_s = 0.0
 
     @property
     def f_abort_n(self) -> float:
@@ -361,6 +362,11 @@ class HybridController:
                               'handing the vehicle to the autopilot hold')
         if self.mode == HOLD:
             return None
+        if self._near_contact() and self._gap_s > m.t_lost_contact_s:
+            # this controller itself did not run (a stalled process): its sigma, filters and
+            # reference jumped over the gap, so in contact it backs off first
+            return HOLD, (f'no control step for {self._gap_s:.2f} s near the surface: '
+                          'backing off')
         if inp.attitude_age_s > m.t_stale_s:
             return HOLD, f'attitude data stale ({inp.attitude_age_s:.2f} s)'
         if inp.force_age_s > m.t_stale_s:
@@ -494,6 +500,7 @@ class HybridController:
         t_s = inp.t_s
         dt = 0.0 if self._t_prev is None else max(0.0, t_s - self._t_prev)
         self._t_prev = t_s
+        self._gap_s = dt
         f_e = self.force_filter.update(dt, inp.f_e_w)
         h = tool_force_in_v(self.r_v, f_e)
         if dt > 0.0:
