@@ -163,6 +163,21 @@ def test_report_windows_forces_and_handover():
                                               'AUTO.LOITER']
 
 
+def test_report_tells_the_hold_drift_from_the_autopilot_estimate():
+    rep = FaultReport()
+    assert rep.hold_drift_m() is None
+    rep.on_position(0.0, (0.0, 0.0, 1.0))
+    rep.on_estimate(0.0, (0.01, 0.0, 1.0))
+    rep.fault_started(0, 1.0)
+    rep.on_estimate(1.1, (0.01, 0.0, 1.0))        # the error at the start: 1 cm in x
+    rep.on_position(5.0, (0.1, 0.0, 1.0))         # the vehicle follows a drifting estimate
+    rep.on_estimate(5.0, (0.01, 0.0, 1.0))        # estimate unchanged, truth moved 0.1 m
+    rep.on_position(1.0 + WINDOW_S + 1.0, (3.0, 0.0, 1.0))
+    rep.on_estimate(1.0 + WINDOW_S + 1.0, (0.0, 0.0, 1.0))   # after the window: ignored
+    assert rep.window_summary(0)['hold_drift_m'] == pytest.approx(0.1)
+    assert rep.hold_drift_m() == pytest.approx(0.1)
+
+
 def _summary(**kw):
     base = {'final_mode': 'DONE', 'fcu_mode_final': 'OFFBOARD', 'peak_force_n': 6.0,
             'hold_drift_m': None, 'died': [], 'faults': [{'max_dist_m': 0.3}]}

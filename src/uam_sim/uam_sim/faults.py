@@ -17,9 +17,12 @@ A fault is ``KIND:NODE:AT:FOR`` (:func:`parse_fault`):
 ``controller/mode`` announced it) or a plain number of seconds from ``controller/start``.
 
 The report (:class:`FaultReport`) records per fault the ground-truth position at its start,
-the largest distance from it over the next ``WINDOW_S`` seconds and the peak contact force
-in that window; for the whole flight the peak ``|force|``, the peak low-passed normal force,
-the autopilot modes and whether one of them was a hold / land mode (a hand-over).
+the largest distance from it over the next ``WINDOW_S`` seconds, the peak contact force
+in that window and the autopilot hold's own drift over it (how far the autopilot's
+position estimate moved against the truth: a hold flies the estimate, so the vehicle moves
+that much without any fault of the graph's); for the whole flight the peak ``|force|``,
+the peak low-passed normal force, the autopilot modes and whether one of them was a hold /
+land mode (a hand-over).
 :func:`judge` turns a summary into the fault matrix's pass / fail checks.
 """
 
@@ -266,6 +269,8 @@ class FaultWindow:
     peak_force_n: float = 0.0
     peak_after_n: float = 0.0
     t_last_s: float = -math.inf
+    err0_w: Optional[Vec3] = None       # autopilot estimate - truth at the start
+    hold_drift_m: Optional[float] = None
 
     def covered_s(self) -> float:
         """Return how much of the window was observed, s."""
@@ -298,6 +303,18 @@ class FaultReport:
             if t_s <= w.t_start_s + WINDOW_S:
                 w.max_dist_m = max(w.max_dist_m, math.dist(w.p0_w, self.p_w))
                 w.t_last_s = max(w.t_last_s, t_s)
+
+    def on_estimate(self, t_s: float, p_est_w: Sequence[float]) -> None:
+        """Add the autopilot's own position estimate (m, W) received at ``t_s``."""
+        if self.p_w is None:
+            return
+        err = tuple(float(p_est_w[i]) - self.p_w[i] for i in range(3))
+        for w in self.windows.values():
+            if w.err0_w is None:
+                w.err0_w = err
+                w.hold_drift_m = 0.0
+            elif t_s <= w.t_start_s + WINDOW_S:
+                w.hold_drift_m = max(w.hold_drift_m, math.dist(w.err0_w, err))
 
     def on_force(self, t_s: float, stamp_s: float, magnitude_n: float, normal_n: float) -> None:
         """Add a contact force sample: ``|f|`` and its component along the surface normal, N."""
@@ -334,7 +351,12 @@ class FaultReport:
             return None
         return {'p_w': list(w.p0_w) if w.p0_w else None, 'max_dist_m': w.max_dist_m,
                 'peak_force_n': w.peak_force_n, 'peak_after_n': w.peak_after_n,
-                'window_s': w.covered_s()}
+                'hold_drift_m': w.hold_drift_m, 'window_s': w.covered_s()}
+
+    def hold_drift_m(self) -> Optional[float]:
+        """Return the largest hold drift over the windows (None without an estimate)."""
+        drifts = [w.hold_drift_m for w in self.windows.values() if w.hold_drift_m is not None]
+        return max(drifts) if drifts else None
 
 
 def judge(summary: Mapping[str, Any], force_limit_n: float, flyaway_m: float = 0.5,

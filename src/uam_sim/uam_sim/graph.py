@@ -427,6 +427,8 @@ class _Watch:
         self.SetBool, self.Trigger = SetBool, Trigger
         if report is not None:
             self.node.create_subscription(Odometry, 'ground_truth/odom', self._on_odom, RELIABLE)
+            self.node.create_subscription(Odometry, 'ground_truth/autopilot_estimate',
+                                          self._on_estimate, RELIABLE)
             self.node.create_subscription(WrenchStamped, 'contact_wrench', self._on_wrench,
                                           RELIABLE)
         self.t0 = time.monotonic()
@@ -439,6 +441,10 @@ class _Watch:
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
         self._q_wxyz = (o.w, o.x, o.y, o.z)
         self.report.on_position(self.now(), (p.x, p.y, p.z))
+
+    def _on_estimate(self, msg) -> None:
+        p = msg.pose.pose.position
+        self.report.on_estimate(self.now(), (p.x, p.y, p.z))
 
     def _on_wrench(self, msg) -> None:
         f = msg.wrench.force
@@ -747,10 +753,9 @@ def _summary(code: int, sup: Supervisor, watch: Optional[_Watch], faults: Option
         'fcu_armed_final': bool(fcu_final.get('armed')), 'recorded': report is not None,
         'relay': dict(relay.counts) if relay is not None else None,
         'wall_s': round(time.monotonic() - t_wall0, 2),
-        # The sim does not publish its autopilot's own position estimate (yet): the hold
-        # drift cannot be told from the truth, distances are from the truth only.
-        'hold_drift_m': None,
-        'hold_drift_note': 'not exposed by the sim; distances are from the ground truth only',
+        # how far the autopilot's own estimate moved against the truth over the fault
+        # windows (ground_truth/autopilot_estimate; None with --actuation force)
+        'hold_drift_m': report.hold_drift_m() if report is not None else None,
     }
     if report is not None:
         out.update({'peak_force_n': report.peak_force_n,

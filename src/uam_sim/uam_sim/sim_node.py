@@ -42,6 +42,10 @@ Topics (relative names):
     publishes ``ground_truth/odom`` (nav_msgs/Odometry, frame ``world``, child
         ``base_link``): position and attitude, and the twist in W (linear velocity and
         angular velocity both expressed in W); at ``state_rate_hz``;
+    publishes ``ground_truth/autopilot_estimate`` (nav_msgs/Odometry, frame ``world``;
+        mavlink actuation only): the simulated autopilot's own position and velocity
+        estimate (noise and drift, ``uam_sim.hold``), what its hold modes fly on; at
+        ``state_rate_hz``. Tools tell the hold's own drift from it (estimate - truth);
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status ``sim``
         (``uam_perception.node_util.NodeDiagnostics``): cmd/force rate and latency (force
         mode), image and state rates, drops (bad commands, skipped frames).
@@ -251,6 +255,8 @@ class SimNode(Node):
                                               event_callbacks=quiet)
         self._odom_pub = self.create_publisher(Odometry, 'ground_truth/odom', RELIABLE,
                                                event_callbacks=quiet)
+        self._estimate_pub = None if self._autopilot is None else self.create_publisher(
+            Odometry, 'ground_truth/autopilot_estimate', RELIABLE, event_callbacks=quiet)
         self._info_template = self._camera_info_msg()
         self._next_frame_t_s = 0.0
         self._tick_s = 1.0 / p['tick_rate_hz']
@@ -426,6 +432,20 @@ class SimNode(Node):
         odom.twist.twist.linear = array_to_vector3(st.v_w)
         odom.twist.twist.angular = array_to_vector3(st.R @ st.omega_b)
         self._odom_pub.publish(odom)
+        if self._estimate_pub is not None:
+            p_est = self._autopilot.estimate_position_w
+            v_est = self._autopilot.estimate_velocity_w
+            if p_est is not None and v_est is not None:
+                est = Odometry()
+                est.header.stamp = stamp
+                est.header.frame_id = 'world'
+                est.child_frame_id = 'base_link'
+                est.pose.pose.position.x = float(p_est[0])
+                est.pose.pose.position.y = float(p_est[1])
+                est.pose.pose.position.z = float(p_est[2])
+                est.pose.pose.orientation = q
+                est.twist.twist.linear = array_to_vector3(v_est)
+                self._estimate_pub.publish(est)
 
     def close(self) -> None:
         """Log the run's counters and close the MAVLink endpoint (idempotent)."""
