@@ -14,5 +14,7 @@ tag_detector:
     thresh_win_min_px: 5
     thresh_win_max_px: 15
     publish_debug_image: false
+    reacquire_decimation: 2      # search after a lost track at 1/2 size, confirmed at full size
+    reacquire_thresh_win_px: 3
     max_future_s: 0.5            # images stamped further ahead of the clock are dropped
     max_input_age_s: 0.5         # older images (node clock minus stamp) are skipped

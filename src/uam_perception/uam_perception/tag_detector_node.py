@@ -68,6 +68,10 @@ PARAMETERS: ParamTable = {
     'thresh_win_max_px': (15, 'largest adaptive-threshold window, px (odd)', (3, 99), True),
     'publish_debug_image': (False, 'publish tag/debug_image (mono8 with the corners)', None,
                             True),
+    'reacquire_decimation': (2, 'shrink factor of the search after a lost track (1 = the '
+                             'full-frame search only)', (1, 8), True),
+    'reacquire_thresh_win_px': (3, 'adaptive-threshold window of that decimated search, px '
+                                '(odd)', (3, 99), True),
     'max_future_s': (0.5, 'images stamped further ahead of the node clock are dropped, s',
                      (0.0, 60.0), True),
     'max_input_age_s': (0.5, 'images older than this (node clock minus stamp) are skipped, '
@@ -92,7 +96,9 @@ class TagDetectorNode(Node):
                 edge_samples=p['edge_samples'], subpix_win_px=p['subpix_win_px'],
                 roi_margin_px=p['roi_margin_px'], roi_margin_frac=p['roi_margin_frac'],
                 track=p['track'], min_side_px=p['min_side_px'],
-                thresh_win_px=(p['thresh_win_min_px'], p['thresh_win_max_px']))
+                thresh_win_px=(p['thresh_win_min_px'], p['thresh_win_max_px']),
+                reacquire_decimation=p['reacquire_decimation'],
+                reacquire_thresh_win_px=p['reacquire_thresh_win_px'])
         except DetectorConfigError as exc:
             raise NodeConfigError(str(exc)) from None
         self.detector = TagDetector(cfg)
