@@ -252,9 +252,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
               'peak force: |contact_wrench| from the fault on (whole flight for busy and '
               'baseline); max dist: from the ground-truth position at the fault, over the next '
               '10 s (in brackets: the fault-free run at the same instant, the allowance); hold '
-              'drift n/a: the sim does not expose its autopilot estimate, distances are from '
-              'the truth only. A respawned sim is a new world (plant back at the start pose, a '
-              'fresh disarmed autopilot), so its distance is that jump.')
+              'drift: how far the autopilot estimate moved against the truth over that window '
+              '(ground_truth/autopilot_estimate; added to the allowance; n/a without a fault '
+              'window). A respawned sim is a new world (plant back at the start pose, a fresh '
+              'disarmed autopilot), so its distance is that jump.')
     print(text)
     print()
     print(legend)
