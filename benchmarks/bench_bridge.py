@@ -30,8 +30,8 @@ from rclpy.parameter import Parameter
 
 from uam_bridge.bridge_node import BridgeNode
 from uam_bridge.mav import mavlink, open_connection
-from uam_perception.node_util import make_executor
-from uam_perception.qos import RELIABLE
+from uam_common.ros.node import make_executor
+from uam_common.ros.qos import RELIABLE
 
 MASS_KG = 1.5
 HOVER = 0.5

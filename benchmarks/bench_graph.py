@@ -37,8 +37,8 @@ class _Listener:
         from geometry_msgs.msg import PolygonStamped, Vector3Stamped
         from sensor_msgs.msg import CameraInfo
         from std_msgs.msg import String
-        from uam_perception.conversions import stamp_to_sec
-        from uam_perception.qos import LATCHED, RELIABLE
+        from uam_common.ros.conversions import stamp_to_sec
+        from uam_common.ros.qos import LATCHED, RELIABLE
 
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain,

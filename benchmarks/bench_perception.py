@@ -41,7 +41,7 @@ def _poses(scn, n: int, rng: np.random.Generator):
     """Yield camera poses along the sliding reference of the scenario (level body)."""
     traj = scn.mission.trajectory
     r_cam = np.asarray(scn.plant.R_c)
-    from uam_perception.geometry import rot_z
+    from uam_common.geometry import rot_z
     r_wb = rot_z(scn.yaw0_rad)
     for k in range(n):
         q_star = traj.sample(traj.duration_s * k / max(1, n - 1))[0]
@@ -111,7 +111,7 @@ def run(frames: int, scenario: str) -> int:
 
 def _reacquire_poses(scn, camera, q_z: float, n: int, rng: np.random.Generator):
     """Yield ``(frame copy, drawn corners)`` at depth ``q_z``: random offsets and tilts."""
-    from uam_perception.geometry import rot_z, rot_zyx
+    from uam_common.geometry import rot_z, rot_zyx
     r_cam0 = rot_z(scn.yaw0_rad) @ np.asarray(scn.plant.R_c)
     half_u = 0.5 * scn.camera.width / scn.camera.focal_px
     half_v = 0.5 * scn.camera.height / scn.camera.focal_px

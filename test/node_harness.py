@@ -5,7 +5,7 @@ import time
 from rclpy.executors import SingleThreadedExecutor
 from rclpy.node import Node
 
-from uam_perception.qos import RELIABLE
+from uam_common.ros.qos import RELIABLE
 
 
 def spin_until(executor, cond, timeout_s: float, step_s: float = 0.01) -> bool:

@@ -9,7 +9,7 @@ from dataclasses import dataclass, field
 from typing import List, Optional
 
 import numpy as np
-from uam_control.dynamics import image_acceleration
+from uam_common.dynamics import image_acceleration
 
 
 @dataclass

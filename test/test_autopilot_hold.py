@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 from uam_bridge.frames import quat_enu_flu_to_ned_frd
 from uam_bridge.mav import ATTITUDE_THRUST_TYPE_MASK, open_connection, PacketReader
-from uam_bridge.thrust_model import ThrustModel
-from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat, rot_y, rot_z
+from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, rot_y, rot_z
+from uam_common.thrust_model import ThrustModel
 from uam_sim.autopilot import AutopilotConfigError, SimAutopilot
 from uam_sim.hold import (ESTIMATE_RANGES, EstimateConfig, HoldConfig, HoldConfigError,
                           HoldEstimator, PositionHold)

@@ -19,7 +19,7 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
-from uam_perception.qos import LATCHED, RELIABLE, SENSOR
+from uam_common.ros.qos import LATCHED, RELIABLE, SENSOR
 from uam_sim import bag_cli
 from uam_sim.bag.errors import BagError
 from uam_sim.bag.player import Player

@@ -9,8 +9,8 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
-from uam_perception.conversions import array_to_vector3, sec_to_stamp
-from uam_perception.qos import (LATCHED as LATCHED_PROFILE, RELIABLE as RELIABLE_PROFILE,
+from uam_common.ros.conversions import array_to_vector3, sec_to_stamp
+from uam_common.ros.qos import (LATCHED as LATCHED_PROFILE, RELIABLE as RELIABLE_PROFILE,
                                 SENSOR as SENSOR_PROFILE)
 from uam_sim.bag.ros_qos import to_bag_qos
 from uam_sim.bag.writer import BagWriter

@@ -5,12 +5,12 @@ import math
 import numpy as np
 import pytest
 
-from uam_bridge.errors import BridgeConfigError
 from uam_bridge.frames import (D_FLU_FRD, enu_to_ned, flu_to_frd, FrameError, frd_to_flu,
                                ned_to_enu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu,
                                T_NED_ENU)
-from uam_bridge.thrust_model import ThrustModel
-from uam_perception.geometry import quat_to_rot, rot_to_quat, rot_x, rot_y, rot_z, rot_zyx
+from uam_common.errors import ConfigError
+from uam_common.geometry import quat_to_rot, rot_to_quat, rot_x, rot_y, rot_z, rot_zyx
+from uam_common.thrust_model import ThrustModel
 
 C45, S45 = math.cos(math.pi / 4), math.sin(math.pi / 4)
 C15, S15 = math.cos(math.radians(15)), math.sin(math.radians(15))
@@ -112,5 +112,5 @@ def test_thrust_model_shapes_and_clamps():
     (dict(mass_kg=float('nan')), 'mass_kg'),
 ])
 def test_thrust_model_validation(kwargs, field):
-    with pytest.raises(BridgeConfigError, match=field):
+    with pytest.raises(ConfigError, match=field):
         ThrustModel(**kwargs)

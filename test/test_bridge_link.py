@@ -11,9 +11,9 @@ from uam_bridge.errors import BridgeConfigError
 from uam_bridge.link import BridgeLink, LinkConfig, Watchdog, WatchdogState
 from uam_bridge.mav import (custom_mode_of, mavlink, mode_from_set_mode, mode_name,
                             open_connection, set_mode_params, signing_key_bytes)
-from uam_bridge.thrust_model import ThrustModel
-from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
-from uam_perception.geometry import quat_to_rot, rot_z
+from uam_common.geometry import quat_to_rot, rot_z
+from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
+from uam_common.thrust_model import ThrustModel
 from uam_sim.autopilot import SimAutopilot
 from uam_sim.graph import free_udp_port
 

@@ -23,9 +23,9 @@ from std_srvs.srv import SetBool
 
 from uam_bridge.bridge_node import BridgeNode
 from uam_bridge.errors import BridgeConfigError
-from uam_bridge.thrust_model import ThrustModel
-from uam_perception.geometry import quat_to_rot, rot_z
-from uam_perception.qos import LATCHED, RELIABLE
+from uam_common.geometry import quat_to_rot, rot_z
+from uam_common.ros.qos import LATCHED, RELIABLE
+from uam_common.thrust_model import ThrustModel
 from uam_sim.autopilot import SimAutopilot
 from uam_sim.graph import free_udp_port
 

@@ -3,17 +3,17 @@
 import numpy as np
 from plant11 import Delay, Plant11
 import pytest
+from uam_common.errors import ConfigError
+from uam_common.geometry import E3, quat_to_rot, rot_zyx
+from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_control.config import ControllerConfig, impedance_roots, MissionConfig
 from uam_control.controller import (CONTACT, ControlInput, HOLD, HybridController, POSITIONING,
                                     RETREAT, SLIDING)
-from uam_control.errors import ConfigError
 from uam_control.laws import (image_errors, impedance_accel, impedance_accel_printed,
                               ImpedanceFilter, positioning_accel, positioning_accel_printed,
                               thrust_vector)
 from uam_control.observer import DisturbanceObserver, ObserverConfig
-from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_control.trajectory import Hold, RampSine, raster, rectangle
-from uam_perception.geometry import E3, quat_to_rot, rot_zyx
 
 DT = 0.02
 R_V_SIM = rot_zyx(-np.pi / 2, 0.0, np.pi)

@@ -21,22 +21,22 @@ from sensor_msgs.msg import CameraInfo, Imu
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from uam_common.errors import ConfigError
+from uam_common.geometry import E3, GRAVITY_MPS2, quat_to_rot, rot_to_quat, rot_z, rot_zyx
+from uam_common.ros.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
+                                        stamp_to_sec, vector3_to_array)
+from uam_common.ros.qos import LATCHED, RELIABLE
+from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_control.config import ControllerConfig, MissionConfig
 from uam_control.controller import ControlInput, HybridController
 from uam_control.controller_node import ControllerNode
-from uam_control.errors import ConfigError
 from uam_control.observer_node import ObserverNode
 from uam_control.params import (controller_config_from_params, mission_config_from_params,
                                 params_from_controller_config, params_from_mission_config,
                                 trajectory_from_params, trajectory_spec_from_params)
 from uam_control.teach import load_trajectory, TaughtTrajectory
-from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_control.trajectory import RampSine
-from uam_perception.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
-                                        stamp_to_sec, vector3_to_array)
-from uam_perception.geometry import E3, GRAVITY_MPS2, quat_to_rot, rot_to_quat, rot_z, rot_zyx
 from uam_perception.image_moments_node import ImageMomentsNode
-from uam_perception.qos import LATCHED, RELIABLE
 from uam_perception.tag_detector_node import NodeConfigError
 from uam_sim.camera import CameraConfig, TagCamera
 from uam_sim.plant import Plant, PlantConfig

@@ -3,10 +3,11 @@
 Modules are discovered by walking ``src/*/uam_*/``, so a new core is covered as soon as it exists.
 The rule that tells a node shell (allowed to use ROS) from a core (numpy/OpenCV only):
 
-1. a file whose name ends in ``_node.py`` is a node shell;
-2. a file whose name ends in ``_cli.py`` is a command-line front end (it may start ROS);
-3. a module listed in ``SHELL_MODULES`` below, each with its reason, is a shell;
-4. everything else, package ``__init__`` files included, is a core.
+1. a module in a ``ros`` subpackage (``uam_common.ros``, ...) is ROS glue;
+2. a file whose name ends in ``_node.py`` is a node shell;
+3. a file whose name ends in ``_cli.py`` is a command-line front end (it may start ROS);
+4. a module listed in ``SHELL_MODULES`` below, each with its reason, is a shell;
+5. everything else, package ``__init__`` files included, is a core.
 
 Each core is imported in a fresh interpreter with ``sys.modules[name] = None`` for every name in
 ``BLOCKED``, which makes ``import rclpy`` (and ``from std_msgs.msg import ...``) raise ImportError.
@@ -31,9 +32,6 @@ BLOCKED = (
 )
 # Modules that are ROS glue although their name does not say so.
 SHELL_MODULES: Dict[str, str] = {
-    'uam_perception.qos': 'defines the rclpy QoS profiles, once for every node',
-    'uam_perception.conversions': 'converts between ROS messages and numpy arrays',
-    'uam_perception.node_util': 'parameter tables, drop counters and main() of the node shells',
     'uam_sim.graph': 'uam-graph: starts and supervises the node processes',
     'uam_sim.demo': 'uam-demo: runs the whole graph and writes the figures',
     'uam_sim.bag.ros_qos': 'maps stored rosbag2 QoS to rclpy QoS profiles',
@@ -63,7 +61,8 @@ def discover_modules() -> Dict[str, pathlib.Path]:
 
 def is_shell(module: str, path: pathlib.Path) -> bool:
     """Return True when ``module`` is a node shell or front end by the rule of this file."""
-    return (path.name.endswith(('_node.py', '_cli.py')) or module in SHELL_MODULES)
+    in_ros = 'ros' in module.split('.')[1:]
+    return in_ros or path.name.endswith(('_node.py', '_cli.py')) or module in SHELL_MODULES
 
 
 MODULES = discover_modules()
@@ -84,8 +83,8 @@ _IMPORT_BLOCKED = '\n'.join([
 
 def test_discovery_finds_the_base_package():
     """The walk sees the modules that exist from the start, classified by the rule."""
-    assert {'uam_perception', 'uam_perception.geometry'} <= set(CORES)
-    assert 'uam_perception.qos' in MODULES and 'uam_perception.qos' not in CORES
+    assert {'uam_common', 'uam_common.geometry', 'uam_common.stamps'} <= set(CORES)
+    assert 'uam_common.ros.qos' in MODULES and 'uam_common.ros.qos' not in CORES
 
 
 def test_shell_allowlist_is_current():

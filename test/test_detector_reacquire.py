@@ -6,8 +6,8 @@ Deterministic (seeded renders, no jitter, no timing): the costs are measured by
 
 import numpy as np
 import pytest
+from uam_common.geometry import rot_zyx
 from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
-from uam_perception.geometry import rot_zyx
 from uam_sim.camera import CameraConfig, TagCamera
 
 R_V_SIM = rot_zyx(-np.pi / 2, 0.0, np.pi)        # looking down (Table I)

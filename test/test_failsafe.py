@@ -10,14 +10,14 @@ import dataclasses
 import numpy as np
 from plant11 import Plant11
 import pytest
+from uam_common.errors import ConfigError
+from uam_common.geometry import GRAVITY_MPS2
 from uam_control.config import ControllerConfig, MissionConfig
-from uam_control.controller import (CONTACT, ControlInput, DONE, HANDOVER, HOLD,
-                                    HybridController, POSITIONING, RETREAT, SLIDING)
-from uam_control.errors import ConfigError
+from uam_control.controller import (CONTACT, ControlInput, DONE, HANDOVER, HOLD, HybridController,
+                                    POSITIONING, RETREAT, SLIDING)
 from uam_control.laws import positioning_accel_printed
 from uam_control.observer import DisturbanceObserver, ObserverConfig
 from uam_control.trajectory import Hold
-from uam_perception.geometry import GRAVITY_MPS2
 from uam_sim.runner import run_closed_loop, RunError, RunOptions
 from uam_sim.scenario import load_scenario
 from uam_sim.scenario_control import mission_config

@@ -15,7 +15,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo
 
-from uam_perception.qos import RELIABLE
+from uam_common.ros.qos import RELIABLE
 from uam_sim.faults import (FaultError, FaultReport, FaultSpec, judge, LowPass, parse_fault,
                             UdpRelay, WINDOW_S)
 

@@ -23,9 +23,9 @@ from rclpy.executors import SingleThreadedExecutor
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
-from uam_perception.conversions import quaternion_to_array, vector3_to_array
-from uam_perception.geometry import quat_to_rot
-from uam_perception.qos import LATCHED, RELIABLE
+from uam_common.geometry import quat_to_rot
+from uam_common.ros.conversions import quaternion_to_array, vector3_to_array
+from uam_common.ros.qos import LATCHED, RELIABLE
 from uam_sim.graph import GraphProcess, pid_alive
 from uam_sim.scenario import load_scenario
 import yaml
@@ -174,7 +174,7 @@ def test_a_node_that_dies_stops_the_graph(tmp_path):
 
 # ----------------------------------------------------------------- pure parts of uam-graph
 def test_scenario_params_drive_every_node(tmp_path):
-    from uam_perception.geometry import rot_zyx
+    from uam_common.geometry import rot_zyx
     from uam_sim.graph import parse_set
     from uam_sim.scenario_params import (GraphOptions, node_parameters, write_params_files,
                                          zyx_from_rot)

@@ -2,12 +2,11 @@
 
 import numpy as np
 import pytest
-from uam_perception.geometry import rot_x, rot_y, rot_z, rot_zyx
+from uam_common.geometry import rot_x, rot_y, rot_z, rot_zyx
 from uam_perception.moments import image_moments, MomentsConfig, MomentsConfigError
 from uam_perception.rate_estimator import (RateEstimator, RateEstimatorConfig,
                                            RateEstimatorConfigError)
-from uam_perception.virtual_camera import (camera_to_virtual, corners_to_virtual,
-                                           ProjectionError)
+from uam_perception.virtual_camera import camera_to_virtual, corners_to_virtual, ProjectionError
 
 FOCAL = 220.0
 K = np.array([[FOCAL, 0.0, 320.0], [0.0, FOCAL, 240.0], [0.0, 0.0, 1.0]])

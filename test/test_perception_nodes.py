@@ -16,14 +16,13 @@ import pytest
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, Imu
 
-from uam_perception.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
+from uam_common.attitude import AttitudeBuffer, slerp
+from uam_common.diagnostics import ERROR, HealthConfig, HealthConfigError, NodeHealth, OK, WARN
+from uam_common.geometry import quat_to_rot, rot_to_quat, rot_x, rot_zyx
+from uam_common.ros.conversions import (array_to_quaternion, array_to_vector3, sec_to_stamp,
                                         stamp_to_sec, vector3_to_array)
-from uam_perception.diagnostics import (ERROR, HealthConfig, HealthConfigError, NodeHealth,
-                                        OK, WARN)
-from uam_perception.geometry import quat_to_rot, rot_to_quat, rot_x, rot_zyx
+from uam_common.ros.qos import RELIABLE, SENSOR
 from uam_perception.image_moments_node import ImageMomentsNode
-from uam_perception.node_util import AttitudeBuffer, slerp
-from uam_perception.qos import RELIABLE, SENSOR
 from uam_perception.tag_detector_node import NodeConfigError, TagDetectorNode
 
 W, H = 320, 240

@@ -4,7 +4,7 @@ import math
 
 import numpy as np
 import pytest
-from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat, rot_x, rot_y, rot_z
+from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, rot_x, rot_y, rot_z
 from uam_sim.disturbances import Disturbance, DisturbanceError, GustConfig
 from uam_sim.plant import Plant, PlantConfig, PlantConfigError, SurfaceConfig
 

@@ -8,7 +8,8 @@ import time
 import pytest
 from rclpy.executors import SingleThreadedExecutor
 
-from uam_perception.node_util import EXECUTOR_ENV, make_executor, NodeConfigError
+from uam_common.errors import NodeConfigError
+from uam_common.ros.node import EXECUTOR_ENV, make_executor
 
 
 def test_make_executor_choices(rclpy_context, monkeypatch):

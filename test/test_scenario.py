@@ -4,8 +4,8 @@ import copy
 
 import numpy as np
 import pytest
+from uam_common.geometry import GRAVITY_MPS2, rot_zyx
 from uam_perception.detector import TagDetector
-from uam_perception.geometry import GRAVITY_MPS2, rot_zyx
 from uam_sim.plant import Plant
 from uam_sim.scenario import (describe_schema, load_scenario, resolve_scenario_path,
                               scenario_from_dict, ScenarioError)

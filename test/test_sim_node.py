@@ -13,10 +13,10 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, Imu
 
-from uam_perception.conversions import quaternion_to_array, stamp_to_sec, vector3_to_array
+from uam_common.geometry import quat_to_rot
+from uam_common.ros.conversions import quaternion_to_array, stamp_to_sec, vector3_to_array
+from uam_common.ros.qos import RELIABLE, SENSOR
 from uam_perception.detector import DetectorConfig, TagDetector
-from uam_perception.geometry import quat_to_rot
-from uam_perception.qos import RELIABLE, SENSOR
 from uam_sim.scenario_params import default_world
 from uam_sim.sim_node import SimClock, SimNode, SimNodeError, specific_force_b
 

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
 
-from uam_control.errors import ConfigError
-from uam_control.teach import (load_trajectory, TaughtTrajectory, TeachConfig, Teacher,
-                               TeachError, TrajectoryFileError)
+from uam_common.errors import ConfigError
+from uam_control.teach import (load_trajectory, TaughtTrajectory, TeachConfig, Teacher, TeachError,
+                               TrajectoryFileError)
 from uam_sim import teach_cli
 from uam_sim.bag.writer import BagWriter
 

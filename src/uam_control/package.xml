@@ -7,7 +7,7 @@
   <maintainer email="maintainers@uam-inspection.invalid">UAM inspection maintainers</maintainer>
   <license>Apache-2.0</license>
 
-  <exec_depend>uam_perception</exec_depend>
+  <exec_depend>uam_common</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

@@ -18,7 +18,7 @@ Topics (relative names):
         and ``counters`` (rx ok / foreign / corrupt / unknown / bad signature, tx ...);
         published on every change and at 1 Hz.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
-        ``mavlink_bridge`` (``uam_perception.node_util.NodeDiagnostics``): cmd/force and imu
+        ``mavlink_bridge`` (``uam_common.ros.diagnostics.NodeDiagnostics``): cmd/force and imu
         rates, drops (bad commands, foreign / corrupt / badly signed packets), cmd/force
         latency (node clock minus its image stamp: the whole pipeline).
 
@@ -63,12 +63,13 @@ from std_srvs.srv import SetBool
 
 from uam_bridge.errors import BridgeConfigError
 from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM_S
-from uam_bridge.thrust_model import ThrustModel
-from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
+from uam_common.errors import NodeConfigError
+from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         vector3_to_array)
-from uam_perception.node_util import (declare_table, NodeConfigError, NodeDiagnostics,
-                                      ParamTable, run_node)
-from uam_perception.qos import LATCHED, RELIABLE
+from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.ros.node import declare_table, ParamTable, run_node
+from uam_common.ros.qos import LATCHED, RELIABLE
+from uam_common.thrust_model import ThrustModel
 
 # name: (default, description, range (lo, hi) or None, read_only); the type is the default's
 PARAMETERS: ParamTable = {

@@ -19,7 +19,7 @@
    ``command_retries`` times, ``ack_timeout_s`` apart.
 
 Frames: the force command comes in ENU (W), the attitude setpoint is built in ENU/FLU by
-``uam_control.thrust.thrust_vector_to_attitude`` and converted to NED/FRD by ``frames``;
+``uam_common.thrust.thrust_vector_to_attitude`` and converted to NED/FRD by ``frames``;
 attitude samples go out in ENU/FLU.
 """
 
@@ -30,15 +30,16 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
-from uam_perception.geometry import quat_to_rot
+from uam_common.errors import ConfigError, require_choice, require_range
+from uam_common.geometry import quat_to_rot
+from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
+from uam_common.thrust_model import ThrustModel
 
-from .errors import BridgeConfigError, require_choice, require_range
+from .errors import BridgeConfigError
 from .frames import frd_to_flu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from .mav import (ATTITUDE_THRUST_TYPE_MASK, FAILSAFE_CHOICES, FAILSAFE_MODES,
                   MAV_AUTOPILOT_TO_NAME, MAV_RESULT_NAMES, mavlink, mode_name, OFFBOARD_MODE,
                   open_connection, PacketReader, set_mode_params, signing_key_bytes)
-from .thrust_model import ThrustModel
 
 AUTOPILOT_CHOICES = ('auto', 'px4', 'ardupilot')
 # PX4 needs the setpoint stream above 2 Hz for about 1 s before it accepts OFFBOARD;
@@ -103,6 +104,14 @@ class LinkConfig:
     hold_current_yaw: bool = True
 
     def __post_init__(self) -> None:
+        try:
+            self._validate()
+        except BridgeConfigError:
+            raise
+        except ConfigError as exc:   # a uam_common.errors check: the bridge's own type
+            raise BridgeConfigError(str(exc)) from None
+
+    def _validate(self) -> None:
         if not isinstance(self.fcu_url, str) or not self.fcu_url.strip():
             raise BridgeConfigError(f'fcu_url = {self.fcu_url!r} must be a connection string')
         require_range('baud', self.baud, 1200, 12_000_000)

@@ -15,9 +15,9 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import E3, GRAVITY_MPS2
+from uam_common.errors import require_positive, require_range
+from uam_common.geometry import E3, GRAVITY_MPS2
 
-from .errors import require_positive, require_range
 from .laws import Errors, ForceFilter
 
 METHODS = ('proposed', 'no_observer', 'ref23', 'ref25')

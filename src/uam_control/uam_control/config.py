@@ -8,10 +8,10 @@ from dataclasses import dataclass, field, fields
 from typing import Any, Mapping, Tuple
 
 import numpy as np
-from uam_perception.geometry import is_rotation, rot_zyx
+from uam_common.errors import ConfigError, require_finite, require_positive, require_range
+from uam_common.geometry import is_rotation, rot_zyx
+from uam_common.thrust import ThrustLimits
 
-from .errors import ConfigError, require_finite, require_positive, require_range
-from .thrust import ThrustLimits
 
 Vec3T = Tuple[float, float, float]
 

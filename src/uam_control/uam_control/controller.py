@@ -31,10 +31,10 @@ from typing import Callable, List, Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import E3, GRAVITY_MPS2
+from uam_common.dynamics import tool_force_in_v
+from uam_common.geometry import E3, GRAVITY_MPS2
 
 from .config import ControllerConfig, MissionConfig
-from .dynamics import tool_force_in_v
 from .laws import (Errors, ForceFilter, hybrid_accel, image_errors, impedance_accel,
                    ImpedanceFilter, positioning_accel, SELECT_ALL, SELECT_PLANE,
                    thrust_vector)

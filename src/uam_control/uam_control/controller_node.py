@@ -69,20 +69,20 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from uam_common.errors import ConfigError, NodeConfigError
+from uam_common.geometry import E3, GRAVITY_MPS2, rot_zyx
+from uam_common.ros.conversions import array_to_vector3, sec_to_stamp
+from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
+from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node
+from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
+from uam_common.stamps import MomentPairs, StampGate
 from uam_control.config import MissionConfig
 from uam_control.controller import ControlInput, HybridController, TEACH
-from uam_control.errors import ConfigError
-from uam_control.observer_node import moment_handler, MomentPairs
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 mission_config_from_params, MISSION_PARAMETERS,
                                 trajectory_from_params, TRAJECTORY_PARAMETERS, TUNABLE_GAINS)
 from uam_control.teach import TeachConfig, Teacher, TeachError
-from uam_perception.conversions import array_to_vector3, sec_to_stamp
-from uam_perception.geometry import E3, GRAVITY_MPS2, rot_zyx
-from uam_perception.node_util import (declare_table, DropCounter, InputCache, node_now_s,
-                                      NodeConfigError, NodeDiagnostics, ParamTable, run_node,
-                                      StampGate)
-from uam_perception.qos import LATCHED, LATEST, RELIABLE
 
 NODE_PARAMETERS: ParamTable = {
     'control_rate_hz': (50.0, 'control rate of the tag-loss timer and of taught '

@@ -21,7 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import E3, GRAVITY_MPS2
+from uam_common.geometry import E3, GRAVITY_MPS2
 
 SELECT_PLANE = np.diag([1.0, 1.0, 0.0])   # S: positioning in x_v, y_v; impedance in z_v
 SELECT_ALL = np.eye(3)                     # S = I: positioning on every axis

@@ -19,9 +19,9 @@ from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import GRAVITY_MPS2, vec3_floats
+from uam_common.errors import require_positive, require_range
+from uam_common.geometry import GRAVITY_MPS2, vec3_floats
 
-from .errors import require_positive, require_range
 from .laws import ForceFilter
 
 

@@ -33,7 +33,7 @@ a fresh command.
 """
 
 import sys
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Dict, List, Optional, Sequence
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 from numpy.typing import NDArray
@@ -41,16 +41,16 @@ from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 
-from uam_control.errors import ConfigError
+from uam_common.errors import ConfigError, NodeConfigError
+from uam_common.geometry import rot_zyx
+from uam_common.ros.conversions import all_finite, array_to_vector3
+from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
+from uam_common.ros.node import declare_table, ParamTable, run_node
+from uam_common.ros.qos import LATEST, RELIABLE
+from uam_common.stamps import MomentPairs, StampGate
 from uam_control.observer import DisturbanceObserver, ObserverConfig
 from uam_control.params import controller_config_from_params, GAIN_PARAMETERS, TUNABLE_GAINS
-from uam_perception.conversions import (all_finite, array_to_vector3, stamp_to_sec,
-                                        vector3_to_array)
-from uam_perception.geometry import rot_zyx
-from uam_perception.node_util import (declare_table, DropCounter, InputCache, node_now_s,
-                                      NodeConfigError, NodeDiagnostics, ParamTable, run_node,
-                                      StampGate)
-from uam_perception.qos import LATEST, RELIABLE
 
 OBSERVER_PARAMETERS: ParamTable = {
     'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
@@ -61,50 +61,6 @@ OBSERVER_PARAMETERS: ParamTable = {
                      (0.0, 60.0), True),
 }
 PARAMETERS: ParamTable = {**GAIN_PARAMETERS, **OBSERVER_PARAMETERS}
-
-
-class MomentPairs:
-    """Match ``image_moments`` and ``image_moments/rate`` samples by stamp."""
-
-    def __init__(self, keep: int = 20) -> None:
-        self._keep = keep
-        self._q: Dict[float, NDArray] = {}
-        self._rate: Dict[float, NDArray] = {}
-
-    def add(self, kind: str, t_s: float, v: NDArray) -> Optional[Tuple[NDArray, NDArray]]:
-        """Store ``v`` (kind ``'q'`` or ``'rate'``); return ``(q, q_dot)`` once both exist."""
-        mine, other = (self._q, self._rate) if kind == 'q' else (self._rate, self._q)
-        if t_s in other:
-            w = other.pop(t_s)
-            for old in [t for t in other if t < t_s]:
-                del other[old]
-            for old in [t for t in mine if t <= t_s]:
-                del mine[old]
-            return (v, w) if kind == 'q' else (w, v)
-        mine[t_s] = v
-        while len(mine) > self._keep:
-            del mine[min(mine)]
-        return None
-
-
-def moment_handler(node: Node, drops: DropCounter, gate: StampGate, pairs: MomentPairs,
-                   kind: str, on_pair) -> Any:
-    """Return a callback for ``image_moments`` (kind 'q') or its rate (kind 'rate')."""
-    topic = 'image_moments' if kind == 'q' else 'image_moments/rate'
-    reason = 'bad_moments' if kind == 'q' else 'bad_rate'
-
-    def callback(msg: Vector3Stamped) -> None:
-        v = vector3_to_array(msg.vector)
-        if not all_finite(v):
-            drops.drop(reason, f'{topic} {v.tolist()} is not finite')
-            return
-        t_s = stamp_to_sec(msg.header.stamp)
-        if not gate.accept(topic, t_s, node_now_s(node), strict=True):
-            return
-        pair = pairs.add(kind, t_s, v)
-        if pair is not None:
-            on_pair(msg, t_s, pair[0], pair[1])
-    return callback
 
 
 class ObserverNode(Node):

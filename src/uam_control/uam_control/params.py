@@ -19,8 +19,9 @@ turn them into ParameterDescriptors.
 import math
 from typing import Any, Dict, Mapping, Optional, Tuple
 
+from uam_common.errors import ConfigError
+
 from .config import ControllerConfig, MissionConfig
-from .errors import ConfigError
 from .trajectory import Trajectory, trajectory_from_mapping
 
 _PI = math.pi

@@ -26,9 +26,8 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
+from uam_common.errors import ConfigError
 import yaml
-
-from .errors import ConfigError
 
 Sample = Tuple[NDArray, NDArray, NDArray]
 COLUMNS = ('t', 'qx', 'qy', 'qz')

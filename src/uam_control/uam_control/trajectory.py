@@ -11,7 +11,7 @@ from typing import Any, Mapping, Protocol, Tuple
 import numpy as np
 from numpy.typing import NDArray
 
-from .errors import ConfigError, require_finite, require_positive
+from uam_common.errors import ConfigError, require_finite, require_positive
 
 Sample = Tuple[NDArray, NDArray, NDArray]
 

@@ -3,7 +3,7 @@
 Thin shell around ``uam_perception.virtual_camera`` (5)-(6), ``uam_perception.moments`` (7)-(8)
 and ``uam_perception.rate_estimator`` (the q_dot Kalman filter driven by the model (11)).
 
-Topics (relative names; QoS per topic in ``uam_perception.qos``):
+Topics (relative names; QoS per topic in ``uam_common.ros.qos``):
     subscribes ``tag/corners`` (geometry_msgs/PolygonStamped, LATEST: keep last 1): 4
         corners in pixels; when several are waiting only the newest is taken.
     subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo, RELIABLE): K and D.
@@ -29,7 +29,7 @@ Topics (relative names; QoS per topic in ``uam_perception.qos``):
     publishes ``image_moments/rate`` (geometry_msgs/Vector3Stamped): estimated q_dot (m/s),
         same frame and stamp. The estimator predicts through frames without a tag.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
-        ``image_moments`` (``uam_perception.node_util.NodeDiagnostics``): input rates,
+        ``image_moments`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates,
         moments rate, drop counters, corners latency (p50, max).
 
 Parameters: see ``PARAMETERS`` and ``config/image_moments.yaml``. Frames: ``r_v_zyx_rad``
@@ -57,17 +57,20 @@ from numpy.typing import NDArray
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Imu
 
-from uam_perception.conversions import all_finite, array_to_vector3, stamp_to_sec
-from uam_perception.geometry import E3, GRAVITY_MPS2, quat_to_rot, rot_zyx
+from uam_common.attitude import AttitudeBuffer
+from uam_common.dynamics import image_acceleration
+from uam_common.errors import NodeConfigError
+from uam_common.geometry import quat_to_rot, rot_zyx
+from uam_common.ros.conversions import all_finite, array_to_vector3, stamp_to_sec
+from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.ros.inputs import camera_info_problem, DropCounter, InputCache
+from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node
+from uam_common.ros.qos import LATEST, RELIABLE
+from uam_common.stamps import StampGate
 from uam_perception.moments import image_moments, MomentsConfig, MomentsConfigError
-from uam_perception.node_util import (AttitudeBuffer, camera_info_problem, declare_table,
-                                      DropCounter, InputCache, node_now_s, NodeConfigError,
-                                      NodeDiagnostics, ParamTable, run_node, StampGate)
-from uam_perception.qos import LATEST, RELIABLE
 from uam_perception.rate_estimator import (RateEstimator, RateEstimatorConfig,
                                            RateEstimatorConfigError)
-from uam_perception.virtual_camera import (camera_to_virtual, corners_to_virtual,
-                                           ProjectionError)
+from uam_perception.virtual_camera import camera_to_virtual, corners_to_virtual, ProjectionError
 
 _PI = math.pi
 
@@ -195,8 +198,9 @@ class ImageMomentsNode(Node):
             return None
         f_e = self._fresh(self.inputs.wrench, t_s)
         d = self._fresh(self.inputs.d_hat, t_s)
-        total = f + (np.zeros(3) if f_e is None else f_e) + (np.zeros(3) if d is None else d)
-        return -self.r_v.T @ (total / self.mass_kg - GRAVITY_MPS2 * E3)
+        return image_acceleration(self.r_v, self.mass_kg, f,
+                                  np.zeros(3) if f_e is None else f_e,
+                                  np.zeros(3) if d is None else d)
 
     def _on_corners(self, msg: PolygonStamped) -> None:
         self.diagnostics.input('tag/corners', msg.header.stamp)

@@ -15,7 +15,7 @@ from typing import Optional
 import numpy as np
 from numpy.typing import NDArray
 
-from .geometry import vec3_floats
+from uam_common.geometry import vec3_floats
 
 
 class RateEstimatorConfigError(ValueError):

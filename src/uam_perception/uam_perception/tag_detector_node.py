@@ -18,7 +18,7 @@ Topics (relative names):
     publishes ``tag/debug_image`` (sensor_msgs/Image mono8, SENSOR QoS) when
         ``publish_debug_image`` is true and someone subscribes: the frame with the corners.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
-        ``tag_detector`` (``uam_perception.node_util.NodeDiagnostics``): image and corners
+        ``tag_detector`` (``uam_common.ros.diagnostics.NodeDiagnostics``): image and corners
         rates, drop counters, image latency (p50, max).
 
 Parameters: see ``PARAMETERS`` (units and ranges in each description) and
@@ -31,7 +31,7 @@ than ``max_input_age_s``), ``bad_camera_info``, ``camera_info_size_mismatch`` (t
 still processed).
 
 The node helpers it uses (parameter tables, drop counters, stamp gate, ``run_node``) live
-in ``uam_perception.node_util``.
+in ``uam_common.ros`` (``node``, ``inputs``, ``diagnostics``).
 """
 
 import sys
@@ -43,14 +43,16 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from uam_perception.conversions import stamp_to_sec
+from uam_common.errors import NodeConfigError
+from uam_common.ros.conversions import stamp_to_sec
+from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.ros.inputs import camera_info_problem, DropCounter
+from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node
+from uam_common.ros.qos import LATEST, RELIABLE, SENSOR
+from uam_common.stamps import StampGate
 from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
 from uam_perception.image_codec import (decode_gray, encode_mono8, ImageSizeError,
                                         UnsupportedEncodingError)
-from uam_perception.node_util import (camera_info_problem, declare_table, DropCounter,
-                                      node_now_s, NodeConfigError, NodeDiagnostics,
-                                      ParamTable, run_node, StampGate)
-from uam_perception.qos import LATEST, RELIABLE, SENSOR
 
 PARAMETERS: ParamTable = {
     'family': ('DICT_APRILTAG_36h11', 'cv2.aruco dictionary of the tag', None, True),

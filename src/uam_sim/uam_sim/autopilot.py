@@ -54,12 +54,12 @@ from typing import Optional, Tuple
 
 import numpy as np
 
-from uam_bridge.frames import (flu_to_frd, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu)
+from uam_bridge.frames import flu_to_frd, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from uam_bridge.mav import (ATTITUDE_THRUST_TYPE_MASK, AUTOPILOTS, custom_mode_of, mavlink,
                             mode_from_set_mode, NAME_TO_MAV_AUTOPILOT, OFFBOARD_MODE,
                             open_connection, PacketReader, signing_key_bytes)
-from uam_bridge.thrust_model import ThrustModel
-from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat, yaw_of
+from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, yaw_of
+from uam_common.thrust_model import ThrustModel
 from uam_sim.hold import EstimateConfig, HoldConfig, HoldEstimator, PositionHold
 
 # Gaps between setpoints above this end a "stream" (PX4 wants > 2 Hz).

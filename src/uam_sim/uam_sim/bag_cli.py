@@ -109,7 +109,7 @@ def _record(args: argparse.Namespace, stop: _Stop) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from uam_perception.node_util import executor_kind, make_executor
+    from uam_common.ros.node import executor_kind, make_executor
     from uam_sim.bag.recorder import Recorder
     from uam_sim.bag.writer import BagWriter
 

@@ -31,7 +31,7 @@ from typing import Dict, Optional, Tuple
 import cv2
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import is_rotation, vec3_floats
+from uam_common.geometry import is_rotation, vec3_floats
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]

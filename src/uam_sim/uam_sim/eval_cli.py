@@ -21,8 +21,8 @@ from concurrent.futures import ProcessPoolExecutor
 import sys
 from typing import Optional, Sequence
 
+from uam_common.errors import ConfigError
 from uam_control.baselines import METHODS
-from uam_control.errors import ConfigError
 
 from .bag.errors import BagError
 from .bag_eval import bag_arrays, format_latency, series_from_arrays, stage_latencies

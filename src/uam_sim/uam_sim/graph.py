@@ -391,8 +391,8 @@ class _Watch:
         from geometry_msgs.msg import Vector3Stamped, WrenchStamped
         from nav_msgs.msg import Odometry
 
-        from uam_perception.node_util import make_executor
-        from uam_perception.qos import LATCHED, RELIABLE
+        from uam_common.ros.node import make_executor
+        from uam_common.ros.qos import LATCHED, RELIABLE
 
         self.rclpy = rclpy
         self.context = rclpy.Context()
@@ -450,7 +450,7 @@ class _Watch:
         f = msg.wrench.force
         normal = 0.0
         if self._q_wxyz is not None:
-            from uam_perception.geometry import quat_to_rot
+            from uam_common.geometry import quat_to_rot
             r = quat_to_rot(self._q_wxyz)
             n = self._normal_w
             normal = sum(n[i] * (r[i][0] * f.x + r[i][1] * f.y + r[i][2] * f.z)
@@ -772,7 +772,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
     """Run the graph (see the module docstring); return the exit code."""
     t_wall0 = time.monotonic()
     args = _build_parser().parse_args(argv)
-    from uam_perception.node_util import executor_kind
+    from uam_common.ros.node import executor_kind
 
     from .scenario import load_scenario
     from .scenario_params import (GraphOptions, graph_nodes, node_parameters,

@@ -23,7 +23,7 @@ typical of a consumer GNSS receiver fused by an EKF:
 multicopter position controller uses: a P loop on the position error gives a velocity
 set-point (clamped to the hold's speeds), a PI loop on the velocity error gives an
 acceleration, ``f_w = m_model (a + g e3)`` the thrust vector, and
-``uam_control.thrust.thrust_vector_to_attitude`` the attitude + thrust the plant's attitude
+``uam_common.thrust.thrust_vector_to_attitude`` the attitude + thrust the plant's attitude
 loop tracks (heading held at the yaw captured at entry). With ``kv = 2 zeta omega`` and
 ``kp = omega / (2 zeta)`` the loop without integral is ``s^2 + 2 zeta omega s + omega^2``:
 defaults ``omega_xy = 1 rad/s``, ``omega_z = 1.5 rad/s``, ``zeta = 1`` (critically damped,
@@ -50,8 +50,8 @@ from typing import Dict, Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_control.thrust import thrust_vector_to_attitude, ThrustLimits
-from uam_perception.geometry import E3, GRAVITY_MPS2
+from uam_common.geometry import E3, GRAVITY_MPS2
+from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 
 Vec3 = NDArray[np.float64]
 

@@ -43,8 +43,8 @@ from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import (E3, GRAVITY_MPS2, is_rotation, quat_normalize,
-                                     quat_normalize_floats, quat_to_rot, rot_to_quat)
+from uam_common.geometry import (E3, GRAVITY_MPS2, is_rotation, quat_normalize,
+                                 quat_normalize_floats, quat_to_rot, rot_to_quat)
 
 from .disturbances import Disturbance
 

@@ -28,18 +28,17 @@ from dataclasses import dataclass, field
 from typing import Deque, Dict, List, Optional, Tuple
 
 import numpy as np
+from uam_common.dynamics import image_acceleration
+from uam_common.geometry import E3, GRAVITY_MPS2
+from uam_common.thrust import thrust_vector_to_attitude
 from uam_control.baselines import (METHODS, NdoConfig, NonlinearDisturbanceObserver,
                                    pd_positioning_accel)
 from uam_control.controller import ControlInput, HANDOVER, HybridController, MODES
-from uam_control.dynamics import image_acceleration
 from uam_control.observer import DisturbanceObserver, ObserverConfig
-from uam_control.thrust import thrust_vector_to_attitude
 from uam_perception.detector import DetectorConfig, TagDetector
-from uam_perception.geometry import E3, GRAVITY_MPS2
 from uam_perception.moments import image_moments
 from uam_perception.rate_estimator import RateEstimator, RateEstimatorConfig
-from uam_perception.virtual_camera import (camera_to_virtual, corners_to_virtual,
-                                           ProjectionError)
+from uam_perception.virtual_camera import camera_to_virtual, corners_to_virtual, ProjectionError
 
 from .hold import HoldEstimator, PositionHold
 from .scenario import Scenario

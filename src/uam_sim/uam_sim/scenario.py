@@ -33,7 +33,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import rot_z, rot_zyx
+from uam_common.geometry import rot_z, rot_zyx
 import yaml
 
 from .camera import CameraConfig, CameraConfigError, TagCamera

@@ -8,9 +8,9 @@ scenario's ``R_v`` and ``mission`` block, into the core's ``ControllerConfig``,
 
 from typing import Any, Dict, Mapping
 
+from uam_common.errors import ConfigError
+from uam_common.thrust import ThrustLimits
 from uam_control.config import ControllerConfig, MissionConfig
-from uam_control.errors import ConfigError
-from uam_control.thrust import ThrustLimits
 from uam_perception.moments import MomentsConfig
 
 from .scenario import Scenario

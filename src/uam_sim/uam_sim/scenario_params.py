@@ -22,7 +22,7 @@ import tempfile
 from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
-from uam_perception.geometry import rot_z, rot_zyx
+from uam_common.geometry import rot_z, rot_zyx
 import yaml
 
 from .camera import CameraConfig, TagCamera

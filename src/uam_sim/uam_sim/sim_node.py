@@ -15,7 +15,7 @@ the same rule at ``state_rate_hz``.
 Actuation (parameter ``actuation``):
     ``force``: subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, thrust vector in W,
         N) and turns it into thrust + attitude with
-        ``uam_control.thrust.thrust_vector_to_attitude`` at the scenario's heading yaw0. No
+        ``uam_common.thrust.thrust_vector_to_attitude`` at the scenario's heading yaw0. No
         command for ``command_timeout_s`` -> level hover at ``m g``.
     ``mavlink``: owns a ``uam_sim.autopilot.SimAutopilot`` on ``mavlink_url`` (speaking
         to ``mavlink_bridge``), polled at every tick and at every camera frame with the
@@ -47,7 +47,7 @@ Topics (relative names):
         estimate (noise and drift, ``uam_sim.hold``), what its hold modes fly on; at
         ``state_rate_hz``. Tools tell the hold's own drift from it (estimate - truth);
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status ``sim``
-        (``uam_perception.node_util.NodeDiagnostics``): cmd/force rate and latency (force
+        (``uam_common.ros.diagnostics.NodeDiagnostics``): cmd/force rate and latency (force
         mode), image and state rates, drops (bad commands, skipped frames).
 
 Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
@@ -71,14 +71,20 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, Imu
 
-from uam_perception.conversions import (all_finite, array_to_quaternion, array_to_vector3,
+from uam_common.errors import NodeConfigError
+from uam_common.geometry import GRAVITY_MPS2, rot_to_quat
+from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         sec_to_stamp, vector3_to_array)
-from uam_perception.geometry import GRAVITY_MPS2, rot_to_quat
-from uam_perception.node_util import (declare_table, NodeConfigError, NodeDiagnostics,
-                                      ParamTable, run_node)
-from uam_perception.qos import RELIABLE, SENSOR
+from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.ros.node import declare_table, ParamTable, run_node
+from uam_common.ros.qos import RELIABLE, SENSOR
+from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
+from uam_common.thrust_model import ThrustModel
+from uam_sim.autopilot import SimAutopilot
 from uam_sim.hold import ESTIMATE_RANGES, EstimateConfig
-from uam_sim.scenario_params import ACTUATIONS, default_world, SimWorld
+from uam_sim.scenario import load_scenario
+from uam_sim.scenario_params import (ACTUATIONS, default_world, SimWorld,
+                                     world_from_scenario)
 
 # name: (default, description, range (lo, hi) or None, read_only); the type is the default's
 PARAMETERS: ParamTable = {
@@ -178,8 +184,6 @@ def load_world(scenario: str) -> SimWorld:
     """Return the world of ``scenario`` ('' = :func:`default_world`)."""
     if not scenario:
         return default_world()
-    from uam_sim.scenario import load_scenario
-    from uam_sim.scenario_params import world_from_scenario
     return world_from_scenario(load_scenario(scenario))
 
 
@@ -221,7 +225,6 @@ class SimNode(Node):
         self._closed = False
         self._ever_armed = False
         if self.actuation == 'force':
-            from uam_control.thrust import ThrustLimits
             if p['f_max_n'] <= p['f_min_n']:
                 raise SimNodeError(f'f_max_n = {p["f_max_n"]} must be > f_min_n = '
                                    f'{p["f_min_n"]}')
@@ -230,8 +233,6 @@ class SimNode(Node):
                 Vector3Stamped, 'cmd/force', self._on_force, RELIABLE,
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         else:
-            from uam_bridge.thrust_model import ThrustModel
-            from uam_sim.autopilot import SimAutopilot
             model = ThrustModel(mass_kg=self.mass_kg, hover_thrust=p['hover_thrust'],
                                 model=p['thrust_model'])
             estimate = EstimateConfig(
@@ -320,7 +321,6 @@ class SimNode(Node):
 
     def _on_force(self, msg: Vector3Stamped) -> None:
         self.diagnostics.input('cmd/force', msg.header.stamp)
-        from uam_control.thrust import thrust_vector_to_attitude
         f_w = vector3_to_array(msg.vector)
         if not all_finite(f_w):
             self.counters['bad_command'] += 1

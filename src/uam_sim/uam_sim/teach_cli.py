@@ -20,7 +20,7 @@ from pathlib import Path
 import sys
 from typing import List, Optional, Tuple
 
-from uam_control.errors import ConfigError
+from uam_common.errors import ConfigError
 from uam_control.teach import TeachConfig, Teacher, TeachError, TrajectoryFileError
 from uam_sim.bag.errors import BagError
 from uam_sim.bag.reader import read_bag

@@ -43,10 +43,10 @@ from typing import Dict, List, Optional, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
+from uam_common.geometry import E3, GRAVITY_MPS2, rot_to_quat, rot_z, rot_zyx
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.teach import (local_poly, TaughtTrajectory, TeachConfig, Teacher, TeachError,
                                TrajectoryFileError)
-from uam_perception.geometry import E3, GRAVITY_MPS2, rot_to_quat, rot_z, rot_zyx
 
 from . import runner as _runner
 from .metrics import compute_metrics, format_table, MetricsError, to_json

@@ -3,7 +3,7 @@
 ``NodeHealth`` counts what a node takes in and puts out between two reports and turns that
 into one status: a level (``OK``, ``WARN``, ``ERROR``, the values of
 diagnostic_msgs/DiagnosticStatus), a one-line message and key/value pairs. The node shell
-(``uam_perception.node_util.NodeDiagnostics``) feeds it from the callbacks and publishes
+(``uam_common.ros.diagnostics.NodeDiagnostics``) feeds it from the callbacks and publishes
 the report as a DiagnosticStatus at 1 Hz.
 
 Key/value pairs of a report (rates over the period since the previous report):

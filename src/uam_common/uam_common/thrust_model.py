@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import math
 from typing import Tuple
 
-from uam_perception.geometry import GRAVITY_MPS2
+from uam_common.geometry import GRAVITY_MPS2
 
 from .errors import require_choice, require_range
 

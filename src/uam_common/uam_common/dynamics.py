@@ -9,7 +9,7 @@ The 3-vector arithmetic runs on plain floats: numpy's per-call overhead dominate
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_perception.geometry import GRAVITY_MPS2, vec3_floats
+from uam_common.geometry import GRAVITY_MPS2, vec3_floats
 
 
 def _minus_rt_times(r_v: np.ndarray, x: float, y: float, z: float) -> NDArray:

@@ -10,7 +10,7 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from uam_perception.geometry import E3, rot_to_quat, rot_to_quat_floats, vec3_floats
+from uam_common.geometry import E3, rot_to_quat, rot_to_quat_floats, vec3_floats
 
 from .errors import ConfigError, require_positive, require_range
 

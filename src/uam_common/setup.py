@@ -1,0 +1,22 @@
+"""Install uam_common: an ament_python package that colcon and pip both accept."""
+
+from setuptools import find_packages, setup
+
+package_name = 'uam_common'
+
+setup(
+    name=package_name,
+    version='0.1.0',
+    packages=find_packages(exclude=['test']),
+    data_files=[
+        ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
+        ('share/' + package_name, ['package.xml']),
+    ],
+    install_requires=['setuptools'],
+    zip_safe=True,
+    maintainer='UAM inspection maintainers',
+    maintainer_email='maintainers@uam-inspection.invalid',
+    description=('The ground every UAM package stands on: geometry, image dynamics, thrust,'
+                 ' errors, and (uam_common.ros) the node-shell helpers.'),
+    license='Apache-2.0',
+)

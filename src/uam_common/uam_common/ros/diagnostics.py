@@ -1,0 +1,74 @@
+"""``NodeDiagnostics``: the node's ``/diagnostics`` status, the shell of ``diagnostics``."""
+
+from typing import Any, Callable, Mapping, Optional, Union
+
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+from rclpy.event_handler import PublisherEventCallbacks
+from rclpy.node import Node
+from uam_common.diagnostics import HealthConfig, HealthReport, NodeHealth
+from uam_common.ros.conversions import stamp_to_sec
+from uam_common.ros.node import node_now_s
+from uam_common.ros.qos import DIAGNOSTICS_TOPIC, TOPIC_QOS
+
+
+DropSource = Union[Mapping[str, int], Callable[[], Mapping[str, int]]]
+
+
+class NodeDiagnostics:
+    """The node's health on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray) every period.
+
+    One DiagnosticStatus named after the node (``hardware_id`` e.g. ``uam``), with the
+    level, message and key/values of ``uam_common.diagnostics.NodeHealth``: input rates
+    per topic, output rates, the drop counters by reason (cumulative) and the latency of
+    ``main_input`` (node clock at arrival minus its stamp, p50 and max). The callbacks call
+    ``input(topic, stamp)`` for every message received and ``output(topic)`` for every one
+    published.
+
+    Args:
+        node: the node that publishes (the timer runs on its clock).
+        drops: the node's drop counters (a dict such as ``DropCounter.counts``, or a
+            callable returning one).
+        main_input: the topic whose latency and silence are watched, or None.
+        hardware_id: the DiagnosticStatus ``hardware_id``.
+        period_s: the reporting period, s.
+        config: the level thresholds.
+    """
+
+    def __init__(self, node: Node, drops: DropSource, main_input: Optional[str] = None,
+                 hardware_id: str = 'uam', period_s: float = 1.0,
+                 config: HealthConfig = HealthConfig()) -> None:
+        self._node = node
+        self._drops = drops if callable(drops) else (lambda: drops)
+        self._main = main_input
+        self.hardware_id = hardware_id
+        self.health = NodeHealth(main_input, node_now_s(node), config)
+        self.last: Optional[HealthReport] = None
+        self._pub = node.create_publisher(
+            DiagnosticArray, DIAGNOSTICS_TOPIC, TOPIC_QOS[DIAGNOSTICS_TOPIC],
+            event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
+        self._timer = node.create_timer(period_s, self.publish)
+
+    def input(self, topic: str, stamp: Any = None) -> None:
+        """Count a message received on ``topic``; its header ``stamp`` gives the latency."""
+        latency = None
+        if stamp is not None and topic == self._main:
+            latency = node_now_s(self._node) - stamp_to_sec(stamp)
+        self.health.input(topic, latency)
+
+    def output(self, topic: str) -> None:
+        """Count a message published on ``topic``."""
+        self.health.output(topic)
+
+    def publish(self) -> HealthReport:
+        """Publish the status of the period that ends now; return it."""
+        now = self._node.get_clock().now()
+        report = self.health.report(now.nanoseconds * 1e-9, dict(self._drops()))
+        status = DiagnosticStatus(
+            level=bytes([report.level]), name=self._node.get_name(),
+            message=report.message, hardware_id=self.hardware_id,
+            values=[KeyValue(key=k, value=v) for k, v in report.values])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = now.to_msg()
+        self._pub.publish(msg)
+        self.last = report
+        return report

@@ -1,0 +1,183 @@
+"""Running and configuring the graph's node shells (rclpy; not a core).
+
+- ``declare_table``: a parameter table -> declared parameters with ParameterDescriptors
+  (description with units, ranges, read-only), values checked at start-up;
+- ``node_now_s``: the node clock in seconds;
+- ``run_node``: the Jazzy ``main`` of every node (STYLE.md): init, build (a bad
+  configuration is logged and gives a non-zero exit code), spin until SIGINT, SIGTERM or
+  an external shutdown, then the node's last words, destroy, try_shutdown;
+- ``make_executor``: the executor ``run_node`` spins in, chosen by ``UAM_EXECUTOR``.
+
+The inputs (drop counters, stamp gates, the shared input cache) are in
+``uam_common.ros.inputs``, the ``/diagnostics`` status in ``uam_common.ros.diagnostics``.
+
+Executors: rclpy's ``SingleThreadedExecutor`` rebuilds its wait set in Python on every
+wake-up; profiled in the graph (py-spy, 50 Hz camera), that was about 60 % of each node's
+CPU and, with six nodes on two cores, most of the image -> cmd/force latency. Jazzy's
+``rclpy.experimental.EventsExecutor`` dispatches from C++ and is the default here
+(``UAM_EXECUTOR=events``); ``UAM_EXECUTOR=single`` falls back to the classic executor.
+The EventsExecutor is spun with ``spin_once`` in a loop: its ``spin()`` in rclpy 7.1.6
+dispatched nothing here (no timer or service callback ran).
+"""
+
+import math
+import os
+import signal
+from typing import Any, Callable, Dict, Optional, Sequence, Tuple, Type
+
+from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
+                                ParameterType)
+import rclpy
+from rclpy.context import Context
+from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from uam_common.errors import NodeConfigError
+
+EXECUTOR_ENV = 'UAM_EXECUTOR'
+EXECUTORS = ('events', 'single')
+SPIN_TIMEOUT_S = 0.1      # the longest a signal waits for the spin loop to notice it
+
+# name: (default, description, (lo, hi) or None, read_only)
+ParamTable = Dict[str, Tuple[Any, str, Optional[Tuple[float, float]], bool]]
+
+
+def _ptype(value: Any) -> int:
+    if isinstance(value, bool):
+        return ParameterType.PARAMETER_BOOL
+    if isinstance(value, int):
+        return ParameterType.PARAMETER_INTEGER
+    if isinstance(value, float):
+        return ParameterType.PARAMETER_DOUBLE
+    if isinstance(value, str):
+        return ParameterType.PARAMETER_STRING
+    if isinstance(value, (list, tuple)) and all(isinstance(v, float) for v in value):
+        return ParameterType.PARAMETER_DOUBLE_ARRAY
+    raise TypeError(f'no parameter type for default {value!r}')
+
+
+def declare_table(node: Node, table: ParamTable) -> Dict[str, Any]:
+    """Declare every parameter of ``table`` with a descriptor; return ``{name: value}``.
+
+    Ranges are enforced by rclpy (a bad override raises at declaration, a bad runtime set
+    is refused); descriptions carry the units.
+
+    Raises:
+        NodeConfigError: for an override of the wrong type or outside its range.
+    """
+    values = {}
+    for name, (default, text, bounds, read_only) in table.items():
+        ptype = _ptype(default)
+        desc = ParameterDescriptor(name=name, type=ptype, description=text,
+                                   read_only=read_only)
+        if bounds is not None and ptype == ParameterType.PARAMETER_DOUBLE:
+            desc.floating_point_range = [FloatingPointRange(
+                from_value=float(bounds[0]), to_value=float(bounds[1]), step=0.0)]
+        elif bounds is not None and ptype == ParameterType.PARAMETER_INTEGER:
+            desc.integer_range = [IntegerRange(
+                from_value=int(bounds[0]), to_value=int(bounds[1]), step=1)]
+        try:
+            value = node.declare_parameter(name, default, desc).value
+        except Exception as exc:  # rclpy raises several unrelated types here
+            raise NodeConfigError(f'parameter {name}: {exc}') from None
+        if ptype == ParameterType.PARAMETER_DOUBLE_ARRAY:
+            value = [float(v) for v in value]
+            if len(value) != len(default):
+                raise NodeConfigError(f'parameter {name} = {value} must have '
+                                      f'{len(default)} numbers')
+            if not all(math.isfinite(v) for v in value):
+                raise NodeConfigError(f'parameter {name} = {value} must be finite')
+        values[name] = value
+    return values
+
+
+def node_now_s(node: Node) -> float:
+    """Return the node clock in seconds (ROS time, simulated when use_sim_time is set)."""
+    return node.get_clock().now().nanoseconds * 1e-9
+
+
+def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str]] = None,
+             config_errors: Tuple[Type[BaseException], ...] = (ValueError,),
+             bad_config_code: int = 1,
+             on_close: Optional[Callable[[Node], None]] = None) -> int:
+    """Run one node until SIGINT/SIGTERM; return 0, or ``bad_config_code`` for a bad configuration.
+
+    The signals only set a flag: the spin loop ends between two callbacks and the ROS
+    context is shut down after it, so no callback ever runs (or publishes) on a context
+    that a signal shut down under it.
+
+    Args:
+        factory: builds the node (raises one of ``config_errors`` for bad parameters).
+        name: the logger name for the start-up error.
+        args: command-line arguments for ``rclpy.init`` (``--ros-args ...``).
+        config_errors: exceptions that mean "bad configuration" (logged, not raised).
+        bad_config_code: the exit code for a bad configuration.
+        on_close: the node's last words before it is destroyed (e.g. the bridge's final
+            MAVLink setpoint), called once the spin loop has stopped.
+    """
+    stop = []
+
+    def on_signal(signum: int, _frame: Any) -> None:
+        stop.append(signum)
+
+    previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    try:
+        try:
+            executor = make_executor()
+            node = factory()
+        except (NodeConfigError,) + tuple(config_errors) as exc:
+            rclpy.logging.get_logger(name).error(f'bad configuration: {exc}')
+            return bad_config_code
+        try:
+            executor.add_node(node)
+            while not stop and rclpy.ok(context=node.context):
+                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+        except ExternalShutdownException:
+            pass
+        finally:
+            if on_close is not None:
+                on_close(node)
+            executor.shutdown(timeout_sec=1.0)
+            node.destroy_node()
+    finally:
+        rclpy.try_shutdown()
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+    return 0
+
+
+def executor_kind(kind: Optional[str] = None) -> str:
+    """Return the executor name, ``events`` or ``single``; None reads ``UAM_EXECUTOR``.
+
+    Raises:
+        NodeConfigError: for any other value.
+    """
+    if kind is None:
+        kind = os.environ.get(EXECUTOR_ENV, '') or 'events'
+    kind = kind.strip().lower()
+    if kind not in EXECUTORS:
+        raise NodeConfigError(f'{EXECUTOR_ENV}={kind!r}: expected one of {", ".join(EXECUTORS)}')
+    return kind
+
+
+def make_executor(kind: Optional[str] = None, context: Optional[Context] = None) -> Executor:
+    """Return the executor for one node process: ``events`` (default) or ``single``.
+
+    Args:
+        kind: ``events`` (rclpy.experimental.EventsExecutor) or ``single``
+            (SingleThreadedExecutor); None reads ``UAM_EXECUTOR`` (default ``events``).
+        context: the ROS context (None: the default one).
+
+    Raises:
+        NodeConfigError: for any other value (the node refuses to start).
+    """
+    if executor_kind(kind) == 'events':
+        try:
+            from rclpy.experimental import EventsExecutor
+        except ImportError:   # rclpy before 7.1.4 (Jazzy) has none
+            rclpy.logging.get_logger('run_node').warning(
+                'this rclpy has no EventsExecutor: using the SingleThreadedExecutor')
+        else:
+            return EventsExecutor(context=context)
+    return SingleThreadedExecutor(context=context)
