@@ -19,15 +19,15 @@ from rosbags.rosbag2 import Reader
 from rosbags.typesys import get_typestore, Stores
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
+from uam_bag import bag_cli
+from uam_bag.errors import BagError
+from uam_bag.player import Player
+from uam_bag.reader import bag_info, format_info, read_bag, read_raw
+from uam_bag.recorder import Recorder
+from uam_bag.repair import repair_bag, scan_mcap
+from uam_bag.ros_qos import to_bag_qos
+from uam_bag.writer import BagWriter
 from uam_common.ros.qos import LATCHED, RELIABLE, SENSOR
-from uam_sim import bag_cli
-from uam_sim.bag.errors import BagError
-from uam_sim.bag.player import Player
-from uam_sim.bag.reader import bag_info, format_info, read_bag, read_raw
-from uam_sim.bag.recorder import Recorder
-from uam_sim.bag.repair import repair_bag, scan_mcap
-from uam_sim.bag.ros_qos import to_bag_qos
-from uam_sim.bag.writer import BagWriter
 import yaml
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
@@ -202,7 +202,7 @@ def test_writer_survives_sigkill_of_its_process(tmp_path):
     code = (
         'import sys, time\n'
         'from rosbags.typesys import get_typestore, Stores\n'
-        'from uam_sim.bag.writer import BagWriter\n'
+        'from uam_bag.writer import BagWriter\n'
         'ts = get_typestore(Stores.ROS2_JAZZY)\n'
         'S = ts.types["std_msgs/msg/String"]\n'
         'w = BagWriter(sys.argv[1], flush_period_s=0.5).open()\n'
@@ -357,7 +357,7 @@ def test_player_options_are_validated(tmp_path):
 
 # -- the command line ----------------------------------------------------------------------------
 def _cli(*args, env=None, timeout=60):
-    return subprocess.run([sys.executable, '-m', 'uam_sim.bag_cli', *args],
+    return subprocess.run([sys.executable, '-m', 'uam_bag.bag_cli', *args],
                           capture_output=True, text=True, timeout=timeout, env=env)
 
 
@@ -387,7 +387,7 @@ def test_cli_record_sigterm_closes_and_sigkill_is_repairable(tmp_path):
     try:
         for sig, name in ((signal.SIGTERM, 'term'), (signal.SIGKILL, 'kill')):
             out = tmp_path / name
-            proc = subprocess.Popen([sys.executable, '-m', 'uam_sim.bag_cli', 'record', '-o',
+            proc = subprocess.Popen([sys.executable, '-m', 'uam_bag.bag_cli', 'record', '-o',
                                      str(out), '/chatter', '--flush-period', '0.5'],
                                     env=env, stderr=subprocess.PIPE, text=True)
             deadline = time.monotonic() + 20.0
@@ -491,8 +491,19 @@ def test_pure_modules_import_without_rclpy():
     code = ('import sys\n'
             'for name in ("rclpy", "std_msgs", "geometry_msgs", "sensor_msgs"):\n'
             '    sys.modules[name] = None\n'
-            'import uam_sim.bag.writer, uam_sim.bag.reader, uam_sim.bag.repair\n'
+            'import uam_bag.writer, uam_bag.reader, uam_bag.repair\n'
             'import uam_control.teach\n')
+    proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0, proc.stderr
+
+
+def test_bag_tools_need_no_simulator():
+    """uam_bag (CLI, recorder, player included) never imports the simulator, OpenCV or plots."""
+    code = ('import sys\n'
+            'for name in ("cv2", "matplotlib", "uam_sim", "uam_perception", "uam_control"):\n'
+            '    sys.modules[name] = None\n'
+            'import uam_bag, uam_bag.bag_cli, uam_bag.recorder, uam_bag.player\n')
     proc = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                           timeout=60)
     assert proc.returncode == 0, proc.stderr

@@ -9,11 +9,11 @@ import pytest
 from rclpy.serialization import serialize_message
 from sensor_msgs.msg import Image
 from std_msgs.msg import String
+from uam_bag.ros_qos import to_bag_qos
+from uam_bag.writer import BagWriter
 from uam_common.ros.conversions import array_to_vector3, sec_to_stamp
 from uam_common.ros.qos import (LATCHED as LATCHED_PROFILE, RELIABLE as RELIABLE_PROFILE,
                                 SENSOR as SENSOR_PROFILE)
-from uam_sim.bag.ros_qos import to_bag_qos
-from uam_sim.bag.writer import BagWriter
 from uam_sim.bag_eval import bag_arrays, series_from_arrays, stage_latencies
 from uam_sim.eval_cli import BAG_END_TRIM_S, main as eval_main
 from uam_sim.metrics import COLUMNS, compute_metrics

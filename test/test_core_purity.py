@@ -34,9 +34,9 @@ BLOCKED = (
 SHELL_MODULES: Dict[str, str] = {
     'uam_sim.graph': 'uam-graph: starts and supervises the node processes',
     'uam_sim.demo': 'uam-demo: runs the whole graph and writes the figures',
-    'uam_sim.bag.ros_qos': 'maps stored rosbag2 QoS to rclpy QoS profiles',
-    'uam_sim.bag.recorder': 'rclpy node with raw subscriptions that records a bag',
-    'uam_sim.bag.player': 'rclpy node that republishes the serialized messages of a bag',
+    'uam_bag.ros_qos': 'maps stored rosbag2 QoS to rclpy QoS profiles',
+    'uam_bag.recorder': 'rclpy node with raw subscriptions that records a bag',
+    'uam_bag.player': 'rclpy node that republishes the serialized messages of a bag',
 }
 IMPORT_TIMEOUT_S = 60.0
 

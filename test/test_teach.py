@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 from rosbags.typesys import get_typestore, Stores
 
+from uam_bag.writer import BagWriter
 from uam_common.errors import ConfigError
 from uam_control.teach import (load_trajectory, TaughtTrajectory, TeachConfig, Teacher, TeachError,
                                TrajectoryFileError)
 from uam_sim import teach_cli
-from uam_sim.bag.writer import BagWriter
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 V3S = 'geometry_msgs/msg/Vector3Stamped'

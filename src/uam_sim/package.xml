@@ -11,6 +11,7 @@
   <exec_depend>uam_perception</exec_depend>
   <exec_depend>uam_control</exec_depend>
   <exec_depend>uam_bridge</exec_depend>
+  <exec_depend>uam_bag</exec_depend>
   <exec_depend>rclpy</exec_depend>
   <exec_depend>std_msgs</exec_depend>
   <exec_depend>std_srvs</exec_depend>

@@ -49,7 +49,6 @@ setup(
             'sim = uam_sim.sim_node:main',
             'uam-eval = uam_sim.eval_cli:main',
             'uam-graph = uam_sim.graph:main',
-            'uam-bag = uam_sim.bag_cli:main',
             'uam-teach = uam_sim.teach_cli:main',
             'uam-demo = uam_sim.demo:main',
         ],

@@ -19,9 +19,9 @@ import struct
 from typing import Dict, List, Optional, Sequence, Tuple
 
 import numpy as np
+from uam_bag.reader import bag_info, read_bag, read_raw
 from uam_common.geometry import quat_to_rot
 
-from .bag.reader import bag_info, read_bag, read_raw
 from .metrics import MetricsError, Series
 from .scenario import Scenario
 

@@ -21,10 +21,10 @@ from concurrent.futures import ProcessPoolExecutor
 import sys
 from typing import Optional, Sequence
 
+from uam_bag.errors import BagError
 from uam_common.errors import ConfigError
 from uam_control.baselines import METHODS
 
-from .bag.errors import BagError
 from .bag_eval import bag_arrays, format_latency, series_from_arrays, stage_latencies
 from .disturbances import DISTURBANCE_KINDS
 from .metrics import (compute_metrics, format_table, mean_metrics, MetricsError,

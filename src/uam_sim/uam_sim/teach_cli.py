@@ -20,10 +20,10 @@ from pathlib import Path
 import sys
 from typing import List, Optional, Tuple
 
+from uam_bag.errors import BagError
+from uam_bag.reader import read_bag
 from uam_common.errors import ConfigError
 from uam_control.teach import TeachConfig, Teacher, TeachError, TrajectoryFileError
-from uam_sim.bag.errors import BagError
-from uam_sim.bag.reader import read_bag
 import yaml
 
 EXIT_USAGE = 2

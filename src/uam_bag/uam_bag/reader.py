@@ -18,8 +18,8 @@ from rosbags.interfaces import Connection, Qos
 from rosbags.rosbag2 import Reader, ReaderError
 from rosbags.typesys import get_types_from_msg
 
-from uam_sim.bag.errors import BagError
-from uam_sim.bag.writer import jazzy_typestore
+from uam_bag.errors import BagError
+from uam_bag.writer import jazzy_typestore
 
 PathLike = Union[str, Path]
 

@@ -5,7 +5,7 @@
 killed recorder would therefore lose everything since the last full chunk and leave a file
 without footer. ``BagWriter`` closes the pending chunk and flushes the file at least every
 ``flush_period_s`` (default 0.5 s), so after SIGKILL at most that much is lost;
-``uam_sim.bag.repair`` turns such a truncated file back into a complete bag.
+``uam_bag.repair`` turns such a truncated file back into a complete bag.
 
 A chunk holds whole messages only: one larger than the 1 MiB threshold (an image) gets a
 chunk of its own, so chunks are always larger than the largest message in them.
@@ -20,7 +20,7 @@ from rosbags.interfaces import Connection, Qos
 from rosbags.rosbag2 import StoragePlugin, Writer, WriterError
 from rosbags.typesys import get_typestore, Stores
 
-from uam_sim.bag.errors import BagError
+from uam_bag.errors import BagError
 
 DEFAULT_FLUSH_PERIOD_S = 0.5
 DEFAULT_MIN_FREE_BYTES = 64 * 2**20

@@ -20,8 +20,8 @@ from typing import Dict, List, Optional, Tuple, Union
 from rosbags.rosbag2.storage_mcap import decompress, get_qos
 from rosbags.typesys import get_types_from_msg
 
-from uam_sim.bag.errors import BagError
-from uam_sim.bag.writer import BagWriter, DEFAULT_MIN_FREE_BYTES, jazzy_typestore
+from uam_bag.errors import BagError
+from uam_bag.writer import BagWriter, DEFAULT_MIN_FREE_BYTES, jazzy_typestore
 
 MAGIC = b'\x89MCAP0\r\n'
 _OP_HEADER, _OP_FOOTER, _OP_SCHEMA, _OP_CHANNEL, _OP_MESSAGE, _OP_CHUNK = 1, 2, 3, 4, 5, 6

@@ -19,9 +19,9 @@ import sys
 import threading
 from typing import List, Optional
 
-from uam_sim.bag.errors import BagError
-from uam_sim.bag.reader import bag_info, format_info
-from uam_sim.bag.repair import repair_bag
+from uam_bag.errors import BagError
+from uam_bag.reader import bag_info, format_info
+from uam_bag.repair import repair_bag
 
 EXIT_USAGE = 2
 
@@ -109,9 +109,9 @@ def _record(args: argparse.Namespace, stop: _Stop) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
+    from uam_bag.recorder import Recorder
+    from uam_bag.writer import BagWriter
     from uam_common.ros.node import executor_kind, make_executor
-    from uam_sim.bag.recorder import Recorder
-    from uam_sim.bag.writer import BagWriter
 
     if not args.all and not args.topics:
         raise BagError(args.output or '.', 'no topics to record: give topic names or --all')
@@ -147,7 +147,7 @@ def _play(args: argparse.Namespace, stop: _Stop) -> int:
     import rclpy
     from rclpy.signals import SignalHandlerOptions
 
-    from uam_sim.bag.player import Player
+    from uam_bag.player import Player
 
     bag_info(args.bag)  # fail on a bad bag before starting ROS
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)

@@ -18,9 +18,9 @@ from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rosgraph_msgs.msg import Clock
 
-from uam_sim.bag.errors import BagError
-from uam_sim.bag.reader import bag_info, read_raw
-from uam_sim.bag.ros_qos import message_class, publisher_qos
+from uam_bag.errors import BagError
+from uam_bag.reader import bag_info, read_raw
+from uam_bag.ros_qos import message_class, publisher_qos
 
 CLOCK_PERIOD_S = 0.02
 CLOCK_QOS = QoSProfile(history=HistoryPolicy.KEEP_LAST, depth=1,

@@ -4,6 +4,6 @@ Pure modules (no rclpy): ``errors``, ``writer``, ``reader``, ``repair``.
 ROS modules: ``ros_qos``, ``recorder``, ``player``.
 """
 
-from uam_sim.bag.errors import BagError
+from uam_bag.errors import BagError
 
 __all__ = ['BagError']

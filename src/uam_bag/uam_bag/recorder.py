@@ -14,9 +14,9 @@ from typing import Dict, Iterable, Optional
 
 from rclpy.node import Node
 
-from uam_sim.bag.errors import BagError
-from uam_sim.bag.ros_qos import message_class, subscription_qos, to_bag_qos
-from uam_sim.bag.writer import BagWriter
+from uam_bag.errors import BagError
+from uam_bag.ros_qos import message_class, subscription_qos, to_bag_qos
+from uam_bag.writer import BagWriter
 
 HIDDEN_TOPICS = frozenset({'/rosout', '/parameter_events'})
 
