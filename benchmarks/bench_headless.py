@@ -1,4 +1,4 @@
-"""Benchmark: the headless closed loop (``uam_sim.runner``) against real time, on one core.
+"""Benchmark: the headless closed loop (``uam_sim.eval.runner``) against real time, on one core.
 
 Two runs of a scenario (``paper_sim`` by default, 34 s simulated, 50 Hz control, 500 Hz
 physics), in this one process with one thread for OpenMP, OpenBLAS and OpenCV:
@@ -45,8 +45,8 @@ COMPONENTS = ('physics', 'render', 'detect', 'perception', 'observer+controller'
 
 def _timed_run(scenario: str, ideal: bool, duration_s) -> tuple:
     """Run the loop once; return ``(simulated_s, wall_s, cpu_s)``."""
-    from uam_sim.runner import run_closed_loop, RunOptions
-    from uam_sim.scenario import load_scenario
+    from uam_sim.eval.runner import run_closed_loop, RunOptions
+    from uam_sim.world.scenario import load_scenario
 
     scn = load_scenario(scenario)
     opts = RunOptions(ideal_features=ideal, duration_s=duration_s)
@@ -93,10 +93,10 @@ def _breakdown(scenario: str, ideal: bool, duration_s) -> tuple:
     from uam_control.observer import DisturbanceObserver
     from uam_perception.detector import TagDetector
     from uam_perception.rate_estimator import RateEstimator
-    from uam_sim import runner
-    from uam_sim.camera import TagCamera
-    from uam_sim.plant import Plant
-    from uam_sim.scenario import load_scenario
+    from uam_sim.eval import runner
+    from uam_sim.world.camera import TagCamera
+    from uam_sim.world.plant import Plant
+    from uam_sim.world.scenario import load_scenario
 
     timers = _Timers()
     timers.wrap(Plant, 'advance', 'physics')

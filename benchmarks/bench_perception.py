@@ -57,8 +57,8 @@ def run(frames: int, scenario: str) -> int:
     from uam_perception.moments import image_moments
     from uam_perception.rate_estimator import RateEstimator
     from uam_perception.virtual_camera import camera_to_virtual, corners_to_virtual
-    from uam_sim.scenario import load_scenario
-    from uam_sim.scenario_control import moments_config
+    from uam_sim.world.scenario import load_scenario
+    from uam_sim.world.scenario_control import moments_config
 
     scn = load_scenario(scenario)
     camera = scn.make_camera(0)
@@ -145,7 +145,7 @@ def _ms(values) -> str:
 def run_reacquire(scenario: str, poses: int, repeats: int) -> int:
     """Time tracking, reacquisition and the full-frame search; print them; return 0."""
     from uam_perception.detector import DetectorConfig, TagDetector
-    from uam_sim.scenario import load_scenario
+    from uam_sim.world.scenario import load_scenario
 
     scn = load_scenario(scenario)
     camera = scn.make_camera(0)

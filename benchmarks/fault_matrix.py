@@ -98,7 +98,7 @@ def short_scenario(folder: str) -> str:
     """Write the graph test's short paper_sim into ``folder``; return its path."""
     import numpy as np
     import yaml
-    from uam_sim.scenario import load_scenario
+    from uam_sim.world.scenario import load_scenario
 
     repo = pathlib.Path(__file__).resolve().parent.parent
     data = yaml.safe_load((repo / 'config/scenarios/paper_sim.yaml').read_text())
@@ -115,7 +115,7 @@ def short_scenario(folder: str) -> str:
 
 def run_case(case: Case, scenario: str, cap_s: float, log_dir: str) -> Dict[str, object]:
     """Fly one case; return its summary with ``left`` (pids still alive) and ``code``."""
-    from uam_sim.graph import GraphProcess, pid_alive
+    from uam_sim.bringup.graph import GraphProcess, pid_alive
 
     graph = GraphProcess(['--scenario', scenario, '--isolated', '--duration', f'{cap_s:g}',
                           '--log-dir', log_dir, *case.args])
@@ -137,7 +137,7 @@ def _fmt(value: Optional[float], digits: int = 2) -> str:
 
 def row(case: Case, res: Dict[str, object], nominal: Dict[str, float]) -> List[str]:
     """Return the table row of one case."""
-    from uam_sim.faults import judge
+    from uam_sim.bringup.faults import judge
 
     if 'error' in res:
         return [case.name, 'no summary', '–', '–', '–', '–', '–', '–',

@@ -1,7 +1,7 @@
 """Launch the sliding-inspection graph on a full ROS 2 install (``ros2 launch``).
 
 The same graph as ``uam-graph`` (the headless multi-process runner), built the same way:
-``uam_sim.scenario_params`` merges the scenario into each node's ``config/<node>.yaml`` and
+``uam_sim.bringup.scenario_params`` merges the scenario into each node's ``config/<node>.yaml`` and
 writes one params file per node, then every node runs as its own process.
 
     ros2 launch uam_sim sliding_inspection.launch.py scenario:=paper_sim actuation:=mavlink
@@ -24,7 +24,7 @@ from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 
-# node name -> (package, executable), in start order (as uam_sim.graph).
+# node name -> (package, executable), in start order (as uam_sim.bringup.graph).
 NODES = {
     'sim': ('uam_sim', 'sim'),
     'tag_detector': ('uam_perception', 'tag_detector'),
@@ -36,10 +36,10 @@ NODES = {
 
 
 def _nodes(context):
-    from uam_sim.graph import free_udp_port
-    from uam_sim.scenario import load_scenario
-    from uam_sim.scenario_params import (GraphOptions, graph_nodes, node_parameters,
-                                         write_params_files)
+    from uam_sim.bringup.graph import free_udp_port
+    from uam_sim.bringup.scenario_params import (graph_nodes, GraphOptions, node_parameters,
+                                                 write_params_files)
+    from uam_sim.world.scenario import load_scenario
 
     def arg(name):
         return LaunchConfiguration(name).perform(context)

@@ -1,6 +1,6 @@
 """The simulated autopilot's hold modes against the pure plant, on virtual time.
 
-The autopilot flies its hold modes on its own noisy, drifting estimate (uam_sim.hold): a
+The autopilot flies its hold modes on its own noisy, drifting estimate (uam_sim.world.hold): a
 hand-over holds where it was handed over, up to the estimate's drift; a landing descends at
 its bounded rate; the PX4 offboard loss ends in a position hold.
 """
@@ -14,11 +14,11 @@ from uam_bridge.frames import quat_enu_flu_to_ned_frd
 from uam_bridge.mav import ATTITUDE_THRUST_TYPE_MASK, open_connection, PacketReader
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, rot_y, rot_z
 from uam_common.thrust_model import ThrustModel
-from uam_sim.autopilot import AutopilotConfigError, SimAutopilot
-from uam_sim.hold import (ESTIMATE_RANGES, EstimateConfig, HoldConfig, HoldConfigError,
-                          HoldEstimator, PositionHold)
-from uam_sim.plant import Plant, PlantConfig, SurfaceConfig
-from uam_sim.sim_node import PARAMETERS as SIM_PARAMETERS
+from uam_sim.world.autopilot import AutopilotConfigError, SimAutopilot
+from uam_sim.world.hold import (ESTIMATE_RANGES, EstimateConfig, HoldConfig, HoldConfigError,
+                                HoldEstimator, PositionHold)
+from uam_sim.world.plant import Plant, PlantConfig, SurfaceConfig
+from uam_sim.world.sim_node import PARAMETERS as SIM_PARAMETERS
 import yaml
 
 MODEL_MASS_KG = 1.5

@@ -14,11 +14,11 @@ from uam_bag.writer import BagWriter
 from uam_common.ros.conversions import array_to_vector3, sec_to_stamp
 from uam_common.ros.qos import (LATCHED as LATCHED_PROFILE, RELIABLE as RELIABLE_PROFILE,
                                 SENSOR as SENSOR_PROFILE)
-from uam_sim.bag_eval import bag_arrays, series_from_arrays, stage_latencies
-from uam_sim.eval_cli import BAG_END_TRIM_S, main as eval_main
-from uam_sim.metrics import COLUMNS, compute_metrics
-from uam_sim.runner import run_closed_loop, RunOptions
-from uam_sim.scenario import load_scenario
+from uam_sim.eval.bag_eval import bag_arrays, series_from_arrays, stage_latencies
+from uam_sim.eval.eval_cli import BAG_END_TRIM_S, main as eval_main
+from uam_sim.eval.metrics import COLUMNS, compute_metrics
+from uam_sim.eval.runner import run_closed_loop, RunOptions
+from uam_sim.world.scenario import load_scenario
 
 RELIABLE = [to_bag_qos(RELIABLE_PROFILE)]
 LATCHED = [to_bag_qos(LATCHED_PROFILE)]

@@ -14,8 +14,8 @@ from uam_bridge.mav import (custom_mode_of, mavlink, mode_from_set_mode, mode_na
 from uam_common.geometry import quat_to_rot, rot_z
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
-from uam_sim.autopilot import SimAutopilot
-from uam_sim.graph import free_udp_port
+from uam_sim.bringup.graph import free_udp_port
+from uam_sim.world.autopilot import SimAutopilot
 
 MASS_KG = 1.5
 WEIGHT_N = MASS_KG * 9.81

@@ -1,4 +1,4 @@
-"""Render -> detect tests of uam_sim.camera and uam_perception.detector."""
+"""Render -> detect tests of uam_sim.world.camera and uam_perception.detector."""
 
 import subprocess
 import sys
@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from uam_common.geometry import rot_zyx
 from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
-from uam_sim.camera import CameraConfig, CameraConfigError, FrameDelay, TagCamera
+from uam_sim.world.camera import CameraConfig, CameraConfigError, FrameDelay, TagCamera
 
 R_V_SIM = rot_zyx(-np.pi / 2, 0.0, np.pi)        # looking down (Table I)
 R_V_EXP = rot_zyx(-np.pi / 2, 0.0, -np.pi / 2)   # looking forward (Table IV)
@@ -171,8 +171,8 @@ def test_camera_info_and_config_errors():
 
 def test_cores_do_not_import_rclpy():
     code = ('import sys; sys.modules["rclpy"] = None\n'
-            'import uam_perception.detector, uam_sim.camera, uam_sim.plant\n'
-            'import uam_sim.disturbances, uam_sim.scenario\n')
+            'import uam_perception.detector, uam_sim.world.camera, uam_sim.world.plant\n'
+            'import uam_sim.world.disturbances, uam_sim.world.scenario\n')
     result = subprocess.run([sys.executable, '-c', code], capture_output=True, text=True,
                             timeout=60)
     assert result.returncode == 0, result.stderr

@@ -38,8 +38,8 @@ from uam_control.teach import load_trajectory, TaughtTrajectory
 from uam_control.trajectory import RampSine
 from uam_perception.image_moments_node import ImageMomentsNode
 from uam_perception.tag_detector_node import NodeConfigError
-from uam_sim.camera import CameraConfig, TagCamera
-from uam_sim.plant import Plant, PlantConfig
+from uam_sim.world.camera import CameraConfig, TagCamera
+from uam_sim.world.plant import Plant, PlantConfig
 import yaml
 
 CONFIG = pathlib.Path(__file__).resolve().parent.parent / 'config'
@@ -549,7 +549,7 @@ def test_nodes_load_their_parameter_file_through_rcl(name, ros_domain_id, tmp_pa
 def test_closed_loop_in_process_positions_then_makes_contact(rclpy_context):
     """image_moments + disturbance_observer + hybrid_controller close the loop on the plant.
 
-    The test node plays the simulator: it advances ``uam_sim.plant.Plant`` by the elapsed
+    The test node plays the simulator: it advances ``uam_sim.world.plant.Plant`` by the elapsed
     clock time at 50 Hz, publishes the attitude, the contact wrench (force on the UAM in
     base_link) and the projected tag corners, and applies every ``cmd/force``. Starting 6 cm
     off the approach pose, the UAM must settle there and go on to CONTACT and touch the

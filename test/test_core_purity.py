@@ -32,8 +32,8 @@ BLOCKED = (
 )
 # Modules that are ROS glue although their name does not say so.
 SHELL_MODULES: Dict[str, str] = {
-    'uam_sim.graph': 'uam-graph: starts and supervises the node processes',
-    'uam_sim.demo': 'uam-demo: runs the whole graph and writes the figures',
+    'uam_sim.bringup.graph': 'uam-graph: starts and supervises the node processes',
+    'uam_sim.eval.demo': 'uam-demo: runs the whole graph and writes the figures',
     'uam_bag.ros_qos': 'maps stored rosbag2 QoS to rclpy QoS profiles',
     'uam_bag.recorder': 'rclpy node with raw subscriptions that records a bag',
     'uam_bag.player': 'rclpy node that republishes the serialized messages of a bag',

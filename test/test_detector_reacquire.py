@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from uam_common.geometry import rot_zyx
 from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
-from uam_sim.camera import CameraConfig, TagCamera
+from uam_sim.world.camera import CameraConfig, TagCamera
 
 R_V_SIM = rot_zyx(-np.pi / 2, 0.0, np.pi)        # looking down (Table I)
 # The reacquired corners come from the full search's settings inside a window: they equal

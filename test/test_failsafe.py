@@ -18,9 +18,9 @@ from uam_control.controller import (CONTACT, ControlInput, DONE, HANDOVER, HOLD,
 from uam_control.laws import positioning_accel_printed
 from uam_control.observer import DisturbanceObserver, ObserverConfig
 from uam_control.trajectory import Hold
-from uam_sim.runner import run_closed_loop, RunError, RunOptions
-from uam_sim.scenario import load_scenario
-from uam_sim.scenario_control import mission_config
+from uam_sim.eval.runner import run_closed_loop, RunError, RunOptions
+from uam_sim.world.scenario import load_scenario
+from uam_sim.world.scenario_control import mission_config
 
 H_STAR = 5.0          # paper_sim's h*_z, N
 DT = 0.02

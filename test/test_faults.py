@@ -1,4 +1,4 @@
-"""Fault injection of ``uam-graph`` (``uam_sim.faults``): specs, the relay, the report.
+"""Fault injection of ``uam-graph`` (``uam_sim.bringup.faults``): specs, the relay, the report.
 
 Plus the mechanism of the camera fault: the ``sim`` node's ``camera_rate_hz`` set at run
 time through its parameter service.
@@ -16,8 +16,8 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo
 
 from uam_common.ros.qos import RELIABLE
-from uam_sim.faults import (FaultError, FaultReport, FaultSpec, judge, LowPass, parse_fault,
-                            UdpRelay, WINDOW_S)
+from uam_sim.bringup.faults import (FaultError, FaultReport, FaultSpec, judge, LowPass,
+                                    parse_fault, UdpRelay, WINDOW_S)
 
 NODES = ('sim', 'tag_detector', 'image_moments', 'disturbance_observer', 'hybrid_controller',
          'mavlink_bridge')
@@ -206,7 +206,7 @@ def test_judge_checks_force_flyaway_and_the_end(kw, nominal, failed):
 
 # ------------------------------------------------ the camera fault's mechanism, in-process
 def test_sim_camera_rate_is_settable_at_run_time(rclpy_context):
-    from uam_sim.sim_node import SimNode
+    from uam_sim.world.sim_node import SimNode
 
     sim = SimNode(context=rclpy_context,
                   parameter_overrides=[Parameter('camera_rate_hz', value=50.0)])

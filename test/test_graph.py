@@ -26,8 +26,8 @@ from std_msgs.msg import String
 from uam_common.geometry import quat_to_rot
 from uam_common.ros.conversions import quaternion_to_array, vector3_to_array
 from uam_common.ros.qos import LATCHED, RELIABLE
-from uam_sim.graph import GraphProcess, pid_alive
-from uam_sim.scenario import load_scenario
+from uam_sim.bringup.graph import GraphProcess, pid_alive
+from uam_sim.world.scenario import load_scenario
 import yaml
 
 WALL_LIMIT_S = 75.0
@@ -175,9 +175,9 @@ def test_a_node_that_dies_stops_the_graph(tmp_path):
 # ----------------------------------------------------------------- pure parts of uam-graph
 def test_scenario_params_drive_every_node(tmp_path):
     from uam_common.geometry import rot_zyx
-    from uam_sim.graph import parse_set
-    from uam_sim.scenario_params import (GraphOptions, node_parameters, write_params_files,
-                                         zyx_from_rot)
+    from uam_sim.bringup.graph import parse_set
+    from uam_sim.bringup.scenario_params import (GraphOptions, node_parameters, write_params_files,
+                                                 zyx_from_rot)
 
     scn = load_scenario('paper_sim')
     overrides = parse_set(['hybrid_controller.t_lost_s=0.8', 'sim.seed=7'])
@@ -211,7 +211,7 @@ def test_scenario_params_drive_every_node(tmp_path):
     ({'overrides': {'nobody': {'x': 1}}}, 'unknown node'),
 ])
 def test_graph_options_are_validated(kwargs, match):
-    from uam_sim.scenario_params import GraphOptions, ScenarioParamsError
+    from uam_sim.bringup.scenario_params import GraphOptions, ScenarioParamsError
 
     with pytest.raises(ScenarioParamsError, match=match):
         GraphOptions(**kwargs)
@@ -255,9 +255,9 @@ def _busy_loop() -> subprocess.Popen:
 
 def test_graph_flies_paper_sim_beside_a_busy_process(tmp_path):
     """The whole paper_sim through the bridge with one core-eating process beside it."""
-    from uam_sim.bag_eval import bag_arrays, series_from_arrays
-    from uam_sim.eval_cli import BAG_END_TRIM_S
-    from uam_sim.metrics import compute_metrics
+    from uam_sim.eval.bag_eval import bag_arrays, series_from_arrays
+    from uam_sim.eval.eval_cli import BAG_END_TRIM_S
+    from uam_sim.eval.metrics import compute_metrics
 
     scn = load_scenario('paper_sim')
     bag = tmp_path / 'bag'
@@ -291,7 +291,7 @@ def test_a_stopped_tag_detector_while_sliding_is_survived(short_scenario, tmp_pa
     The blade never sees more than 2 h*, the vehicle stays within 0.5 m beyond the mission's
     own motion, and no process is left behind.
     """
-    from uam_sim.faults import judge
+    from uam_sim.bringup.faults import judge
 
     scn = load_scenario(str(short_scenario))
     h_star = float(scn.controller['h_star'][2])

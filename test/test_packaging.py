@@ -26,7 +26,7 @@ import pytest
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 SRC = REPO_ROOT / 'src'
-PACKAGES = ('uam_perception', 'uam_control', 'uam_bridge', 'uam_sim')
+PACKAGES = ('uam_common', 'uam_perception', 'uam_control', 'uam_bridge', 'uam_bag', 'uam_sim')
 # The node executables of the design (DESIGN.md section 9); the parsed entry points must hold them.
 REQUIRED_NODES = {
     'uam_perception': {'tag_detector', 'image_moments'},
@@ -65,7 +65,7 @@ def _console_scripts_of(setup_py: pathlib.Path) -> List[str]:
 
 
 def declared_scripts() -> List[Script]:
-    """Return every console script declared by the four packages' setup.py files."""
+    """Return every console script declared by the packages' setup.py files."""
     scripts = []
     for package in PACKAGES:
         for spec in _console_scripts_of(SRC / package / 'setup.py'):
@@ -163,7 +163,7 @@ def colcon_install(tmp_path_factory) -> pathlib.Path:
 
 
 def test_colcon_builds_every_package(colcon_install):
-    """Colcon finds and installs the four packages, each with an ament resource marker."""
+    """Colcon finds and installs every package, each with an ament resource marker."""
     for package in PACKAGES:
         share = colcon_install / package / 'share'
         assert (share / package / 'package.xml').is_file(), package
@@ -207,6 +207,39 @@ def test_colcon_installs_scenarios_and_launch(colcon_install):
         assert (share / 'config' / 'scenarios' / source.name).is_file(), source.name
     for source in sorted((REPO_ROOT / 'launch').glob('*.launch.py')):
         assert (share / 'launch' / source.name).is_file(), source.name
+
+
+def _install_env(install: pathlib.Path, home: pathlib.Path) -> Dict[str, str]:
+    """Return the environment ``source install/setup.bash`` would give: only the install."""
+    env = _colcon_env(home)
+    env['AMENT_PREFIX_PATH'] = os.pathsep.join(str(install / p) for p in PACKAGES)
+    sites = [site for p in PACKAGES
+             for site in (install / p / 'lib').glob('python3*/site-packages')]
+    env['PYTHONPATH'] = os.pathsep.join(str(site) for site in sites)
+    return env
+
+
+def test_colcon_install_finds_scenarios_and_params(colcon_install, tmp_path):
+    """With only the install's environment, scenarios and params come from its share dirs."""
+    code = '\n'.join([
+        'import uam_sim',
+        'from uam_sim.world.scenario import resolve_scenario_path',
+        'from uam_sim.bringup.scenario_params import config_dirs',
+        'print(uam_sim.__file__)',
+        'print(resolve_scenario_path("paper_sim"))',
+        'print(*config_dirs(), sep="\\n")',
+    ])
+    result = subprocess.run([sys.executable, '-c', code], cwd=tmp_path,
+                            env=_install_env(colcon_install, tmp_path / 'home'),
+                            capture_output=True, text=True, timeout=ENTRY_POINT_TIMEOUT_S)
+    assert result.returncode == 0, result.stderr
+    module, scenario, *configs = result.stdout.split()
+    assert pathlib.Path(module).is_relative_to(colcon_install), module
+    assert pathlib.Path(scenario) == (colcon_install / 'uam_sim' / 'share' / 'uam_sim' / 'config'
+                                      / 'scenarios' / 'paper_sim.yaml')
+    for package in ('uam_sim', 'uam_perception', 'uam_control', 'uam_bridge'):
+        assert str(colcon_install / package / 'share' / package / 'config') in configs, configs
+    assert not any(str(REPO_ROOT) in c for c in configs), configs
 
 
 # --- (c) console scripts of the installed venv ------------------------------------------------

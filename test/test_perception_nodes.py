@@ -559,7 +559,7 @@ def test_attitude_buffer_serves_an_image_0_8_s_late_and_refuses_out_of_range_sta
 
 def test_rendered_tag_through_detector_and_moments_gives_the_true_q(rclpy_context):
     """The perception chain on pixels: sim camera render -> tag_detector -> image_moments."""
-    from uam_sim.camera import CameraConfig, TagCamera
+    from uam_sim.world.camera import CameraConfig, TagCamera
 
     cam_cfg = CameraConfig(width=W, height=H, focal_px=220.0, noise_sigma=1.0,
                            corner_jitter_px=0.0)

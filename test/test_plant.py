@@ -1,12 +1,12 @@
-"""Tests of the simulator plant (uam_sim.plant) and the disturbances (uam_sim.disturbances)."""
+"""Tests of the simulator plant (uam_sim.world.plant) and its disturbances (world.disturbances)."""
 
 import math
 
 import numpy as np
 import pytest
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, rot_x, rot_y, rot_z
-from uam_sim.disturbances import Disturbance, DisturbanceError, GustConfig
-from uam_sim.plant import Plant, PlantConfig, PlantConfigError, SurfaceConfig
+from uam_sim.world.disturbances import Disturbance, DisturbanceError, GustConfig
+from uam_sim.world.plant import Plant, PlantConfig, PlantConfigError, SurfaceConfig
 
 LEVEL_Q = np.array([1.0, 0.0, 0.0, 0.0])
 
@@ -278,7 +278,7 @@ def test_closed_form_attitude_matches_the_substep_recursion():
 
     The rotation-vector error keeps its axis and shrinks by 1 - frac per substep.
     """
-    from uam_sim.plant import _attitude_step
+    from uam_sim.world.plant import _attitude_step
     cfg = PlantConfig(attitude_tau_s=0.08, max_tilt_rad=0.6)
     plant = Plant(cfg, np.array([0.0, 0.0, 5.0]), np.eye(3))
     q_cmd = rot_to_quat(rot_z(0.7) @ rot_y(-0.2) @ rot_x(0.3))

@@ -5,10 +5,10 @@ import json
 
 import numpy as np
 import pytest
-from uam_sim.eval_cli import main as eval_main
-from uam_sim.metrics import COLUMNS, compute_metrics, MetricsError, sliding_window
-from uam_sim.runner import run_closed_loop, RunError, RunOptions
-from uam_sim.scenario import load_scenario, resolve_scenario_path, scenario_from_dict
+from uam_sim.eval.eval_cli import main as eval_main
+from uam_sim.eval.metrics import COLUMNS, compute_metrics, MetricsError, sliding_window
+from uam_sim.eval.runner import run_closed_loop, RunError, RunOptions
+from uam_sim.world.scenario import load_scenario, resolve_scenario_path, scenario_from_dict
 import yaml
 
 
@@ -33,7 +33,7 @@ def test_ideal_run_flies_the_whole_mission(ideal_log):
 
 
 def test_metrics_match_a_direct_computation(ideal_log, paper_sim):
-    from uam_sim.bag_eval import series_from_arrays
+    from uam_sim.eval.bag_eval import series_from_arrays
     a = ideal_log.arrays()
     m = compute_metrics(series_from_arrays(a, paper_sim))
     t0, t1 = m['window_s']

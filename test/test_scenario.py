@@ -1,4 +1,4 @@
-"""Tests of scenario loading and validation (uam_sim.scenario) and of the shipped scenarios."""
+"""Tests of scenario loading and validation (uam_sim.world.scenario) and the shipped scenarios."""
 
 import copy
 
@@ -6,9 +6,9 @@ import numpy as np
 import pytest
 from uam_common.geometry import GRAVITY_MPS2, rot_zyx
 from uam_perception.detector import TagDetector
-from uam_sim.plant import Plant
-from uam_sim.scenario import (describe_schema, load_scenario, resolve_scenario_path,
-                              scenario_from_dict, ScenarioError)
+from uam_sim.world.plant import Plant
+from uam_sim.world.scenario import (describe_schema, load_scenario, resolve_scenario_path,
+                                    scenario_from_dict, ScenarioError)
 import yaml
 
 NAMES = ('paper_sim', 'paper_experiment_a', 'paper_experiment_b')

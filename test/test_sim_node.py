@@ -17,8 +17,8 @@ from uam_common.geometry import quat_to_rot
 from uam_common.ros.conversions import quaternion_to_array, stamp_to_sec, vector3_to_array
 from uam_common.ros.qos import RELIABLE, SENSOR
 from uam_perception.detector import DetectorConfig, TagDetector
-from uam_sim.scenario_params import default_world
-from uam_sim.sim_node import SimClock, SimNode, SimNodeError, specific_force_b
+from uam_sim.world.sim_node import SimClock, SimNode, SimNodeError, specific_force_b
+from uam_sim.world.sim_world import default_world
 
 
 class _Sink(Node):
@@ -170,7 +170,7 @@ def test_bad_parameters_are_refused(rclpy_context, name, value, match):
 
 
 def test_scenario_world_is_the_headless_runners(graph):
-    from uam_sim.scenario import load_scenario
+    from uam_sim.world.scenario import load_scenario
 
     scn = load_scenario('paper_sim')
     sim, sink, executor = graph(scenario='paper_sim', seed=3)

@@ -13,7 +13,7 @@ from uam_bag.writer import BagWriter
 from uam_common.errors import ConfigError
 from uam_control.teach import (load_trajectory, TaughtTrajectory, TeachConfig, Teacher, TeachError,
                                TrajectoryFileError)
-from uam_sim import teach_cli
+from uam_sim.eval import teach_cli
 
 STORE = get_typestore(Stores.ROS2_JAZZY)
 V3S = 'geometry_msgs/msg/Vector3Stamped'
@@ -225,7 +225,7 @@ def test_uam_teach_from_bag_reproduces_trajectory(tmp_path):
 
 def test_uam_teach_errors_are_one_line(tmp_path):
     proc = subprocess.run(
-        [sys.executable, '-m', 'uam_sim.teach_cli', '--from-bag', str(tmp_path / 'nope'),
+        [sys.executable, '-m', 'uam_sim.eval.teach_cli', '--from-bag', str(tmp_path / 'nope'),
          '-o', str(tmp_path / 'x.yaml')], capture_output=True, text=True, timeout=60)
     assert proc.returncode == 2
     assert 'Traceback' not in proc.stderr

@@ -1,4 +1,4 @@
-"""Task A in the sim (uam_sim.teach_run): teach a rectangle by hand from pixels, repeat it."""
+"""Task A in the sim (uam_sim.eval.teach_run): teach a rectangle by hand from pixels, repeat it."""
 
 import copy
 import json
@@ -7,12 +7,12 @@ import numpy as np
 import pytest
 from uam_control.controller import TEACH
 from uam_control.teach import load_trajectory
-from uam_sim.eval_cli import main as eval_main
-from uam_sim.metrics import COLUMNS
-from uam_sim.runner import RunOptions
-from uam_sim.scenario import load_scenario, resolve_scenario_path
-from uam_sim.teach_run import (hand_path_for, HandConfig, repeat, task_a, teach,
-                               TeachRunError, with_trajectory)
+from uam_sim.eval.eval_cli import main as eval_main
+from uam_sim.eval.metrics import COLUMNS
+from uam_sim.eval.runner import RunOptions
+from uam_sim.eval.teach_run import (hand_path_for, HandConfig, repeat, task_a, teach,
+                                    TeachRunError, with_trajectory)
+from uam_sim.world.scenario import load_scenario, resolve_scenario_path
 import yaml
 
 H_STAR_N = 0.5

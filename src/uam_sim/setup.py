@@ -46,11 +46,11 @@ setup(
     license='Apache-2.0',
     entry_points={
         'console_scripts': [
-            'sim = uam_sim.sim_node:main',
-            'uam-eval = uam_sim.eval_cli:main',
-            'uam-graph = uam_sim.graph:main',
-            'uam-teach = uam_sim.teach_cli:main',
-            'uam-demo = uam_sim.demo:main',
+            'sim = uam_sim.world.sim_node:main',
+            'uam-eval = uam_sim.eval.eval_cli:main',
+            'uam-graph = uam_sim.bringup.graph:main',
+            'uam-teach = uam_sim.eval.teach_cli:main',
+            'uam-demo = uam_sim.eval.demo:main',
         ],
     },
 )

@@ -21,9 +21,10 @@ from typing import Dict, List, Optional, Sequence, Tuple
 import numpy as np
 from uam_bag.reader import bag_info, read_bag, read_raw
 from uam_common.geometry import quat_to_rot
+from uam_sim.world.scenario import Scenario
 
 from .metrics import MetricsError, Series
-from .scenario import Scenario
+
 
 TOPICS = ('/ground_truth/odom', '/image_moments', '/controller/error', '/contact_wrench',
           '/controller/mode', '/disturbance', '/tag/corners')

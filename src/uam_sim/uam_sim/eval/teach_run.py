@@ -31,7 +31,7 @@ DESIGN §1, §8, §12. Two flights of the same scenario:
    ``sample`` and ``duration_s``), so ``runner.py`` needs no hook.
 3. **Metrics.** The paper's Table V could not be found in the stored material, so the
    columns are those of its Tables II/VI: x, y, z, qx, qy in cm and fez in N, RMSE / STD
-   over the sliding phase after its first 2 s (``uam_sim.metrics``), plus the tracking of
+   over the sliding phase after its first 2 s (``uam_sim.eval.metrics``), plus the tracking of
    the taught path in contact (true camera path vs ``q*``, force while sliding).
 """
 
@@ -47,13 +47,14 @@ from uam_common.geometry import E3, GRAVITY_MPS2, rot_to_quat, rot_z, rot_zyx
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.teach import (local_poly, TaughtTrajectory, TeachConfig, Teacher, TeachError,
                                TrajectoryFileError)
+from uam_sim.eval import runner as _runner
+from uam_sim.world.plant import Plant
+from uam_sim.world.scenario import Scenario
+from uam_sim.world.scenario_control import controller_config, mission_config, moments_config
 
-from . import runner as _runner
 from .metrics import compute_metrics, format_table, MetricsError, to_json
-from .plant import Plant
 from .runner import _Perception, RunError, RunLog, RunOptions
-from .scenario import Scenario
-from .scenario_control import controller_config, mission_config, moments_config
+
 
 Vec3 = NDArray[np.float64]
 PathSample = Tuple[Vec3, Vec3, Vec3]
@@ -396,7 +397,7 @@ def teach(scn: Scenario, output: Optional[Union[str, Path]] = None,
     controller.teach(False)
     try:
         traj = teacher.finish(a_star=mcfg.a_star, z_star=mcfg.z_star_m,
-                              source=f'uam_sim.teach_run: scenario {scn.name}, seed {seed}, '
+                              source=f'uam_sim.eval.teach_run: scenario {scn.name}, seed {seed}, '
                                      f'{teacher.n_samples} q samples from '
                                      f'{"ideal features" if ideal_features else "pixels"}')
     except TeachError as exc:
@@ -488,7 +489,7 @@ def task_a(scn: Scenario, output: Optional[Union[str, Path]] = None,
 
     Raises:
         TeachRunError: teaching gave no trajectory.
-        uam_sim.metrics.MetricsError: the repeat never slid for more than 2 s.
+        uam_sim.eval.metrics.MetricsError: the repeat never slid for more than 2 s.
     """
     from .bag_eval import series_from_arrays
     taught = teach(scn, output, hand, seed=opts.seed, ideal_features=opts.ideal_features)

@@ -1,12 +1,8 @@
 """Scenario -> what each process of the graph needs (pure: no rclpy, no messages).
 
-One scenario file (``config/scenarios/<name>.yaml``, read by ``uam_sim.scenario``) drives
+One scenario file (``config/scenarios/<name>.yaml``, read by ``uam_sim.world.scenario``) drives
 both the headless runner and the multi-process graph. This module turns it into
-
-- a :class:`SimWorld`: the plant, camera, tag pose, start pose and disturbance the ``sim``
-  node simulates (:func:`world_from_scenario`, or :func:`default_world` for a small
-  built-in world shaped like ``paper_sim`` when no scenario is named);
-- per-node ROS parameter dicts (:func:`node_parameters`), each merged over the node's
+per-node ROS parameter dicts (:func:`node_parameters`), each merged over the node's
   ``config/<node>.yaml`` and written to a temporary params file
   (:func:`write_params_files`) that ``<exe> --ros-args --params-file F`` reads.
 
@@ -17,107 +13,26 @@ from dataclasses import dataclass, field, fields
 import math
 import os
 import pathlib
-import sys
 import tempfile
 from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
-from uam_common.geometry import rot_z, rot_zyx
+from uam_common.share import data_dirs
+from uam_sim.world.disturbances import DISTURBANCE_KINDS
+from uam_sim.world.sim_world import ACTUATIONS
 import yaml
 
-from .camera import CameraConfig, TagCamera
-from .disturbances import Disturbance, DISTURBANCE_KINDS, GustConfig
-from .plant import Plant, PlantConfig, SurfaceConfig
 
 Vec3 = Tuple[float, float, float]
 
 NODES = ('sim', 'tag_detector', 'image_moments', 'disturbance_observer',
          'hybrid_controller', 'mavlink_bridge')
-ACTUATIONS = ('force', 'mavlink')
-
-# R_v of the paper's simulation (Table I): the camera looks down at a horizontal blade.
-_PAPER_SIM_R_V_ZYX = (-math.pi / 2, 0.0, math.pi)
+# the packages that install the nodes' config/<node>.yaml
+NODE_PACKAGES = ('uam_sim', 'uam_perception', 'uam_control', 'uam_bridge')
 
 
 class ScenarioParamsError(ValueError):
     """A scenario cannot be turned into node parameters; the message names the field."""
-
-
-@dataclass
-class SimWorld:
-    """Everything the ``sim`` node simulates.
-
-    Attributes:
-        plant_config: physics of the UAM and the surface.
-        camera_config: intrinsics, image formation and the fiducial.
-        tag_center_w: tag centre in W, m.
-        tag_R_w: tag frame in W (columns: tag x, tag y, outward normal).
-        p0_w: initial body position in W, m.
-        yaw0_rad: initial (and nominal) heading, rad.
-        r_v: virtual camera attitude ``R_v`` in W (3x3).
-        disturbance_kind: one of ``DISTURBANCE_KINDS``.
-        gust: optional fan-like gust.
-        camera_rate_hz: camera frame rate, Hz.
-        control_rate_hz: rate of the controller (and of the disturbance's random draws), Hz.
-    """
-
-    plant_config: PlantConfig = field(default_factory=PlantConfig)
-    camera_config: CameraConfig = field(default_factory=CameraConfig)
-    tag_center_w: np.ndarray = field(default_factory=lambda: np.zeros(3))
-    tag_R_w: np.ndarray = field(default_factory=lambda: np.eye(3))
-    p0_w: np.ndarray = field(default_factory=lambda: np.array([0.05, -0.15, 0.6]))
-    yaw0_rad: float = 0.0
-    r_v: np.ndarray = field(default_factory=lambda: rot_zyx(*_PAPER_SIM_R_V_ZYX))
-    disturbance_kind: str = 'none'
-    gust: Optional[GustConfig] = None
-    camera_rate_hz: float = 50.0
-    control_rate_hz: float = 50.0
-
-    def __post_init__(self) -> None:
-        if self.disturbance_kind not in DISTURBANCE_KINDS:
-            raise ScenarioParamsError(f'disturbance = {self.disturbance_kind!r} must be one of '
-                                      f'{DISTURBANCE_KINDS}')
-        for name in ('camera_rate_hz', 'control_rate_hz'):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and 1.0 <= value <= 1000.0):
-                raise ScenarioParamsError(f'{name} = {value!r} must be in [1, 1000] Hz')
-
-    def make_plant(self, seed: int) -> Plant:
-        """Return a fresh plant at the start pose, level at ``yaw0_rad``, seeded.
-
-        Seeds as ``uam_sim.scenario.Scenario``: plant ``seed``, disturbance ``seed + 1``.
-        """
-        disturbance = Disturbance(self.disturbance_kind, seed=seed + 1, gust=self.gust,
-                                  sample_rate_hz=self.control_rate_hz)
-        return Plant(self.plant_config, self.p0_w, rot_z(self.yaw0_rad), seed=seed,
-                     disturbance=disturbance)
-
-    def make_camera(self, seed: int) -> TagCamera:
-        """Return the tag camera, seeded ``seed + 2`` (as ``Scenario.make_camera``)."""
-        return TagCamera(self.camera_config, self.tag_center_w, self.tag_R_w, seed=seed + 2)
-
-
-def default_world() -> SimWorld:
-    """Return the built-in world: ``paper_sim``'s geometry with the library defaults.
-
-    Blade top surface z = 0 (normal +z), the tag lying on it at the origin, ``R_v =
-    Rotzyx(-pi/2, 0, pi)`` and ``R_c = R_v`` (yaw0 = 0), the tool 0.35 m below the body
-    along z_v, start 0.6 m above the blade. Used by tests and when ``scenario`` is empty.
-    """
-    r_v = rot_zyx(*_PAPER_SIM_R_V_ZYX)
-    plant = PlantConfig(R_c=tuple(map(tuple, r_v)), surface=SurfaceConfig())
-    return SimWorld(plant_config=plant, camera_config=CameraConfig(), r_v=r_v)
-
-
-def world_from_scenario(scn: 'Scenario') -> SimWorld:  # noqa: F821 - lazy import
-    """Return the world a ``uam_sim.scenario.Scenario`` describes."""
-    return SimWorld(plant_config=scn.plant, camera_config=scn.camera,
-                    tag_center_w=np.asarray(scn.tag_center_w, dtype=float),
-                    tag_R_w=np.asarray(scn.tag_R_w, dtype=float),
-                    p0_w=np.asarray(scn.p0_w, dtype=float), yaw0_rad=float(scn.yaw0_rad),
-                    r_v=np.asarray(scn.R_v, dtype=float), disturbance_kind=scn.disturbance_kind,
-                    gust=scn.gust, camera_rate_hz=float(scn.camera_hz),
-                    control_rate_hz=float(scn.control_hz))
 
 
 def zyx_from_rot(r: np.ndarray) -> Tuple[float, float, float]:
@@ -131,13 +46,12 @@ def zyx_from_rot(r: np.ndarray) -> Tuple[float, float, float]:
 
 
 def config_dirs() -> Tuple[pathlib.Path, ...]:
-    """Return where node parameter files live: the repository's config/, then installed."""
-    here = pathlib.Path(__file__).resolve().parent
-    dirs = [here.parent.parent.parent / 'config']
-    share = pathlib.Path(sys.prefix) / 'share'
-    dirs += [share / pkg / 'config' for pkg in
-             ('uam_sim', 'uam_perception', 'uam_control', 'uam_bridge')]
-    return tuple(d for d in dirs if d.is_dir())
+    """Return where node parameter files live, first found first.
+
+    ``uam_common.share``: the source checkout's config/, then each node package's installed
+    ``share/<pkg>/config`` (colcon: through the ament index; pip: under ``sys.prefix``).
+    """
+    return data_dirs('config', NODE_PACKAGES)
 
 
 def base_parameters(node: str) -> Optional[Dict[str, Any]]:
@@ -267,7 +181,7 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     The sim reads the scenario file itself (so plant, camera and tag stay one source);
     the other nodes get the scenario's gains, geometry and mission as parameters.
     """
-    from .scenario_control import controller_mapping, mission_config, moments_config
+    from uam_sim.world.scenario_control import controller_mapping, mission_config, moments_config
     ctrl = controller_mapping(scn)
     r_v_zyx = [float(a) for a in scn.R_v_zyx_rad]
     r_c_zyx = list(zyx_from_rot(np.asarray(scn.plant.R_c)))

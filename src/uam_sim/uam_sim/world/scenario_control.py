@@ -15,6 +15,7 @@ from uam_perception.moments import MomentsConfig
 
 from .scenario import Scenario
 
+
 GAIN_KEYS = ('mass_kg', 'M', 'C', 'K', 'k_s', 'lambda_', 'k_d', 'k_c', 'gamma', 'k_r')
 OTHER_KEYS = ('h_star', 'f_min', 'f_max', 'max_tilt', 'focal_px', 'dt_s', 'd_hat_limit_n')
 

@@ -7,7 +7,7 @@ bytes (DESIGN §11). It only speaks MAVLink; the caller owns the plant and, each
     thrust_n, q_enu_flu = ap.actuation(R_enu_flu, p_w, v_w)  # what the attitude loop tracks
 
 ``p_w``/``v_w`` are the plant's TRUE position and velocity in W (ENU); the autopilot turns
-them into its own noisy, drifting estimate (``uam_sim.hold.HoldEstimator``) and flies its
+them into its own noisy, drifting estimate (``uam_sim.world.hold.HoldEstimator``) and flies its
 hold modes on that, never on the truth.
 
 Behaviour:
@@ -29,7 +29,7 @@ Behaviour:
 
 Plant fallback (``actuation``): disarmed -> 0 N, level at the current yaw; offboard with a
 fresh setpoint -> that setpoint. Armed otherwise, the mode decides (``HOLD_KIND``), flown by
-``uam_sim.hold.PositionHold`` on the estimate, which captures the ESTIMATED position (and
+``uam_sim.world.hold.PositionHold`` on the estimate, which captures the ESTIMATED position (and
 the yaw) when the hold engages (on entering the mode, on arming in it, or on the first
 truth given in it):
 - position hold: PX4 POSCTL and AUTO.LOITER, ArduCopter LOITER, POSHOLD and GUIDED hold the
@@ -60,7 +60,7 @@ from uam_bridge.mav import (ATTITUDE_THRUST_TYPE_MASK, AUTOPILOTS, custom_mode_o
                             open_connection, PacketReader, signing_key_bytes)
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, yaw_of
 from uam_common.thrust_model import ThrustModel
-from uam_sim.hold import EstimateConfig, HoldConfig, HoldEstimator, PositionHold
+from uam_sim.world.hold import EstimateConfig, HoldConfig, HoldEstimator, PositionHold
 
 # Gaps between setpoints above this end a "stream" (PX4 wants > 2 Hz).
 STREAM_GAP_S = 0.5
@@ -114,9 +114,9 @@ class SimAutopilot:
         offboard_prestream_s: stream duration PX4 requires before OFFBOARD, s.
         heartbeat_period_s: heartbeat period, s.
         attitude_rate_hz: ATTITUDE_QUATERNION rate before any request, Hz (0 = none).
-        hold: gains and limits of the hold modes (``uam_sim.hold.HoldConfig``).
+        hold: gains and limits of the hold modes (``uam_sim.world.hold.HoldConfig``).
         estimate: noise and drift of the autopilot's own position/velocity estimate
-            (``uam_sim.hold.EstimateConfig``).
+            (``uam_sim.world.hold.EstimateConfig``).
         seed: seed of the estimate's errors.
 
     Attributes:

@@ -10,7 +10,7 @@ Flow:
 1. the ROS domain: ``ROS_DOMAIN_ID`` of the environment, or with ``--isolated`` a random
    free one (printed as ``ROS_DOMAIN_ID=<n>``);
 2. one params file per node, ``config/<node>.yaml`` merged with the scenario
-   (``uam_sim.scenario_params``), written to a temporary folder (or ``--params-dir``);
+   (``uam_sim.bringup.scenario_params``), written to a temporary folder (or ``--params-dir``);
 3. ``uam-bag record -o DIR --all`` first when ``--bag`` is given;
 4. every node as ``<venv>/bin/<exe> --ros-args --params-file F`` (executables next to
    ``sys.executable``; each child is told to die with this process);
@@ -24,14 +24,14 @@ Flow:
    Ctrl-C / SIGTERM, or when a node dies (reported with its exit code); then SIGCONT and
    SIGINT to every child (the recorder last), a wait, SIGKILL for stragglers.
 
-Fault injection (issue 9; specs parsed by ``uam_sim.faults``):
+Fault injection (issue 9; specs parsed by ``uam_sim.bringup.faults``):
 - ``--fault KIND:NODE:AT:FOR`` (repeatable). ``AT`` is ``MODE[+S]`` (S seconds after the
   first entry into MODE as printed on ``controller/mode``, e.g. ``SLIDING+1.5``) or plain
   seconds from ``controller/start``; faults act from controller/start on. KIND:
   ``stop`` SIGSTOP the node, SIGCONT after FOR s; ``kill`` SIGKILL it (FOR ignored);
   ``link`` (NODE ``sim`` or ``mavlink_bridge``) the MAVLink link silent for FOR s, both
   ways: with a link fault the sim talks to the bridge through a UDP relay inside uam-graph
-  (``uam_sim.faults.UdpRelay``) that drops the datagrams, otherwise they talk directly;
+  (``uam_sim.bringup.faults.UdpRelay``) that drops the datagrams, otherwise they talk directly;
   ``camera`` (NODE ``sim``) the camera at 10 Hz for FOR s, set through the sim's
   ``set_parameters`` service (``camera_rate_hz``) and set back after; ``mark`` no action,
   only the report (a fault-free reference). One ``fault <t> <kind> <node> ...`` line per
@@ -78,8 +78,8 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import yaml
 
-from .faults import (CAMERA_FAULT_HZ, FaultError, FaultReport, FaultSpec, parse_fault,
-                     UdpRelay)
+
+from .faults import CAMERA_FAULT_HZ, FaultError, FaultReport, FaultSpec, parse_fault, UdpRelay
 
 EXECUTABLES = {
     'sim': 'sim', 'tag_detector': 'tag_detector', 'image_moments': 'image_moments',
@@ -774,9 +774,8 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
     args = _build_parser().parse_args(argv)
     from uam_common.ros.node import executor_kind
 
-    from .scenario import load_scenario
-    from .scenario_params import (GraphOptions, graph_nodes, node_parameters,
-                                  write_params_files)
+    from uam_sim.world.scenario import load_scenario
+    from .scenario_params import graph_nodes, GraphOptions, node_parameters, write_params_files
     try:
         if args.duration is not None and not args.duration > 0:
             raise ValueError(f'--duration {args.duration} must be > 0')

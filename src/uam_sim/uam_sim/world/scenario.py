@@ -27,18 +27,19 @@ Trajectories (image-moment references ``q*`` in the virtual frame V, metres, ``q
 from dataclasses import dataclass, field
 import math
 import os
-import sys
 from types import MappingProxyType
 from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
 from uam_common.geometry import rot_z, rot_zyx
+from uam_common.share import data_dirs
 import yaml
 
 from .camera import CameraConfig, CameraConfigError, TagCamera
 from .disturbances import Disturbance, DISTURBANCE_KINDS, DisturbanceError, GustConfig
 from .plant import Plant, PlantConfig, PlantConfigError, SurfaceConfig
+
 
 Vec3 = NDArray[np.float64]
 
@@ -381,7 +382,7 @@ class Scenario:
                            gust=self.gust, sample_rate_hz=self.control_hz)
 
     def make_camera(self, seed: Optional[int] = None) -> TagCamera:
-        """Return the :class:`~uam_sim.camera.TagCamera` for the tag of this scenario."""
+        """Return the :class:`~uam_sim.world.camera.TagCamera` for the tag of this scenario."""
         s = self.seed if seed is None else int(seed)
         return TagCamera(self.camera, self.tag_center_w, self.tag_R_w, seed=s + 2)
 
@@ -391,11 +392,12 @@ class Scenario:
 
 
 def scenario_dirs() -> Tuple[str, ...]:
-    """Return the folders searched for ``<name>.yaml``: the repository's, then the installed."""
-    here = os.path.dirname(os.path.abspath(__file__))
-    repo = os.path.normpath(os.path.join(here, '..', '..', '..', 'config', 'scenarios'))
-    installed = os.path.join(sys.prefix, 'share', 'uam_sim', 'config', 'scenarios')
-    return tuple(d for d in (repo, installed) if os.path.isdir(d))
+    """Return the folders searched for ``<name>.yaml``, first found first.
+
+    ``uam_common.share``: the source checkout's config/scenarios, then uam_sim's installed
+    ``share/uam_sim/config/scenarios`` (colcon: the ament index; pip: ``sys.prefix``).
+    """
+    return tuple(str(d) for d in data_dirs('config/scenarios', ('uam_sim',)))
 
 
 def resolve_scenario_path(name_or_path: str) -> str:

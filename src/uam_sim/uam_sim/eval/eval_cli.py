@@ -11,7 +11,7 @@ window, stated) beside the paper's Table II row; ``--json`` writes the issue's d
 ``--vs``). ``--bag`` first prints the latency of each pipeline stage (image stamp to the
 arrival in the bag of camera/image_raw, tag/corners, image_moments, disturbance and
 cmd/force: p50 / p99 / max in ms) and the images without corners. ``--teach`` flies the
-paper's Task A (``uam_sim.teach_run``): teach the scenario's path by hand, save it (to
+paper's Task A (``uam_sim.eval.teach_run``): teach the scenario's path by hand, save it (to
 TRAJ.yaml if given), repeat it in contact, print the table.
 Ordinary mistakes (unknown scenario, bad bag) print one line and exit 2.
 """
@@ -24,13 +24,14 @@ from typing import Optional, Sequence
 from uam_bag.errors import BagError
 from uam_common.errors import ConfigError
 from uam_control.baselines import METHODS
+from uam_sim.world.disturbances import DISTURBANCE_KINDS
+from uam_sim.world.scenario import load_scenario, ScenarioError
 
 from .bag_eval import bag_arrays, format_latency, series_from_arrays, stage_latencies
-from .disturbances import DISTURBANCE_KINDS
-from .metrics import (compute_metrics, format_table, mean_metrics, MetricsError,
-                      PAPER_TABLE_II, to_json)
+from .metrics import (compute_metrics, format_table, mean_metrics, MetricsError, PAPER_TABLE_II,
+                      to_json)
 from .runner import run_closed_loop, RunError, RunOptions
-from .scenario import load_scenario, ScenarioError
+
 
 # controller/mode has no stamp: a bag's window ends this much before the last SLIDING sample
 BAG_END_TRIM_S = 0.2

@@ -1,6 +1,6 @@
 """ROS 2 node ``sim``: the simulated UAM, its camera and its force sensor (DESIGN §9, §11).
 
-The plant (``uam_sim.plant``) follows the wall clock: a timer at ``tick_rate_hz`` advances
+The plant (``uam_sim.world.plant``) follows the wall clock: a timer at ``tick_rate_hz`` advances
 it by the ROS time elapsed since the last tick, capped at ``max_step_s`` (a late tick
 never makes the simulation spiral; the time lost is counted in ``overruns`` and the stamp
 origin moves forward by it, so stamps keep tracking the ROS clock). Every message is
@@ -17,7 +17,7 @@ Actuation (parameter ``actuation``):
         N) and turns it into thrust + attitude with
         ``uam_common.thrust.thrust_vector_to_attitude`` at the scenario's heading yaw0. No
         command for ``command_timeout_s`` -> level hover at ``m g``.
-    ``mavlink``: owns a ``uam_sim.autopilot.SimAutopilot`` on ``mavlink_url`` (speaking
+    ``mavlink``: owns a ``uam_sim.world.autopilot.SimAutopilot`` on ``mavlink_url`` (speaking
         to ``mavlink_bridge``), polled at every tick and at every camera frame with the
         plant's true position, velocity and ground contact (in contact with a surface facing
         up); the plant tracks its setpoint or its documented fallback: disarmed 0 N, else the
@@ -44,7 +44,7 @@ Topics (relative names):
         angular velocity both expressed in W); at ``state_rate_hz``;
     publishes ``ground_truth/autopilot_estimate`` (nav_msgs/Odometry, frame ``world``;
         mavlink actuation only): the simulated autopilot's own position and velocity
-        estimate (noise and drift, ``uam_sim.hold``), what its hold modes fly on; at
+        estimate (noise and drift, ``uam_sim.world.hold``), what its hold modes fly on; at
         ``state_rate_hz``. Tools tell the hold's own drift from it (estimate - truth);
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status ``sim``
         (``uam_common.ros.diagnostics.NodeDiagnostics``): cmd/force rate and latency (force
@@ -80,11 +80,10 @@ from uam_common.ros.node import declare_table, ParamTable, run_node
 from uam_common.ros.qos import RELIABLE, SENSOR
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
-from uam_sim.autopilot import SimAutopilot
-from uam_sim.hold import ESTIMATE_RANGES, EstimateConfig
-from uam_sim.scenario import load_scenario
-from uam_sim.scenario_params import (ACTUATIONS, default_world, SimWorld,
-                                     world_from_scenario)
+from uam_sim.world.autopilot import SimAutopilot
+from uam_sim.world.hold import ESTIMATE_RANGES, EstimateConfig
+from uam_sim.world.scenario import load_scenario
+from uam_sim.world.sim_world import ACTUATIONS, default_world, SimWorld, world_from_scenario
 
 # name: (default, description, range (lo, hi) or None, read_only); the type is the default's
 PARAMETERS: ParamTable = {

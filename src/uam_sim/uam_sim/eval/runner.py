@@ -13,7 +13,7 @@ One control period (``1 / control_hz``):
 4. the thrust vector becomes an attitude + thrust setpoint for the plant's attitude loop;
    the plant integrates at its physics rate with contact, friction, noise and disturbance.
    In HANDOVER (the controller commands nothing) the simulated autopilot's position hold
-   (``uam_sim.hold``) flies the plant on its own noisy, drifting estimate, as the sim node's
+   (``uam_sim.world.hold``) flies the plant on its own noisy, drifting estimate, as the sim node's
    autopilot does after the bridge's hand-over.
 
 ``RunOptions.blackout = (mode, offset_s, duration_s)`` loses every frame captured from
@@ -39,10 +39,9 @@ from uam_perception.detector import DetectorConfig, TagDetector
 from uam_perception.moments import image_moments
 from uam_perception.rate_estimator import RateEstimator, RateEstimatorConfig
 from uam_perception.virtual_camera import camera_to_virtual, corners_to_virtual, ProjectionError
-
-from .hold import HoldEstimator, PositionHold
-from .scenario import Scenario
-from .scenario_control import controller_config, mission_config, moments_config
+from uam_sim.world.hold import HoldEstimator, PositionHold
+from uam_sim.world.scenario import Scenario
+from uam_sim.world.scenario_control import controller_config, mission_config, moments_config
 
 
 class RunError(ValueError):

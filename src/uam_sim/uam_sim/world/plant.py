@@ -48,6 +48,7 @@ from uam_common.geometry import (E3, GRAVITY_MPS2, is_rotation, quat_normalize,
 
 from .disturbances import Disturbance
 
+
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
 

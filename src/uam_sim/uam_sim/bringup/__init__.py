@@ -1,0 +1,1 @@
+"""Bringing the graph up: scenario -> node parameters, the supervisor, faults, MissionClient."""

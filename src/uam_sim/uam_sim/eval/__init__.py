@@ -1,0 +1,1 @@
+"""Evaluation: headless runner, metrics, plots, bag evaluation, teach runs, their CLIs, demo."""

@@ -1,0 +1,1 @@
+"""The simulated world: plant, camera, disturbances, autopilot and hold, scenarios, sim node."""
