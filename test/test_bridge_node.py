@@ -85,6 +85,21 @@ def call(ex, client, name, value, timeout_s=5.0):
     return fut.result()
 
 
+def exchange(ex, client, states, name, value, timeout_s=5.0):
+    """Call ``name``; it answers at once, the ACK's outcome arrives on fcu/state."""
+    t0 = time.monotonic()
+    res = call(ex, client, name, value)
+    assert time.monotonic() - t0 < 1.0, 'the service callback blocked'
+    assert res.success and res.message.startswith('requested'), res.message
+    label = res.message[len('requested '):]
+
+    def finished():
+        cmd = states[-1].get('command') if states else None
+        return cmd is not None and cmd['label'] == label and cmd['state'] != 'pending'
+    assert spin_until(ex, finished, timeout_s)
+    return states[-1]['command']
+
+
 def test_imu_state_services_and_force(graph):
     ex, node, client, sim = graph
     imus = []
@@ -104,12 +119,12 @@ def test_imu_state_services_and_force(graph):
     assert spin_until(ex, lambda: states and states[-1]['link_alive'], 3.0)
     assert states[-1]['autopilot'] == 'px4' and states[-1]['mode'] == 'POSCTL'
 
-    res = call(ex, client, 'fcu/arm', True)
-    assert res.success and 'ACCEPTED' in res.message
+    cmd = exchange(ex, client, states, 'fcu/arm', True)
+    assert cmd['state'] == 'accepted' and 'ACCEPTED' in cmd['result'], cmd
     with sim.lock:
         assert sim.ap.armed
-    res = call(ex, client, 'fcu/offboard', True)
-    assert res.success and 'ACCEPTED' in res.message, res.message
+    cmd = exchange(ex, client, states, 'fcu/offboard', True)
+    assert cmd['state'] == 'accepted' and 'ACCEPTED' in cmd['result'], cmd
     with sim.lock:
         assert sim.ap.mode == 'OFFBOARD'
 
@@ -148,8 +163,8 @@ def test_controller_handover_requests_the_hold_and_resume_requests_offboard(grap
     client.create_subscription(String, 'fcu/state', lambda m: states.append(json.loads(m.data)),
                                LATCHED)
     assert spin_until(ex, lambda: states and states[-1]['link_alive'], 3.0)
-    assert call(ex, client, 'fcu/arm', True).success
-    assert call(ex, client, 'fcu/offboard', True).success
+    assert exchange(ex, client, states, 'fcu/arm', True)['state'] == 'accepted'
+    assert exchange(ex, client, states, 'fcu/offboard', True)['state'] == 'accepted'
     pub = client.create_publisher(Vector3Stamped, 'cmd/force', RELIABLE)
     mode_pub = client.create_publisher(String, 'controller/mode', LATCHED)
 

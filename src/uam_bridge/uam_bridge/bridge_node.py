@@ -14,22 +14,31 @@ Topics (relative names):
         synchronised), frame_id ``base_link``; linear acceleration unknown (covariance[0]
         = -1).
     publishes ``fcu/state`` (std_msgs/String, LATCHED): JSON object with ``link_alive``,
-        ``autopilot``, ``target_system``, ``armed``, ``mode``, ``offboard``, ``watchdog``
-        and ``counters`` (rx ok / foreign / corrupt / unknown / bad signature, tx ...);
+        ``autopilot``, ``target_system``, ``armed``, ``mode``, ``offboard``, ``watchdog``,
+        ``command`` (the last ``fcu/arm`` / ``fcu/offboard`` exchange: ``label``, ``state``
+        ``pending`` | ``accepted`` | ``failed``, ``result``; null before the first) and
+        ``counters`` (rx ok / foreign / corrupt / unknown / bad signature, tx ...);
         published on every change and at 1 Hz.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``mavlink_bridge`` (``uam_common.ros.diagnostics.NodeDiagnostics``): cmd/force and imu
         rates, drops (bad commands, foreign / corrupt / badly signed packets), cmd/force
         latency (node clock minus its image stamp: the whole pipeline).
 
-Services:
-    ``fcu/arm`` (std_srvs/SetBool): arm (true) / disarm (false); answers after the
-        COMMAND_ACK, with the autopilot's result in ``message``.
-    ``fcu/offboard`` (std_srvs/SetBool): true -> OFFBOARD (PX4; after the setpoint stream
-        has run > 2 Hz for 1 s) or GUIDED_NOGPS (ArduPilot); false -> the failsafe (hold)
-        mode. Answers after the COMMAND_ACK. While a service waits (at most
-        ``ack_timeout_s * (command_retries + 1)`` plus the PX4 pre-stream), the node keeps
-        the MAVLink link serviced but queues ``cmd/force``.
+Services (they never block: px4_ros_com's offboard example advances the exchange in its
+timer, and so does this node):
+    ``fcu/arm`` (std_srvs/SetBool): arm (true) / disarm (false).
+    ``fcu/offboard`` (std_srvs/SetBool): true -> OFFBOARD (PX4; sent once the setpoint
+        stream has run > 2 Hz for 1 s) or GUIDED_NOGPS (ArduPilot); false -> the failsafe
+        (hold) mode.
+    Both answer at once: ``success`` true with ``requested ...`` when the exchange started,
+    false when the link is down or another exchange is still pending. The timer sends the
+    COMMAND_LONG (after the PX4 pre-stream, at most ``PX4_PRESTREAM_S + 0.5`` s), and the
+    COMMAND_ACK's result (or ``no COMMAND_ACK`` after ``ack_timeout_s * (command_retries +
+    1)``) goes to the log and to ``command`` in ``fcu/state``, where clients wait for it
+    (``uam_sim.bringup.MissionClient``). A deferred service response is not used: rclpy
+    7.1.6's EventsExecutor (the default here) calls an ``async def`` service callback
+    without awaiting it and fails sending the coroutine as the response (TypeError), so
+    the answer cannot wait for the ACK without blocking the callback.
 
 Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
 ``config/mavlink_bridge.yaml``. Structural ones (connection, ids, key) are read-only.
@@ -49,11 +58,12 @@ false and setpoints stop. On shutdown (Ctrl-C) the last words (hover setpoint an
 offboard, the hold request) go out over MAVLink itself.
 """
 
+from dataclasses import dataclass
 import json
 import math
 import sys
 import time
-from typing import Any, Dict, Optional, Sequence, Tuple
+from typing import Any, Dict, Optional, Sequence
 
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
@@ -63,7 +73,7 @@ from std_srvs.srv import SetBool
 
 from uam_bridge.errors import BridgeConfigError
 from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM_S
-from uam_common.errors import NodeConfigError
+from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         vector3_to_array)
 from uam_common.ros.diagnostics import NodeDiagnostics
@@ -122,6 +132,18 @@ PARAMETERS: ParamTable = {
 _RENAMED = {'model': 'thrust_model', 'signing_key': 'mavlink_signing_key'}
 
 
+@dataclass
+class _Exchange:
+    """One fcu/arm or fcu/offboard exchange, advanced by the timer (never in the callback)."""
+
+    label: str
+    offboard: bool                  # a mode change (else arm / disarm)
+    enable: bool
+    stream_deadline_s: float = math.inf   # offboard: the PX4 pre-stream must be up by then
+    ticket: Optional[CommandTicket] = None
+    ack_deadline_s: float = math.inf
+
+
 class BridgeNode(Node):
     """The ``mavlink_bridge`` node (see the module docstring).
 
@@ -140,7 +162,7 @@ class BridgeNode(Node):
                                       hover_thrust=values['hover_thrust'],
                                       model=values['thrust_model'])
             self._config = self._link_config(values)
-        except BridgeConfigError as err:
+        except ConfigError as err:   # the thrust model's (uam_common) or the link's
             text = str(err)
             for core_name, param in _RENAMED.items():
                 if text.startswith(core_name + ' '):
@@ -150,6 +172,8 @@ class BridgeNode(Node):
         self.bad_commands = 0
         self._closed = False
         self._last_state_key: Optional[tuple] = None
+        self._exchange: Optional[_Exchange] = None      # the fcu/arm or fcu/offboard one
+        self.command: Optional[Dict[str, str]] = None   # its outcome, for fcu/state
         self._next_state_s = -math.inf
         self.diagnostics = NodeDiagnostics(self, lambda: {
             'bad_command': self.bad_commands, 'rx_foreign': self.link.rx.foreign,
@@ -238,6 +262,7 @@ class BridgeNode(Node):
     def _tick(self) -> None:
         now = time.monotonic()
         self._resume(now)
+        self._advance_exchange(now)
         was_alive = self.link.link_alive
         for sample in self.link.spin(now):
             self._imu_pub.publish(self._imu_msg(sample))
@@ -263,56 +288,81 @@ class BridgeNode(Node):
 
     def _publish_state(self, now: float, force: bool = False) -> None:
         st = self.link.status()
-        key = (st.link_alive, st.autopilot, st.armed, st.mode, st.watchdog)
+        key = (st.link_alive, st.autopilot, st.armed, st.mode, st.watchdog,
+               json.dumps(self.command, sort_keys=True))
         if not force and key == self._last_state_key and now < self._next_state_s:
             return
         self._last_state_key = key
         self._next_state_s = now + 1.0
         body = {'link_alive': st.link_alive, 'autopilot': st.autopilot,
                 'target_system': st.target_system, 'armed': st.armed, 'mode': st.mode,
-                'offboard': st.offboard, 'watchdog': st.watchdog,
+                'offboard': st.offboard, 'watchdog': st.watchdog, 'command': self.command,
                 'counters': dict(st.counters, bad_commands=self.bad_commands)}
         self._state_pub.publish(String(data=json.dumps(body, sort_keys=True)))
 
-    def _pump_until(self, done, timeout_s: float) -> bool:
-        """Service the link until ``done()`` or ``timeout_s``; return ``done()``."""
-        deadline = time.monotonic() + timeout_s
-        period = 1.0 / PARAMETERS['spin_rate_hz'][0]
-        while not done() and time.monotonic() < deadline:
-            time.sleep(period)
-            self._tick()
-        return bool(done())
+    def _start_exchange(self, exchange: '_Exchange', response: SetBool.Response
+                        ) -> SetBool.Response:
+        """Begin ``exchange`` unless the link is down or another one is pending; answer."""
+        if not self.link.link_alive:
+            response.success, response.message = False, 'autopilot link down'
+        elif self._exchange is not None:
+            response.success = False
+            response.message = f'busy: {self._exchange.label} is still pending'
+        else:
+            self._exchange = exchange
+            self._set_command(exchange.label, 'pending', 'requested')
+            response.success, response.message = True, f'requested {exchange.label}'
+            self._advance_exchange(time.monotonic())
+        return response
 
-    def _await_ticket(self, ticket: CommandTicket) -> Tuple[bool, str]:
+    def _set_command(self, label: str, state: str, result: str) -> None:
+        self.command = {'label': label, 'state': state, 'result': result}
+        self._publish_state(time.monotonic(), force=True)
+
+    def _advance_exchange(self, now: float) -> None:
+        """One step of the pending exchange: wait for the stream, send, wait for the ACK."""
+        ex = self._exchange
+        if ex is None:
+            return
+        if ex.ticket is None:
+            if ex.offboard and ex.enable and not self.link.offboard_ready(now):
+                if now > ex.stream_deadline_s:
+                    self._finish_exchange(False, 'setpoint stream not established, '
+                                          'offboard not requested')
+                return
+            if not self.link.link_alive:
+                self._finish_exchange(False, 'autopilot link down')
+                return
+            ex.ticket = (self.link.request_offboard(ex.enable, now) if ex.offboard
+                         else self.link.request_arm(ex.enable, now))
+            ex.ack_deadline_s = now + self._ack_wait_s()
+            return
+        if ex.ticket.done:
+            self._finish_exchange(ex.ticket.accepted,
+                                  f'{ex.ticket.label}: {ex.ticket.result_text}')
+        elif now > ex.ack_deadline_s:
+            self._finish_exchange(False, f'{ex.ticket.label}: no COMMAND_ACK')
+
+    def _ack_wait_s(self) -> float:
         cfg = self._config
-        self._pump_until(lambda: ticket.done,
-                         cfg.ack_timeout_s * (cfg.command_retries + 1) + 0.1)
-        if not ticket.done:
-            return False, f'{ticket.label}: no COMMAND_ACK'
-        return ticket.accepted, f'{ticket.label}: {ticket.result_text}'
+        return cfg.ack_timeout_s * (cfg.command_retries + 1) + 0.1
+
+    def _finish_exchange(self, ok: bool, result: str) -> None:
+        label = self._exchange.label
+        self._exchange = None
+        self._set_command(label, 'accepted' if ok else 'failed', result)
+        log = self.get_logger().info if ok else self.get_logger().warning
+        log(f'fcu/{label}: {result}')
 
     def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
-        if not self.link.link_alive:
-            response.success, response.message = False, 'autopilot link down'
-            return response
-        ticket = self.link.request_arm(bool(request.data), time.monotonic())
-        response.success, response.message = self._await_ticket(ticket)
-        self.get_logger().info(f'fcu/arm {request.data}: {response.message}')
-        return response
+        arm = bool(request.data)
+        return self._start_exchange(_Exchange('arm' if arm else 'disarm', False, arm), response)
 
     def _on_offboard(self, request: SetBool.Request, response: SetBool.Response):
-        if not self.link.link_alive:
-            response.success, response.message = False, 'autopilot link down'
-            return response
-        if request.data and not self._pump_until(
-                lambda: self.link.offboard_ready(time.monotonic()), PX4_PRESTREAM_S + 0.5):
-            response.success = False
-            response.message = 'setpoint stream not established, offboard not requested'
-            return response
-        ticket = self.link.request_offboard(bool(request.data), time.monotonic())
-        response.success, response.message = self._await_ticket(ticket)
-        self.get_logger().info(f'fcu/offboard {request.data}: {response.message}')
-        return response
+        enable = bool(request.data)
+        exchange = _Exchange('offboard' if enable else 'offboard off', True, enable,
+                             stream_deadline_s=time.monotonic() + PX4_PRESTREAM_S + 0.5)
+        return self._start_exchange(exchange, response)
 
     # -------------------------------------------------------------- shutdown
     def close_link(self) -> None:
