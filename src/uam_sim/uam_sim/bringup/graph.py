@@ -14,10 +14,11 @@ Flow:
 3. ``uam-bag record -o DIR --all`` first when ``--bag`` is given;
 4. every node as ``<venv>/bin/<exe> --ros-args --params-file F`` (executables next to
    ``sys.executable``; each child is told to die with this process);
-5. a small in-process supervisor node waits for the services; with ``--actuation mavlink``
-   (the default: controller -> ``cmd/force`` -> bridge -> MAVLink over UDP loopback -> the
-   sim's autopilot -> plant) it waits for the autopilot link (``fcu/state``), calls
-   ``fcu/arm`` then ``fcu/offboard`` and checks the answers; once ``image_moments`` and
+5. the public ``uam_sim.bringup.MissionClient`` waits for the services; with ``--actuation
+   mavlink`` (the default: controller -> ``cmd/force`` -> bridge -> MAVLink over UDP
+   loopback -> the sim's autopilot -> plant) it waits for the autopilot link
+   (``fcu/state``), arms and switches to offboard, each confirmed by the COMMAND_ACK that
+   ``fcu/state`` reports (the bridge's services answer at once); once ``image_moments`` and
    ``contact_wrench`` stream it calls ``controller/start`` (unless ``--no-start``), and
    follows ``controller/mode``, printing each transition;
 6. the run ends at DONE, after ``--duration`` seconds (default: the scenario's), on
@@ -76,6 +77,7 @@ import threading
 import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
+from uam_common.geometry import quat_to_rot
 import yaml
 
 
@@ -374,37 +376,26 @@ def _build_parser() -> argparse.ArgumentParser:
 
 
 class _Watch:
-    """The in-process rclpy supervisor node: services, fcu/state and controller/mode.
+    """The supervisor's view of the graph: a ``MissionClient`` plus the fault report's inputs.
 
-    For the fault report it also listens to ground_truth/odom and contact_wrench, and calls
-    the sim's set_parameters for a camera fault.
+    The mission verbs (arm, offboard, start) and the controller / fcu state come from the
+    public ``uam_sim.bringup.MissionClient``; on its node this adds, for the fault report,
+    ground_truth/odom, the autopilot estimate and contact_wrench, the sim's set_parameters
+    for a camera fault, and the start-up check that image_moments and contact_wrench stream.
     """
 
     def __init__(self, domain: int, report: Optional[FaultReport] = None,
                  normal_w: Sequence[float] = (0.0, 0.0, 1.0),
-                 parameter_node: Optional[str] = None) -> None:
-        import rclpy
-        from rclpy.signals import SignalHandlerOptions
-        from std_msgs.msg import String
-        from std_srvs.srv import SetBool, Trigger
-
+                 parameter_node: Optional[str] = None, alive=None) -> None:
         from geometry_msgs.msg import Vector3Stamped, WrenchStamped
         from nav_msgs.msg import Odometry
 
-        from uam_common.ros.node import make_executor
-        from uam_common.ros.qos import LATCHED, RELIABLE
+        from uam_common.ros.qos import RELIABLE
+        from uam_sim.bringup.mission import MissionClient
 
-        self.rclpy = rclpy
-        self.context = rclpy.Context()
-        rclpy.init(context=self.context, domain_id=domain,
-                   signal_handler_options=SignalHandlerOptions.NO)
-        self.node = rclpy.create_node('uam_graph', context=self.context)
-        self.executor = make_executor(context=self.context)   # the nodes' (UAM_EXECUTOR)
-        self.executor.add_node(self.node)
-        self.modes: List[Tuple[float, str]] = []
-        self.mode_entries: Dict[str, float] = {}     # first entry of each mode name
-        self.mode_since = 0.0
-        self.fcu: Dict[str, object] = {}
+        self.client = MissionClient(domain, 'uam_graph', alive)
+        self.client.on_mode_text = lambda t, text: _say(f'mode {t:.2f} {text}')
+        self.node = self.client.node
         self.report = report
         self._normal_w = tuple(float(x) for x in normal_w)
         self._q_wxyz: Optional[Tuple[float, float, float, float]] = None
@@ -413,29 +404,68 @@ class _Watch:
             from rcl_interfaces.srv import SetParameters
             self._param_client = self.node.create_client(
                 SetParameters, f'{parameter_node}/set_parameters')
-        self.node.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
-        self.node.create_subscription(String, 'fcu/state', self._on_fcu, LATCHED)
         # Data flow: the controller is started only once moments and wrenches stream.
         self.last_rx: Dict[str, float] = {}
         self._data_subs = [
             self.node.create_subscription(kind, topic, self._seen(topic), RELIABLE)
             for topic, kind in (('image_moments', Vector3Stamped),
                                 ('contact_wrench', WrenchStamped))]
-        self.arm = self.node.create_client(SetBool, 'fcu/arm')
-        self.offboard = self.node.create_client(SetBool, 'fcu/offboard')
-        self.start = self.node.create_client(Trigger, 'controller/start')
-        self.SetBool, self.Trigger = SetBool, Trigger
         if report is not None:
+            from std_msgs.msg import String
+
+            from uam_common.ros.qos import LATCHED
+            self.node.create_subscription(String, 'fcu/state', self._on_fcu, LATCHED)
             self.node.create_subscription(Odometry, 'ground_truth/odom', self._on_odom, RELIABLE)
             self.node.create_subscription(Odometry, 'ground_truth/autopilot_estimate',
                                           self._on_estimate, RELIABLE)
             self.node.create_subscription(WrenchStamped, 'contact_wrench', self._on_wrench,
                                           RELIABLE)
-        self.t0 = time.monotonic()
 
+    # The client's state, under the names the supervisor and the fault schedule use.
     def now(self) -> float:
-        """Return the supervisor's time (s since this node started, as the mode lines)."""
-        return time.monotonic() - self.t0
+        """Return the supervisor's time (s since the client started, as the mode lines)."""
+        return self.client.now()
+
+    @property
+    def modes(self) -> List[Tuple[float, str]]:
+        """Return the controller/mode history ``(t, text)``."""
+        return self.client.modes
+
+    @property
+    def mode_entries(self) -> Dict[str, float]:
+        """Return the first entry time of each mode name."""
+        return self.client.mode_entries
+
+    @property
+    def mode_since(self) -> float:
+        """Return when the current mode began."""
+        return self.client.mode_since
+
+    @property
+    def mode(self) -> str:
+        """Return the current mode name ('' before the first message)."""
+        return self.client.mode
+
+    @property
+    def fcu(self) -> Dict[str, object]:
+        """Return the last fcu/state."""
+        return self.client.fcu
+
+    def spin(self, seconds: float) -> None:
+        """Process callbacks for about ``seconds``."""
+        self.client.spin(seconds)
+
+    def close(self) -> None:
+        """Destroy the node and shut the private context down."""
+        self.client.close()
+
+    def _on_fcu(self, msg) -> None:
+        try:
+            fcu = json.loads(msg.data)
+        except ValueError:
+            fcu = {}
+        if isinstance(fcu, dict) and fcu.get('mode'):
+            self.report.on_fcu_mode(str(fcu['mode']), bool(fcu.get('armed')))
 
     def _on_odom(self, msg) -> None:
         p, o = msg.pose.pose.position, msg.pose.pose.orientation
@@ -450,7 +480,6 @@ class _Watch:
         f = msg.wrench.force
         normal = 0.0
         if self._q_wxyz is not None:
-            from uam_common.geometry import quat_to_rot
             r = quat_to_rot(self._q_wxyz)
             n = self._normal_w
             normal = sum(n[i] * (r[i][0] * f.x + r[i][1] * f.y + r[i][2] * f.z)
@@ -487,51 +516,6 @@ class _Watch:
         now = time.monotonic()
         return all(now - self.last_rx.get(t, -1e9) < max_age_s
                    for t in ('image_moments', 'contact_wrench'))
-
-    def _on_mode(self, msg) -> None:
-        if self.modes and self.modes[-1][1] == msg.data:
-            return
-        t = time.monotonic() - self.t0
-        self.modes.append((t, msg.data))
-        self.mode_entries.setdefault(self.mode, t)
-        self.mode_since = t
-        _say(f'mode {t:.2f} {msg.data}')
-
-    def _on_fcu(self, msg) -> None:
-        try:
-            self.fcu = json.loads(msg.data)
-        except ValueError:
-            self.fcu = {}
-        if self.report is not None and isinstance(self.fcu, dict) and self.fcu.get('mode'):
-            self.report.on_fcu_mode(str(self.fcu['mode']), bool(self.fcu.get('armed')))
-
-    @property
-    def mode(self) -> str:
-        """Return the current mode name ('' before the first message)."""
-        return self.modes[-1][1].split(':', 1)[0].strip() if self.modes else ''
-
-    def spin(self, seconds: float) -> None:
-        """Process callbacks for about ``seconds``."""
-        end = time.monotonic() + seconds
-        while True:
-            left = end - time.monotonic()
-            if left <= 0:
-                return
-            self.executor.spin_once(timeout_sec=min(left, 0.05))
-
-    def call(self, client, request, timeout_s: float, alive) -> Optional[object]:
-        """Call a service and wait for the answer (None on timeout or when ``alive()`` fails)."""
-        future = client.call_async(request)
-        end = time.monotonic() + timeout_s
-        while not future.done() and time.monotonic() < end and alive():
-            self.executor.spin_once(timeout_sec=0.05)
-        return future.result() if future.done() else None
-
-    def close(self) -> None:
-        """Destroy the node and shut the private context down."""
-        self.executor.shutdown()
-        self.node.destroy_node()
-        self.context.try_shutdown()
 
 
 class _Faults:
@@ -660,51 +644,27 @@ class _Faults:
         return out
 
 
-def _wait(what: str, cond, watch: _Watch, alive, timeout_s: float) -> None:
-    end = time.monotonic() + timeout_s
-    while not cond():
-        if not alive():
-            raise GraphError(f'stopped while waiting for {what}')
-        if time.monotonic() > end:
-            raise GraphError(f'timed out after {timeout_s:.0f} s waiting for {what}')
-        watch.spin(0.1)
+def _bring_up(watch: _Watch, args) -> None:
+    """Arm, switch to offboard and start through the ``MissionClient``, checking each step.
 
+    Raises:
+        GraphError: when a step is refused or times out (``MissionError``'s reason).
+    """
+    from uam_sim.bringup.mission import MissionError
 
-def _bring_up(watch: _Watch, args, alive) -> None:
-    """Wait for the services and arm / switch to offboard / start, checking each answer."""
-    t_out = args.startup_timeout
-    if args.actuation == 'mavlink':
-        _wait('fcu/arm and fcu/offboard', lambda: watch.arm.service_is_ready()
-              and watch.offboard.service_is_ready(), watch, alive, t_out)
-        _wait('the autopilot link (fcu/state link_alive)',
-              lambda: bool(watch.fcu.get('link_alive')), watch, alive, t_out)
-        for client, what in ((watch.arm, 'fcu/arm'), (watch.offboard, 'fcu/offboard')):
-            answer = watch.call(client, watch.SetBool.Request(data=True), t_out, alive)
-            if answer is None:
-                raise GraphError(f'{what}: no answer within {t_out:.0f} s')
-            if not answer.success:
-                raise GraphError(f'{what} refused: {answer.message}')
-            _say(f'{what}: {answer.message or "ok"}')
-    _wait('controller/start', watch.start.service_is_ready, watch, alive, t_out)
-    _wait('controller/mode', lambda: bool(watch.modes), watch, alive, t_out)
-    _wait('image_moments and contact_wrench to stream', watch.streaming, watch, alive, t_out)
-    watch.spin(0.5)
-    if args.no_start:
-        return
-    # The controller refuses to start until its own imu and contact_wrench inputs are
-    # fresh ('not ready: ...'): ask again until then (discovery can match its subscriptions
-    # later than image_moments').
-    deadline = time.monotonic() + t_out
-    while True:
-        answer = watch.call(watch.start, watch.Trigger.Request(), t_out, alive)
-        if answer is None:
-            raise GraphError(f'controller/start: no answer within {t_out:.0f} s')
-        if answer.success:
-            break
-        if not answer.message.startswith('not ready') or time.monotonic() > deadline:
-            raise GraphError(f'controller/start refused: {answer.message}')
-        watch.spin(0.2)
-    _say(f'controller/start: {answer.message or "ok"}')
+    client, t_out = watch.client, args.startup_timeout
+    try:
+        client.wait_until_ready(mavlink=args.actuation == 'mavlink', timeout_s=t_out)
+        if args.actuation == 'mavlink':
+            _say(f'fcu/arm: {client.arm(t_out) or "ok"}')
+            _say(f'fcu/offboard: {client.offboard(True, t_out) or "ok"}')
+        client.wait_for('image_moments and contact_wrench to stream', watch.streaming, t_out)
+        client.spin(0.5)
+        if args.no_start:
+            return
+        _say(f'controller/start: {client.start(t_out) or "ok"}')
+    except MissionError as err:
+        raise GraphError(str(err)) from None
     watch.stop_watching_data()
 
 
@@ -858,9 +818,9 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             sup.start(node, [str(bin_dir / EXECUTABLES[node]), '--ros-args', '--params-file',
                              paths[node]])
         watch = _Watch(domain, FaultReport() if record else None, scn.plant.surface.normal_w,
-                       'sim' if any(f.kind == 'camera' for f in specs) else None)
+                       'sim' if any(f.kind == 'camera' for f in specs) else None, alive)
         faults = _Faults(specs, sup, watch, relay, args.camera_rate_hz)
-        _bring_up(watch, args, alive)
+        _bring_up(watch, args)
         flight_start = watch.now()
         end = time.monotonic() + duration
         step = FAULT_STEP_S if specs else 0.1
