@@ -282,3 +282,34 @@ def test_trajectories_derivatives_are_consistent():
     q, qd, qdd = RampSine().sample(100.0)
     np.testing.assert_allclose(q[0], 0.05 * 12.0 - 0.1)
     assert not qd.any() and not qdd.any()
+
+
+def test_retune_keeps_the_state_and_refuses_structural_changes():
+    import dataclasses
+    ctl = HybridController(ControllerConfig(), MissionConfig(), Hold((0.0, 0.0, 0.35)))
+    ctl.start()
+    ctl.step(ControlInput(0.0, np.array([0.0, 0.0, 0.5]), np.zeros(3), np.zeros(3),
+                          np.zeros(3)))
+    ctl.filter.sigma = np.array([0.0, 0.0, 0.3])
+    mode, since = ctl.mode, ctl._t.mode_since
+    ctl.retune(dataclasses.replace(ControllerConfig(), k_c=2.5, M=5.0, C=6.0, K=1.0))
+    assert ctl.config.k_c == 2.5 and (ctl.lam, ctl.gam) == pytest.approx((1.0, 0.2))
+    assert ctl.filter.gamma_imp == pytest.approx(0.2) and ctl.filter.m_imp == 5.0
+    np.testing.assert_allclose(ctl.filter.sigma, [0.0, 0.0, 0.3])        # bumpless
+    assert (ctl.mode, ctl._t.mode_since) == (mode, since)
+    with pytest.raises(ConfigError, match='structural'):
+        ctl.retune(dataclasses.replace(ControllerConfig(), mass_kg=2.0))
+
+    cfg = ObserverConfig(mass_kg=1.5, r_v=ControllerConfig().r_v)
+    obs = DisturbanceObserver(cfg)
+    f = np.array([0.2, 0.0, 1.5 * 9.81])
+    for _ in range(50):
+        obs.update(DT, np.zeros(3), np.zeros(3), f, np.zeros(3))
+    s_hat, d_o = obs.s_hat.copy(), obs.d_o.copy()
+    obs.retune(dataclasses.replace(cfg, k_s=4.0, k_d=1.0))
+    np.testing.assert_allclose(obs.s_hat, s_hat)
+    np.testing.assert_allclose(obs.d_o, d_o)
+    fresh = DisturbanceObserver(dataclasses.replace(cfg, k_s=4.0, k_d=1.0))
+    fresh.s_hat, fresh.d_o = s_hat.copy(), d_o.copy()
+    np.testing.assert_allclose(obs.update(DT, np.zeros(3), np.zeros(3), f, np.zeros(3)),
+                               fresh.update(DT, np.zeros(3), np.zeros(3), f, np.zeros(3)))

@@ -309,6 +309,16 @@ def modes(h):
     return [m.data for m in h.got['controller/mode']]
 
 
+def start(h, attempts=20):
+    """Call controller/start; ask again while it answers 'not ready' (stale imu / wrench)."""
+    for _ in range(attempts):
+        res = h.call(Trigger, 'controller/start', Trigger.Request())
+        if not res.message.startswith('not ready'):
+            return res
+        h.spin_for(0.1)
+    return res
+
+
 def feed(h, q, n, dt=0.02, q_dot=(0.0, 0.0, 0.0)):
     """Publish ``n`` pairs at the controller rate stamped just behind the clock."""
     for _ in range(n):
@@ -324,7 +334,7 @@ def test_controller_latched_mode_start_and_commands_with_the_moment_stamp(contro
     h.publish_pair(q, [0.0, 0.0, 0.0], t)
     h.spin_for(0.1)
     assert h.got['cmd/force'] == []                 # IDLE commands nothing
-    res = h.call(Trigger, 'controller/start', Trigger.Request())
+    res = start(h)
     assert res.success and 'POSITIONING' in res.message
     t = h.now_s() - 0.01
     h.publish_pair(q, [0.0, 0.0, 0.0], t)
@@ -358,7 +368,7 @@ def test_controller_latched_mode_start_and_commands_with_the_moment_stamp(contro
 
 def test_controller_tag_lost_goes_to_hold_and_recovers(controller):
     h = controller
-    h.call(Trigger, 'controller/start', Trigger.Request())
+    start(h)
     q_pos = np.array([-0.1, 0.0, 0.5])
     feed(h, q_pos, 5)
     assert h.node.controller.mode == 'POSITIONING'
@@ -378,7 +388,7 @@ def test_controller_tag_lost_goes_to_hold_and_recovers(controller):
 
 def test_controller_force_above_f_abort_retreats(controller):
     h = controller
-    h.call(Trigger, 'controller/start', Trigger.Request())
+    start(h)
     feed(h, [-0.1, 0.0, 0.5], 3)
     h.f_s = np.array([0.0, 0.0, 30.0])              # surface pushes the UAM up: h_z = 30 N
     assert h.spin_until(lambda: h.node.inputs.f_e_w()[2] == 30.0)
@@ -391,7 +401,7 @@ def test_controller_force_above_f_abort_retreats(controller):
 
 def test_controller_stale_force_data_holds(controller):
     h = controller
-    h.call(Trigger, 'controller/start', Trigger.Request())
+    start(h)
     feed(h, [-0.1, 0.0, 0.5], 3)
     h.feed_sensors = False
     feed(h, [-0.1, 0.0, 0.5], 25)

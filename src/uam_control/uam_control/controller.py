@@ -32,6 +32,7 @@ from typing import Callable, List, Optional, Tuple
 import numpy as np
 from numpy.typing import NDArray
 from uam_common.dynamics import tool_force_in_v
+from uam_common.errors import ConfigError
 from uam_common.geometry import E3, GRAVITY_MPS2
 
 from .config import ControllerConfig, MissionConfig
@@ -230,6 +231,23 @@ class HybridController:
         self._jerk = 0.0
         self._env_since: Optional[float] = None
         self._gap_s = 0.0
+
+    def retune(self, config: ControllerConfig) -> None:
+        """Take new gains from the next step on, keeping every state (bumpless).
+
+        The mode, timers, ``sigma``, the filters and the references carry over; ``R_v`` and
+        the mass are structural and must not change (they would change the frames).
+
+        Raises:
+            ConfigError: when ``config`` changes ``r_v`` or ``mass_kg``.
+        """
+        if config.r_v != self.config.r_v or config.mass_kg != self.config.mass_kg:
+            raise ConfigError('retune: r_v and mass_kg are structural and cannot change at '
+                              'run time')
+        self.config = config
+        self.lam, self.gam = config.Lambda, config.Gamma
+        self.filter.retune(self.gam, config.M)
+        self.force_filter.tau_s = float(config.force_filter_tau_s)
 
     @property
     def f_abort_n(self) -> float:

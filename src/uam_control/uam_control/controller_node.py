@@ -48,8 +48,9 @@ Services:
 
 Parameters: the tables of ``uam_control.params`` (gains, mission, ``trajectory.*``) and
 ``NODE_PARAMETERS`` below; see ``config/hybrid_controller.yaml``. The gains of
-``uam_control.params.TUNABLE_GAINS`` may change at run time; every change is validated by
-rebuilding the ``ControllerConfig`` and refused with its reason if invalid.
+``uam_control.params.TUNABLE_GAINS`` may change at run time: the on-set callback validates
+a change by building the ``ControllerConfig`` (refused with its reason if invalid), the
+post-set callback applies it through ``HybridController.retune``, which keeps the state.
 
 Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
 ``bad_moments``, ``bad_rate``, ``bad_disturbance``, ``bad_wrench``, ``bad_imu``,
@@ -178,6 +179,7 @@ class ControllerNode(Node):
         self.create_service(Trigger, 'controller/abort', self._on_abort)
         self.create_service(SetBool, 'controller/teach', self._on_teach)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.create_timer(self._period_s, self._on_timer)
         self.mode_text = f'{self.controller.mode}: start-up'
         self._pub_mode.publish(String(data=self.mode_text))
@@ -193,23 +195,30 @@ class ControllerNode(Node):
         return dataclasses.replace(mission, approach_xy_m=(float(q0[0]), float(q0[1])))
 
     # ----- parameters -----------------------------------------------------------------
-    def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
+    def _tuned(self, params: List[Any]) -> Dict[str, Any]:
+        """Return the parameter values with the tunable gains of ``params`` applied."""
         new = dict(self._params)
         for prm in params:
             if prm.name in TUNABLE_GAINS:
                 new[prm.name] = list(prm.value) if prm.name == 'h_star_n' else prm.value
+        return new
+
+    def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
+        """Validate a change (nothing is applied here: see ``_on_parameters_set``)."""
         try:
-            cfg = controller_config_from_params(new)
+            controller_config_from_params(self._tuned(params))
         except (ConfigError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        c = self.controller
-        c.config = cfg
-        c.lam, c.gam = cfg.Lambda, cfg.Gamma
-        c.filter.gamma_imp, c.filter.m_imp = c.gam, cfg.M     # sigma is kept (bumpless)
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, params: List[Any]) -> None:
+        """Apply an accepted change through the core (``retune`` keeps its state)."""
+        new = self._tuned(params)
+        cfg = controller_config_from_params(new)
+        self.controller.retune(cfg)
         self._params = new
         self.get_logger().info(f'gains now k_c {cfg.k_c}, gamma {cfg.gamma}, k_r {cfg.k_r}, '
                                f'M {cfg.M}, C {cfg.C}, K {cfg.K}, h* {list(cfg.h_star_n)}')
-        return SetParametersResult(successful=True)
 
     # ----- services -------------------------------------------------------------------
     def _on_start(self, request: Trigger.Request, response: Trigger.Response

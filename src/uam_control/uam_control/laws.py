@@ -65,6 +65,11 @@ class ImpedanceFilter:
         """Set ``sigma = 0`` (contact onset, §7)."""
         self.sigma = np.zeros(3)
 
+    def retune(self, gamma_imp: float, m_imp: float) -> None:
+        """Take new ``Gamma`` and ``M`` from the next update on; ``sigma`` is kept (bumpless)."""
+        self.gamma_imp = float(gamma_imp)
+        self.m_imp = float(m_imp)
+
     def update(self, dt_s: float, e_f: np.ndarray) -> NDArray:
         """Advance ``sigma`` by ``dt_s`` with ``e_f`` held (zero-order hold); return it."""
         if dt_s > 0.0:

@@ -69,18 +69,32 @@ class DisturbanceObserver:
 
     def __init__(self, config: ObserverConfig) -> None:
         self.config = config
-        self.r_v = np.asarray(config.r_v, dtype=float)
+        self._set_gains(config)
         self.s_hat: Optional[NDArray] = None
         self.d_o = np.zeros(3)
         self._d_hat = np.zeros(3)
         self.s_tilde = np.zeros(3)
         self.gaps = 0          # image gaps longer than max_gap_s, not integrated
         self._force_filter = ForceFilter(config.force_filter_tau_s)
+
+    def _set_gains(self, config: ObserverConfig) -> None:
+        """Precompute the gain products of (14)-(16) (plain tuples for the float loop)."""
+        self.r_v = np.asarray(config.r_v, dtype=float)
         k = config.k_s * config.k_d + 1.0
         self._kd_rv_m = config.k_d * self.r_v
         self._kd_rv = tuple(self._kd_rv_m.ravel().tolist())
         self._nrv_t = tuple((-self.r_v.T).ravel().tolist())
         self._do_gain = tuple((-k * self.r_v).ravel().tolist())
+
+    def retune(self, config: ObserverConfig) -> None:
+        """Take new gains (and model) from the next update on, keeping the state.
+
+        ``s_hat``, ``d_o`` and the force filter's state carry over, so a retune is bumpless
+        (``d_hat`` moves only through the new gains' action on ``s_tilde``).
+        """
+        self.config = config
+        self._set_gains(config)
+        self._force_filter.tau_s = float(config.force_filter_tau_s)
 
     @property
     def d_hat(self) -> NDArray:

@@ -102,27 +102,34 @@ class ObserverNode(Node):
         self.create_subscription(Vector3Stamped, 'image_moments/rate', moment_handler(
             self, self._drops, self._gate, self._pairs, 'rate', self._on_pair), RELIABLE)
         self.add_on_set_parameters_callback(self._on_set_parameters)
+        self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(f'disturbance_observer: k_s {cfg.k_s}, lambda {cfg.lambda_}, '
                                f'k_d {cfg.k_d}, m {cfg.mass_kg} kg')
 
-    def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
+    def _tuned(self, params: List[Any]) -> Dict[str, Any]:
+        """Return the parameter values with the tunable gains of ``params`` applied."""
         new = dict(self._params)
         for prm in params:
-            if prm.name not in TUNABLE_GAINS:
-                continue
-            value = prm.value
-            new[prm.name] = list(value) if prm.name == 'h_star_n' else value
+            if prm.name in TUNABLE_GAINS:
+                new[prm.name] = list(prm.value) if prm.name == 'h_star_n' else prm.value
+        return new
+
+    def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
+        """Validate a change (nothing is applied here: see ``_on_parameters_set``)."""
         try:
-            cfg = controller_config_from_params(new)
+            controller_config_from_params(self._tuned(params))
         except (ConfigError, TypeError, ValueError) as exc:
             return SetParametersResult(successful=False, reason=str(exc))
-        s_hat, d_o = self.observer.s_hat, self.observer.d_o.copy()
-        self.observer = DisturbanceObserver(ObserverConfig.from_controller(cfg))
-        self.observer.s_hat, self.observer.d_o = s_hat, d_o     # bumpless: keep the state
+        return SetParametersResult(successful=True)
+
+    def _on_parameters_set(self, params: List[Any]) -> None:
+        """Apply an accepted change through the core (``retune`` keeps s_hat and d_o)."""
+        new = self._tuned(params)
+        cfg = controller_config_from_params(new)
+        self.observer.retune(ObserverConfig.from_controller(cfg))
         self._params = new
         self.get_logger().info(f'observer gains now k_s {cfg.k_s}, lambda {cfg.lambda_}, '
                                f'k_d {cfg.k_d}')
-        return SetParametersResult(successful=True)
 
     def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
         self.diagnostics.input('image_moments', msg.header.stamp)
