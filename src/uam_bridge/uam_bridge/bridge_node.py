@@ -9,9 +9,10 @@ Topics (relative names):
         stream is topped up to ``setpoint_rate_hz`` with the latest setpoint (or the level
         hover setpoint once the command is older than ``command_timeout_s``).
     publishes ``imu`` (sensor_msgs/Imu, RELIABLE): orientation of base_link (FLU) in ENU
-        and angular velocity in FLU from ATTITUDE_QUATERNION; header.stamp is the ROS time
-        at which the bridge received the packet (the autopilot's boot clock is not
-        synchronised), frame_id ``base_link``; linear acceleration unknown (covariance[0]
+        and angular velocity in FLU from ATTITUDE_QUATERNION; header.stamp is the
+        autopilot's ``time_boot_ms`` on the ROS clock (``uam_bridge.timesync.BootClock``:
+        the offset of the least delayed packet), so a packet the bridge read late keeps
+        its own time; frame_id ``base_link``; linear acceleration unknown (covariance[0]
         = -1).
     publishes ``fcu/state`` (std_msgs/String, LATCHED): JSON object with ``link_alive``,
         ``autopilot``, ``target_system``, ``armed``, ``mode``, ``offboard``, ``watchdog``,
@@ -73,9 +74,10 @@ from std_srvs.srv import SetBool
 
 from uam_bridge.errors import BridgeConfigError
 from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM_S
+from uam_bridge.timesync import BootClock
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
-                                        vector3_to_array)
+                                        sec_to_stamp, vector3_to_array)
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.node import declare_table, ParamTable, run_node
 from uam_common.ros.qos import LATCHED, RELIABLE
@@ -182,6 +184,7 @@ class BridgeNode(Node):
         self._imu_pub = self.create_publisher(Imu, 'imu', RELIABLE)
         self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
         self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
+        self._boot_clock = BootClock()
         self._resume_offboard = values['resume_offboard']
         self._handed_over = False        # the controller handed the vehicle over
         self._resume_pending = False     # ... and commands again: offboard requested
@@ -265,7 +268,11 @@ class BridgeNode(Node):
         self._advance_exchange(now)
         was_alive = self.link.link_alive
         for sample in self.link.spin(now):
-            self._imu_pub.publish(self._imu_msg(sample))
+            # the stamp is the autopilot's sample time on the local clock, not the (late,
+            # jittering) time this process got to read it
+            rx_ros_s = self.get_clock().now().nanoseconds * 1e-9 - (now - sample.rx_s)
+            stamp_s = self._boot_clock.to_local(sample.time_boot_ms, rx_ros_s)
+            self._imu_pub.publish(self._imu_msg(sample, stamp_s))
             self.diagnostics.output('imu')
         if self.link.link_alive != was_alive:
             if self.link.link_alive:
@@ -277,9 +284,9 @@ class BridgeNode(Node):
                                         f'{self._config.link_timeout_s} s, setpoints stopped')
         self._publish_state(now)
 
-    def _imu_msg(self, sample) -> Imu:
+    def _imu_msg(self, sample, stamp_s: float) -> Imu:
         msg = Imu()
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp = sec_to_stamp(stamp_s)
         msg.header.frame_id = 'base_link'
         msg.orientation = array_to_quaternion(sample.q_enu_flu)
         msg.angular_velocity = array_to_vector3(sample.omega_flu)

@@ -337,8 +337,11 @@ class SimNode(Node):
         if self._autopilot is not None:
             state = st.state
             ground = state.in_contact and self.world.plant_config.surface.normal_w[2] > 0.7
-            self._autopilot.poll(st.t_s, state.R, state.omega_b, position_w=state.p_w,
-                                 velocity_w=state.v_w, on_ground=ground)
+            # The autopilot lives on the ROS clock of the plant's state (what the images are
+            # stamped with): its boot clock runs on through a late tick as a real one does,
+            # so the bridge can put its attitude stamps on the images' time line.
+            self._autopilot.poll(self.clock_map.stamp_s(st.t_s), state.R, state.omega_b,
+                                 position_w=state.p_w, velocity_w=state.v_w, on_ground=ground)
             self._ever_armed = self._ever_armed or self._autopilot.armed
             if not self._ever_armed:
                 self._hover()  # launch hold: hovered in place until the first arming
