@@ -143,7 +143,10 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
     finally:
         rclpy.try_shutdown()
         for sig, handler in previous.items():
-            signal.signal(sig, handler)
+            # Stopping on a signal: a repeated one (a supervisor asks again while a loaded
+            # process is still tearing down) must not turn into a KeyboardInterrupt that
+            # ends the interpreter with -SIGINT after a clean shutdown.
+            signal.signal(sig, signal.SIG_IGN if stop else handler)
     return 0
 
 
