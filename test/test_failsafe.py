@@ -162,6 +162,19 @@ def test_a_stalled_controller_backs_off_when_it_runs_again_in_contact():
     assert ctl.mode == HOLD and 'no control step' in ctl.log.entries[-1][2]
 
 
+def test_a_hold_that_cannot_resume_hands_over():
+    ctl = _core()
+    off = np.array([-0.1, 0.05, 0.5])              # 5 cm off the stand-off: never settles
+    ctl.step(ControlInput(0.0, off, np.zeros(3), np.zeros(3), np.zeros(3), force_age_s=1.0))
+    assert ctl.mode == HOLD
+    k = 1
+    while ctl.mode == HOLD and k < 1000:
+        ctl.step(ControlInput(k * DT, off, np.zeros(3), np.zeros(3), np.zeros(3)))
+        k += 1
+    assert ctl.mode == HANDOVER and 'could not resume' in ctl.log.entries[-1][2]
+    assert k * DT == pytest.approx(MissionConfig().t_hold_resume_s, abs=3 * DT)
+
+
 def test_handover_resumes_only_on_start_or_auto_resume():
     ctl = _core()
     q = np.array([-0.1, 0.0, 0.5])

@@ -182,6 +182,8 @@ class MissionConfig:
             back-off, s (> 0; <= t_lost_s).
         t_hold_max_s: the longest the controller commands without image feedback, counted
             from the last image; then HANDOVER to the autopilot's own hold, s (> t_lost_s).
+        t_hold_resume_s: a HOLD (with the tag in view) that has not resumed POSITIONING
+            within this hands over too, s (> 0): HOLD is a failsafe, not a place to stay.
         backoff_speed_mps: the largest speed of every reference that moves away from the
             surface (HOLD, RETREAT) and of the blind back-off, m/s (> 0).
         backoff_accel_mps2: acceleration of the blind back-off profile, m/s^2 (> 0).
@@ -227,6 +229,7 @@ class MissionConfig:
     retreat_time_s: float = 4.0
     t_lost_contact_s: float = 0.2
     t_hold_max_s: float = 1.0
+    t_hold_resume_s: float = 10.0
     backoff_speed_mps: float = 0.1
     backoff_accel_mps2: float = 1.0
     backoff_distance_m: float = 0.06
@@ -250,7 +253,8 @@ class MissionConfig:
         for name in ('contact_depth_m', 'standoff_m', 'tol_m', 'f_detect_n', 'force_tol_n',
                      'force_filter_s', 'f_approach_n', 't_abort_s',
                      't_contact_timeout_s', 't_lost_s', 't_stale_s', 'retreat_time_s',
-                     't_lost_contact_s', 't_hold_max_s', 'backoff_speed_mps',
+                     't_lost_contact_s', 't_hold_max_s', 't_hold_resume_s',
+                     'backoff_speed_mps',
                      'backoff_accel_mps2', 'backoff_distance_m', 'approach_speed_mps',
                      'touch_speed_mps', 'slow_zone_m', 'env_accel_mps2', 'env_jerk_mps3',
                      'env_speed_mps', 'env_filter_s', 'env_time_s', 'env_distance_m',

@@ -10,7 +10,8 @@ Modes: ``IDLE -> POSITIONING -> CONTACT -> SLIDING -> RETREAT -> DONE``, plus ``
 
 - HOLD with the tag in view: positioning to the stand-off on the last good reference, the
   reference moving away from the surface at ``backoff_speed_mps`` at most; it resumes
-  POSITIONING once the inputs are fresh and the pose has settled.
+  POSITIONING once the inputs are fresh and the pose has settled, or hands over after
+  ``t_hold_resume_s``.
 - HOLD without the tag ("blind"): level hover at the thrust that last held (no lateral
   force, no stale ``d_hat``), with an open-loop back-off along the surface normal when the
   tag was lost in or near contact. Blind commanding lasts at most ``t_hold_max_s`` after
@@ -379,6 +380,9 @@ class HybridController:
             return HANDOVER, (f'no image for {blind:.2f} s (t_hold_max {m.t_hold_max_s:g} s): '
                               'handing the vehicle to the autopilot hold')
         if self.mode == HOLD:
+            if t_s - self._t.mode_since > m.t_hold_resume_s:
+                return HANDOVER, (f'HOLD could not resume within {m.t_hold_resume_s:g} s: '
+                                  'handing the vehicle to the autopilot hold')
             return None
         if self._near_contact() and self._gap_s > m.t_lost_contact_s:
             # this controller itself did not run (a stalled process): its sigma, filters and

@@ -85,6 +85,8 @@ MISSION_PARAMETERS: Dict[str, ParamSpec] = {
                          'back-off, s (<= t_lost_s)', (1e-3, 1e4), True),
     't_hold_max_s': (1.0, 'longest commanding without image feedback, then HANDOVER to the '
                      'autopilot hold, s (> t_lost_s)', (1e-3, 1e4), True),
+    't_hold_resume_s': (10.0, 'a HOLD that has not resumed within this hands over, s',
+                        (1e-3, 1e4), True),
     'backoff_speed_mps': (0.1, 'largest speed of the HOLD / RETREAT references and of the '
                           'blind back-off, m/s', (1e-4, 10.0), True),
     'backoff_accel_mps2': (1.0, 'acceleration of the blind back-off, m/s^2', (1e-3, 20.0),
