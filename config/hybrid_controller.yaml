@@ -39,7 +39,7 @@ hybrid_controller:
     t_stale_s: 0.3                                # attitude or force data older than this -> HOLD, s
     retreat_depth_m: 0.6                          # q*_z of the retreat, m (> contact_depth_m)
     retreat_time_s: 4.0                           # RETREAT lasts this long before DONE, s
-    t_lost_contact_s: 0.2                         # in or near contact, tag lost longer than this -> HOLD with a back-off, s
+    t_lost_contact_s: 0.3                         # in or near contact, tag lost longer than this -> HOLD with a back-off, s
     t_hold_max_s: 1.0                             # longest commanding without image feedback, then HANDOVER, s
     t_hold_resume_s: 10.0                         # a HOLD that has not resumed within this hands over, s
     backoff_speed_mps: 0.1                        # largest speed of the HOLD / RETREAT references and of the blind back-off, m/s

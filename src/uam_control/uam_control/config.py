@@ -227,7 +227,7 @@ class MissionConfig:
     t_stale_s: float = 0.3
     retreat_depth_m: float = 0.6
     retreat_time_s: float = 4.0
-    t_lost_contact_s: float = 0.2
+    t_lost_contact_s: float = 0.3
     t_hold_max_s: float = 1.0
     t_hold_resume_s: float = 10.0
     backoff_speed_mps: float = 0.1

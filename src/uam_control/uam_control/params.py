@@ -81,7 +81,7 @@ MISSION_PARAMETERS: Dict[str, ParamSpec] = {
     'retreat_depth_m': (0.6, 'q*_z of the retreat, m (> contact_depth_m)', (1e-3, 100.0),
                         True),
     'retreat_time_s': (4.0, 'RETREAT lasts this long before DONE, s', (1e-3, 1e4), True),
-    't_lost_contact_s': (0.2, 'in or near contact, tag lost longer than this -> HOLD with a '
+    't_lost_contact_s': (0.3, 'in or near contact, tag lost longer than this -> HOLD with a '
                          'back-off, s (<= t_lost_s)', (1e-3, 1e4), True),
     't_hold_max_s': (1.0, 'longest commanding without image feedback, then HANDOVER to the '
                      'autopilot hold, s (> t_lost_s)', (1e-3, 1e4), True),
