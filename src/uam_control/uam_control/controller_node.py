@@ -20,7 +20,7 @@ Topics (relative names):
         the core's transition text, at start-up (IDLE) and on every transition.
     publishes ``controller/error`` (geometry_msgs/Vector3Stamped, V): e = q - q*.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
-        ``hybrid_controller`` (``uam_perception.node_util.NodeDiagnostics``): input rates
+        ``hybrid_controller`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates
         (``image_moments`` counts the pairs), cmd/force rate, drops, moments latency.
 
 Timer: at ``control_rate_hz`` the controller steps with q = None when no moment arrived

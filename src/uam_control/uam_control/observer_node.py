@@ -2,7 +2,7 @@
 
 Thin shell around ``uam_control.observer.DisturbanceObserver``.
 
-Topics (relative names; RELIABLE QoS unless stated, see ``uam_perception.qos``):
+Topics (relative names; RELIABLE QoS unless stated, see ``uam_common.ros.qos``):
     subscribes ``image_moments`` and ``image_moments/rate`` (geometry_msgs/Vector3Stamped,
         V): the observer steps once per (q, q_dot) pair with the same stamp, with
         ``dt`` = the stamp difference to the previous pair.
@@ -17,7 +17,7 @@ Topics (relative names; RELIABLE QoS unless stated, see ``uam_perception.qos``):
     publishes ``disturbance`` (geometry_msgs/Vector3Stamped): d_hat in W, N, frame
         ``world``, stamp = the image_moments stamp.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
-        ``disturbance_observer`` (``uam_perception.node_util.NodeDiagnostics``): input
+        ``disturbance_observer`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input
         rates (``image_moments`` counts the (q, q_dot) pairs), disturbance rate, drop
         counters, moments latency (p50, max).
 
