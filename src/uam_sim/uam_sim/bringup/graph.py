@@ -48,8 +48,9 @@ Fault injection (issue 9; specs parsed by ``uam_sim.bringup.faults``):
   run; the autopilot modes of ``fcu/state`` and whether one was a hold / land mode after
   OFFBOARD (a hand-over). With faults, the run goes on after DONE until every fault has
   ended and its 10 s window is observed, and it also ends once a mode other than
-  POSITIONING / CONTACT / SLIDING / RETREAT has lasted 5 s (HOLD, HANDOVER, a respawned
-  controller's IDLE); ``--duration`` caps it.
+  POSITIONING / CONTACT / SLIDING / RETREAT / HOLD has lasted 5 s (HANDOVER, a respawned
+  controller's IDLE; HOLD resumes or hands over by itself within ``t_hold_resume_s``);
+  ``--duration`` caps it.
 - Last line of every run: ``summary {json}`` (modes, final mode, faults with their report,
   respawns, deaths, pids, peak forces, autopilot modes, hand-over, hold drift when known).
 
@@ -93,7 +94,9 @@ DOMAIN_RANGE = (100, 200)
 _RTPS_PORT = (7400, 250, 10)  # port base, domain gain, participant 0 unicast offset
 _PR_SET_PDEATHSIG = 1
 BUSY_ARGV = ('sh', '-c', 'while :; do :; done')
-FLYING = ('POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT')
+# Modes a run with faults waits through: HOLD too, which the controller bounds itself
+# (it resumes or hands over within t_hold_resume_s).
+FLYING = ('POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT', 'HOLD')
 SETTLED_S = 5.0          # with faults: a non-flying mode held this long ends the run
 FAULT_STEP_S = 0.02      # supervisor loop period while faults are scheduled, s
 
