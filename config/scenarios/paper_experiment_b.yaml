@@ -23,7 +23,7 @@ disturbance:
     phase_rad: 0.0
     turbulence_std_n: 0.15
     turbulence_tau_s: 0.3
-    start_s: 10.0     # the fan is switched on once the tool is in contact (Task B)
+    start_s: 16.0     # the fan is switched on once the tool is in contact (Task B; touch at ~11.5 s)
     ramp_s: 2.0
 plant:
   mass_kg: 3.0

@@ -54,6 +54,8 @@ HANDOVER = 'HANDOVER'
 MODES = (IDLE, POSITIONING, CONTACT, SLIDING, RETREAT, DONE, TEACH, HOLD, HANDOVER)
 COMMANDING = (POSITIONING, CONTACT, SLIDING, RETREAT, DONE, HOLD)
 HOVER_FILTER_S = 1.0      # low-pass of the thrust that holds (f_z + f_e,z) for blind HOLD
+APPROACH_LEAD_S = 0.3     # the approach reference leads the vehicle by at most this much of
+APPROACH_LEAD_MIN_M = 0.003   # its speed (at least 3 mm: the image noise on q_z)
 
 
 @dataclass
@@ -303,6 +305,12 @@ class HybridController:
                 return q, zero, zero
             z, z_dot = approach_depth(t_s - self._t.mode_since, self._approach_z0,
                                       m.contact_depth_m, m)
+            if self.last_good_q is not None and z_dot < 0.0:
+                # never lead the vehicle by more than ``APPROACH_LEAD_S`` of the ramp's speed:
+                # a vehicle held back (wind, a lagging observer) then closes in at the ramp's
+                # speed, not at whatever speed its accumulated lag would command
+                lead = max(APPROACH_LEAD_MIN_M, -z_dot * APPROACH_LEAD_S)
+                z = max(z, float(self.last_good_q[2]) - lead)
             q[2] = z
             return q, np.array([0.0, 0.0, z_dot]), zero
         if self.mode == SLIDING:
