@@ -12,7 +12,8 @@ from typing import NamedTuple
 import numpy as np
 from uam_common.geometry import E3, rot_to_quat, rot_to_quat_floats, vec3_floats
 
-from .errors import ConfigError, require_positive, require_range
+from .errors import ConfigError
+from .settings import setting, validate
 
 
 @dataclass(frozen=True)
@@ -25,16 +26,16 @@ class ThrustLimits:
         max_tilt_rad: largest angle between the body z axis and world up, rad, (0, pi/2).
     """
 
-    f_min_n: float = 0.5
-    f_max_n: float = 30.0
-    max_tilt_rad: float = 0.6
+    f_min_n: float = setting(0.5, lo=0.0, hi=1e4, unit='N', doc='smallest commanded thrust')
+    f_max_n: float = setting(30.0, lo=1e-3, hi=1e4, unit='N',
+                             doc='largest commanded thrust (> m g)')
+    max_tilt_rad: float = setting(0.6, lo=1e-3, hi=1.57, unit='rad',
+                                  doc='tilt limit of the thrust direction')
 
     def __post_init__(self) -> None:
-        require_range('f_min_n', self.f_min_n, 0.0, 1e6)
-        require_positive('f_max_n', self.f_max_n)
+        validate(self)
         if self.f_max_n <= self.f_min_n:
             raise ConfigError(f'f_max_n = {self.f_max_n} must be > f_min_n = {self.f_min_n}')
-        require_range('max_tilt_rad', self.max_tilt_rad, 1e-3, np.pi / 2 - 1e-3)
 
 
 class AttitudeSetpoint(NamedTuple):

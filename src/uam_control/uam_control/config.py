@@ -1,15 +1,19 @@
 """Validated settings of the control core (DESIGN §4-§8, Table I / Table IV).
 
-Every setting is a frozen dataclass checked in ``__post_init__``; a bad value raises
-``ConfigError`` naming the field, the value and the allowed range.
+Every setting is declared once, as a ``uam_common.settings.setting`` field (default, unit,
+range, description, tunable); ``__post_init__`` checks them with ``validate`` (a bad value
+raises ``ConfigError`` naming the field, the value and the allowed range) and then the
+relations between fields. The node parameter tables (``uam_control.params``) are generated
+from these fields.
 """
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, fields
 from typing import Any, Mapping, Tuple
 
 import numpy as np
-from uam_common.errors import ConfigError, require_finite, require_positive, require_range
+from uam_common.errors import ConfigError, require_finite, require_positive
 from uam_common.geometry import is_rotation, rot_zyx
+from uam_common.settings import setting, settings_group, validate
 from uam_common.thrust import ThrustLimits
 
 
@@ -65,27 +69,39 @@ class ControllerConfig:
             used by the laws and the observer, s ([0, 1]; 0 = raw).
     """
 
-    mass_kg: float = 1.5
-    r_v: Tuple[Vec3T, Vec3T, Vec3T] = tuple(map(tuple, rot_zyx(-np.pi / 2, 0.0, np.pi)))
-    k_s: float = 2.0
-    lambda_: float = 2.0
-    k_d: float = 3.0
-    k_c: float = 1.5
-    gamma: float = 1.5
-    M: float = 10.0
-    C: float = 30.0
-    K: float = 3.0
-    k_r: float = 2.0
-    h_star_n: Vec3T = (0.0, 0.0, 5.0)
-    thrust: ThrustLimits = field(default_factory=ThrustLimits)
-    d_hat_limit_n: float = 10.0
-    force_filter_tau_s: float = 0.04
+    mass_kg: float = setting(1.5, lo=0.001, hi=1000.0, unit='kg', doc='UAM mass m')
+    r_v: Tuple[Vec3T, Vec3T, Vec3T] = setting(
+        tuple(map(tuple, rot_zyx(-np.pi / 2, 0.0, np.pi))), kind='other', unit='rad',
+        doc='virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) in W', param='r_v_zyx_rad',
+        param_default=[-np.pi / 2, 0.0, np.pi])
+    k_s: float = setting(2.0, lo=1e-06, hi=10000.0, unit='1/s',
+                         doc='observer gain k_s of (14)', tunable=True)
+    lambda_: float = setting(2.0, lo=1e-06, hi=10000.0, unit='1/s',
+                             doc='observer gain lambda of s = q_dot + lambda q (12)', tunable=True)
+    k_d: float = setting(3.0, lo=1e-06, hi=10000.0, doc='observer gain k_d of (15)', tunable=True)
+    k_c: float = setting(1.5, lo=1e-06, hi=10000.0, unit='1/s',
+                         doc='positioning gain k_c of (26)', tunable=True)
+    gamma: float = setting(1.5, lo=1e-06, hi=10000.0, unit='1/s',
+                           doc='positioning gain gamma of (26)', tunable=True)
+    M: float = setting(10.0, lo=1e-06, hi=1000000.0,
+                       doc='target impedance inertia M of (30)', tunable=True)
+    C: float = setting(30.0, lo=1e-06, hi=1000000.0,
+                       doc='target impedance damping C of (30) (needs C^2 >= 4 M K)', tunable=True)
+    K: float = setting(3.0, lo=1e-06, hi=1000000.0,
+                       doc='target impedance stiffness K of (30)', tunable=True)
+    k_r: float = setting(2.0, lo=1e-06, hi=10000.0, unit='1/s',
+                         doc='impedance gain k_r of (38)', tunable=True)
+    h_star_n: Vec3T = setting((0.0, 0.0, 5.0), unit='N',
+                              doc='desired tool force h* in V', tunable=True)
+    thrust: ThrustLimits = settings_group(ThrustLimits)
+    d_hat_limit_n: float = setting(10.0, lo=0.001, hi=10000.0, unit='N',
+                                   doc='bound on |d_hat| per axis')
+    force_filter_tau_s: float = setting(0.04, lo=0.0, hi=1.0, unit='s',
+                                        doc='low-pass time constant on the measured contact '
+                                            'force (0 = raw)')
 
     def __post_init__(self) -> None:
-        require_positive('mass_kg', self.mass_kg)
-        require_range('force_filter_tau_s', self.force_filter_tau_s, 0.0, 1.0)
-        for name in ('k_s', 'lambda_', 'k_d', 'k_c', 'gamma', 'k_r', 'd_hat_limit_n'):
-            require_positive(name, getattr(self, name))
+        validate(self)
         impedance_roots(self.M, self.C, self.K)
         try:
             r = np.asarray(self.r_v, dtype=float)
@@ -94,7 +110,6 @@ class ControllerConfig:
         if not is_rotation(r, tol=1e-6):
             raise ConfigError(f'r_v = {np.round(r, 6).tolist()} is not orthonormal with det +1')
         object.__setattr__(self, 'r_v', tuple(map(tuple, r.tolist())))
-        object.__setattr__(self, 'h_star_n', _vec3('h_star_n', self.h_star_n))
         if not isinstance(self.thrust, ThrustLimits):
             raise ConfigError(f'thrust = {self.thrust!r} must be a ThrustLimits')
         if self.thrust.f_max_n <= self.mass_kg * 9.81:
@@ -208,70 +223,97 @@ class MissionConfig:
             only ``start()`` resumes.
     """
 
-    contact_depth_m: float = 0.35
-    standoff_m: float = 0.15
-    approach_xy_m: Tuple[float, float] = (-0.1, 0.0)
-    tol_m: float = 0.02
-    t_settle_s: float = 1.0
-    f_detect_n: float = 1.0
-    t_detect_s: float = 0.1
-    force_tol_n: float = 0.5
-    force_filter_s: float = 0.5
-    t_force_settle_s: float = 1.0
-    f_approach_n: float = 2.0
-    t_force_ramp_s: float = 1.0
-    t_contact_timeout_s: float = 15.0
-    t_lost_s: float = 0.5
-    f_abort_n: float = 0.0
-    t_abort_s: float = 0.05
-    t_stale_s: float = 0.3
-    retreat_depth_m: float = 0.6
-    retreat_time_s: float = 4.0
-    t_lost_contact_s: float = 0.3
-    t_hold_max_s: float = 1.0
-    t_hold_resume_s: float = 10.0
-    backoff_speed_mps: float = 0.1
-    backoff_accel_mps2: float = 1.0
-    backoff_distance_m: float = 0.06
-    approach_speed_mps: float = 0.1
-    touch_speed_mps: float = 0.03
-    slow_zone_m: float = 0.05
-    approach_overshoot_m: float = 0.05
-    env_tilt_rad: float = 0.55
-    env_thrust_frac: float = 0.95
-    env_accel_mps2: float = 4.0
-    env_jerk_mps3: float = 30.0
-    env_speed_mps: float = 0.6
-    env_filter_s: float = 0.1
-    env_time_s: float = 0.1
-    env_distance_m: float = 0.25
-    auto_resume: bool = False
-    t_resume_s: float = 2.0
-    resume_rate_mps: float = 0.05
+    contact_depth_m: float = setting(0.35, lo=0.001, hi=100.0, unit='m',
+                                     doc='q*_z in contact and sliding')
+    standoff_m: float = setting(0.15, lo=0.0001, hi=100.0, unit='m',
+                                doc='extra depth while positioning and in HOLD')
+    approach_xy_m: Tuple[float, float] = setting((-0.1, 0.0), unit='m',
+                                                 doc='q*_x, q*_y while positioning')
+    tol_m: float = setting(0.02, lo=1e-05, hi=10.0, unit='m', doc='positioning tolerance on |e|')
+    t_settle_s: float = setting(1.0, lo=0.0, hi=10000.0, unit='s',
+                                doc='time within tolerance before CONTACT')
+    f_detect_n: float = setting(1.0, lo=0.0001, hi=10000.0, unit='N',
+                                doc='contact detected when h_z exceeds this')
+    t_detect_s: float = setting(0.1, lo=0.0, hi=10000.0, unit='s',
+                                doc='contact detected after h_z > f_detect_n for this long')
+    force_tol_n: float = setting(0.5, lo=0.0001, hi=10000.0, unit='N',
+                                 doc='contact settled when |e_f,z| stays below this')
+    force_filter_s: float = setting(0.5, lo=0.001, hi=1000.0, unit='s',
+                                    doc='low-pass of e_f used by the settle test')
+    t_force_settle_s: float = setting(1.0, lo=0.0, hi=10000.0, unit='s',
+                                      doc='time the force stays settled before SLIDING')
+    f_approach_n: float = setting(2.0, lo=0.001, hi=10000.0, unit='N',
+                                  doc='desired force while approaching, before contact (<= h*_z)')
+    t_force_ramp_s: float = setting(1.0, lo=0.0, hi=1000.0, unit='s',
+                                    doc='h*_z ramps from f_approach_n to h*_z after contact onset')
+    t_contact_timeout_s: float = setting(15.0, lo=0.001, hi=10000.0, unit='s',
+                                         doc='no contact within this -> RETREAT')
+    t_lost_s: float = setting(0.5, lo=0.001, hi=10000.0, unit='s',
+                              doc='tag lost longer than this -> HOLD')
+    f_abort_n: float = setting(0.0, lo=0.0, hi=10000.0, unit='N',
+                               doc='contact force above this -> RETREAT (0 = 2 h*_z)')
+    t_abort_s: float = setting(0.05, lo=0.001, hi=10.0, unit='s',
+                               doc='low-pass of the force for the f_abort test')
+    t_stale_s: float = setting(0.3, lo=0.001, hi=10000.0, unit='s',
+                               doc='attitude or force data older than this -> HOLD')
+    retreat_depth_m: float = setting(0.6, lo=0.001, hi=100.0, unit='m',
+                                     doc='q*_z of the retreat (> contact_depth_m)')
+    retreat_time_s: float = setting(4.0, lo=0.001, hi=10000.0, unit='s',
+                                    doc='RETREAT lasts this long before DONE')
+    t_lost_contact_s: float = setting(0.3, lo=0.001, hi=10000.0, unit='s',
+                                      doc='in or near contact, tag lost longer than this -> HOLD '
+                                          'with a back-off (<= t_lost_s)')
+    t_hold_max_s: float = setting(1.0, lo=0.001, hi=10000.0, unit='s',
+                                  doc='longest commanding without image feedback, then HANDOVER '
+                                      'to the autopilot hold (> t_lost_s)')
+    t_hold_resume_s: float = setting(10.0, lo=0.001, hi=10000.0, unit='s',
+                                     doc='a HOLD that has not resumed within this hands over')
+    backoff_speed_mps: float = setting(0.1, lo=0.0001, hi=10.0, unit='m/s',
+                                       doc='largest speed of the HOLD / RETREAT references and '
+                                           'of the blind back-off')
+    backoff_accel_mps2: float = setting(1.0, lo=0.001, hi=20.0, unit='m/s^2',
+                                        doc='acceleration of the blind back-off')
+    backoff_distance_m: float = setting(0.06, lo=0.001, hi=5.0, unit='m',
+                                        doc='length of the blind back-off along the surface '
+                                            'normal')
+    approach_speed_mps: float = setting(0.1, lo=0.0001, hi=10.0, unit='m/s',
+                                        doc='largest approach speed in CONTACT before the touch')
+    touch_speed_mps: float = setting(0.03, lo=0.0001, hi=10.0, unit='m/s',
+                                     doc='approach speed within slow_zone_m of the contact depth')
+    slow_zone_m: float = setting(0.05, lo=0.0001, hi=10.0, unit='m',
+                                 doc='the slow part of the approach')
+    approach_overshoot_m: float = setting(0.05, lo=0.0, hi=10.0, unit='m',
+                                          doc='the approach reference goes this far past the '
+                                              'contact depth')
+    env_tilt_rad: float = setting(0.55, lo=0.001, hi=1.5708, unit='rad',
+                                  doc='safety envelope: largest commanded tilt')
+    env_thrust_frac: float = setting(0.95, lo=0.1, hi=1.0,
+                                     doc='safety envelope: largest commanded thrust / f_max_n')
+    env_accel_mps2: float = setting(4.0, lo=0.001, hi=1000.0, unit='m/s^2',
+                                    doc='safety envelope: largest commanded image acceleration')
+    env_jerk_mps3: float = setting(30.0, lo=0.001, hi=100000.0, unit='m/s^3',
+                                   doc='safety envelope: largest rate of the low-passed '
+                                       'commanded acceleration')
+    env_speed_mps: float = setting(0.6, lo=0.001, hi=100.0, unit='m/s',
+                                   doc='safety envelope: largest image error rate |e_dot|')
+    env_filter_s: float = setting(0.1, lo=0.001, hi=10.0, unit='s',
+                                  doc='safety envelope: low-pass of the acceleration for its rate')
+    env_time_s: float = setting(0.1, lo=0.001, hi=10.0, unit='s',
+                                doc='safety envelope: time outside it before the reaction')
+    env_distance_m: float = setting(0.25, lo=0.001, hi=100.0, unit='m',
+                                    doc='safety envelope: largest growth of |e| beyond its value '
+                                        "at the mode's entry")
+    auto_resume: bool = setting(False,
+                                doc='HANDOVER -> POSITIONING by itself once the tag is tracked '
+                                    'and still (otherwise only controller/start)')
+    t_resume_s: float = setting(2.0, lo=0.001, hi=10000.0, unit='s',
+                                doc='auto_resume: the tag tracked and still this long')
+    resume_rate_mps: float = setting(0.05, lo=0.0001, hi=10.0, unit='m/s',
+                                     doc='auto_resume: |q_dot| below this counts as still')
 
     def __post_init__(self) -> None:
-        for name in ('contact_depth_m', 'standoff_m', 'tol_m', 'f_detect_n', 'force_tol_n',
-                     'force_filter_s', 'f_approach_n', 't_abort_s',
-                     't_contact_timeout_s', 't_lost_s', 't_stale_s', 'retreat_time_s',
-                     't_lost_contact_s', 't_hold_max_s', 't_hold_resume_s',
-                     'backoff_speed_mps',
-                     'backoff_accel_mps2', 'backoff_distance_m', 'approach_speed_mps',
-                     'touch_speed_mps', 'slow_zone_m', 'env_accel_mps2', 'env_jerk_mps3',
-                     'env_speed_mps', 'env_filter_s', 'env_time_s', 'env_distance_m',
-                     't_resume_s', 'resume_rate_mps'):
-            require_positive(name, getattr(self, name))
-        for name in ('t_settle_s', 't_detect_s', 't_force_settle_s', 't_force_ramp_s',
-                     'approach_overshoot_m'):
-            require_range(name, getattr(self, name), 0.0, 1e4)
-        require_range('env_tilt_rad', self.env_tilt_rad, 1e-3, np.pi / 2)
-        require_range('env_thrust_frac', self.env_thrust_frac, 0.1, 1.0)
-        xy = np.asarray(self.approach_xy_m, dtype=float).reshape(2)
-        for i, v in enumerate(xy):
-            require_finite(f'approach_xy_m[{i}]', v)
-        object.__setattr__(self, 'approach_xy_m', (float(xy[0]), float(xy[1])))
-        object.__setattr__(self, 'auto_resume', bool(self.auto_resume))
-        if require_range('f_abort_n', self.f_abort_n, 0.0, 1e6) != 0.0 and \
-                self.f_abort_n <= self.f_detect_n:
+        validate(self)
+        if self.f_abort_n != 0.0 and self.f_abort_n <= self.f_detect_n:
             raise ConfigError(f'f_abort_n = {self.f_abort_n} must be 0 (= 2 h*_z) or > '
                               f'f_detect_n = {self.f_detect_n}')
         if self.t_lost_contact_s > self.t_lost_s:
@@ -283,6 +325,6 @@ class MissionConfig:
         if self.touch_speed_mps > self.approach_speed_mps:
             raise ConfigError(f'touch_speed_mps = {self.touch_speed_mps} must be <= '
                               f'approach_speed_mps = {self.approach_speed_mps}')
-        if require_positive('retreat_depth_m', self.retreat_depth_m) <= self.contact_depth_m:
+        if self.retreat_depth_m <= self.contact_depth_m:
             raise ConfigError(f'retreat_depth_m = {self.retreat_depth_m} must be > '
                               f'contact_depth_m = {self.contact_depth_m}')

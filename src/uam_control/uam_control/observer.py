@@ -19,8 +19,8 @@ from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_common.errors import require_positive, require_range
 from uam_common.geometry import GRAVITY_MPS2, vec3_floats
+from uam_common.settings import setting, validate
 
 from .laws import ForceFilter
 
@@ -41,21 +41,24 @@ class ObserverConfig:
             stays frozen at its last value, inside its bound, s (> 0).
     """
 
-    mass_kg: float
-    r_v: tuple
-    k_s: float = 2.0
-    lambda_: float = 2.0
-    k_d: float = 3.0
-    max_step_s: float = 0.005
-    d_limit_n: float = 10.0
-    force_filter_tau_s: float = 0.0
-    max_gap_s: float = 0.2
+    mass_kg: float = setting(lo=1e-3, hi=1000.0, unit='kg', doc='UAM mass m', kind='float')
+    r_v: tuple = setting(kind='other', doc='virtual camera attitude R_v (rows)', ros=False)
+    k_s: float = setting(2.0, lo=1e-6, hi=1e4, unit='1/s', doc='observer gain k_s of (14)',
+                         tunable=True)
+    lambda_: float = setting(2.0, lo=1e-6, hi=1e4, unit='1/s',
+                             doc='observer gain lambda of s = q_dot + lambda q (12)',
+                             tunable=True)
+    k_d: float = setting(3.0, lo=1e-6, hi=1e4, doc='observer gain k_d of (15)', tunable=True)
+    max_step_s: float = setting(0.005, lo=1e-6, hi=1.0, unit='s', doc='Euler sub-step')
+    d_limit_n: float = setting(10.0, lo=1e-3, hi=1e4, unit='N',
+                               doc='|d_hat| is clipped to this per axis')
+    force_filter_tau_s: float = setting(0.0, lo=0.0, hi=1.0, unit='s',
+                                        doc='low-pass of the measured contact force (0 = raw)')
+    max_gap_s: float = setting(0.2, lo=1e-3, hi=60.0, unit='s',
+                               doc='a longer time between two image samples is not integrated')
 
     def __post_init__(self) -> None:
-        for name in ('mass_kg', 'k_s', 'lambda_', 'k_d', 'max_step_s', 'd_limit_n',
-                     'max_gap_s'):
-            require_positive(name, getattr(self, name))
-        require_range('force_filter_tau_s', self.force_filter_tau_s, 0.0, 1.0)
+        validate(self)
 
     @classmethod
     def from_controller(cls, cfg) -> 'ObserverConfig':

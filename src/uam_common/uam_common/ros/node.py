@@ -1,5 +1,6 @@
 """Running and configuring the graph's node shells (rclpy; not a core).
 
+- ``settings_table``: settings dataclasses (``uam_common.settings``) -> a parameter table;
 - ``declare_table``: a parameter table -> declared parameters with ParameterDescriptors
   (description with units, ranges, read-only), values checked at start-up;
 - ``node_now_s``: the node clock in seconds;
@@ -33,6 +34,7 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from uam_common.errors import NodeConfigError
+from uam_common.settings import param_table
 
 EXECUTOR_ENV = 'UAM_EXECUTOR'
 EXECUTORS = ('events', 'single')
@@ -54,6 +56,20 @@ def _ptype(value: Any) -> int:
     if isinstance(value, (list, tuple)) and all(isinstance(v, float) for v in value):
         return ParameterType.PARAMETER_DOUBLE_ARRAY
     raise TypeError(f'no parameter type for default {value!r}')
+
+
+def settings_table(*settings: Any, exclude: Sequence[str] = ()) -> ParamTable:
+    """Return the ``declare_table`` input of settings dataclasses (``uam_common.settings``).
+
+    Each field gives one parameter: its default, the description with its unit, its range
+    (``FloatingPointRange`` / ``IntegerRange``) and ``read_only = not tunable``; a name
+    that two classes declare is taken from the first.
+    """
+    out: ParamTable = {}
+    for cls in settings:
+        for name, spec in param_table(cls, exclude).items():
+            out.setdefault(name, spec)
+    return out
 
 
 def declare_table(node: Node, table: ParamTable) -> Dict[str, Any]:
