@@ -3,8 +3,6 @@
 # may be changed at run time).
 disturbance_observer:
   ros__parameters:
-    mass_kg: 1.5                                  # UAM mass m, kg
-    r_v_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]  # virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) in W, rad
     k_s: 2.0                                      # observer gain k_s of (14), 1/s
     lambda_: 2.0                                  # observer gain lambda of s = q_dot + lambda q (12), 1/s
     k_d: 3.0                                      # observer gain k_d of (15)
@@ -20,6 +18,5 @@ disturbance_observer:
     max_tilt_rad: 0.6                             # tilt limit of the thrust direction, rad
     d_hat_limit_n: 10.0                           # bound on |d_hat| per axis, N
     force_filter_tau_s: 0.04                      # force low-pass of the laws, s (the observer takes the raw force)
-    sensor_rotation_zyx_rad: [0.0, 0.0, 0.0]      # force-sensor frame in base_link, Rotzyx, rad (zero: the wrench is in FLU)
     input_timeout_s: 0.3                          # cmd/force older than this (vs the moments stamp) stops the observer, s
     max_future_s: 0.5                             # messages stamped further ahead of the node clock are dropped, s

@@ -3,8 +3,6 @@
 # the paper's q* = [0.05 t - 0.1, 0.1 sin t, 0.35] m for 10 s. Gains may change at run time.
 hybrid_controller:
   ros__parameters:
-    mass_kg: 1.5                                  # UAM mass m, kg
-    r_v_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]  # virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) in W, rad
     k_s: 2.0                                      # observer gain k_s of (14), 1/s
     lambda_: 2.0                                  # observer gain lambda of s = q_dot + lambda q (12), 1/s
     k_d: 3.0                                      # observer gain k_d of (15)
@@ -85,5 +83,4 @@ hybrid_controller:
     teach_hold: false                             # in TEACH command the hover thrust m g e3 instead of nothing
     teach_smoothing_window_s: 0.5                 # local-polynomial smoothing window of the taught trajectory, s
     teach_a_star_px2: 0.0                         # a* stored with a taught trajectory, px^2 (0 = none)
-    sensor_rotation_zyx_rad: [0.0, 0.0, 0.0]      # force-sensor frame in base_link, Rotzyx, rad (zero: the wrench is in FLU)
     max_future_s: 0.5                             # messages stamped further ahead of the node clock are dropped, s

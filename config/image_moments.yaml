@@ -6,10 +6,6 @@ image_moments:
     tag_size_m: 0.1
     z_star_m: 0.35
     a_star_px2: 0.0                                     # 0 = 2 c^2 s^2 / z*^2
-    r_v_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]
-    r_c_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]   # camera looking down
-    sensor_rotation_zyx_rad: [0.0, 0.0, 0.0]            # force sensor = base_link (FLU)
-    mass_kg: 1.5
     use_model_input: true
     model_input_timeout_s: 0.2
     accel_noise_mps2: 0.8

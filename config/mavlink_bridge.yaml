@@ -9,7 +9,6 @@ mavlink_bridge:
     target_component: 1
     source_system: 1
     source_component: 191            # MAV_COMP_ID_ONBOARD_COMPUTER
-    mass_kg: 1.5
     hover_thrust: 0.5                # PX4 MPC_THR_HOVER / ArduPilot MOT_THST_HOVER
     thrust_model: 'linear'           # linear | quadratic
     setpoint_rate_hz: 50.0

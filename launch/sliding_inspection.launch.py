@@ -51,7 +51,7 @@ def _nodes(context):
     params = node_parameters(load_scenario(arg('scenario')), options)
     paths = write_params_files(params)
     return [Node(package=NODES[name][0], executable=NODES[name][1], name=name,
-                 parameters=[paths[name]], output='screen')
+                 parameters=[paths['vehicle'], paths[name]], output='screen')
             for name in graph_nodes(options)]
 
 

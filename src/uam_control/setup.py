@@ -20,6 +20,7 @@ def _shared_files():
     wanted = [
         ('config', 'disturbance_observer.yaml'),
         ('config', 'hybrid_controller.yaml'),
+        ('config', 'vehicle.yaml'),
     ]
     entries = {}
     for sub, pattern in wanted:

@@ -19,6 +19,7 @@ def _shared_files():
     repo = os.path.normpath(os.path.join(here, '..', '..'))
     wanted = [
         ('config', 'sim.yaml'),
+        ('config', 'vehicle.yaml'),
         ('config/scenarios', '*.yaml'),
         ('launch', '*.launch.py'),
     ]

@@ -738,7 +738,8 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
     from uam_common.ros.node import executor_kind
 
     from uam_sim.world.scenario import load_scenario
-    from .scenario_params import graph_nodes, GraphOptions, node_parameters, write_params_files
+    from .scenario_params import (graph_nodes, GraphOptions, node_parameters, params_file_args,
+                                  write_params_files)
     try:
         if args.duration is not None and not args.duration > 0:
             raise ValueError(f'--duration {args.duration} must be > 0')
@@ -769,8 +770,6 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         if not np_.base_found:
             _say(f'warning: config/{np_.node}.yaml not found; scenario values passed as they '
                  'are')
-        if np_.ignored:
-            _say(f'warning: {np_.node} does not declare {list(np_.ignored)}: not applied')
     own_dir = args.params_dir is None
     paths = write_params_files(params, args.params_dir)
     params_dir = pathlib.Path(next(iter(paths.values()))).parent
@@ -818,8 +817,8 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         if args.bag:
             sup.start('bag', [str(bin_dir / 'uam-bag'), 'record', '-o', args.bag, '--all'])
         for node in graph_nodes(options):
-            sup.start(node, [str(bin_dir / EXECUTABLES[node]), '--ros-args', '--params-file',
-                             paths[node]])
+            sup.start(node, [str(bin_dir / EXECUTABLES[node]), '--ros-args',
+                             *params_file_args(paths, node)])
         watch = _Watch(domain, FaultReport() if record else None, scn.plant.surface.normal_w,
                        'sim' if any(f.kind == 'camera' for f in specs) else None, alive)
         faults = _Faults(specs, sup, watch, relay, args.camera_rate_hz)

@@ -29,6 +29,11 @@ NODES = ('sim', 'tag_detector', 'image_moments', 'disturbance_observer',
          'hybrid_controller', 'mavlink_bridge')
 # the packages that install the nodes' config/<node>.yaml
 NODE_PACKAGES = ('uam_sim', 'uam_perception', 'uam_control', 'uam_bridge')
+# config/vehicle.yaml: the values the whole vehicle shares, under the ROS 2 wildcard node
+# name, read by every node (``--params-file vehicle.yaml --params-file <node>.yaml``).
+VEHICLE = 'vehicle'
+WILDCARD = '/**'
+VEHICLE_KEYS = ('mass_kg', 'r_v_zyx_rad', 'r_c_zyx_rad', 'sensor_rotation_zyx_rad')
 
 
 class ScenarioParamsError(ValueError):
@@ -54,23 +59,51 @@ def config_dirs() -> Tuple[pathlib.Path, ...]:
     return data_dirs('config', NODE_PACKAGES)
 
 
+def config_file(name: str) -> Optional[pathlib.Path]:
+    """Return the first ``config/<name>.yaml`` found, or None."""
+    for d in config_dirs():
+        path = d / f'{name}.yaml'
+        if path.is_file():
+            return path
+    return None
+
+
+def _read(path: pathlib.Path, key: str) -> Dict[str, Any]:
+    try:
+        data = yaml.safe_load(path.read_text(encoding='utf-8'))
+        params = data[key]['ros__parameters']
+    except (yaml.YAMLError, KeyError, TypeError) as exc:
+        raise ScenarioParamsError(f'{path}: not a "{key}: ros__parameters:" '
+                                  f'file ({exc})') from None
+    return flatten(params)
+
+
 def base_parameters(node: str) -> Optional[Dict[str, Any]]:
     """Return the flat ``ros__parameters`` of ``config/<node>.yaml``, or None if missing.
 
     Raises:
         ScenarioParamsError: when the file is not a ``<node>: ros__parameters:`` mapping.
     """
-    for d in config_dirs():
-        path = d / f'{node}.yaml'
-        if path.is_file():
-            try:
-                data = yaml.safe_load(path.read_text(encoding='utf-8'))
-                params = data[node]['ros__parameters']
-            except (yaml.YAMLError, KeyError, TypeError) as exc:
-                raise ScenarioParamsError(f'{path}: not a "{node}: ros__parameters:" '
-                                          f'file ({exc})') from None
-            return flatten(params)
-    return None
+    path = config_file(node)
+    return None if path is None else _read(path, node)
+
+
+def vehicle_parameters() -> Dict[str, Any]:
+    """Return the vehicle-wide values of ``config/vehicle.yaml`` (``/**: ros__parameters:``).
+
+    Raises:
+        ScenarioParamsError: for a missing file or a key that is not a vehicle-wide one.
+    """
+    path = config_file(VEHICLE)
+    if path is None:
+        raise ScenarioParamsError(f'config/{VEHICLE}.yaml not found in '
+                                  f'{[str(d) for d in config_dirs()]}')
+    values = _read(path, WILDCARD)
+    unknown = sorted(set(values) - set(VEHICLE_KEYS))
+    if unknown:
+        raise ScenarioParamsError(f'{path}: parameter {unknown[0]!r} is not a vehicle-wide '
+                                  f'value; allowed: {list(VEHICLE_KEYS)}')
+    return values
 
 
 def flatten(params: Mapping[str, Any], prefix: str = '') -> Dict[str, Any]:
@@ -188,6 +221,8 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     sensor_zyx = list(zyx_from_rot(np.asarray(scn.plant.sensor_R_b)))
     moments = moments_config(scn)
     mission = mission_config(scn)
+    # One vehicle mass (config/vehicle.yaml): the controller's model mass, else the plant's.
+    vehicle_mass = float(ctrl.get('mass_kg', scn.plant.mass_kg))
     mavlink = options.actuation == 'mavlink'
     bridge_base = base_parameters('mavlink_bridge') or {}
     seed = scn.seed if options.seed is None else int(options.seed)
@@ -209,7 +244,7 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     image_moments = {
         'focal_px': moments.focal_px, 'tag_size_m': moments.tag_size_m,
         'z_star_m': moments.z_star_m, 'r_v_zyx_rad': r_v_zyx, 'r_c_zyx_rad': r_c_zyx,
-        'sensor_rotation_zyx_rad': sensor_zyx, 'mass_kg': float(scn.plant.mass_kg),
+        'sensor_rotation_zyx_rad': sensor_zyx, 'mass_kg': vehicle_mass,
     }
     gains = {k: v for k, v in ctrl.items()}
     gains['sensor_rotation_zyx_rad'] = sensor_zyx
@@ -226,7 +261,7 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
         controller[f'trajectory.{key}'] = value
     bridge = {
         'fcu_url': f'udpin:127.0.0.1:{options.mavlink_port}',
-        'mass_kg': float(scn.plant.mass_kg),
+        'mass_kg': vehicle_mass,
         'max_tilt_rad': float(ctrl.get('max_tilt_rad', scn.plant.max_tilt_rad)),
         'yaw_ref_rad': float(scn.yaw0_rad),
     }
@@ -238,18 +273,17 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
 
 @dataclass
 class NodeParams:
-    """The parameters of one node and what of the scenario it could not take.
+    """The parameters of one node.
 
     Attributes:
         node: node name.
-        params: flat parameters (base file merged with the scenario and the overrides).
-        ignored: scenario keys the node's parameter file does not declare (not applied).
+        params: flat parameters (base file and ``config/vehicle.yaml`` merged with the
+            scenario and the overrides).
         base_found: whether ``config/<node>.yaml`` was found.
     """
 
     node: str
     params: Dict[str, Any]
-    ignored: Tuple[str, ...] = ()
     base_found: bool = True
 
 
@@ -257,39 +291,74 @@ def node_parameters(scn: 'Scenario', options: GraphOptions  # noqa: F821
                     ) -> Dict[str, NodeParams]:
     """Return every node's parameters: ``config/<node>.yaml`` <- scenario <- overrides.
 
-    A scenario key the node's file does not declare is not applied (a node ignores
-    undeclared parameters anyway) but listed in ``ignored`` so the caller can warn;
-    ``options.overrides`` are always applied. Without a base file, all keys are applied.
+    The keys a node may take are those of its file and the vehicle-wide ones of
+    ``config/vehicle.yaml`` (test/test_parameter_files.py checks that these are exactly the
+    node's declared parameters). Without a base file, all keys are applied.
+
+    Raises:
+        ScenarioParamsError: for a scenario key or an override that the node's file does
+            not declare, naming the file and the key (it would be silently ignored).
     """
+    vehicle = vehicle_parameters()
     result: Dict[str, NodeParams] = {}
     for node, scen in scenario_overrides(scn, options).items():
         base = base_parameters(node)
         params = dict(base or {})
-        ignored = []
+        params.update({k: v for k, v in vehicle.items() if k in scen})
+
+        def check(name: str, what: str) -> None:
+            if base is not None and name not in base and name not in VEHICLE_KEYS:
+                raise ScenarioParamsError(
+                    f'{config_file(node)}: {node} declares no parameter {name!r} ({what} '
+                    f'sets it); declared: {sorted(base)} and {list(VEHICLE_KEYS)}')
+
         for name, value in scen.items():
-            if base is not None and name not in base:
-                ignored.append(name)
-                continue
+            check(name, 'the scenario')
             params[name] = _match_type(name, _ros_value(value), params.get(name))
         for name, value in options.overrides.get(node, {}).items():
+            check(name, 'an override')
             params[name] = _match_type(name, _ros_value(value), params.get(name))
-        result[node] = NodeParams(node, params, tuple(ignored), base is not None)
+        result[node] = NodeParams(node, params, base is not None)
     return result
 
 
 def write_params_files(params: Mapping[str, NodeParams], out_dir: Optional[str] = None
                        ) -> Dict[str, str]:
-    """Write ``<out_dir>/<node>.yaml`` params files; return ``{node: path}``.
+    """Write ``<out_dir>/<node>.yaml`` and ``<out_dir>/vehicle.yaml``; return ``{name: path}``.
 
-    ``out_dir`` None makes a fresh temporary folder (the caller removes it).
+    The vehicle-wide keys go to ``vehicle.yaml`` (``/**``, every node reads it first, see
+    :func:`params_file_args`), the rest to the node's file. ``out_dir`` None makes a fresh
+    temporary folder (the caller removes it).
+
+    Raises:
+        ScenarioParamsError: when two nodes were given different vehicle-wide values.
     """
     folder = pathlib.Path(out_dir or tempfile.mkdtemp(prefix='uam_graph_'))
     folder.mkdir(parents=True, exist_ok=True)
+    vehicle = vehicle_parameters()
+    given: Dict[str, Tuple[str, Any]] = {}
     paths = {}
     for node, np_ in params.items():
+        own = {k: v for k, v in np_.params.items() if k not in VEHICLE_KEYS}
+        for key in set(np_.params) & set(VEHICLE_KEYS):
+            value = np_.params[key]
+            if key in given and given[key][1] != value:
+                raise ScenarioParamsError(f'{key} is vehicle-wide but {given[key][0]} has '
+                                          f'{given[key][1]!r} and {node} {value!r}')
+            given[key] = (node, value)
+            vehicle[key] = value
         path = folder / f'{node}.yaml'
-        doc = {node: {'ros__parameters': unflatten(np_.params)}}
+        doc = {node: {'ros__parameters': unflatten(own)}}
         path.write_text(yaml.safe_dump(doc, sort_keys=True, default_flow_style=False),
                         encoding='utf-8')
         paths[node] = str(path)
+    path = folder / f'{VEHICLE}.yaml'
+    path.write_text(yaml.safe_dump({WILDCARD: {'ros__parameters': vehicle}}, sort_keys=True,
+                                   default_flow_style=False), encoding='utf-8')
+    paths[VEHICLE] = str(path)
     return paths
+
+
+def params_file_args(paths: Mapping[str, str], node: str) -> Tuple[str, ...]:
+    """Return the ``--params-file`` arguments of ``node``: vehicle.yaml, then its own file."""
+    return ('--params-file', paths[VEHICLE], '--params-file', paths[node])

@@ -1,0 +1,10 @@
+# Values the whole vehicle shares, read by every node: uam-graph and the launch file pass
+# `--params-file config/vehicle.yaml --params-file config/<node>.yaml` (the ROS 2 wildcard
+# node name /** applies them to whichever node declares them). Declared once here, not in
+# the per-node files (test/test_parameter_files.py checks). Defaults: the paper simulation.
+/**:
+  ros__parameters:
+    mass_kg: 1.5                                  # UAM mass m, kg (observer, controller, image_moments, mavlink_bridge)
+    r_v_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]  # virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) in W, rad
+    r_c_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]  # camera attitude in base_link (looking down), Rotzyx, rad
+    sensor_rotation_zyx_rad: [0.0, 0.0, 0.0]      # force-sensor frame in base_link, Rotzyx, rad (zero: the wrench is in FLU)
