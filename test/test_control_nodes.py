@@ -212,6 +212,30 @@ def run_static(h, f_w, n=150, dt=0.04):
     return h.got['disturbance'][start:]
 
 
+def test_observer_waits_for_a_fresh_contact_force(observer):
+    """No d_hat from a contact force taken as zero (a respawned observer, a stalled sensor)."""
+    h = observer
+    h.feed_sensors = False
+    h.spin_for(0.1)
+    h.node.inputs.wrench = None               # as a fresh process before its first wrench
+    n_pub, skipped = len(h.got['disturbance']), h.node.skipped
+    f_w = np.array([0.0, 0.0, 1.5 * GRAVITY_MPS2])
+    for k in range(5):
+        t = h.now_s() - 0.02
+        h.publish_vec('cmd/force', f_w, t)
+        h.publish_pair(np.array([0.0, 0.0, 0.4]), np.zeros(3), t)
+        assert h.spin_until(lambda: h.node.skipped >= skipped + k + 1, 1.0)
+    assert len(h.got['disturbance']) == n_pub and h.node.updates == 0
+    h.feed_sensors = True                     # the wrench is back: the observer runs
+    assert h.spin_until(lambda: h.node.inputs.wrench is not None)
+    for _ in range(3):
+        t = h.now_s() - 0.02
+        h.publish_vec('cmd/force', f_w, t)
+        h.publish_pair(np.array([0.0, 0.0, 0.4]), np.zeros(3), t)
+        h.spin_for(0.05)
+    assert h.spin_until(lambda: h.node.updates > 0)
+
+
 def test_observer_converges_to_a_constant_disturbance_with_contact_in_body(observer):
     h = observer
     # Body yawed by 90 deg: a sensor force along body x is along W +y.

@@ -11,8 +11,9 @@ Topics (relative names; RELIABLE QoS unless stated, see ``uam_common.ros.qos``):
         ``input_timeout_s`` the observer does not run and restarts when commands resume).
     subscribes ``contact_wrench`` (geometry_msgs/WrenchStamped, LATEST: keep last 1): force
         ON the UAM in the sensor frame (base_link rotated by ``sensor_rotation_zyx_rad``),
-        converted to W with the ``imu`` attitude: ``f_e_w = R_wb R_bs f_s`` (zero while none
-        arrived); only the newest is kept.
+        converted to W with the ``imu`` attitude: ``f_e_w = R_wb R_bs f_s``; only the newest
+        is kept. Without one younger than ``input_timeout_s`` (node clock) the observer does
+        not run either (a contact force taken as zero would become a disturbance estimate).
     subscribes ``imu`` (sensor_msgs/Imu, LATEST): attitude of base_link in W, the newest.
     publishes ``disturbance`` (geometry_msgs/Vector3Stamped): d_hat in W, N, frame
         ``world``, stamp = the image_moments stamp.
@@ -29,7 +30,7 @@ can be changed at run time and are validated), plus ``sensor_rotation_zyx_rad``,
 Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
 ``bad_moments``, ``bad_rate``, ``bad_force``, ``bad_wrench``, ``bad_imu`` (NaN / inf),
 ``future_stamp``, ``out_of_order``, ``no_attitude``; ``node.skipped`` counts steps without
-a fresh command.
+a fresh command or contact force.
 """
 
 import sys
@@ -46,7 +47,7 @@ from uam_common.geometry import rot_zyx
 from uam_common.ros.conversions import all_finite, array_to_vector3
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
-from uam_common.ros.node import declare_table, ParamTable, run_node
+from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node
 from uam_common.ros.qos import LATEST, RELIABLE
 from uam_common.stamps import MomentPairs, StampGate
 from uam_control.observer import DisturbanceObserver, ObserverConfig
@@ -133,8 +134,13 @@ class ObserverNode(Node):
 
     def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
         self.diagnostics.input('image_moments', msg.header.stamp)
-        force = self.inputs.force
-        if force is None or abs(t_s - force[0]) > self._timeout_s:
+        force, wrench = self.inputs.force, self.inputs.wrench
+        # Both the command and the contact force must be fresh: a contact force taken as
+        # zero (a respawned observer before its first wrench, a stalled sensor) would be
+        # estimated as a disturbance and fed back on top of the measured one (seen: 38 N on
+        # the blade after a respawn in CONTACT).
+        if force is None or abs(t_s - force[0]) > self._timeout_s or wrench is None or \
+                node_now_s(self) - wrench[0] > self._timeout_s:
             self.skipped += 1
             if self.observer.s_hat is not None:
                 self.observer.reset()
