@@ -82,7 +82,7 @@ from uam_control.config import MissionConfig
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 mission_config_from_params, MISSION_PARAMETERS,
-                                trajectory_from_params, TRAJECTORY_PARAMETERS, TUNABLE_GAINS)
+                                trajectory_from_params, TRAJECTORY_PARAMETERS, with_tuned_gains)
 from uam_control.teach import TeachConfig, Teacher, TeachError
 
 NODE_PARAMETERS: ParamTable = {
@@ -197,11 +197,7 @@ class ControllerNode(Node):
     # ----- parameters -----------------------------------------------------------------
     def _tuned(self, params: List[Any]) -> Dict[str, Any]:
         """Return the parameter values with the tunable gains of ``params`` applied."""
-        new = dict(self._params)
-        for prm in params:
-            if prm.name in TUNABLE_GAINS:
-                new[prm.name] = list(prm.value) if prm.name == 'h_star_n' else prm.value
-        return new
+        return with_tuned_gains(self._params, ((prm.name, prm.value) for prm in params))
 
     def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
         """Validate a change (nothing is applied here: see ``_on_parameters_set``)."""

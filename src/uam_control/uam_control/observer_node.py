@@ -51,7 +51,7 @@ from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node
 from uam_common.ros.qos import LATEST, RELIABLE
 from uam_common.stamps import MomentPairs, StampGate
 from uam_control.observer import DisturbanceObserver, ObserverConfig
-from uam_control.params import controller_config_from_params, GAIN_PARAMETERS, TUNABLE_GAINS
+from uam_control.params import controller_config_from_params, GAIN_PARAMETERS, with_tuned_gains
 
 OBSERVER_PARAMETERS: ParamTable = {
     'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
@@ -109,11 +109,7 @@ class ObserverNode(Node):
 
     def _tuned(self, params: List[Any]) -> Dict[str, Any]:
         """Return the parameter values with the tunable gains of ``params`` applied."""
-        new = dict(self._params)
-        for prm in params:
-            if prm.name in TUNABLE_GAINS:
-                new[prm.name] = list(prm.value) if prm.name == 'h_star_n' else prm.value
-        return new
+        return with_tuned_gains(self._params, ((prm.name, prm.value) for prm in params))
 
     def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
         """Validate a change (nothing is applied here: see ``_on_parameters_set``)."""

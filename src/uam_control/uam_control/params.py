@@ -18,7 +18,7 @@ settings fields of ``ControllerConfig`` and ``MissionConfig`` (``uam_common.sett
 """
 
 import math
-from typing import Any, Dict, Mapping, Tuple
+from typing import Any, Dict, Iterable, Mapping, Tuple
 
 from uam_common.errors import ConfigError
 from uam_common.settings import param_table, params_of, ParamSpec, tunable_names
@@ -74,6 +74,20 @@ def controller_config_from_params(p: Mapping[str, Any]) -> ControllerConfig:
     vals['h_star_n'] = list(vals['h_star_n'])
     vals['r_v_zyx_rad'] = list(vals['r_v_zyx_rad'])
     return ControllerConfig.from_mapping(vals)
+
+
+def with_tuned_gains(values: Mapping[str, Any], changes: Iterable[Tuple[str, Any]]
+                     ) -> Dict[str, Any]:
+    """Return ``values`` with the ``(name, value)`` changes of the tunable gains applied.
+
+    Changes to other parameters are left out (the node shells refuse them through their
+    read-only descriptors); ``h_star_n`` becomes a list.
+    """
+    new = dict(values)
+    for name, value in changes:
+        if name in TUNABLE_GAINS:
+            new[name] = list(value) if name == 'h_star_n' else value
+    return new
 
 
 def params_from_controller_config(cfg: ControllerConfig) -> Dict[str, Any]:
