@@ -43,9 +43,11 @@ hybrid_controller:
     backoff_speed_mps: 0.1                        # largest speed of the HOLD / RETREAT references and of the blind back-off, m/s
     backoff_accel_mps2: 1.0                       # acceleration of the blind back-off, m/s^2
     backoff_distance_m: 0.06                      # length of the blind back-off along the surface normal, m
+    blind_brake_1ps: 2.0                          # blind: the last image rate decays at this rate, 1/s (0 = no braking)
     approach_speed_mps: 0.1                       # largest approach speed in CONTACT before the touch, m/s
     touch_speed_mps: 0.03                         # approach speed within slow_zone_m of the contact depth, m/s
     slow_zone_m: 0.05                             # the slow part of the approach, m
+    slide_ramp_s: 1.0                             # the sliding reference reaches its speed over this time, s (0: a jump)
     approach_overshoot_m: 0.05                    # the approach reference goes this far past the contact depth, m
     env_tilt_rad: 0.55                            # safety envelope: largest commanded tilt, rad
     env_thrust_frac: 0.95                         # safety envelope: largest commanded thrust / f_max_n

@@ -20,7 +20,10 @@ from uam_common.geometry import E3, GRAVITY_MPS2
 
 from .laws import Errors, ForceFilter
 
-METHODS = ('proposed', 'no_observer', 'ref23', 'ref25')
+# proposed: the paper's method (DESIGN §4-§7); proposed_ff: the same with friction as a known
+# force (uam_control.friction, DESIGN §13); no_observer: proposed with d_hat = 0;
+# ref23 / ref25: the paper's compared methods.
+METHODS = ('proposed', 'proposed_ff', 'no_observer', 'ref23', 'ref25')
 
 
 def pd_positioning_accel(err: Errors, q_star_ddot: np.ndarray, k_c: float,

@@ -203,11 +203,19 @@ class MissionConfig:
             surface (HOLD, RETREAT) and of the blind back-off, m/s (> 0).
         backoff_accel_mps2: acceleration of the blind back-off profile, m/s^2 (> 0).
         backoff_distance_m: length of the blind back-off along the surface normal, m (> 0).
+        blind_brake_1ps: without images the command brakes the image rate the vehicle last
+            had: ``a = k q_dot_last exp(-k t_blind)``, so q_dot decays as ``exp(-k t)`` and
+            the vehicle stops within ``|q_dot_last| / k`` (1/s, >= 0; 0 = none). Without it
+            a vehicle blinded while descending kept its speed until the hand-over.
         approach_speed_mps: largest approach speed in CONTACT before the touch, m/s (> 0).
         touch_speed_mps: approach speed within ``slow_zone_m`` of the contact depth, m/s
             (> 0, <= approach_speed_mps): the damper force at the touch is about
             ``c_env * touch_speed``, which keeps the onset under 1.5 h*.
         slow_zone_m: the slow part of the approach, m (> 0).
+        slide_ramp_s: the sliding reference starts at rest and reaches its own speed over
+            this time, s (>= 0; 0 = the paper's jump of q*_dot at SLIDING entry): the
+            reference runs on a warped time whose rate rises as ``3 x^2 - 2 x^3``
+            (``x = t / slide_ramp_s``), so q*, q*_dot are continuous and q*_ddot bounded.
         approach_overshoot_m: the approach reference goes this far past the contact depth
             (so that a surface further than expected is still reached), m (>= 0).
         env_tilt_rad, env_thrust_frac, env_accel_mps2, env_jerk_mps3, env_speed_mps,
@@ -276,12 +284,18 @@ class MissionConfig:
     backoff_distance_m: float = setting(0.06, lo=0.001, hi=5.0, unit='m',
                                         doc='length of the blind back-off along the surface '
                                             'normal')
+    blind_brake_1ps: float = setting(2.0, lo=0.0, hi=50.0, unit='1/s',
+                                     doc='blind: the last image rate decays at this rate '
+                                         '(0 = no braking)')
     approach_speed_mps: float = setting(0.1, lo=0.0001, hi=10.0, unit='m/s',
                                         doc='largest approach speed in CONTACT before the touch')
     touch_speed_mps: float = setting(0.03, lo=0.0001, hi=10.0, unit='m/s',
                                      doc='approach speed within slow_zone_m of the contact depth')
     slow_zone_m: float = setting(0.05, lo=0.0001, hi=10.0, unit='m',
                                  doc='the slow part of the approach')
+    slide_ramp_s: float = setting(1.0, lo=0.0, hi=60.0, unit='s',
+                                  doc='the sliding reference reaches its speed over this '
+                                      'time (0: a jump)')
     approach_overshoot_m: float = setting(0.05, lo=0.0, hi=10.0, unit='m',
                                           doc='the approach reference goes this far past the '
                                               'contact depth')

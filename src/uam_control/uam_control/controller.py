@@ -96,6 +96,7 @@ class ControlOutput:
     accel_v: NDArray
     transition: Optional[Tuple[float, str, str]] = None
     blind: bool = False
+    q_star_dot: Optional[NDArray] = None
 
 
 @dataclass
@@ -190,6 +191,31 @@ class ModeLog:
     entries: List[Tuple[float, str, str]] = field(default_factory=list)
 
 
+def sliding_reference(trajectory: Trajectory, t_s: float, ramp_s: float
+                      ) -> Tuple[NDArray, NDArray, NDArray]:
+    """Return ``(q*, q*_dot, q*_ddot)`` ``t_s`` after SLIDING entry, with a smooth start.
+
+    With ``ramp_s > 0`` the trajectory runs on a warped time ``tau(t)`` whose rate
+    ``r = 3 x^2 - 2 x^3`` (``x = t / ramp_s``) rises from 0 to 1 over ``ramp_s``:
+    ``q* = traj(tau)``, ``q*_dot = traj'(tau) r``,
+    ``q*_ddot = traj''(tau) r^2 + traj'(tau) r_dot``.
+    The reference leaves the contact point at rest; from ``ramp_s`` on it is the trajectory
+    ``ramp_s / 2`` late.
+    """
+    if ramp_s <= 0.0 or t_s >= ramp_s:
+        q, qd, qdd = trajectory.sample(t_s - 0.5 * ramp_s if ramp_s > 0.0 else t_s)
+        return np.asarray(q, dtype=float), np.asarray(qd, dtype=float), \
+            np.asarray(qdd, dtype=float)
+    x = max(0.0, t_s) / ramp_s
+    tau = ramp_s * (x ** 3 - 0.5 * x ** 4)
+    r = 3.0 * x * x - 2.0 * x ** 3
+    r_dot = (6.0 * x - 6.0 * x * x) / ramp_s
+    q, qd, qdd = trajectory.sample(tau)
+    qd = np.asarray(qd, dtype=float)
+    return (np.asarray(q, dtype=float), qd * r, np.asarray(qdd, dtype=float) * r * r
+            + qd * r_dot)
+
+
 class HybridController:
     """The hybrid law of §7 driven by the mode machine and failsafes of §8."""
 
@@ -222,6 +248,7 @@ class HybridController:
         self._pending: List[Tuple[str, str]] = []
         self._last_q_star = self._approach_reference()
         self.last_good_q: Optional[NDArray] = None
+        self._last_q_dot = np.zeros(3)
         self._t_last_q: Optional[float] = None
         self._commanding_since = -math.inf
         self._h_lp = 0.0
@@ -314,8 +341,8 @@ class HybridController:
             q[2] = z
             return q, np.array([0.0, 0.0, z_dot]), zero
         if self.mode == SLIDING:
-            q, qd, qdd = self.trajectory.sample(t_s - self._t.mode_since)
-            return np.asarray(q, dtype=float), np.asarray(qd), np.asarray(qdd)
+            return sliding_reference(self.trajectory, t_s - self._t.mode_since,
+                                     m.slide_ramp_s)
         if self.mode in (RETREAT, DONE, HOLD) and self._ramp is not None:
             q, qd = self._ramp.sample(t_s)
             return q, qd, zero
@@ -459,7 +486,7 @@ class HybridController:
             else:
                 tm.force_since = None
         elif self.mode == SLIDING:
-            if t_s - tm.mode_since >= self.trajectory.duration_s:
+            if t_s - tm.mode_since >= self.trajectory.duration_s + 0.5 * m.slide_ramp_s:
                 return RETREAT, 'trajectory finished'
         elif self.mode == RETREAT:
             if t_s - tm.mode_since >= m.retreat_time_s:
@@ -538,6 +565,7 @@ class HybridController:
         have_q = inp.q is not None and inp.q_dot is not None
         if have_q:
             self.last_good_q = np.asarray(inp.q, dtype=float)
+            self._last_q_dot = np.asarray(inp.q_dot, dtype=float)
             self._t_last_q = t_s
         transition = None
         for mode, reason in self._pending:
@@ -579,6 +607,7 @@ class HybridController:
         if out is None:
             out = self._command(t_s, dt, inp, have_q, f_e, h, e_f, err, q_star, qdd_star)
         out.transition = transition
+        out.q_star_dot = qd_star
         if out.f_w is not None and not out.blind:
             a = 1.0 - math.exp(-dt / HOVER_FILTER_S) if dt > 0.0 else 0.0
             self.f_hover_n += a * (float(out.f_w[2]) + float(f_e[2]) - self.f_hover_n)
@@ -600,8 +629,8 @@ class HybridController:
         if not have_q and self.mode == HOLD:
             return self._blind_command(t_s, q_star, err, e_f)
         if not have_q:
-            # a frame merely late (before HOLD): hold the attitude that cancels d_hat
-            accel = np.zeros(3)
+            # a frame merely late (before HOLD): brake the last rate, cancelling d_hat
+            accel = self._brake_accel(t_s)
             f_w = thrust_vector(accel, self.r_v, self.config.mass_kg, f_e, d_hat)
             return ControlOutput(f_w, self.mode, q_star, err.e, e_f, accel, blind=True)
         if self.mode == HOLD and self._ramp is None:
@@ -622,12 +651,19 @@ class HybridController:
         f_w = thrust_vector(accel, self.r_v, c.mass_kg, f_e, d_hat)
         return ControlOutput(f_w, self.mode, q_star, err.e, e_f, accel)
 
+    def _brake_accel(self, t_s: float) -> NDArray:
+        """Return the blind braking ``a = k q_dot_last exp(-k t_blind)`` (q_ddot = -a)."""
+        k = self.mission.blind_brake_1ps
+        if k <= 0.0 or self._t_last_q is None:
+            return np.zeros(3)
+        return k * math.exp(-k * max(0.0, t_s - self._t_last_q)) * self._last_q_dot
+
     def _blind_command(self, t_s: float, q_star: NDArray, err: Errors,
                        e_f: NDArray) -> ControlOutput:
         """Level hover at the thrust that last held, plus the back-off along the normal."""
         a_away = 0.0 if self._backoff_since is None else \
             backoff_accel(t_s - self._backoff_since, self.mission)
         # away from the surface is +q_z: q_ddot = -a, so a = -a_away e3 (V)
-        accel = np.array([0.0, 0.0, -a_away])
+        accel = np.array([0.0, 0.0, -a_away]) + self._brake_accel(t_s)
         f_w = self.config.mass_kg * (self.r_v @ accel) + self.f_hover_n * E3
         return ControlOutput(f_w, self.mode, q_star, err.e, e_f, accel, blind=True)

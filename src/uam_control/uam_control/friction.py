@@ -1,0 +1,93 @@
+"""Friction as a known force: the ``proposed_ff`` variant (DESIGN §13; beyond the paper).
+
+Pure numpy, no ROS. While sliding, the tool's Coulomb friction is the largest disturbance
+the paper's observer has to find (0.5 N RMS at mu = 0.1 and 5 N, ten times the injected
+disturbance), and a single-axis (normal) force sensor does not measure it. Its model needs
+only what the controller already has: the normal force ``h_z`` (the sensor) and the
+reference sliding velocity, ``v* = -R_v q*_dot`` in W (from (9)); the friction on the UAM
+opposes the tool's motion::
+
+    f_mu = -mu_hat h_z tanh(|v*_t| / v_eps) v*_t / |v*_t|      (W; v*_t: v* in the surface)
+
+``f_mu`` enters the observer's prediction (14) and the laws (26), (38) as a known part of
+the contact force, ``f_e + f_mu`` in place of ``f_e``, so the observer is left with the
+residual. ``mu_hat`` starts at ``mu0`` (the surface's coefficient as the operator knows
+it) and adapts online from the part of ``d_hat`` along the friction direction::
+
+    mu_hat_dot = k_mu (-d_hat . u) / h_z,   u = v*_t / |v*_t|,  mu_hat in [0, mu_max]
+
+(a residual force opposing the motion means more friction than modelled). It adapts only
+while ``h_z >= h_min_n`` and ``|v*_t| >= v_min_mps``; otherwise ``f_mu = 0`` below
+``h_min_n`` and ``mu_hat`` is kept. With a three-axis sensor the friction is already in
+``f_e``: the model is then off (``sensor_axes = 'xyz'``) and ``proposed_ff`` is ``proposed``.
+"""
+
+from dataclasses import dataclass
+import math
+from typing import Optional
+
+import numpy as np
+from numpy.typing import NDArray
+from uam_common.settings import setting, validate
+
+
+@dataclass(frozen=True)
+class FrictionConfig:
+    """Settings of the friction model (module doc)."""
+
+    mu0: float = setting(0.1, lo=0.0, hi=2.0, doc='initial friction coefficient mu_hat')
+    k_mu: float = setting(0.5, lo=0.0, hi=100.0, unit='1/s',
+                          doc='adaptation gain of mu_hat (0: fixed mu0)', tunable=True)
+    mu_max: float = setting(1.0, lo=1e-6, hi=2.0, doc='largest mu_hat')
+    v_eps_mps: float = setting(0.005, lo=1e-6, hi=1.0, unit='m/s',
+                               doc='regularisation speed of the friction direction')
+    v_min_mps: float = setting(0.01, lo=0.0, hi=1.0, unit='m/s',
+                               doc='least reference speed for the adaptation')
+    h_min_n: float = setting(0.2, lo=0.0, hi=100.0, unit='N',
+                             doc='least normal force for the model')
+    sensor_axes: str = setting('normal', choices=('xyz', 'normal'),
+                               doc='the force sensor: normal (the model acts) or xyz (off)')
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+class FrictionFeedforward:
+    """The friction model and its adaptation (module doc).
+
+    Args:
+        config: the settings.
+        r_v: virtual camera attitude ``R_v`` (3x3); ``z_v`` is the surface normal into it.
+    """
+
+    def __init__(self, config: FrictionConfig, r_v: NDArray) -> None:
+        self.config = config
+        self.r_v = np.asarray(r_v, dtype=float)
+        self.mu_hat = float(config.mu0)
+
+    def force_w(self, h_z_n: float, q_star_dot: Optional[NDArray], sliding: bool,
+                d_hat_w: Optional[NDArray] = None, dt_s: float = 0.0) -> NDArray:
+        """Return ``f_mu`` in W, N, and adapt ``mu_hat`` by ``dt_s`` with ``d_hat_w``.
+
+        Args:
+            h_z_n: the measured normal force the tool applies, N.
+            q_star_dot: the reference's rate, m/s (V), or None (no reference: no force).
+            sliding: True in SLIDING (the only mode the model acts in).
+            d_hat_w: the observer's estimate, N (W), for the adaptation; None = none.
+            dt_s: time since the last call, s.
+        """
+        c = self.config
+        if c.sensor_axes == 'xyz' or not sliding or q_star_dot is None or h_z_n < c.h_min_n:
+            return np.zeros(3)
+        qd = np.asarray(q_star_dot, dtype=float).copy()
+        qd[2] = 0.0                                        # along the surface only
+        v_t = -(self.r_v @ qd)
+        speed = float(np.linalg.norm(v_t))
+        if speed < 1e-9:
+            return np.zeros(3)
+        u = v_t / speed
+        if d_hat_w is not None and dt_s > 0.0 and speed >= c.v_min_mps and c.k_mu > 0.0:
+            residual = -float(np.asarray(d_hat_w, dtype=float) @ u)
+            self.mu_hat = min(c.mu_max, max(0.0, self.mu_hat + c.k_mu * residual / h_z_n
+                                            * dt_s))
+        return -self.mu_hat * h_z_n * math.tanh(speed / c.v_eps_mps) * u
