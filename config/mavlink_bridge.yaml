@@ -10,7 +10,8 @@ mavlink_bridge:
     source_system: 1
     source_component: 191            # MAV_COMP_ID_ONBOARD_COMPUTER
     hover_thrust: 0.5                # PX4 MPC_THR_HOVER / ArduPilot MOT_THST_HOVER
-    thrust_model: 'linear'           # linear | quadratic
+    thrust_model: 'quadratic'        # linear | quadratic; rotor thrust grows as the square of the command: a linear
+                                     # model doubles the thrust gain near hover on such a vehicle (README, Realism)
     setpoint_rate_hz: 50.0
     command_timeout_s: 0.2           # -> level hover setpoint
     failsafe_timeout_s: 1.0          # -> hold mode requested

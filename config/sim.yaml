@@ -4,7 +4,9 @@ sim:
   ros__parameters:
     scenario: 'paper_sim'            # config/scenarios/<name>.yaml, or a path; '' = built-in
     seed: 0
-    disturbance: ''                  # '' = the scenario's; none | time_varying | constant | random
+    disturbance: ''                  # '' = the scenario's; none | time_varying | constant | random | white
+    ideal_plant: false               # true: every realism term off (the vehicle is its model)
+    force_sensor_axes: ''            # '' = the scenario's; xyz | normal (one axis along the tool)
     actuation: 'force'               # force (cmd/force) | mavlink (simulated autopilot)
     mavlink_url: 'udpout:127.0.0.1:14540'   # the bridge listens with udpin on this port
     autopilot_flavour: 'px4'         # px4 | ardupilot

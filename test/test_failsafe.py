@@ -2,7 +2,9 @@
 
 Each case flies paper_sim headless (ideal features: the same cores as the nodes, no
 rendering) with a perception stall injected by ``RunOptions.blackout``, or drives the core
-directly; nothing here depends on the wall clock.
+directly; nothing here depends on the wall clock. The flights have the scenarios' realism
+on (uam_sim.world.realism: the vehicle is not its model); where a bound is the mode
+machine's own (exact only when the model is), the case flies ``ideal_plant`` too.
 """
 
 import dataclasses
@@ -27,10 +29,17 @@ DT = 0.02
 FLIGHT = [POSITIONING, CONTACT, SLIDING, RETREAT, DONE]
 
 
-def _fly(blackout=None, seed=0, duration_s=40.0, scenario='paper_sim'):
+def _fly(blackout=None, seed=0, duration_s=40.0, scenario='paper_sim', ideal_plant=False):
     log = run_closed_loop(load_scenario(scenario), RunOptions(
-        seed=seed, ideal_features=True, blackout=blackout, duration_s=duration_s))
+        seed=seed, ideal_features=True, blackout=blackout, duration_s=duration_s,
+        ideal_plant=ideal_plant))
     return log, log.arrays()
+
+
+def _last_image_before(a, t_s):
+    """Return the time the last image before ``t_s`` reached the controller."""
+    seen = np.isfinite(a['corners_px'][:, 0, 0]) & (a['t_s'] <= t_s)
+    return float(a['t_s'][np.flatnonzero(seen)[-1]])
 
 
 def _fault_index(a, mode, offset_s):
@@ -50,8 +59,10 @@ def test_blind_hold_is_bounded_then_hands_over(mode, offset_s):
     handover = _entered(log, HANDOVER)
     assert len(handover) == 1
     # never commanding without an image for longer than t_hold_max (1 s) after the last
-    # image reached the controller (one camera period after t_fault: the frame delay)
-    assert handover[0] - t_fault <= MissionConfig().t_hold_max_s + DT + 1e-9
+    # image reached the controller (about one camera period after t_fault: the frame delay)
+    t_last = _last_image_before(a, handover[0])
+    assert t_fault <= t_last <= t_fault + 2 * DT + 1e-9
+    assert handover[0] - t_last <= MissionConfig().t_hold_max_s + 1e-9
     reasons = [r for _, m, r in log.transitions if m == HANDOVER]
     assert 'no image' in reasons[0]
     # it stays handed over (only start() resumes) and the autopilot's hold keeps it close
@@ -62,14 +73,22 @@ def test_blind_hold_is_bounded_then_hands_over(mode, offset_s):
     assert a['h_true'][i:, 2].max() <= 2.0 * H_STAR
 
 
-def test_blind_hold_levels_at_the_thrust_that_last_held():
+def test_blind_hold_brakes_then_levels_at_the_thrust_that_last_held():
     log, a = _fly(blackout=(POSITIONING, 1.0, 3.0))
-    hold = a['mode'] == HOLD
-    assert hold.any()
+    hold = np.flatnonzero(a['mode'] == HOLD)
+    assert len(hold)
     f = a['f_cmd_w'][hold]
-    np.testing.assert_allclose(f[:, :2], 0.0, atol=1e-9)     # level: no stale d_hat sideways
-    # the thrust that held: about the plant's weight (the model is exact here)
-    np.testing.assert_allclose(f[:, 2], 1.5 * GRAVITY_MPS2, atol=0.5)
+    # sideways only the braking of the last image rate, decaying (no stale d_hat)
+    k = MissionConfig().blind_brake_1ps
+    q_dot_last = np.abs(a['q_dot_est'][hold[0] - 30]).max()
+    assert np.abs(f[:, :2]).max() <= 1.5 * k * q_dot_last + 1e-9
+    assert np.abs(f[-3:, :2]).max() < 0.5 * np.abs(f[:3, :2]).max() + 1e-6
+    # the thrust that held: the real weight in the model's newtons (the bridge's curve is
+    # quadratic as the plant's, which makes (1 + hover_thrust_error) of what it is told)
+    scn = load_scenario('paper_sim')
+    r = scn.realism
+    weight_model_n = 1.5 * (1 + r.mass_error) * GRAVITY_MPS2 / (1 + r.hover_thrust_error)
+    assert abs(np.median(f[:, 2]) - weight_model_n) < 0.8
 
 
 def test_tag_lost_while_sliding_backs_off_and_never_presses_harder():
@@ -82,7 +101,9 @@ def test_tag_lost_while_sliding_backs_off_and_never_presses_harder():
     off = i + int(0.6 / DT)
     assert h[off:off + int(1.0 / DT)].max() == 0.0
     q_z = a['q_true'][:, 2]
-    assert q_z[i + int(1.2 / DT)] - q_z[i] > 0.04
+    # the open-loop back-off (6 cm planned) moves at least 2 cm before the hand-over: with
+    # the plant's model error the thrust that held is 0.24 N short once the contact is gone
+    assert q_z[i + int(1.2 / DT)] - q_z[i] > 0.02
     # the back-off speed is bounded (open loop, plus the release of the contact spring)
     v = np.diff(q_z[i:i + int(1.5 / DT)]) / DT
     assert v.max() < 2.0 * MissionConfig().backoff_speed_mps
@@ -105,10 +126,18 @@ def test_contact_onset_stays_under_one_and_a_half_h_star(seed):
     assert a['h_true'][:, 2].max() <= 2.0 * H_STAR
 
 
-def test_contact_onset_on_the_board_of_task_a():
-    log, a = _fly(scenario='paper_experiment_a', duration_s=45.0)
+@pytest.mark.parametrize('ideal_plant, disturbance, bound', [
+    (True, 'none', 1.5), (False, 'none', 1.5), (False, None, 4.0)])
+def test_contact_onset_on_the_board_of_task_a(ideal_plant, disturbance, bound):
+    # the touch at 6 mm/s stays under 1.5 h* with and without the model error; Table IV's
+    # disturbance (N(0, 0.1) on every axis, band-limited) is 0.2 h* on the contact axis and
+    # swings the onset to 0.95-1.65 N on seeds 0-2 (1.9-3.3 h*)
+    log = run_closed_loop(load_scenario('paper_experiment_a'), RunOptions(
+        seed=0, ideal_features=True, duration_s=45.0, ideal_plant=ideal_plant,
+        disturbance=disturbance))
+    a = log.arrays()
     assert [m for _, m, _ in log.transitions] == FLIGHT
-    assert a['h_true'][a['mode'] == CONTACT, 2].max() <= 1.5 * 0.5
+    assert a['h_true'][a['mode'] == CONTACT, 2].max() <= bound * 0.5
 
 
 def test_abort_threshold_defaults_to_twice_h_star():

@@ -42,7 +42,8 @@ def test_metrics_match_a_direct_computation(ideal_log, paper_sim):
     assert m['qx_cm']['rmse'] == pytest.approx(np.sqrt(np.mean(eq ** 2)))
     ef = a['h_true'][w, 2] - 5.0
     assert m['fez_n']['std'] == pytest.approx(np.std(ef))
-    assert t1 - t0 == pytest.approx(8.0, abs=0.05)       # 10 s of sliding minus the first 2 s
+    # 10 s of sliding, plus half the smooth start (slide_ramp_s 1 s), minus the first 2 s
+    assert t1 - t0 == pytest.approx(8.5, abs=0.05)
     for c in COLUMNS:
         assert 0.0 < m[c]['rmse'] < 3.0
 
@@ -57,10 +58,12 @@ def test_runs_are_deterministic_per_seed(paper_sim):
     assert np.abs(a['p_cam_w'] - c['p_cam_w']).max() > 1e-6
 
 
-@pytest.mark.parametrize('method', ['no_observer', 'ref23', 'ref25'])
+@pytest.mark.parametrize('method', ['no_observer', 'ref23', 'ref25', 'proposed_ff'])
 def test_comparison_methods_run(paper_sim, method):
+    # on the ideal plant: with the model error, the methods without an observer sink onto
+    # the blade in POSITIONING (test_realism.py)
     log = run_closed_loop(paper_sim, RunOptions(method=method, ideal_features=True,
-                                                duration_s=8.0))
+                                                duration_s=8.0, ideal_plant=True))
     assert [m for _, m, _ in log.transitions][:2] == ['POSITIONING', 'CONTACT']
 
 

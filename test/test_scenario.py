@@ -27,10 +27,13 @@ def test_shipped_scenarios_load(name):
     assert s.camera_delay_frames == 1
     assert s.plant.surface.friction_mu >= 0.1 and s.plant.sensor_noise_n >= 0.05
     assert s.plant.attitude_tau_s >= 0.05
-    # A level body at the nominal yaw sees along the virtual camera.
+    # A level body at the nominal yaw sees along the virtual camera with the configured
+    # mounting R_c (the model); the real camera is off by the realism's mounting error.
+    np.testing.assert_allclose(np.asarray(s.plant.R_c), s.R_v, atol=1e-12)
     plant = s.make_plant()
     _, R_cam = plant.camera_pose_w()
-    np.testing.assert_allclose(R_cam, s.R_v, atol=1e-12)
+    angle = np.degrees(np.arccos(np.clip((np.trace(s.R_v.T @ R_cam) - 1) / 2, -1, 1)))
+    assert angle == pytest.approx(s.realism.camera_mount_error_deg, abs=1e-6)
 
 
 def test_table_one_values():

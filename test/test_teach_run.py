@@ -5,7 +5,7 @@ import json
 
 import numpy as np
 import pytest
-from uam_control.controller import TEACH
+from uam_control.controller import sliding_reference, TEACH
 from uam_control.teach import load_trajectory
 from uam_sim.eval.eval_cli import main as eval_main
 from uam_sim.eval.metrics import COLUMNS
@@ -13,6 +13,7 @@ from uam_sim.eval.runner import RunOptions
 from uam_sim.eval.teach_run import (hand_path_for, HandConfig, repeat, task_a, teach,
                                     TeachRunError, with_trajectory)
 from uam_sim.world.scenario import load_scenario, resolve_scenario_path
+from uam_sim.world.scenario_control import mission_config
 import yaml
 
 H_STAR_N = 0.5
@@ -112,7 +113,10 @@ def test_taught_file_round_trips(taught):
 @pytest.fixture(scope='module')
 def repeated(small_a, taught):
     traj = load_trajectory(taught.path)
-    flown, log = repeat(load_scenario(str(small_a)), traj, RunOptions(seed=2))
+    # without Table IV's disturbance: these cases check the tracking of the taught path
+    # (benchmarks/paper_tables.py flies Task A with it)
+    flown, log = repeat(load_scenario(str(small_a)), traj, RunOptions(seed=2,
+                                                                      disturbance='none'))
     return traj, flown, log
 
 
@@ -123,10 +127,12 @@ def test_repeat_slides_on_the_taught_trajectory(repeated):
     assert modes == ['POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT', 'DONE']
     a = log.arrays()
     sl = np.flatnonzero(a['mode'] == 'SLIDING')
-    assert len(sl) * 0.02 == pytest.approx(traj.duration_s, abs=0.05)
+    ramp = mission_config(flown).slide_ramp_s             # the smooth start
+    assert len(sl) * 0.02 == pytest.approx(traj.duration_s + 0.5 * ramp, abs=0.05)
     t0 = a['t_s'][sl[0]]
     for i in sl[::50]:
-        np.testing.assert_allclose(a['q_star'][i], traj.sample(a['t_s'][i] - t0)[0], atol=1e-12)
+        np.testing.assert_allclose(a['q_star'][i],
+                                   sliding_reference(traj, a['t_s'][i] - t0, ramp)[0], atol=1e-12)
 
 
 def test_repeat_tracks_the_taught_trajectory_in_contact(repeated):
@@ -139,9 +145,14 @@ def test_repeat_tracks_the_taught_trajectory_in_contact(repeated):
     assert np.abs(hz - H_STAR_N).max() < 0.4                # force within 0.4 N of h*
     assert np.sqrt(np.mean((hz - H_STAR_N) ** 2)) < 0.15
     e = np.linalg.norm((a['q_meas'][w] - a['q_star'][w])[:, :2], axis=1)
-    assert np.sqrt(np.mean(e ** 2)) < 3e-3 and e.max() < 8e-3   # image error bounded
+    # image error bounded: 3 mm RMS on the exact model; the model error adds about 1 mm
+    assert np.sqrt(np.mean(e ** 2)) < 5e-3 and e.max() < 1.2e-2
+    # the true path is off the measured one by what the vehicle does not know it has: the
+    # camera mounting and attitude bias (0.5 deg each) at the 0.6 m depth, up to ~10 mm
+    r = load_scenario('paper_experiment_a').realism
+    offset = 0.6 * np.tan(np.radians(r.camera_mount_error_deg + r.attitude_bias_deg))
     e_true = np.linalg.norm((a['q_true'][w] - a['q_star'][w])[:, :2], axis=1)
-    assert np.sqrt(np.mean(e_true ** 2)) < 3e-3
+    assert np.sqrt(np.mean(e_true ** 2)) < 3e-3 + offset
 
 
 def test_with_trajectory_leaves_the_scenario_alone(small_a, taught):

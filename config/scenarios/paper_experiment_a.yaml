@@ -11,8 +11,9 @@ duration_s: 45.0
 seed: 0
 rates: {physics_hz: 500.0, camera_hz: 50.0, control_hz: 50.0}
 camera_delay_frames: 1
-disturbance:
-  kind: none
+disturbance:                    # Table IV: d ~ N(0, 0.1), band-limited (1 s)
+  kind: random
+  std_n: [0.1, 0.1, 0.1]
 plant:
   mass_kg: 3.0
   attitude_tau_s: 0.1
@@ -28,6 +29,23 @@ plant:
     stiffness_n_per_m: 2000.0   # 0.5 N -> 0.25 mm
     damping_ns_per_m: 80.0      # damping ratio 0.52 with 3 kg
     friction_mu: 0.1
+realism:                        # how the real vehicle differs from the model above (DESIGN §11)
+  mass_error: 0.08              # plant mass = 1.08 x the model's
+  hover_thrust_error: 0.0            # calibrated (MPC_THR_HOVER) before the experiments: with -0.05 on top
+                                # of +8 % mass the 3 kg vehicle drops 0.3 m before the observer
+                                # (k_d = 2: m / k_d = 1.5 s) finds it, and the tag leaves the view
+                                # (README, "Realism")
+  thrust_curve: quadratic       # T ~ u^2 (config/mavlink_bridge.yaml: thrust_model quadratic)
+  thrust_lag_s: 0.03
+  rotor_drag_nspm: 0.1
+  attitude_bias_deg: 0.5        # roll/pitch bias of the autopilot's estimate, axis per seed
+  attitude_noise_deg: 0.2
+  attitude_delay_s: 0.005
+  camera_imu_offset_s: 0.003
+  camera_mount_error_deg: 0.5
+  force_sensor_axes: xyz        # xyz | normal (uam-eval --force-sensor)
+  force_bias_drift_n_per_sqrt_s: 0.005
+  force_saturation_n: 30.0
 camera:
   width: 640
   height: 480

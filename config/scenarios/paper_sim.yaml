@@ -29,6 +29,20 @@ plant:
     stiffness_n_per_m: 2500.0   # 5 N -> 2.0 mm (the static penetration is most of the z error)
     damping_ns_per_m: 90.0      # damping ratio 0.73 with 1.5 kg
     friction_mu: 0.1
+realism:                        # how the real vehicle differs from the model above (DESIGN §11)
+  mass_error: 0.08              # plant mass = 1.08 x the model's
+  hover_thrust_error: -0.05          # thrust at the configured hover command = 0.95 x the model weight
+  thrust_curve: quadratic       # T ~ u^2 (config/mavlink_bridge.yaml: thrust_model quadratic)
+  thrust_lag_s: 0.03
+  rotor_drag_nspm: 0.1
+  attitude_bias_deg: 0.5        # roll/pitch bias of the autopilot's estimate, axis per seed
+  attitude_noise_deg: 0.2
+  attitude_delay_s: 0.005
+  camera_imu_offset_s: 0.003
+  camera_mount_error_deg: 0.5
+  force_sensor_axes: xyz        # xyz | normal (uam-eval --force-sensor)
+  force_bias_drift_n_per_sqrt_s: 0.005
+  force_saturation_n: 30.0
 camera:
   width: 640
   height: 480

@@ -99,8 +99,8 @@ PARAMETERS: ParamTable = {
     'mass_kg': (1.5, 'vehicle mass, kg', (0.001, 1000.0), True),
     'hover_thrust': (0.5, 'normalised thrust at hover, 0..1 (PX4 MPC_THR_HOVER, '
                      'ArduPilot MOT_THST_HOVER)', (0.01, 0.99), True),
-    'thrust_model': ('linear', 'linear (thrust ~ u) | quadratic (thrust ~ u^2)', None,
-                     True),
+    'thrust_model': ('quadratic', 'linear (thrust ~ u) | quadratic (thrust ~ u^2, rotor '
+                     'thrust in a speed command)', None, True),
     'setpoint_rate_hz': (50.0, 'minimum SET_ATTITUDE_TARGET rate, Hz', (5.0, 500.0),
                          True),
     'command_timeout_s': (0.2, 'command age giving the level hover setpoint, s',

@@ -350,7 +350,11 @@ def _build_parser() -> argparse.ArgumentParser:
                     'force: the sim takes cmd/force directly')
     ap.add_argument('--seed', type=int, default=None)
     ap.add_argument('--disturbance', default='',
-                    help='none | time_varying | constant | random (default: the scenario)')
+                    help='none | time_varying | constant | random | white (default: the scenario)')
+    ap.add_argument('--ideal-plant', action='store_true',
+                    help="switch the scenario's realism terms off: the vehicle is its model")
+    ap.add_argument('--force-sensor', default='', choices=('', 'xyz', 'normal'),
+                    help="xyz | normal (one axis along the tool); default: the scenario's")
     ap.add_argument('--camera-rate-hz', type=float, default=0.0)
     ap.add_argument('--camera-delay-frames', type=int, default=0)
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
@@ -750,7 +754,8 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         options = GraphOptions(
             actuation=args.actuation, mavlink_port=sim_port, seed=args.seed,
             disturbance=args.disturbance, camera_rate_hz=args.camera_rate_hz,
-            camera_delay_frames=args.camera_delay_frames, overrides=overrides)
+            camera_delay_frames=args.camera_delay_frames, ideal_plant=args.ideal_plant,
+            force_sensor=args.force_sensor, overrides=overrides)
         specs = _parse_faults(args, options, graph_nodes(options))
         params = node_parameters(scn, options)
     except ValueError as err:

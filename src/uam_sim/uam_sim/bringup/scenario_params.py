@@ -18,6 +18,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 from uam_common.share import data_dirs
+from uam_common.thrust_model import ThrustModel
 from uam_sim.world.disturbances import DISTURBANCE_KINDS
 from uam_sim.world.sim_world import ACTUATIONS
 import yaml
@@ -166,6 +167,9 @@ class GraphOptions:
         disturbance: disturbance kind override ('' = the scenario's).
         camera_rate_hz: camera rate override (0 = the scenario's), Hz.
         camera_delay_frames: frames between capture and publication in the sim.
+        ideal_plant: switch the scenario's realism terms off in the sim.
+        force_sensor: ``xyz`` or ``normal`` overrides the sim's force sensor ('' = the
+            scenario's).
         overrides: extra ``{node: {param: value}}`` applied last.
     """
 
@@ -175,6 +179,8 @@ class GraphOptions:
     disturbance: str = ''
     camera_rate_hz: float = 0.0
     camera_delay_frames: int = 0
+    ideal_plant: bool = False
+    force_sensor: str = ''
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -190,6 +196,9 @@ class GraphOptions:
         if not (math.isfinite(self.camera_rate_hz) and 0.0 <= self.camera_rate_hz <= 1000.0):
             raise ScenarioParamsError(f'camera_rate_hz = {self.camera_rate_hz!r} must be in '
                                       '[0, 1000]')
+        if self.force_sensor not in ('', 'xyz', 'normal'):
+            raise ScenarioParamsError(f'force_sensor = {self.force_sensor!r} must be xyz or '
+                                      'normal')
         if not 0 <= int(self.camera_delay_frames) <= 50:
             raise ScenarioParamsError(f'camera_delay_frames = {self.camera_delay_frames!r} '
                                       'must be in [0, 50]')
@@ -197,6 +206,17 @@ class GraphOptions:
         if unknown:
             raise ScenarioParamsError(f'overrides for unknown node(s) {unknown}; nodes: '
                                       f'{list(NODES)}')
+
+
+def bridge_thrust_model(mass_kg: float) -> ThrustModel:
+    """Return the bridge's newton <-> normalised thrust model (the headless runner's bridge).
+
+    ``mass_kg`` is the model's; the hover thrust and the curve come from
+    ``config/mavlink_bridge.yaml``.
+    """
+    base = base_parameters('mavlink_bridge') or {}
+    return ThrustModel(mass_kg=float(mass_kg), hover_thrust=float(base.get('hover_thrust', 0.5)),
+                       model=str(base.get('thrust_model', 'linear')))
 
 
 def graph_nodes(options: GraphOptions) -> Tuple[str, ...]:
@@ -234,6 +254,7 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
         'thrust_model': bridge_base.get('thrust_model', 'linear'),
         'camera_rate_hz': float(options.camera_rate_hz),
         'camera_delay_frames': int(options.camera_delay_frames),
+        'ideal_plant': bool(options.ideal_plant), 'force_sensor_axes': options.force_sensor,
         'imu_topic': 'ground_truth/imu' if mavlink else 'imu',
     }
     for src, dst in (('f_min_n', 'f_min_n'), ('f_max_n', 'f_max_n'),

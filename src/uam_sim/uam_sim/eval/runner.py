@@ -5,13 +5,22 @@ One control period (``1 / control_hz``):
 1. the camera captures a frame at the camera rate: the tag is rendered into a grayscale
    image (or, with ``ideal_features``, its true corners are projected and given 0.3 px of
    Gaussian noise), the detector finds its corners, the corners are rotated into the
-   virtual camera with the attitude at capture time (5)-(6) and reduced to moments (7);
+   virtual camera with the autopilot's attitude estimate at the frame's stamp and the
+   configured ``R_c`` (5)-(6) and reduced to moments (7);
 2. the frame reaches the controller ``camera_delay_frames`` frames later; the q_dot Kalman
-   filter fuses it, driven by the model acceleration (11);
+   filter fuses it, driven by the model acceleration (11); the laws get the measured q and
+   the estimated q_dot, as the ``image_moments`` node publishes them;
 3. the observer (proposed: sliding mode (14)-(16); ref25: NDO; no_observer/ref23: none)
-   updates ``d_hat``; the hybrid controller steps its mode machine and law;
-4. the thrust vector becomes an attitude + thrust setpoint for the plant's attitude loop;
-   the plant integrates at its physics rate with contact, friction, noise and disturbance.
+   updates ``d_hat``; the hybrid controller steps its mode machine and law. The force they
+   use is the sensor's reading turned into W with the attitude estimate, as the nodes do;
+4. the thrust vector becomes an attitude + thrust setpoint; the vehicle
+   (``uam_sim.world.realism.Airframe``: the bridge's thrust model, the real thrust curve,
+   the autopilot flying its estimate) turns it into the plant's command; the plant
+   integrates at its physics rate with contact, friction, noise, drag and disturbance.
+
+Everything the laws get is the model's: the controller's mass, the configured camera
+mounting, the bridge's thrust calibration (``config/mavlink_bridge.yaml``). The scenario's
+``realism`` block makes the plant differ; ``RunOptions.ideal_plant`` removes it.
    In HANDOVER (the controller commands nothing) the simulated autopilot's position hold
    (``uam_sim.world.hold``) flies the plant on its own noisy, drifting estimate, as the sim node's
    autopilot does after the bridge's hand-over.
@@ -24,7 +33,7 @@ Nothing in the loop reads the ground truth except the log used for the metrics.
 """
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Deque, Dict, List, Optional, Tuple
 
 import numpy as np
@@ -33,13 +42,17 @@ from uam_common.geometry import E3, GRAVITY_MPS2
 from uam_common.thrust import thrust_vector_to_attitude
 from uam_control.baselines import (METHODS, NdoConfig, NonlinearDisturbanceObserver,
                                    pd_positioning_accel)
-from uam_control.controller import ControlInput, HANDOVER, HybridController, MODES
+from uam_control.controller import ControlInput, HANDOVER, HybridController, MODES, SLIDING
+from uam_control.friction import FrictionConfig, FrictionFeedforward
 from uam_control.observer import DisturbanceObserver, ObserverConfig
 from uam_perception.detector import DetectorConfig, TagDetector
 from uam_perception.moments import image_moments
 from uam_perception.rate_estimator import RateEstimator, RateEstimatorConfig
 from uam_perception.virtual_camera import camera_to_virtual, corners_to_virtual, ProjectionError
+from uam_sim.bringup.scenario_params import bridge_thrust_model
 from uam_sim.world.hold import HoldEstimator, PositionHold
+from uam_sim.world.plant import SENSOR_AXES
+from uam_sim.world.realism import Airframe, RealismConfig
 from uam_sim.world.scenario import Scenario
 from uam_sim.world.scenario_control import controller_config, mission_config, moments_config
 
@@ -59,6 +72,8 @@ class RunOptions:
         ideal_features: skip rendering and detection (true corners + 0.3 px noise).
         duration_s: overrides the scenario's duration (None keeps it).
         corner_noise_px: corner noise of the ideal features, px.
+        ideal_plant: switch every realism term off (the vehicle is its model).
+        force_sensor: ``xyz`` or ``normal`` overrides the scenario's sensor (None keeps it).
     """
 
     method: str = 'proposed'
@@ -69,10 +84,15 @@ class RunOptions:
     corner_noise_px: float = 0.3
     latency_compensation: bool = False
     blackout: Optional[Tuple[str, float, float]] = None
+    ideal_plant: bool = False
+    force_sensor: Optional[str] = None
 
     def __post_init__(self) -> None:
         if self.method not in METHODS:
             raise RunError(f'method = {self.method!r}; allowed: {", ".join(METHODS)}')
+        if self.force_sensor not in (None,) + SENSOR_AXES:
+            raise RunError(f'force_sensor = {self.force_sensor!r}; allowed: '
+                           f'{", ".join(SENSOR_AXES)}')
         if self.blackout is not None:
             try:
                 mode, offset, length = self.blackout
@@ -148,7 +168,7 @@ class _Perception:
         return self.detector.detect(self.camera.render(p_cam, r_cam))
 
     def moments(self, corners: np.ndarray, r_wb: np.ndarray) -> Optional[np.ndarray]:
-        """Return q of the corners with the body attitude at capture time, or None."""
+        """Return q of the corners with the body attitude of the frame's stamp, or None."""
         r_vc = camera_to_virtual(self.r_v, r_wb, self.r_c)
         try:
             vpx = corners_to_virtual(corners, self.k, self.dist, r_vc,
@@ -159,18 +179,34 @@ class _Perception:
 
 
 def _make_observer(method: str, cfg) -> Optional[object]:
-    if method in ('proposed',):
+    if method in ('proposed', 'proposed_ff'):
         return DisturbanceObserver(ObserverConfig.from_controller(cfg))
     if method == 'ref25':
         return NonlinearDisturbanceObserver(NdoConfig(mass_kg=cfg.mass_kg, r_v=cfg.r_v))
     return None
 
 
+def run_scenario(scn: Scenario, opts: RunOptions) -> Scenario:
+    """Return the scenario as the run flies it: realism off or the sensor kind replaced."""
+    realism = RealismConfig.ideal(scn.realism.force_sensor_axes) if opts.ideal_plant \
+        else scn.realism
+    return replace(scn, realism=realism.with_sensor(opts.force_sensor))
+
+
 def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     """Fly a scenario headless and return the log (see the module doc for the loop)."""
+    scn = run_scenario(scn, opts)
     cfg = controller_config(scn)
     mission = mission_config(scn)
     plant = scn.make_plant(opts.seed, opts.disturbance)
+    airframe = Airframe(scn.realism, bridge_thrust_model(cfg.mass_kg), opts.seed)
+    r_s = np.asarray(scn.plant.sensor_R_b)
+    # proposed_ff: the friction model starts from the surface's mu as the operator knows it
+    friction = FrictionFeedforward(FrictionConfig(
+        mu0=scn.plant.surface.friction_mu, sensor_axes=scn.realism.force_sensor_axes),
+        scn.R_v) if opts.method == 'proposed_ff' else None
+    qd_star: Optional[np.ndarray] = None
+    mode = ''
     perception = _Perception(scn, opts)
     estimator = RateEstimator(RateEstimatorConfig())
     observer = _make_observer(opts.method, cfg)
@@ -184,7 +220,8 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     cam_period = 1.0 / scn.camera_hz
     delay_s = scn.camera_delay_frames * cam_period
     duration = scn.duration_s if opts.duration_s is None else float(opts.duration_s)
-    queue: Deque[Tuple[float, Optional[np.ndarray], Optional[np.ndarray]]] = deque()
+    # (capture time, stamp, q, corners): released by the capture time, stamped by the camera
+    queue: Deque[Tuple[float, float, Optional[np.ndarray], Optional[np.ndarray]]] = deque()
     log = RunLog(scenario=scn.name, options=opts, h_star=cfg.h_star, p_tag_w=scn.tag_center_w,
                  r_v=r_v)
     f_cmd = cfg.mass_kg * GRAVITY_MPS2 * E3
@@ -194,7 +231,8 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     q_last: Optional[np.ndarray] = None
     nan3 = np.full(3, np.nan)
     nan42 = np.full((4, 2), np.nan)
-    hold = PositionHold(mass_kg=cfg.mass_kg, max_thrust_n=cfg.thrust.f_max_n)
+    # The autopilot's hold flies the real vehicle (its hover-thrust estimate has converged).
+    hold = PositionHold(mass_kg=plant.config.mass_kg, max_thrust_n=cfg.thrust.f_max_n)
     hold_estimate = HoldEstimator(seed=opts.seed)
     blackout_t0: Optional[float] = None
     controller.start('scenario start')
@@ -212,14 +250,20 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
                 blackout_t0 <= t < blackout_t0 + float(opts.blackout[2])
             corners = None if dark else perception.corners(p_cam, r_cam)
             log.frames += 1
-            q = None if corners is None else perception.moments(corners, plant.attitude_matrix())
+            stamp = airframe.camera_stamp(t)
+            q = None if corners is None else perception.moments(
+                corners, airframe.attitude_estimate(plant, stamp))
             log.detections += corners is not None
-            queue.append((t, q, corners))
-        f_e_meas = plant.contact_force_w(noisy=True)
+            queue.append((t, stamp, q, corners))
+        # The wrench in W with the autopilot's attitude, as the nodes turn it (f_e = R R_s f_s).
+        f_e_meas = -(airframe.attitude_estimate(plant, t) @ (r_s @ plant.force_sensor()))
+        if friction is not None:       # friction as a known part of the contact force
+            h_z = -float(r_v[:, 2] @ f_e_meas)
+            f_e_meas = f_e_meas + friction.force_w(h_z, qd_star, mode == SLIDING, d_hat, dt)
         new_q = None
         shown = None
         while queue and queue[0][0] + delay_s <= t + 1e-9:
-            t_cap, q, corners = queue.popleft()
+            _, t_cap, q, corners = queue.popleft()
             shown = corners
             accel = image_acceleration(r_v, cfg.mass_kg, f_cmd, f_e_meas, d_hat)
             if q is None:
@@ -231,7 +275,7 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
                     q_now, qd_now = estimator.extrapolate(t, accel)
                     new_q = (q_now, qd_now, t_cap)
                 else:
-                    new_q = (estimator.q, estimator.q_dot, t_cap)
+                    new_q = (q, estimator.q_dot, t_cap)      # as image_moments publishes
         have = new_q is not None
         if have:
             q_m, qd_m, t_cap = new_q
@@ -243,18 +287,20 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
         out = controller.step(ControlInput(
             t, new_q[0] if have else None, new_q[1] if have else None, f_e_meas, d_hat,
             q_age_s=(t - new_q[2]) if have else 0.0))
+        qd_star, mode = out.q_star_dot, out.mode
         if out.mode == HANDOVER:
             st = plant.state
             p_est, v_est = hold_estimate.update(t, st.p_w, st.v_w)
             if hold.kind is None:
                 hold.engage('position', p_est, scn.yaw0_rad)
-            plant.command(*hold.command(dt, p_est, v_est))
+            thrust_n, q_sp = hold.command(dt, p_est, v_est)
+            plant.command(thrust_n, airframe.attitude_target(q_sp))
         else:
             hold.release()
             if out.f_w is not None:
                 f_cmd = out.f_w
             sp = thrust_vector_to_attitude(f_cmd, scn.yaw0_rad, cfg.thrust)
-            plant.command(sp.thrust_n, sp.q_wxyz)
+            airframe.command(plant, sp.thrust_n, sp.q_wxyz)
         log.t_s.append(t)
         log.mode.append(out.mode)
         log.p_cam_w.append(p_cam)

@@ -19,8 +19,8 @@ Behaviour:
   refused (TEMPORARILY_REJECTED) unless setpoints have streamed above 2 Hz for
   ``offboard_prestream_s``. Commands for another system id are ignored.
 - SET_ATTITUDE_TARGET with the attitude + thrust type mask: the NED/FRD quaternion becomes
-  the ENU/FLU attitude target and the normalised thrust becomes newtons through the same
-  ``ThrustModel`` as the bridge.
+  the ENU/FLU attitude target and the normalised thrust becomes newtons through the
+  vehicle's thrust curve (``thrust_curve``; by default the bridge's ``ThrustModel``).
 - ATTITUDE_QUATERNION (NED/FRD) at the requested interval (none until requested, unless
   ``attitude_rate_hz`` is given).
 - Offboard loss: PX4 flavour leaves OFFBOARD for AUTO.LOITER when no setpoint arrived for
@@ -50,7 +50,7 @@ hover in every mode: without a position the hold has nothing to hold.
 
 from dataclasses import dataclass
 import math
-from typing import Optional, Tuple
+from typing import Callable, Optional, Tuple
 
 import numpy as np
 
@@ -118,6 +118,11 @@ class SimAutopilot:
         estimate: noise and drift of the autopilot's own position/velocity estimate
             (``uam_sim.world.hold.EstimateConfig``).
         seed: seed of the estimate's errors.
+        thrust_curve: the vehicle's real thrust, N, for a normalised command (default: the
+            ``thrust_model``'s; the sim gives ``uam_sim.world.realism.Airframe``'s).
+        hover_mass_kg: the mass its hold modes fly with, kg (default the model's). The sim
+            gives the plant's: a real autopilot's hover-thrust estimator has converged on
+            the vehicle it flies.
 
     Attributes:
         mode: the current mode name (``uam_bridge.mav`` tables); ``armed``.
@@ -136,7 +141,9 @@ class SimAutopilot:
                  signing_key: Optional[str] = None, offboard_loss_timeout_s: float = 0.5,
                  offboard_prestream_s: float = 1.0, heartbeat_period_s: float = 1.0,
                  attitude_rate_hz: float = 0.0, hold: Optional[HoldConfig] = None,
-                 estimate: Optional[EstimateConfig] = None, seed: int = 0) -> None:
+                 estimate: Optional[EstimateConfig] = None, seed: int = 0,
+                 thrust_curve: Optional[Callable[[float], float]] = None,
+                 hover_mass_kg: Optional[float] = None) -> None:
         if flavour not in AUTOPILOTS:
             raise AutopilotConfigError(f'flavour = {flavour!r} must be one of px4, ardupilot')
         if not 1 <= int(system_id) <= 255:
@@ -159,13 +166,15 @@ class SimAutopilot:
                 raise AutopilotConfigError(f'signing_key: {err}') from None
         self.flavour = flavour
         self.thrust_model = thrust_model or ThrustModel(mass_kg=1.5)
+        self._thrust_curve = thrust_curve or self.thrust_model.to_newton
+        hover_mass = self.thrust_model.mass_kg if hover_mass_kg is None else float(hover_mass_kg)
+        self.hover_thrust_n = hover_mass * GRAVITY_MPS2
         self.system_id = int(system_id)
         self.offboard_loss_timeout_s = float(offboard_loss_timeout_s)
         self.offboard_prestream_s = float(offboard_prestream_s)
         self.heartbeat_period_s = float(heartbeat_period_s)
         self.estimator = HoldEstimator(estimate, seed)
-        self.hold = PositionHold(hold, self.thrust_model.hover_thrust_n / GRAVITY_MPS2,
-                                 self.thrust_model.max_thrust_n)
+        self.hold = PositionHold(hold, hover_mass, self.thrust_model.max_thrust_n)
         self._conn = open_connection(url, 115200, self.system_id, 1, key, link_id=1)
         self._reader = PacketReader(self._conn)
         self.counters = AutopilotCounters()
@@ -267,7 +276,7 @@ class SimAutopilot:
             return self.hold.command(dt_s, self.estimator.position_w, self.estimator.velocity_w)
         yaw = yaw_of(attitude_r_enu_flu)
         q = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
-        return (self.thrust_model.hover_thrust_n if self.armed else 0.0), q
+        return (self.hover_thrust_n if self.armed else 0.0), q
 
     def set_mode(self, mode: str, now_s: float) -> None:
         """Switch to ``mode`` (a name of the flavour's table) at ``now_s``, as a pilot would.
@@ -381,7 +390,7 @@ class SimAutopilot:
             self.counters.setpoints_ignored += 1
             return
         self.counters.setpoints += 1
-        thrust_n = self.thrust_model.to_newton(msg.thrust)
+        thrust_n = self._thrust_curve(msg.thrust)
         self._sp = (thrust_n, quat_ned_frd_to_enu_flu(q))
         if self._stream_start_s is None or now_s - self._last_sp_s > STREAM_GAP_S:
             self._stream_start_s = now_s

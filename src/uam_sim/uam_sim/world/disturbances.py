@@ -4,14 +4,23 @@ The paper's three disturbances, in N, in the world frame W (ENU):
 
 - ``time_varying``: ``[0.05 sin t, 0.05 cos t, N(0, 0.1)]``;
 - ``constant``: ``[0.05, 0.05, 0.1]``;
-- ``random``: ``[N(0, 0.05), N(0, 0.05), N(0, 0.1)]``;
+- ``random``: ``[N(0, 0.05), N(0, 0.05), N(0, 0.1)]``, band-limited: on each axis a
+  first-order (Ornstein-Uhlenbeck) process with that standard deviation and a correlation
+  time ``tau_s`` (1 s by default). The paper's figures show slow wandering, and white noise
+  at the control rate is filtered away by the closed loop (0.40 cm against the paper's
+  2.3-2.5 cm), so the band-limited process is the one the tables use;
+- ``white``: the same standard deviations, white: a new draw every sample, held;
 - ``none``: zero.
 
-``N(0, s)`` is read as a normal draw with standard deviation ``s`` N.
+``N(0, s)`` is read as a normal draw with standard deviation ``s`` N. ``std_n`` overrides
+the standard deviations of ``random`` and ``white`` (Task A: ``N(0, 0.1)`` on every axis,
+Table IV).
 
 Sampling: every random component is drawn at ``sample_rate_hz`` (50 Hz by default, the
 controller rate) and held constant between draws (zero-order hold), so the statistics do
-not depend on how often the physics integrator asks. The deterministic parts
+not depend on how often the physics integrator asks; the band-limited process is
+discretised exactly at that rate (``x_k+1 = a x_k + sqrt(1 - a^2) s w_k``, ``a = exp(-1 /
+(rate tau))``) and starts in its stationary distribution. The deterministic parts
 (``0.05 sin t`` ...) are evaluated at the exact time. Draw ``k`` covers
 ``[k / rate, (k + 1) / rate)`` and is the ``k``-th value of a generator seeded with
 ``seed``: ``at(t)`` depends only on ``t`` and the seed, never on the order of queries.
@@ -32,7 +41,7 @@ from numpy.typing import NDArray
 
 Vec3 = NDArray[np.float64]
 
-DISTURBANCE_KINDS = ('none', 'time_varying', 'constant', 'random')
+DISTURBANCE_KINDS = ('none', 'time_varying', 'constant', 'random', 'white')
 
 _CONSTANT_N = np.array([0.05, 0.05, 0.1])
 _RANDOM_STD_N = np.array([0.05, 0.05, 0.1])
@@ -108,6 +117,35 @@ class GustConfig:
         return ramp * mag * np.asarray(self.direction_w)
 
 
+class _OuSeries:
+    """A first-order (Ornstein-Uhlenbeck) process per axis, sampled at ``rate_hz``, stationary.
+
+    ``sample(k)`` is the ``k``-th sample; samples are generated in blocks and kept.
+    """
+
+    def __init__(self, rng: np.random.Generator, std_n: Sequence[float], tau_s: float,
+                 rate_hz: float) -> None:
+        self._rng = rng
+        self._std = np.asarray(std_n, dtype=float)
+        self._a = math.exp(-1.0 / (rate_hz * tau_s))
+        self._b = math.sqrt(max(0.0, 1.0 - self._a * self._a)) * self._std
+        self._samples = np.zeros((0, 3))
+        self._last = rng.standard_normal(3) * self._std     # the stationary distribution
+
+    def sample(self, k: int) -> Vec3:
+        a, b = self._a, self._b
+        while k >= self._samples.shape[0]:
+            w = self._rng.standard_normal((_BLOCK, 3))
+            block = np.empty((_BLOCK, 3))
+            x = self._last
+            for i in range(_BLOCK):
+                block[i] = x
+                x = a * x + b * w[i]
+            self._last = x
+            self._samples = np.vstack([self._samples, block])
+        return self._samples[k]
+
+
 class Disturbance:
     """Disturbance force ``d(t)`` in W, N: one of the paper's kinds plus an optional gust.
 
@@ -116,13 +154,17 @@ class Disturbance:
         seed: seed of the random draws (same seed, same ``d(t)``).
         gust: optional fan-like gust added to the kind's force.
         sample_rate_hz: rate of the zero-order-held random draws, Hz, (0, 1e4].
+        std_n: standard deviations of ``random`` / ``white`` per axis, N, each in [0, 50]
+            (None: the paper's ``[0.05, 0.05, 0.1]``).
+        tau_s: correlation time of ``random``, s, [1e-3, 1e3].
 
     Raises:
-        DisturbanceError: for an unknown kind or a bad rate.
+        DisturbanceError: for an unknown kind or a bad rate, standard deviation or time.
     """
 
     def __init__(self, kind: str, seed: int = 0, gust: Optional[GustConfig] = None,
-                 sample_rate_hz: float = 50.0) -> None:
+                 sample_rate_hz: float = 50.0, std_n: Optional[Sequence[float]] = None,
+                 tau_s: float = 1.0) -> None:
         if kind not in DISTURBANCE_KINDS:
             raise DisturbanceError(f'kind = {kind!r} must be one of {DISTURBANCE_KINDS}')
         if gust is not None and not isinstance(gust, GustConfig):
@@ -130,18 +172,23 @@ class Disturbance:
         self.kind = kind
         self.gust = gust
         self.sample_rate_hz = _finite('sample_rate_hz', sample_rate_hz, 1e-3, 1e4)
+        std = _RANDOM_STD_XYZ if std_n is None else tuple(std_n)
+        if len(std) != 3:
+            raise DisturbanceError(f'std_n = {std_n!r} must be 3 numbers')
+        self.std_n = tuple(_finite(f'std_n[{i}]', v, 0.0, 50.0) for i, v in enumerate(std))
+        self.tau_s = _finite('tau_s', tau_s, 1e-3, 1e3)
         ss = np.random.SeedSequence(int(seed))
         kind_seq, gust_seq = ss.spawn(2)
         self._rng_kind = np.random.default_rng(kind_seq)
-        self._rng_gust = np.random.default_rng(gust_seq)
         self._white = np.zeros((0, 3))
-        self._ou = np.zeros((0, 3))
-        self._ou_last = np.zeros(3)
         self._white_k, self._white_row = -1, (0.0, 0.0, 0.0)
         self._ou_k, self._ou_row = -1, (0.0, 0.0, 0.0)
-        if gust is not None:
-            # Start the turbulence in its stationary distribution.
-            self._ou_last = self._rng_gust.standard_normal(3) * gust.turbulence_std_n
+        self._band_k, self._band_row = -1, (0.0, 0.0, 0.0)
+        self._band = (_OuSeries(self._rng_kind, self.std_n, self.tau_s, self.sample_rate_hz)
+                      if kind == 'random' else None)
+        self._turbulence = None if gust is None else _OuSeries(
+            np.random.default_rng(gust_seq), (gust.turbulence_std_n,) * 3,
+            gust.turbulence_tau_s, self.sample_rate_hz)
 
     def _index(self, t_s: float) -> int:
         return max(0, int(math.floor(t_s * self.sample_rate_hz + 1e-9)))
@@ -150,21 +197,6 @@ class Disturbance:
         while k >= self._white.shape[0]:
             self._white = np.vstack([self._white, self._rng_kind.standard_normal((_BLOCK, 3))])
         return self._white[k]
-
-    def _ou_sample(self, k: int) -> Vec3:
-        g = self.gust
-        a = math.exp(-1.0 / (self.sample_rate_hz * g.turbulence_tau_s))
-        b = math.sqrt(max(0.0, 1.0 - a * a)) * g.turbulence_std_n
-        while k >= self._ou.shape[0]:
-            w = self._rng_gust.standard_normal((_BLOCK, 3))
-            block = np.empty((_BLOCK, 3))
-            x = self._ou_last
-            for i in range(_BLOCK):
-                block[i] = x
-                x = a * x + b * w[i]
-            self._ou_last = x
-            self._ou = np.vstack([self._ou, block])
-        return self._ou[k]
 
     def at(self, t_s: float) -> Vec3:
         """Return the disturbance force at time ``t_s`` (s, >= 0), N, in W, shape (3,)."""
@@ -183,9 +215,18 @@ class Disturbance:
                    for t, n in zip(times_s, self._held(times_s))]
         elif kind == 'constant':
             out = [_CONSTANT_XYZ] * len(times_s)
-        elif kind == 'random':
-            sx, sy, sz = _RANDOM_STD_XYZ
+        elif kind == 'white':
+            sx, sy, sz = self.std_n
             out = [(sx * n[0], sy * n[1], sz * n[2]) for n in self._held(times_s)]
+        elif kind == 'random':
+            out = []
+            k, row = self._band_k, self._band_row
+            for t in times_s:
+                k_new = self._index(t)
+                if k_new != k:
+                    k, row = k_new, tuple(self._band.sample(k_new).tolist())
+                out.append(row)
+            self._band_k, self._band_row = k, row
         else:
             out = [(0.0, 0.0, 0.0)] * len(times_s)
         if self.gust is not None:
@@ -205,7 +246,7 @@ class Disturbance:
         if t_s >= g.start_s and g.turbulence_std_n > 0.0:
             k = self._index(t_s)
             if k != self._ou_k:
-                self._ou_k, self._ou_row = k, tuple(self._ou_sample(k).tolist())
+                self._ou_k, self._ou_row = k, tuple(self._turbulence.sample(k).tolist())
             ox, oy, oz = self._ou_row
             dx, dy, dz = dx + ox, dy + oy, dz + oz
         return dx, dy, dz

@@ -6,10 +6,13 @@ optical frame (z forward, x right, y down). Rotation matrices map child into par
 
 Translational dynamics, the paper's (1)-(2)::
 
-    m p_ddot = f_t R e3 - m g e3 + f_e + d
+    m p_ddot = f_t R e3 - m g e3 + f_e + d - k_drag (I - b3 b3^T) v
 
-with ``f_t`` the thrust magnitude (clamped to ``[0, max_thrust_n]``), ``R`` the body
-attitude, ``f_e`` the contact force on the UAM and ``d`` the disturbance, both in W.
+with ``f_t`` the thrust magnitude (clamped to ``[0, max_thrust_n]``; with ``thrust_lag_s``
+a first-order lag of the commanded thrust, the rotors' spin-up), ``R`` the body attitude,
+``f_e`` the contact force on the UAM and ``d`` the disturbance, both in W. The last term is
+linear rotor drag (``rotor_drag_nspm``): the rotors resist the velocity in their own plane
+(``b3 = R e3``).
 
 Attitude: an inner loop with first-order lag. The commanded attitude (tilt clamped to
 ``max_tilt_rad`` keeping its heading) is tracked in the rotation-vector sense,
@@ -31,12 +34,18 @@ Force sensor: the reading is the force the TOOL APPLIES TO THE SURFACE, ``-f_e``
 in the sensor frame S, ``h_s = R_s^T R^T (-f_e) + bias + noise``, where ``R_s`` (sensor in
 B, ``sensor_R_b``) is a fixed mounting rotation, identity by default (S = B, FLU). The
 noise is Gaussian with ``sensor_noise_n`` per axis, drawn once per ``advance`` call (the
-sensor's sample), seeded. ``contact_force_w(noisy=True)`` maps that reading back to the
-force on the UAM in W, so both views stay consistent.
+sensor's sample), seeded. The bias drifts as a random walk (``sensor_bias_drift_n_per_sqrt_s``
+per axis), and each axis saturates at ``sensor_saturation_n``. ``sensor_axes``: ``xyz``
+measures all three axes; ``normal`` is a single-axis load cell along the tool (the unit
+vector of ``tool_offset_b``): it reports only the component along that axis, so the
+tangential friction is not measured. ``contact_force_w(noisy=True)`` maps that reading back
+to the force on the UAM in W with the true attitude (a test view; the graph uses the
+autopilot's estimate).
 
 Integration: semi-implicit (symplectic) Euler at ``physics_rate_hz`` (>= 500 Hz).
 """
 
+from collections import deque
 from dataclasses import dataclass, field
 import math
 from typing import Callable, List, Optional, Sequence, Tuple
@@ -54,6 +63,8 @@ Mat3 = NDArray[np.float64]
 
 _V_EPS_MPS = 0.005
 _NOISE_BLOCK = 256
+SENSOR_AXES = ('xyz', 'normal')
+_HISTORY = 128                  # attitude samples kept for attitude_at (0.256 s at 500 Hz)
 
 
 class PlantConfigError(ValueError):
@@ -139,7 +150,12 @@ class PlantConfig:
         R_c: camera optical frame in B (3x3 rotation).
         sensor_R_b: force-sensor frame S in B (3x3 rotation), identity = FLU.
         sensor_noise_n: force-sensor noise standard deviation per axis, N, [0.05, 10].
-        sensor_bias_n: constant sensor bias in S, N, each within [-10, 10].
+        sensor_bias_n: sensor bias in S at the start, N, each within [-10, 10].
+        sensor_bias_drift_n_per_sqrt_s: random walk of the bias per axis, N/sqrt(s), [0, 1].
+        sensor_saturation_n: the sensor's range per axis, N, [0.1, 1e4].
+        sensor_axes: ``xyz`` (three-axis) or ``normal`` (one axis along the tool).
+        thrust_lag_s: time constant of the thrust (rotor spin-up), s, [0, 1]; 0 = none.
+        rotor_drag_nspm: linear rotor drag coefficient, N s/m, [0, 10].
         surface: the inspected plane.
     """
 
@@ -155,6 +171,11 @@ class PlantConfig:
         (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
     sensor_noise_n: float = 0.05
     sensor_bias_n: Tuple[float, float, float] = (0.02, 0.02, 0.02)
+    sensor_bias_drift_n_per_sqrt_s: float = 0.0
+    sensor_saturation_n: float = 1e4
+    sensor_axes: str = 'xyz'
+    thrust_lag_s: float = 0.0
+    rotor_drag_nspm: float = 0.0
     surface: SurfaceConfig = field(default_factory=SurfaceConfig)
 
     def __post_init__(self) -> None:
@@ -174,6 +195,13 @@ class PlantConfig:
         _num('sensor_noise_n', self.sensor_noise_n, 0.05, 10.0)
         object.__setattr__(self, 'sensor_bias_n',
                            _vec3('sensor_bias_n', self.sensor_bias_n, 10.0))
+        _num('sensor_bias_drift_n_per_sqrt_s', self.sensor_bias_drift_n_per_sqrt_s, 0.0, 1.0)
+        _num('sensor_saturation_n', self.sensor_saturation_n, 0.1, 1e4)
+        if self.sensor_axes not in SENSOR_AXES:
+            raise PlantConfigError(f'sensor_axes = {self.sensor_axes!r} must be one of '
+                                   f'{SENSOR_AXES}')
+        _num('thrust_lag_s', self.thrust_lag_s, 0.0, 1.0)
+        _num('rotor_drag_nspm', self.rotor_drag_nspm, 0.0, 10.0)
         if not isinstance(self.surface, SurfaceConfig):
             raise PlantConfigError(f'surface = {self.surface!r} must be a SurfaceConfig')
 
@@ -366,6 +394,14 @@ class Plant:
         self._disturbance = disturbance
         self._rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
         self._thrust_cmd = self._m * GRAVITY_MPS2
+        self._thrust = self._thrust_cmd         # applied (lagged) thrust
+        self._thrust_frac = (1.0 if config.thrust_lag_s <= 0.0
+                             else 1.0 - math.exp(-self._dt / config.thrust_lag_s))
+        self._drag = float(config.rotor_drag_nspm)
+        tool_s = self._R_s.T @ self._tool_b
+        self._axis_s = tool_s / max(float(np.linalg.norm(tool_s)), 1e-12)
+        self._drift_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 5]))
+        self._history: deque = deque(maxlen=_HISTORY)
         self._q_cmd = self._q.copy()
         self._att_active = False
         self.thrust_clamped = False
@@ -385,6 +421,7 @@ class Plant:
         self._noise_block = np.empty((0, 3))
         self._noise_next = 0
         self._noise = self._next_noise()
+        self._history.append((0.0, tuple(self._q.tolist())))
 
     # ----------------------------------------------------------------------------- inputs
     def command(self, thrust_n: float, attitude_q: np.ndarray) -> None:
@@ -401,6 +438,8 @@ class Plant:
         q = np.array(wxyz)
         self.thrust_clamped = not 0.0 <= t <= self.config.max_thrust_n
         self._thrust_cmd = min(max(t, 0.0), self.config.max_thrust_n)
+        if self.config.thrust_lag_s <= 0.0:
+            self._thrust = self._thrust_cmd         # no lag: applied at once
         # The tilt needs only R[2, 2] (as quat_to_rot computes it); build R when clamping.
         _, x, y, _ = quat_normalize_floats(*wxyz)
         r22 = 1 - 2 * (x * x + y * y)
@@ -425,14 +464,19 @@ class Plant:
         """Run ``n`` semi-implicit Euler substeps on plain floats (numpy is slow on 3-vectors).
 
         Per substep, with ``f_e`` the contact force at the step start and ``d`` the
-        disturbance at the step start: ``v += dt ((f_t R e3 + f_e + d) / m - g e3)``,
-        ``p += dt v``; then the attitude loop's exact first-order step; then the contact
-        force at the new state.
+        disturbance at the step start: the thrust's first-order lag, ``v += dt ((f_t R e3 +
+        f_e + d + f_drag) / m - g e3)``, ``p += dt v``; then the attitude loop's exact
+        first-order step; then the contact force at the new state. The attitude of every
+        substep is kept for :meth:`attitude_at`.
         """
         dt = self._dt
         m = self._m
         g = GRAVITY_MPS2
-        thrust = self._thrust_cmd
+        thrust_cmd = self._thrust_cmd
+        thrust = self._thrust
+        thrust_frac = self._thrust_frac
+        drag = self._drag
+        history = self._history
         at = self._disturbance_at
         contact = _contact
         cp = self._contact_params
@@ -474,9 +518,18 @@ class Plant:
         index = self._step_index
         times = [(index + i) * dt for i in range(n)]
         for d in [(0.0, 0.0, 0.0)] * n if at is None else at(times):
-            ax = (thrust * R9[2] + fx + d[0]) / m
-            ay = (thrust * R9[5] + fy + d[1]) / m
-            az = (thrust * R9[8] + fz + d[2]) / m - g
+            thrust += thrust_frac * (thrust_cmd - thrust)
+            if drag > 0.0:
+                b3x, b3y, b3z = R9[2], R9[5], R9[8]
+                vb = vx * b3x + vy * b3y + vz * b3z
+                dgx = -drag * (vx - vb * b3x)
+                dgy = -drag * (vy - vb * b3y)
+                dgz = -drag * (vz - vb * b3z)
+            else:
+                dgx = dgy = dgz = 0.0
+            ax = (thrust * R9[2] + fx + d[0] + dgx) / m
+            ay = (thrust * R9[5] + fy + d[1] + dgy) / m
+            az = (thrust * R9[8] + fz + d[2] + dgz) / m - g
             vx = vx + dt * ax
             vy = vy + dt * ay
             vz = vz + dt * az
@@ -504,6 +557,7 @@ class Plant:
                           2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
                           2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
             index += 1
+            history.append((index * dt, q))
             # The tip is within |tool_offset_b| of the body origin: farther from the plane
             # than that (plus a margin), there is no contact to compute.
             if nx * (px - sx) + ny * (py - sy) + nz * (pz - sz) > reach:
@@ -511,6 +565,7 @@ class Plant:
             else:
                 fx, fy, fz, pen = contact(cp, px, py, pz, vx, vy, vz, R9, wx, wy, wz)
         self._step_index = index
+        self._thrust = thrust
         self._t = index * dt
         self._p = np.array([px, py, pz])
         self._v = np.array([vx, vy, vz])
@@ -541,6 +596,10 @@ class Plant:
         n = max(0, target - self._step_index)
         if n > 0:
             self._integrate(n)
+            drift = self.config.sensor_bias_drift_n_per_sqrt_s
+            if drift > 0.0:
+                self._bias = self._bias + drift * math.sqrt(n * self._dt) * \
+                    self._drift_rng.standard_normal(3)
         self._noise = self._next_noise()
         return n
 
@@ -572,11 +631,27 @@ class Plant:
             t_s=self._t, p_w=self._p.copy(), v_w=self._v.copy(), R=self._R.copy(),
             omega_b=self._omega.copy(), f_e_w=self._f_e.copy(),
             in_contact=self._penetration > 0.0, penetration_m=self._penetration,
-            thrust_n=self._thrust_cmd)
+            thrust_n=self._thrust)
 
     def attitude_matrix(self) -> Mat3:
         """Return the body attitude in W as a 3x3 rotation (a copy; cheaper than ``state``)."""
         return self._R.copy()
+
+    def attitude_at(self, t_s: float) -> Mat3:
+        """Return the body attitude at the past time ``t_s`` (nearest substep), 3x3.
+
+        Substeps of the last ``_HISTORY`` are kept; earlier times give the oldest kept, later
+        ones the current attitude.
+        """
+        hist = self._history
+        if t_s >= hist[-1][0]:
+            return self._R.copy()
+        best = hist[0]
+        for item in reversed(hist):
+            if item[0] <= t_s + 0.5 * self._dt:
+                best = item
+                break
+        return quat_to_rot(np.asarray(best[1]))
 
     def attitude_q(self) -> np.ndarray:
         """Return the body attitude ``(w, x, y, z)`` in W."""
@@ -597,14 +672,19 @@ class Plant:
     def force_sensor(self, noisy: bool = True) -> Vec3:
         """Return the sensor reading in S, N: the force the tool applies to the surface.
 
-        ``h_s = R_s^T R^T (-f_e) + bias + noise``; ``noisy=False`` gives the noise- and
-        bias-free truth.
+        ``h_s = R_s^T R^T (-f_e) + bias + noise``, projected on the tool axis for a ``normal``
+        sensor and clipped at the saturation; ``noisy=False`` gives the noise- and bias-free
+        three-axis truth.
         """
         R = self._R
         truth = self._R_s.T @ (R.T @ (-self._f_e))
         if not noisy:
             return truth
-        return truth + self._bias + self._noise
+        reading = truth + self._bias + self._noise
+        if self.config.sensor_axes == 'normal':
+            reading = float(reading @ self._axis_s) * self._axis_s
+        limit = self.config.sensor_saturation_n
+        return np.clip(reading, -limit, limit)
 
     def contact_force_w(self, noisy: bool = False) -> Vec3:
         """Return the contact force on the UAM in W, ``f_e``, N.

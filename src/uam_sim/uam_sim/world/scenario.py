@@ -39,6 +39,8 @@ import yaml
 from .camera import CameraConfig, CameraConfigError, TagCamera
 from .disturbances import Disturbance, DISTURBANCE_KINDS, DisturbanceError, GustConfig
 from .plant import Plant, PlantConfig, PlantConfigError, SurfaceConfig
+from .realism import (REALISM_FIELDS, realism_from_mapping, RealismConfig, RealismError,
+                      THRUST_CURVES, true_plant_config)
 
 
 Vec3 = NDArray[np.float64]
@@ -114,6 +116,17 @@ CAMERA_SCHEMA = {
     'corner_jitter_px': _f(0.3, 5.0, 'per-frame corner jitter, px (DESIGN §11: >= 0.3)'),
 }
 
+_REALISM_DEFAULTS = RealismConfig()
+REALISM_SCHEMA = {
+    name: (Field('choice', choices=THRUST_CURVES if name == 'thrust_curve'
+                 else ('xyz', 'normal'), required=False,
+                 default=getattr(_REALISM_DEFAULTS, name), doc=doc)
+           if lo is None else
+           _f(lo, hi, f'{doc}, {unit}' if unit else doc, False,
+              getattr(_REALISM_DEFAULTS, name)))
+    for name, (lo, hi, unit, doc) in REALISM_FIELDS.items()
+}
+
 GUST_SCHEMA = {
     'direction_w': _v3(1e3, 'mean gust direction in W'),
     'mean_n': _f(0.0, 50.0, 'mean force, N'),
@@ -178,9 +191,13 @@ SCHEMA: Dict[str, Any] = {
     'camera_delay_frames': Field('int', 0, 50, required=False, default=1),
     'disturbance': {
         'kind': Field('choice', choices=DISTURBANCE_KINDS),
+        'std_n': _v3(50.0, 'standard deviations of random / white per axis, N (default: the '
+                     "paper's [0.05, 0.05, 0.1])", False, None),
+        'tau_s': _f(1e-3, 1e3, 'correlation time of random, s', False, 1.0),
         'gust': ('optional', GUST_SCHEMA),
     },
     'plant': PLANT_SCHEMA,
+    'realism': ('optional', REALISM_SCHEMA),
     'camera': CAMERA_SCHEMA,
     'tag': {
         'center_w': _v3(1e3, 'tag centre in W, m'),
@@ -366,12 +383,20 @@ class Scenario:
     controller: Mapping[str, Any]
     mission: MissionConfig
     source: str = ''
+    realism: RealismConfig = field(default_factory=RealismConfig)
+    disturbance_std_n: Optional[Tuple[float, float, float]] = None
+    disturbance_tau_s: float = 1.0
 
     def make_plant(self, seed: Optional[int] = None,
                    disturbance_kind: Optional[str] = None) -> Plant:
-        """Return a fresh :class:`Plant` at the start pose with this scenario's disturbance."""
+        """Return a fresh :class:`Plant` at the start pose with this scenario's disturbance.
+
+        ``plant`` is the model; the plant returned is the real vehicle
+        (``uam_sim.world.realism.true_plant_config`` with ``realism`` and the seed).
+        """
         s = self.seed if seed is None else int(seed)
-        return Plant(self.plant, self.p0_w, rot_z(self.yaw0_rad), seed=s,
+        return Plant(true_plant_config(self.plant, self.realism, s), self.p0_w,
+                     rot_z(self.yaw0_rad), seed=s,
                      disturbance=self.make_disturbance(s, disturbance_kind))
 
     def make_disturbance(self, seed: Optional[int] = None,
@@ -379,7 +404,8 @@ class Scenario:
         """Return the disturbance model (kind overridable, e.g. by a CLI flag)."""
         s = self.seed if seed is None else int(seed)
         return Disturbance(self.disturbance_kind if kind is None else kind, seed=s + 1,
-                           gust=self.gust, sample_rate_hz=self.control_hz)
+                           gust=self.gust, sample_rate_hz=self.control_hz,
+                           std_n=self.disturbance_std_n, tau_s=self.disturbance_tau_s)
 
     def make_camera(self, seed: Optional[int] = None) -> TagCamera:
         """Return the :class:`~uam_sim.world.camera.TagCamera` for the tag of this scenario."""
@@ -503,6 +529,10 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
                             retreat_m=ms['retreat_m'], trajectory=traj,
                             touch_speed_mps=ms['touch_speed_mps'],
                             slow_zone_m=ms['slow_zone_m'], f_abort_n=ms['f_abort_n'])
+    try:
+        realism = realism_from_mapping(dict(v['realism'] or {}))
+    except RealismError as exc:
+        raise ScenarioError(str(exc)) from None
     a = v['virtual_camera']['rot_zyx_deg']
     return Scenario(
         name=v['name'], description=v['description'], duration_s=v['duration_s'],
@@ -511,4 +541,6 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
         disturbance_kind=v['disturbance']['kind'], gust=gust, plant=plant, camera=camera,
         tag_center_w=tag_c, tag_R_w=tag_R, R_v=R_v,
         R_v_zyx_rad=tuple(math.radians(x) for x in a), p0_w=np.asarray(v['start']['p0_w']),
-        yaw0_rad=yaw0, controller=v['controller'], mission=mission, source=source)
+        yaw0_rad=yaw0, controller=v['controller'], mission=mission, source=source,
+        realism=realism, disturbance_std_n=v['disturbance']['std_n'],
+        disturbance_tau_s=v['disturbance']['tau_s'])

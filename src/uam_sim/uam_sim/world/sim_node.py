@@ -82,6 +82,8 @@ from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 from uam_sim.world.autopilot import SimAutopilot
 from uam_sim.world.hold import ESTIMATE_RANGES, EstimateConfig
+from uam_sim.world.plant import SENSOR_AXES
+from uam_sim.world.realism import Airframe, RealismConfig
 from uam_sim.world.scenario import load_scenario
 from uam_sim.world.sim_world import ACTUATIONS, default_world, SimWorld, world_from_scenario
 
@@ -91,8 +93,12 @@ PARAMETERS: ParamTable = {
                  'built-in paper_sim-shaped world', None, True),
     'seed': (0, 'seed of the force-sensor noise, the disturbance and the pixel noise',
              (0, 2 ** 31 - 1), True),
-    'disturbance': ('', 'none | time_varying | constant | random; empty = the '
+    'disturbance': ('', 'none | time_varying | constant | random | white; empty = the '
                     "scenario's", None, True),
+    'ideal_plant': (False, 'switch every realism term off (uam_sim.world.realism): the '
+                    'vehicle is its model', None, True),
+    'force_sensor_axes': ('', 'xyz | normal (one axis along the tool); empty = the '
+                          "scenario's", None, True),
     'actuation': ('force', 'force (subscribe cmd/force) | mavlink (SimAutopilot on '
                   'mavlink_url)', None, True),
     'mavlink_url': ('udpout:127.0.0.1:14540', 'pymavlink connection string of the '
@@ -203,9 +209,19 @@ class SimNode(Node):
         if p['disturbance']:
             world.disturbance_kind = p['disturbance']
             world.__post_init__()
+        if p['force_sensor_axes'] not in ('',) + SENSOR_AXES:
+            raise SimNodeError(f'force_sensor_axes = {p["force_sensor_axes"]!r} must be empty '
+                               f'or one of {SENSOR_AXES}')
+        if p['ideal_plant']:
+            world.realism = RealismConfig.ideal(world.realism.force_sensor_axes)
+        world.realism = world.realism.with_sensor(p['force_sensor_axes'] or None)
         self.world = world
         self.plant = world.make_plant(p['seed'])
-        self.mass_kg = world.plant_config.mass_kg
+        self.mass_kg = self.plant.config.mass_kg       # the real vehicle's (ground truth)
+        # What the graph flies with: the model's mass and the bridge's thrust calibration.
+        model_thrust = ThrustModel(mass_kg=world.plant_config.mass_kg,
+                                   hover_thrust=p['hover_thrust'], model=p['thrust_model'])
+        self.airframe = Airframe(world.realism, model_thrust, p['seed'])
         self.camera = world.make_camera(p['seed'])
         self.camera_rate_hz = p['camera_rate_hz'] or world.camera_rate_hz
         self.camera_delay_frames = p['camera_delay_frames']
@@ -232,16 +248,15 @@ class SimNode(Node):
                 Vector3Stamped, 'cmd/force', self._on_force, RELIABLE,
                 event_callbacks=SubscriptionEventCallbacks(use_default_callbacks=False))
         else:
-            model = ThrustModel(mass_kg=self.mass_kg, hover_thrust=p['hover_thrust'],
-                                model=p['thrust_model'])
             estimate = EstimateConfig(
                 position_noise_m=p['hold_position_noise_m'],
                 velocity_noise_mps=p['hold_velocity_noise_mps'],
                 drift_xy_m_per_sqrt_s=p['hold_drift_xy_m_per_sqrt_s'],
                 drift_z_m_per_sqrt_s=p['hold_drift_z_m_per_sqrt_s'])
             self._autopilot = SimAutopilot(
-                p['mavlink_url'], flavour=p['autopilot_flavour'], thrust_model=model,
-                estimate=estimate, seed=p['hold_seed'] if p['hold_seed'] >= 0 else p['seed'])
+                p['mavlink_url'], flavour=p['autopilot_flavour'], thrust_model=model_thrust,
+                estimate=estimate, seed=p['hold_seed'] if p['hold_seed'] >= 0 else p['seed'],
+                thrust_curve=self.airframe.thrust_from_normalized, hover_mass_kg=self.mass_kg)
         self._hover()
         # No QoS event handlers: each one joins the executor's wait set at every tick.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
@@ -328,7 +343,7 @@ class SimNode(Node):
                 throttle_duration_sec=2.0)
             return
         sp = thrust_vector_to_attitude(f_w, self.yaw_ref_rad, self._limits)
-        self.plant.command(sp.thrust_n, sp.q_wxyz)
+        self.airframe.command(self.plant, sp.thrust_n, sp.q_wxyz)
         self._last_cmd_s = self.plant.t_s
         self.counters['commands'] += 1
 
@@ -340,14 +355,16 @@ class SimNode(Node):
             # The autopilot lives on the ROS clock of the plant's state (what the images are
             # stamped with): its boot clock runs on through a late tick as a real one does,
             # so the bridge can put its attitude stamps on the images' time line.
-            self._autopilot.poll(self.clock_map.stamp_s(st.t_s), state.R, state.omega_b,
+            # It sends and flies its own attitude estimate (bias, noise, late: realism).
+            r_est = self.airframe.attitude_estimate(st, st.t_s)
+            self._autopilot.poll(self.clock_map.stamp_s(st.t_s), r_est, state.omega_b,
                                  position_w=state.p_w, velocity_w=state.v_w, on_ground=ground)
             self._ever_armed = self._ever_armed or self._autopilot.armed
             if not self._ever_armed:
                 self._hover()  # launch hold: hovered in place until the first arming
                 return
-            thrust, q = self._autopilot.actuation(state.R, state.p_w, state.v_w)
-            self.plant.command(thrust, q)
+            thrust, q = self._autopilot.actuation(r_est, state.p_w, state.v_w)
+            self.plant.command(thrust, self.airframe.attitude_target(q))
         elif st.t_s - self._last_cmd_s > self.command_timeout_s:
             if math.isfinite(self._last_cmd_s):
                 self.counters['command_timeouts'] += 1
@@ -386,7 +403,8 @@ class SimNode(Node):
             self._publish_frame(t_s, data)
 
     def _publish_frame(self, t_s: float, data: bytes) -> None:
-        stamp = sec_to_stamp(self.clock_map.stamp_s(t_s))
+        # The camera's clock is off the autopilot's by camera_imu_offset_s (realism).
+        stamp = sec_to_stamp(self.clock_map.stamp_s(self.airframe.camera_stamp(t_s)))
         cfg = self.camera.config
         img = Image()
         img.header.stamp = stamp

@@ -17,6 +17,7 @@ from uam_common.geometry import rot_z, rot_zyx
 from .camera import CameraConfig, TagCamera
 from .disturbances import Disturbance, DISTURBANCE_KINDS, GustConfig
 from .plant import Plant, PlantConfig, SurfaceConfig
+from .realism import RealismConfig, true_plant_config
 from .scenario import Scenario
 
 ACTUATIONS = ('force', 'mavlink')
@@ -45,6 +46,10 @@ class SimWorld:
         gust: optional fan-like gust.
         camera_rate_hz: camera frame rate, Hz.
         control_rate_hz: rate of the controller (and of the disturbance's random draws), Hz.
+        realism: how the real vehicle differs from ``plant_config``, the model
+            (``uam_sim.world.realism``).
+        disturbance_std_n: standard deviations of ``random`` / ``white`` (None: the paper's).
+        disturbance_tau_s: correlation time of ``random``, s.
     """
 
     plant_config: PlantConfig = field(default_factory=PlantConfig)
@@ -58,6 +63,9 @@ class SimWorld:
     gust: Optional[GustConfig] = None
     camera_rate_hz: float = 50.0
     control_rate_hz: float = 50.0
+    realism: RealismConfig = field(default_factory=RealismConfig)
+    disturbance_std_n: Optional[tuple] = None
+    disturbance_tau_s: float = 1.0
 
     def __post_init__(self) -> None:
         if self.disturbance_kind not in DISTURBANCE_KINDS:
@@ -69,14 +77,15 @@ class SimWorld:
                 raise SimWorldError(f'{name} = {value!r} must be in [1, 1000] Hz')
 
     def make_plant(self, seed: int) -> Plant:
-        """Return a fresh plant at the start pose, level at ``yaw0_rad``, seeded.
+        """Return a fresh plant (the real vehicle) at the start pose, level at ``yaw0_rad``.
 
         Seeds as ``uam_sim.world.scenario.Scenario``: plant ``seed``, disturbance ``seed + 1``.
         """
         disturbance = Disturbance(self.disturbance_kind, seed=seed + 1, gust=self.gust,
-                                  sample_rate_hz=self.control_rate_hz)
-        return Plant(self.plant_config, self.p0_w, rot_z(self.yaw0_rad), seed=seed,
-                     disturbance=disturbance)
+                                  sample_rate_hz=self.control_rate_hz,
+                                  std_n=self.disturbance_std_n, tau_s=self.disturbance_tau_s)
+        return Plant(true_plant_config(self.plant_config, self.realism, seed), self.p0_w,
+                     rot_z(self.yaw0_rad), seed=seed, disturbance=disturbance)
 
     def make_camera(self, seed: int) -> TagCamera:
         """Return the tag camera, seeded ``seed + 2`` (as ``Scenario.make_camera``)."""
@@ -103,4 +112,6 @@ def world_from_scenario(scn: Scenario) -> SimWorld:
                     p0_w=np.asarray(scn.p0_w, dtype=float), yaw0_rad=float(scn.yaw0_rad),
                     r_v=np.asarray(scn.R_v, dtype=float), disturbance_kind=scn.disturbance_kind,
                     gust=scn.gust, camera_rate_hz=float(scn.camera_hz),
-                    control_rate_hz=float(scn.control_hz))
+                    control_rate_hz=float(scn.control_hz), realism=scn.realism,
+                    disturbance_std_n=scn.disturbance_std_n,
+                    disturbance_tau_s=scn.disturbance_tau_s)
