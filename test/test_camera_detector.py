@@ -165,8 +165,10 @@ def test_camera_info_and_config_errors():
         CameraConfig(tag_id=10 ** 6)
     with pytest.raises(DetectorConfigError, match='refine'):
         DetectorConfig(refine='magic')
-    with pytest.raises(DetectorConfigError, match='thresh_win_px'):
-        DetectorConfig(thresh_win_px=(4, 15))
+    with pytest.raises(DetectorConfigError, match='thresh_win_min_px'):
+        DetectorConfig(thresh_win_min_px=4)
+    with pytest.raises(DetectorConfigError, match='thresh_win_min_px'):
+        DetectorConfig(thresh_win_min_px=17)
 
 
 def test_cores_do_not_import_rclpy():

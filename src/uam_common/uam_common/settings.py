@@ -9,7 +9,8 @@ fields are derived:
 - :func:`param_table`: the node parameter table (``name: (default, description with unit,
   (lo, hi) or None, read_only)``, the input of ``uam_common.ros.node.declare_table``;
   ``read_only = not tunable``);
-- :func:`params_of`: the flat parameter values of an instance;
+- :func:`params_of`: the flat parameter values of an instance, :func:`from_params` the
+  instance of flat parameter values;
 - :func:`check_params_file`: a params file key that no node declares is an error naming the
   file and the key;
 - the scenario schema fields that map to a core setting (``uam_sim.world.scenario`` builds
@@ -21,8 +22,9 @@ rotation matrix whose parameter is three angles: ``param`` and ``param_default``
 A nested settings dataclass (:func:`settings_group`) is flattened into the parameter table.
 """
 
-from dataclasses import dataclass, field, fields, is_dataclass, MISSING
+from dataclasses import dataclass, field, fields, is_dataclass, MISSING, replace
 import math
+import numbers
 from typing import Any, Callable, Dict, Iterable, Iterator, Mapping, Optional, Tuple, Type
 
 from .errors import ConfigError
@@ -122,6 +124,21 @@ def settings_group(cls: Type[Any]) -> Any:
     return field(default_factory=cls, metadata={GROUP: cls})
 
 
+def same_as(cls: Type[Any], name: str, default: Any = None, **changes: Any) -> Any:
+    """Return a field declared like field ``name`` of ``cls`` (its range, unit, doc, default).
+
+    For a core that takes a value declared elsewhere (the vehicle mass of
+    ``uam_common.vehicle.VehicleSettings``): ``changes`` replace parts of the metadata
+    (``ros=False``: not a parameter of this class's table); ``default=MISSING`` makes the
+    field required.
+    """
+    meta = replace(spec_of(cls, name), **changes)
+    if default is None:
+        default = default_of(cls, name)
+    md = {SETTING: meta}
+    return field(metadata=md) if default is MISSING else field(default=default, metadata=md)
+
+
 def spec_of(cls: Type[Any], name: str) -> Setting:
     """Return the :class:`Setting` of field ``name`` of ``cls``."""
     for f in fields(cls):
@@ -142,13 +159,13 @@ def default_of(cls: Type[Any], name: str) -> Any:
 
 
 def _check_number(name: str, value: Any, s: Setting, integer: bool) -> None:
+    if integer and (isinstance(value, bool) or not isinstance(value, numbers.Integral)):
+        raise ConfigError(f'{name} = {value!r} must be an integer in {s.allowed()}')
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         try:
             value = float(value)
         except (TypeError, ValueError):
             raise ConfigError(f'{name} = {value!r} is not a number') from None
-    if integer and float(value) != int(value):
-        raise ConfigError(f'{name} = {value!r} must be an integer')
     v = float(value)
     if not math.isfinite(v):
         raise ConfigError(f'{name} = {value!r} must be finite')
@@ -238,6 +255,11 @@ def param_table(cls: Type[Any], exclude: Iterable[str] = ()) -> Dict[str, ParamS
     return out
 
 
+def param_names(cls: Type[Any]) -> Dict[str, str]:
+    """Return ``{field name: parameter name}`` of the settings of ``cls`` whose names differ."""
+    return {path[-1]: pname for pname, path, _ in _walk(cls) if pname != path[-1]}
+
+
 def tunable_names(cls: Type[Any]) -> Tuple[str, ...]:
     """Return the parameter names of the settings of ``cls`` that may change at run time."""
     return tuple(pname for pname, _, s in _walk(cls) if s.tunable)
@@ -254,6 +276,31 @@ def params_of(instance: Any) -> Dict[str, Any]:
             value = getattr(value, part)
         out[pname] = _param_value(value, s)
     return out
+
+
+def from_params(cls: Type[Any], values: Mapping[str, Any], **extra: Any) -> Any:
+    """Return ``cls`` built from flat parameter values (missing ones keep the defaults).
+
+    Every ROS setting of ``cls`` (nested groups included) is read under its parameter name;
+    a ``kind='other'`` setting (a matrix given as angles) must come through ``extra``, which
+    also gives fields that are not parameters.
+
+    Raises:
+        ConfigError (the class's own subclass): from the class's validation.
+    """
+    kwargs: Dict[str, Any] = {}
+    for f in fields(cls):
+        if GROUP in f.metadata:
+            kwargs[f.name] = from_params(f.metadata[GROUP], values)
+            continue
+        s = f.metadata.get(SETTING)
+        if s is None or not s.ros or s.kind == 'other':
+            continue
+        pname = s.param or f.name
+        if pname in values:
+            kwargs[f.name] = values[pname]
+    kwargs.update(extra)
+    return cls(**kwargs)
 
 
 def check_params_file(path: str, data: Any, declared: Callable[[str], Optional[Iterable[str]]]

@@ -2,16 +2,19 @@
 
 - ``DropTally``: per-reason drop counters with a per-reason 2 s warning throttle (the node
   shell's ``uam_common.ros.inputs.DropCounter`` sends the warnings to its logger);
-- ``StampGate``: refuses stamps in the future of the node clock or out of order;
+- ``StampGate``: refuses stamps in the future of the node clock or out of order; its
+  setting ``max_future_s`` is declared once, in ``StampSettings`` (every node has it);
 - ``MomentPairs``: matches ``image_moments`` and ``image_moments/rate`` samples by stamp
   (the observer and the controller both pair them).
 """
 
+from dataclasses import dataclass
 import math
 import time
 from typing import Callable, Dict, Optional, Tuple
 
 from numpy.typing import NDArray
+from uam_common.settings import setting, validate
 
 WARN_THROTTLE_S = 2.0
 
@@ -37,6 +40,18 @@ class DropTally:
         if now - self._last_warn.get(reason, -math.inf) >= self._throttle_s:
             self._last_warn[reason] = now
             self._warn(f'dropped ({reason}, {self.counts[reason]} so far): {detail}')
+
+
+@dataclass(frozen=True)
+class StampSettings:
+    """The setting of every node's ``StampGate``."""
+
+    max_future_s: float = setting(0.5, lo=0.0, hi=60.0, unit='s',
+                                  doc='messages stamped further ahead of the node clock are '
+                                      'dropped')
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 class StampGate:

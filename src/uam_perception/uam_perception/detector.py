@@ -38,6 +38,8 @@ from typing import Dict, Optional, Tuple
 
 import cv2
 import numpy as np
+from uam_common.errors import ConfigError
+from uam_common.settings import setting, validate
 
 _REFINE = {
     'edge': cv2.aruco.CORNER_REFINE_NONE,
@@ -76,8 +78,14 @@ def _grown_box(pts: np.ndarray, margin_px: float,
             min(h, int(math.ceil(hi[1] + margin_px)) + 1))
 
 
-class DetectorConfigError(ValueError):
+class DetectorConfigError(ConfigError):
     """A detector setting is invalid; the message names the field, the value and the range."""
+
+
+def _odd(name: str, value: int) -> None:
+    if value % 2 == 0:
+        raise DetectorConfigError(f'{name} = {value!r} must be odd (an adaptive-threshold '
+                                  'window)')
 
 
 @dataclass(frozen=True)
@@ -86,16 +94,18 @@ class DetectorConfig:
 
     Attributes:
         family: cv2.aruco dictionary name, e.g. 'DICT_APRILTAG_36h11'.
-        tag_id: id to report, or -1 for the first marker found.
+        tag_id: id to report, or -1 for the first marker found (below the dictionary size).
         refine: corner refinement, one of 'edge', 'none', 'subpix', 'contour', 'apriltag'.
+        edge_samples: normals sampled per edge by the edge refinement, [3, 100].
         subpix_win_px: half window of the sub-pixel refinement, px, [1, 20].
         roi_margin_px: fixed margin of the tracking region, px, [0, 1000].
         roi_margin_frac: margin of the tracking region relative to the tag size, [0, 5].
         track: search around the last detection first.
         min_side_px: smallest accepted marker side, px, [4, 1000].
-        thresh_win_px: smallest and largest adaptive-threshold window, px, odd, [3, 99];
-            windows are tried from the smallest in steps of 10 px (cv2.aruco's defaults
-            are (3, 23); two windows halve the search time).
+        thresh_win_min_px, thresh_win_max_px: smallest and largest adaptive-threshold
+            window, px, odd, [3, 99], min <= max; windows are tried from the smallest in
+            steps of 10 px (cv2.aruco's defaults are (3, 23); two windows halve the search
+            time). ``thresh_win_px`` is the pair.
         roi_thresh_win_px: the single adaptive-threshold window used in the tracking region,
             px, odd, [3, 99] (one pass: 2-3x faster; a miss falls back to the full search).
         reacquire_decimation: shrink factor of the reacquisition search, integer [1, 8];
@@ -106,76 +116,59 @@ class DetectorConfig:
             the cost; the corners come from the full-resolution search anyway).
     """
 
-    family: str = 'DICT_APRILTAG_36h11'
-    tag_id: int = 0
-    refine: str = 'edge'
-    edge_samples: int = 12
-    subpix_win_px: int = 4
-    roi_margin_px: float = 24.0
-    roi_margin_frac: float = 0.5
-    track: bool = True
-    min_side_px: float = 8.0
-    thresh_win_px: Tuple[int, int] = (5, 15)
-    roi_thresh_win_px: int = 7
-    reacquire_decimation: int = 2
-    reacquire_thresh_win_px: int = 3
+    family: str = setting('DICT_APRILTAG_36h11', doc='cv2.aruco dictionary of the tag')
+    tag_id: int = setting(0, lo=-1, hi=4095, doc='id of the tag to track, -1 = the first one '
+                                                 'found')
+    refine: str = setting('edge', choices=tuple(_REFINE),
+                          doc='corner refinement: edge | none | subpix | contour | apriltag')
+    edge_samples: int = setting(12, lo=3, hi=100,
+                                doc='normals sampled per edge by the edge refinement')
+    subpix_win_px: int = setting(4, lo=1, hi=20, unit='px',
+                                 doc='half window of the sub-pixel refinement')
+    roi_margin_px: float = setting(24.0, lo=0.0, hi=1000.0, unit='px',
+                                   doc='fixed margin of the tracking region')
+    roi_margin_frac: float = setting(0.5, lo=0.0, hi=5.0,
+                                     doc='tracking-region margin relative to the tag size')
+    track: bool = setting(True, doc='search around the last detection first')
+    min_side_px: float = setting(8.0, lo=4.0, hi=1000.0, unit='px',
+                                 doc='smallest accepted tag side')
+    thresh_win_min_px: int = setting(5, lo=3, hi=99, unit='px',
+                                     doc='smallest adaptive-threshold window (odd)')
+    thresh_win_max_px: int = setting(15, lo=3, hi=99, unit='px',
+                                     doc='largest adaptive-threshold window (odd)')
+    roi_thresh_win_px: int = setting(7, lo=3, hi=99, unit='px', ros=False,
+                                     doc='adaptive-threshold window of the tracking region '
+                                         '(odd)')
+    reacquire_decimation: int = setting(2, lo=1, hi=8,
+                                        doc='shrink factor of the search after a lost track '
+                                            '(1 = the full-frame search only)')
+    reacquire_thresh_win_px: int = setting(3, lo=3, hi=99, unit='px',
+                                           doc='adaptive-threshold window of that decimated '
+                                               'search (odd)')
 
     def __post_init__(self) -> None:
-        if not isinstance(self.family, str) or not self.family.startswith('DICT_') or \
-                not hasattr(cv2.aruco, self.family):
+        validate(self, DetectorConfigError)
+        if not self.family.startswith('DICT_') or not hasattr(cv2.aruco, self.family):
             raise DetectorConfigError(
                 f'family = {self.family!r} is not a cv2.aruco dictionary name (DICT_...)')
         n_ids = int(cv2.aruco.getPredefinedDictionary(
             getattr(cv2.aruco, self.family)).bytesList.shape[0])
-        if isinstance(self.tag_id, bool) or not isinstance(self.tag_id, (int, np.integer)) \
-                or not -1 <= int(self.tag_id) < n_ids:
+        if self.tag_id >= n_ids:
             raise DetectorConfigError(
-                f'tag_id = {self.tag_id!r} is outside the allowed range [-1, {n_ids - 1}]')
-        if self.refine not in _REFINE:
+                f'tag_id = {self.tag_id!r} is outside the allowed range [-1, {n_ids - 1}] '
+                f'of {self.family}')
+        for name in ('thresh_win_min_px', 'thresh_win_max_px', 'roi_thresh_win_px',
+                     'reacquire_thresh_win_px'):
+            _odd(name, getattr(self, name))
+        if self.thresh_win_min_px > self.thresh_win_max_px:
             raise DetectorConfigError(
-                f'refine = {self.refine!r} must be one of {sorted(_REFINE)}')
-        if isinstance(self.subpix_win_px, bool) or not isinstance(
-                self.subpix_win_px, (int, np.integer)) or not 1 <= self.subpix_win_px <= 20:
-            raise DetectorConfigError(
-                f'subpix_win_px = {self.subpix_win_px!r} is outside the allowed range [1, 20]')
-        if isinstance(self.edge_samples, bool) or not isinstance(
-                self.edge_samples, (int, np.integer)) or not 3 <= self.edge_samples <= 100:
-            raise DetectorConfigError(
-                f'edge_samples = {self.edge_samples!r} is outside the allowed range [3, 100]')
-        for name, lo, hi in (('roi_margin_px', 0.0, 1000.0), ('roi_margin_frac', 0.0, 5.0),
-                             ('min_side_px', 4.0, 1000.0)):
-            v = getattr(self, name)
-            try:
-                ok = math.isfinite(float(v)) and lo <= float(v) <= hi
-            except (TypeError, ValueError):
-                ok = False
-            if not ok:
-                raise DetectorConfigError(
-                    f'{name} = {v!r} is outside the allowed range [{lo}, {hi}]')
-        tw = self.thresh_win_px
-        if not isinstance(tw, (tuple, list)) or len(tw) != 2 or any(
-                isinstance(x, bool) or not isinstance(x, (int, np.integer)) or x % 2 == 0
-                or not 3 <= x <= 99 for x in tw) or tw[0] > tw[1]:
-            raise DetectorConfigError(
-                f'thresh_win_px = {tw!r} must be two odd integers in [3, 99], min <= max')
-        object.__setattr__(self, 'thresh_win_px', (int(tw[0]), int(tw[1])))
-        rw = self.roi_thresh_win_px
-        if isinstance(rw, bool) or not isinstance(rw, (int, np.integer)) or rw % 2 == 0 \
-                or not 3 <= rw <= 99:
-            raise DetectorConfigError(
-                f'roi_thresh_win_px = {rw!r} must be an odd integer in [3, 99]')
-        rd = self.reacquire_decimation
-        if isinstance(rd, bool) or not isinstance(rd, (int, np.integer)) or not 1 <= rd <= 8:
-            raise DetectorConfigError(
-                f'reacquire_decimation = {rd!r} is outside the allowed range [1, 8] (integer)')
-        object.__setattr__(self, 'reacquire_decimation', int(rd))
-        aw = self.reacquire_thresh_win_px
-        if isinstance(aw, bool) or not isinstance(aw, (int, np.integer)) or aw % 2 == 0 \
-                or not 3 <= aw <= 99:
-            raise DetectorConfigError(
-                f'reacquire_thresh_win_px = {aw!r} must be an odd integer in [3, 99]')
-        if not isinstance(self.track, bool):
-            raise DetectorConfigError(f'track = {self.track!r} must be true or false')
+                f'thresh_win_min_px = {self.thresh_win_min_px} must be <= thresh_win_max_px '
+                f'= {self.thresh_win_max_px}')
+
+    @property
+    def thresh_win_px(self) -> Tuple[int, int]:
+        """Return ``(thresh_win_min_px, thresh_win_max_px)``, px."""
+        return (int(self.thresh_win_min_px), int(self.thresh_win_max_px))
 
 
 class TagDetector:

@@ -32,7 +32,9 @@ Topics (relative names; QoS per topic in ``uam_common.ros.qos``):
         ``image_moments`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates,
         moments rate, drop counters, corners latency (p50, max).
 
-Parameters: see ``PARAMETERS`` and ``config/image_moments.yaml``. Frames: ``r_v_zyx_rad``
+Parameters: ``PARAMETERS``, generated from ``MomentsConfig``, ``RateEstimatorConfig``, the
+vehicle-wide ``uam_common.vehicle.VehicleSettings``, ``ImageMomentsNodeSettings`` and
+``StampSettings``; see ``config/image_moments.yaml``. Frames: ``r_v_zyx_rad``
 (R_v = Rz(a) Ry(b) Rx(c) in W), ``r_c_zyx_rad`` (camera optical frame in base_link),
 ``sensor_rotation_zyx_rad`` (force sensor in base_link); all read-only.
 
@@ -47,7 +49,7 @@ together with newer ones), ``projection`` (corner behind the virtual image plane
 """
 
 from collections import deque
-import math
+from dataclasses import dataclass
 import sys
 from typing import Any, Deque, Optional, Sequence, Tuple
 
@@ -64,52 +66,42 @@ from uam_common.geometry import quat_to_rot, rot_zyx
 from uam_common.ros.conversions import all_finite, array_to_vector3, stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import camera_info_problem, DropCounter, InputCache
-from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node
+from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATEST, RELIABLE
-from uam_common.stamps import StampGate
+from uam_common.settings import from_params, setting
+from uam_common.stamps import StampGate, StampSettings
+from uam_common.vehicle import vehicle_params
 from uam_perception.moments import image_moments, MomentsConfig, MomentsConfigError
 from uam_perception.rate_estimator import (RateEstimator, RateEstimatorConfig,
                                            RateEstimatorConfigError)
 from uam_perception.virtual_camera import camera_to_virtual, corners_to_virtual, ProjectionError
 
-_PI = math.pi
+@dataclass(frozen=True)
+class ImageMomentsNodeSettings:
+    """The node shell's own settings: the model input and the attitude at the image stamp."""
+
+    use_model_input: bool = setting(True, doc='drive the q_dot estimator by (11) with '
+                                              'cmd/force, contact_wrench and disturbance')
+    model_input_timeout_s: float = setting(0.2, lo=1e-3, hi=10.0, unit='s',
+                                           doc='model inputs older than this are left out')
+    imu_buffer_s: float = setting(1.0, lo=0.01, hi=60.0, unit='s',
+                                  doc='IMU attitude history kept (covers the latency budget)')
+    attitude_tolerance_s: float = setting(0.05, lo=1e-4, hi=5.0, unit='s',
+                                          doc='largest distance of an IMU sample from the '
+                                              'corners stamp when not interpolating '
+                                              '(extrapolation past the newest sample '
+                                              'included)')
+    max_attitude_gap_s: float = setting(0.2, lo=1e-4, hi=5.0, unit='s',
+                                        doc='longest gap between two IMU samples that the '
+                                            'attitude is interpolated across')
+    attitude_wait_s: float = setting(0.2, lo=0.0, hi=1.0, unit='s',
+                                     doc='corners wait at most this long for an IMU sample at '
+                                         'or after their stamp, to interpolate (0 = never '
+                                         'wait)')
 
 
-PARAMETERS: ParamTable = {
-    'focal_px': (220.0, 'virtual camera focal length c, px', (1e-3, 1e5), True),
-    'tag_size_m': (0.1, 'side of the square tag (outer black border), m', (1e-4, 100.0), True),
-    'z_star_m': (0.35, 'reference depth z* of (7), m', (1e-4, 100.0), True),
-    'a_star_px2': (0.0, 'reference a* of (7)-(8), px^2; 0 = 2 c^2 s^2 / z*^2', (0.0, 1e12),
-                   True),
-    'r_v_zyx_rad': ([-_PI / 2, 0.0, _PI], 'virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) '
-                    'in W, rad', None, True),
-    'r_c_zyx_rad': ([-_PI / 2, 0.0, _PI], 'camera optical frame in base_link, Rotzyx, rad',
-                    None, True),
-    'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
-                                'rad (zero: the wrench is in FLU)', None, True),
-    'mass_kg': (1.5, 'UAM mass m of the model (11), kg', (1e-3, 1000.0), True),
-    'use_model_input': (True, 'drive the q_dot estimator by (11) with cmd/force, '
-                        'contact_wrench and disturbance', None, True),
-    'model_input_timeout_s': (0.2, 'model inputs older than this are left out, s',
-                              (1e-3, 10.0), True),
-    'accel_noise_mps2': (0.8, 'estimator: unmodelled acceleration std, m/s^2', (1e-6, 1e3),
-                         True),
-    'meas_noise_m': (0.002, 'estimator: moment measurement std, m', (1e-7, 10.0), True),
-    'max_gap_s': (0.5, 'estimator: a longer gap restarts it, s', (1e-3, 60.0), True),
-    'init_rate_std_mps': (0.5, 'estimator: q_dot std after a restart, m/s', (1e-6, 100.0),
-                          True),
-    'imu_buffer_s': (1.0, 'IMU attitude history kept (covers the latency budget), s',
-                     (0.01, 60.0), True),
-    'attitude_tolerance_s': (0.05, 'largest distance of an IMU sample from the corners '
-                             'stamp when not interpolating (extrapolation past the newest '
-                             'sample included), s', (1e-4, 5.0), True),
-    'max_attitude_gap_s': (0.2, 'longest gap between two IMU samples that the attitude is '
-                           'interpolated across, s', (1e-4, 5.0), True),
-    'attitude_wait_s': (0.2, 'corners wait at most this long for an IMU sample at or after '
-                        'their stamp, to interpolate (0 = never wait), s', (0.0, 1.0), True),
-    'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
-                     (0.0, 60.0), True),
-}
+PARAMETERS: ParamTable = settings_table(MomentsConfig, RateEstimatorConfig, vehicle_params(),
+                                        ImageMomentsNodeSettings, StampSettings)
 
 
 class ImageMomentsNode(Node):
@@ -123,12 +115,8 @@ class ImageMomentsNode(Node):
         super().__init__('image_moments', **kwargs)
         p = declare_table(self, PARAMETERS)
         try:
-            self.moments_config = MomentsConfig(
-                focal_px=p['focal_px'], tag_size_m=p['tag_size_m'], z_star_m=p['z_star_m'],
-                a_star_px2=p['a_star_px2'] if p['a_star_px2'] > 0.0 else None)
-            self.estimator = RateEstimator(RateEstimatorConfig(
-                accel_noise_mps2=p['accel_noise_mps2'], meas_noise_m=p['meas_noise_m'],
-                max_gap_s=p['max_gap_s'], init_rate_std_mps=p['init_rate_std_mps']))
+            self.moments_config = from_params(MomentsConfig, p)
+            self.estimator = RateEstimator(from_params(RateEstimatorConfig, p))
         except (MomentsConfigError, RateEstimatorConfigError) as exc:
             raise NodeConfigError(str(exc)) from None
         self.r_v = rot_zyx(*p['r_v_zyx_rad'])

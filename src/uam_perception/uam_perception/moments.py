@@ -8,14 +8,15 @@ so ``qz`` is the depth and ``q`` is the tag centroid relative to the camera in V
 
 from dataclasses import dataclass
 import math
-from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
+from uam_common.errors import ConfigError
+from uam_common.settings import setting, validate
 
 
-class MomentsConfigError(ValueError):
-    """Invalid moment settings; the message names the field and the allowed range."""
+class MomentsConfigError(ConfigError):
+    """Invalid moment settings; the message names the field, the value and the range."""
 
 
 @dataclass(frozen=True)
@@ -26,27 +27,26 @@ class MomentsConfig:
         focal_px: virtual camera focal length ``c``, px (> 0).
         tag_size_m: side ``s`` of the square tag, m (> 0); gives ``a*`` at ``z*``.
         z_star_m: reference depth ``z*``, m (> 0).
-        a_star_px2: reference ``a*`` (px^2); None derives it from ``tag_size_m`` (8).
+        a_star_px2: reference ``a*`` (px^2); 0 (or None) derives it from ``tag_size_m`` (8).
     """
 
-    focal_px: float = 220.0
-    tag_size_m: float = 0.1
-    z_star_m: float = 0.35
-    a_star_px2: Optional[float] = None
+    focal_px: float = setting(220.0, lo=1e-3, hi=1e5, unit='px',
+                              doc='virtual camera focal length c')
+    tag_size_m: float = setting(0.1, lo=1e-4, hi=100.0, unit='m',
+                                doc='side of the square tag (outer black border)')
+    z_star_m: float = setting(0.35, lo=1e-4, hi=100.0, unit='m', doc='reference depth z* of (7)')
+    a_star_px2: float = setting(0.0, lo=0.0, hi=1e12, unit='px^2',
+                                doc='reference a* of (7)-(8); 0 = 2 c^2 s^2 / z*^2')
 
     def __post_init__(self) -> None:
-        for name in ('focal_px', 'tag_size_m', 'z_star_m'):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0.0:
-                raise MomentsConfigError(f'{name} = {v!r} must be a finite number > 0')
-        if self.a_star_px2 is not None and (not np.isfinite(self.a_star_px2)
-                                            or self.a_star_px2 <= 0.0):
-            raise MomentsConfigError(f'a_star_px2 = {self.a_star_px2!r} must be finite and > 0')
+        if self.a_star_px2 is None:
+            object.__setattr__(self, 'a_star_px2', 0.0)
+        validate(self, MomentsConfigError)
 
     @property
     def a_star(self) -> float:
-        """Return ``a*`` (px^2): given, or ``2 c^2 s^2 / z*^2`` for the square tag (8)."""
-        if self.a_star_px2 is not None:
+        """Return ``a*`` (px^2): given (> 0), or ``2 c^2 s^2 / z*^2`` for the square tag (8)."""
+        if self.a_star_px2 > 0.0:
             return float(self.a_star_px2)
         return 2.0 * self.focal_px ** 2 * self.tag_size_m ** 2 / self.z_star_m ** 2
 

@@ -15,11 +15,13 @@ from typing import Optional
 import numpy as np
 from numpy.typing import NDArray
 
+from uam_common.errors import ConfigError
 from uam_common.geometry import vec3_floats
+from uam_common.settings import setting, validate
 
 
-class RateEstimatorConfigError(ValueError):
-    """Invalid estimator settings; the message names the field and the allowed range."""
+class RateEstimatorConfigError(ConfigError):
+    """Invalid estimator settings; the message names the field, the value and the range."""
 
 
 @dataclass(frozen=True)
@@ -33,16 +35,17 @@ class RateEstimatorConfig:
         init_rate_std_mps: initial std of ``q_dot`` after a (re)start, m/s.
     """
 
-    accel_noise_mps2: float = 0.8
-    meas_noise_m: float = 0.002
-    max_gap_s: float = 0.5
-    init_rate_std_mps: float = 0.5
+    accel_noise_mps2: float = setting(0.8, lo=1e-6, hi=1e3, unit='m/s^2',
+                                      doc='estimator: unmodelled acceleration std')
+    meas_noise_m: float = setting(0.002, lo=1e-7, hi=10.0, unit='m',
+                                  doc='estimator: moment measurement std')
+    max_gap_s: float = setting(0.5, lo=1e-3, hi=60.0, unit='s',
+                               doc='estimator: a longer gap restarts it')
+    init_rate_std_mps: float = setting(0.5, lo=1e-6, hi=100.0, unit='m/s',
+                                       doc='estimator: q_dot std after a restart')
 
     def __post_init__(self) -> None:
-        for name in ('accel_noise_mps2', 'meas_noise_m', 'max_gap_s', 'init_rate_std_mps'):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not np.isfinite(v) or v <= 0.0:
-                raise RateEstimatorConfigError(f'{name} = {v!r} must be a finite number > 0')
+        validate(self, RateEstimatorConfigError)
 
 
 class RateEstimator:

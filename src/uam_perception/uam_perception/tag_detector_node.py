@@ -21,8 +21,10 @@ Topics (relative names):
         ``tag_detector`` (``uam_common.ros.diagnostics.NodeDiagnostics``): image and corners
         rates, drop counters, image latency (p50, max).
 
-Parameters: see ``PARAMETERS`` (units and ranges in each description) and
-``config/tag_detector.yaml``; all read-only (they build the detector).
+Parameters: ``PARAMETERS``, generated from the settings dataclasses ``DetectorConfig``,
+``TagDetectorNodeSettings`` and ``StampSettings`` (units and ranges in each description; it
+uses no vehicle-wide value, see ``uam_common.vehicle``); see
+``config/tag_detector.yaml``. All read-only (they build the detector).
 
 Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
 ``bad_encoding``, ``bad_size``, ``future_stamp`` (more than ``max_future_s`` ahead of the
@@ -34,6 +36,7 @@ The node helpers it uses (parameter tables, drop counters, stamp gate, ``run_nod
 in ``uam_common.ros`` (``node``, ``inputs``, ``diagnostics``).
 """
 
+from dataclasses import dataclass
 import sys
 from typing import Optional, Sequence, Tuple
 
@@ -47,39 +50,27 @@ from uam_common.errors import NodeConfigError
 from uam_common.ros.conversions import stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import camera_info_problem, DropCounter
-from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node
+from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATEST, RELIABLE, SENSOR
-from uam_common.stamps import StampGate
+from uam_common.settings import from_params, setting
+from uam_common.stamps import StampGate, StampSettings
 from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
 from uam_perception.image_codec import (decode_gray, encode_mono8, ImageSizeError,
                                         UnsupportedEncodingError)
 
-PARAMETERS: ParamTable = {
-    'family': ('DICT_APRILTAG_36h11', 'cv2.aruco dictionary of the tag', None, True),
-    'tag_id': (0, 'id of the tag to track, -1 = the first one found', (-1, 4095), True),
-    'refine': ('edge', 'corner refinement: edge | none | subpix | contour | apriltag', None,
-               True),
-    'edge_samples': (12, 'normals sampled per edge by the edge refinement', (3, 100), True),
-    'subpix_win_px': (4, 'half window of the sub-pixel refinement, px', (1, 20), True),
-    'roi_margin_px': (24.0, 'fixed margin of the tracking region, px', (0.0, 1000.0), True),
-    'roi_margin_frac': (0.5, 'tracking-region margin relative to the tag size', (0.0, 5.0),
-                        True),
-    'track': (True, 'search around the last detection first', None, True),
-    'min_side_px': (8.0, 'smallest accepted tag side, px', (4.0, 1000.0), True),
-    'thresh_win_min_px': (5, 'smallest adaptive-threshold window, px (odd)', (3, 99), True),
-    'thresh_win_max_px': (15, 'largest adaptive-threshold window, px (odd)', (3, 99), True),
-    'publish_debug_image': (False, 'publish tag/debug_image (mono8 with the corners)', None,
-                            True),
-    'reacquire_decimation': (2, 'shrink factor of the search after a lost track (1 = the '
-                             'full-frame search only)', (1, 8), True),
-    'reacquire_thresh_win_px': (3, 'adaptive-threshold window of that decimated search, px '
-                                '(odd)', (3, 99), True),
-    'max_future_s': (0.5, 'images stamped further ahead of the node clock are dropped, s',
-                     (0.0, 60.0), True),
-    'max_input_age_s': (0.5, 'images older than this (node clock minus stamp) are skipped, '
-                        's (default: the tag-loss time t_lost_s of the controller)',
-                        (0.001, 60.0), True),
-}
+@dataclass(frozen=True)
+class TagDetectorNodeSettings:
+    """The node shell's own settings (the detector's are ``DetectorConfig``)."""
+
+    publish_debug_image: bool = setting(False, doc='publish tag/debug_image (mono8 with the '
+                                                   'corners)')
+    max_input_age_s: float = setting(0.5, lo=0.001, hi=60.0, unit='s',
+                                     doc='images older than this (node clock minus stamp) '
+                                         'are skipped (default: the tag-loss time t_lost_s '
+                                         'of the controller)')
+
+
+PARAMETERS: ParamTable = settings_table(DetectorConfig, TagDetectorNodeSettings, StampSettings)
 
 
 class TagDetectorNode(Node):
@@ -93,14 +84,7 @@ class TagDetectorNode(Node):
         super().__init__('tag_detector', **kwargs)
         p = declare_table(self, PARAMETERS)
         try:
-            cfg = DetectorConfig(
-                family=p['family'], tag_id=p['tag_id'], refine=p['refine'],
-                edge_samples=p['edge_samples'], subpix_win_px=p['subpix_win_px'],
-                roi_margin_px=p['roi_margin_px'], roi_margin_frac=p['roi_margin_frac'],
-                track=p['track'], min_side_px=p['min_side_px'],
-                thresh_win_px=(p['thresh_win_min_px'], p['thresh_win_max_px']),
-                reacquire_decimation=p['reacquire_decimation'],
-                reacquire_thresh_win_px=p['reacquire_thresh_win_px'])
+            cfg = from_params(DetectorConfig, p)
         except DetectorConfigError as exc:
             raise NodeConfigError(str(exc)) from None
         self.detector = TagDetector(cfg)

@@ -62,13 +62,19 @@ def settings_table(*settings: Any, exclude: Sequence[str] = ()) -> ParamTable:
     """Return the ``declare_table`` input of settings dataclasses (``uam_common.settings``).
 
     Each field gives one parameter: its default, the description with its unit, its range
-    (``FloatingPointRange`` / ``IntegerRange``) and ``read_only = not tunable``; a name
-    that two classes declare is taken from the first.
+    (``FloatingPointRange`` / ``IntegerRange``) and ``read_only = not tunable``. An item may
+    also be a table already generated (``uam_common.vehicle.vehicle_params('mass_kg')``).
+
+    Raises:
+        ValueError: when two items declare the same name (a setting is declared once).
     """
     out: ParamTable = {}
-    for cls in settings:
-        for name, spec in param_table(cls, exclude).items():
-            out.setdefault(name, spec)
+    for item in settings:
+        table = item if isinstance(item, dict) else param_table(item, exclude)
+        for name, spec in table.items():
+            if name in out:
+                raise ValueError(f'parameter {name} is declared twice')
+            out[name] = spec
     return out
 
 
