@@ -11,7 +11,7 @@ sim:
     mavlink_url: 'udpout:127.0.0.1:14540'   # the bridge listens with udpin on this port
     autopilot_flavour: 'px4'         # px4 | ardupilot
     hover_thrust: 0.5                # must match mavlink_bridge's thrust model
-    thrust_model: 'linear'
+    thrust_model: 'quadratic'
     # mavlink: the autopilot's own position/velocity estimate its hold modes fly on
     hold_position_noise_m: 0.03      # white noise per axis (GNSS-like)
     hold_velocity_noise_mps: 0.03

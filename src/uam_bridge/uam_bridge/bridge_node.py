@@ -41,8 +41,9 @@ timer, and so does this node):
     without awaiting it and fails sending the coroutine as the response (TypeError), so
     the answer cannot wait for the ACK without blocking the callback.
 
-Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
-``config/mavlink_bridge.yaml``. Structural ones (connection, ids, key) are read-only.
+Parameters: ``PARAMETERS``, generated from ``LinkConfig``, the vehicle-wide ``mass_kg``
+(``uam_common.vehicle``), ``ThrustModel`` and ``BridgeNodeSettings`` (units and ranges in
+each description); see ``config/mavlink_bridge.yaml``. Structural ones (connection, ids, key) are read-only.
 
 Hand-over (docs/safety.md): subscribes ``controller/mode`` (std_msgs/String, LATCHED).
 When the controller enters ``HANDOVER`` (it stopped commanding: no image for
@@ -79,59 +80,27 @@ from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         sec_to_stamp, vector3_to_array)
 from uam_common.ros.diagnostics import NodeDiagnostics
-from uam_common.ros.node import declare_table, ParamTable, run_node
+from uam_common.ros.node import declare_table, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATCHED, RELIABLE
+from uam_common.settings import from_params, param_names, setting
 from uam_common.thrust_model import ThrustModel
+from uam_common.vehicle import vehicle_params
 
-# name: (default, description, range (lo, hi) or None, read_only); the type is the default's
-PARAMETERS: ParamTable = {
-    'fcu_url': ('udpin:0.0.0.0:14540',
-                'pymavlink connection string: udpin:host:port, udpout:host:port, '
-                'tcp:host:port, or a serial device (with baud)', None, True),
-    'baud': (921600, 'serial baud rate, bit/s', (1200, 12000000), True),
-    'autopilot': ('auto', 'auto (from the heartbeat) | px4 | ardupilot', None, True),
-    'target_system': (0, 'autopilot system id, 0 = from its first heartbeat', (0, 255),
-                      True),
-    'target_component': (1, 'autopilot component id', (0, 255), True),
-    'source_system': (1, 'our MAVLink system id', (1, 255), True),
-    'source_component': (191, 'our MAVLink component id (191 = onboard computer)',
-                         (1, 255), True),
-    'mass_kg': (1.5, 'vehicle mass, kg', (0.001, 1000.0), True),
-    'hover_thrust': (0.5, 'normalised thrust at hover, 0..1 (PX4 MPC_THR_HOVER, '
-                     'ArduPilot MOT_THST_HOVER)', (0.01, 0.99), True),
-    'thrust_model': ('quadratic', 'linear (thrust ~ u) | quadratic (thrust ~ u^2, rotor '
-                     'thrust in a speed command)', None, True),
-    'setpoint_rate_hz': (50.0, 'minimum SET_ATTITUDE_TARGET rate, Hz', (5.0, 500.0),
-                         True),
-    'command_timeout_s': (0.2, 'command age giving the level hover setpoint, s',
-                          (0.01, 10.0), True),
-    'failsafe_timeout_s': (1.0, 'command age giving the hold-mode request, s',
-                           (0.02, 60.0), True),
-    'failsafe_mode': ('hold', 'hold (PX4 AUTO.LOITER / ArduPilot ALT_HOLD) | posctl '
-                      '(PX4 POSCTL / ArduPilot ALT_HOLD) | land (AUTO.LAND / LAND)', None,
-                      True),
-    'link_timeout_s': (3.0, 'heartbeat silence after which the link is lost, s',
-                       (0.1, 60.0), True),
-    'attitude_rate_hz': (100.0, 'requested ATTITUDE_QUATERNION rate, Hz',
-                         (100.0, 1000.0), True),
-    'ack_timeout_s': (0.5, 'wait for COMMAND_ACK before a retry, s', (0.01, 10.0), True),
-    'command_retries': (2, 'retransmissions of an unanswered command', (0, 10), True),
-    'mavlink_signing_key': ('', 'MAVLink 2 signing key: 64 hex digits or a passphrase '
-                            '(SHA-256); empty = signing off', None, True),
-    'max_tilt_rad': (0.6, 'tilt limit of the attitude setpoint, rad', (0.01, 1.5), True),
-    'yaw_ref_rad': (0.0, 'yaw reference in ENU when not holding the current yaw, rad',
-                    (-6.2832, 6.2832), True),
-    'hold_current_yaw': (True, 'hold the yaw measured when a command stream starts',
-                         None, True),
-    'resume_offboard': (True, 'after a hand-over, request the offboard mode again when the '
-                        'controller commands again', None, True),
-    'spin_rate_hz': (200.0, 'rate at which the MAVLink link is serviced, Hz',
-                     (20.0, 1000.0), True),
-}
+@dataclass(frozen=True)
+class BridgeNodeSettings:
+    """The node shell's own settings (the session's are ``LinkConfig``)."""
+
+    resume_offboard: bool = setting(True, doc='after a hand-over, request the offboard mode '
+                                              'again when the controller commands again')
+    spin_rate_hz: float = setting(200.0, lo=20.0, hi=1000.0, unit='Hz',
+                                  doc='rate at which the MAVLink link is serviced')
 
 
-# Core field names that differ from the parameter names.
-_RENAMED = {'model': 'thrust_model', 'signing_key': 'mavlink_signing_key'}
+PARAMETERS: ParamTable = settings_table(LinkConfig, vehicle_params('mass_kg'), ThrustModel,
+                                        BridgeNodeSettings)
+
+# Core field names that differ from the parameter names (for the error messages).
+_RENAMED = {**param_names(LinkConfig), **param_names(ThrustModel)}
 
 
 @dataclass
@@ -160,10 +129,8 @@ class BridgeNode(Node):
         except NodeConfigError as err:
             raise BridgeConfigError(str(err)) from None
         try:
-            self._model = ThrustModel(mass_kg=values['mass_kg'],
-                                      hover_thrust=values['hover_thrust'],
-                                      model=values['thrust_model'])
-            self._config = self._link_config(values)
+            self._model = from_params(ThrustModel, values, mass_kg=values['mass_kg'])
+            self._config = from_params(LinkConfig, values)
         except ConfigError as err:   # the thrust model's (uam_common) or the link's
             text = str(err)
             for core_name, param in _RENAMED.items():
@@ -199,22 +166,6 @@ class BridgeNode(Node):
             f'{self._model.mass_kg:.3f} kg, signing '
             f'{"on" if self._config.signing_key else "off"}); waiting for the heartbeat')
 
-    @staticmethod
-    def _link_config(values: Dict[str, Any]) -> LinkConfig:
-        """Return the session settings from the parameter values."""
-        return LinkConfig(
-            fcu_url=values['fcu_url'], baud=values['baud'], autopilot=values['autopilot'],
-            target_system=values['target_system'],
-            target_component=values['target_component'],
-            source_system=values['source_system'], source_component=values['source_component'],
-            setpoint_rate_hz=values['setpoint_rate_hz'],
-            command_timeout_s=values['command_timeout_s'],
-            failsafe_timeout_s=values['failsafe_timeout_s'],
-            failsafe_mode=values['failsafe_mode'], link_timeout_s=values['link_timeout_s'],
-            attitude_rate_hz=values['attitude_rate_hz'], ack_timeout_s=values['ack_timeout_s'],
-            command_retries=values['command_retries'],
-            signing_key=values['mavlink_signing_key'], max_tilt_rad=values['max_tilt_rad'],
-            yaw_ref_rad=values['yaw_ref_rad'], hold_current_yaw=values['hold_current_yaw'])
 
     # ------------------------------------------------------------- callbacks
     def _on_force(self, msg: Vector3Stamped) -> None:

@@ -30,8 +30,8 @@ from typing import Dict, List, Optional, Tuple
 
 import numpy as np
 
-from uam_common.errors import ConfigError, require_choice, require_range
 from uam_common.geometry import quat_to_rot
+from uam_common.settings import setting, validate
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 
@@ -82,61 +82,57 @@ class LinkConfig:
         hold_current_yaw: hold the yaw measured when the first command of a stream arrives.
     """
 
-    fcu_url: str = 'udpin:0.0.0.0:14540'
-    baud: int = 921600
-    autopilot: str = 'auto'
-    target_system: int = 0
-    target_component: int = 1
-    source_system: int = 1
-    source_component: int = 191
-    setpoint_rate_hz: float = 50.0
-    command_timeout_s: float = 0.2
-    failsafe_timeout_s: float = 1.0
-    failsafe_mode: str = 'hold'
-    link_timeout_s: float = 3.0
-    heartbeat_period_s: float = 1.0
-    attitude_rate_hz: float = 100.0
-    ack_timeout_s: float = 0.5
-    command_retries: int = 2
-    signing_key: str = ''
-    max_tilt_rad: float = 0.6
-    yaw_ref_rad: float = 0.0
-    hold_current_yaw: bool = True
+    fcu_url: str = setting('udpin:0.0.0.0:14540',
+                           doc='pymavlink connection string: udpin:host:port, '
+                               'udpout:host:port, tcp:host:port, or a serial device (with '
+                               'baud)')
+    baud: int = setting(921600, lo=1200, hi=12000000, unit='bit/s', doc='serial baud rate')
+    autopilot: str = setting('auto', choices=AUTOPILOT_CHOICES,
+                             doc='auto (from the heartbeat) | px4 | ardupilot')
+    target_system: int = setting(0, lo=0, hi=255,
+                                 doc='autopilot system id, 0 = from its first heartbeat')
+    target_component: int = setting(1, lo=0, hi=255, doc='autopilot component id')
+    source_system: int = setting(1, lo=1, hi=255, doc='our MAVLink system id')
+    source_component: int = setting(191, lo=1, hi=255,
+                                    doc='our MAVLink component id (191 = onboard computer)')
+    setpoint_rate_hz: float = setting(50.0, lo=5.0, hi=500.0, unit='Hz',
+                                      doc='minimum SET_ATTITUDE_TARGET rate')
+    command_timeout_s: float = setting(0.2, lo=0.01, hi=10.0, unit='s',
+                                       doc='command age giving the level hover setpoint')
+    failsafe_timeout_s: float = setting(1.0, lo=0.02, hi=60.0, unit='s',
+                                        doc='command age giving the hold-mode request')
+    failsafe_mode: str = setting('hold', choices=FAILSAFE_CHOICES,
+                                 doc='hold (PX4 AUTO.LOITER / ArduPilot ALT_HOLD) | posctl '
+                                     '(PX4 POSCTL / ArduPilot ALT_HOLD) | land (AUTO.LAND / '
+                                     'LAND)')
+    link_timeout_s: float = setting(3.0, lo=0.1, hi=60.0, unit='s',
+                                    doc='heartbeat silence after which the link is lost')
+    heartbeat_period_s: float = setting(1.0, lo=0.05, hi=10.0, unit='s', ros=False,
+                                        doc='our heartbeat period')
+    attitude_rate_hz: float = setting(100.0, lo=100.0, hi=1000.0, unit='Hz',
+                                      doc='requested ATTITUDE_QUATERNION rate')
+    ack_timeout_s: float = setting(0.5, lo=0.01, hi=10.0, unit='s',
+                                   doc='wait for COMMAND_ACK before a retry')
+    command_retries: int = setting(2, lo=0, hi=10,
+                                   doc='retransmissions of an unanswered command')
+    signing_key: str = setting('', param='mavlink_signing_key',
+                               doc='MAVLink 2 signing key: 64 hex digits or a passphrase '
+                                   '(SHA-256); empty = signing off')
+    max_tilt_rad: float = setting(0.6, lo=0.01, hi=1.5, unit='rad',
+                                  doc='tilt limit of the attitude setpoint')
+    yaw_ref_rad: float = setting(0.0, lo=-2 * math.pi, hi=2 * math.pi, unit='rad',
+                                 doc='yaw reference in ENU when not holding the current yaw')
+    hold_current_yaw: bool = setting(True, doc='hold the yaw measured when a command stream '
+                                               'starts')
 
     def __post_init__(self) -> None:
-        try:
-            self._validate()
-        except BridgeConfigError:
-            raise
-        except ConfigError as exc:   # a uam_common.errors check: the bridge's own type
-            raise BridgeConfigError(str(exc)) from None
-
-    def _validate(self) -> None:
-        if not isinstance(self.fcu_url, str) or not self.fcu_url.strip():
+        validate(self, BridgeConfigError)
+        if not self.fcu_url.strip():
             raise BridgeConfigError(f'fcu_url = {self.fcu_url!r} must be a connection string')
-        require_range('baud', self.baud, 1200, 12_000_000)
-        require_choice('autopilot', self.autopilot, AUTOPILOT_CHOICES)
-        require_range('target_system', self.target_system, 0, 255)
-        require_range('target_component', self.target_component, 0, 255)
-        require_range('source_system', self.source_system, 1, 255)
-        require_range('source_component', self.source_component, 1, 255)
-        require_range('setpoint_rate_hz', self.setpoint_rate_hz, 5.0, 500.0)
-        require_range('command_timeout_s', self.command_timeout_s, 0.01, 10.0)
-        require_range('failsafe_timeout_s', self.failsafe_timeout_s, 0.02, 60.0)
         if self.failsafe_timeout_s <= self.command_timeout_s:
             raise BridgeConfigError(
                 f'failsafe_timeout_s = {self.failsafe_timeout_s} must be > command_timeout_s'
                 f' = {self.command_timeout_s}')
-        require_choice('failsafe_mode', self.failsafe_mode, FAILSAFE_CHOICES)
-        require_range('link_timeout_s', self.link_timeout_s, 0.1, 60.0)
-        require_range('heartbeat_period_s', self.heartbeat_period_s, 0.05, 10.0)
-        require_range('attitude_rate_hz', self.attitude_rate_hz, 100.0, 1000.0)
-        require_range('ack_timeout_s', self.ack_timeout_s, 0.01, 10.0)
-        require_range('command_retries', self.command_retries, 0, 10)
-        if not isinstance(self.signing_key, str):
-            raise BridgeConfigError(f'signing_key = {self.signing_key!r} must be a string')
-        require_range('max_tilt_rad', self.max_tilt_rad, 0.01, 1.5)
-        require_range('yaw_ref_rad', self.yaw_ref_rad, -2 * math.pi, 2 * math.pi)
 
 
 class WatchdogState(enum.Enum):

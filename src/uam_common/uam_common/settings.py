@@ -29,6 +29,10 @@ from typing import Any, Callable, Dict, Iterable, Iterator, Mapping, Optional, T
 
 from .errors import ConfigError
 
+__all__ = ['MISSING', 'Setting', 'setting', 'settings_group', 'same_as', 'spec_of',
+           'default_of', 'validate', 'param_table', 'param_names', 'tunable_names',
+           'params_of', 'from_params', 'check_params_file', 'is_settings', 'ParamSpec']
+
 SETTING = 'uam_setting'
 GROUP = 'uam_settings_group'
 

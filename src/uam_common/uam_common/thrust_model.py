@@ -16,8 +16,8 @@ import math
 from typing import Tuple
 
 from uam_common.geometry import GRAVITY_MPS2
-
-from .errors import require_choice, require_range
+from uam_common.settings import MISSING, same_as, setting, validate
+from uam_common.vehicle import VehicleSettings
 
 THRUST_MODELS = ('linear', 'quadratic')
 
@@ -32,20 +32,25 @@ class ThrustModel:
         model: ``'linear'`` or ``'quadratic'``.
         gravity_mps2: gravitational acceleration, m/s^2, (0, 100].
 
+    ``mass_kg`` is the vehicle-wide value (``uam_common.vehicle``); ``model`` is the
+    parameter ``thrust_model``.
+
     Raises:
-        BridgeConfigError: (a ``ValueError``) naming the field, its value and the range.
+        ConfigError: naming the field, its value and the range.
     """
 
-    mass_kg: float
-    hover_thrust: float = 0.5
-    model: str = 'linear'
-    gravity_mps2: float = GRAVITY_MPS2
+    mass_kg: float = same_as(VehicleSettings, 'mass_kg', MISSING, ros=False)
+    hover_thrust: float = setting(0.5, lo=0.01, hi=0.99,
+                                  doc='normalised thrust at hover, 0..1 (PX4 MPC_THR_HOVER, '
+                                      'ArduPilot MOT_THST_HOVER)')
+    model: str = setting('quadratic', choices=THRUST_MODELS, param='thrust_model',
+                         doc='linear (thrust ~ u) | quadratic (thrust ~ u^2, rotor thrust '
+                             'in a speed command)')
+    gravity_mps2: float = setting(GRAVITY_MPS2, lo=1e-3, hi=100.0, unit='m/s^2', ros=False,
+                                  doc='gravitational acceleration')
 
     def __post_init__(self) -> None:
-        require_range('mass_kg', self.mass_kg, 1e-3, 1000.0)
-        require_range('hover_thrust', self.hover_thrust, 0.01, 0.99)
-        require_choice('model', self.model, THRUST_MODELS)
-        require_range('gravity_mps2', self.gravity_mps2, 1e-3, 100.0)
+        validate(self)
 
     @property
     def hover_thrust_n(self) -> float:

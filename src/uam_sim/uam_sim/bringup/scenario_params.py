@@ -216,7 +216,7 @@ def bridge_thrust_model(mass_kg: float) -> ThrustModel:
     """
     base = base_parameters('mavlink_bridge') or {}
     return ThrustModel(mass_kg=float(mass_kg), hover_thrust=float(base.get('hover_thrust', 0.5)),
-                       model=str(base.get('thrust_model', 'linear')))
+                       model=str(base.get('thrust_model', 'quadratic')))
 
 
 def graph_nodes(options: GraphOptions) -> Tuple[str, ...]:
@@ -251,7 +251,7 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
         'seed': seed, 'disturbance': options.disturbance, 'actuation': options.actuation,
         'mavlink_url': f'udpout:127.0.0.1:{options.mavlink_port}',
         'hover_thrust': bridge_base.get('hover_thrust', 0.5),
-        'thrust_model': bridge_base.get('thrust_model', 'linear'),
+        'thrust_model': bridge_base.get('thrust_model', 'quadratic'),
         'camera_rate_hz': float(options.camera_rate_hz),
         'camera_delay_frames': int(options.camera_delay_frames),
         'ideal_plant': bool(options.ideal_plant), 'force_sensor_axes': options.force_sensor,

@@ -107,7 +107,7 @@ PARAMETERS: ParamTable = {
     'autopilot_flavour': ('px4', 'px4 | ardupilot', None, True),
     'hover_thrust': (0.5, 'normalised hover thrust of the autopilot thrust model (must '
                      "match the bridge's)", (0.01, 0.99), True),
-    'thrust_model': ('linear', 'linear | quadratic (must match the bridge)', None, True),
+    'thrust_model': ('quadratic', 'linear | quadratic (must match the bridge)', None, True),
     'hold_position_noise_m': (EstimateConfig.position_noise_m, 'mavlink: white noise per '
                               'axis of the position estimate of the autopilot, m',
                               ESTIMATE_RANGES['position_noise_m'], True),
