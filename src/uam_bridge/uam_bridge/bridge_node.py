@@ -43,7 +43,8 @@ timer, and so does this node):
 
 Parameters: ``PARAMETERS``, generated from ``LinkConfig``, the vehicle-wide ``mass_kg``
 (``uam_common.vehicle``), ``ThrustModel`` and ``BridgeNodeSettings`` (units and ranges in
-each description); see ``config/mavlink_bridge.yaml``. Structural ones (connection, ids, key) are read-only.
+each description); see ``config/mavlink_bridge.yaml``. Structural ones (connection, ids,
+key) are read-only.
 
 Hand-over (docs/safety.md): subscribes ``controller/mode`` (std_msgs/String, LATCHED).
 When the controller enters ``HANDOVER`` (it stopped commanding: no image for
@@ -65,7 +66,7 @@ import json
 import math
 import sys
 import time
-from typing import Any, Dict, Optional, Sequence
+from typing import Dict, Optional, Sequence
 
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
@@ -85,6 +86,7 @@ from uam_common.ros.qos import LATCHED, RELIABLE
 from uam_common.settings import from_params, param_names, setting
 from uam_common.thrust_model import ThrustModel
 from uam_common.vehicle import vehicle_params
+
 
 @dataclass(frozen=True)
 class BridgeNodeSettings:
@@ -165,7 +167,6 @@ class BridgeNode(Node):
             f'{self._model.model} thrust model, hover {self._model.hover_thrust:.3f} at '
             f'{self._model.mass_kg:.3f} kg, signing '
             f'{"on" if self._config.signing_key else "off"}); waiting for the heartbeat')
-
 
     # ------------------------------------------------------------- callbacks
     def _on_force(self, msg: Vector3Stamped) -> None:

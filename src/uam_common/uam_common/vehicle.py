@@ -1,10 +1,10 @@
 """The values the whole vehicle shares (pure: no rclpy), declared once.
 
 ``config/vehicle.yaml`` holds them under the ROS 2 wildcard node name ``/**``; every node
-that uses one declares it from :class:`VehicleSettings`, and a core that takes one declares its field with
-``uam_common.settings.same_as(VehicleSettings, name)``; :func:`vehicle_params` gives the
-table of the ones a node uses. A node that uses none still accepts them in a ``/**``
-section (they are the vehicle's, not a typo: see
+that uses one declares it from :class:`VehicleSettings` (:func:`vehicle_params` gives the
+table of the ones a node uses), and a core that takes one declares its field with
+``uam_common.settings.same_as(VehicleSettings, name)``. A node that uses none still
+accepts them in a ``/**`` section (they are the vehicle's, not a typo: see
 ``uam_common.ros.node.declare_table``).
 
 Frames: rotations are three angles ``(a, b, c)`` of ``Rz(a) Ry(b) Rx(c)``, rad, mapping the

@@ -4,7 +4,9 @@ Every setting is declared once, as a ``uam_common.settings.setting`` field (defa
 range, description, tunable); ``__post_init__`` checks them with ``validate`` (a bad value
 raises ``ConfigError`` naming the field, the value and the allowed range) and then the
 relations between fields. The node parameter tables (``uam_control.params``) are generated
-from these fields.
+from these fields; ``mass_kg`` and ``r_v`` are the vehicle-wide values of
+``uam_common.vehicle.VehicleSettings`` (declared there, parameters ``mass_kg`` and
+``r_v_zyx_rad``).
 """
 
 from dataclasses import dataclass, fields
@@ -13,8 +15,9 @@ from typing import Any, Mapping, Tuple
 import numpy as np
 from uam_common.errors import ConfigError, require_finite, require_positive
 from uam_common.geometry import is_rotation, rot_zyx
-from uam_common.settings import setting, settings_group, validate
+from uam_common.settings import default_of, same_as, setting, settings_group, validate
 from uam_common.thrust import ThrustLimits
+from uam_common.vehicle import VehicleSettings
 
 
 Vec3T = Tuple[float, float, float]
@@ -69,11 +72,11 @@ class ControllerConfig:
             used by the laws and the observer, s ([0, 1]; 0 = raw).
     """
 
-    mass_kg: float = setting(1.5, lo=0.001, hi=1000.0, unit='kg', doc='UAM mass m')
+    mass_kg: float = same_as(VehicleSettings, 'mass_kg', ros=False)
     r_v: Tuple[Vec3T, Vec3T, Vec3T] = setting(
-        tuple(map(tuple, rot_zyx(-np.pi / 2, 0.0, np.pi))), kind='other', unit='rad',
-        doc='virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) in W', param='r_v_zyx_rad',
-        param_default=[-np.pi / 2, 0.0, np.pi])
+        tuple(map(tuple, rot_zyx(*default_of(VehicleSettings, 'r_v_zyx_rad')))), kind='other',
+        doc='virtual camera attitude R_v in W, rows (the vehicle-wide r_v_zyx_rad)',
+        ros=False)
     k_s: float = setting(2.0, lo=1e-06, hi=10000.0, unit='1/s',
                          doc='observer gain k_s of (14)', tunable=True)
     lambda_: float = setting(2.0, lo=1e-06, hi=10000.0, unit='1/s',

@@ -46,8 +46,11 @@ Services:
         reference (the controller returns to IDLE); with ``approach_at_trajectory_start``
         the approach pose moves to its start.
 
-Parameters: the tables of ``uam_control.params`` (gains, mission, ``trajectory.*``) and
-``NODE_PARAMETERS`` below; see ``config/hybrid_controller.yaml``. The gains of
+Parameters: ``PARAMETERS``, generated from the settings: the tables of
+``uam_control.params`` (gains, mission, ``trajectory.*``), the vehicle-wide ``mass_kg``,
+``r_v_zyx_rad``, ``sensor_rotation_zyx_rad`` (``uam_common.vehicle``), ``TeachConfig``
+(``control_rate_hz``, ``teach_smoothing_window_s``), ``ControllerNodeSettings`` and
+``StampSettings``; see ``config/hybrid_controller.yaml``. The gains of
 ``uam_control.params.TUNABLE_GAINS`` may change at run time: the on-set callback validates
 a change by building the ``ControllerConfig`` (refused with its reason if invalid), the
 post-set callback applies it through ``HybridController.retune``, which keeps the state.
@@ -75,43 +78,49 @@ from uam_common.geometry import E3, GRAVITY_MPS2, rot_zyx
 from uam_common.ros.conversions import array_to_vector3, sec_to_stamp
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
-from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node
+from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
-from uam_common.stamps import MomentPairs, StampGate
+from uam_common.settings import from_params, setting
+from uam_common.stamps import MomentPairs, StampGate, StampSettings
+from uam_common.vehicle import vehicle_params
 from uam_control.config import MissionConfig
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 mission_config_from_params, MISSION_PARAMETERS,
-                                trajectory_from_params, TRAJECTORY_PARAMETERS, with_tuned_gains)
+                                trajectory_from_params, TRAJECTORY_PARAMETERS,
+                                VEHICLE_GAIN_PARAMETERS, with_tuned_gains)
 from uam_control.teach import TeachConfig, Teacher, TeachError
 
-NODE_PARAMETERS: ParamTable = {
-    'control_rate_hz': (50.0, 'control rate of the tag-loss timer and of taught '
-                        'trajectories, Hz', (1.0, 1000.0), True),
-    'lost_periods': (1.5, 'the timer steps with q = None after this many control periods '
-                     'without a moment', (1.0, 100.0), True),
-    'command_gap_s': (0.1, 'a timer step publishes its command only after this long without '
-                      'moments (shorter gaps keep the last command), s', (0.0, 10.0), True),
-    'approach_at_trajectory_start': (True, 'position to the start (q*_x, q*_y) of the sliding '
-                                     'trajectory instead of approach_xy_m (also after '
-                                     'teaching)', None, True),
-    'auto_start': (False, 'start (IDLE -> POSITIONING) on the first valid sample', None,
-                   True),
-    'teach_output': ('taught_trajectory.yaml', 'file written when teaching ends (.yaml, '
-                     '.yml or .csv)', None, True),
-    'teach_hold': (False, 'in TEACH command the hover thrust m g e3 instead of nothing',
-                   None, True),
-    'teach_smoothing_window_s': (0.5, 'local-polynomial smoothing window of the taught '
-                                 'trajectory, s', (1e-3, 10.0), True),
-    'teach_a_star_px2': (0.0, 'a* stored with a taught trajectory, px^2 (0 = none)',
-                         (0.0, 1e12), True),
-    'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
-                                'rad (zero: the wrench is in FLU)', None, True),
-    'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
-                     (0.0, 60.0), True),
-}
-PARAMETERS: ParamTable = {**GAIN_PARAMETERS, **MISSION_PARAMETERS, **TRAJECTORY_PARAMETERS,
-                          **NODE_PARAMETERS}
+
+@dataclasses.dataclass(frozen=True)
+class ControllerNodeSettings:
+    """The node shell's own settings (the rate and the smoothing are ``TeachConfig``'s)."""
+
+    lost_periods: float = setting(1.5, lo=1.0, hi=100.0,
+                                  doc='the timer steps with q = None after this many control '
+                                      'periods without a moment')
+    command_gap_s: float = setting(0.1, lo=0.0, hi=10.0, unit='s',
+                                   doc='a timer step publishes its command only after this '
+                                       'long without moments (shorter gaps keep the last '
+                                       'command)')
+    approach_at_trajectory_start: bool = setting(True, doc='position to the start (q*_x, q*_y) '
+                                                           'of the sliding trajectory instead '
+                                                           'of approach_xy_m (also after '
+                                                           'teaching)')
+    auto_start: bool = setting(False, doc='start (IDLE -> POSITIONING) on the first valid '
+                                          'sample')
+    teach_output: str = setting('taught_trajectory.yaml', doc='file written when teaching ends '
+                                                              '(.yaml, .yml or .csv)')
+    teach_hold: bool = setting(False, doc='in TEACH command the hover thrust m g e3 instead of '
+                                          'nothing')
+    teach_a_star_px2: float = setting(0.0, lo=0.0, hi=1e12, unit='px^2',
+                                      doc='a* stored with a taught trajectory (0 = none)')
+
+
+PARAMETERS: ParamTable = settings_table(
+    VEHICLE_GAIN_PARAMETERS, GAIN_PARAMETERS, MISSION_PARAMETERS, TRAJECTORY_PARAMETERS,
+    TeachConfig, ControllerNodeSettings, vehicle_params('sensor_rotation_zyx_rad'),
+    StampSettings)
 
 
 class ControllerNode(Node):
@@ -131,8 +140,7 @@ class ControllerNode(Node):
             trajectory = trajectory_from_params(p, mission.contact_depth_m)
             self._approach_at_start = p['approach_at_trajectory_start']
             mission = self._mission_for(mission, trajectory)
-            self._teach_config = TeachConfig(rate_hz=p['control_rate_hz'],
-                                             smoothing_window_s=p['teach_smoothing_window_s'])
+            self._teach_config = from_params(TeachConfig, p)
         except (ConfigError, OSError, ValueError) as exc:
             raise NodeConfigError(str(exc)) from None
         if p['teach_output'].rsplit('.', 1)[-1].lower() not in ('yaml', 'yml', 'csv'):

@@ -20,8 +20,10 @@ from typing import Optional
 import numpy as np
 from numpy.typing import NDArray
 from uam_common.geometry import GRAVITY_MPS2, vec3_floats
-from uam_common.settings import setting, validate
+from uam_common.settings import MISSING, same_as, setting, validate
+from uam_common.vehicle import VehicleSettings
 
+from .config import ControllerConfig
 from .laws import ForceFilter
 
 
@@ -41,17 +43,13 @@ class ObserverConfig:
             stays frozen at its last value, inside its bound, s (> 0).
     """
 
-    mass_kg: float = setting(lo=1e-3, hi=1000.0, unit='kg', doc='UAM mass m', kind='float')
+    mass_kg: float = same_as(VehicleSettings, 'mass_kg', MISSING)
     r_v: tuple = setting(kind='other', doc='virtual camera attitude R_v (rows)', ros=False)
-    k_s: float = setting(2.0, lo=1e-6, hi=1e4, unit='1/s', doc='observer gain k_s of (14)',
-                         tunable=True)
-    lambda_: float = setting(2.0, lo=1e-6, hi=1e4, unit='1/s',
-                             doc='observer gain lambda of s = q_dot + lambda q (12)',
-                             tunable=True)
-    k_d: float = setting(3.0, lo=1e-6, hi=1e4, doc='observer gain k_d of (15)', tunable=True)
+    k_s: float = same_as(ControllerConfig, 'k_s')
+    lambda_: float = same_as(ControllerConfig, 'lambda_')
+    k_d: float = same_as(ControllerConfig, 'k_d')
     max_step_s: float = setting(0.005, lo=1e-6, hi=1.0, unit='s', doc='Euler sub-step')
-    d_limit_n: float = setting(10.0, lo=1e-3, hi=1e4, unit='N',
-                               doc='|d_hat| is clipped to this per axis')
+    d_limit_n: float = same_as(ControllerConfig, 'd_hat_limit_n')
     force_filter_tau_s: float = setting(0.0, lo=0.0, hi=1.0, unit='s',
                                         doc='low-pass of the measured contact force (0 = raw)')
     max_gap_s: float = setting(0.2, lo=1e-3, hi=60.0, unit='s',
@@ -61,7 +59,7 @@ class ObserverConfig:
         validate(self)
 
     @classmethod
-    def from_controller(cls, cfg) -> 'ObserverConfig':
+    def from_controller(cls, cfg: ControllerConfig) -> 'ObserverConfig':
         """Take the observer part of a ``ControllerConfig``."""
         return cls(mass_kg=cfg.mass_kg, r_v=cfg.r_v, k_s=cfg.k_s, lambda_=cfg.lambda_,
                    k_d=cfg.k_d, d_limit_n=cfg.d_hat_limit_n)

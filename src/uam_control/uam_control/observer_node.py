@@ -22,10 +22,12 @@ Topics (relative names; RELIABLE QoS unless stated, see ``uam_common.ros.qos``):
         rates (``image_moments`` counts the (q, q_dot) pairs), disturbance rate, drop
         counters, moments latency (p50, max).
 
-Parameters: the ``ControllerConfig`` table of ``uam_control.params`` (the observer uses
-``mass_kg``, ``r_v_zyx_rad``, ``k_s``, ``lambda_``, ``k_d``, ``d_hat_limit_n``; the gains
-can be changed at run time and are validated), plus ``sensor_rotation_zyx_rad``,
-``input_timeout_s``, ``max_future_s``; see ``config/disturbance_observer.yaml``.
+Parameters: ``PARAMETERS``, generated from the settings: the ``ControllerConfig`` table of
+``uam_control.params`` (the observer uses ``k_s``, ``lambda_``, ``k_d``, ``d_hat_limit_n``;
+the gains can be changed at run time and are validated), the vehicle-wide ``mass_kg``,
+``r_v_zyx_rad``, ``sensor_rotation_zyx_rad`` (``uam_common.vehicle``),
+``ObserverNodeSettings`` (``input_timeout_s``) and ``StampSettings`` (``max_future_s``);
+see ``config/disturbance_observer.yaml``.
 
 Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
 ``bad_moments``, ``bad_rate``, ``bad_force``, ``bad_wrench``, ``bad_imu`` (NaN / inf),
@@ -33,6 +35,7 @@ Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never 
 a fresh command or contact force.
 """
 
+from dataclasses import dataclass
 import sys
 from typing import Any, Dict, List, Optional, Sequence
 
@@ -47,21 +50,28 @@ from uam_common.geometry import rot_zyx
 from uam_common.ros.conversions import all_finite, array_to_vector3
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
-from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node
+from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATEST, RELIABLE
-from uam_common.stamps import MomentPairs, StampGate
+from uam_common.settings import setting
+from uam_common.stamps import MomentPairs, StampGate, StampSettings
+from uam_common.vehicle import vehicle_params
 from uam_control.observer import DisturbanceObserver, ObserverConfig
-from uam_control.params import controller_config_from_params, GAIN_PARAMETERS, with_tuned_gains
+from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
+                                VEHICLE_GAIN_PARAMETERS, with_tuned_gains)
 
-OBSERVER_PARAMETERS: ParamTable = {
-    'sensor_rotation_zyx_rad': ([0.0, 0.0, 0.0], 'force-sensor frame in base_link, Rotzyx, '
-                                'rad (zero: the wrench is in FLU)', None, True),
-    'input_timeout_s': (0.3, 'cmd/force older than this (vs the moments stamp) stops the '
-                        'observer, s', (1e-3, 60.0), True),
-    'max_future_s': (0.5, 'messages stamped further ahead of the node clock are dropped, s',
-                     (0.0, 60.0), True),
-}
-PARAMETERS: ParamTable = {**GAIN_PARAMETERS, **OBSERVER_PARAMETERS}
+
+@dataclass(frozen=True)
+class ObserverNodeSettings:
+    """The node shell's own settings (the observer's are ``ControllerConfig``'s)."""
+
+    input_timeout_s: float = setting(0.3, lo=1e-3, hi=60.0, unit='s',
+                                     doc='cmd/force older than this (vs the moments stamp) '
+                                         'stops the observer')
+
+
+PARAMETERS: ParamTable = settings_table(
+    VEHICLE_GAIN_PARAMETERS, GAIN_PARAMETERS, vehicle_params('sensor_rotation_zyx_rad'),
+    ObserverNodeSettings, StampSettings)
 
 
 class ObserverNode(Node):

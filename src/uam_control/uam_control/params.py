@@ -22,13 +22,16 @@ from typing import Any, Dict, Iterable, Mapping, Tuple
 
 from uam_common.errors import ConfigError
 from uam_common.settings import param_table, params_of, ParamSpec, tunable_names
+from uam_common.vehicle import vehicle_params
 
 from .config import ControllerConfig, MissionConfig
 from .trajectory import Trajectory, trajectory_from_mapping
 
 
 # Generated from the settings' one declaration (uam_control.config): defaults, units,
-# ranges and read-only (not tunable) come from the dataclass fields.
+# ranges and read-only (not tunable) come from the dataclass fields. The vehicle-wide mass and
+# R_v are uam_common.vehicle's (VEHICLE_GAIN_PARAMETERS), not ControllerConfig's.
+VEHICLE_GAIN_PARAMETERS: Dict[str, ParamSpec] = vehicle_params('mass_kg', 'r_v_zyx_rad')
 GAIN_PARAMETERS: Dict[str, ParamSpec] = param_table(ControllerConfig)
 TUNABLE_GAINS = tunable_names(ControllerConfig)
 MISSION_PARAMETERS: Dict[str, ParamSpec] = param_table(MissionConfig)
@@ -65,12 +68,14 @@ TRAJECTORY_PARAMETERS: Dict[str, ParamSpec] = {
 def controller_config_from_params(p: Mapping[str, Any]) -> ControllerConfig:
     """Return the validated ``ControllerConfig`` of the flat parameters ``p``.
 
-    Only the keys of :data:`GAIN_PARAMETERS` are read (missing ones take the defaults).
+    Only the keys of :data:`VEHICLE_GAIN_PARAMETERS` and :data:`GAIN_PARAMETERS` are read
+    (missing ones take the defaults).
 
     Raises:
         ConfigError: naming the parameter, its value and the allowed range.
     """
-    vals = {k: p.get(k, spec[0]) for k, spec in GAIN_PARAMETERS.items()}
+    vals = {k: p.get(k, spec[0])
+            for k, spec in {**VEHICLE_GAIN_PARAMETERS, **GAIN_PARAMETERS}.items()}
     vals['h_star_n'] = list(vals['h_star_n'])
     vals['r_v_zyx_rad'] = list(vals['r_v_zyx_rad'])
     return ControllerConfig.from_mapping(vals)
@@ -92,7 +97,7 @@ def with_tuned_gains(values: Mapping[str, Any], changes: Iterable[Tuple[str, Any
 
 def params_from_controller_config(cfg: ControllerConfig) -> Dict[str, Any]:
     """Return the flat parameters of ``cfg`` except ``r_v_zyx_rad`` (a matrix in ``cfg``)."""
-    return params_of(cfg)
+    return {'mass_kg': cfg.mass_kg, **params_of(cfg)}
 
 
 def mission_config_from_params(p: Mapping[str, Any]) -> MissionConfig:

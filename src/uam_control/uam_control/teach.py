@@ -26,7 +26,7 @@ from typing import Any, Dict, List, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_common.errors import ConfigError
+from uam_common.settings import setting, validate
 import yaml
 
 Sample = Tuple[NDArray, NDArray, NDArray]
@@ -101,34 +101,27 @@ def local_poly(t_src: NDArray, y_src: NDArray, t_eval: NDArray, window_s: float,
 class TeachConfig:
     """Settings of teaching.
 
-    rate_hz: control rate the trajectory is resampled to (Hz, (0, 1000]).
-    smoothing_window_s: width of the local polynomial fit (s, (0, 10]).
+    rate_hz: control rate the trajectory is resampled to (Hz, [1, 1000]); the parameter
+        ``control_rate_hz`` of the controller node.
+    smoothing_window_s: width of the local polynomial fit (s, [0.001, 10]).
     poly_order: degree of the local polynomial (1..5).
     min_duration_s: shortest trajectory accepted (s, >= 0).
     """
 
-    rate_hz: float = 50.0
-    smoothing_window_s: float = 0.5
-    poly_order: int = 3
-    min_duration_s: float = 0.5
+    rate_hz: float = setting(50.0, lo=1.0, hi=1000.0, unit='Hz', param='control_rate_hz',
+                             doc='control rate of the tag-loss timer and of taught '
+                                 'trajectories')
+    smoothing_window_s: float = setting(0.5, lo=1e-3, hi=10.0, unit='s',
+                                        param='teach_smoothing_window_s',
+                                        doc='local-polynomial smoothing window of the taught '
+                                            'trajectory')
+    poly_order: int = setting(3, lo=1, hi=5, ros=False,
+                              doc='degree of the local polynomial')
+    min_duration_s: float = setting(0.5, lo=0.0, hi=1e6, unit='s', ros=False,
+                                    doc='shortest trajectory accepted')
 
     def __post_init__(self) -> None:
-        _check_range('rate_hz', self.rate_hz, 0.0, 1000.0, open_low=True)
-        _check_range('smoothing_window_s', self.smoothing_window_s, 0.0, 10.0, open_low=True)
-        if not isinstance(self.poly_order, int) or not 1 <= self.poly_order <= 5:
-            raise ConfigError(f'poly_order = {self.poly_order!r} must be an integer in [1, 5]')
-        _check_range('min_duration_s', self.min_duration_s, 0.0, 1e6)
-
-
-def _check_range(name: str, value: Any, lo: float, hi: float, open_low: bool = False) -> None:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise ConfigError(f'{name} = {value!r} is not a number') from None
-    ok = math.isfinite(v) and (v > lo if open_low else v >= lo) and v <= hi
-    if not ok:
-        bracket = '(' if open_low else '['
-        raise ConfigError(f'{name} = {value!r} is outside the allowed range {bracket}{lo}, {hi}]')
+        validate(self)
 
 
 # -- the trajectory --------------------------------------------------------------------------

@@ -76,6 +76,7 @@ from uam_perception.rate_estimator import (RateEstimator, RateEstimatorConfig,
                                            RateEstimatorConfigError)
 from uam_perception.virtual_camera import camera_to_virtual, corners_to_virtual, ProjectionError
 
+
 @dataclass(frozen=True)
 class ImageMomentsNodeSettings:
     """The node shell's own settings: the model input and the attitude at the image stamp."""

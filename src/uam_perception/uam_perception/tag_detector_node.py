@@ -58,6 +58,7 @@ from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDete
 from uam_perception.image_codec import (decode_gray, encode_mono8, ImageSizeError,
                                         UnsupportedEncodingError)
 
+
 @dataclass(frozen=True)
 class TagDetectorNodeSettings:
     """The node shell's own settings (the detector's are ``DetectorConfig``)."""
