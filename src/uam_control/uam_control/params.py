@@ -9,19 +9,22 @@ settings fields of ``ControllerConfig`` and ``MissionConfig`` (``uam_common.sett
 - :data:`GAIN_PARAMETERS`: the ``ControllerConfig`` (mass, ``R_v``, observer and control
   gains, ``h*``, thrust limits); the gains in :data:`TUNABLE_GAINS` may change at run time.
 - :data:`MISSION_PARAMETERS`: the ``MissionConfig`` of the mode machine (DESIGN §8).
-- :data:`TRAJECTORY_PARAMETERS`: ``trajectory.type`` and its fields, named as in the
-  scenario files (``config/scenarios``): ``ramp_sine`` (``x0_m, x_rate_mps, y_amp_m,
-  y_omega_radps, duration_s``), ``rectangle`` (``center_m, width_m, height_m, speed_mps,
-  laps``), ``raster`` (``origin_m, width_m, height_m, lines, segment_s``), ``hold``
-  (``x0_m, y0_m, duration_s``) or ``file`` (``trajectory.file``: a taught trajectory).
-  The depth ``q*_z`` of every parametric trajectory is the mission's ``contact_depth_m``.
+- :data:`TRAJECTORY_PARAMETERS`: ``trajectory.type`` and its fields, generated from
+  :class:`TrajectorySettings`, the one trajectory vocabulary that the scenario files
+  (``config/scenarios``, ``uam_sim.world.scenario``) also use: ``ramp_sine`` (``x0_m,
+  x_rate_mps, y_amp_m, y_omega_radps, duration_s``), ``rectangle`` (``center_m, width_m,
+  height_m, speed_mps, laps``), ``raster`` (``origin_m, width_m, height_m, lines,
+  segment_s``), ``hold`` (``x0_m, y0_m, duration_s``) or ``file`` (``trajectory.file``: a
+  taught trajectory). The depth ``q*_z`` of every parametric trajectory is the mission's
+  ``contact_depth_m``.
 """
 
-import math
+from dataclasses import dataclass
 from typing import Any, Dict, Iterable, Mapping, Tuple
 
 from uam_common.errors import ConfigError
-from uam_common.settings import param_table, params_of, ParamSpec, tunable_names
+from uam_common.settings import (default_of, param_table, params_of, ParamSpec, setting,
+                                 tunable_names, validate)
 from uam_common.vehicle import vehicle_params
 
 from .config import ControllerConfig, MissionConfig
@@ -36,33 +39,64 @@ GAIN_PARAMETERS: Dict[str, ParamSpec] = param_table(ControllerConfig)
 TUNABLE_GAINS = tunable_names(ControllerConfig)
 MISSION_PARAMETERS: Dict[str, ParamSpec] = param_table(MissionConfig)
 
-TRAJECTORY_TYPES = ('ramp_sine', 'rectangle', 'raster', 'hold', 'file')
-
-TRAJECTORY_PARAMETERS: Dict[str, ParamSpec] = {
-    'trajectory.type': ('ramp_sine', 'sliding reference: ramp_sine | rectangle | raster | '
-                        'hold | file', None, True),
-    'trajectory.file': ('', 'taught trajectory file (YAML/CSV) for type file', None, True),
-    'trajectory.duration_s': (10.0, 'ramp_sine / hold: sliding duration, s', (1e-3, 1e5),
-                              True),
-    'trajectory.x0_m': (-0.1, 'ramp_sine: q*_x at t = 0; hold: q*_x, m', (-100.0, 100.0),
-                        True),
-    'trajectory.x_rate_mps': (0.05, 'ramp_sine: q*_x rate, m/s', (-10.0, 10.0), True),
-    'trajectory.y_amp_m': (0.1, 'ramp_sine: q*_y amplitude, m', (0.0, 100.0), True),
-    'trajectory.y_omega_radps': (1.0, 'ramp_sine: q*_y angular frequency, rad/s',
-                                 (0.0, 1000.0), True),
-    'trajectory.y0_m': (0.0, 'hold: q*_y, m', (-100.0, 100.0), True),
-    'trajectory.center_m': ([0.0, 0.0], 'rectangle: centre (q*_x, q*_y), m', None, True),
-    'trajectory.origin_m': ([-0.1, -0.05], 'raster: first corner (q*_x, q*_y), m', None,
-                            True),
-    'trajectory.width_m': (0.12, 'rectangle / raster: extent along q_x, m', (1e-4, 100.0),
-                           True),
-    'trajectory.height_m': (0.08, 'rectangle / raster: extent along q_y, m', (1e-4, 100.0),
-                            True),
-    'trajectory.speed_mps': (0.02, 'rectangle: mean path speed, m/s', (1e-5, 100.0), True),
-    'trajectory.laps': (1, 'rectangle: number of laps', (1, 1000), True),
-    'trajectory.lines': (4, 'raster: number of passes', (2, 1000), True),
-    'trajectory.segment_s': (3.0, 'raster: duration of each segment, s', (1e-3, 1e5), True),
+# The trajectory vocabulary: which fields of TrajectorySettings each type reads.
+TRAJECTORY_FIELDS: Dict[str, Tuple[str, ...]] = {
+    'ramp_sine': ('duration_s', 'x0_m', 'x_rate_mps', 'y_amp_m', 'y_omega_radps'),
+    'rectangle': ('center_m', 'width_m', 'height_m', 'speed_mps', 'laps'),
+    'raster': ('origin_m', 'width_m', 'height_m', 'lines', 'segment_s'),
+    'hold': ('duration_s', 'x0_m', 'y0_m'),
+    'file': ('file',),
 }
+TRAJECTORY_TYPES = tuple(TRAJECTORY_FIELDS)
+
+
+def _traj(default: Any, doc: str, name: str, **kw: Any) -> Any:
+    return setting(default, doc=doc, param=f'trajectory.{name}', **kw)
+
+
+@dataclass(frozen=True)
+class TrajectorySettings:
+    """The sliding reference's settings: ``trajectory.<field>`` parameters, scenario keys.
+
+    One declaration for the ``hybrid_controller`` node and the scenario schema
+    (``uam_sim.world.scenario`` builds its trajectory fields from these); which fields a
+    type reads is :data:`TRAJECTORY_FIELDS`.
+    """
+
+    type: str = _traj('ramp_sine', 'sliding reference: ramp_sine | rectangle | raster | hold | '
+                      'file', 'type', choices=TRAJECTORY_TYPES)
+    file: str = _traj('', 'taught trajectory file (YAML/CSV) for type file', 'file')
+    duration_s: float = _traj(10.0, 'ramp_sine / hold: sliding duration', 'duration_s',
+                              lo=1e-3, hi=1e5, unit='s')
+    x0_m: float = _traj(-0.1, 'ramp_sine: q*_x at t = 0; hold: q*_x', 'x0_m',
+                        lo=-10.0, hi=10.0, unit='m')
+    x_rate_mps: float = _traj(0.05, 'ramp_sine: q*_x rate', 'x_rate_mps', lo=-1.0, hi=1.0,
+                              unit='m/s')
+    y_amp_m: float = _traj(0.1, 'ramp_sine: q*_y amplitude', 'y_amp_m', lo=0.0, hi=10.0,
+                           unit='m')
+    y_omega_radps: float = _traj(1.0, 'ramp_sine: q*_y angular frequency', 'y_omega_radps',
+                                 lo=0.0, hi=100.0, unit='rad/s')
+    y0_m: float = _traj(0.0, 'hold: q*_y', 'y0_m', lo=-10.0, hi=10.0, unit='m')
+    center_m: Tuple[float, float] = _traj((0.0, 0.0), 'rectangle: centre (q*_x, q*_y)',
+                                          'center_m', lo=-10.0, hi=10.0, unit='m')
+    origin_m: Tuple[float, float] = _traj((-0.1, -0.05), 'raster: first corner (q*_x, q*_y)',
+                                          'origin_m', unit='m')
+    width_m: float = _traj(0.12, 'rectangle / raster: extent along q_x', 'width_m',
+                           lo=1e-3, hi=10.0, unit='m')
+    height_m: float = _traj(0.08, 'rectangle / raster: extent along q_y', 'height_m',
+                            lo=1e-3, hi=10.0, unit='m')
+    speed_mps: float = _traj(0.02, 'rectangle: mean path speed', 'speed_mps', lo=1e-3, hi=2.0,
+                             unit='m/s')
+    laps: int = _traj(1, 'rectangle: number of laps', 'laps', lo=1, hi=100)
+    lines: int = _traj(4, 'raster: number of passes', 'lines', lo=2, hi=1000)
+    segment_s: float = _traj(3.0, 'raster: duration of each segment', 'segment_s',
+                             lo=1e-3, hi=1e5, unit='s')
+
+    def __post_init__(self) -> None:
+        validate(self)
+
+
+TRAJECTORY_PARAMETERS: Dict[str, ParamSpec] = param_table(TrajectorySettings)
 
 
 def controller_config_from_params(p: Mapping[str, Any]) -> ControllerConfig:
@@ -119,13 +153,6 @@ def params_from_mission_config(m: MissionConfig) -> Dict[str, Any]:
     return params_of(m)
 
 
-def _pair(name: str, value: Any) -> Tuple[float, float]:
-    v = list(value)
-    if len(v) != 2 or not all(math.isfinite(float(x)) for x in v):
-        raise ConfigError(f'{name} = {v} must be 2 finite numbers')
-    return float(v[0]), float(v[1])
-
-
 def trajectory_spec_from_params(p: Mapping[str, Any], z_m: float) -> Dict[str, Any]:
     """Return the ``trajectory_from_mapping`` spec of the ``trajectory.*`` parameters.
 
@@ -136,43 +163,41 @@ def trajectory_spec_from_params(p: Mapping[str, Any], z_m: float) -> Dict[str, A
     Raises:
         ConfigError: for an unknown type, a missing file or bad fields.
     """
-    def get(key: str) -> Any:
-        full = f'trajectory.{key}'
-        return p.get(full, TRAJECTORY_PARAMETERS[full][0])
-
-    kind = get('type')
+    kind = p.get('trajectory.type', default_of(TrajectorySettings, 'type'))
+    if kind not in TRAJECTORY_FIELDS:
+        raise ConfigError(f'trajectory.type = {kind!r}; allowed: {list(TRAJECTORY_TYPES)}')
+    # only the fields the type reads (a rectangle's computed duration is not checked)
+    given = {k: p[f'trajectory.{k}'] for k in TRAJECTORY_FIELDS[kind] if f'trajectory.{k}' in p}
+    try:
+        t = TrajectorySettings(type=kind, **given)
+    except ConfigError as exc:
+        raise ConfigError(f'trajectory.{exc}') from None
     if kind == 'ramp_sine':
-        return {'type': 'ramp_sine', 'x0_m': float(get('x0_m')),
-                'vx_mps': float(get('x_rate_mps')), 'amp_y_m': float(get('y_amp_m')),
-                'omega_radps': float(get('y_omega_radps')), 'z_m': float(z_m),
-                'duration_s': float(get('duration_s'))}
+        return {'type': 'ramp_sine', 'x0_m': float(t.x0_m),
+                'vx_mps': float(t.x_rate_mps), 'amp_y_m': float(t.y_amp_m),
+                'omega_radps': float(t.y_omega_radps), 'z_m': float(z_m),
+                'duration_s': float(t.duration_s)}
     if kind == 'hold':
-        return {'type': 'hold', 'q': (float(get('x0_m')), float(get('y0_m')), float(z_m)),
-                'duration_s': float(get('duration_s'))}
+        return {'type': 'hold', 'q': (float(t.x0_m), float(t.y0_m), float(z_m)),
+                'duration_s': float(t.duration_s)}
     if kind == 'rectangle':
-        width, height = float(get('width_m')), float(get('height_m'))
-        laps = int(get('laps'))
-        if laps < 1:
-            raise ConfigError(f'trajectory.laps = {laps} must be >= 1')
-        speed = float(get('speed_mps'))
-        if not speed > 0.0:
-            raise ConfigError(f'trajectory.speed_mps = {speed} must be > 0')
-        return {'type': 'rectangle', 'center_xy_m': _pair('trajectory.center_m',
-                                                          get('center_m')),
+        width, height = float(t.width_m), float(t.height_m)
+        laps = int(t.laps)
+        speed = float(t.speed_mps)
+        return {'type': 'rectangle', 'center_xy_m': t.center_m,
                 'width_m': width, 'height_m': height, 'z_m': float(z_m),
                 'side_s': 2.0 * (width + height) / (4.0 * speed), 'laps': laps}
     if kind == 'raster':
-        return {'type': 'raster', 'origin_xy_m': _pair('trajectory.origin_m',
-                                                       get('origin_m')),
-                'width_m': float(get('width_m')), 'height_m': float(get('height_m')),
-                'lines': int(get('lines')), 'z_m': float(z_m),
-                'segment_s': float(get('segment_s'))}
+        return {'type': 'raster', 'origin_xy_m': t.origin_m,
+                'width_m': float(t.width_m), 'height_m': float(t.height_m),
+                'lines': int(t.lines), 'z_m': float(z_m),
+                'segment_s': float(t.segment_s)}
     if kind == 'file':
-        path = str(get('file'))
+        path = str(t.file)
         if not path:
             raise ConfigError('trajectory.type = file needs trajectory.file (a path)')
         return {'type': 'file', 'path': path}
-    raise ConfigError(f'trajectory.type = {kind!r}; allowed: {list(TRAJECTORY_TYPES)}')
+    raise AssertionError(kind)  # pragma: no cover - every type of TRAJECTORY_FIELDS is handled
 
 
 class _Laps:

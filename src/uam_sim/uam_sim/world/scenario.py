@@ -33,7 +33,9 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 import numpy as np
 from numpy.typing import NDArray
 from uam_common.geometry import rot_z, rot_zyx
+from uam_common.settings import spec_of
 from uam_common.share import data_dirs
+from uam_control.params import TRAJECTORY_FIELDS, trajectory_from_params, TrajectorySettings
 import yaml
 
 from .camera import CameraConfig, CameraConfigError, TagCamera
@@ -139,32 +141,25 @@ GUST_SCHEMA = {
     'ramp_s': _f(0.0, 1e6, 'fan spin-up, s', False, 1.0),
 }
 
+# The trajectory vocabulary is the controller's (uam_control.params.TrajectorySettings:
+# names, ranges, types); a scenario takes these types, and these fields with a default.
 TRAJECTORY_TYPES = ('ramp_sine', 'rectangle', 'hold')
+_TRAJECTORY_DEFAULTS = {'rectangle': {'laps': 1}, 'hold': {'x0_m': 0.0, 'y0_m': 0.0}}
+
+
+def _trajectory_field(name: str, default: Any = None) -> Field:
+    """Return the schema field of ``TrajectorySettings.<name>`` (required unless a default)."""
+    s = spec_of(TrajectorySettings, name)
+    lo, hi = s.bounds or (-math.inf, math.inf)
+    kind = f'vec{s.size}' if s.kind == 'vec' else s.kind
+    return Field(kind, lo, hi, required=default is None, default=default, doc=s.description())
+
 
 TRAJECTORY_SCHEMAS = {
-    'ramp_sine': {
-        'type': Field('choice', choices=TRAJECTORY_TYPES),
-        'duration_s': _f(0.1, 3600.0, 'sliding duration, s'),
-        'x0_m': _f(-10.0, 10.0, 'q*_x at t = 0, m'),
-        'x_rate_mps': _f(-1.0, 1.0, 'q*_x rate, m/s'),
-        'y_amp_m': _f(0.0, 10.0, 'q*_y amplitude, m'),
-        'y_omega_radps': _f(0.0, 100.0, 'q*_y angular frequency, rad/s'),
-    },
-    'rectangle': {
-        'type': Field('choice', choices=TRAJECTORY_TYPES),
-        'center_m': Field('vec2', -10.0, 10.0, doc='rectangle centre (q*_x, q*_y), m'),
-        'width_m': _f(1e-3, 10.0, 'extent along q_x, m'),
-        'height_m': _f(1e-3, 10.0, 'extent along q_y, m'),
-        'speed_mps': _f(1e-3, 2.0, 'path speed, m/s'),
-        'laps': Field('int', 1, 100, required=False, default=1),
-    },
-    'hold': {
-        'type': Field('choice', choices=TRAJECTORY_TYPES),
-        'duration_s': _f(0.1, 3600.0, 'hold duration, s'),
-        'x0_m': _f(-10.0, 10.0, 'q*_x, m', False, 0.0),
-        'y0_m': _f(-10.0, 10.0, 'q*_y, m', False, 0.0),
-    },
-}
+    ttype: {'type': Field('choice', choices=TRAJECTORY_TYPES),
+            **{name: _trajectory_field(name, _TRAJECTORY_DEFAULTS.get(ttype, {}).get(name))
+               for name in TRAJECTORY_FIELDS[ttype]}}
+    for ttype in TRAJECTORY_TYPES}
 
 MISSION_SCHEMA = {
     'standoff_m': _f(0.0, 5.0, 'extra depth before contact, m'),
@@ -334,7 +329,6 @@ class TrajectoryConfig:
     _core: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        from uam_control.params import trajectory_from_params
         flat = {f'trajectory.{k}': v for k, v in self.params.items()}
         flat['trajectory.type'] = self.type
         flat['trajectory.duration_s'] = self.duration_s
