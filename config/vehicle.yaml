@@ -1,7 +1,9 @@
 # Values the whole vehicle shares, read by every node: uam-graph and the launch file pass
 # `--params-file config/vehicle.yaml --params-file config/<node>.yaml` (the ROS 2 wildcard
-# node name /** applies them to whichever node declares them). Declared once here, not in
-# the per-node files (test/test_parameter_files.py checks). Defaults: the paper simulation.
+# node name /** applies them to whichever node declares them). Set once here, not in the
+# per-node files (test/test_parameter_files.py checks); declared (range, unit, meaning) once,
+# in uam_common/vehicle.py (VehicleSettings). A node refuses a key here that is neither its
+# own nor vehicle-wide. Defaults: the paper simulation.
 /**:
   ros__parameters:
     mass_kg: 1.5                                  # UAM mass m, kg (observer, controller, image_moments, mavlink_bridge)

@@ -1,6 +1,12 @@
-"""Each node's table is covered exactly by config/<node>.yaml + config/vehicle.yaml (defaults)."""
+"""Each node's table is covered exactly by config/<node>.yaml + config/vehicle.yaml (defaults).
 
+And a node started by hand refuses a params-file key that it does not declare.
+"""
+
+import os
 import pathlib
+import re
+import subprocess
 
 import numpy as np
 import pytest
@@ -52,3 +58,60 @@ def test_a_params_key_nothing_declares_is_an_error():
     scn = load_scenario('paper_sim')
     with pytest.raises(ScenarioParamsError, match=r'hybrid_controller.yaml.*t_lost_sec'):
         node_parameters(scn, GraphOptions(overrides=parse_set(['hybrid_controller.t_lost_sec=1'])))
+
+
+# ----- a node started by hand with a params file: an undeclared key refuses the start ------
+
+def _params_file(path, sections):
+    path.write_text(yaml.safe_dump({name: {'ros__parameters': params}
+                                    for name, params in sections.items()}))
+    return str(path)
+
+
+@pytest.mark.parametrize('section', ['tag_detector', '/tag_detector', '/**'])
+def test_an_undeclared_key_in_a_params_file_names_the_file_and_the_key(
+        tmp_path, rclpy_context, section):
+    from uam_common.errors import NodeConfigError
+    from uam_common.ros.node import check_params_files
+    from uam_perception.tag_detector_node import TagDetectorNode
+    good = _params_file(tmp_path / 'vehicle.yaml', {
+        '/**': {'mass_kg': 1.5, 'r_v_zyx_rad': [0.0, 0.0, 0.0], 'use_sim_time': False},
+        'hybrid_controller': {'k_c': 2.0}})           # another node's section: not checked
+    bad = _params_file(tmp_path / 'typo.yaml', {section: {'tag_id': 0, 'tag_idd': 3}})
+    args = ['--ros-args', '--params-file', good, '--params-file', bad]
+    node = TagDetectorNode(context=rclpy_context)
+    try:
+        check_params_files(node, args[:3])             # vehicle keys, rclpy's use_sim_time
+        with pytest.raises(NodeConfigError,
+                           match=rf"typo\.yaml: {re.escape(section)}: .*'tag_idd'"):
+            check_params_files(node, args)
+    finally:
+        node.destroy_node()
+
+
+def test_a_nested_params_key_is_checked_by_its_dotted_name(tmp_path, rclpy_context):
+    from uam_common.errors import NodeConfigError
+    from uam_common.ros.node import check_params_files
+    from uam_control.controller_node import ControllerNode
+    path = _params_file(tmp_path / 'ctrl.yaml', {'hybrid_controller': {
+        'trajectory': {'type': 'ramp_sine', 'x_rate': 0.05}}})
+    node = ControllerNode(context=rclpy_context)
+    try:
+        with pytest.raises(NodeConfigError, match=r'ctrl\.yaml: hybrid_controller: .*'
+                                                  r"'trajectory\.x_rate'"):
+            check_params_files(node, ['--ros-args', '--params-file', path])
+    finally:
+        node.destroy_node()
+
+
+def test_a_node_started_with_an_undeclared_params_key_refuses_to_start(
+        tmp_path, venv_bin, ros_domain_id):
+    path = _params_file(tmp_path / 'observer.yaml',
+                        {'disturbance_observer': {'k_s': 2.0, 'input_timeout_sec': 0.3}})
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
+    proc = subprocess.run([str(venv_bin / 'disturbance_observer'), '--ros-args',
+                           '--params-file', path], env=env, capture_output=True, text=True,
+                          timeout=30)
+    assert proc.returncode == 1, proc.stdout + proc.stderr
+    assert 'bad configuration' in proc.stderr
+    assert 'observer.yaml' in proc.stderr and 'input_timeout_sec' in proc.stderr

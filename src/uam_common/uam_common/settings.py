@@ -307,13 +307,23 @@ def from_params(cls: Type[Any], values: Mapping[str, Any], **extra: Any) -> Any:
     return cls(**kwargs)
 
 
+def _flat(params: Mapping[str, Any], prefix: str = '') -> Iterator[str]:
+    """Yield the dotted names of a nested ``ros__parameters`` mapping (``trajectory.type``)."""
+    for key, value in params.items():
+        if isinstance(value, Mapping):
+            yield from _flat(value, f'{prefix}{key}.')
+        else:
+            yield f'{prefix}{key}'
+
+
 def check_params_file(path: str, data: Any, declared: Callable[[str], Optional[Iterable[str]]]
                       ) -> None:
     """Check a ROS params file's content: every key of every node must be declared.
 
     Args:
         path: the file (for the message).
-        data: its parsed YAML (``{node: {ros__parameters: {...}}}``).
+        data: its parsed YAML (``{node: {ros__parameters: {...}}}``; nested mappings are
+            dotted names).
         declared: node name (``/**`` for the wildcard) -> its declared parameter names, or
             None for a node this check does not know (then its keys are not checked).
 
@@ -329,7 +339,10 @@ def check_params_file(path: str, data: Any, declared: Callable[[str], Optional[I
         if names is None:
             continue
         known = set(names)
-        for key in body['ros__parameters'] or {}:
+        params = body['ros__parameters'] or {}
+        if not isinstance(params, Mapping):
+            raise ConfigError(f'{path}: {node}: ros__parameters must be a mapping')
+        for key in _flat(params):
             if key not in known:
                 raise ConfigError(f'{path}: {node}: parameter {key!r} is declared by no '
                                   f'node that reads this file (a typo or a removed setting)')

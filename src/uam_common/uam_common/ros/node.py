@@ -3,6 +3,8 @@
 - ``settings_table``: settings dataclasses (``uam_common.settings``) -> a parameter table;
 - ``declare_table``: a parameter table -> declared parameters with ParameterDescriptors
   (description with units, ranges, read-only), values checked at start-up;
+- ``check_params_files``: a key of a ``--params-file`` that the node does not declare is a
+  bad configuration naming the file and the key (rclpy would silently ignore it);
 - ``node_now_s``: the node clock in seconds;
 - ``run_node``: the Jazzy ``main`` of every node (STYLE.md): init, build (a bad
   configuration is logged and gives a non-zero exit code), spin until SIGINT, SIGTERM or
@@ -21,10 +23,12 @@ The EventsExecutor is spun with ``spin_once`` in a loop: its ``spin()`` in rclpy
 dispatched nothing here (no timer or service callback ran).
 """
 
+import fnmatch
 import math
 import os
 import signal
-from typing import Any, Callable, Dict, Optional, Sequence, Tuple, Type
+import sys
+from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Type
 
 from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
                                 ParameterType)
@@ -33,8 +37,10 @@ from rclpy.context import Context
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
-from uam_common.errors import NodeConfigError
-from uam_common.settings import param_table
+from uam_common.errors import ConfigError, NodeConfigError
+from uam_common.settings import check_params_file, param_table
+from uam_common.vehicle import VEHICLE_KEYS
+import yaml
 
 EXECUTOR_ENV = 'UAM_EXECUTOR'
 EXECUTORS = ('events', 'single')
@@ -113,6 +119,73 @@ def declare_table(node: Node, table: ParamTable) -> Dict[str, Any]:
     return values
 
 
+def params_files(args: Sequence[str]) -> List[str]:
+    """Return the ``--params-file`` paths of command-line arguments, in order.
+
+    Only the ROS arguments count: those after ``--ros-args`` up to a ``--`` (rcl's rule).
+    """
+    out, ros = [], False
+    items = list(args)
+    for i, arg in enumerate(items):
+        if arg == '--ros-args':
+            ros = True
+        elif arg == '--':
+            ros = False
+        elif ros and arg == '--params-file' and i + 1 < len(items):
+            out.append(items[i + 1])
+    return out
+
+
+def _section_applies(section: str, node: Node) -> bool:
+    """Return True when the params-file section ``section`` is for ``node`` (rcl's wildcards).
+
+    ``/**`` and ``**`` are every node; ``*`` is one name token, ``**`` any number; a name
+    without a leading slash is relative to the root namespace.
+    """
+    fqn = node.get_fully_qualified_name()
+    name = section if section.startswith('/') else '/' + section
+    if name == '/**':
+        return True
+    pattern = name.replace('**', '\0').replace('*', '[!/]*').replace('\0', '*')
+    return fnmatch.fnmatchcase(fqn, pattern)
+
+
+def check_params_files(node: Node, args: Sequence[str]) -> None:
+    """Refuse a key of the node's params files that the node does not declare.
+
+    Every section that applies to the node (``/**``, ``/<name>``, ``<name>``, wildcards) is
+    checked against the node's declared parameters (rclpy's own, ``use_sim_time`` and the
+    like, included). Under a wildcard section the vehicle-wide keys of
+    ``uam_common.vehicle`` are accepted too: every node reads ``config/vehicle.yaml``,
+    also one that uses none of them. Sections for other nodes are not checked.
+
+    Args:
+        node: the node, once it has declared its parameters.
+        args: the command-line arguments it was started with (``--ros-args ...``).
+
+    Raises:
+        NodeConfigError: naming the file, the section and the key; also for a file that
+            cannot be read or parsed.
+    """
+    for path in params_files(args):
+        try:
+            with open(path, encoding='utf-8') as stream:
+                data = yaml.safe_load(stream)
+        except (OSError, yaml.YAMLError) as exc:
+            raise NodeConfigError(f'{path}: cannot read the params file ({exc})') from None
+
+        def declared(section: str) -> Optional[List[str]]:
+            if not _section_applies(section, node):
+                return None
+            names = list(node.list_parameters([], 0).names)
+            return names + list(VEHICLE_KEYS) if '*' in section else names
+
+        try:
+            check_params_file(path, data, declared)
+        except ConfigError as exc:
+            raise NodeConfigError(f'{exc}; {node.get_name()} does not declare it') from None
+
+
 def node_now_s(node: Node) -> float:
     """Return the node clock in seconds (ROS time, simulated when use_sim_time is set)."""
     return node.get_clock().now().nanoseconds * 1e-9
@@ -129,7 +202,9 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
     that a signal shut down under it.
 
     Args:
-        factory: builds the node (raises one of ``config_errors`` for bad parameters).
+        factory: builds the node (raises one of ``config_errors`` for bad parameters); a
+            key of its ``--params-file`` that it does not declare is a bad configuration
+            too (``check_params_files``).
         name: the logger name for the start-up error.
         args: command-line arguments for ``rclpy.init`` (``--ros-args ...``).
         config_errors: exceptions that mean "bad configuration" (logged, not raised).
@@ -150,6 +225,12 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
             node = factory()
         except (NodeConfigError,) + tuple(config_errors) as exc:
             rclpy.logging.get_logger(name).error(f'bad configuration: {exc}')
+            return bad_config_code
+        try:
+            check_params_files(node, sys.argv if args is None else args)
+        except NodeConfigError as exc:
+            node.get_logger().error(f'bad configuration: {exc}')
+            node.destroy_node()
             return bad_config_code
         try:
             executor.add_node(node)

@@ -19,6 +19,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 import numpy as np
 from uam_common.share import data_dirs
 from uam_common.thrust_model import ThrustModel
+from uam_common.vehicle import VEHICLE_KEYS
 from uam_sim.world.disturbances import DISTURBANCE_KINDS
 from uam_sim.world.sim_world import ACTUATIONS
 import yaml
@@ -32,9 +33,9 @@ NODES = ('sim', 'tag_detector', 'image_moments', 'disturbance_observer',
 NODE_PACKAGES = ('uam_sim', 'uam_perception', 'uam_control', 'uam_bridge')
 # config/vehicle.yaml: the values the whole vehicle shares, under the ROS 2 wildcard node
 # name, read by every node (``--params-file vehicle.yaml --params-file <node>.yaml``).
+# The keys are declared once, in uam_common.vehicle.VehicleSettings.
 VEHICLE = 'vehicle'
 WILDCARD = '/**'
-VEHICLE_KEYS = ('mass_kg', 'r_v_zyx_rad', 'r_c_zyx_rad', 'sensor_rotation_zyx_rad')
 
 
 class ScenarioParamsError(ValueError):
