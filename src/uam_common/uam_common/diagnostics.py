@@ -27,11 +27,14 @@ from dataclasses import dataclass
 import math
 from typing import Dict, List, Mapping, Optional, Tuple
 
+from .errors import ConfigError
+from .settings import setting, validate
+
 OK, WARN, ERROR = 0, 1, 2
 LEVEL_NAMES = ('OK', 'WARN', 'ERROR')
 
 
-class HealthConfigError(ValueError):
+class HealthConfigError(ConfigError):
     """A ``HealthConfig`` field is out of range; the message names it and its value."""
 
 
@@ -49,20 +52,20 @@ class HealthConfig:
         HealthConfigError: for a value out of range.
     """
 
-    latency_warn_s: float = 0.1
-    latency_error_s: float = 0.5
-    error_drop_fraction: float = 0.5
+    latency_warn_s: float = setting(0.1, lo=1e-6, hi=3600.0, unit='s',
+                                    doc='main-input latency p50 above this -> WARN')
+    latency_error_s: float = setting(0.5, lo=1e-6, hi=3600.0, unit='s',
+                                     doc='main-input latency p50 above this -> ERROR '
+                                         '(>= latency_warn_s)')
+    error_drop_fraction: float = setting(0.5, lo=1e-6, hi=1e6,
+                                         doc='drops of a period at least this fraction of the '
+                                             "main input's messages -> ERROR")
 
     def __post_init__(self) -> None:
-        if not (math.isfinite(self.latency_warn_s) and self.latency_warn_s > 0.0):
-            raise HealthConfigError(f'latency_warn_s = {self.latency_warn_s} must be > 0')
-        if not (math.isfinite(self.latency_error_s)
-                and self.latency_error_s >= self.latency_warn_s):
+        validate(self, HealthConfigError)
+        if self.latency_error_s < self.latency_warn_s:
             raise HealthConfigError(f'latency_error_s = {self.latency_error_s} must be >= '
                                     f'latency_warn_s = {self.latency_warn_s}')
-        if not (math.isfinite(self.error_drop_fraction) and self.error_drop_fraction > 0.0):
-            raise HealthConfigError(f'error_drop_fraction = {self.error_drop_fraction} must '
-                                    'be > 0')
 
 
 @dataclass(frozen=True)

@@ -1,12 +1,14 @@
 """Errors shared by every package, and the checks that raise them (pure: no rclpy).
 
 ``ConfigError`` is the base of every "bad setting" error of the graph: a frozen settings
-dataclass validates itself in ``__post_init__`` with the ``require_*`` helpers, whose message
-names the field, its value and the allowed range. A package that wants its own type
+dataclass declares its fields with ``uam_common.settings.setting`` and validates itself in
+``__post_init__`` with ``uam_common.settings.validate``, whose message names the field, its
+value and the allowed range. ``require_finite`` / ``require_positive`` check arguments that
+are not settings (the impedance roots, trajectory primitives). A package that wants its own type
 (``uam_bridge.errors.BridgeConfigError``) subclasses it.
 """
 
-from typing import Sequence, Type
+from typing import Type
 
 
 class ConfigError(ValueError):
@@ -34,20 +36,3 @@ def require_positive(name: str, value: float, error: Type[ConfigError] = ConfigE
     if v <= 0.0:
         raise error(f'{name} = {value!r} must be > 0')
     return v
-
-
-def require_range(name: str, value: float, lo: float, hi: float,
-                  error: Type[ConfigError] = ConfigError) -> float:
-    """Return ``value`` as float, or raise ``error`` unless finite and in [lo, hi]."""
-    v = require_finite(name, value, error)
-    if not lo <= v <= hi:
-        raise error(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
-    return v
-
-
-def require_choice(name: str, value: str, choices: Sequence[str],
-                   error: Type[ConfigError] = ConfigError) -> str:
-    """Return ``value``, or raise ``error`` unless it is one of ``choices``."""
-    if value not in choices:
-        raise error(f'{name} = {value!r} must be one of {", ".join(choices)}')
-    return value

@@ -15,9 +15,11 @@ from dataclasses import dataclass
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_common.errors import require_positive, require_range
 from uam_common.geometry import E3, GRAVITY_MPS2
+from uam_common.settings import MISSING, same_as, setting, validate
+from uam_common.vehicle import VehicleSettings
 
+from .config import ControllerConfig
 from .laws import Errors, ForceFilter
 
 # proposed: the paper's method (DESIGN §4-§7); proposed_ff: the same with friction as a known
@@ -39,16 +41,14 @@ def pd_positioning_accel(err: Errors, q_star_ddot: np.ndarray, k_c: float,
 class NdoConfig:
     """First-order NDO settings: ``mass_kg`` (> 0), bandwidth ``gain_l`` (1/s, > 0), ``r_v``."""
 
-    mass_kg: float
-    r_v: tuple
-    gain_l: float = 2.0
-    d_limit_n: float = 10.0
-    force_filter_tau_s: float = 0.0
+    mass_kg: float = same_as(VehicleSettings, 'mass_kg', MISSING)
+    r_v: tuple = setting(kind='other', doc='virtual camera attitude R_v (rows)', ros=False)
+    gain_l: float = setting(2.0, lo=1e-6, hi=1e6, unit='1/s', doc='NDO bandwidth L')
+    d_limit_n: float = same_as(ControllerConfig, 'd_hat_limit_n')
+    force_filter_tau_s: float = same_as(ControllerConfig, 'force_filter_tau_s', 0.0)
 
     def __post_init__(self) -> None:
-        for name in ('mass_kg', 'gain_l', 'd_limit_n'):
-            require_positive(name, getattr(self, name))
-        require_range('force_filter_tau_s', self.force_filter_tau_s, 0.0, 1.0)
+        validate(self)
 
 
 class NonlinearDisturbanceObserver:
