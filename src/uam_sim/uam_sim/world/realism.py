@@ -26,13 +26,15 @@ Seeds: the bias and mounting axes come from ``SeedSequence([seed, 11])``, the at
 from ``SeedSequence([seed, 12])``; the same seed gives the same vehicle in both paths.
 """
 
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, replace
 import math
 from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
+from uam_common.errors import ConfigError
 from uam_common.geometry import GRAVITY_MPS2, quat_to_rot, rot_to_quat
+from uam_common.settings import setting, validate
 from uam_common.thrust_model import ThrustModel
 
 from .plant import Plant, PlantConfig, SENSOR_AXES
@@ -40,72 +42,52 @@ from .plant import Plant, PlantConfig, SENSOR_AXES
 Mat3 = NDArray[np.float64]
 
 
-class RealismError(ValueError):
+class RealismError(ConfigError):
     """A realism setting is invalid; the message names the field and the allowed range."""
 
 
-# field: (lo, hi, unit, description); the defaults are the dataclass's
-REALISM_FIELDS = {
-    'mass_error': (-0.5, 1.0, '', 'plant mass / model mass - 1'),
-    'hover_thrust_error': (-0.5, 0.5, '', 'thrust at the configured hover command / model '
-                           'weight - 1'),
-    'thrust_curve': (None, None, '', "the plant's thrust in the command: quadratic | linear | "
-                     "model (exactly the bridge's)"),
-    'thrust_lag_s': (0.0, 1.0, 's', 'thrust time constant (rotor spin-up)'),
-    'rotor_drag_nspm': (0.0, 10.0, 'N s/m', 'linear rotor drag in the rotor plane'),
-    'attitude_bias_deg': (0.0, 10.0, 'deg', 'roll/pitch bias of the autopilot estimate'),
-    'attitude_noise_deg': (0.0, 10.0, 'deg', 'white noise of the estimate per axis'),
-    'attitude_delay_s': (0.0, 0.1, 's', 'how late the estimate is'),
-    'camera_imu_offset_s': (-0.1, 0.1, 's', 'camera stamp minus the true capture time'),
-    'camera_mount_error_deg': (0.0, 10.0, 'deg', 'true camera mounting vs the configured R_c'),
-    'force_sensor_axes': (None, None, '', 'xyz (three-axis) | normal (one axis along the tool)'),
-    'force_bias_drift_n_per_sqrt_s': (0.0, 1.0, 'N/sqrt(s)', 'random walk of the sensor bias'),
-    'force_saturation_n': (0.1, 1e4, 'N', 'sensor range per axis'),
-}
-THRUST_CURVES = ('quadratic', 'linear')
+THRUST_CURVES = ('quadratic', 'linear', 'model')     # model: exactly the bridge's model
 
 
 @dataclass(frozen=True)
 class RealismConfig:
     """How the simulated vehicle differs from its model (module doc); defaults = DESIGN §11."""
 
-    mass_error: float = 0.08
-    hover_thrust_error: float = -0.05
-    thrust_curve: str = 'quadratic'
-    thrust_lag_s: float = 0.03
-    rotor_drag_nspm: float = 0.1
-    attitude_bias_deg: float = 0.5
-    attitude_noise_deg: float = 0.2
-    attitude_delay_s: float = 0.005
-    camera_imu_offset_s: float = 0.003
-    camera_mount_error_deg: float = 0.5
-    force_sensor_axes: str = 'xyz'
-    force_bias_drift_n_per_sqrt_s: float = 0.005
-    force_saturation_n: float = 30.0
+    mass_error: float = setting(0.08, lo=-0.5, hi=1.0, doc='plant mass / model mass - 1')
+    hover_thrust_error: float = setting(-0.05, lo=-0.5, hi=0.5,
+                                        doc='thrust at the configured hover command / model '
+                                            'weight - 1')
+    thrust_curve: str = setting('quadratic', choices=THRUST_CURVES,
+                                doc="the plant's thrust in the command: quadratic | linear | "
+                                    "model (exactly the bridge's)")
+    thrust_lag_s: float = setting(0.03, lo=0.0, hi=1.0, unit='s',
+                                  doc='thrust time constant (rotor spin-up)')
+    rotor_drag_nspm: float = setting(0.1, lo=0.0, hi=10.0, unit='N s/m',
+                                     doc='linear rotor drag in the rotor plane')
+    attitude_bias_deg: float = setting(0.5, lo=0.0, hi=10.0, unit='deg',
+                                       doc="roll/pitch bias of the autopilot's estimate")
+    attitude_noise_deg: float = setting(0.2, lo=0.0, hi=10.0, unit='deg',
+                                        doc='white noise of the estimate per axis')
+    attitude_delay_s: float = setting(0.005, lo=0.0, hi=0.1, unit='s',
+                                      doc='how late the estimate is')
+    camera_imu_offset_s: float = setting(0.003, lo=-0.1, hi=0.1, unit='s',
+                                         doc='camera stamp minus the true capture time')
+    camera_mount_error_deg: float = setting(0.5, lo=0.0, hi=10.0, unit='deg',
+                                            doc='true camera mounting vs the configured R_c')
+    force_sensor_axes: str = setting('xyz', choices=SENSOR_AXES,
+                                     doc='xyz (three-axis) | normal (one axis along the tool)')
+    force_bias_drift_n_per_sqrt_s: float = setting(0.005, lo=0.0, hi=1.0, unit='N/sqrt(s)',
+                                                   doc='random walk of the sensor bias')
+    force_saturation_n: float = setting(30.0, lo=0.1, hi=1e4, unit='N',
+                                        doc='sensor range per axis')
 
     def __post_init__(self) -> None:
-        for name, (lo, hi, unit, _) in REALISM_FIELDS.items():
-            value = getattr(self, name)
-            if lo is None:
-                continue
-            try:
-                v = float(value)
-            except (TypeError, ValueError):
-                raise RealismError(f'realism.{name} = {value!r} is not a number') from None
-            if not (math.isfinite(v) and lo <= v <= hi):
-                raise RealismError(f'realism.{name} = {value!r} is outside [{lo}, {hi}] {unit}'
-                                   .rstrip())
-        if self.thrust_curve not in THRUST_CURVES:
-            raise RealismError(f'realism.thrust_curve = {self.thrust_curve!r} must be one of '
-                               f'{THRUST_CURVES}')
-        if self.force_sensor_axes not in SENSOR_AXES:
-            raise RealismError(f'realism.force_sensor_axes = {self.force_sensor_axes!r} must '
-                               f'be one of {SENSOR_AXES}')
+        validate(self, RealismError)
 
     @classmethod
     def ideal(cls, force_sensor_axes: str = 'xyz') -> 'RealismConfig':
         """Return the vehicle that is its model (``--ideal-plant``): every term off."""
-        return cls(mass_error=0.0, hover_thrust_error=0.0, thrust_curve='linear',
+        return cls(mass_error=0.0, hover_thrust_error=0.0, thrust_curve='model',
                    thrust_lag_s=0.0, rotor_drag_nspm=0.0, attitude_bias_deg=0.0,
                    attitude_noise_deg=0.0, attitude_delay_s=0.0, camera_imu_offset_s=0.0,
                    camera_mount_error_deg=0.0, force_sensor_axes=force_sensor_axes,
@@ -119,16 +101,6 @@ class RealismConfig:
     def with_sensor(self, axes: Optional[str]) -> 'RealismConfig':
         """Return a copy with ``force_sensor_axes`` replaced (None keeps it)."""
         return self if axes is None else replace(self, force_sensor_axes=axes)
-
-
-def realism_from_mapping(data: dict, path: str = 'realism') -> RealismConfig:
-    """Return the :class:`RealismConfig` of a scenario block (unknown keys are errors)."""
-    names = {f.name for f in fields(RealismConfig)}
-    unknown = sorted(set(data) - names)
-    if unknown:
-        raise RealismError(f'{path}.{unknown[0]}: unknown key; allowed keys here: '
-                           f'{sorted(names)}')
-    return RealismConfig(**data)
 
 
 def _axis_rotation(axis: np.ndarray, angle_rad: float) -> Mat3:

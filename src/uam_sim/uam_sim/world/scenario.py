@@ -24,7 +24,7 @@ Trajectories (image-moment references ``q*`` in the virtual frame V, metres, ``q
 - ``hold``: ``q* = [x0, y0, depth]`` (Task B).
 """
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 import math
 import os
 from types import MappingProxyType
@@ -33,7 +33,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 import numpy as np
 from numpy.typing import NDArray
 from uam_common.geometry import rot_z, rot_zyx
-from uam_common.settings import spec_of
+from uam_common.settings import default_of, spec_of
 from uam_common.share import data_dirs
 from uam_control.params import TRAJECTORY_FIELDS, trajectory_from_params, TrajectorySettings
 import yaml
@@ -41,8 +41,7 @@ import yaml
 from .camera import CameraConfig, CameraConfigError, TagCamera
 from .disturbances import Disturbance, DISTURBANCE_KINDS, DisturbanceError, GustConfig
 from .plant import Plant, PlantConfig, PlantConfigError, SurfaceConfig
-from .realism import (REALISM_FIELDS, realism_from_mapping, RealismConfig, RealismError,
-                      THRUST_CURVES, true_plant_config)
+from .realism import RealismConfig, RealismError, true_plant_config
 
 
 Vec3 = NDArray[np.float64]
@@ -118,16 +117,20 @@ CAMERA_SCHEMA = {
     'corner_jitter_px': _f(0.3, 5.0, 'per-frame corner jitter, px (DESIGN §11: >= 0.3)'),
 }
 
-_REALISM_DEFAULTS = RealismConfig()
-REALISM_SCHEMA = {
-    name: (Field('choice', choices=THRUST_CURVES if name == 'thrust_curve'
-                 else ('xyz', 'normal'), required=False,
-                 default=getattr(_REALISM_DEFAULTS, name), doc=doc)
-           if lo is None else
-           _f(lo, hi, f'{doc}, {unit}' if unit else doc, False,
-              getattr(_REALISM_DEFAULTS, name)))
-    for name, (lo, hi, unit, doc) in REALISM_FIELDS.items()
-}
+
+def _realism_field(name: str) -> Field:
+    """Return the schema field of ``RealismConfig.<name>`` (optional, its default)."""
+    s = spec_of(RealismConfig, name)
+    default = default_of(RealismConfig, name)
+    if s.choices:
+        return Field('choice', choices=s.choices, required=False, default=default,
+                     doc=s.description())
+    lo, hi = s.bounds
+    return Field('float', lo, hi, required=False, default=default, doc=s.description())
+
+
+# The realism terms are uam_sim.world.realism.RealismConfig's (names, ranges, defaults).
+REALISM_SCHEMA = {f.name: _realism_field(f.name) for f in fields(RealismConfig)}
 
 GUST_SCHEMA = {
     'direction_w': _v3(1e3, 'mean gust direction in W'),
@@ -524,9 +527,9 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
                             touch_speed_mps=ms['touch_speed_mps'],
                             slow_zone_m=ms['slow_zone_m'], f_abort_n=ms['f_abort_n'])
     try:
-        realism = realism_from_mapping(dict(v['realism'] or {}))
+        realism = RealismConfig(**(v['realism'] or {}))
     except RealismError as exc:
-        raise ScenarioError(str(exc)) from None
+        raise ScenarioError(f'realism: {exc}') from None
     a = v['virtual_camera']['rot_zyx_deg']
     return Scenario(
         name=v['name'], description=v['description'], duration_s=v['duration_s'],

@@ -1,0 +1,191 @@
+"""The simulator's realism terms act (uam_sim.world.realism, DESIGN §11).
+
+And the one regression flight of Table II's time-varying row (README, "Paper tables").
+"""
+
+import dataclasses
+import math
+
+import numpy as np
+import pytest
+from uam_common.geometry import GRAVITY_MPS2, rot_to_quat
+from uam_common.thrust_model import ThrustModel
+from uam_sim.eval.bag_eval import series_from_arrays
+from uam_sim.eval.metrics import compute_metrics
+from uam_sim.eval.runner import run_closed_loop, RunOptions
+from uam_sim.world.disturbances import Disturbance
+from uam_sim.world.plant import Plant, PlantConfig, SurfaceConfig
+from uam_sim.world.realism import Airframe, RealismConfig, true_plant_config
+from uam_sim.world.scenario import load_scenario
+
+LEVEL = np.array([1.0, 0.0, 0.0, 0.0])
+
+
+def _free(**kw) -> PlantConfig:
+    # a surface far below: free flight
+    return PlantConfig(surface=SurfaceConfig(point_w=(0.0, 0.0, -100.0)), **kw)
+
+
+def test_ideal_switches_every_term_off():
+    assert RealismConfig.ideal().is_ideal and not RealismConfig().is_ideal
+    model = PlantConfig()
+    real = true_plant_config(model, RealismConfig.ideal(), seed=3)
+    assert real.mass_kg == model.mass_kg and np.allclose(real.R_c, model.R_c)
+    air = Airframe(RealismConfig.ideal(), ThrustModel(mass_kg=1.5), seed=3)
+    for f in (2.0, 14.715, 25.0):
+        assert air.thrust_from_model(f) == pytest.approx(f)
+    np.testing.assert_allclose(air.attitude_target(LEVEL), LEVEL)
+
+
+def test_model_error_mass_and_thrust_curve():
+    r = RealismConfig()
+    real = true_plant_config(PlantConfig(mass_kg=1.5), r, seed=0)
+    assert real.mass_kg == pytest.approx(1.5 * 1.08)
+    air = Airframe(r, ThrustModel(mass_kg=1.5, hover_thrust=0.5, model='linear'), seed=0)
+    # at the configured hover command the vehicle makes 5 % less than the model's weight
+    assert air.thrust_from_normalized(0.5) == pytest.approx(0.95 * 1.5 * GRAVITY_MPS2)
+    # quadratic in the command: twice the command, four times the thrust
+    assert air.thrust_from_normalized(1.0) == pytest.approx(4 * air.thrust_from_normalized(0.5))
+
+
+def test_thrust_lag_and_rotor_drag_act():
+    lagged = Plant(_free(thrust_lag_s=0.03), [0.0, 0.0, 0.0], np.eye(3))
+    w = lagged.config.mass_kg * GRAVITY_MPS2
+    lagged.command(2.0 * w, LEVEL)
+    lagged.advance(0.03)                                # one time constant
+    assert lagged.state.thrust_n == pytest.approx(w + w * (1 - math.exp(-1)), rel=0.02)
+    drag = Plant(_free(rotor_drag_nspm=0.5), [0.0, 0.0, 0.0], np.eye(3))
+    drag._v = np.array([1.0, 0.0, 0.0])                 # moving sideways, level
+    drag.command(drag.config.mass_kg * GRAVITY_MPS2, LEVEL)
+    drag.advance(1.0)
+    v = drag.state.v_w
+    assert v[0] == pytest.approx(math.exp(-0.5 / drag.config.mass_kg), rel=0.01)
+    assert abs(v[2]) < 1e-9                             # along b3: no drag
+
+
+def test_attitude_estimate_bias_noise_and_delay():
+    r = RealismConfig(attitude_noise_deg=0.0)
+    air = Airframe(r, ThrustModel(mass_kg=1.5), seed=4)
+    plant = Plant(_free(), [0.0, 0.0, 0.0], np.eye(3))
+    plant.command(plant.config.mass_kg * GRAVITY_MPS2, LEVEL)
+    plant.advance(0.1)
+    est = air.attitude_estimate(plant, plant.t_s)
+    tilt = math.degrees(math.acos(min(1.0, est[2, 2])))
+    assert tilt == pytest.approx(0.5, abs=1e-6)         # the bias, about a horizontal axis
+    # the autopilot flies its estimate: a level setpoint leaves the true body tilted
+    true_target = air.attitude_target(LEVEL)
+    est_of_target = air.r_bias @ _rot(true_target)
+    np.testing.assert_allclose(est_of_target, np.eye(3), atol=1e-12)
+    # late: a yaw step shows up in the estimate attitude_delay_s after it happened
+    noisy = Airframe(RealismConfig(attitude_bias_deg=0.0), ThrustModel(mass_kg=1.5), seed=1)
+    errs = [noisy.attitude_estimate(plant, plant.t_s) for _ in range(400)]
+    ang = [math.degrees(math.acos(min(1.0, (np.trace(e) - 1) / 2))) for e in errs]
+    # 0.2 deg per axis: the rotation angle's RMS is 0.2 sqrt(3)
+    assert np.sqrt(np.mean(np.square(ang))) == pytest.approx(0.2 * math.sqrt(3), rel=0.1)
+
+
+def _rot(q):
+    from uam_common.geometry import quat_to_rot
+    return quat_to_rot(np.asarray(q))
+
+
+def test_attitude_estimate_is_late():
+    air = Airframe(RealismConfig(attitude_bias_deg=0.0, attitude_noise_deg=0.0),
+                   ThrustModel(mass_kg=1.5), seed=0)
+    plant = Plant(_free(attitude_tau_s=0.05), [0.0, 0.0, 0.0], np.eye(3))
+    tilt_q = rot_to_quat(np.array([[1, 0, 0], [0, math.cos(0.3), -math.sin(0.3)],
+                                   [0, math.sin(0.3), math.cos(0.3)]]))
+    plant.command(plant.config.mass_kg * GRAVITY_MPS2, tilt_q)
+    plant.advance(0.05)
+    late = air.attitude_estimate(plant, plant.t_s)
+    np.testing.assert_allclose(late, plant.attitude_at(plant.t_s - 0.005), atol=1e-12)
+    assert not np.allclose(late, plant.attitude_matrix(), atol=1e-4)
+    assert air.camera_stamp(1.0) == pytest.approx(1.003)
+
+
+def test_normal_sensor_reports_no_tangential_force():
+    # sliding along x on the surface z = 0 with friction: the tool pushes down and drags
+    for axes, tangential in (('xyz', True), ('normal', False)):
+        cfg = PlantConfig(sensor_axes=axes, sensor_noise_n=0.05, sensor_bias_n=(0.0, 0.0, 0.0),
+                          surface=SurfaceConfig(friction_mu=0.3))
+        plant = Plant(cfg, [0.0, 0.0, 0.349], np.eye(3), seed=1)
+        plant._v = np.array([0.1, 0.0, 0.0])
+        plant.command(plant.config.mass_kg * GRAVITY_MPS2 - 3.0, LEVEL)
+        plant.advance(0.02)
+        assert plant.state.in_contact
+        h = plant.force_sensor()
+        assert h[2] < -1.0                               # the normal: along the tool (-z_b)
+        if tangential:
+            assert abs(h[0]) > 0.05                      # friction measured
+        else:
+            assert h[0] == 0.0 and h[1] == 0.0           # a single axis along the tool
+
+
+def test_force_bias_drift_and_saturation():
+    cfg = PlantConfig(sensor_bias_drift_n_per_sqrt_s=0.05, sensor_saturation_n=0.5,
+                      sensor_bias_n=(0.0, 0.0, 0.0), surface=SurfaceConfig(
+                          point_w=(0.0, 0.0, -100.0)))
+    plant = Plant(cfg, [0.0, 0.0, 0.0], np.eye(3), seed=2)
+    for _ in range(100):
+        plant.advance(0.1)
+    # 10 s of a 0.05 N/sqrt(s) walk per axis: about 0.16 N
+    assert 0.02 < np.linalg.norm(plant._bias) < 0.6
+    plant._bias = np.array([3.0, -3.0, 0.0])
+    np.testing.assert_array_less(np.abs(plant.force_sensor()), 0.5 + 1e-12)
+
+
+def test_random_disturbance_is_band_limited_white_is_not():
+    rate = 50.0
+    t = np.arange(0.0, 2000.0, 1.0 / rate)
+    for kind, corr_1s in (('random', math.exp(-1.0)), ('white', 0.0)):
+        d = np.array(Disturbance(kind, seed=3, sample_rate_hz=rate).at_xyz_many(t))
+        np.testing.assert_allclose(d.std(axis=0), [0.05, 0.05, 0.1], rtol=0.1)
+        lag = int(rate)                                  # 1 s: the correlation time
+        x = d[:, 2] - d[:, 2].mean()
+        rho = float(np.mean(x[:-lag] * x[lag:]) / np.var(x))
+        assert rho == pytest.approx(corr_1s, abs=0.08)
+
+
+def test_task_a_has_table_iv_disturbance():
+    scn = load_scenario('paper_experiment_a')
+    assert scn.disturbance_kind == 'random' and scn.disturbance_std_n == (0.1, 0.1, 0.1)
+
+
+def _positioning(realism: RealismConfig, method: str):
+    scn = dataclasses.replace(load_scenario('paper_sim'), realism=realism)
+    log = run_closed_loop(scn, RunOptions(method=method, ideal_features=True,
+                                          disturbance='none', duration_s=12.0))
+    a = log.arrays()
+    late = a['t_s'] > 8.0
+    return a, late, scn
+
+
+def test_mass_error_is_a_steady_error_without_the_observer_and_none_with_it():
+    # 3 % mass error alone; the force it leaves unmodelled is -0.03 m g along Z_w
+    heavy = dataclasses.replace(RealismConfig.ideal(), mass_error=0.03)
+    dm_g = 0.03 * 1.5 * GRAVITY_MPS2                               # 0.44 N
+    a, late, scn = _positioning(heavy, 'proposed')
+    assert a['d_hat_w'][late, 2].mean() == pytest.approx(-dm_g, rel=0.15)
+    assert set(a['mode'][late]) <= {'CONTACT', 'SLIDING'}          # it settled and went on
+    a, late, scn = _positioning(heavy, 'no_observer')
+    assert set(a['mode'][late]) == {'POSITIONING'}                  # never settles
+    # the PD part of (26) alone: e_z = dm g / (m k_c gamma), below the stand-off (q_z up)
+    c = scn.controller
+    e_z = (a['q_true'][late, 2] - a['q_star'][late, 2]).mean()
+    assert e_z == pytest.approx(-dm_g / (1.5 * c['k_c'] * c['gamma']), rel=0.2)
+
+
+# Seed 0 of Table II's time-varying row, rendered pixels, realism on, xyz sensor, steady
+# window: the README's regression figures (benchmarks/paper_tables.py gives the 5-seed means).
+REGRESSION_SEED0 = {'x_cm': 0.7425, 'y_cm': 0.3927, 'z_cm': 0.2354, 'qx_cm': 0.3733,
+                    'qy_cm': 0.8678, 'fez_n': 0.1896}
+TOLERANCE = 0.15            # relative, plus 0.02 absolute, either way: a change that degrades
+#                             (or suspiciously improves) the row must say so here and in README
+
+
+def test_table_ii_time_varying_seed0_regression():
+    scn = load_scenario('paper_sim')
+    log = run_closed_loop(scn, RunOptions(seed=0, disturbance='time_varying'))
+    m = compute_metrics(series_from_arrays(log.arrays(), scn))
+    for col, ref in REGRESSION_SEED0.items():
+        assert abs(m[col]['rmse'] - ref) <= ref * TOLERANCE + 0.02, (col, m[col]['rmse'], ref)
