@@ -32,11 +32,10 @@ import numpy as np
 
 from uam_sim.eval.bag_eval import series_from_arrays
 from uam_sim.eval.metrics import (COLUMNS, compute_metrics, MetricsError, PAPER_TABLE_II,
-                                  PAPER_TABLE_III)
+                                  PAPER_TABLE_III, WINDOW_TEXT, WINDOWS)
 from uam_sim.eval.runner import run_closed_loop, RunOptions
 from uam_sim.world.scenario import load_scenario
 
-WINDOWS = {'steady': 2.0, 'sliding': 0.0}      # the window's skip after SLIDING entry, s
 SENSORS = ('xyz', 'normal')
 HEAD = ('x cm', 'y cm', 'z cm', 'qx cm', 'qy cm', 'fez N')
 # Table V (Task A) and Table VI (Task B) of the paper, RMSE / STD (paper/paper.txt)
@@ -182,9 +181,8 @@ def render(results: List[Tuple[Job, Dict[str, object]]], seeds: int, ideal_featu
            'over the seeds that slid; x, y, z, qx, qy in cm, fez in N. Paper rows in italics.',
            '']
     head = '| method | ' + ' | '.join(HEAD) + ' |\n|---|' + '---|' * len(HEAD)
-    for window, skip in WINDOWS.items():
-        wtext = ("sliding phase after its first 2 s (the paper's steady state)" if skip
-                 else 'the whole sliding phase')
+    for window in WINDOWS:
+        wtext = WINDOW_TEXT[window]
         for sensor in SENSORS:
             out.append(f'### Window {window} ({wtext}), force sensor {sensor}')
             out.append('')

@@ -1,18 +1,21 @@
 """``uam-eval``: the paper's tables from headless closed-loop runs or from a recorded bag.
 
     uam-eval --scenario paper_sim --disturbance time_varying --method proposed --seed 0 \
-             [--seeds K] [--ideal] [--json FILE] [--plots DIR]
+             [--seeds K] [--ideal] [--ideal-plant] [--force-sensor xyz|normal] \
+             [--window steady|sliding] [--json FILE] [--plots DIR]
     uam-eval --bag DIR [--scenario paper_sim] [--json FILE] [--plots DIR] [--vs DIR2]
     uam-eval --scenario paper_experiment_a --teach [TRAJ.yaml] [--seed S] [--json FILE]
 
-Prints the table (x, y, z, qx, qy in cm, fez in N; RMSE / STD over the steady-state sliding
-window, stated) beside the paper's Table II row; ``--json`` writes the issue's document
-(means over seeds when K > 1); ``--plots`` writes PNGs like the paper's Figs 4-9 (17-19 with
-``--vs``). ``--bag`` first prints the latency of each pipeline stage (image stamp to the
-arrival in the bag of camera/image_raw, tag/corners, image_moments, disturbance and
-cmd/force: p50 / p99 / max in ms) and the images without corners. ``--teach`` flies the
-paper's Task A (``uam_sim.eval.teach_run``): teach the scenario's path by hand, save it (to
-TRAJ.yaml if given), repeat it in contact, print the table.
+Prints the table (x, y, z, qx, qy in cm, fez in N; RMSE / STD over the window, stated:
+``steady`` = the sliding phase after its first 2 s, the paper's; ``sliding`` = the whole
+slide) beside the paper's Table II row. The scenario's realism is on (``--ideal-plant``
+switches it off); ``--force-sensor`` replaces its force sensor; ``--json`` writes the
+issue's document (means over seeds when K > 1); ``--plots`` writes PNGs like the paper's
+Figs 4-9 (17-19 with ``--vs``). ``--bag`` first prints the latency of each pipeline stage
+(image stamp to the arrival in the bag of camera/image_raw, tag/corners, image_moments,
+disturbance and cmd/force: p50 / p99 / max in ms) and the images without corners.
+``--teach`` flies the paper's Task A (``uam_sim.eval.teach_run``): teach the scenario's
+path by hand, save it (to TRAJ.yaml if given), repeat it in contact, print the table.
 Ordinary mistakes (unknown scenario, bad bag) print one line and exit 2.
 """
 
@@ -25,11 +28,12 @@ from uam_bag.errors import BagError
 from uam_common.errors import ConfigError
 from uam_control.baselines import METHODS
 from uam_sim.world.disturbances import DISTURBANCE_KINDS
+from uam_sim.world.plant import SENSOR_AXES
 from uam_sim.world.scenario import load_scenario, ScenarioError
 
 from .bag_eval import bag_arrays, format_latency, series_from_arrays, stage_latencies
 from .metrics import (compute_metrics, format_table, mean_metrics, MetricsError, PAPER_TABLE_II,
-                      to_json)
+                      to_json, WINDOW_TEXT, WINDOWS)
 from .runner import run_closed_loop, RunError, RunOptions
 
 
@@ -47,6 +51,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--seeds', type=int, default=1, help='number of seeds (means reported)')
     p.add_argument('--ideal', action='store_true',
                    help='ideal features: skip rendering/detection (corners + 0.3 px noise)')
+    p.add_argument('--ideal-plant', action='store_true',
+                   help="switch the scenario's realism terms off (the vehicle is its model)")
+    p.add_argument('--force-sensor', choices=SENSOR_AXES, default=None,
+                   help="xyz | normal (one axis along the tool); default: the scenario's")
+    p.add_argument('--window', choices=tuple(WINDOWS), default='steady',
+                   help='steady: the slide after its first 2 s (the paper); sliding: all of it')
     p.add_argument('--duration', type=float, default=None, help='override duration, s')
     p.add_argument('--jobs', type=int, default=1, help='parallel runs (processes)')
     p.add_argument('--json', metavar='FILE', help='write the metrics as JSON')
@@ -59,13 +69,13 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _one(args) -> tuple:
-    scenario, opts = args
+    scenario, opts, window = args
     log = run_closed_loop(load_scenario(scenario), opts)
     scn = load_scenario(scenario)
     from .bag_eval import series_from_arrays as to_series
     arrays = log.arrays()
     try:
-        m = compute_metrics(to_series(arrays, scn))
+        m = compute_metrics(to_series(arrays, scn), WINDOWS[window])
     except MetricsError as exc:
         m = {'error': str(exc)}
     return m, log.transitions, arrays, log.detections, log.frames
@@ -75,8 +85,9 @@ def _headless(ns) -> int:
     scn = load_scenario(ns.scenario)
     dist = ns.disturbance or scn.disturbance_kind
     jobs = [(ns.scenario, RunOptions(method=ns.method, disturbance=dist, seed=ns.seed + i,
-                                     ideal_features=ns.ideal, duration_s=ns.duration))
-            for i in range(max(1, ns.seeds))]
+                                     ideal_features=ns.ideal, duration_s=ns.duration,
+                                     ideal_plant=ns.ideal_plant, force_sensor=ns.force_sensor),
+             ns.window) for i in range(max(1, ns.seeds))]
     if ns.jobs > 1 and len(jobs) > 1:
         with ProcessPoolExecutor(max_workers=ns.jobs) as pool:
             results = list(pool.map(_one, jobs))
@@ -98,11 +109,13 @@ def _headless(ns) -> int:
     feats = 'ideal features' if ns.ideal else f'pixels: {det}/{frames} frames detected'
     title = (f'scenario {scn.name}, disturbance {dist}, method {ns.method}, '
              f'seeds {ns.seed}..{ns.seed + len(jobs) - 1} ({len(good)} used), {feats}\n'
-             f'window: sliding phase after its first 2 s, t = {metrics["window_s"][0]:.2f}..'
-             f'{metrics["window_s"][1]:.2f} s (seed {ns.seed}); surface k = '
-             f'{scn.plant.surface.stiffness_n_per_m:g} N/m, mu = '
+             f'window {ns.window}: {WINDOW_TEXT[ns.window]}, t = '
+             f'{metrics["window_s"][0]:.2f}..{metrics["window_s"][1]:.2f} s (seed {ns.seed}); '
+             f'surface k = {scn.plant.surface.stiffness_n_per_m:g} N/m, mu = '
              f'{scn.plant.surface.friction_mu:g}, sensor noise '
-             f'{scn.plant.sensor_noise_n:g} N, attitude tau {scn.plant.attitude_tau_s:g} s')
+             f'{scn.plant.sensor_noise_n:g} N, attitude tau {scn.plant.attitude_tau_s:g} s\n'
+             f'plant: {"ideal (realism off)" if ns.ideal_plant else "realism on"}, force '
+             f'sensor {ns.force_sensor or scn.realism.force_sensor_axes}')
     label = f'{ns.method} (mean of {len(good)})' if len(good) > 1 else ns.method
     print(format_table([(label, metrics)], PAPER_TABLE_II.get(dist), title))
     transitions = good[0][1]
@@ -156,7 +169,8 @@ def _from_bag(ns) -> int:
 def _teach(ns) -> int:
     from .teach_run import format_report, report_json, task_a
     opts = RunOptions(method=ns.method, disturbance=ns.disturbance, seed=ns.seed,
-                      ideal_features=ns.ideal, duration_s=ns.duration)
+                      ideal_features=ns.ideal, duration_s=ns.duration,
+                      ideal_plant=ns.ideal_plant, force_sensor=ns.force_sensor)
     try:
         res = task_a(load_scenario(ns.scenario), ns.teach or None, opts)
     except MetricsError as exc:

@@ -3,7 +3,8 @@
 Columns: ``x, y, z`` = camera position minus the position that ``q*`` implies
 (``p* = p_tag - R_v q*``), cm; ``qx, qy`` = measured image moments minus ``q*``, cm;
 ``fez`` = contact force along z_v minus ``h*_z`` (the true, noise-free force), N.
-Window: the sliding phase after its first ``skip_s`` (2 s), to its end.
+Window: the sliding phase after its first ``skip_s`` (2 s), to its end: ``WINDOWS['steady']``,
+the paper's steady state; ``WINDOWS['sliding']`` (skip 0) is the whole slide.
 """
 
 from dataclasses import dataclass
@@ -13,6 +14,9 @@ from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 import numpy as np
 
 COLUMNS = ('x_cm', 'y_cm', 'z_cm', 'qx_cm', 'qy_cm', 'fez_n')
+WINDOWS = {'steady': 2.0, 'sliding': 0.0}      # the window's skip after SLIDING entry, s
+WINDOW_TEXT = {'steady': "the sliding phase after its first 2 s (the paper's steady state)",
+               'sliding': 'the whole sliding phase'}
 LABELS = {'x_cm': 'x cm', 'y_cm': 'y cm', 'z_cm': 'z cm', 'qx_cm': 'qx cm', 'qy_cm': 'qy cm',
           'fez_n': 'fez N'}
 
