@@ -11,7 +11,7 @@ from uam_bridge.errors import BridgeConfigError
 from uam_bridge.link import BridgeLink, LinkConfig, Watchdog, WatchdogState
 from uam_bridge.mav import (custom_mode_of, mavlink, mode_from_set_mode, mode_name,
                             open_connection, set_mode_params, signing_key_bytes)
-from uam_common.geometry import quat_to_rot, rot_z
+from uam_common.geometry import GRAVITY_MPS2, quat_to_rot, rot_z
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 from uam_sim.bringup.graph import free_udp_port
@@ -361,3 +361,36 @@ def test_offboard_loss_leaves_offboard_like_px4(pair_factory):
     while p.now() < end and p.ap.mode == 'OFFBOARD':
         p.step(link=False)
     assert p.ap.mode == 'AUTO.LOITER' and p.ap.counters.offboard_losses == 1
+
+
+def test_level_hover_takes_the_autopilots_own_hover_thrust(pair_factory):
+    # the vehicle is 8 % heavier and makes 5 % less thrust than the bridge's model says: the
+    # autopilot's own hold flies it with the real hover thrust and reports it in
+    # ATTITUDE_TARGET; the bridge's level hover setpoint takes that over, not its model's
+    p = pair_factory('px4')
+    real_mass = 1.08 * MASS_KG
+    p.ap.close()
+    p.ap = SimAutopilot(f'udpout:127.0.0.1:{p.port}', 'px4', p.model,
+                        thrust_curve=lambda u: 0.95 * p.model.to_newton(u),
+                        thrust_to_normalized=lambda f: p.model.to_normalized(f / 0.95)[0],
+                        hover_mass_kg=real_mass)
+    p.connect()
+    t = p.link.request_arm(True, p.now())
+    assert p.run(2.0, lambda: t.done) and t.accepted
+    assert p.link.hover_thrust_seen is None
+    for _ in range(500):                      # 1 s of the autopilot's position hold
+        p.ap.actuation(np.eye(3), np.zeros(3), np.zeros(3))
+        p.step()
+    u_real = p.model.to_normalized(real_mass * GRAVITY_MPS2 / 0.95)[0]
+    assert p.link.hover_thrust_seen == pytest.approx(u_real, rel=0.01)
+    assert p.link.hover_thrust_seen > p.model.hover_thrust * 1.05
+    _, u = p.link._hover_setpoint()
+    assert u == pytest.approx(p.link.hover_thrust_seen)
+    # in offboard it learns nothing from the echo of its own setpoints
+    p.force = np.array([0.0, 0.0, WEIGHT_N])
+    assert p.run(3.0, lambda: p.link.offboard_ready(p.now()))
+    t = p.link.request_offboard(True, p.now())
+    assert p.run(2.0, lambda: t.done and p.link.in_offboard) and t.accepted
+    seen = p.link.hover_thrust_seen
+    p.run(0.5)
+    assert p.link.hover_thrust_seen == seen

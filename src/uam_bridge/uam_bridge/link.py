@@ -10,7 +10,11 @@
 4. request ATTITUDE_QUATERNION at ``attitude_rate_hz`` with MAV_CMD_SET_MESSAGE_INTERVAL
    (repeated until the stream arrives);
 5. run the command watchdog (``Watchdog``): no force command for ``command_timeout_s`` ->
-   the level hover setpoint; for ``failsafe_timeout_s`` -> one request of the hold mode;
+   the level hover setpoint; for ``failsafe_timeout_s`` -> one request of the hold mode.
+   The level hover's thrust is the one the autopilot last flew with in its own modes
+   (ATTITUDE_TARGET.thrust while armed and not offboard, low-passed: its hover-thrust
+   estimate), else the configured ``hover_thrust``: a miscalibrated ``hover_thrust`` used to
+   drop the vehicle between the offboard switch and the controller's first command;
 6. keep the SET_ATTITUDE_TARGET stream at ``setpoint_rate_hz``: ``submit_force`` sends a
    setpoint immediately, and ``spin`` re-sends the latest (or the hover setpoint) when no
    setpoint has gone out for one period (at the spin nearest to it). With the link lost,
@@ -47,6 +51,8 @@ AUTOPILOT_CHOICES = ('auto', 'px4', 'ardupilot')
 PX4_PRESTREAM_S = 1.2
 # Longest gap between two setpoints that still counts as one continuous stream.
 STREAM_GAP_S = 0.5
+
+HOVER_SEEN_GAIN = 0.05   # low-pass of ATTITUDE_TARGET.thrust per message (~0.2 s at 100 Hz)
 
 
 @dataclass(frozen=True)
@@ -289,6 +295,8 @@ class BridgeLink:
         self._next_heartbeat_s = -math.inf
         self._next_interval_request_s = -math.inf
         self._attitude_seen = False
+        # the hover thrust the autopilot flies with in its own modes (ATTITUDE_TARGET)
+        self.hover_thrust_seen: Optional[float] = None
         self._link_alive = False
         self._tickets: List[CommandTicket] = []
         self._last_setpoint_tx_s = -math.inf
@@ -516,6 +524,13 @@ class BridgeLink:
             self.attitude = AttitudeSample(quat_ned_frd_to_enu_flu(q), frd_to_flu(w), now_s,
                                            int(msg.time_boot_ms))
             return self.attitude
+        elif kind == 'ATTITUDE_TARGET':
+            u = float(msg.thrust)
+            # While the autopilot flies the vehicle itself (armed, not offboard) its thrust is
+            # what really holds it: the calibration the level hover setpoint takes over with.
+            if self.armed and not self.in_offboard and math.isfinite(u) and 0.02 < u < 1.0:
+                h = self.hover_thrust_seen
+                self.hover_thrust_seen = u if h is None else h + HOVER_SEEN_GAIN * (u - h)
         elif kind == 'COMMAND_ACK':
             for ticket in self._tickets:
                 if ticket.command == msg.command and not ticket.done:
@@ -538,7 +553,9 @@ class BridgeLink:
             self._latch_yaw()
         half = 0.5 * self._yaw_ref_rad
         q_enu = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
-        return quat_enu_flu_to_ned_frd(q_enu), self.thrust_model.hover_thrust
+        u = self.hover_thrust_seen if self.hover_thrust_seen is not None else \
+            self.thrust_model.hover_thrust
+        return quat_enu_flu_to_ned_frd(q_enu), u
 
     def _send_hover(self, now_s: float) -> None:
         q_ned, u = self._hover_setpoint()

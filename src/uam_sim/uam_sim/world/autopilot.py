@@ -22,7 +22,8 @@ Behaviour:
   the ENU/FLU attitude target and the normalised thrust becomes newtons through the
   vehicle's thrust curve (``thrust_curve``; by default the bridge's ``ThrustModel``).
 - ATTITUDE_QUATERNION (NED/FRD) at the requested interval (none until requested, unless
-  ``attitude_rate_hz`` is given).
+  ``attitude_rate_hz`` is given), each followed, while armed, by ATTITUDE_TARGET with the
+  normalised thrust it commands: its own in a hold mode, the setpoint's in offboard.
 - Offboard loss: PX4 flavour leaves OFFBOARD for AUTO.LOITER when no setpoint arrived for
   ``offboard_loss_timeout_s`` (COM_OF_LOSS_T); the ArduPilot flavour stays in GUIDED_NOGPS
   and levels at hover thrust (its GUID_TIMEOUT behaviour).
@@ -123,6 +124,8 @@ class SimAutopilot:
         hover_mass_kg: the mass its hold modes fly with, kg (default the model's). The sim
             gives the plant's: a real autopilot's hover-thrust estimator has converged on
             the vehicle it flies.
+        thrust_to_normalized: the inverse of ``thrust_curve`` (N -> u), for the thrust its
+            ATTITUDE_TARGET reports while a hold mode flies.
 
     Attributes:
         mode: the current mode name (``uam_bridge.mav`` tables); ``armed``.
@@ -143,7 +146,8 @@ class SimAutopilot:
                  attitude_rate_hz: float = 0.0, hold: Optional[HoldConfig] = None,
                  estimate: Optional[EstimateConfig] = None, seed: int = 0,
                  thrust_curve: Optional[Callable[[float], float]] = None,
-                 hover_mass_kg: Optional[float] = None) -> None:
+                 hover_mass_kg: Optional[float] = None,
+                 thrust_to_normalized: Optional[Callable[[float], float]] = None) -> None:
         if flavour not in AUTOPILOTS:
             raise AutopilotConfigError(f'flavour = {flavour!r} must be one of px4, ardupilot')
         if not 1 <= int(system_id) <= 255:
@@ -167,6 +171,10 @@ class SimAutopilot:
         self.flavour = flavour
         self.thrust_model = thrust_model or ThrustModel(mass_kg=1.5)
         self._thrust_curve = thrust_curve or self.thrust_model.to_newton
+        self._thrust_to_u = thrust_to_normalized or (
+            lambda f: self.thrust_model.to_normalized(f)[0])
+        self._own_thrust_n: Optional[float] = None     # what its hold last commanded, N
+        self._sp_u: Optional[float] = None             # the last setpoint's thrust
         hover_mass = self.thrust_model.mass_kg if hover_mass_kg is None else float(hover_mass_kg)
         self.hover_thrust_n = hover_mass * GRAVITY_MPS2
         self.system_id = int(system_id)
@@ -273,7 +281,10 @@ class SimAutopilot:
         dt_s = max(0.0, self._now_s - self._hold_t_s)
         self._hold_t_s = self._now_s
         if self.hold.kind is not None:
-            return self.hold.command(dt_s, self.estimator.position_w, self.estimator.velocity_w)
+            thrust_n, q = self.hold.command(dt_s, self.estimator.position_w,
+                                            self.estimator.velocity_w)
+            self._own_thrust_n = thrust_n
+            return thrust_n, q
         yaw = yaw_of(attitude_r_enu_flu)
         q = np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)])
         return (self.hover_thrust_n if self.armed else 0.0), q
@@ -391,6 +402,7 @@ class SimAutopilot:
             return
         self.counters.setpoints += 1
         thrust_n = self._thrust_curve(msg.thrust)
+        self._sp_u = float(msg.thrust)
         self._sp = (thrust_n, quat_ned_frd_to_enu_flu(q))
         if self._stream_start_s is None or now_s - self._last_sp_s > STREAM_GAP_S:
             self._stream_start_s = now_s
@@ -446,3 +458,17 @@ class SimAutopilot:
         self._conn.mav.attitude_quaternion_send(
             self._boot_ms(now_s), *[float(c) for c in q_ned], *[float(c) for c in w_frd])
         self.counters.attitudes_sent += 1
+        # ATTITUDE_TARGET as PX4 streams it: the thrust it commands, its own in a hold mode
+        # (the vehicle's real hover thrust), the setpoint's in offboard
+        u = self._own_u() if not self.offboard else self._sp_u
+        if self.armed and u is not None:
+            self._conn.mav.attitude_target_send(
+                self._boot_ms(now_s), mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
+                | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_PITCH_RATE_IGNORE
+                | mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_YAW_RATE_IGNORE,
+                [float(c) for c in q_ned], 0.0, 0.0, 0.0, float(u))
+
+    def _own_u(self) -> Optional[float]:
+        if self._own_thrust_n is None or self._thrust_to_u is None:
+            return None
+        return float(self._thrust_to_u(self._own_thrust_n))

@@ -166,6 +166,15 @@ class Airframe:
         return self._hover_n * (ratio * ratio if self.realism.thrust_curve == 'quadratic'
                                 else ratio)
 
+    def normalized_from_thrust(self, thrust_n: float) -> float:
+        """Return the normalised command that makes ``thrust_n`` on the vehicle (the inverse)."""
+        f = max(0.0, float(thrust_n)) if math.isfinite(float(thrust_n)) else 0.0
+        if self.realism.thrust_curve == 'model':
+            return self.model_thrust.to_normalized(f / (1.0 + self.realism.hover_thrust_error))[0]
+        ratio = f / self._hover_n
+        shape = math.sqrt(ratio) if self.realism.thrust_curve == 'quadratic' else ratio
+        return min(1.0, self.model_thrust.hover_thrust * shape)
+
     def thrust_from_model(self, thrust_n: float) -> float:
         """Return the real thrust for a thrust the model means, N (through the bridge's ``u``)."""
         u, _ = self.model_thrust.to_normalized(thrust_n)

@@ -256,7 +256,8 @@ class SimNode(Node):
             self._autopilot = SimAutopilot(
                 p['mavlink_url'], flavour=p['autopilot_flavour'], thrust_model=model_thrust,
                 estimate=estimate, seed=p['hold_seed'] if p['hold_seed'] >= 0 else p['seed'],
-                thrust_curve=self.airframe.thrust_from_normalized, hover_mass_kg=self.mass_kg)
+                thrust_curve=self.airframe.thrust_from_normalized, hover_mass_kg=self.mass_kg,
+                thrust_to_normalized=self.airframe.normalized_from_thrust)
         self._hover()
         # No QoS event handlers: each one joins the executor's wait set at every tick.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
