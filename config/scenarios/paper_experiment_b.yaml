@@ -42,10 +42,7 @@ plant:
     friction_mu: 0.1
 realism:                        # how the real vehicle differs from the model above (DESIGN §11)
   mass_error: 0.08              # plant mass = 1.08 x the model's
-  hover_thrust_error: 0.0            # calibrated (MPC_THR_HOVER) before the experiments: with -0.05 on top
-                                # of +8 % mass the 3 kg vehicle drops 0.3 m before the observer
-                                # (k_d = 2: m / k_d = 1.5 s) finds it, and the tag leaves the view
-                                # (README, "Realism")
+  hover_thrust_error: -0.05          # thrust at the configured hover command = 0.95 x the model weight
   thrust_curve: quadratic       # T ~ u^2 (config/mavlink_bridge.yaml: thrust_model quadratic)
   thrust_lag_s: 0.03
   rotor_drag_nspm: 0.1

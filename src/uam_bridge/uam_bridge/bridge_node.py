@@ -20,6 +20,10 @@ Topics (relative names):
         ``pending`` | ``accepted`` | ``failed``, ``result``; null before the first) and
         ``counters`` (rx ok / foreign / corrupt / unknown / bad signature, tx ...);
         published on every change and at 1 Hz.
+    publishes ``fcu/hover_thrust`` (std_msgs/Float64, LATCHED): the thrust, in the bridge
+        model's newtons, that held the vehicle while its autopilot flew it
+        (ATTITUDE_TARGET.thrust low-passed while armed and not in offboard); the observer
+        starts from the hover-thrust error it shows; published when it moves by 0.5 %.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``mavlink_bridge`` (``uam_common.ros.diagnostics.NodeDiagnostics``): cmd/force and imu
         rates, drops (bad commands, foreign / corrupt / badly signed packets), cmd/force
@@ -71,7 +75,7 @@ from typing import Dict, Optional, Sequence
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
-from std_msgs.msg import String
+from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool
 
 from uam_bridge.errors import BridgeConfigError
@@ -152,6 +156,8 @@ class BridgeNode(Node):
             'rx_bad_signature': self.link.rx.bad_signature}, 'cmd/force')
         self._imu_pub = self.create_publisher(Imu, 'imu', RELIABLE)
         self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
+        self._hover_pub = self.create_publisher(Float64, 'fcu/hover_thrust', LATCHED)
+        self._hover_sent: Optional[float] = None
         self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
         self._boot_clock = BootClock()
         self._resume_offboard = values['resume_offboard']
@@ -235,6 +241,20 @@ class BridgeNode(Node):
                 self.get_logger().error('autopilot link lost: no heartbeat for '
                                         f'{self._config.link_timeout_s} s, setpoints stopped')
         self._publish_state(now)
+        self._publish_hover()
+
+    def _publish_hover(self) -> None:
+        u = self.link.hover_thrust_seen
+        if u is None:
+            return
+        thrust_n = self.link.thrust_model.to_newton(u)
+        if self._hover_sent is None or abs(thrust_n - self._hover_sent) > 0.005 * thrust_n:
+            if self._hover_sent is None:
+                self.get_logger().info(
+                    f'the autopilot hovers at thrust {u:.3f} ({thrust_n:.2f} N in the '
+                    f'model; configured {self.link.thrust_model.hover_thrust:.3f})')
+            self._hover_sent = thrust_n
+            self._hover_pub.publish(Float64(data=float(thrust_n)))
 
     def _imu_msg(self, sample, stamp_s: float) -> Imu:
         msg = Imu()

@@ -53,6 +53,7 @@ PX4_PRESTREAM_S = 1.2
 STREAM_GAP_S = 0.5
 
 HOVER_SEEN_GAIN = 0.05   # low-pass of ATTITUDE_TARGET.thrust per message (~0.2 s at 100 Hz)
+HOVER_LEARN_HOLDOFF_S = 2.0   # no learning this long after an offboard request
 
 
 @dataclass(frozen=True)
@@ -297,6 +298,7 @@ class BridgeLink:
         self._attitude_seen = False
         # the hover thrust the autopilot flies with in its own modes (ATTITUDE_TARGET)
         self.hover_thrust_seen: Optional[float] = None
+        self._offboard_requested_s = -math.inf
         self._link_alive = False
         self._tickets: List[CommandTicket] = []
         self._last_setpoint_tx_s = -math.inf
@@ -418,6 +420,10 @@ class BridgeLink:
         """
         if not self.autopilot:
             raise RuntimeError('autopilot flavour unknown: no heartbeat yet')
+        if enable:
+            # from here on ATTITUDE_TARGET may echo our own setpoints (the heartbeat that
+            # shows the new mode can be a second late): stop learning the hover thrust
+            self._offboard_requested_s = now_s
         return self.request_mode(self.offboard_mode if enable else self.failsafe_mode_name,
                                  now_s)
 
@@ -526,9 +532,13 @@ class BridgeLink:
             return self.attitude
         elif kind == 'ATTITUDE_TARGET':
             u = float(msg.thrust)
-            # While the autopilot flies the vehicle itself (armed, not offboard) its thrust is
-            # what really holds it: the calibration the level hover setpoint takes over with.
-            if self.armed and not self.in_offboard and math.isfinite(u) and 0.02 < u < 1.0:
+            # While the autopilot flies the vehicle itself its thrust is what really holds it:
+            # the calibration the level hover setpoint takes over with. Not in offboard, nor
+            # from an offboard request until a heartbeat 2 s later shows another mode (its
+            # echo of our setpoints); a disarmed autopilot reports 0 thrust.
+            own = not self.in_offboard and now_s - self._offboard_requested_s > \
+                HOVER_LEARN_HOLDOFF_S
+            if own and math.isfinite(u) and 0.02 < u < 1.0:
                 h = self.hover_thrust_seen
                 self.hover_thrust_seen = u if h is None else h + HOVER_SEEN_GAIN * (u - h)
         elif kind == 'COMMAND_ACK':

@@ -65,6 +65,18 @@ class ObserverConfig:
                    k_d=cfg.k_d, d_limit_n=cfg.d_hat_limit_n)
 
 
+def hover_disturbance_w(mass_kg: float, hover_thrust_n: float) -> NDArray:
+    """Return the disturbance a hover reveals: ``(m g - T_hover) e3`` (W, N).
+
+    ``hover_thrust_n`` is the thrust, in the bridge model's newtons, that held the vehicle
+    while its autopilot flew it (``fcu/hover_thrust``): where the model says ``m g``, the
+    vehicle needed ``T_hover``, and the laws' ``- d_hat`` makes up the difference from the
+    first command on (a heavier or weaker vehicle no longer drops while the observer
+    learns what the hover already showed).
+    """
+    return np.array([0.0, 0.0, float(mass_kg) * GRAVITY_MPS2 - float(hover_thrust_n)])
+
+
 class DisturbanceObserver:
     """State ``(s_hat, d_o)`` of (14)-(16); ``update`` advances it by ``dt_s``."""
 
@@ -102,11 +114,18 @@ class DisturbanceObserver:
         """Return the disturbance estimate in W (3,), N."""
         return self._d_hat.copy()
 
-    def reset(self) -> None:
-        """Forget the state (the next update restarts from ``s_hat = s``, ``d_hat = 0``)."""
+    def reset(self, d_hat_w: Optional[NDArray] = None) -> None:
+        """Forget the state: the next update restarts from ``s_hat = s``, ``d_hat = d_hat_w``.
+
+        ``d_hat_w`` (W, N; default 0) is the initial estimate, e.g. the hover-thrust error
+        the autopilot's own hover revealed (:func:`hover_disturbance_w`); clipped per axis.
+        """
         self.s_hat = None
-        self.d_o = np.zeros(3)
-        self._d_hat = np.zeros(3)
+        lim = self.config.d_limit_n
+        d0 = np.zeros(3) if d_hat_w is None else np.clip(np.asarray(d_hat_w, dtype=float),
+                                                         -lim, lim)
+        self.d_o = d0.copy()
+        self._d_hat = d0.copy()
         self._force_filter.reset()
 
     def update(self, dt_s: float, q: np.ndarray, q_dot: np.ndarray, f_w: np.ndarray,

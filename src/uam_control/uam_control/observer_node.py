@@ -15,6 +15,10 @@ Topics (relative names; RELIABLE QoS unless stated, see ``uam_common.ros.qos``):
         is kept. Without one younger than ``input_timeout_s`` (node clock) the observer does
         not run either (a contact force taken as zero would become a disturbance estimate).
     subscribes ``imu`` (sensor_msgs/Imu, LATEST): attitude of base_link in W, the newest.
+    subscribes ``fcu/hover_thrust`` (std_msgs/Float64, LATCHED; from the bridge): the thrust
+        that held the vehicle in its autopilot's hover; the observer starts (and restarts)
+        from ``d_hat = (m g - T_hover) e3`` (``uam_control.observer.hover_disturbance_w``)
+        instead of 0. Without it (no bridge) it starts from 0.
     publishes ``disturbance`` (geometry_msgs/Vector3Stamped): d_hat in W, N, frame
         ``world``, stamp = the image_moments stamp.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
@@ -36,6 +40,7 @@ a fresh command or contact force.
 """
 
 from dataclasses import dataclass
+import math
 import sys
 from typing import Any, Dict, List, Optional, Sequence
 
@@ -44,6 +49,7 @@ from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64
 
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.geometry import rot_zyx
@@ -51,11 +57,11 @@ from uam_common.ros.conversions import all_finite, array_to_vector3
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
-from uam_common.ros.qos import LATEST, RELIABLE
+from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
 from uam_common.settings import setting
 from uam_common.stamps import MomentPairs, StampGate, StampSettings
 from uam_common.vehicle import vehicle_params
-from uam_control.observer import DisturbanceObserver, ObserverConfig
+from uam_control.observer import DisturbanceObserver, hover_disturbance_w, ObserverConfig
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 VEHICLE_GAIN_PARAMETERS, with_tuned_gains)
 
@@ -108,6 +114,9 @@ class ObserverNode(Node):
         self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
                                  LATEST)
         self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
+        self.create_subscription(Float64, 'fcu/hover_thrust', self._on_hover, LATCHED)
+        self._mass_kg = cfg.mass_kg
+        self._d0: Optional[NDArray] = None
         self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
             self, self._drops, self._gate, self._pairs, 'q', self._on_pair), RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments/rate', moment_handler(
@@ -138,6 +147,20 @@ class ObserverNode(Node):
         self.get_logger().info(f'observer gains now k_s {cfg.k_s}, lambda {cfg.lambda_}, '
                                f'k_d {cfg.k_d}')
 
+    def _on_hover(self, msg: Float64) -> None:
+        """Take the hover thrust the autopilot flew with: the observer's initial estimate."""
+        thrust_n = float(msg.data)
+        if not (math.isfinite(thrust_n) and 0.0 < thrust_n < 10.0 * self._mass_kg * 9.81):
+            self._drops.drop('bad_hover_thrust', f'fcu/hover_thrust = {msg.data!r} N')
+            return
+        first = self._d0 is None
+        self._d0 = hover_disturbance_w(self._mass_kg, thrust_n)
+        if self.observer.s_hat is None:
+            self.observer.reset(self._d0)
+        if first:
+            self.get_logger().info(f'fcu/hover_thrust {thrust_n:.2f} N: the observer starts '
+                                   f'from d_hat_z = {self._d0[2]:+.2f} N')
+
     def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
         self.diagnostics.input('image_moments', msg.header.stamp)
         force, wrench = self.inputs.force, self.inputs.wrench
@@ -149,7 +172,7 @@ class ObserverNode(Node):
                 node_now_s(self) - wrench[0] > self._timeout_s:
             self.skipped += 1
             if self.observer.s_hat is not None:
-                self.observer.reset()
+                self.observer.reset(self._d0)
             self._t_prev = None
             return
         dt = 0.0 if self._t_prev is None else t_s - self._t_prev
@@ -157,7 +180,7 @@ class ObserverNode(Node):
         d_hat = self.observer.update(dt, q, q_dot, force[1], self.inputs.f_e_w())
         if not all_finite(d_hat):
             self._drops.drop('observer_diverged', f'd_hat = {d_hat.tolist()}; restarting')
-            self.observer.reset()
+            self.observer.reset(self._d0)
             return
         self.updates += 1
         out = Vector3Stamped()

@@ -11,8 +11,11 @@ One control period (``1 / control_hz``):
    filter fuses it, driven by the model acceleration (11); the laws get the measured q and
    the estimated q_dot, as the ``image_moments`` node publishes them;
 3. the observer (proposed: sliding mode (14)-(16); ref25: NDO; no_observer/ref23: none)
-   updates ``d_hat``; the hybrid controller steps its mode machine and law. The force they
-   use is the sensor's reading turned into W with the attitude estimate, as the nodes do;
+   updates ``d_hat`` (the sliding-mode observer starts from the hover-thrust error the
+   autopilot's own hover shows, as the graph's does from the bridge's
+   ``fcu/hover_thrust``); the hybrid controller steps its mode machine and law. The force
+   they use is the sensor's reading turned into W with the attitude estimate, as the nodes
+   do;
 4. the thrust vector becomes an attitude + thrust setpoint; the vehicle
    (``uam_sim.world.realism.Airframe``: the bridge's thrust model, the real thrust curve,
    the autopilot flying its estimate) turns it into the plant's command; the plant
@@ -44,7 +47,7 @@ from uam_control.baselines import (METHODS, NdoConfig, NonlinearDisturbanceObser
                                    pd_positioning_accel)
 from uam_control.controller import ControlInput, HANDOVER, HybridController, MODES, SLIDING
 from uam_control.friction import FrictionConfig, FrictionFeedforward
-from uam_control.observer import DisturbanceObserver, ObserverConfig
+from uam_control.observer import DisturbanceObserver, hover_disturbance_w, ObserverConfig
 from uam_perception.detector import DetectorConfig, TagDetector
 from uam_perception.moments import image_moments
 from uam_perception.rate_estimator import RateEstimator, RateEstimatorConfig
@@ -210,6 +213,12 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     perception = _Perception(scn, opts)
     estimator = RateEstimator(RateEstimatorConfig())
     observer = _make_observer(opts.method, cfg)
+    if isinstance(observer, DisturbanceObserver):
+        # as the graph: the observer starts from the hover-thrust error the autopilot's own
+        # hover showed (the bridge's fcu/hover_thrust), in the model's newtons
+        weight_n = plant.config.mass_kg * GRAVITY_MPS2
+        hover_n = airframe.model_thrust.to_newton(airframe.normalized_from_thrust(weight_n))
+        observer.reset(hover_disturbance_w(cfg.mass_kg, hover_n))
     if opts.method == 'ref23':
         controller = HybridController(cfg, mission, scn.mission.trajectory,
                                       positioning=pd_positioning_accel, feedforward=False)

@@ -22,8 +22,8 @@ Behaviour:
   the ENU/FLU attitude target and the normalised thrust becomes newtons through the
   vehicle's thrust curve (``thrust_curve``; by default the bridge's ``ThrustModel``).
 - ATTITUDE_QUATERNION (NED/FRD) at the requested interval (none until requested, unless
-  ``attitude_rate_hz`` is given), each followed, while armed, by ATTITUDE_TARGET with the
-  normalised thrust it commands: its own in a hold mode, the setpoint's in offboard.
+  ``attitude_rate_hz`` is given), each followed, while armed in a hold mode, by
+  ATTITUDE_TARGET with the normalised thrust its hold commands.
 - Offboard loss: PX4 flavour leaves OFFBOARD for AUTO.LOITER when no setpoint arrived for
   ``offboard_loss_timeout_s`` (COM_OF_LOSS_T); the ArduPilot flavour stays in GUIDED_NOGPS
   and levels at hover thrust (its GUID_TIMEOUT behaviour).
@@ -174,7 +174,6 @@ class SimAutopilot:
         self._thrust_to_u = thrust_to_normalized or (
             lambda f: self.thrust_model.to_normalized(f)[0])
         self._own_thrust_n: Optional[float] = None     # what its hold last commanded, N
-        self._sp_u: Optional[float] = None             # the last setpoint's thrust
         hover_mass = self.thrust_model.mass_kg if hover_mass_kg is None else float(hover_mass_kg)
         self.hover_thrust_n = hover_mass * GRAVITY_MPS2
         self.system_id = int(system_id)
@@ -402,7 +401,6 @@ class SimAutopilot:
             return
         self.counters.setpoints += 1
         thrust_n = self._thrust_curve(msg.thrust)
-        self._sp_u = float(msg.thrust)
         self._sp = (thrust_n, quat_ned_frd_to_enu_flu(q))
         if self._stream_start_s is None or now_s - self._last_sp_s > STREAM_GAP_S:
             self._stream_start_s = now_s
@@ -458,9 +456,9 @@ class SimAutopilot:
         self._conn.mav.attitude_quaternion_send(
             self._boot_ms(now_s), *[float(c) for c in q_ned], *[float(c) for c in w_frd])
         self.counters.attitudes_sent += 1
-        # ATTITUDE_TARGET as PX4 streams it: the thrust it commands, its own in a hold mode
-        # (the vehicle's real hover thrust), the setpoint's in offboard
-        u = self._own_u() if not self.offboard else self._sp_u
+        # ATTITUDE_TARGET as PX4 streams it: the thrust its own hold commands (the vehicle's
+        # real hover thrust); PX4 echoes offboard setpoints there too, the sim does not
+        u = None if self.offboard else self._own_u()
         if self.armed and u is not None:
             self._conn.mav.attitude_target_send(
                 self._boot_ms(now_s), mavlink.ATTITUDE_TARGET_TYPEMASK_BODY_ROLL_RATE_IGNORE
