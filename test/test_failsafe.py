@@ -110,7 +110,8 @@ def test_tag_lost_while_sliding_backs_off_and_never_presses_harder():
 
 
 def test_short_stall_in_sliding_resumes_the_mission():
-    log, a = _fly(blackout=(SLIDING, 1.0, 0.5))
+    # 50 s: the resumed mission repeats the approach and the whole slide
+    log, a = _fly(blackout=(SLIDING, 1.0, 0.5), duration_s=50.0)
     modes = [m for _, m, _ in log.transitions]
     assert modes[:4] == [POSITIONING, CONTACT, SLIDING, HOLD]
     assert modes[4:] == [POSITIONING, CONTACT, SLIDING, RETREAT, DONE]

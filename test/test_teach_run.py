@@ -164,7 +164,8 @@ def test_with_trajectory_leaves_the_scenario_alone(small_a, taught):
 
 
 def test_task_a_metrics_have_the_table_columns(small_a, tmp_path):
-    res = task_a(load_scenario(str(small_a)), None, RunOptions(ideal_features=True, seed=3))
+    res = task_a(load_scenario(str(small_a)), None, RunOptions(ideal_features=True, seed=3,
+                                                               disturbance='none'))
     for c in COLUMNS:
         assert 0.0 < res.metrics[c]['rmse'] < 1.0           # cm / N, all small
     assert res.taught.path is None
