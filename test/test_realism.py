@@ -189,3 +189,29 @@ def test_table_ii_time_varying_seed0_regression():
     m = compute_metrics(series_from_arrays(log.arrays(), scn))
     for col, ref in REGRESSION_SEED0.items():
         assert abs(m[col]['rmse'] - ref) <= ref * TOLERANCE + 0.02, (col, m[col]['rmse'], ref)
+
+
+def test_proposed_ff_models_friction_for_a_normal_sensor_and_is_proposed_for_xyz():
+    from uam_control.friction import FrictionConfig, FrictionFeedforward
+    from uam_common.geometry import rot_zyx
+    r_v = rot_zyx(-math.pi / 2, 0.0, math.pi)         # paper_sim: z_v = -Z_w (the blade below)
+    ff = FrictionFeedforward(FrictionConfig(mu0=0.1, sensor_axes='normal'), r_v)
+    q_dot = np.array([0.05, 0.0, 0.0])                 # sliding along x_v = -Y_w
+    tilt = np.array([0.0, math.sin(0.02), math.cos(0.02)])   # the tool axis, tilted
+    f = ff.contact_force_w(5.0 * math.cos(0.02) * tilt, q_dot, True)
+    # q_dot_x > 0 is the UAM moving +Y_w (v = -R_v q_dot): friction on it along -Y_w, and
+    # the normal force 5 N back along the surface normal +Z_w
+    np.testing.assert_allclose(f, [0.0, -0.5, 5.0], atol=1e-6)
+    assert np.allclose(ff.contact_force_w(np.array([0.0, 0.0, 5.0]), q_dot, False),
+                       [0.0, 0.0, 5.0])                # not sliding: no friction term
+    xyz = FrictionFeedforward(FrictionConfig(sensor_axes='xyz'), r_v)
+    f_meas = np.array([0.1, 0.4, 5.0])
+    np.testing.assert_array_equal(xyz.contact_force_w(f_meas, q_dot, True), f_meas)
+    # the adaptation: a residual against the motion raises mu_hat, below h_adapt it waits
+    d_hat = np.array([0.0, -0.2, 0.0])                 # more push against the motion (-Y_w)
+    mu0 = ff.mu_hat
+    ff.force_w(5.0, q_dot, True, d_hat, dt_s=1.0)
+    assert ff.mu_hat == pytest.approx(mu0 + 0.2 * 0.2 / 5.0)
+    mu1 = ff.mu_hat
+    ff.force_w(0.5, q_dot, True, d_hat, dt_s=1.0)
+    assert ff.mu_hat == mu1

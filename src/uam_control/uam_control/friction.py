@@ -17,8 +17,15 @@ it) and adapts online from the part of ``d_hat`` along the friction direction::
     mu_hat_dot = k_mu (-d_hat . u) / h_z,   u = v*_t / |v*_t|,  mu_hat in [0, mu_max]
 
 (a residual force opposing the motion means more friction than modelled). It adapts only
-while ``h_z >= h_min_n`` and ``|v*_t| >= v_min_mps``; otherwise ``f_mu = 0`` below
-``h_min_n`` and ``mu_hat`` is kept. With a three-axis sensor the friction is already in
+while ``h_z >= h_adapt_n`` (1 N: at Task A's 0.5 N the residual over ``h_z`` is mostly its
+0.1 N disturbance, and the estimate wandered to the bound) and ``|v*_t| >= v_min_mps``;
+``f_mu = 0`` below ``h_min_n``. ``k_mu`` = 0.2 1/s: on paper_sim (3 seeds, normal sensor)
+0, 0.2, 0.5 and 1 gave qy 1.86, 0.67, 0.73, 0.80 cm.
+
+A single-axis sensor reads along the tool, the surface normal only while level: the normal
+force is reconstructed along the surface normal
+(:meth:`FrictionFeedforward.contact_force_w`), which took qy from 1.28 to 0.73 cm on the
+same runs. With a three-axis sensor the friction is already in
 ``f_e``: the model is then off (``sensor_axes = 'xyz'``) and ``proposed_ff`` is ``proposed``.
 """
 
@@ -36,7 +43,7 @@ class FrictionConfig:
     """Settings of the friction model (module doc)."""
 
     mu0: float = setting(0.1, lo=0.0, hi=2.0, doc='initial friction coefficient mu_hat')
-    k_mu: float = setting(0.5, lo=0.0, hi=100.0, unit='1/s',
+    k_mu: float = setting(0.2, lo=0.0, hi=100.0, unit='1/s',
                           doc='adaptation gain of mu_hat (0: fixed mu0)', tunable=True)
     mu_max: float = setting(1.0, lo=1e-6, hi=2.0, doc='largest mu_hat')
     v_eps_mps: float = setting(0.005, lo=1e-6, hi=1.0, unit='m/s',
@@ -45,6 +52,9 @@ class FrictionConfig:
                                doc='least reference speed for the adaptation')
     h_min_n: float = setting(0.2, lo=0.0, hi=100.0, unit='N',
                              doc='least normal force for the model')
+    h_adapt_n: float = setting(1.0, lo=0.0, hi=100.0, unit='N',
+                               doc='least normal force for the adaptation (below it the '
+                                   "residual over h_z is mostly the disturbance's)")
     sensor_axes: str = setting('normal', choices=('xyz', 'normal'),
                                doc='the force sensor: normal (the model acts) or xyz (off)')
 
@@ -64,6 +74,30 @@ class FrictionFeedforward:
         self.config = config
         self.r_v = np.asarray(r_v, dtype=float)
         self.mu_hat = float(config.mu0)
+
+    def contact_force_w(self, f_e_w: NDArray, q_star_dot: Optional[NDArray], sliding: bool,
+                        d_hat_w: Optional[NDArray] = None, dt_s: float = 0.0) -> NDArray:
+        """Return the contact force the laws and the observer take: measured + modelled, W, N.
+
+        With a ``normal`` sensor the reading lies along the tool, which is the surface normal
+        only while the vehicle is level: tilted by theta, it is ``N cos(theta)`` along the
+        tool, and ``-f_e`` in the laws would push sideways by ``N sin(theta)`` (0.09 N at 1
+        degree and 5 N). The normal force is taken as ``N = |f| / cos(theta)`` along the
+        surface normal ``-z_v`` (``cos`` floored at 0.5), and the friction model is added.
+        With an ``xyz`` sensor the reading is returned as it is.
+        """
+        f = np.asarray(f_e_w, dtype=float)
+        if self.config.sensor_axes == 'xyz':
+            return f
+        n = -self.r_v[:, 2]                       # the surface pushes the UAM along -z_v
+        mag = float(np.linalg.norm(f))
+        if mag < 1e-9:
+            return f
+        cos_t = float(f @ n) / mag
+        if cos_t <= 0.0:
+            return f                              # not a push from the surface: leave it
+        normal_n = mag / max(cos_t, 0.5)
+        return normal_n * n + self.force_w(normal_n, q_star_dot, sliding, d_hat_w, dt_s)
 
     def force_w(self, h_z_n: float, q_star_dot: Optional[NDArray], sliding: bool,
                 d_hat_w: Optional[NDArray] = None, dt_s: float = 0.0) -> NDArray:
@@ -86,7 +120,8 @@ class FrictionFeedforward:
         if speed < 1e-9:
             return np.zeros(3)
         u = v_t / speed
-        if d_hat_w is not None and dt_s > 0.0 and speed >= c.v_min_mps and c.k_mu > 0.0:
+        if d_hat_w is not None and dt_s > 0.0 and speed >= c.v_min_mps and c.k_mu > 0.0 \
+                and h_z_n >= c.h_adapt_n:
             residual = -float(np.asarray(d_hat_w, dtype=float) @ u)
             self.mu_hat = min(c.mu_max, max(0.0, self.mu_hat + c.k_mu * residual / h_z_n
                                             * dt_s))

@@ -267,8 +267,7 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
         # The wrench in W with the autopilot's attitude, as the nodes turn it (f_e = R R_s f_s).
         f_e_meas = -(airframe.attitude_estimate(plant, t) @ (r_s @ plant.force_sensor()))
         if friction is not None:       # friction as a known part of the contact force
-            h_z = -float(r_v[:, 2] @ f_e_meas)
-            f_e_meas = f_e_meas + friction.force_w(h_z, qd_star, mode == SLIDING, d_hat, dt)
+            f_e_meas = friction.contact_force_w(f_e_meas, qd_star, mode == SLIDING, d_hat, dt)
         new_q = None
         shown = None
         while queue and queue[0][0] + delay_s <= t + 1e-9:
