@@ -9,7 +9,11 @@
 - ``run_node``: the Jazzy ``main`` of every node (STYLE.md): init, build (a bad
   configuration is logged and gives a non-zero exit code), spin until SIGINT, SIGTERM or
   an external shutdown, then the node's last words, destroy, try_shutdown;
-- ``make_executor``: the executor ``run_node`` spins in, chosen by ``UAM_EXECUTOR``.
+- ``run_nodes``: the same for several nodes in one process, one context, one executor
+  (the ``onboard`` container, ``uam_common.ros.components``);
+- ``make_executor``: the executor ``run_node`` spins in, chosen by ``UAM_EXECUTOR``;
+- ``apply_rt_priority``: SCHED_FIFO for every thread of a process (``UAM_RT_PRIORITY``),
+  or the reason the system refused it.
 
 The inputs (drop counters, stamp gates, the shared input cache) are in
 ``uam_common.ros.inputs``, the ``/diagnostics`` status in ``uam_common.ros.diagnostics``.
@@ -44,6 +48,7 @@ import yaml
 
 EXECUTOR_ENV = 'UAM_EXECUTOR'
 EXECUTORS = ('events', 'single')
+RT_PRIORITY_ENV = 'UAM_RT_PRIORITY'   # SCHED_FIFO priority of the node processes (1-99)
 SPIN_TIMEOUT_S = 0.1      # the longest a signal waits for the spin loop to notice it
 
 # name: (default, description, (lo, hi) or None, read_only)
@@ -212,6 +217,37 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
         on_close: the node's last words before it is destroyed (e.g. the bridge's final
             MAVLink setpoint), called once the spin loop has stopped.
     """
+    return run_nodes([(name, factory)], name, args, config_errors, bad_config_code,
+                     {name: on_close} if on_close is not None else None)
+
+
+def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
+              args: Optional[Sequence[str]] = None,
+              config_errors: Tuple[Type[BaseException], ...] = (ValueError,),
+              bad_config_code: int = 1,
+              on_close: Optional[Dict[str, Callable[[Node], None]]] = None,
+              node_args: Optional[Dict[str, Sequence[str]]] = None) -> int:
+    """Run several nodes in one process, one context and one executor (``run_node``'s loop).
+
+    The nodes are built in order (a bad configuration of any of them, an undeclared key of
+    its params files included, is logged with its name and gives ``bad_config_code``,
+    after the ones already built are destroyed), then
+    spun together until SIGINT/SIGTERM or an external shutdown. Then, in reverse order,
+    each node's ``on_close`` and ``destroy_node``. With ``UAM_RT_PRIORITY`` set, the
+    process asks for SCHED_FIFO once the nodes are built (:func:`apply_rt_priority`).
+
+    Args:
+        factories: ``(label, factory)`` pairs; ``label`` names the node in messages and
+            in ``on_close``.
+        name: the logger name for start-up messages.
+        args: command-line arguments for ``rclpy.init`` (the global ``--ros-args``).
+        config_errors: exceptions that mean "bad configuration" (logged, not raised).
+        bad_config_code: the exit code for a bad configuration.
+        on_close: ``{label: last words}``, called once the spin loop has stopped.
+        node_args: ``{label: the node's own --ros-args}`` (its ``cli_args``): their
+            params files are checked against that node (``check_params_files``), as are
+            those of the process-wide ``args`` against every node.
+    """
     stop = []
 
     def on_signal(signum: int, _frame: Any) -> None:
@@ -219,30 +255,44 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    global_args = sys.argv if args is None else args
+    nodes: List[Tuple[str, Node]] = []
     try:
+        label = name
         try:
             executor = make_executor()
-            node = factory()
+            priority = rt_priority_from_env()
+            for label, factory in factories:
+                nodes.append((label, factory()))
+                check_params_files(nodes[-1][1], list(global_args) + list(
+                    (node_args or {}).get(label, ())))
         except (NodeConfigError,) + tuple(config_errors) as exc:
-            rclpy.logging.get_logger(name).error(f'bad configuration: {exc}')
+            of = '' if len(factories) == 1 or label == name else f' of {label}'
+            rclpy.logging.get_logger(name).error(f'bad configuration{of}: {exc}')
+            for _, node in reversed(nodes):
+                node.destroy_node()
             return bad_config_code
+        if priority is not None:
+            problem = apply_rt_priority(priority)
+            logger = rclpy.logging.get_logger(name)
+            if problem:
+                logger.warning(problem)
+            else:
+                logger.info(f'SCHED_FIFO priority {priority} for every thread of the process')
         try:
-            check_params_files(node, sys.argv if args is None else args)
-        except NodeConfigError as exc:
-            node.get_logger().error(f'bad configuration: {exc}')
-            node.destroy_node()
-            return bad_config_code
-        try:
-            executor.add_node(node)
-            while not stop and rclpy.ok(context=node.context):
+            for _, node in nodes:
+                executor.add_node(node)
+            while not stop and rclpy.ok(context=nodes[0][1].context):
                 executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
         except ExternalShutdownException:
             pass
         finally:
-            if on_close is not None:
-                on_close(node)
+            for label, node in reversed(nodes):
+                if on_close and on_close.get(label) is not None:
+                    on_close[label](node)
             executor.shutdown(timeout_sec=1.0)
-            node.destroy_node()
+            for _, node in reversed(nodes):
+                node.destroy_node()
     finally:
         rclpy.try_shutdown()
         for sig, handler in previous.items():
@@ -251,6 +301,57 @@ def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str
             # ends the interpreter with -SIGINT after a clean shutdown.
             signal.signal(sig, signal.SIG_IGN if stop else handler)
     return 0
+
+
+def rt_priority_from_env() -> Optional[int]:
+    """Return the SCHED_FIFO priority of ``UAM_RT_PRIORITY`` (1-99), None when unset or 0.
+
+    Raises:
+        NodeConfigError: for a value that is not an integer in [0, 99].
+    """
+    text = os.environ.get(RT_PRIORITY_ENV, '').strip()
+    if not text:
+        return None
+    try:
+        value = int(text)
+    except ValueError:
+        value = -1
+    if not 0 <= value <= 99:
+        raise NodeConfigError(f'{RT_PRIORITY_ENV}={text!r}: expected an integer in [0, 99] '
+                              '(0 = the normal scheduler)')
+    return value or None
+
+
+def apply_rt_priority(priority: int, pid: int = 0) -> Optional[str]:
+    """Put every thread of process ``pid`` (0: this one) under SCHED_FIFO ``priority``.
+
+    Threads started later inherit the policy from the thread that starts them. Returns
+    None on success, else the reason it was refused (the process keeps the normal
+    scheduler): without CAP_SYS_NICE or an ``rtprio`` limit (``ulimit -r``,
+    /etc/security/limits.conf) Linux refuses SCHED_FIFO with EPERM.
+    """
+    if not hasattr(os, 'sched_setscheduler'):
+        return f'SCHED_FIFO priority {priority}: not available on this system'
+    task_dir = f'/proc/{pid or "self"}/task'
+    try:
+        tids = sorted(int(t) for t in os.listdir(task_dir))
+    except OSError:
+        tids = [pid]
+    refused = []
+    for tid in tids:
+        try:
+            os.sched_setscheduler(tid, os.SCHED_FIFO, os.sched_param(priority))
+        except ProcessLookupError:
+            continue            # a thread that ended meanwhile
+        except OSError as exc:
+            refused.append(exc)
+    if refused:
+        exc = refused[0]
+        return (f'SCHED_FIFO priority {priority} refused ({exc.strerror or exc}) for '
+                f'{len(refused)} of {len(tids)} threads: running with the normal scheduler '
+                '(needs root, CAP_SYS_NICE or an rtprio limit >= the priority, see '
+                '`ulimit -r` and /etc/security/limits.conf)')
+    return None
 
 
 def executor_kind(kind: Optional[str] = None) -> str:
