@@ -47,5 +47,9 @@ setup(
         'console_scripts': [
             'mavlink_bridge = uam_bridge.bridge_node:main',
         ],
+        # node classes by name, for the onboard container (uam_common.ros.components)
+        'uam_common.components': [
+            'mavlink_bridge = uam_bridge.bridge_node:BridgeNode',
+        ],
     },
 )

@@ -19,4 +19,10 @@ setup(
     description=('The ground every UAM package stands on: geometry, image dynamics, thrust,'
                  ' errors, and (uam_common.ros) the node-shell helpers.'),
     license='Apache-2.0',
+    entry_points={
+        'console_scripts': [
+            # the vehicle-side nodes in one process (components loaded by name)
+            'onboard = uam_common.ros.onboard:main',
+        ],
+    },
 )

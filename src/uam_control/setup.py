@@ -50,5 +50,10 @@ setup(
             'disturbance_observer = uam_control.observer_node:main',
             'hybrid_controller = uam_control.controller_node:main',
         ],
+        # node classes by name, for the onboard container (uam_common.ros.components)
+        'uam_common.components': [
+            'disturbance_observer = uam_control.observer_node:ObserverNode',
+            'hybrid_controller = uam_control.controller_node:ControllerNode',
+        ],
     },
 )

@@ -48,5 +48,10 @@ setup(
             'tag_detector = uam_perception.tag_detector_node:main',
             'image_moments = uam_perception.image_moments_node:main',
         ],
+        # node classes by name, for the onboard container (uam_common.ros.components)
+        'uam_common.components': [
+            'tag_detector = uam_perception.tag_detector_node:TagDetectorNode',
+            'image_moments = uam_perception.image_moments_node:ImageMomentsNode',
+        ],
     },
 )
