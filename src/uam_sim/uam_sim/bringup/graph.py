@@ -5,6 +5,7 @@
               [--camera-rate-hz HZ] [--camera-delay-frames N] [--set NODE.PARAM=VALUE ...]
               [--log-dir DIR] [--params-dir DIR] [--no-start]
               [--fault KIND:NODE:AT:FOR ...] [--respawn] [--busy N] [--report]
+              [--composed] [--cpus GROUP=CPUS ...] [--rt-priority N]
 
 Flow:
 1. the ROS domain: ``ROS_DOMAIN_ID`` of the environment, or with ``--isolated`` a random
@@ -13,7 +14,11 @@ Flow:
    (``uam_sim.bringup.scenario_params``), written to a temporary folder (or ``--params-dir``);
 3. ``uam-bag record -o DIR --all`` first when ``--bag`` is given;
 4. every node as ``<venv>/bin/<exe> --ros-args --params-file F`` (executables next to
-   ``sys.executable``; each child is told to die with this process);
+   ``sys.executable``; each child is told to die with this process); with ``--composed``
+   the vehicle side (``tag_detector`` ... ``mavlink_bridge``) is one process instead,
+   ``<venv>/bin/onboard --components ... --params-dir D`` (``uam_common.ros.onboard``: the
+   same nodes, names, params files, topics and services in one executor), and the sim
+   another;
 5. the public ``uam_sim.bringup.MissionClient`` waits for the services; with ``--actuation
    mavlink`` (the default: controller -> ``cmd/force`` -> bridge -> MAVLink over UDP
    loopback -> the sim's autopilot -> plant) it waits for the autopilot link
@@ -41,6 +46,21 @@ Fault injection (issue 9; specs parsed by ``uam_sim.bringup.faults``):
   respawn), printed ``respawn <node> pid <pid>``; the recorder is not restarted.
 - ``--busy N``: N competing busy loops (``sh -c 'while :; do :; done'``) for the whole run,
   printed ``busy <i> pid <pid>``, killed first at the end.
+- With ``--composed`` a fault on any vehicle node (``stop:tag_detector:...``,
+  ``kill:hybrid_controller:...``) acts on the one ``onboard`` process, i.e. on all five
+  nodes at once (its line says so); ``--respawn`` restarts all of them; NODE may also be
+  ``onboard``. Link and camera faults are the same in both layouts.
+
+Placement (issue 12):
+- ``--cpus GROUP=CPUS`` (repeatable): pin the processes of GROUP to the CPU list (``0``,
+  ``0,1``, ``0-1``) before they exec, so every thread inherits it (``taskset``). GROUP:
+  ``vehicle`` (the vehicle-side processes: ``onboard``, or the five nodes), ``sim``,
+  ``busy`` (the ``--busy`` loops), ``bag``, or one node name (separate layout). Printed
+  ``cpus <name> <list>``.
+- ``--rt-priority N``: the vehicle-side processes ask for SCHED_FIFO priority N
+  (``UAM_RT_PRIORITY``, applied by ``uam_common.ros.node.run_nodes`` to every thread);
+  printed after bring-up as ``rt-priority <name> <policy>`` with the policy each got (a
+  refusal is explained in that process's log; it then runs with the normal scheduler).
 - The report (with ``--fault``, ``--busy`` or ``--report``; the supervisor then listens to
   ``ground_truth/odom`` and ``contact_wrench``): per fault the ground-truth position at its
   start, the largest distance from it over the next 10 s and the peak force in that window;
@@ -52,12 +72,15 @@ Fault injection (issue 9; specs parsed by ``uam_sim.bringup.faults``):
   controller's IDLE; HOLD resumes or hands over by itself within ``t_hold_resume_s``);
   ``--duration`` caps it.
 - Last line of every run: ``summary {json}`` (modes, final mode, faults with their report,
-  respawns, deaths, pids, peak forces, autopilot modes, hand-over, hold drift when known).
+  respawns, deaths, pids, peak forces, autopilot modes, hand-over, hold drift when known,
+  ``composed``, ``cpus``, ``rt_priority``: the requested priority and the policy of each
+  vehicle-side process).
 
 Exit codes: 0 on a clean run; 1 when a node died or the start-up failed (service missing,
 arming refused, ...); 2 for bad arguments or a bad scenario. Lines printed on stdout are
 meant to be read by people and by the graph test: ``ROS_DOMAIN_ID=<n>``,
 ``started <node> pid <pid>``, ``respawn <node> pid <pid>``, ``busy <i> pid <pid>``,
+``cpus <name> <list>``, ``rt-priority <name> <policy>``,
 ``mode <t> <MODE>: <reason>``, ``fault <t> <kind> <node> ...``, ``bag: <DIR>``,
 ``exit <node> <code>``, ``summary {json}``.
 """
@@ -89,6 +112,9 @@ EXECUTABLES = {
     'disturbance_observer': 'disturbance_observer', 'hybrid_controller': 'hybrid_controller',
     'mavlink_bridge': 'mavlink_bridge',
 }
+# --composed: the vehicle side as one process of the onboard container
+ONBOARD = 'onboard'
+CPU_GROUPS = ('vehicle', 'sim', 'busy', 'bag')
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 DOMAIN_RANGE = (100, 200)
 _RTPS_PORT = (7400, 250, 10)  # port base, domain gain, participant 0 unicast offset
@@ -140,6 +166,52 @@ def _die_with_parent() -> None:
         pass
 
 
+def _child_setup(cpus: Optional[Sequence[int]]):
+    """Return the child's pre-exec function: die with uam-graph, then the CPU affinity."""
+    def setup() -> None:
+        _die_with_parent()
+        if cpus:
+            os.sched_setaffinity(0, set(cpus))
+    return setup
+
+
+def parse_cpu_list(text: str) -> Tuple[int, ...]:
+    """Return the CPUs of a list such as ``0``, ``0,1`` or ``0-3`` (sorted, distinct).
+
+    Raises:
+        ValueError: for a malformed list or a CPU this machine does not have.
+    """
+    cpus = set()
+    n_cpus = os.cpu_count() or 1
+    for part in text.split(','):
+        lo, dash, hi = part.strip().partition('-')
+        try:
+            first, last = int(lo), int(hi if dash else lo)
+        except ValueError:
+            raise ValueError(f'CPU list {text!r}: expected numbers like 0,1 or 0-3') from None
+        if not 0 <= first <= last < n_cpus:
+            raise ValueError(f'CPU list {text!r}: CPUs are 0-{n_cpus - 1} here')
+        cpus.update(range(first, last + 1))
+    return tuple(sorted(cpus))
+
+
+def parse_cpus(items: Sequence[str], nodes: Sequence[str]) -> Dict[str, Tuple[int, ...]]:
+    """Return ``--cpus GROUP=CPUS`` items as ``{group: cpus}``.
+
+    Raises:
+        ValueError: for an item without ``=``, an unknown group or a bad CPU list.
+    """
+    out: Dict[str, Tuple[int, ...]] = {}
+    groups = tuple(CPU_GROUPS) + tuple(nodes) + (ONBOARD,)
+    for item in items:
+        group, sep, text = item.partition('=')
+        if not sep or group not in groups:
+            raise ValueError(f'--cpus {item!r}: expected GROUP=CPUS with GROUP one of '
+                             f'{", ".join(groups)}')
+        out[group] = parse_cpu_list(text)
+    return out
+
+
 def parse_set(items: Sequence[str]) -> Dict[str, Dict[str, object]]:
     """Return ``--set node.param=value`` items as ``{node: {param: value}}`` (YAML values).
 
@@ -160,9 +232,12 @@ class Child:
     """One supervised process."""
 
     def __init__(self, name: str, argv: List[str], env: Dict[str, str],
-                 log_dir: Optional[pathlib.Path], append: bool = False) -> None:
+                 log_dir: Optional[pathlib.Path], append: bool = False,
+                 cpus: Optional[Sequence[int]] = None) -> None:
         self.name = name
         self.argv = argv
+        self.env = env
+        self.cpus = tuple(cpus) if cpus else None
         self._log = None
         out = None
         if log_dir is not None:
@@ -170,7 +245,8 @@ class Child:
             out = self._log
         self.proc = subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT
                                      if out is not None else None, stdin=subprocess.DEVNULL,
-                                     start_new_session=True, preexec_fn=_die_with_parent)
+                                     start_new_session=True,
+                                     preexec_fn=_child_setup(self.cpus))
         self.stopping = False
 
     @property
@@ -193,40 +269,64 @@ class Supervisor:
     """Starts, watches and stops the children (see the module docstring)."""
 
     def __init__(self, env: Dict[str, str], log_dir: Optional[pathlib.Path],
-                 respawn: bool = False) -> None:
+                 respawn: bool = False, cpus: Optional[Dict[str, Tuple[int, ...]]] = None,
+                 vehicle: Sequence[str] = ()) -> None:
         self.env = env
         self.log_dir = log_dir
         self.respawn = respawn
+        self.cpus = dict(cpus or {})
+        self.vehicle = tuple(vehicle)      # the vehicle-side process names
+        self.aliases: Dict[str, str] = {}  # node -> the process it runs in (--composed)
         self.children: List[Child] = []
         self.died: List[Tuple[str, int]] = []
         self.respawns: Dict[str, int] = {}
         self.pids: List[int] = []          # every process started, respawns and busy loops too
         self.busy: List[subprocess.Popen] = []
 
-    def start(self, name: str, argv: List[str]) -> Child:
-        """Start one child and print its pid."""
+    def cpus_of(self, name: str) -> Optional[Tuple[int, ...]]:
+        """Return the CPUs ``--cpus`` pins process ``name`` to (None: not pinned)."""
+        if name in self.cpus:
+            return self.cpus[name]
+        if name in self.vehicle:
+            return self.cpus.get('vehicle')
+        return self.cpus.get(name if name in CPU_GROUPS else '')
+
+    def start(self, name: str, argv: List[str], env: Optional[Dict[str, str]] = None
+              ) -> Child:
+        """Start one child (its own ``env`` if given) and print its pid."""
         exe = argv[0]
         if not os.path.isfile(exe) or not os.access(exe, os.X_OK):
             raise GraphError(f'{name}: executable {exe} not found (are the packages '
                              'installed in this environment?)')
-        child = Child(name, argv, self.env, self.log_dir)
+        cpus = self.cpus_of(name)
+        child = Child(name, argv, env or self.env, self.log_dir, cpus=cpus)
         self.children.append(child)
         self.pids.append(child.pid)
         _say(f'started {name} pid {child.pid}')
+        if cpus:
+            _say(f'cpus {name} {",".join(map(str, cpus))}')
         return child
 
     def start_busy(self, count: int) -> None:
         """Start ``count`` competing busy loops (killed first by :meth:`stop`)."""
+        cpus = self.cpus.get('busy')
         for i in range(count):
             proc = subprocess.Popen(BUSY_ARGV, stdin=subprocess.DEVNULL,
                                     stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
-                                    start_new_session=True, preexec_fn=_die_with_parent)
+                                    start_new_session=True, preexec_fn=_child_setup(cpus))
             self.busy.append(proc)
             self.pids.append(proc.pid)
             _say(f'busy {i} pid {proc.pid}')
+        if cpus and count:
+            _say(f'cpus busy {",".join(map(str, cpus))}')
+
+    def process_of(self, name: str) -> str:
+        """Return the process node ``name`` runs in (``onboard`` for a composed one)."""
+        return self.aliases.get(name, name)
 
     def child(self, name: str) -> Optional[Child]:
-        """Return the running (latest) process of ``name``, or None."""
+        """Return the running (latest) process of ``name`` (or of its container), or None."""
+        name = self.process_of(name)
         for child in self.children:
             if child.name == name:
                 return child
@@ -256,7 +356,8 @@ class Supervisor:
             if self.respawn and child.name != 'bag':
                 child.close_log()
                 _say(f'{child.name} exited with code {code}')
-                new = Child(child.name, child.argv, self.env, self.log_dir, append=True)
+                new = Child(child.name, child.argv, child.env, self.log_dir, append=True,
+                            cpus=child.cpus)
                 self.children[i] = new
                 self.pids.append(new.pid)
                 self.respawns[child.name] = self.respawns.get(child.name, 0) + 1
@@ -371,7 +472,8 @@ def _build_parser() -> argparse.ArgumentParser:
                     'MAVLink link silent for FOR s), camera (NODE sim: 10 Hz for FOR s), mark '
                     '(no action, report only). AT: MODE[+S] (S s after the first entry into '
                     'MODE, e.g. SLIDING+1.5) or seconds from controller/start. Example: '
-                    'stop:tag_detector:SLIDING+1:2')
+                    'stop:tag_detector:SLIDING+1:2. With --composed, stop and kill of any '
+                    'vehicle node act on the one onboard process (all five nodes)')
     ap.add_argument('--respawn', action='store_true',
                     help='restart a node that dies, with the same argv and params')
     ap.add_argument('--busy', type=int, default=0, metavar='N',
@@ -379,6 +481,17 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--report', action='store_true',
                     help='record the fault report (ground truth, contact force) without '
                     'faults; implied by --fault and --busy')
+    ap.add_argument('--composed', action='store_true',
+                    help='run the vehicle side as one onboard process (one executor) and the '
+                    'sim as another, instead of one process per node')
+    ap.add_argument('--cpus', action='append', default=[], metavar='GROUP=CPUS',
+                    help='pin a group of processes to CPUs before exec, repeatable. GROUP: '
+                    'vehicle (onboard or the five vehicle nodes), sim, busy, bag, or a node; '
+                    'CPUS: 0 | 0,1 | 0-1. Example: --cpus vehicle=0 --cpus sim=1')
+    ap.add_argument('--rt-priority', type=int, default=0, metavar='N',
+                    help='SCHED_FIFO priority 1-99 for the vehicle-side processes (refused '
+                    'without CAP_SYS_NICE / an rtprio limit: they then say so in their log '
+                    'and run with the normal scheduler); 0 = off (default)')
     return ap
 
 
@@ -577,15 +690,18 @@ class _Faults:
         self.state[i] = 'active'
         if self.watch.report is not None:
             self.watch.report.fault_started(i, now)
+        where = self.sup.process_of(spec.node)
+        where = f' (the {where} process: every vehicle node)' if where != spec.node else ''
         if spec.kind == 'stop':
             pid = self.sup.signal(spec.node, signal.SIGSTOP)
             self.detail[i]['pid'] = pid
-            self._say(i, now, f'SIGSTOP pid {pid} for {spec.for_s:g} s' if pid else
+            self._say(i, now, f'SIGSTOP pid {pid} for {spec.for_s:g} s{where}' if pid else
                       'not running: nothing stopped')
         elif spec.kind == 'kill':
             pid = self.sup.signal(spec.node, signal.SIGKILL)
             self.detail[i]['pid'] = pid
-            self._say(i, now, f'SIGKILL pid {pid}' if pid else 'not running: nothing killed')
+            self._say(i, now, f'SIGKILL pid {pid}{where}' if pid else
+                      'not running: nothing killed')
             self._finish(i, now)
         elif spec.kind == 'link':
             self.relay.silence(spec.for_s)
@@ -706,9 +822,30 @@ def _relay_options(args, overrides: Dict[str, Dict[str, object]]
     return sim_port, bridge_port
 
 
+def _rt_report(sup: Supervisor, priority: int) -> Dict[str, object]:
+    """Print and return the scheduling policy each vehicle-side process got."""
+    names = {os.SCHED_FIFO: 'SCHED_FIFO', os.SCHED_RR: 'SCHED_RR', os.SCHED_OTHER: 'normal'}
+    got: Dict[str, str] = {}
+    for name in sup.vehicle:
+        child = sup.child(name)
+        if child is None or child.poll() is not None:
+            continue
+        try:
+            policy = os.sched_getscheduler(child.pid)
+        except OSError:
+            continue
+        got[name] = names.get(policy, str(policy))
+        if policy == os.SCHED_FIFO:
+            got[name] += f' {os.sched_getparam(child.pid).sched_priority}'
+        note = '' if policy == os.SCHED_FIFO else ' (refused: see its log)'
+        _say(f'rt-priority {name} {got[name]}{note}')
+    return {'requested': priority, 'policy': got}
+
+
 def _summary(code: int, sup: Supervisor, watch: Optional[_Watch], faults: Optional[_Faults],
              flight_start: Optional[float], fcu_final: Dict[str, object], h_star_n: float,
-             relay: Optional[UdpRelay], t_wall0: float) -> Dict[str, object]:
+             relay: Optional[UdpRelay], t_wall0: float,
+             rt: Optional[Dict[str, object]] = None) -> Dict[str, object]:
     report = watch.report if watch is not None else None
     modes = [[round(t, 3), m.split(':', 1)[0].strip()] for t, m in watch.modes] if watch else []
     out: Dict[str, object] = {
@@ -723,6 +860,8 @@ def _summary(code: int, sup: Supervisor, watch: Optional[_Watch], faults: Option
         # how far the autopilot's own estimate moved against the truth over the fault
         # windows (ground_truth/autopilot_estimate; None with --actuation force)
         'hold_drift_m': report.hold_drift_m() if report is not None else None,
+        'composed': bool(sup.aliases), 'cpus': {k: list(v) for k, v in sup.cpus.items()},
+        'rt_priority': rt,
     }
     if report is not None:
         out.update({'peak_force_n': report.peak_force_n,
@@ -756,7 +895,12 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             disturbance=args.disturbance, camera_rate_hz=args.camera_rate_hz,
             camera_delay_frames=args.camera_delay_frames, ideal_plant=args.ideal_plant,
             force_sensor=args.force_sensor, overrides=overrides)
-        specs = _parse_faults(args, options, graph_nodes(options))
+        nodes = graph_nodes(options)
+        vehicle = tuple(n for n in nodes if n != 'sim')
+        specs = _parse_faults(args, options, nodes + ((ONBOARD,) if args.composed else ()))
+        cpus = parse_cpus(args.cpus, nodes)
+        if not 0 <= args.rt_priority <= 99:
+            raise ValueError(f'--rt-priority {args.rt_priority} must be in [0, 99]')
         params = node_parameters(scn, options)
     except ValueError as err:
         _say(f'uam-graph: {err}')
@@ -785,7 +929,15 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         log_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
     bin_dir = pathlib.Path(sys.executable).parent
-    sup = Supervisor(env, log_dir, respawn=args.respawn)
+    # the processes of the vehicle side: the onboard container, or one per node
+    processes = (('sim', ONBOARD) if args.composed else nodes)
+    sup = Supervisor(env, log_dir, respawn=args.respawn, cpus=cpus,
+                     vehicle=(ONBOARD,) if args.composed else vehicle)
+    if args.composed:
+        sup.aliases = {n: ONBOARD for n in vehicle}
+    vehicle_env = dict(env, UAM_RT_PRIORITY=str(args.rt_priority)) if args.rt_priority \
+        else env
+    rt: Optional[Dict[str, object]] = None
     stop = _Stop()
     stop.install()
     watch: Optional[_Watch] = None
@@ -821,13 +973,20 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         sup.start_busy(args.busy)
         if args.bag:
             sup.start('bag', [str(bin_dir / 'uam-bag'), 'record', '-o', args.bag, '--all'])
-        for node in graph_nodes(options):
-            sup.start(node, [str(bin_dir / EXECUTABLES[node]), '--ros-args',
-                             *params_file_args(paths, node)])
+        for name in processes:
+            if name == ONBOARD:
+                argv = [str(bin_dir / ONBOARD), '--components', ','.join(vehicle),
+                        '--params-dir', str(params_dir)]
+            else:
+                argv = [str(bin_dir / EXECUTABLES[name]), '--ros-args',
+                        *params_file_args(paths, name)]
+            sup.start(name, argv, vehicle_env if name in sup.vehicle else env)
         watch = _Watch(domain, FaultReport() if record else None, scn.plant.surface.normal_w,
                        'sim' if any(f.kind == 'camera' for f in specs) else None, alive)
         faults = _Faults(specs, sup, watch, relay, args.camera_rate_hz)
         _bring_up(watch, args)
+        if args.rt_priority:
+            rt = _rt_report(sup, args.rt_priority)
         flight_start = watch.now()
         end = time.monotonic() + duration
         step = FAULT_STEP_S if specs else 0.1
@@ -869,7 +1028,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         _say(f'bag: {os.path.abspath(args.bag)}')
     h_star = float(scn.controller['h_star'][2]) if 'h_star' in scn.controller else 0.0
     _say('summary ' + json.dumps(_summary(code, sup, watch, faults, flight_start, fcu_final,
-                                          h_star, relay, t_wall0), sort_keys=True))
+                                          h_star, relay, t_wall0, rt), sort_keys=True))
     return code
 
 
