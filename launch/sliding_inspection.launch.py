@@ -2,14 +2,20 @@
 
 The same graph as ``uam-graph`` (the headless multi-process runner), built the same way:
 ``uam_sim.bringup.scenario_params`` merges the scenario into each node's ``config/<node>.yaml`` and
-writes one params file per node, then every node runs as its own process.
+writes one params file per node, then every node runs as its own process, or with
+``composed:=true`` the vehicle side runs as one ``onboard`` process (``uam_common``'s
+component container: the same node names, params files, topics and services in one
+executor) beside the sim, as ``uam-graph --composed``.
 
     ros2 launch uam_sim sliding_inspection.launch.py scenario:=paper_sim actuation:=mavlink
+    ros2 launch uam_sim sliding_inspection.launch.py composed:=true
 
 Arguments: ``scenario`` (name or YAML path), ``actuation`` (``mavlink``: controller ->
 bridge -> MAVLink over UDP loopback -> the sim's autopilot, the default; ``force``: the sim
 takes ``cmd/force``), ``seed`` (-1 = the scenario's), ``disturbance`` ('' = the
-scenario's), ``camera_delay_frames``.
+scenario's), ``camera_delay_frames``, ``composed`` (``false``: one process per node, the
+default; ``true``: the vehicle side as one ``onboard`` process; the container is not given
+a ``name``, which would rename every node in it).
 
 ``uam-graph`` also arms, switches to offboard and starts the controller; with ``ros2
 launch`` do it by hand once the nodes are up (mavlink only for the first two)::
@@ -18,6 +24,8 @@ launch`` do it by hand once the nodes are up (mavlink only for the first two)::
     ros2 service call /fcu/offboard std_srvs/srv/SetBool "{data: true}"
     ros2 service call /controller/start std_srvs/srv/Trigger
 """
+
+import os
 
 from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
@@ -50,9 +58,17 @@ def _nodes(context):
                            camera_delay_frames=int(arg('camera_delay_frames')))
     params = node_parameters(load_scenario(arg('scenario')), options)
     paths = write_params_files(params)
-    return [Node(package=NODES[name][0], executable=NODES[name][1], name=name,
-                 parameters=[paths['vehicle'], paths[name]], output='screen')
-            for name in graph_nodes(options)]
+    names = graph_nodes(options)
+    if arg('composed').strip().lower() not in ('true', '1', 'yes'):
+        return [Node(package=NODES[name][0], executable=NODES[name][1], name=name,
+                     parameters=[paths['vehicle'], paths[name]], output='screen')
+                for name in names]
+    vehicle = [name for name in names if name != 'sim']
+    params_dir = os.path.dirname(paths['vehicle'])
+    return [Node(package='uam_sim', executable='sim', name='sim',
+                 parameters=[paths['vehicle'], paths['sim']], output='screen'),
+            Node(package='uam_common', executable='onboard', output='screen',
+                 arguments=['--components', ','.join(vehicle), '--params-dir', params_dir])]
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -63,5 +79,7 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('seed', default_value='-1'),
         DeclareLaunchArgument('disturbance', default_value=''),
         DeclareLaunchArgument('camera_delay_frames', default_value='0'),
+        DeclareLaunchArgument('composed', default_value='false',
+                              description='true: the vehicle side as one onboard process'),
         OpaqueFunction(function=_nodes),
     ])
