@@ -27,8 +27,11 @@ import numpy as np
 TARGET_P99_MS = 10.0
 
 
-class _Listener:
-    """Receipt times of cmd/force and stamps of camera_info / image_moments."""
+class Listener:
+    """Receipt times of cmd/force and stamps of camera_info / image_moments (bench_onboard too).
+
+    ``forces`` keeps ``(image stamp, fx, fy, fz)`` of every cmd/force while measuring.
+    """
 
     def __init__(self, domain: int) -> None:
         import rclpy
@@ -46,6 +49,7 @@ class _Listener:
         self.node = rclpy.create_node('bench_graph_listener', context=self.context)
         self.clock = self.node.get_clock()
         self.latency_s = []
+        self.forces = []
         self.info_stamps = []
         self.moment_stamps = []
         self.mode = ''
@@ -57,7 +61,9 @@ class _Listener:
 
         def on_force(msg) -> None:
             if self.measuring:
-                self.latency_s.append(now_s() - stamp_to_sec(msg.header.stamp))
+                stamp = stamp_to_sec(msg.header.stamp)
+                self.latency_s.append(now_s() - stamp)
+                self.forces.append((stamp, msg.vector.x, msg.vector.y, msg.vector.z))
 
         def on_info(msg) -> None:
             if self.measuring:
@@ -93,6 +99,7 @@ class _Listener:
             self.executor.spin_once(timeout_sec=0.05)
 
     def close(self) -> None:
+        """Stop spinning, destroy the node, shut the private context down."""
         self._run = False
         self._thread.join(5.0)
         self.executor.shutdown()
@@ -110,7 +117,7 @@ def _run_graph(camera_hz: float, seconds: float, log_dir: str, actuation: str) -
     graph = GraphProcess(args)
     listener = None
     try:
-        listener = _Listener(graph.domain_id())
+        listener = Listener(graph.domain_id())
         started = graph.wait_line('controller/start', 60.0)
         if started is None:
             return {'error': 'the graph did not start: ' + ' | '.join(graph.lines[-8:])}

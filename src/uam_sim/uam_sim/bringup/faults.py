@@ -33,7 +33,7 @@ import select
 import socket
 import threading
 import time
-from typing import Any, Dict, List, Mapping, Optional, Sequence, Tuple
+from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 KINDS = ('stop', 'kill', 'link', 'camera', 'mark')
 LINK_ENDS = ('sim', 'mavlink_bridge')
@@ -165,13 +165,18 @@ class UdpRelay:
     The client (the sim's autopilot) sends to ``127.0.0.1:listen_port``; the relay forwards
     to ``127.0.0.1:target_port`` (the bridge) from its own socket and sends the answers back
     to the client's last address. :meth:`silence` drops every datagram, both directions,
-    for a while. A thread does the forwarding; :meth:`close` stops it.
+    for a while. A thread does the forwarding; :meth:`close` stops it. ``tap`` (optional)
+    is called in that thread with ``(direction, datagram, t_rx)`` for every datagram
+    forwarded (``to_server`` / ``to_client``, ``t_rx`` = ``time.time()`` at receipt): the
+    benchmarks timestamp the bridge's setpoints on the wire with it.
 
     Raises:
         OSError: when ``listen_port`` cannot be bound.
     """
 
-    def __init__(self, listen_port: int, target_port: int, host: str = '127.0.0.1') -> None:
+    def __init__(self, listen_port: int, target_port: int, host: str = '127.0.0.1',
+                 tap: Optional[Callable[[str, bytes, float], None]] = None) -> None:
+        self._tap = tap
         self._front = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._back = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         try:
@@ -210,6 +215,7 @@ class UdpRelay:
             for sock in ready:
                 try:
                     data, addr = sock.recvfrom(65535)
+                    t_rx = time.time()
                 except OSError:           # e.g. ICMP port unreachable before the bridge binds
                     self.counts['errors'] += 1
                     continue
@@ -228,6 +234,9 @@ class UdpRelay:
                     self.counts[key] += 1
                 except OSError:
                     self.counts['errors'] += 1
+                    continue
+                if self._tap is not None:
+                    self._tap(key, data, t_rx)
 
     def close(self) -> None:
         """Stop forwarding and close both sockets (idempotent)."""
