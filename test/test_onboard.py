@@ -1,0 +1,247 @@
+"""``onboard``: the vehicle-side nodes in one process, and ``uam-graph --composed`` (issue 12).
+
+1. The components are installed entry points that load the five node classes by name.
+2. The same five nodes as separate processes and as one ``onboard`` process, each layout on
+   its own domain, both with a per-node remap and parameter: the graph (node names, their
+   topics, services and parameter names) is the same, a parameter set reaches the node
+   (``ros2 param set``) and a read-only one is refused in both.
+3. The composed graph flies the whole ``paper_sim`` through DONE beside a busy loop on the
+   vehicle's core (the vehicle side and the loop pinned to CPU 0, the sim to CPU 1), and
+   its bag meets the RMSE bounds of the separate graph under load (test_graph.py).
+"""
+
+import os
+import signal
+import subprocess
+import time
+
+import pytest
+from rcl_interfaces.msg import Parameter as ParameterMsg
+from rcl_interfaces.srv import GetParameters, ListParameters, SetParameters
+import rclpy
+from rclpy.executors import SingleThreadedExecutor
+from rclpy.parameter import Parameter
+from rclpy.signals import SignalHandlerOptions
+
+from uam_common.ros.components import ComponentError, load_component
+from uam_common.ros.onboard import ONBOARD_COMPONENTS
+from uam_sim.bringup.graph import GraphProcess, pick_free_domain, pid_alive
+from uam_sim.world.scenario import load_scenario
+
+EXECUTABLES = {'tag_detector': 'tag_detector', 'image_moments': 'image_moments',
+               'disturbance_observer': 'disturbance_observer',
+               'hybrid_controller': 'hybrid_controller', 'mavlink_bridge': 'mavlink_bridge'}
+REMAP = ('image_moments', '-r', 'image_moments:=moments_remapped')
+STARTUP_S = 45.0
+
+
+def test_components_load_the_node_classes_by_name():
+    from rclpy.node import Node
+
+    for name in ONBOARD_COMPONENTS:
+        cls = load_component(name)
+        assert issubclass(cls, Node), name
+    assert load_component('image_moments').__name__ == 'ImageMomentsNode'
+    with pytest.raises(ComponentError, match="'nobody' is not installed.*tag_detector"):
+        load_component('nobody')
+
+
+def test_onboard_lists_each_node_with_its_own_arguments(venv_bin, repo_root):
+    out = subprocess.run([str(venv_bin / 'onboard'), '--list', '--node-args',
+                          'image_moments=-r image_moments:=m -p focal_px:=600.0'],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    lines = dict(line.split(': ', 1) for line in out.stdout.splitlines())
+    assert list(lines) == list(ONBOARD_COMPONENTS)
+    for name, args in lines.items():
+        assert args.startswith('--ros-args --params-file '), args
+        assert f'{repo_root}/config/vehicle.yaml' in args and f'config/{name}.yaml' in args
+    assert lines['image_moments'].endswith('-r image_moments:=m -p focal_px:=600.0')
+    assert ' -r ' not in lines['tag_detector']
+    bad = subprocess.run([str(venv_bin / 'onboard'), '--components', 'tag_detector,nobody'],
+                         capture_output=True, text=True, timeout=60)
+    assert bad.returncode == 1 and "'nobody' is not installed" in bad.stderr, bad.stderr
+    usage = subprocess.run([str(venv_bin / 'onboard'), '--node-args', 'sim=-r a:=b'],
+                           capture_output=True, text=True, timeout=60)
+    assert usage.returncode == 2 and 'not one of the components' in usage.stderr
+
+
+class _Probe:
+    """A node on one domain that reads the graph and calls the parameter services."""
+
+    def __init__(self, domain: int) -> None:
+        self.context = rclpy.Context()
+        rclpy.init(context=self.context, domain_id=domain,
+                   signal_handler_options=SignalHandlerOptions.NO)
+        self.node = rclpy.create_node('onboard_test_probe', context=self.context)
+        self.executor = SingleThreadedExecutor(context=self.context)
+        self.executor.add_node(self.node)
+        self._clients = {}
+
+    def spin_until(self, cond, timeout_s: float) -> bool:
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end:
+            if cond():
+                return True
+            self.executor.spin_once(timeout_sec=0.05)
+        return cond()
+
+    def client(self, srv, name: str):
+        if name not in self._clients:
+            self._clients[name] = self.node.create_client(srv, name)
+        return self._clients[name]
+
+    def call(self, srv, name: str, request, timeout_s: float = 10.0):
+        client = self.client(srv, name)
+        assert self.spin_until(client.service_is_ready, timeout_s), f'{name} not ready'
+        future = client.call_async(request)
+        assert self.spin_until(future.done, timeout_s), f'{name}: no answer'
+        return future.result()
+
+    def ready(self, names) -> bool:
+        """Return True once every node is visible with its list_parameters service."""
+        if not set(names) <= set(self.node.get_node_names()):
+            return False
+        return all(self.client(ListParameters, f'/{n}/list_parameters').service_is_ready()
+                   for n in names)
+
+    def layout(self, names):
+        """Return ``{node: (publishers, subscriptions, services, parameter names)}``."""
+        out = {}
+        for n in names:
+            def topics(items):
+                return sorted((t, tuple(k)) for t, k in items)
+            pubs = topics(self.node.get_publisher_names_and_types_by_node(n, '/'))
+            subs = topics(self.node.get_subscriber_names_and_types_by_node(n, '/'))
+            srvs = topics(self.node.get_service_names_and_types_by_node(n, '/'))
+            params = sorted(self.call(ListParameters, f'/{n}/list_parameters',
+                                      ListParameters.Request()).result.names)
+            out[n] = (pubs, subs, srvs, params)
+        return out
+
+    def set_double(self, node: str, name: str, value: float):
+        request = SetParameters.Request(parameters=[
+            Parameter(name, Parameter.Type.DOUBLE, value).to_parameter_msg()])
+        return self.call(SetParameters, f'/{node}/set_parameters', request).results[0]
+
+    def get(self, node: str, name: str):
+        values = self.call(GetParameters, f'/{node}/get_parameters',
+                           GetParameters.Request(names=[name])).values
+        return Parameter.from_parameter_msg(ParameterMsg(name=name, value=values[0])).value
+
+    def close(self) -> None:
+        self.executor.shutdown()
+        self.node.destroy_node()
+        self.context.try_shutdown()
+
+
+def _start(argv, domain: int, log) -> subprocess.Popen:
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
+    return subprocess.Popen(argv, env=env, stdout=log, stderr=subprocess.STDOUT,
+                            stdin=subprocess.DEVNULL, start_new_session=True)
+
+
+def _stop(procs) -> list:
+    for proc in procs:
+        if proc.poll() is None:
+            proc.send_signal(signal.SIGINT)
+    codes = []
+    for proc in procs:
+        try:
+            codes.append(proc.wait(20.0))
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            codes.append(proc.wait(5.0))
+    return codes
+
+
+def _layout_of(domain, procs, names, timeout_s=STARTUP_S):
+    probe = _Probe(domain)
+    try:
+        ok = probe.spin_until(lambda: probe.ready(names), timeout_s)
+        assert ok, ('nodes not up', probe.node.get_node_names(),
+                    [p.poll() for p in procs])
+        layout = probe.layout(names)
+        # a tunable gain is validated and applied; a read-only value is refused
+        accepted = probe.set_double('hybrid_controller', 'k_c', 1.7)
+        refused = probe.set_double('image_moments', 'focal_px', 600.0)
+        k_c = probe.get('hybrid_controller', 'k_c')
+        return layout, (accepted.successful, refused.successful, k_c)
+    finally:
+        probe.close()
+
+
+def test_composed_nodes_match_the_separate_ones(venv_bin, repo_root, ros_domain_id,
+                                                free_udp_port, tmp_path):
+    """Node names, topics, services, parameter names and parameter sets, both layouts."""
+    cfg = repo_root / 'config'
+    names = list(ONBOARD_COMPONENTS)
+    port = free_udp_port()
+    fcu = ('mavlink_bridge', '-p', f'fcu_url:=udpin:127.0.0.1:{port}')
+    own = {REMAP[0]: list(REMAP[1:]), fcu[0]: list(fcu[1:])}
+    # separate: one process per node, as ros2 run with the same files
+    logs = open(tmp_path / 'separate.log', 'wb')
+    procs = [_start([str(venv_bin / EXECUTABLES[n]), '--ros-args', '--params-file',
+                     str(cfg / 'vehicle.yaml'), '--params-file', str(cfg / f'{n}.yaml'),
+                     *own.get(n, [])], ros_domain_id, logs) for n in names]
+    try:
+        separate, sep_params = _layout_of(ros_domain_id, procs, names)
+    finally:
+        codes = _stop(procs)
+        logs.close()
+    assert codes == [0] * 5, (codes, (tmp_path / 'separate.log').read_text())
+    # composed: one onboard process, the same per-node arguments through --node-args
+    domain = pick_free_domain()
+    port = free_udp_port()
+    log = open(tmp_path / 'onboard.log', 'wb')
+    proc = _start([str(venv_bin / 'onboard'),
+                   '--node-args', 'image_moments=' + ' '.join(REMAP[1:]),
+                   '--node-args', f'mavlink_bridge=-p fcu_url:=udpin:127.0.0.1:{port}'],
+                  domain, log)
+    try:
+        composed, comp_params = _layout_of(domain, [proc], names)
+    finally:
+        code = _stop([proc])[0]
+        log.close()
+    text = (tmp_path / 'onboard.log').read_text()
+    assert code == 0, text
+    assert composed == separate
+    # the remap reached image_moments only; the controller still listens to image_moments
+    pubs = [t for t, _ in composed['image_moments'][0]]
+    assert '/moments_remapped' in pubs and '/image_moments' not in pubs
+    assert '/image_moments' in [t for t, _ in composed['hybrid_controller'][1]]
+    assert comp_params == sep_params == (True, False, 1.7)
+
+
+def test_composed_graph_flies_paper_sim_beside_a_busy_loop_on_its_core(tmp_path):
+    """The whole paper_sim, vehicle side and a busy loop on CPU 0, the sim on CPU 1."""
+    from uam_sim.eval.bag_eval import bag_arrays, series_from_arrays
+    from uam_sim.eval.eval_cli import BAG_END_TRIM_S
+    from uam_sim.eval.metrics import compute_metrics
+
+    scn = load_scenario('paper_sim')
+    bag = tmp_path / 'bag'
+    sim_cpu = 1 if (os.cpu_count() or 1) > 1 else 0
+    graph = GraphProcess(['--scenario', 'paper_sim', '--isolated', '--composed', '--busy', '1',
+                          '--cpus', 'vehicle=0', '--cpus', 'busy=0', '--cpus', f'sim={sim_cpu}',
+                          '--cpus', f'bag={sim_cpu}', '--bag', str(bag),
+                          '--log-dir', str(tmp_path / 'logs')])
+    try:
+        code = graph.wait(scn.duration_s + 90.0)
+    finally:
+        graph.stop()
+    out = '\n'.join(graph.lines)
+    logs = ''.join(f'\n== {p.name}\n' + p.read_text(errors='replace')[-1500:]
+                   for p in sorted((tmp_path / 'logs').glob('*.log')))
+    assert code == 0, out + logs
+    assert set(graph.pids()) == {'sim', 'onboard', 'bag'}, out
+    assert 'cpus onboard 0' in graph.lines and 'cpus busy 0' in graph.lines, out
+    summary = graph.summary()
+    assert summary['composed'] and summary['busy'] == 1
+    assert [m for _, m in summary['modes']] == ['IDLE', 'POSITIONING', 'CONTACT', 'SLIDING',
+                                                'RETREAT', 'DONE'], out
+    assert not [p for p in graph.all_pids() + [graph.proc.pid] if pid_alive(p)]
+    arrays, _ = bag_arrays(str(bag), scn)
+    m = compute_metrics(series_from_arrays(arrays, scn), end_trim_s=BAG_END_TRIM_S)
+    rmse = {c: m[c]['rmse'] for c in ('fez_n', 'qx_cm', 'qy_cm')}
+    assert rmse['fez_n'] <= 0.4 and rmse['qx_cm'] <= 1.2 and rmse['qy_cm'] <= 1.2, (rmse, out)
