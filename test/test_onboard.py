@@ -245,3 +245,57 @@ def test_composed_graph_flies_paper_sim_beside_a_busy_loop_on_its_core(tmp_path)
     m = compute_metrics(series_from_arrays(arrays, scn), end_trim_s=BAG_END_TRIM_S)
     rmse = {c: m[c]['rmse'] for c in ('fez_n', 'qx_cm', 'qy_cm')}
     assert rmse['fez_n'] <= 0.4 and rmse['qx_cm'] <= 1.2 and rmse['qy_cm'] <= 1.2, (rmse, out)
+
+
+def test_a_fault_on_a_vehicle_node_hits_the_composed_process(tmp_path):
+    """With --composed, stop/kill of any vehicle node signal the one onboard process."""
+    from uam_sim.bringup.graph import Supervisor
+
+    sup = Supervisor(dict(os.environ), tmp_path, vehicle=('onboard',),
+                     cpus={'vehicle': (0,)})
+    sup.aliases = {n: 'onboard' for n in ONBOARD_COMPONENTS}
+    child = sup.start('onboard', ['/bin/sleep', '30'])
+    try:
+        assert sup.process_of('image_moments') == 'onboard'
+        assert sup.process_of('sim') == 'sim'
+        assert os.sched_getaffinity(child.pid) == {0}
+        assert sup.signal('hybrid_controller', signal.SIGKILL) == child.pid
+        assert child.proc.wait(5.0) == -signal.SIGKILL
+    finally:
+        sup.stop()
+
+
+@pytest.mark.parametrize('items, match', [
+    (['vehicle'], 'GROUP=CPUS'), (['nobody=0'], 'GROUP=CPUS'),
+    (['sim=x'], 'numbers'), ([f'sim={os.cpu_count()}'], 'CPUs are'),
+])
+def test_cpu_groups_are_validated(items, match):
+    from uam_sim.bringup.graph import parse_cpus
+
+    with pytest.raises(ValueError, match=match):
+        parse_cpus(items, ('sim', 'tag_detector'))
+    assert parse_cpus(['vehicle=0', 'sim=0-0'], ('sim',)) == {'vehicle': (0,), 'sim': (0,)}
+
+
+def test_rt_priority_is_parsed_and_a_refusal_explained(monkeypatch):
+    from uam_common.errors import NodeConfigError
+    from uam_common.ros import node as node_mod
+
+    monkeypatch.setenv(node_mod.RT_PRIORITY_ENV, '')
+    assert node_mod.rt_priority_from_env() is None
+    monkeypatch.setenv(node_mod.RT_PRIORITY_ENV, '0')
+    assert node_mod.rt_priority_from_env() is None
+    monkeypatch.setenv(node_mod.RT_PRIORITY_ENV, '20')
+    assert node_mod.rt_priority_from_env() == 20
+    for bad in ('100', 'high'):
+        monkeypatch.setenv(node_mod.RT_PRIORITY_ENV, bad)
+        with pytest.raises(NodeConfigError, match=node_mod.RT_PRIORITY_ENV):
+            node_mod.rt_priority_from_env()
+
+    def refuse(*_args):
+        raise PermissionError(1, 'Operation not permitted')
+
+    monkeypatch.setattr(os, 'sched_setscheduler', refuse)
+    text = node_mod.apply_rt_priority(10)
+    assert text.startswith('SCHED_FIFO priority 10 refused (Operation not permitted)')
+    assert 'normal scheduler' in text and 'ulimit -r' in text
