@@ -299,3 +299,20 @@ def test_rt_priority_is_parsed_and_a_refusal_explained(monkeypatch):
     text = node_mod.apply_rt_priority(10)
     assert text.startswith('SCHED_FIFO priority 10 refused (Operation not permitted)')
     assert 'normal scheduler' in text and 'ulimit -r' in text
+
+
+def test_an_undeclared_key_in_one_nodes_file_stops_onboard(venv_bin, repo_root, tmp_path,
+                                                           ros_domain_id):
+    """The params-file check of separate processes holds per node in the container."""
+    for name in ('vehicle', 'tag_detector', 'image_moments'):
+        text = (repo_root / 'config' / f'{name}.yaml').read_text()
+        if name == 'image_moments':
+            text += '    not_a_key: 1.0\n'
+        (tmp_path / f'{name}.yaml').write_text(text)
+    out = subprocess.run([str(venv_bin / 'onboard'), '--components',
+                          'tag_detector,image_moments', '--params-dir', str(tmp_path)],
+                         capture_output=True, text=True, timeout=60,
+                         env=dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id)))
+    assert out.returncode == 1, out.stderr
+    assert 'bad configuration of image_moments' in out.stderr
+    assert "'not_a_key'" in out.stderr, out.stderr

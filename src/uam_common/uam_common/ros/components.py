@@ -15,10 +15,11 @@ topics, ``--params-file`` files are matched by node name (``/**`` for all). The
 process-wide ``--ros-args`` of ``rclpy.init`` still apply to every node, as a container's.
 
 :func:`run_components` builds the nodes in order and spins them in one context and one
-executor (``uam_common.ros.node.run_nodes``). Messages between them go through the one
-DDS participant of that context: Fast DDS delivers between the readers and writers of one
-process without a transport (intra-process delivery); rclpy has no zero-copy
-intra-process path of its own (``benchmarks/bench_onboard.py`` measures the difference).
+executor (``uam_common.ros.node.run_nodes``); a key of a node's own params files that it
+does not declare refuses the start, as for a separate process (``check_params_files``).
+Messages between the nodes go through the one DDS participant of that context: Fast DDS
+delivers between the readers and writers of one process without a socket; rclpy has no
+zero-copy intra-process path of its own (``benchmarks/bench_onboard.py`` measures it).
 """
 
 from dataclasses import dataclass, field
@@ -143,4 +144,5 @@ def run_components(specs: Sequence[ComponentSpec], name: str = 'container',
         raise ComponentError(f'two nodes of the container share a label: {labels}')
     classes = [load_component(s.component) for s in specs]
     return run_nodes([(s.name, _factory(cls, s)) for s, cls in zip(specs, classes)], name,
-                     args, config_errors, bad_config_code)
+                     args, config_errors, bad_config_code,
+                     node_args={s.name: s.args for s in specs})
