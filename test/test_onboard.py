@@ -316,3 +316,10 @@ def test_an_undeclared_key_in_one_nodes_file_stops_onboard(venv_bin, repo_root, 
     assert out.returncode == 1, out.stderr
     assert 'bad configuration of image_moments' in out.stderr
     assert "'not_a_key'" in out.stderr, out.stderr
+
+
+def test_composed_refuses_to_pin_one_vehicle_node():
+    graph = GraphProcess(['--isolated', '--composed', '--cpus', 'tag_detector=0'])
+    assert graph.wait(30.0) == 2, graph.lines
+    assert any('share one process' in ln for ln in graph.lines), graph.lines
+    assert not graph.pids()

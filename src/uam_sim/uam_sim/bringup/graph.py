@@ -899,6 +899,10 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         vehicle = tuple(n for n in nodes if n != 'sim')
         specs = _parse_faults(args, options, nodes + ((ONBOARD,) if args.composed else ()))
         cpus = parse_cpus(args.cpus, nodes)
+        if args.composed and set(cpus) & set(vehicle):
+            raise ValueError(f'--cpus {sorted(set(cpus) & set(vehicle))[0]}=...: with '
+                             '--composed the vehicle nodes share one process; pin it with '
+                             '--cpus vehicle=... (or onboard=...)')
         if not 0 <= args.rt_priority <= 99:
             raise ValueError(f'--rt-priority {args.rt_priority} must be in [0, 99]')
         params = node_parameters(scn, options)
