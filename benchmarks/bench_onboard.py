@@ -29,6 +29,10 @@ is its direction (to 1e-5; the tilt-clamped ones do not match and are counted ap
     python benchmarks/bench_onboard.py [--seconds 10] [--rt-priority 10] [--no-busy]
                                        [--vehicle-cpu 0] [--sim-cpu 1]
 
+The 100 Hz runs set ``hybrid_controller.env_speed_mps`` to 2 m/s: with the default 0.6
+the controller hands over at once at 100 Hz on current main (image error rate 0.71 m/s),
+in both layouts, and stops commanding.
+
 Targets for the composed process: p99 <= 8 ms at both rates, no frame dropped at 100 Hz,
 <= 30 % of one core at 50 Hz, fez RMSE <= 0.4 N beside the busy loop; MISSED marks a
 composed figure over its target. Always exits 0 (benchmarks report, tests assert).
@@ -52,6 +56,7 @@ TARGET_CPU_PCT = 30.0
 TARGET_FEZ_N = 0.4
 AXIS_TOL = 1e-5
 PINGS = 300
+ENV_SPEED_100HZ_MPS = 2.0
 PING_HZ = 100.0
 
 
@@ -237,8 +242,8 @@ def wire_latency_ms(forces: Sequence[Tuple[float, float, float, float]],
 
 
 # ------------------------------------------------------------------------------ graph
-def _cpu_s(pids: Sequence[int]) -> float:
-    """Return utime + stime of ``pids`` (every thread), s; a vanished pid counts 0."""
+def _cpu_s(pids: Sequence[int]) -> Optional[float]:
+    """Return utime + stime of ``pids`` (every thread), s; None when one has gone."""
     tick = os.sysconf('SC_CLK_TCK')
     total = 0
     for pid in pids:
@@ -247,8 +252,15 @@ def _cpu_s(pids: Sequence[int]) -> float:
                 fields = f.read().rsplit(')', 1)[1].split()
             total += int(fields[11]) + int(fields[12])
         except (OSError, IndexError, ValueError):
-            pass
+            return None
     return total / tick
+
+
+def _share(before: Optional[float], after: Optional[float], window_s: float
+           ) -> Optional[float]:
+    if before is None or after is None:
+        return None
+    return 100.0 * (after - before) / window_s
 
 
 def run_graph(layout: str, hz: float, seconds: float, tmp: str, cpus: Tuple[int, int],
@@ -268,7 +280,11 @@ def run_graph(layout: str, hz: float, seconds: float, tmp: str, cpus: Tuple[int,
     if layout == 'composed':
         args.append('--composed')
     if hz != 50.0:
-        args += ['--camera-rate-hz', f'{hz:g}']
+        # At 100 Hz the q-dot estimate is noisier: paper_sim hands over at once on the
+        # safety envelope's image error rate (0.71 m/s > env_speed_mps 0.6), in both
+        # layouts; a timing run needs the controller to keep commanding.
+        args += ['--camera-rate-hz', f'{hz:g}', '--set',
+                 f'hybrid_controller.env_speed_mps={ENV_SPEED_100HZ_MPS:g}']
     if rt:
         args += ['--rt-priority', str(rt)]
     bag = f'{tmp}/{tag}_bag'
@@ -297,8 +313,8 @@ def run_graph(layout: str, hz: float, seconds: float, tmp: str, cpus: Tuple[int,
         cpu1, sim1, t1 = _cpu_s(pids), _cpu_s([sim_pid]), time.monotonic()
         listener.measuring = tap.measuring = False
         time.sleep(0.5)            # late messages of the window
-        res.update(window_s=t1 - t0, cpu_pct=100.0 * (cpu1 - cpu0) / (t1 - t0),
-                   sim_cpu_pct=100.0 * (sim1 - sim0) / (t1 - t0))
+        res.update(window_s=t1 - t0, cpu_pct=_share(cpu0, cpu1, t1 - t0),
+                   sim_cpu_pct=_share(sim0, sim1, t1 - t0), mode=listener.mode)
     finally:
         if listener is not None:
             listener.close()
@@ -356,13 +372,15 @@ def _row(title: str, res: Dict[str, object], hz: float, composed: bool) -> None:
         flags.append('latency')
     if composed and hz >= 100.0 and res['dropped']:
         flags.append('drops')
-    if composed and hz == 50.0 and res['cpu_pct'] > TARGET_CPU_PCT and 'rmse' not in res:
+    cpu, sim = res['cpu_pct'], res['sim_cpu_pct']
+    if composed and hz == 50.0 and (cpu is None or cpu > TARGET_CPU_PCT) and 'rmse' not in res:
         flags.append('cpu')
+    cpu_text = 'n/a (a process ended in the window)' if cpu is None or sim is None else (
+        f'{cpu:5.1f} % of a core (sim {sim:4.1f} %)')
     policy = ', '.join(f'{k} {v}' for k, v in res['rt_policy'].items())
     print(f'  {title:28s} {lat}; frames {res["frames"]}, dropped {res["dropped"]}; vehicle '
-          f'CPU {res["cpu_pct"]:5.1f} % of a core (sim {res["sim_cpu_pct"]:4.1f} %)'
-          f'{"; " + policy if policy else ""}{"   MISSED " + ",".join(flags) if flags else ""}',
-          flush=True)
+          f'CPU {cpu_text}; last mode {res["mode"] or "?"}{"; " + policy if policy else ""}'
+          f'{"   MISSED " + ",".join(flags) if flags else ""}', flush=True)
     stages = ', '.join(f'{k} {np.percentile(v, 50):.1f}/{np.percentile(v, 99):.1f}'
                        for k, v in res['stages_ms'].items() if len(v))
     print(f'  {"":28s} received here, p50/p99 ms: {stages}', flush=True)
@@ -409,7 +427,8 @@ def main(argv=None) -> int:
                         preexec_fn=lambda: os.sched_setaffinity(0, {cpus[0]}))
     with tempfile.TemporaryDirectory(prefix='bench_onboard_') as tmp:
         print(f'graph, paper_sim through the bridge, {args.seconds:g} s measured per run: '
-              'image stamp -> SET_ATTITUDE_TARGET on the wire', flush=True)
+              'image stamp -> SET_ATTITUDE_TARGET on the wire (100 Hz runs with '
+              f'hybrid_controller.env_speed_mps={ENV_SPEED_100HZ_MPS:g})', flush=True)
         for hz in (50.0, 100.0):
             for layout in ('separate', 'composed'):
                 res = run_graph(layout, hz, args.seconds, tmp, cpus)
