@@ -6,7 +6,8 @@
    topics, services and parameter names) is the same, a parameter set reaches the node
    (``ros2 param set``) and a read-only one is refused in both.
 3. The composed graph flies the whole ``paper_sim`` through DONE beside a busy loop on the
-   vehicle's core (the vehicle side and the loop pinned to CPU 0, the sim to CPU 1), and
+   vehicle's core (the vehicle side, under SCHED_FIFO, and the loop pinned to CPU 0, the
+   sim and the recorder to CPU 1), and
    its bag meets the RMSE bounds of the separate graph under load (test_graph.py).
 """
 
@@ -214,7 +215,11 @@ def test_composed_nodes_match_the_separate_ones(venv_bin, repo_root, ros_domain_
 
 
 def test_composed_graph_flies_paper_sim_beside_a_busy_loop_on_its_core(tmp_path):
-    """The whole paper_sim, vehicle side and a busy loop on CPU 0, the sim on CPU 1."""
+    """The whole paper_sim, vehicle side and a busy loop on CPU 0, the sim on CPU 1.
+
+    The vehicle side runs as docs/onboard.md deploys it: pinned, under SCHED_FIFO 10
+    (where the system refuses it, with the normal scheduler; the summary says which).
+    """
     from uam_sim.eval.bag_eval import bag_arrays, series_from_arrays
     from uam_sim.eval.eval_cli import BAG_END_TRIM_S
     from uam_sim.eval.metrics import compute_metrics
@@ -223,6 +228,7 @@ def test_composed_graph_flies_paper_sim_beside_a_busy_loop_on_its_core(tmp_path)
     bag = tmp_path / 'bag'
     sim_cpu = 1 if (os.cpu_count() or 1) > 1 else 0
     graph = GraphProcess(['--scenario', 'paper_sim', '--isolated', '--composed', '--busy', '1',
+                          '--rt-priority', '10',
                           '--cpus', 'vehicle=0', '--cpus', 'busy=0', '--cpus', f'sim={sim_cpu}',
                           '--cpus', f'bag={sim_cpu}', '--bag', str(bag),
                           '--log-dir', str(tmp_path / 'logs')])
