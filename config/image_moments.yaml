@@ -16,4 +16,5 @@ image_moments:
     attitude_tolerance_s: 0.05     # nearest sample / extrapolation when not interpolating
     max_attitude_gap_s: 0.2        # longest imu gap interpolated across (slerp)
     attitude_wait_s: 0.2           # corners wait this long for an imu sample after their stamp
+    attitude_lead_s: 0.015         # ... unless the newest is at most this much older (it is held)
     max_future_s: 0.5

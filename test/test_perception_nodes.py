@@ -482,8 +482,37 @@ def test_moments_diagnostics_name_and_drop_counters(moments):
     assert values['main input'] == 'tag/corners'
 
 
-def test_corners_released_together_only_the_newest_is_used(moments):
-    h = moments                                 # attitude_wait_s: 0.2 s by default
+def test_corners_released_together_only_the_newest_is_used(rclpy_context):
+    # attitude_wait_s 0.2 s by default; no lead, so that both corners wait
+    h = make_moments(rclpy_context, attitude_lead_s=0.0)
+    try:
+        _released_together(h)
+    finally:
+        h.close()
+
+
+def test_corners_just_past_the_newest_imu_sample_do_not_wait(rclpy_context):
+    h = make_moments(rclpy_context)            # attitude_lead_s 0.015 s by default
+    try:
+        h.pubs['camera/camera_info'].publish(camera_info())
+        assert h.spin_until(lambda: h.node._k is not None)
+        t0 = h.now_s() - 0.1
+        h.pubs['imu'].publish(imu_msg(np.eye(3), t0 - 0.01))
+        assert h.spin_until(lambda: h.node.attitude.latest is not None)
+        h.pubs['tag/corners'].publish(corners_msg(square_corners(np.array([0, 0, 0.35])), t0))
+        assert h.spin_until(lambda: h.got['image_moments'])     # no newer sample came
+        np.testing.assert_allclose(vector3_to_array(h.got['image_moments'][0].vector),
+                                   [0.0, 0.0, 0.35], atol=1e-6)
+        # 30 ms past the newest sample is beyond the lead: it waits
+        h.pubs['tag/corners'].publish(corners_msg(square_corners(np.array([0, 0, 0.35])),
+                                                  t0 + 0.03))
+        h.spin_for(0.05)
+        assert len(h.got['image_moments']) == 1
+    finally:
+        h.close()
+
+
+def _released_together(h):
     h.pubs['camera/camera_info'].publish(camera_info())
     assert h.spin_until(lambda: h.node._k is not None)
     t0 = h.now_s() - 0.1

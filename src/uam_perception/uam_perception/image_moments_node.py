@@ -14,8 +14,9 @@ Topics (relative names; QoS per topic in ``uam_common.ros.qos``):
         image is used, not dropped), else the nearest sample within
         ``attitude_tolerance_s`` (also the longest extrapolation past the newest sample).
         Corners wait up to ``attitude_wait_s`` for a sample at or after their stamp (the
-        bridge's IMU stream stalls for up to ~0.1 s under load); when several are released
-        together only the newest is used.
+        bridge's IMU stream stalls for up to ~0.1 s under load), unless the newest sample is
+        at most ``attitude_lead_s`` older than their stamp (its attitude is then held); when
+        several are released together only the newest is used.
     subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, W, N, RELIABLE),
         ``contact_wrench`` (geometry_msgs/WrenchStamped, LATEST, force ON the UAM in the
         sensor frame) and ``disturbance`` (geometry_msgs/Vector3Stamped, W, N, RELIABLE):
@@ -99,6 +100,9 @@ class ImageMomentsNodeSettings:
                                      doc='corners wait at most this long for an IMU sample at '
                                          'or after their stamp, to interpolate (0 = never '
                                          'wait)')
+    attitude_lead_s: float = setting(0.015, lo=0.0, hi=0.1, unit='s',
+                                     doc='corners at most this far past the newest IMU sample '
+                                         'do not wait: its attitude is held over the gap')
 
 
 PARAMETERS: ParamTable = settings_table(MomentsConfig, RateEstimatorConfig, vehicle_params(),
@@ -138,6 +142,7 @@ class ImageMomentsNode(Node):
                                  diagnostics=self.diagnostics)
         self._k: Optional[NDArray] = None
         self._attitude_wait_s = p['attitude_wait_s']
+        self._attitude_lead_s = p['attitude_lead_s']
         self._pending: Deque[Tuple[float, NDArray, Any, float]] = deque()
         self._dist: Optional[NDArray] = None
         self.published = 0
@@ -210,7 +215,11 @@ class ImageMomentsNode(Node):
         """Process the newest waiting corners once the attitude at their stamp is known.
 
         A corners message waits (at most ``attitude_wait_s``) while no IMU sample at or after
-        its stamp has arrived, so that its attitude is interpolated rather than extrapolated.
+        its stamp has arrived, so that its attitude is interpolated rather than extrapolated,
+        unless the newest sample is at most ``attitude_lead_s`` older than its stamp: then
+        that sample's attitude is held over the gap. Waiting for the next 100 Hz sample was
+        most of the image -> command latency (tag/corners -> image_moments 12 ms median),
+        while the attitude moves by a fraction of a degree in 15 ms.
         When several are released at once (the IMU stream stalled), only the newest is
         turned into moments; the older ones are dropped as ``stale_corners``.
         """
@@ -218,7 +227,7 @@ class ImageMomentsNode(Node):
         now_s = node_now_s(self)
         ready = 0       # the released ones are a prefix: stamps and arrivals are in order
         for t_s, _, _, arrived_s in self._pending:
-            bracketed = latest is not None and latest[0] >= t_s
+            bracketed = latest is not None and latest[0] >= t_s - self._attitude_lead_s
             if not (bracketed or now_s - arrived_s >= self._attitude_wait_s):
                 break
             ready += 1
