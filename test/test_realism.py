@@ -8,7 +8,7 @@ import math
 
 import numpy as np
 import pytest
-from uam_common.geometry import GRAVITY_MPS2, rot_to_quat
+from uam_common.geometry import GRAVITY_MPS2, quat_to_rot, rot_to_quat
 from uam_common.thrust_model import ThrustModel
 from uam_sim.eval.bag_eval import series_from_arrays
 from uam_sim.eval.metrics import compute_metrics
@@ -74,7 +74,7 @@ def test_attitude_estimate_bias_noise_and_delay():
     assert tilt == pytest.approx(0.5, abs=1e-6)         # the bias, about a horizontal axis
     # the autopilot flies its estimate: a level setpoint leaves the true body tilted
     true_target = air.attitude_target(LEVEL)
-    est_of_target = air.r_bias @ _rot(true_target)
+    est_of_target = air.r_bias @ quat_to_rot(np.asarray(true_target))
     np.testing.assert_allclose(est_of_target, np.eye(3), atol=1e-12)
     # late: a yaw step shows up in the estimate attitude_delay_s after it happened
     noisy = Airframe(RealismConfig(attitude_bias_deg=0.0), ThrustModel(mass_kg=1.5), seed=1)
@@ -82,11 +82,6 @@ def test_attitude_estimate_bias_noise_and_delay():
     ang = [math.degrees(math.acos(min(1.0, (np.trace(e) - 1) / 2))) for e in errs]
     # 0.2 deg per axis: the rotation angle's RMS is 0.2 sqrt(3)
     assert np.sqrt(np.mean(np.square(ang))) == pytest.approx(0.2 * math.sqrt(3), rel=0.1)
-
-
-def _rot(q):
-    from uam_common.geometry import quat_to_rot
-    return quat_to_rot(np.asarray(q))
 
 
 def test_attitude_estimate_is_late():

@@ -52,7 +52,7 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
 from uam_common.errors import ConfigError, NodeConfigError
-from uam_common.geometry import rot_zyx
+from uam_common.geometry import GRAVITY_MPS2, rot_zyx
 from uam_common.ros.conversions import all_finite, array_to_vector3
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
@@ -150,7 +150,7 @@ class ObserverNode(Node):
     def _on_hover(self, msg: Float64) -> None:
         """Take the hover thrust the autopilot flew with: the observer's initial estimate."""
         thrust_n = float(msg.data)
-        if not (math.isfinite(thrust_n) and 0.0 < thrust_n < 10.0 * self._mass_kg * 9.81):
+        if not (math.isfinite(thrust_n) and 0.0 < thrust_n < 10.0 * self._mass_kg * GRAVITY_MPS2):
             self._drops.drop('bad_hover_thrust', f'fcu/hover_thrust = {msg.data!r} N')
             return
         first = self._d0 is None

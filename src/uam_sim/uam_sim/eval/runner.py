@@ -55,7 +55,7 @@ from uam_perception.virtual_camera import camera_to_virtual, corners_to_virtual,
 from uam_sim.bringup.scenario_params import bridge_thrust_model
 from uam_sim.world.hold import HoldEstimator, PositionHold
 from uam_sim.world.plant import SENSOR_AXES
-from uam_sim.world.realism import Airframe, RealismConfig
+from uam_sim.world.realism import Airframe
 from uam_sim.world.scenario import Scenario
 from uam_sim.world.scenario_control import controller_config, mission_config, moments_config
 
@@ -191,9 +191,7 @@ def _make_observer(method: str, cfg) -> Optional[object]:
 
 def run_scenario(scn: Scenario, opts: RunOptions) -> Scenario:
     """Return the scenario as the run flies it: realism off or the sensor kind replaced."""
-    realism = RealismConfig.ideal(scn.realism.force_sensor_axes) if opts.ideal_plant \
-        else scn.realism
-    return replace(scn, realism=realism.with_sensor(opts.force_sensor))
+    return replace(scn, realism=scn.realism.flown(opts.ideal_plant, opts.force_sensor))
 
 
 def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:

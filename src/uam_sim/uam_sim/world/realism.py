@@ -28,7 +28,7 @@ from ``SeedSequence([seed, 12])``; the same seed gives the same vehicle in both 
 
 from dataclasses import dataclass, replace
 import math
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -98,9 +98,14 @@ class RealismConfig:
         """Return True when the vehicle is its model (the sensor kind aside)."""
         return replace(self, force_sensor_axes='xyz') == RealismConfig.ideal()
 
-    def with_sensor(self, axes: Optional[str]) -> 'RealismConfig':
-        """Return a copy with ``force_sensor_axes`` replaced (None keeps it)."""
-        return self if axes is None else replace(self, force_sensor_axes=axes)
+    def flown(self, ideal_plant: bool = False, sensor: Optional[str] = None) -> 'RealismConfig':
+        """Return the terms a run flies (the scenario's, the sim node's parameters).
+
+        All off with ``ideal_plant`` (the sensor kind kept); ``force_sensor_axes`` replaced by
+        ``sensor`` unless it is None.
+        """
+        out = RealismConfig.ideal(self.force_sensor_axes) if ideal_plant else self
+        return out if sensor is None else replace(out, force_sensor_axes=sensor)
 
 
 def _axis_rotation(axis: np.ndarray, angle_rad: float) -> Mat3:
@@ -121,12 +126,21 @@ def _small_rotation(rng: np.random.Generator, angle_deg: float, horizontal: bool
     return _axis_rotation(axis, math.radians(angle_deg))
 
 
+def _seeded_errors(realism: RealismConfig, seed: int) -> Tuple[Mat3, Mat3]:
+    """Return ``(R_bias, R_mount)`` of the vehicle of ``seed``.
+
+    The attitude-estimate bias and the camera mounting error, both drawn from
+    ``SeedSequence([seed, 11])`` (module doc), here only, in this order.
+    """
+    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
+    r_bias = _small_rotation(rng, realism.attitude_bias_deg, horizontal=True)
+    r_mount = _small_rotation(rng, realism.camera_mount_error_deg, horizontal=False)
+    return r_bias, r_mount
+
+
 def true_plant_config(model: PlantConfig, realism: RealismConfig, seed: int) -> PlantConfig:
     """Return the plant as it really is: the model with the realism terms applied."""
-    rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
-    rng.uniform()                                   # the attitude bias axis (Airframe)
-    mount = _small_rotation(rng, realism.camera_mount_error_deg, horizontal=False)
-    r_c = np.asarray(model.R_c) @ mount
+    r_c = np.asarray(model.R_c) @ _seeded_errors(realism, seed)[1]
     mass = model.mass_kg * (1.0 + realism.mass_error)
     return replace(model, mass_kg=mass, max_thrust_n=max(model.max_thrust_n, 1.5 * mass *
                                                          GRAVITY_MPS2),
@@ -150,8 +164,7 @@ class Airframe:
     def __init__(self, realism: RealismConfig, model_thrust: ThrustModel, seed: int) -> None:
         self.realism = realism
         self.model_thrust = model_thrust
-        rng = np.random.default_rng(np.random.SeedSequence([int(seed), 11]))
-        self.r_bias = _small_rotation(rng, realism.attitude_bias_deg, horizontal=True)
+        self.r_bias = _seeded_errors(realism, seed)[0]
         self._noise_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 12]))
         self._noise_rad = math.radians(realism.attitude_noise_deg)
         self._hover_n = (1.0 + realism.hover_thrust_error) * model_thrust.hover_thrust_n

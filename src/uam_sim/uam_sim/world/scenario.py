@@ -118,19 +118,20 @@ CAMERA_SCHEMA = {
 }
 
 
-def _realism_field(name: str) -> Field:
-    """Return the schema field of ``RealismConfig.<name>`` (optional, its default)."""
-    s = spec_of(RealismConfig, name)
-    default = default_of(RealismConfig, name)
+def _setting_field(cls: Any, name: str, default: Any = None) -> Field:
+    """Return the schema field of the setting ``cls.<name>`` (required unless a default)."""
+    s = spec_of(cls, name)
     if s.choices:
-        return Field('choice', choices=s.choices, required=False, default=default,
+        return Field('choice', choices=s.choices, required=default is None, default=default,
                      doc=s.description())
-    lo, hi = s.bounds
-    return Field('float', lo, hi, required=False, default=default, doc=s.description())
+    lo, hi = s.bounds or (-math.inf, math.inf)
+    kind = f'vec{s.size}' if s.kind == 'vec' else s.kind
+    return Field(kind, lo, hi, required=default is None, default=default, doc=s.description())
 
 
 # The realism terms are uam_sim.world.realism.RealismConfig's (names, ranges, defaults).
-REALISM_SCHEMA = {f.name: _realism_field(f.name) for f in fields(RealismConfig)}
+REALISM_SCHEMA = {f.name: _setting_field(RealismConfig, f.name, default_of(RealismConfig, f.name))
+                  for f in fields(RealismConfig)}
 
 GUST_SCHEMA = {
     'direction_w': _v3(1e3, 'mean gust direction in W'),
@@ -150,17 +151,10 @@ TRAJECTORY_TYPES = ('ramp_sine', 'rectangle', 'hold')
 _TRAJECTORY_DEFAULTS = {'rectangle': {'laps': 1}, 'hold': {'x0_m': 0.0, 'y0_m': 0.0}}
 
 
-def _trajectory_field(name: str, default: Any = None) -> Field:
-    """Return the schema field of ``TrajectorySettings.<name>`` (required unless a default)."""
-    s = spec_of(TrajectorySettings, name)
-    lo, hi = s.bounds or (-math.inf, math.inf)
-    kind = f'vec{s.size}' if s.kind == 'vec' else s.kind
-    return Field(kind, lo, hi, required=default is None, default=default, doc=s.description())
-
-
 TRAJECTORY_SCHEMAS = {
     ttype: {'type': Field('choice', choices=TRAJECTORY_TYPES),
-            **{name: _trajectory_field(name, _TRAJECTORY_DEFAULTS.get(ttype, {}).get(name))
+            **{name: _setting_field(TrajectorySettings, name,
+                                    _TRAJECTORY_DEFAULTS.get(ttype, {}).get(name))
                for name in TRAJECTORY_FIELDS[ttype]}}
     for ttype in TRAJECTORY_TYPES}
 

@@ -83,7 +83,7 @@ from uam_common.thrust_model import ThrustModel
 from uam_sim.world.autopilot import SimAutopilot
 from uam_sim.world.hold import ESTIMATE_RANGES, EstimateConfig
 from uam_sim.world.plant import SENSOR_AXES
-from uam_sim.world.realism import Airframe, RealismConfig
+from uam_sim.world.realism import Airframe
 from uam_sim.world.scenario import load_scenario
 from uam_sim.world.sim_world import ACTUATIONS, default_world, SimWorld, world_from_scenario
 
@@ -212,9 +212,7 @@ class SimNode(Node):
         if p['force_sensor_axes'] not in ('',) + SENSOR_AXES:
             raise SimNodeError(f'force_sensor_axes = {p["force_sensor_axes"]!r} must be empty '
                                f'or one of {SENSOR_AXES}')
-        if p['ideal_plant']:
-            world.realism = RealismConfig.ideal(world.realism.force_sensor_axes)
-        world.realism = world.realism.with_sensor(p['force_sensor_axes'] or None)
+        world.realism = world.realism.flown(p['ideal_plant'], p['force_sensor_axes'] or None)
         self.world = world
         self.plant = world.make_plant(p['seed'])
         self.mass_kg = self.plant.config.mass_kg       # the real vehicle's (ground truth)
