@@ -31,16 +31,10 @@ from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, OpaqueFunction
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
+from uam_common.nodes import graph_entries, node_entry
 
-# node name -> (package, executable), in start order (as uam_sim.bringup.graph).
-NODES = {
-    'sim': ('uam_sim', 'sim'),
-    'tag_detector': ('uam_perception', 'tag_detector'),
-    'image_moments': ('uam_perception', 'image_moments'),
-    'disturbance_observer': ('uam_control', 'disturbance_observer'),
-    'hybrid_controller': ('uam_control', 'hybrid_controller'),
-    'mavlink_bridge': ('uam_bridge', 'mavlink_bridge'),
-}
+# node name -> (package, executable), in start order: the one registry (uam_common.nodes).
+NODES = {e.name: (e.package, e.executable) for e in graph_entries()}
 
 
 def _nodes(context):
@@ -63,7 +57,7 @@ def _nodes(context):
         return [Node(package=NODES[name][0], executable=NODES[name][1], name=name,
                      parameters=[paths['vehicle'], paths[name]], output='screen')
                 for name in names]
-    vehicle = [name for name in names if name != 'sim']
+    vehicle = [name for name in names if node_entry(name).vehicle]
     params_dir = os.path.dirname(paths['vehicle'])
     return [Node(package='uam_sim', executable='sim', name='sim',
                  parameters=[paths['vehicle'], paths['sim']], output='screen'),

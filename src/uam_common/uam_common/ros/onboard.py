@@ -38,14 +38,14 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import rclpy
 from uam_common.errors import NodeConfigError
+from uam_common.nodes import vehicle_node_names
 from uam_common.share import data_dirs
 
 from .components import (component_package, ComponentError, ComponentSpec, ros_args,
                          run_components)
 from .node import RT_PRIORITY_ENV
 
-ONBOARD_COMPONENTS = ('tag_detector', 'image_moments', 'disturbance_observer',
-                      'hybrid_controller', 'mavlink_bridge')
+ONBOARD_COMPONENTS = vehicle_node_names()
 VEHICLE_FILE = 'vehicle.yaml'
 EXIT_BAD_CONFIG, EXIT_USAGE = 1, 2
 

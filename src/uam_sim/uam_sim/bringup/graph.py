@@ -102,16 +102,13 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from uam_common.geometry import quat_to_rot
+from uam_common.nodes import graph_entries, node_entry
 import yaml
 
 
 from .faults import CAMERA_FAULT_HZ, FaultError, FaultReport, FaultSpec, parse_fault, UdpRelay
 
-EXECUTABLES = {
-    'sim': 'sim', 'tag_detector': 'tag_detector', 'image_moments': 'image_moments',
-    'disturbance_observer': 'disturbance_observer', 'hybrid_controller': 'hybrid_controller',
-    'mavlink_bridge': 'mavlink_bridge',
-}
+EXECUTABLES = {e.name: e.executable for e in graph_entries()}
 # --composed: the vehicle side as one process of the onboard container
 ONBOARD = 'onboard'
 CPU_GROUPS = ('vehicle', 'sim', 'busy', 'bag')
@@ -896,7 +893,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             camera_delay_frames=args.camera_delay_frames, ideal_plant=args.ideal_plant,
             force_sensor=args.force_sensor, overrides=overrides)
         nodes = graph_nodes(options)
-        vehicle = tuple(n for n in nodes if n != 'sim')
+        vehicle = tuple(n for n in nodes if node_entry(n).vehicle)
         specs = _parse_faults(args, options, nodes + ((ONBOARD,) if args.composed else ()))
         cpus = parse_cpus(args.cpus, nodes)
         if args.composed and set(cpus) & set(vehicle):

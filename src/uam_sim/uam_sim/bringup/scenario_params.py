@@ -17,6 +17,7 @@ import tempfile
 from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
+from uam_common.nodes import config_packages, node_names
 from uam_common.share import data_dirs
 from uam_common.thrust_model import ThrustModel
 from uam_common.vehicle import VEHICLE_KEYS
@@ -27,10 +28,9 @@ import yaml
 
 Vec3 = Tuple[float, float, float]
 
-NODES = ('sim', 'tag_detector', 'image_moments', 'disturbance_observer',
-         'hybrid_controller', 'mavlink_bridge')
+NODES = node_names()
 # the packages that install the nodes' config/<node>.yaml
-NODE_PACKAGES = ('uam_sim', 'uam_perception', 'uam_control', 'uam_bridge')
+NODE_PACKAGES = config_packages()
 # config/vehicle.yaml: the values the whole vehicle shares, under the ROS 2 wildcard node
 # name, read by every node (``--params-file vehicle.yaml --params-file <node>.yaml``).
 # The keys are declared once, in uam_common.vehicle.VehicleSettings.
