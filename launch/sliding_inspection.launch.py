@@ -1,79 +1,67 @@
-"""Launch the sliding-inspection graph on a full ROS 2 install (``ros2 launch``).
+"""Launch the whole sliding-inspection graph in simulation (``ros2 launch``).
 
-The same graph as ``uam-graph`` (the headless multi-process runner), built the same way:
-``uam_sim.bringup.scenario_params`` merges the scenario into each node's ``config/<node>.yaml`` and
-writes one params file per node, then every node runs as its own process, or with
-``composed:=true`` the vehicle side runs as one ``onboard`` process (``uam_common``'s
-component container: the same node names, params files, topics and services in one
-executor) beside the sim, as ``uam-graph --composed``.
+``sim.launch.py`` (the simulator: camera, force sensor, simulated autopilot) and
+``vehicle.launch.py`` (the vehicle side, separate nodes or ``composed:=true`` one onboard
+process) together, wired as ``uam-graph`` wires them: the scenario's parameters of every
+node are written to a temporary folder that the vehicle side reads, and the simulated
+autopilot and the bridge meet on a free UDP port.
 
     ros2 launch uam_sim sliding_inspection.launch.py scenario:=paper_sim actuation:=mavlink
-    ros2 launch uam_sim sliding_inspection.launch.py composed:=true
+    ros2 launch uam_sim sliding_inspection.launch.py composed:=true namespace:=uav1
 
-Arguments: ``scenario`` (name or YAML path), ``actuation`` (``mavlink``: controller ->
-bridge -> MAVLink over UDP loopback -> the sim's autopilot, the default; ``force``: the sim
-takes ``cmd/force``), ``seed`` (-1 = the scenario's), ``disturbance`` ('' = the
-scenario's), ``camera_delay_frames``, ``composed`` (``false``: one process per node, the
-default; ``true``: the vehicle side as one ``onboard`` process; the container is not given
-a ``name``, which would rename every node in it).
+Arguments: those of ``sim.launch.py`` (``namespace``, ``scenario``, ``seed``,
+``disturbance``, ``camera_delay_frames``, ``actuation``: ``mavlink`` through the bridge and
+the sim's autopilot, the default; ``force``: the sim takes ``cmd/force`` and no bridge
+runs) and of ``vehicle.launch.py`` that make sense in simulation (``composed``,
+``respawn``, ``respawn_delay``, ``rt_priority``, ``cpus``).
 
 ``uam-graph`` also arms, switches to offboard and starts the controller; with ``ros2
-launch`` do it by hand once the nodes are up (mavlink only for the first two)::
+launch`` do it by hand once the nodes are up (mavlink only for the first two); the
+autopilot's hold flies the vehicle until the controller commands (docs/safety.md)::
 
     ros2 service call /fcu/arm std_srvs/srv/SetBool "{data: true}"
     ros2 service call /fcu/offboard std_srvs/srv/SetBool "{data: true}"
     ros2 service call /controller/start std_srvs/srv/Trigger
 """
 
+import importlib.util
 import os
+import tempfile
 
 from launch import LaunchDescription
-from launch.actions import DeclareLaunchArgument, OpaqueFunction
+from launch.actions import OpaqueFunction
 from launch.substitutions import LaunchConfiguration
-from launch_ros.actions import Node
-from uam_common.nodes import graph_entries, node_entry
 
-# node name -> (package, executable), in start order: the one registry (uam_common.nodes).
-NODES = {e.name: (e.package, e.executable) for e in graph_entries()}
+HERE = os.path.dirname(os.path.abspath(__file__))
+SIM_ONLY = ('params_out', 'mavlink_port')           # set here, not by the user
+VEHICLE_SIM_ARGS = ('composed', 'respawn', 'respawn_delay', 'rt_priority', 'cpus')
 
 
-def _nodes(context):
+def _sibling(name: str):
+    """Load a launch file installed beside this one as a module."""
+    spec = importlib.util.spec_from_file_location(name.replace('.', '_'),
+                                                  os.path.join(HERE, name))
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+SIM = _sibling('sim.launch.py')
+VEHICLE = _sibling('vehicle.launch.py')
+
+
+def _graph(context):
     from uam_sim.bringup.graph import free_udp_port
-    from uam_sim.bringup.scenario_params import (graph_nodes, GraphOptions, node_parameters,
-                                                 write_params_files)
-    from uam_sim.world.scenario import load_scenario
-
-    def arg(name):
-        return LaunchConfiguration(name).perform(context)
-
-    seed = int(arg('seed'))
-    options = GraphOptions(actuation=arg('actuation'), mavlink_port=free_udp_port(),
-                           seed=None if seed < 0 else seed, disturbance=arg('disturbance'),
-                           camera_delay_frames=int(arg('camera_delay_frames')))
-    params = node_parameters(load_scenario(arg('scenario')), options)
-    paths = write_params_files(params)
-    names = graph_nodes(options)
-    if arg('composed').strip().lower() not in ('true', '1', 'yes'):
-        return [Node(package=NODES[name][0], executable=NODES[name][1], name=name,
-                     parameters=[paths['vehicle'], paths[name]], output='screen')
-                for name in names]
-    vehicle = [name for name in names if node_entry(name).vehicle]
-    params_dir = os.path.dirname(paths['vehicle'])
-    return [Node(package='uam_sim', executable='sim', name='sim',
-                 parameters=[paths['vehicle'], paths['sim']], output='screen'),
-            Node(package='uam_common', executable='onboard', output='screen',
-                 arguments=['--components', ','.join(vehicle), '--params-dir', params_dir])]
+    folder = tempfile.mkdtemp(prefix='uam_launch_')
+    port = free_udp_port()
+    actions = SIM.sim_actions(context, {'params_out': folder, 'mavlink_port': port})
+    mavlink = LaunchConfiguration('actuation').perform(context) == 'mavlink'
+    return actions + VEHICLE.vehicle_actions(context, {'params_dir': folder,
+                                                       'with_bridge': str(mavlink).lower()})
 
 
 def generate_launch_description() -> LaunchDescription:
     """Return the launch description (see the module docstring)."""
-    return LaunchDescription([
-        DeclareLaunchArgument('scenario', default_value='paper_sim'),
-        DeclareLaunchArgument('actuation', default_value='mavlink'),
-        DeclareLaunchArgument('seed', default_value='-1'),
-        DeclareLaunchArgument('disturbance', default_value=''),
-        DeclareLaunchArgument('camera_delay_frames', default_value='0'),
-        DeclareLaunchArgument('composed', default_value='false',
-                              description='true: the vehicle side as one onboard process'),
-        OpaqueFunction(function=_nodes),
-    ])
+    sim_args = [a for a in SIM.launch_arguments() if a.name not in SIM_ONLY]
+    vehicle_args = [a for a in VEHICLE.launch_arguments() if a.name in VEHICLE_SIM_ARGS]
+    return LaunchDescription(sim_args + vehicle_args + [OpaqueFunction(function=_graph)])

@@ -201,12 +201,15 @@ def test_colcon_installs_node_config(colcon_install, script):
 
 
 def test_colcon_installs_scenarios_and_launch(colcon_install):
-    """uam_sim installs every scenario file and every launch file of the repository."""
+    """uam_sim installs every scenario and launch file; uam_common the vehicle launch file."""
     share = colcon_install / 'uam_sim' / 'share' / 'uam_sim'
     for source in sorted((REPO_ROOT / 'config' / 'scenarios').glob('*.yaml')):
         assert (share / 'config' / 'scenarios' / source.name).is_file(), source.name
     for source in sorted((REPO_ROOT / 'launch').glob('*.launch.py')):
         assert (share / 'launch' / source.name).is_file(), source.name
+    # the vehicle's launch file comes with the ground package: a vehicle needs no simulator
+    vehicle = colcon_install / 'uam_common' / 'share' / 'uam_common' / 'launch'
+    assert (vehicle / 'vehicle.launch.py').is_file()
 
 
 def _install_env(install: pathlib.Path, home: pathlib.Path) -> Dict[str, str]:

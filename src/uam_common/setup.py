@@ -1,8 +1,15 @@
 """Install uam_common: an ament_python package that colcon and pip both accept."""
 
+import os
+
 from setuptools import find_packages, setup
 
 package_name = 'uam_common'
+# The vehicle side's launch file: installed by the ground package, so a vehicle needs no
+# simulator to launch it (``ros2 launch uam_common vehicle.launch.py``).
+_HERE = os.path.dirname(os.path.abspath(__file__))
+_VEHICLE_LAUNCH = os.path.relpath(
+    os.path.join(_HERE, '..', '..', 'launch', 'vehicle.launch.py'), _HERE)
 
 setup(
     name=package_name,
@@ -11,6 +18,7 @@ setup(
     data_files=[
         ('share/ament_index/resource_index/packages', ['resource/' + package_name]),
         ('share/' + package_name, ['package.xml']),
+        ('share/' + package_name + '/launch', [_VEHICLE_LAUNCH]),
     ],
     install_requires=['setuptools'],
     zip_safe=True,

@@ -18,9 +18,11 @@ file ``config/vehicle.yaml`` that every node reads.
 """
 
 from dataclasses import dataclass
+import os
 from typing import Optional, Tuple
 
 from uam_common.errors import ConfigError
+from uam_common.share import find_data_file
 
 DEFAULT_STACK = 'mavlink'
 
@@ -91,3 +93,38 @@ def vehicle_node_names(stack: str = DEFAULT_STACK) -> Tuple[str, ...]:
 def config_packages() -> Tuple[str, ...]:
     """Return the packages that install node parameter files, in registry order."""
     return tuple(dict.fromkeys(e.package for e in NODE_REGISTRY))
+
+
+VEHICLE_FILE = 'vehicle.yaml'
+
+
+def installed_params_files(name: str) -> Tuple[str, ...]:
+    """Return the installed params files of node ``name``: ``vehicle.yaml``, ``<name>.yaml``.
+
+    Found with :mod:`uam_common.share` (source checkout, colcon install, pip install) in the
+    node's own package first, then in the other node packages (``vehicle.yaml`` is installed
+    by each of them). Raises :class:`NodeRegistryError` when the node's own file is missing.
+    """
+    entry = node_entry(name)
+    own = find_data_file(f'config/{entry.config_file}', (entry.package,))
+    if own is None:
+        raise NodeRegistryError(f'config/{entry.config_file} of {entry.package} is not '
+                                'installed')
+    packages = (entry.package,) + tuple(p for p in config_packages() if p != entry.package)
+    vehicle = find_data_file(f'config/{VEHICLE_FILE}', packages)
+    return ((str(vehicle),) if vehicle is not None else ()) + (str(own),)
+
+
+def user_params_files(name: str, folder: str) -> Tuple[str, ...]:
+    """Return the files of a user's params folder that apply to node ``name``, in order.
+
+    ``vehicle.yaml`` and ``<name>.yaml`` where present: they are read after the installed
+    files, so a key there overrides the installed value (and one the node does not declare
+    refuses its start, naming the file and the key: ``uam_common.ros.node``).
+    """
+    base = os.path.abspath(os.path.expanduser(folder))
+    if not os.path.isdir(base):
+        raise NodeRegistryError(f'params folder {folder!r} does not exist')
+    return tuple(path for path in (os.path.join(base, VEHICLE_FILE),
+                                   os.path.join(base, node_entry(name).config_file))
+                 if os.path.isfile(path))

@@ -42,13 +42,13 @@ from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedE
 from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from uam_common.errors import ConfigError, NodeConfigError
+from uam_common.launch_plan import RT_PRIORITY_ENV
 from uam_common.settings import check_params_file, param_table
 from uam_common.vehicle import VEHICLE_KEYS
 import yaml
 
 EXECUTOR_ENV = 'UAM_EXECUTOR'
 EXECUTORS = ('events', 'single')
-RT_PRIORITY_ENV = 'UAM_RT_PRIORITY'   # SCHED_FIFO priority of the node processes (1-99)
 SPIN_TIMEOUT_S = 0.1      # the longest a signal waits for the spin loop to notice it
 
 # name: (default, description, (lo, hi) or None, read_only)

@@ -1,7 +1,7 @@
 """``onboard``: the vehicle-side nodes in one process, one context and one executor.
 
-    onboard [--components NAME,...] [--params-dir DIR] [--node-args NAME=ARGS ...]
-            [--rt-priority N] [--list] [--ros-args GLOBAL_ARGS ...]
+    onboard [--components NAME,...] [--params-dir DIR] [--user-params-dir DIR]
+            [--node-args NAME=ARGS ...] [--rt-priority N] [--list] [--ros-args GLOBAL_ARGS ...]
 
 Runs ``tag_detector``, ``image_moments``, ``disturbance_observer``, ``hybrid_controller``
 and ``mavlink_bridge`` (or the ``--components`` given) as separate rclpy nodes, loaded by
@@ -13,6 +13,10 @@ per node. Each node gets its own ``--ros-args``:
 - ``--params-file vehicle.yaml --params-file <node>.yaml``: from ``--params-dir DIR``
   (what ``uam-graph --composed`` writes), else the installed ``config/`` files
   (``uam_common.share``), as ``ros2 run <pkg> <node> --ros-args --params-file ...``;
+- then, with ``--user-params-dir DIR`` (a folder of the user's own YAML files, what
+  ``vehicle.launch.py params_dir:=DIR`` passes), ``DIR/vehicle.yaml`` and
+  ``DIR/<node>.yaml`` where present, read last so their keys override (a key the node
+  does not declare refuses the start, naming the file and the key);
 - then ``--node-args NAME=ARGS`` (shell-quoted, repeatable): e.g. ``--node-args
   'image_moments=-r image_moments:=moments -p focal_px:=600.0'``; ``-r __node:=x``
   renames the node.
@@ -38,7 +42,7 @@ from typing import Dict, List, Optional, Sequence, Tuple
 
 import rclpy
 from uam_common.errors import NodeConfigError
-from uam_common.nodes import vehicle_node_names
+from uam_common.nodes import NodeRegistryError, user_params_files, vehicle_node_names
 from uam_common.share import data_dirs
 
 from .components import (component_package, ComponentError, ComponentSpec, ros_args,
@@ -59,6 +63,9 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument('--params-dir', default=None,
                     help='take vehicle.yaml and <node>.yaml from DIR (default: the installed '
                     'config/ files)')
+    ap.add_argument('--user-params-dir', default=None, metavar='DIR',
+                    help="the user's own YAML files: DIR/vehicle.yaml and DIR/<node>.yaml, "
+                    'where present, read after the others (their keys override)')
     ap.add_argument('--node-args', action='append', default=[], metavar='NAME=ARGS',
                     help='extra --ros-args of one node, shell-quoted, repeatable (e.g. '
                     '"image_moments=-r image_moments:=moments")')
@@ -133,14 +140,24 @@ def parse_node_args(items: Sequence[str], components: Sequence[str]) -> Dict[str
 
 
 def build_specs(components: Sequence[str], params_dir: Optional[str],
-                node_args: Dict[str, List[str]]) -> List[ComponentSpec]:
+                node_args: Dict[str, List[str]], user_params_dir: Optional[str] = None
+                ) -> List[ComponentSpec]:
     """Return one :class:`ComponentSpec` per component: params files, then its own args.
 
     Raises:
-        NodeConfigError: for a missing params file or an unknown component.
+        NodeConfigError: for a missing params file or folder, or an unknown component.
     """
-    return [ComponentSpec(c, ros_args(params_files(c, params_dir), node_args.get(c, ())))
-            for c in components]
+    specs = []
+    for c in components:
+        files = params_files(c, params_dir)
+        if user_params_dir is not None:
+            try:
+                user = user_params_files(c, user_params_dir)
+            except NodeRegistryError as err:
+                raise NodeConfigError(f'--user-params-dir: {err}') from err
+            files += tuple(a for path in user for a in ('--params-file', path))
+        specs.append(ComponentSpec(c, ros_args(files, node_args.get(c, ()))))
+    return specs
 
 
 def run(argv: Optional[Sequence[str]] = None) -> int:
@@ -160,7 +177,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
     if args.rt_priority is not None:
         os.environ[RT_PRIORITY_ENV] = str(args.rt_priority)
     try:
-        specs = build_specs(components, args.params_dir, node_args)
+        specs = build_specs(components, args.params_dir, node_args, args.user_params_dir)
     except NodeConfigError as err:         # ComponentError included
         rclpy.logging.get_logger('onboard').error(f'bad configuration: {err}')
         return EXIT_BAD_CONFIG
