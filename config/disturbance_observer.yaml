@@ -1,7 +1,8 @@
 # Parameters of uam_control/disturbance_observer (see observer_node.py; units and ranges in
 # uam_control/params.py). Defaults: the paper simulation, Table I (gains k_s, lambda, k_d
 # may be changed at run time).
-disturbance_observer:
+# /**/disturbance_observer: this node in any namespace (a plain "disturbance_observer:" would apply in the root one only)
+/**/disturbance_observer:
   ros__parameters:
     k_s: 2.0                                      # observer gain k_s of (14), 1/s
     lambda_: 2.0                                  # observer gain lambda of s = q_dot + lambda q (12), 1/s

@@ -1,7 +1,8 @@
 # Parameters of uam_control/hybrid_controller (see controller_node.py; units and ranges in
 # uam_control/params.py). Defaults: the paper simulation, Table I; the sliding reference is
 # the paper's q* = [0.05 t - 0.1, 0.1 sin t, 0.35] m for 10 s. Gains may change at run time.
-hybrid_controller:
+# /**/hybrid_controller: this node in any namespace (a plain "hybrid_controller:" would apply in the root one only)
+/**/hybrid_controller:
   ros__parameters:
     k_s: 2.0                                      # observer gain k_s of (14), 1/s
     lambda_: 2.0                                  # observer gain lambda of s = q_dot + lambda q (12), 1/s

@@ -1,6 +1,7 @@
 # Parameters of uam_perception/image_moments (see image_moments_node.py for units and ranges).
 # Defaults: the paper's simulation, Table I (c = 220 px, R_v = Rotzyx(-pi/2, 0, pi), m = 1.5 kg).
-image_moments:
+# /**/image_moments: this node in any namespace (a plain "image_moments:" would apply in the root one only)
+/**/image_moments:
   ros__parameters:
     focal_px: 220.0
     tag_size_m: 0.1

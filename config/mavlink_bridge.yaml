@@ -1,6 +1,7 @@
 # Parameters of uam_bridge/mavlink_bridge (see docs/bridge.md and bridge_node.py).
 # Defaults suit PX4 SITL / a companion computer listening for the autopilot on UDP 14540.
-mavlink_bridge:
+# /**/mavlink_bridge: this node in any namespace (a plain "mavlink_bridge:" would apply in the root one only)
+/**/mavlink_bridge:
   ros__parameters:
     fcu_url: 'udpin:0.0.0.0:14540'   # serial example: '/dev/ttyACM0' with baud
     baud: 921600

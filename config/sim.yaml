@@ -1,6 +1,7 @@
 # Parameters of uam_sim/sim (see sim_node.py for units and ranges).
 # uam-graph writes its own copy with the scenario, seed, actuation and MAVLink port filled in.
-sim:
+# /**/sim: this node in any namespace (a plain "sim:" would apply in the root one only)
+/**/sim:
   ros__parameters:
     scenario: 'paper_sim'            # config/scenarios/<name>.yaml, or a path; '' = built-in
     seed: 0

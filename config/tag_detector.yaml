@@ -1,6 +1,7 @@
 # Parameters of uam_perception/tag_detector (see tag_detector_node.py for units and ranges).
 # The paper_sim tag: AprilTag 36h11 id 0.
-tag_detector:
+# /**/tag_detector: this node in any namespace (a plain "tag_detector:" would apply in the root one only)
+/**/tag_detector:
   ros__parameters:
     family: 'DICT_APRILTAG_36h11'
     tag_id: 0                    # -1 = the first tag found

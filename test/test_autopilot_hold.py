@@ -327,7 +327,8 @@ def test_hold_arguments_are_validated(free_udp_port):
 
 
 def test_sim_node_parameters_come_from_the_estimate_settings(repo_root):
-    values = yaml.safe_load((repo_root / 'config/sim.yaml').read_text())['sim']['ros__parameters']
+    doc = yaml.safe_load((repo_root / 'config/sim.yaml').read_text())
+    values = doc['/**/sim']['ros__parameters']
     for name in ('position_noise_m', 'velocity_noise_mps', 'drift_xy_m_per_sqrt_s',
                  'drift_z_m_per_sqrt_s'):
         default, _, bounds, _ = SIM_PARAMETERS[f'hold_{name}']

@@ -543,10 +543,15 @@ def test_executable_exits_non_zero_on_bad_parameters(venv_bin, ros_domain_id):
     assert 'bad configuration' in proc.stderr and 'complex' in proc.stderr
 
 
+@pytest.mark.parametrize('namespace', ['/', '/uav1'])
 @pytest.mark.parametrize('name', ['disturbance_observer', 'hybrid_controller', 'tag_detector',
                                   'image_moments'])
-def test_nodes_load_their_parameter_file_through_rcl(name, ros_domain_id, tmp_path):
-    """The files parse with rcl's YAML parser (dotted names included) and take effect."""
+def test_nodes_load_their_parameter_file_through_rcl(name, namespace, ros_domain_id, tmp_path):
+    """The files parse with rcl's YAML parser (dotted names included) and take effect.
+
+    Also under a namespace (a launch file's ``namespace:=uav1``): the files name their node
+    ``/**/<node>``, which rcl matches in any namespace (a plain ``<node>:`` only in the root).
+    """
     import rclpy
     from rclpy.signals import SignalHandlerOptions
     from uam_perception.tag_detector_node import TagDetectorNode
@@ -558,14 +563,16 @@ def test_nodes_load_their_parameter_file_through_rcl(name, ros_domain_id, tmp_pa
     text = text.replace('trajectory.duration_s: 10.0', 'trajectory.duration_s: 7.0')
     path = tmp_path / f'{name}.yaml'
     path.write_text(text)
-    values = yaml.safe_load(text)[name]['ros__parameters']
+    values = yaml.safe_load(text)[f'/**/{name}']['ros__parameters']
     assert values['max_future_s'] == 0.25
     context = rclpy.Context()
-    rclpy.init(args=['--ros-args', '--params-file', str(path)], context=context,
-               domain_id=ros_domain_id, signal_handler_options=SignalHandlerOptions.NO)
+    rclpy.init(args=['--ros-args', '--params-file', str(path), '-r', f'__ns:={namespace}'],
+               context=context, domain_id=ros_domain_id,
+               signal_handler_options=SignalHandlerOptions.NO)
     try:
         node = cls(context=context)
         try:
+            assert node.get_namespace() == namespace
             for key, value in values.items():
                 got = node.get_parameter(key).value
                 if isinstance(value, list):

@@ -195,10 +195,11 @@ def test_scenario_params_drive_every_node(tmp_path):
     np.testing.assert_allclose(rot_zyx(*im['r_c_zyx_rad']), scn.plant.R_c, atol=1e-12)
     np.testing.assert_allclose(rot_zyx(*zyx_from_rot(scn.R_v)), scn.R_v, atol=1e-12)
     assert isinstance(im['mass_kg'], float)
-    # Written files parse back as <node>: ros__parameters: with nested dotted names.
+    # Written files parse back as /**/<node>: ros__parameters: (the node in any namespace)
+    # with nested dotted names.
     paths = write_params_files(params, str(tmp_path))
     doc = yaml.safe_load(pathlib.Path(paths['hybrid_controller']).read_text())
-    assert doc['hybrid_controller']['ros__parameters']['trajectory']['type'] == 'ramp_sine'
+    assert doc['/**/hybrid_controller']['ros__parameters']['trajectory']['type'] == 'ramp_sine'
     # Force actuation: no bridge, the sim takes cmd/force and publishes imu itself.
     forced = node_parameters(scn, GraphOptions(actuation='force'))
     assert 'mavlink_bridge' not in forced and forced['sim'].params['imu_topic'] == 'imu'

@@ -26,7 +26,8 @@ CONFIG = pathlib.Path(__file__).resolve().parent.parent / 'config'
                                         ('hybrid_controller', CTRL_PARAMETERS),
                                         ('mavlink_bridge', BRIDGE_PARAMETERS)])
 def test_parameter_files_match_the_tables(name, table):
-    own = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())[name]['ros__parameters']
+    # /**/<node>: the node's section in any namespace
+    own = yaml.safe_load((CONFIG / f'{name}.yaml').read_text())[f'/**/{name}']['ros__parameters']
     vehicle = yaml.safe_load((CONFIG / 'vehicle.yaml').read_text())['/**']['ros__parameters']
     assert not set(own) & set(vehicle), 'vehicle-wide values belong in vehicle.yaml only'
     values = {**own, **{k: v for k, v in vehicle.items() if k in table}}
@@ -68,7 +69,7 @@ def _params_file(path, sections):
     return str(path)
 
 
-@pytest.mark.parametrize('section', ['tag_detector', '/tag_detector', '/**'])
+@pytest.mark.parametrize('section', ['tag_detector', '/tag_detector', '/**', '/**/tag_detector'])
 def test_an_undeclared_key_in_a_params_file_names_the_file_and_the_key(
         tmp_path, rclpy_context, section):
     from uam_common.errors import NodeConfigError

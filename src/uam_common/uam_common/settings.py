@@ -316,6 +316,30 @@ def _flat(params: Mapping[str, Any], prefix: str = '') -> Iterator[str]:
             yield f'{prefix}{key}'
 
 
+def node_section(node: str) -> str:
+    """Return the params-file section of node ``node`` in any namespace: ``/**/<node>``.
+
+    rcl matches a plain ``<node>:`` section only in the root namespace: under
+    ``-r __ns:=/uav1`` (a launch namespace) its values would be silently ignored. The
+    project's params files therefore name their node as ``/**/<node>``.
+    """
+    return f'/**/{node}'
+
+
+def find_node_parameters(data: Any, node: str) -> Optional[Mapping[str, Any]]:
+    """Return the ``ros__parameters`` of ``node`` in a parsed params file, or None.
+
+    The section may be ``/**/<node>`` (the project's files), ``<node>`` or ``/<node>``.
+    """
+    if not isinstance(data, Mapping):
+        return None
+    for key in (node_section(node), node, f'/{node}'):
+        body = data.get(key)
+        if isinstance(body, Mapping) and 'ros__parameters' in body:
+            return body['ros__parameters'] or {}
+    return None
+
+
 def check_params_file(path: str, data: Any, declared: Callable[[str], Optional[Iterable[str]]]
                       ) -> None:
     """Check a ROS params file's content: every key of every node must be declared.

@@ -27,9 +27,9 @@ The EventsExecutor is spun with ``spin_once`` in a loop: its ``spin()`` in rclpy
 dispatched nothing here (no timer or service callback ran).
 """
 
-import fnmatch
 import math
 import os
+import re
 import signal
 import sys
 from typing import Any, Callable, Dict, List, Optional, Sequence, Tuple, Type
@@ -147,12 +147,21 @@ def _section_applies(section: str, node: Node) -> bool:
     ``/**`` and ``**`` are every node; ``*`` is one name token, ``**`` any number; a name
     without a leading slash is relative to the root namespace.
     """
-    fqn = node.get_fully_qualified_name()
-    name = section if section.startswith('/') else '/' + section
-    if name == '/**':
-        return True
-    pattern = name.replace('**', '\0').replace('*', '[!/]*').replace('\0', '*')
-    return fnmatch.fnmatchcase(fqn, pattern)
+    return section_matches(section, node.get_fully_qualified_name())
+
+
+def section_matches(section: str, fqn: str) -> bool:
+    """Return True when params-file section ``section`` applies to the node named ``fqn``.
+
+    As rcl: the section's tokens are matched against the fully qualified node name; a
+    ``**`` token stands for any number of tokens (none included, so ``/**/sim`` is ``/sim``
+    as well as ``/uav1/sim``), ``*`` inside a token for any characters but ``/``; a section
+    without a leading slash is in the root namespace (``sim`` is ``/sim`` only).
+    """
+    tokens = section.strip('/').split('/')
+    pattern = ''.join('(?:/[^/]+)*' if token == '**' else
+                      '/' + re.escape(token).replace(r'\*', '[^/]*') for token in tokens)
+    return re.fullmatch(pattern, fqn) is not None
 
 
 def check_params_files(node: Node, args: Sequence[str]) -> None:
@@ -160,7 +169,7 @@ def check_params_files(node: Node, args: Sequence[str]) -> None:
 
     Every section that applies to the node (``/**``, ``/<name>``, ``<name>``, wildcards) is
     checked against the node's declared parameters (rclpy's own, ``use_sim_time`` and the
-    like, included). Under a wildcard section the vehicle-wide keys of
+    like, included). Under a section for every node (``/**``) the vehicle-wide keys of
     ``uam_common.vehicle`` are accepted too: every node reads ``config/vehicle.yaml``,
     also one that uses none of them. Sections for other nodes are not checked.
 
@@ -183,7 +192,8 @@ def check_params_files(node: Node, args: Sequence[str]) -> None:
             if not _section_applies(section, node):
                 return None
             names = list(node.list_parameters([], 0).names)
-            return names + list(VEHICLE_KEYS) if '*' in section else names
+            every_node = '*' in section.rstrip('/').rsplit('/', 1)[-1]   # /**, /**/*
+            return names + list(VEHICLE_KEYS) if every_node else names
 
         try:
             check_params_file(path, data, declared)

@@ -18,6 +18,7 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 from uam_common.nodes import config_packages, node_names
+from uam_common.settings import find_node_parameters, node_section
 from uam_common.share import data_dirs
 from uam_common.thrust_model import ThrustModel
 from uam_common.vehicle import VEHICLE_KEYS
@@ -73,10 +74,16 @@ def config_file(name: str) -> Optional[pathlib.Path]:
 def _read(path: pathlib.Path, key: str) -> Dict[str, Any]:
     try:
         data = yaml.safe_load(path.read_text(encoding='utf-8'))
-        params = data[key]['ros__parameters']
-    except (yaml.YAMLError, KeyError, TypeError) as exc:
-        raise ScenarioParamsError(f'{path}: not a "{key}: ros__parameters:" '
-                                  f'file ({exc})') from None
+    except yaml.YAMLError as exc:
+        raise ScenarioParamsError(f'{path}: not YAML ({exc})') from None
+    if key == WILDCARD:     # config/vehicle.yaml: every node
+        body = data.get(key) if isinstance(data, dict) else None
+        params = body.get('ros__parameters') if isinstance(body, dict) else None
+    else:
+        params = find_node_parameters(data, key)
+    if not isinstance(params, dict):
+        section = key if key == WILDCARD else node_section(key)
+        raise ScenarioParamsError(f'{path}: not a "{section}: ros__parameters:" file')
     return flatten(params)
 
 
@@ -370,7 +377,7 @@ def write_params_files(params: Mapping[str, NodeParams], out_dir: Optional[str] 
             given[key] = (node, value)
             vehicle[key] = value
         path = folder / f'{node}.yaml'
-        doc = {node: {'ros__parameters': unflatten(own)}}
+        doc = {node_section(node): {'ros__parameters': unflatten(own)}}
         path.write_text(yaml.safe_dump(doc, sort_keys=True, default_flow_style=False),
                         encoding='utf-8')
         paths[node] = str(path)

@@ -23,6 +23,7 @@ from typing import List, Optional, Tuple
 from uam_bag.errors import BagError
 from uam_bag.reader import read_bag
 from uam_common.errors import ConfigError
+from uam_common.settings import find_node_parameters
 from uam_control.teach import TeachConfig, Teacher, TeachError, TrajectoryFileError
 import yaml
 
@@ -55,7 +56,9 @@ def stars_from_params(path: str) -> Tuple[Optional[float], Optional[float]]:
     """Return ``(a*, z*)`` from an image_moments parameter file; raise UsageError if bad."""
     try:
         doc = yaml.safe_load(Path(path).read_text(encoding='utf-8'))
-        params = doc['image_moments']['ros__parameters']
+        params = find_node_parameters(doc, 'image_moments')
+        if params is None:
+            raise KeyError('image_moments')
         z_star = float(params['z_star_m'])
         a_star = float(params.get('a_star_px2', 0.0))
         if a_star == 0.0:
