@@ -8,7 +8,7 @@ imported: the processes come from ``uam_common.launch_plan`` (the node registry,
 installed ``config/`` files and the user's own), this file only turns them into launch
 actions.
 
-    ros2 launch uam_common vehicle.launch.py fcu_url:=/dev/ttyACM0:921600 camera:=/cam0
+    ros2 launch uam_common vehicle.launch.py fcu_url:=/dev/ttyACM0 camera:=/cam0
     ros2 launch uam_common vehicle.launch.py namespace:=uav2 composed:=true \
         fcu_url:=udpin:0.0.0.0:14541 params_dir:=~/uav2_params
 
@@ -16,7 +16,7 @@ Arguments:
 - ``namespace`` ('' = none): every node, topic and service under it (``/uav2/fcu/arm``);
 - ``stack`` (``mavlink``): the drone stack the bridge speaks, one of the registry's stacks;
 - ``fcu_url`` ('' = ``config/mavlink_bridge.yaml``'s): the MAVLink connection (``udpin:``,
-  ``udpout:``, ``/dev/ttyACM0:921600``);
+  ``udpout:``, a serial device such as ``/dev/ttyACM0`` at the params file's ``baud``);
 - ``camera`` (``camera``): the driver's topic prefix: ``<camera>/image_raw`` and
   ``<camera>/camera_info`` are remapped onto the graph's ``camera/image_raw`` and
   ``camera/camera_info`` (relative names stay under the namespace; ``/cam0`` is absolute);
