@@ -16,6 +16,7 @@ mavlink_bridge:
     command_timeout_s: 0.2           # -> level hover setpoint
     failsafe_timeout_s: 1.0          # -> hold mode requested
     failsafe_mode: 'hold'            # hold | posctl | land
+    hold_mode: 'hold'                # hold | posctl: flies whenever the controller does not command
     link_timeout_s: 3.0
     attitude_rate_hz: 100.0
     ack_timeout_s: 0.5
@@ -24,5 +25,5 @@ mavlink_bridge:
     max_tilt_rad: 0.6
     yaw_ref_rad: 0.0
     hold_current_yaw: true
-    resume_offboard: true            # after a hand-over, offboard again when the controller commands again
+    resume_offboard: true            # keep the offboard intent through a hand-over (the next commands fly)
     spin_rate_hz: 200.0

@@ -121,7 +121,7 @@ def test_arm_and_offboard_px4_waits_for_stream(pair_factory):
 def test_ardupilot_guided_nogps(pair_factory):
     p = pair_factory('ardupilot')
     p.connect()
-    assert p.link.autopilot == 'ardupilot' and p.link.mode == 'STABILIZE'
+    assert p.link.autopilot == 'ardupilot' and p.link.mode == 'LOITER'
     assert p.link.offboard_ready(p.now())
     t = p.link.request_offboard(True, p.now())
     assert p.run(2.0, lambda: t.done) and t.accepted

@@ -123,11 +123,18 @@ def test_imu_state_services_and_force(graph):
     assert cmd['state'] == 'accepted' and 'ACCEPTED' in cmd['result'], cmd
     with sim.lock:
         assert sim.ap.armed
+    # fcu/offboard is the intent: the autopilot's hold flies until the controller commands
     cmd = exchange(ex, client, states, 'fcu/offboard', True)
     assert cmd['state'] == 'accepted' and 'ACCEPTED' in cmd['result'], cmd
+    assert spin_until(ex, lambda: states[-1]['flying'] == 'hold', 2.0)
+    assert states[-1]['offboard_intent'] and states[-1]['wants'] == 'hold'
     with sim.lock:
-        assert sim.ap.mode == 'OFFBOARD'
+        assert sim.ap.mode == 'AUTO.LOITER'
+    for key in ('link_alive', 'autopilot', 'armed', 'mode', 'offboard', 'watchdog',
+                'command', 'counters'):
+        assert key in states[-1], key
 
+    # commands (no controller/mode heard: a bare bridge) are flown in offboard at once
     pub = client.create_publisher(Vector3Stamped, 'cmd/force', RELIABLE)
     f = np.array([0.0, 0.0, MASS_KG * 9.81 * 1.2])
 
@@ -139,6 +146,9 @@ def test_imu_state_services_and_force(graph):
             sp = sim.ap.setpoint()
         return sp is not None and math.isclose(sp[0], f[2], rel_tol=1e-4)
     assert spin_until(ex, force_arrived, 3.0)
+    with sim.lock:
+        assert sim.ap.mode == 'OFFBOARD'
+    assert spin_until(ex, lambda: states[-1]['flying'] == 'offboard', 2.0)
 
     bad = Vector3Stamped()
     bad.vector.x = float('nan')
@@ -157,7 +167,7 @@ def test_imu_state_services_and_force(graph):
     assert in_hold()
 
 
-def test_controller_handover_requests_the_hold_and_resume_requests_offboard(graph):
+def test_controller_mode_decides_who_flies(graph):
     ex, node, client, sim = graph
     states = []
     client.create_subscription(String, 'fcu/state', lambda m: states.append(json.loads(m.data)),
@@ -179,13 +189,21 @@ def test_controller_handover_requests_the_hold_and_resume_requests_offboard(grap
             pub.publish(msg)
             return cond()
         return step
+    mode_pub.publish(String(data='IDLE: start-up'))
+    assert spin_until(ex, lambda: node.authority.controller_mode == 'IDLE', 3.0)
+    assert ap_mode() == 'AUTO.LOITER'
+    mode_pub.publish(String(data='POSITIONING: start service'))
+    assert spin_until(ex, stream(lambda: ap_mode() == 'OFFBOARD'), 3.0)
     mode_pub.publish(String(data='HANDOVER: no image for 1.00 s (t_hold_max 1 s)'))
     # at once, not after the watchdog's failsafe_timeout: commands still stream meanwhile
     assert spin_until(ex, stream(lambda: ap_mode() == 'AUTO.LOITER'), 0.8)
-    assert node.handovers == 1
-    # the controller commands again (controller/start): offboard once the stream allows it
+    # the controller commands again (controller/start): offboard at once
     mode_pub.publish(String(data='POSITIONING: start service'))
-    assert spin_until(ex, stream(lambda: ap_mode() == 'OFFBOARD'), 4.0)
+    assert spin_until(ex, stream(lambda: ap_mode() == 'OFFBOARD'), 2.0)
+    mode_pub.publish(String(data='DONE: retreated'))
+    assert spin_until(ex, stream(lambda: ap_mode() == 'AUTO.LOITER'), 0.8)
+    assert spin_until(ex, lambda: states[-1]['flying'] == 'hold'
+                      and 'DONE' in states[-1]['rule'], 2.0)
 
 
 def test_service_refused_while_link_down():
@@ -232,9 +250,12 @@ def test_ctrl_c_last_words_go_over_mavlink():
         sim.ap.armed = True
         sim.ap.set_mode('OFFBOARD', time.monotonic())
     env = dict(os.environ, ROS_DOMAIN_ID=str(random.randint(100, 200)))
+    # nobody commands this bridge: its hold rule would hand over after failsafe_timeout_s;
+    # a long one leaves the hand-over to the last words
     proc = subprocess.Popen(
         [sys.executable, '-m', 'uam_bridge.bridge_node', '--ros-args', '-p',
-         f'fcu_url:=udpin:127.0.0.1:{port}', '-p', f'mass_kg:={MASS_KG}'],
+         f'fcu_url:=udpin:127.0.0.1:{port}', '-p', f'mass_kg:={MASS_KG}', '-p',
+         'failsafe_timeout_s:=30.0'],
         env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     try:
         def streaming():

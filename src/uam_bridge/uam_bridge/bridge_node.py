@@ -17,9 +17,11 @@ Topics (relative names):
     publishes ``fcu/state`` (std_msgs/String, LATCHED): JSON object with ``link_alive``,
         ``autopilot``, ``target_system``, ``armed``, ``mode``, ``offboard``, ``watchdog``,
         ``command`` (the last ``fcu/arm`` / ``fcu/offboard`` exchange: ``label``, ``state``
-        ``pending`` | ``accepted`` | ``failed``, ``result``; null before the first) and
-        ``counters`` (rx ok / foreign / corrupt / unknown / bad signature, tx ...);
-        published on every change and at 1 Hz.
+        ``pending`` | ``accepted`` | ``failed``, ``result``; null before the first),
+        ``flying`` (who flies the vehicle: ``none`` | ``hold`` | ``offboard``),
+        ``offboard_intent``, ``wants`` (the hold rule's choice) and ``rule`` (why), and
+        ``counters`` (rx ok / foreign / corrupt / unknown / bad signature, tx ..., the
+        rule's offboard / hold requests); published on every change and at 1 Hz.
     publishes ``fcu/hover_thrust`` (std_msgs/Float64, LATCHED): the thrust, in the bridge
         model's newtons, that held the vehicle while its autopilot flew it
         (ATTITUDE_TARGET.thrust low-passed while armed and not in offboard); the observer
@@ -32,31 +34,34 @@ Topics (relative names):
 Services (they never block: px4_ros_com's offboard example advances the exchange in its
 timer, and so does this node):
     ``fcu/arm`` (std_srvs/SetBool): arm (true) / disarm (false).
-    ``fcu/offboard`` (std_srvs/SetBool): true -> OFFBOARD (PX4; sent once the setpoint
-        stream has run > 2 Hz for 1 s) or GUIDED_NOGPS (ArduPilot); false -> the failsafe
-        (hold) mode.
+    ``fcu/offboard`` (std_srvs/SetBool): true -> the offboard *intent*: the autopilot is put
+        in (or left in) its position hold (``hold_mode``) until the controller commands,
+        then OFFBOARD (PX4) / GUIDED_NOGPS (ArduPilot) at once (``uam_bridge.authority``);
+        false -> the intent ends, the hold mode.
     Both answer at once: ``success`` true with ``requested ...`` when the exchange started,
     false when the link is down or another exchange is still pending. The timer sends the
-    COMMAND_LONG (after the PX4 pre-stream, at most ``PX4_PRESTREAM_S + 0.5`` s), and the
-    COMMAND_ACK's result (or ``no COMMAND_ACK`` after ``ack_timeout_s * (command_retries +
-    1)``) goes to the log and to ``command`` in ``fcu/state``, where clients wait for it
-    (``uam_sim.bringup.MissionClient``). A deferred service response is not used: rclpy
-    7.1.6's EventsExecutor (the default here) calls an ``async def`` service callback
-    without awaiting it and fails sending the coroutine as the response (TypeError), so
-    the answer cannot wait for the ACK without blocking the callback.
+    COMMAND_LONG (for the intent: the hold request, if the autopilot is not in a hold
+    already), and the COMMAND_ACK's result (or ``no COMMAND_ACK`` after ``ack_timeout_s *
+    (command_retries + 1)``) goes to the log and to ``command`` in ``fcu/state``, where
+    clients wait for it (``uam_sim.bringup.MissionClient``). A deferred service response is
+    not used: rclpy 7.1.6's EventsExecutor (the default here) calls an ``async def``
+    service callback without awaiting it and fails sending the coroutine as the response
+    (TypeError), so the answer cannot wait for the ACK without blocking the callback.
 
 Parameters: ``PARAMETERS``, generated from ``LinkConfig``, the vehicle-wide ``mass_kg``
 (``uam_common.vehicle``), ``ThrustModel`` and ``BridgeNodeSettings`` (units and ranges in
 each description); see ``config/mavlink_bridge.yaml``. Structural ones (connection, ids,
 key) are read-only.
 
-Hand-over (docs/safety.md): subscribes ``controller/mode`` (std_msgs/String, LATCHED).
-When the controller enters ``HANDOVER`` (it stopped commanding: no image for
-``t_hold_max_s``, or the safety envelope) and the autopilot is not in the hold mode yet,
-the bridge requests the hold mode (``failsafe_mode``: PX4 AUTO.LOITER, ArduPilot LOITER, or
-LAND) at once, without waiting for its watchdog. With ``resume_offboard`` true, when the
-controller commands again after a hand-over (``controller/start`` or its ``auto_resume``),
-the bridge requests the offboard mode again once the setpoint stream allows it.
+Who flies (docs/safety.md, ``uam_bridge.authority.FlightAuthority``): nobody flies the
+vehicle open loop. Subscribes ``controller/mode`` (std_msgs/String, LATCHED). Offboard
+carries the controller's commands and nothing else: with the intent, a commanding mode on
+``controller/mode`` (or none heard at all) and fresh ``cmd/force``, the bridge requests the
+offboard mode at once; HANDOVER, or ``cmd/force`` silent for ``failsafe_timeout_s`` ->
+``failsafe_mode``; IDLE, DONE, TEACH without commands -> ``hold_mode``. A pilot's mode
+change ends the intent. A bridge started on an armed vehicle reads its mode and armed
+state from the heartbeat and switches nothing because it started (found in offboard: the
+intent; no command for ``failsafe_timeout_s`` from the first heartbeat -> the hold).
 
 Watchdog: no command for ``command_timeout_s`` -> level hover setpoint at the held yaw;
 for ``failsafe_timeout_s`` -> the hold mode (``failsafe_mode``) is requested once;
@@ -78,8 +83,9 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64, String
 from std_srvs.srv import SetBool
 
+from uam_bridge.authority import FlightAuthority, Flying
 from uam_bridge.errors import BridgeConfigError
-from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM_S
+from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig
 from uam_bridge.timesync import BootClock
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
@@ -96,8 +102,9 @@ from uam_common.vehicle import vehicle_params
 class BridgeNodeSettings:
     """The node shell's own settings (the session's are ``LinkConfig``)."""
 
-    resume_offboard: bool = setting(True, doc='after a hand-over, request the offboard mode '
-                                              'again when the controller commands again')
+    resume_offboard: bool = setting(True, doc='keep the offboard intent through a hand-over: '
+                                              "the controller's next commands are flown "
+                                              'again (false: fcu/offboard true again)')
     spin_rate_hz: float = setting(200.0, lo=20.0, hi=1000.0, unit='Hz',
                                   doc='rate at which the MAVLink link is serviced')
 
@@ -114,11 +121,11 @@ class _Exchange:
     """One fcu/arm or fcu/offboard exchange, advanced by the timer (never in the callback)."""
 
     label: str
-    offboard: bool                  # a mode change (else arm / disarm)
+    offboard: bool                  # the offboard intent (else arm / disarm)
     enable: bool
-    stream_deadline_s: float = math.inf   # offboard: the PX4 pre-stream must be up by then
     ticket: Optional[CommandTicket] = None
     ack_deadline_s: float = math.inf
+    sent: bool = False              # the command (or the intent) went out
 
 
 class BridgeNode(Node):
@@ -160,10 +167,7 @@ class BridgeNode(Node):
         self._hover_sent: Optional[float] = None
         self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
         self._boot_clock = BootClock()
-        self._resume_offboard = values['resume_offboard']
-        self._handed_over = False        # the controller handed the vehicle over
-        self._resume_pending = False     # ... and commands again: offboard requested
-        self.handovers = 0
+        self.authority = FlightAuthority(self.link, values['resume_offboard'])
         self.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
         self.create_service(SetBool, 'fcu/arm', self._on_arm)
         self.create_service(SetBool, 'fcu/offboard', self._on_offboard)
@@ -184,48 +188,34 @@ class BridgeNode(Node):
                 f'cmd/force not finite, dropped ({self.bad_commands} so far)',
                 throttle_duration_sec=1.0)
             return
-        if not self.link.submit_force(f, time.monotonic()) and not self.link.link_alive:
+        now = time.monotonic()
+        if not self.link.submit_force(f, now) and not self.link.link_alive:
             self.get_logger().warning('cmd/force while the autopilot link is down: not sent',
                                       throttle_duration_sec=2.0)
+        elif self.authority.want is not Flying.OFFBOARD:
+            self.authority.step(now)   # the first command: offboard at once, not next tick
+            self._log_events()
 
     def _on_mode(self, msg: String) -> None:
-        """Hand the vehicle to the autopilot when the controller enters HANDOVER."""
-        mode = msg.data.split(':', 1)[0].strip()
-        now = time.monotonic()
-        if mode == 'HANDOVER':
-            self._handed_over, self._resume_pending = True, False
-            self.handovers += 1
-            if self.link.link_alive and self.link.mode != self.link.failsafe_mode_name:
-                self.link.request_offboard(False, now)
-                self.get_logger().warning(
-                    f'controller handed over ({msg.data}): requesting '
-                    f'{self.link.failsafe_mode_name}')
-            else:
-                self.get_logger().warning(f'controller handed over ({msg.data}); the '
-                                          f'autopilot is in {self.link.mode or "no mode"}')
-        elif self._handed_over and mode in ('POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT'):
-            self._handed_over = False
-            self._resume_pending = self._resume_offboard
-            self.get_logger().info(f'controller commands again ({msg.data})' + (
-                ': offboard requested once the stream allows' if self._resume_pending
-                else ''))
+        """Take the controller's mode: the hold rule may switch at once (HANDOVER, DONE)."""
+        self.authority.on_controller_mode(msg.data, time.monotonic())
+        self._log_events()
 
-    def _resume(self, now: float) -> None:
-        """Request the offboard mode after a hand-over once PX4 would accept it."""
-        if not self._resume_pending or not self.link.link_alive:
-            return
-        if self.link.in_offboard:
-            self._resume_pending = False
-        elif self.link.offboard_ready(now):
-            self._resume_pending = False
-            self.link.request_offboard(True, now)
+    def _log_events(self) -> None:
+        for text in self.authority.take_events():
+            if 'handed over' in text or 'by itself' in text or 'ended' in text:
+                self.get_logger().warning(text)
+            else:
+                self.get_logger().info(text)
 
     def _tick(self) -> None:
         now = time.monotonic()
-        self._resume(now)
         self._advance_exchange(now)
         was_alive = self.link.link_alive
-        for sample in self.link.spin(now):
+        samples = self.link.spin(now)
+        self.authority.step(now)
+        self._log_events()
+        for sample in samples:
             # the stamp is the autopilot's sample time on the local clock, not the (late,
             # jittering) time this process got to read it
             rx_ros_s = self.get_clock().now().nanoseconds * 1e-9 - (now - sample.rx_s)
@@ -267,8 +257,10 @@ class BridgeNode(Node):
 
     def _publish_state(self, now: float, force: bool = False) -> None:
         st = self.link.status()
+        auth = self.authority
         key = (st.link_alive, st.autopilot, st.armed, st.mode, st.watchdog,
-               json.dumps(self.command, sort_keys=True))
+               json.dumps(self.command, sort_keys=True), auth.flying, auth.intent, auth.want,
+               auth.reason)
         if not force and key == self._last_state_key and now < self._next_state_s:
             return
         self._last_state_key = key
@@ -276,7 +268,11 @@ class BridgeNode(Node):
         body = {'link_alive': st.link_alive, 'autopilot': st.autopilot,
                 'target_system': st.target_system, 'armed': st.armed, 'mode': st.mode,
                 'offboard': st.offboard, 'watchdog': st.watchdog, 'command': self.command,
-                'counters': dict(st.counters, bad_commands=self.bad_commands)}
+                'flying': auth.flying.value, 'offboard_intent': auth.intent,
+                'wants': auth.want.value, 'rule': auth.reason,
+                'counters': dict(st.counters, bad_commands=self.bad_commands,
+                                 offboard_requests=auth.offboard_requests,
+                                 hold_requests=auth.hold_requests)}
         self._state_pub.publish(String(data=json.dumps(body, sort_keys=True)))
 
     def _start_exchange(self, exchange: '_Exchange', response: SetBool.Response
@@ -303,24 +299,44 @@ class BridgeNode(Node):
         ex = self._exchange
         if ex is None:
             return
-        if ex.ticket is None:
-            if ex.offboard and ex.enable and not self.link.offboard_ready(now):
-                if now > ex.stream_deadline_s:
-                    self._finish_exchange(False, 'setpoint stream not established, '
-                                          'offboard not requested')
-                return
+        if not ex.sent:
             if not self.link.link_alive:
                 self._finish_exchange(False, 'autopilot link down')
                 return
-            ex.ticket = (self.link.request_offboard(ex.enable, now) if ex.offboard
-                         else self.link.request_arm(ex.enable, now))
+            ex.sent = True
             ex.ack_deadline_s = now + self._ack_wait_s()
+            if not ex.offboard:
+                ex.ticket = self.link.request_arm(ex.enable, now)
+                return
+            # fcu/offboard is the intent: the hold flies until the controller commands
+            ex.ticket = self.authority.set_intent(ex.enable, now)
+            self._log_events()
+            if ex.ticket is None:
+                self._finish_exchange(True, self._intent_text())
             return
         if ex.ticket.done:
-            self._finish_exchange(ex.ticket.accepted,
-                                  f'{ex.ticket.label}: {ex.ticket.result_text}')
+            ok = ex.ticket.accepted
+            if ex.offboard and ex.enable and not ok:
+                self.authority.drop_intent(f'{ex.ticket.label} refused')
+                self._log_events()
+            text = f'{ex.ticket.label}: {ex.ticket.result_text}'
+            self._finish_exchange(ok, f'{self._intent_text()} ({text})' if ex.offboard and ok
+                                  else text)
         elif now > ex.ack_deadline_s:
+            if ex.offboard and ex.enable:
+                self.authority.drop_intent(f'{ex.ticket.label}: no COMMAND_ACK')
+                self._log_events()
             self._finish_exchange(False, f'{ex.ticket.label}: no COMMAND_ACK')
+
+    def _intent_text(self) -> str:
+        """Return what the offboard intent means now, for the exchange's result."""
+        auth = self.authority
+        if not auth.intent:
+            return f'offboard intent withdrawn; {self.link.mode} flies'
+        if auth.flying is Flying.OFFBOARD:
+            return f'offboard intent taken; {self.link.mode}: the controller commands'
+        return (f'offboard intent taken; {self.link.mode} flies until the controller '
+                'commands')
 
     def _ack_wait_s(self) -> float:
         cfg = self._config
@@ -339,9 +355,8 @@ class BridgeNode(Node):
 
     def _on_offboard(self, request: SetBool.Request, response: SetBool.Response):
         enable = bool(request.data)
-        exchange = _Exchange('offboard' if enable else 'offboard off', True, enable,
-                             stream_deadline_s=time.monotonic() + PX4_PRESTREAM_S + 0.5)
-        return self._start_exchange(exchange, response)
+        return self._start_exchange(_Exchange('offboard' if enable else 'offboard off', True,
+                                              enable), response)
 
     # -------------------------------------------------------------- shutdown
     def close_link(self) -> None:

@@ -41,7 +41,7 @@ from uam_common.thrust_model import ThrustModel
 
 from .errors import BridgeConfigError
 from .frames import frd_to_flu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
-from .mav import (ATTITUDE_THRUST_TYPE_MASK, FAILSAFE_CHOICES, FAILSAFE_MODES,
+from .mav import (ATTITUDE_THRUST_TYPE_MASK, custom_mode_of, FAILSAFE_CHOICES, FAILSAFE_MODES,
                   MAV_AUTOPILOT_TO_NAME, MAV_RESULT_NAMES, mavlink, mode_name, OFFBOARD_MODE,
                   open_connection, PacketReader, set_mode_params, signing_key_bytes)
 
@@ -54,6 +54,10 @@ STREAM_GAP_S = 0.5
 
 HOVER_SEEN_GAIN = 0.05   # low-pass of ATTITUDE_TARGET.thrust per message (~0.2 s at 100 Hz)
 HOVER_LEARN_HOLDOFF_S = 2.0   # no learning this long after an offboard request
+# An accepted DO_SET_MODE is the mode from its COMMAND_ACK on; a heartbeat still showing the
+# mode before it (sent before the switch, read after the ACK) is not taken for this long.
+MODE_SETTLE_S = 0.5
+HOLD_CHOICES = ('hold', 'posctl')
 
 
 @dataclass(frozen=True)
@@ -77,6 +81,8 @@ class LinkConfig:
             timeout).
         failsafe_mode: ``'hold'`` (PX4 AUTO.LOITER, ArduPilot LOITER), ``'posctl'`` (PX4
             POSCTL, ArduPilot POSHOLD) or ``'land'`` (PX4 AUTO.LAND, ArduPilot LAND).
+        hold_mode: the position hold that flies the vehicle whenever the controller does
+            not command (``uam_bridge.authority``): ``'hold'`` or ``'posctl'`` (as above).
         link_timeout_s: heartbeat silence after which the link counts as lost, s.
         heartbeat_period_s: our heartbeat period, s.
         attitude_rate_hz: requested ATTITUDE_QUATERNION rate, Hz, [100, 1000].
@@ -112,6 +118,10 @@ class LinkConfig:
                                  doc='hold (PX4 AUTO.LOITER / ArduPilot ALT_HOLD) | posctl '
                                      '(PX4 POSCTL / ArduPilot ALT_HOLD) | land (AUTO.LAND / '
                                      'LAND)')
+    hold_mode: str = setting('hold', choices=HOLD_CHOICES,
+                             doc='the position hold that flies while the controller does not '
+                                 'command: hold (PX4 AUTO.LOITER / ArduPilot LOITER) | posctl '
+                                 '(PX4 POSCTL / ArduPilot POSHOLD)')
     link_timeout_s: float = setting(3.0, lo=0.1, hi=60.0, unit='s',
                                     doc='heartbeat silence after which the link is lost')
     heartbeat_period_s: float = setting(1.0, lo=0.05, hi=10.0, unit='s', ros=False,
@@ -200,6 +210,7 @@ class CommandTicket:
     attempts: int = 1
     result: Optional[int] = None
     result_text: str = ''
+    mode: str = ''          # MAV_CMD_DO_SET_MODE: the mode it asks for
 
     @property
     def done(self) -> bool:
@@ -299,6 +310,10 @@ class BridgeLink:
         # the hover thrust the autopilot flies with in its own modes (ATTITUDE_TARGET)
         self.hover_thrust_seen: Optional[float] = None
         self._offboard_requested_s = -math.inf
+        # the last DO_SET_MODE sent (its ticket: mode, time, outcome), for the hold rule
+        self.mode_request: Optional[CommandTicket] = None
+        self._mode_set_s = -math.inf        # when a DO_SET_MODE was ACCEPTED ...
+        self._mode_before: Optional[int] = None   # ... and the custom mode before it
         self._link_alive = False
         self._tickets: List[CommandTicket] = []
         self._last_setpoint_tx_s = -math.inf
@@ -410,8 +425,11 @@ class BridgeLink:
         if not self.autopilot:
             raise RuntimeError('autopilot flavour unknown: no heartbeat yet')
         p1, p2, p3 = set_mode_params(self.autopilot, mode)
-        return self._send_command(mavlink.MAV_CMD_DO_SET_MODE, (p1, p2, p3, 0, 0, 0, 0),
-                                  f'mode {mode}', now_s)
+        ticket = self._send_command(mavlink.MAV_CMD_DO_SET_MODE, (p1, p2, p3, 0, 0, 0, 0),
+                                    f'mode {mode}', now_s)
+        ticket.mode = mode
+        self.mode_request = ticket
+        return ticket
 
     def request_offboard(self, enable: bool, now_s: float) -> CommandTicket:
         """Request the offboard mode (OFFBOARD / GUIDED_NOGPS), or the hold mode to leave it.
@@ -436,6 +454,11 @@ class BridgeLink:
     def failsafe_mode_name(self) -> str:
         """Return the name of the hold mode requested by the watchdog."""
         return FAILSAFE_MODES.get((self.autopilot, self.config.failsafe_mode), '')
+
+    @property
+    def hold_mode_name(self) -> str:
+        """Return the name of the position hold that flies while nobody commands."""
+        return FAILSAFE_MODES.get((self.autopilot, self.config.hold_mode), '')
 
     # ------------------------------------------------------------------ spin
     def spin(self, now_s: float) -> List[AttitudeSample]:
@@ -517,7 +540,9 @@ class BridgeLink:
             if not self.autopilot:
                 self.autopilot = MAV_AUTOPILOT_TO_NAME.get(msg.autopilot, '')
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            self.custom_mode = int(msg.custom_mode)
+            if not (int(msg.custom_mode) == self._mode_before
+                    and now_s - self._mode_set_s < MODE_SETTLE_S):
+                self.custom_mode = int(msg.custom_mode)
             self.last_heartbeat_s = now_s
         elif kind == 'ATTITUDE_QUATERNION':
             q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
@@ -550,8 +575,18 @@ class BridgeLink:
                     ticket.result = int(msg.result)
                     ticket.result_text = MAV_RESULT_NAMES.get(ticket.result,
                                                               f'RESULT_{ticket.result}')
+                    if ticket.mode and ticket.accepted and self.autopilot:
+                        self._mode_accepted(ticket.mode, now_s)
                     break
         return None
+
+    def _mode_accepted(self, mode: str, now_s: float) -> None:
+        """Take the mode of an ACCEPTED DO_SET_MODE at once (its heartbeat may be 1 s away)."""
+        new = custom_mode_of(self.autopilot, mode)
+        if new != self.custom_mode:
+            self._mode_before = self.custom_mode
+            self._mode_set_s = now_s
+        self.custom_mode = new
 
     def _latch_yaw(self) -> None:
         if self.config.hold_current_yaw and self.attitude is not None:

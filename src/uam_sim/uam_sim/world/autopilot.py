@@ -28,8 +28,11 @@ Behaviour:
   ``offboard_loss_timeout_s`` (COM_OF_LOSS_T); the ArduPilot flavour stays in GUIDED_NOGPS
   and levels at hover thrust (its GUID_TIMEOUT behaviour).
 
-Plant fallback (``actuation``): disarmed -> 0 N, level at the current yaw; offboard with a
-fresh setpoint -> that setpoint. Armed otherwise, the mode decides (``HOLD_KIND``), flown by
+Start mode: PX4 POSCTL, ArduCopter LOITER: a position hold, so an armed vehicle that
+nobody commands holds where it was (it used to be ArduCopter STABILIZE, which levels open
+loop and drifted with the wind). Plant fallback (``actuation``): disarmed -> 0 N, level at
+the current yaw; offboard with a fresh setpoint -> that setpoint. Armed otherwise, the
+mode decides (``HOLD_KIND``), flown by
 ``uam_sim.world.hold.PositionHold`` on the estimate, which captures the ESTIMATED position (and
 the yaw) when the hold engages (on entering the mode, on arming in it, or on the first
 truth given in it):
@@ -186,7 +189,9 @@ class SimAutopilot:
         self._reader = PacketReader(self._conn)
         self.counters = AutopilotCounters()
         self.armed = False
-        self.mode = 'POSCTL' if flavour == 'px4' else 'STABILIZE'
+        # Armed, it flies a position hold (the pilot's hover at the start pose, handed over
+        # in the hold mode), never an open-loop level hover: PX4 POSCTL, ArduCopter LOITER.
+        self.mode = 'POSCTL' if flavour == 'px4' else 'LOITER'
         self._t0_s: Optional[float] = None
         self._next_heartbeat_s = -math.inf
         self._attitude_period_s = 1.0 / attitude_rate_hz if attitude_rate_hz > 0 else 0.0
