@@ -300,6 +300,13 @@ class HybridController:
             return True, f'{self.mode} -> RETREAT'
         return False, f'nothing to abort in mode {self.mode}'
 
+    def rejoin(self, reason: str) -> Tuple[bool, str]:
+        """Enter HANDOVER from IDLE: restarted on a vehicle in flight (``uam_control.rejoin``)."""
+        if self.mode == IDLE and not self._pending:
+            self._pending.append((HANDOVER, reason))
+            return True, 'IDLE -> HANDOVER'
+        return False, f'not rejoining in mode {self.mode}'
+
     def teach(self, on: bool) -> Tuple[bool, str]:
         """Enter TEACH (from IDLE, DONE, HOLD or HANDOVER) or leave it to IDLE."""
         if on and self.mode in (IDLE, DONE, HOLD, HANDOVER):

@@ -12,12 +12,16 @@ Topics (relative names):
         ``imu`` attitude, ``f_e_w = R_wb R_bs f_s``.
     subscribes ``imu`` (sensor_msgs/Imu, LATEST: keep last 1): attitude of base_link in W
         (ENU); ``contact_wrench`` is LATEST too.
+    subscribes ``fcu/state`` (std_msgs/String, LATCHED; the bridge's JSON): the first one
+        decides the start mode (``uam_control.rejoin``): the vehicle armed -> HANDOVER
+        ("restarted in flight: ..."), it commands nothing; else IDLE.
     publishes ``cmd/force`` (geometry_msgs/Vector3Stamped, RELIABLE): thrust vector in W,
         N, frame ``world``, stamp = the stamp of the image_moments sample it was computed
         from (see Timer for steps without a sample); nothing in IDLE and TEACH (in TEACH
         the hover thrust m g e3 when ``teach_hold``).
     publishes ``controller/mode`` (std_msgs/String, LATCHED): ``'<MODE>: <reason>'`` with
-        the core's transition text, at start-up (IDLE) and on every transition.
+        the core's transition text, at start-up (IDLE; HANDOVER once the first fcu/state
+        shows the vehicle armed) and on every transition.
     publishes ``controller/error`` (geometry_msgs/Vector3Stamped, V): e = q - q*.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``hybrid_controller`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates
@@ -57,10 +61,11 @@ post-set callback applies it through ``HybridController.retune``, which keeps th
 
 Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
 ``bad_moments``, ``bad_rate``, ``bad_disturbance``, ``bad_wrench``, ``bad_imu``,
-``future_stamp``, ``out_of_order``, ``no_attitude``.
+``future_stamp``, ``out_of_order``, ``no_attitude``, ``bad_fcu_state``.
 """
 
 import dataclasses
+import json
 import sys
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -89,6 +94,7 @@ from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 mission_config_from_params, MISSION_PARAMETERS,
                                 trajectory_from_params, TRAJECTORY_PARAMETERS,
                                 VEHICLE_GAIN_PARAMETERS, with_tuned_gains)
+from uam_control.rejoin import start_mode
 from uam_control.teach import TeachConfig, Teacher, TeachError
 
 
@@ -183,6 +189,9 @@ class ControllerNode(Node):
             self, self._drops, self._gate, self._pairs, 'q', self._on_pair), RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments/rate', moment_handler(
             self, self._drops, self._gate, self._pairs, 'rate', self._on_pair), RELIABLE)
+        # a controller restarted in flight joins it in HANDOVER (uam_control.rejoin)
+        self._fcu_sub = self.create_subscription(String, 'fcu/state', self._on_fcu_state,
+                                                 LATCHED)
         self.create_service(Trigger, 'controller/start', self._on_start)
         self.create_service(Trigger, 'controller/abort', self._on_abort)
         self.create_service(SetBool, 'controller/teach', self._on_teach)
@@ -277,6 +286,24 @@ class ControllerNode(Node):
         return response
 
     # ----- inputs ---------------------------------------------------------------------
+    def _on_fcu_state(self, msg: String) -> None:
+        """Decide the start mode on the first fcu/state: armed -> HANDOVER (``rejoin``)."""
+        try:
+            state = json.loads(msg.data)
+        except ValueError:
+            self._drops.drop('bad_fcu_state', f'fcu/state is not JSON: {msg.data[:40]!r}')
+            return
+        if self._fcu_sub is None:
+            return
+        self.destroy_subscription(self._fcu_sub)   # only the first one decides
+        self._fcu_sub = None
+        decision = start_mode(state)
+        if decision is None:
+            return
+        ok, _ = self.controller.rejoin(decision[1])
+        if ok:
+            self.get_logger().warning(decision[1])
+
     def _ages(self, now_s: float) -> Tuple[float, float]:
         wrench, att = self.inputs.wrench, self.inputs.attitude.latest
         force_age = float('inf') if wrench is None else max(0.0, now_s - wrench[0])

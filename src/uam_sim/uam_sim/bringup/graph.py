@@ -3,7 +3,7 @@
     uam-graph [--scenario NAME|PATH] [--duration S] [--bag DIR] [--isolated]
               [--actuation mavlink|force] [--seed N] [--disturbance KIND]
               [--camera-rate-hz HZ] [--camera-delay-frames N] [--set NODE.PARAM=VALUE ...]
-              [--log-dir DIR] [--params-dir DIR] [--no-start]
+              [--log-dir DIR] [--params-dir DIR] [--no-start] [--wait-before-start S]
               [--fault KIND:NODE:AT:FOR ...] [--respawn] [--busy N] [--report]
               [--composed] [--cpus GROUP=CPUS ...] [--rt-priority N]
 
@@ -464,6 +464,9 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--params-dir', default=None, help='keep the params files in DIR')
     ap.add_argument('--no-start', action='store_true',
                     help='do not call controller/start (the graph idles until --duration)')
+    ap.add_argument('--wait-before-start', type=float, default=0.0, metavar='S',
+                    help='wait S seconds between fcu/offboard and controller/start (the '
+                    "autopilot's hold flies the vehicle meanwhile)")
     ap.add_argument('--startup-timeout', type=float, default=30.0,
                     help='seconds to wait for services and the autopilot link')
     ap.add_argument('--fault', action='append', default=[], metavar='KIND:NODE:AT:FOR',
@@ -781,6 +784,8 @@ def _bring_up(watch: _Watch, args) -> None:
         if args.actuation == 'mavlink':
             _say(f'fcu/arm: {client.arm(t_out) or "ok"}')
             _say(f'fcu/offboard: {client.offboard(True, t_out) or "ok"}')
+            if args.wait_before_start > 0:     # an operator checking the vehicle: the
+                _wait_before_start(watch, args.wait_before_start)   # autopilot's hold flies
         client.wait_for('image_moments and contact_wrench to stream', watch.streaming, t_out)
         client.spin(0.5)
         if args.no_start:
@@ -789,6 +794,21 @@ def _bring_up(watch: _Watch, args) -> None:
     except MissionError as err:
         raise GraphError(str(err)) from None
     watch.stop_watching_data()
+
+
+def _wait_before_start(watch: _Watch, wait_s: float) -> None:
+    """Spin ``wait_s``; with the report, print how far the vehicle moved (ground truth)."""
+    _say(f'waiting {wait_s:g} s before controller/start')
+    report, end = watch.report, time.monotonic() + wait_s
+    p0, moved = None, 0.0
+    while time.monotonic() < end:
+        watch.spin(min(0.1, max(0.0, end - time.monotonic())))
+        if report is not None and report.p_w is not None:
+            p0 = p0 or report.p_w
+            moved = max(moved, math.dist(p0, report.p_w))
+    if p0 is not None:
+        _say(f'waited {wait_s:g} s: moved {moved:.3f} m (ground truth), autopilot '
+             f'{watch.fcu.get("mode")} flying {watch.fcu.get("flying")}')
 
 
 def _parse_faults(args, options, nodes: Sequence[str]) -> List[FaultSpec]:
@@ -886,6 +906,9 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
     try:
         if args.duration is not None and not args.duration > 0:
             raise ValueError(f'--duration {args.duration} must be > 0')
+        if not 0.0 <= args.wait_before_start <= 3600.0:
+            raise ValueError(f'--wait-before-start {args.wait_before_start} must be in '
+                             '[0, 3600] s')
         executor_kind()      # a bad UAM_EXECUTOR stops here, not in every child
         scn = load_scenario(args.scenario)
         overrides = parse_set(args.set)
