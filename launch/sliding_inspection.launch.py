@@ -9,13 +9,17 @@ executor) beside the sim, as ``uam-graph --composed``.
 
     ros2 launch uam_sim sliding_inspection.launch.py scenario:=paper_sim actuation:=mavlink
     ros2 launch uam_sim sliding_inspection.launch.py composed:=true
+    ros2 launch uam_sim sliding_inspection.launch.py respawn:=true respawn_delay:=1.0
 
 Arguments: ``scenario`` (name or YAML path), ``actuation`` (``mavlink``: controller ->
 bridge -> MAVLink over UDP loopback -> the sim's autopilot, the default; ``force``: the sim
 takes ``cmd/force``), ``seed`` (-1 = the scenario's), ``disturbance`` ('' = the
 scenario's), ``camera_delay_frames``, ``composed`` (``false``: one process per node, the
 default; ``true``: the vehicle side as one ``onboard`` process; the container is not given
-a ``name``, which would rename every node in it).
+a ``name``, which would rename every node in it), ``respawn`` (``true``: a vehicle node, or
+the ``onboard`` container, that dies is started again after ``respawn_delay`` s, launch_ros'
+``respawn``; it rejoins the flight: the controller comes back in HANDOVER, the bridge
+re-reads the autopilot's mode, docs/safety.md; the sim is never respawned: it is the world).
 
 ``uam-graph`` also arms, switches to offboard and starts the controller; with ``ros2
 launch`` do it by hand once the nodes are up (mavlink only for the first two)::
@@ -23,6 +27,10 @@ launch`` do it by hand once the nodes are up (mavlink only for the first two)::
     ros2 service call /fcu/arm std_srvs/srv/SetBool "{data: true}"
     ros2 service call /fcu/offboard std_srvs/srv/SetBool "{data: true}"
     ros2 service call /controller/start std_srvs/srv/Trigger
+
+``fcu/offboard`` is the intent: the autopilot's own hold flies the vehicle until the
+controller commands (wait as long as you like between the calls; ``fcu/state`` says
+``"flying": "hold"``), then the bridge switches to offboard at once.
 """
 
 import os
@@ -53,6 +61,8 @@ def _nodes(context):
         return LaunchConfiguration(name).perform(context)
 
     seed = int(arg('seed'))
+    respawn = arg('respawn').strip().lower() in ('true', '1', 'yes')
+    again = {'respawn': respawn, 'respawn_delay': float(arg('respawn_delay'))}
     options = GraphOptions(actuation=arg('actuation'), mavlink_port=free_udp_port(),
                            seed=None if seed < 0 else seed, disturbance=arg('disturbance'),
                            camera_delay_frames=int(arg('camera_delay_frames')))
@@ -61,14 +71,16 @@ def _nodes(context):
     names = graph_nodes(options)
     if arg('composed').strip().lower() not in ('true', '1', 'yes'):
         return [Node(package=NODES[name][0], executable=NODES[name][1], name=name,
-                     parameters=[paths['vehicle'], paths[name]], output='screen')
+                     parameters=[paths['vehicle'], paths[name]], output='screen',
+                     **(again if name != 'sim' else {}))
                 for name in names]
     vehicle = [name for name in names if name != 'sim']
     params_dir = os.path.dirname(paths['vehicle'])
     return [Node(package='uam_sim', executable='sim', name='sim',
                  parameters=[paths['vehicle'], paths['sim']], output='screen'),
             Node(package='uam_common', executable='onboard', output='screen',
-                 arguments=['--components', ','.join(vehicle), '--params-dir', params_dir])]
+                 arguments=['--components', ','.join(vehicle), '--params-dir', params_dir],
+                 **again)]
 
 
 def generate_launch_description() -> LaunchDescription:
@@ -81,5 +93,10 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('camera_delay_frames', default_value='0'),
         DeclareLaunchArgument('composed', default_value='false',
                               description='true: the vehicle side as one onboard process'),
+        DeclareLaunchArgument('respawn', default_value='false',
+                              description='true: restart a vehicle node that dies (it rejoins '
+                                          'the flight)'),
+        DeclareLaunchArgument('respawn_delay', default_value='1.0',
+                              description='seconds before a respawn'),
         OpaqueFunction(function=_nodes),
     ])
