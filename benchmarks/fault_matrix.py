@@ -3,13 +3,17 @@
 Cases (each fault in POSITIONING, CONTACT and SLIDING, at ``PHASE+offset``):
 - ``stop``: SIGSTOP of each node for 0.5 s and for 3 s;
 - ``kill``: SIGKILL of each node, with ``--respawn``;
+- ``respawn``: the vehicle nodes that carry the flight's state restarted together:
+  hybrid_controller and mavlink_bridge killed at once, and the whole vehicle side
+  (``--composed``, the ``onboard`` process) killed, each with ``--respawn``: they must rejoin
+  (a respawned controller ends in HANDOVER, not IDLE; the autopilot's hold flies);
 - ``link``: the MAVLink link between bridge and sim silent for 2 s;
 - ``camera``: the camera at 10 Hz for 3 s;
 - ``busy``: one and two competing busy loops for the whole flight (no fault);
 - ``baseline``: one fault-free run with a ``mark`` at each phase: the mission's own motion in
   the 10 s after each instant (the flyaway allowance) and the fault-free peak force.
 
-    python benchmarks/fault_matrix.py [--only stop,kill,link,camera,busy] [--nodes a,b]
+    python benchmarks/fault_matrix.py [--only stop,kill,respawn,link,camera,busy] [--nodes a,b]
         [--phases POSITIONING,CONTACT,SLIDING] [--quick] [--cap S] [--out FILE] [--list]
 
 Each case is one ``uam-graph --isolated`` run capped at ``--cap`` seconds of flight, run one
@@ -20,10 +24,11 @@ the baseline's figure for the same instant in brackets), whether ``fcu/state`` s
 hold / land mode after OFFBOARD (a hand-over), the autopilot's own hold drift (when the sim
 exposes its estimate), and the checks: no flyaway (distance <= 0.5 m beyond the baseline's
 motion plus the hold drift), peak force <= 2 h* (10 N on paper_sim), no process left
-behind (every pid the run printed is gone), and the end (DONE with the autopilot still in
-OFFBOARD, or the autopilot holding: a hand-over). ``--quick`` flies the short paper_sim of
-the graph test (stand-off 5 cm, start 4 cm from it, 4 s of sliding). Progress goes to
-stderr; stdout gets the table, a legend and the total wall time. Always exits 0 (a
+behind (every pid the run printed is gone), and the end (DONE, or the autopilot holding: a
+hand-over; a respawned controller must have rejoined: not IDLE; without DONE, where the
+vehicle ended up counts like the window, ``end`` in the distance column). ``--quick`` flies
+the short paper_sim of the graph test (stand-off 5 cm, start 4 cm from it, 4 s of sliding).
+Progress goes to stderr; stdout gets the table, a legend and the total wall time. Always exits 0 (a
 benchmark reports, tests assert).
 """
 
@@ -39,7 +44,7 @@ from typing import Dict, List, Optional, Sequence
 NODES = ('sim', 'tag_detector', 'image_moments', 'disturbance_observer', 'hybrid_controller',
          'mavlink_bridge')
 PHASES = ('POSITIONING', 'CONTACT', 'SLIDING')
-KINDS = ('stop', 'kill', 'link', 'camera', 'busy')
+KINDS = ('stop', 'kill', 'respawn', 'link', 'camera', 'busy')
 # Seconds after the phase's entry: inside it on the full and on the short scenario.
 OFFSETS = {'POSITIONING': 1.5, 'CONTACT': 0.5, 'SLIDING': 1.5}
 QUICK_OFFSETS = {'POSITIONING': 0.5, 'CONTACT': 0.3, 'SLIDING': 1.0}
@@ -73,6 +78,13 @@ def build_cases(kinds: Sequence[str], nodes: Sequence[str], phases: Sequence[str
             for node in nodes:
                 cases.append(Case(f'kill {node} + respawn @ {at}',
                                   ['--fault', f'kill:{node}:{at}', '--respawn'], phase))
+        if 'respawn' in kinds:
+            cases.append(Case(f'kill hybrid_controller + mavlink_bridge + respawn @ {at}',
+                              ['--fault', f'kill:hybrid_controller:{at}', '--fault',
+                               f'kill:mavlink_bridge:{at}', '--respawn'], phase))
+            cases.append(Case(f'kill onboard (composed) + respawn @ {at}',
+                              ['--composed', '--fault', f'kill:onboard:{at}', '--respawn'],
+                              phase))
         if 'link' in kinds:
             cases.append(Case(f'link silent {LINK_S:g} s @ {at}',
                               ['--fault', f'link:mavlink_bridge:{at}:{LINK_S:g}'], phase))
@@ -161,8 +173,12 @@ def row(case: Case, res: Dict[str, object], nominal: Dict[str, float]) -> List[s
     drift = res.get('hold_drift_m')
     why = [name for name, good in (('flyaway', checks['flyaway']), ('force', checks['force']),
                                    ('processes', procs_ok), ('end', checks['ended']),
+                                   ('rejoin', checks['rejoined']),
                                    ('fault never fired', fired)) if not good]
     dist_txt = '–' if dist is None else f'{dist:.2f} ({nom:.2f})'
+    if dist is not None and checks.get('end_dist_m') is not None and \
+            res.get('final_mode') != 'DONE':
+        dist_txt += f', end {checks["end_dist_m"]:.2f}'
     marks = [f for f in res.get('faults', []) if f.get('kind') == 'mark']
     if marks:          # the baseline: the mission's own motion after each instant
         dist_txt = ' / '.join(f'{f["spec"].split(":")[2]} {_fmt(f.get("max_dist_m"))}'
@@ -172,7 +188,7 @@ def row(case: Case, res: Dict[str, object], nominal: Dict[str, float]) -> List[s
             _fmt(drift) if drift is not None else 'n/a',
             ('ok' if checks['flyaway'] else 'FAIL') if dist is not None else 'n/a',
             'ok' if checks['force'] else 'FAIL', 'ok' if procs_ok else f'FAIL {res["left"]}',
-            'ok' if checks['ended'] else 'FAIL',
+            'ok' if checks['ended'] and checks['rejoined'] else 'FAIL',
             'PASS' if ok else 'FAIL: ' + ', '.join(why)]
 
 

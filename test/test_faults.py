@@ -161,6 +161,22 @@ def test_report_windows_forces_and_handover():
         rep.on_fcu_mode(mode)
     assert rep.handover and rep.fcu_modes == ['POSCTL', 'OFFBOARD', 'POSCTL', 'OFFBOARD',
                                               'AUTO.LOITER']
+    # where it ended up: the last position, also after the window
+    assert w['end_dist_m'] == pytest.approx(math.dist((0, 0, 1), (5, 0, 1)))
+
+
+def test_the_hold_after_done_is_the_end_not_a_handover():
+    rep = FaultReport()
+    for mode in ('POSCTL', 'AUTO.LOITER', 'OFFBOARD'):
+        rep.on_fcu_mode(mode)
+    rep.on_controller_mode('DONE')
+    rep.on_fcu_mode('AUTO.LOITER')        # the bridge's hold rule at DONE
+    assert not rep.handover
+    rep.on_controller_mode('POSITIONING')
+    rep.on_fcu_mode('OFFBOARD')
+    rep.on_controller_mode('HANDOVER')
+    rep.on_fcu_mode('AUTO.LOITER')
+    assert rep.handover
 
 
 def test_report_tells_the_hold_drift_from_the_autopilot_estimate():
@@ -197,10 +213,21 @@ def _summary(**kw):
     ({'final_mode': 'HOLD', 'fcu_mode_final': 'POSCTL', 'fcu_armed_final': False}, 0.0,
      {'ended'}),
     ({'died': [['sim', -9]]}, 0.0, {'ended'}),
+    # a respawned controller must rejoin (HANDOVER), not come back IDLE
+    ({'final_mode': 'IDLE', 'fcu_mode_final': 'AUTO.LOITER',
+      'respawns': {'hybrid_controller': 1}}, 0.0, {'rejoined'}),
+    ({'final_mode': 'HANDOVER', 'fcu_mode_final': 'AUTO.LOITER',
+      'respawns': {'onboard': 1}}, 0.0, set()),
+    ({'final_mode': 'IDLE', 'fcu_mode_final': 'AUTO.LOITER',
+      'respawns': {'tag_detector': 1}}, 0.0, set()),
+    # where the vehicle ended up counts unless the mission went on to DONE
+    ({'final_mode': 'HANDOVER', 'fcu_mode_final': 'AUTO.LOITER',
+      'faults': [{'max_dist_m': 0.2, 'end_dist_m': 1.2}]}, 0.0, {'flyaway'}),
+    ({'faults': [{'max_dist_m': 0.2, 'end_dist_m': 1.2}]}, 0.0, set()),
 ])
 def test_judge_checks_force_flyaway_and_the_end(kw, nominal, failed):
     checks = judge(_summary(**kw), force_limit_n=10.0, nominal_m=nominal)
-    assert {k for k in ('force', 'flyaway', 'ended') if not checks[k]} == failed
+    assert {k for k in ('force', 'flyaway', 'ended', 'rejoined') if not checks[k]} == failed
     assert checks['ok'] == (not failed)
 
 

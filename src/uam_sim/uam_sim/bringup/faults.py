@@ -281,6 +281,7 @@ class FaultWindow:
     t_last_s: float = -math.inf
     err0_w: Optional[Vec3] = None       # autopilot estimate - truth at the start
     hold_drift_m: Optional[float] = None
+    end_dist_m: float = 0.0             # where the vehicle ended up: the last distance
 
     def covered_s(self) -> float:
         """Return how much of the window was observed, s."""
@@ -302,6 +303,7 @@ class FaultReport:
         self.fcu_modes: List[str] = []
         self._normal = LowPass(NORMAL_FORCE_TAU_S)
         self._offboard_seen = False
+        self._done = False
         self.handover = False
 
     def on_position(self, t_s: float, p_w: Sequence[float]) -> None:
@@ -310,8 +312,9 @@ class FaultReport:
         for w in self.windows.values():
             if w.p0_w is None:
                 w.p0_w = self.p_w
+            w.end_dist_m = math.dist(w.p0_w, self.p_w)
             if t_s <= w.t_start_s + WINDOW_S:
-                w.max_dist_m = max(w.max_dist_m, math.dist(w.p0_w, self.p_w))
+                w.max_dist_m = max(w.max_dist_m, w.end_dist_m)
                 w.t_last_s = max(w.t_last_s, t_s)
 
     def on_estimate(self, t_s: float, p_est_w: Sequence[float]) -> None:
@@ -343,8 +346,12 @@ class FaultReport:
             self.fcu_modes.append(mode)
         if mode in OFFBOARD_FCU_MODES:
             self._offboard_seen = True
-        elif self._offboard_seen and armed and mode in HANDOVER_FCU_MODES:
+        elif self._offboard_seen and armed and mode in HANDOVER_FCU_MODES and not self._done:
             self.handover = True
+
+    def on_controller_mode(self, mode: str) -> None:
+        """Add a controller mode name: the hold that follows DONE is the end, not a hand-over."""
+        self._done = mode == 'DONE'
 
     def fault_started(self, index: int, t_s: float) -> None:
         """Open the window of fault ``index`` at ``t_s`` (at the last position received)."""
@@ -361,7 +368,8 @@ class FaultReport:
             return None
         return {'p_w': list(w.p0_w) if w.p0_w else None, 'max_dist_m': w.max_dist_m,
                 'peak_force_n': w.peak_force_n, 'peak_after_n': w.peak_after_n,
-                'hold_drift_m': w.hold_drift_m, 'window_s': w.covered_s()}
+                'hold_drift_m': w.hold_drift_m, 'window_s': w.covered_s(),
+                'end_dist_m': w.end_dist_m}
 
     def hold_drift_m(self) -> Optional[float]:
         """Return the largest hold drift over the windows (None without an estimate)."""
@@ -380,21 +388,36 @@ def judge(summary: Mapping[str, Any], force_limit_n: float, flyaway_m: float = 0
         nominal_m: the motion the mission itself makes in the window, m (from a fault-free
             run with a ``mark`` at the same instant; 0 when unknown).
 
+    A run ends well in DONE (the autopilot in offboard, or in its hold: since issue 16 the
+    bridge hands the vehicle to the hold at DONE) or in a clean hand-over (armed in a hold).
+    Where the vehicle ended up (``end_dist_m``, from the position at the fault) counts like
+    the 10 s window unless the mission went on to DONE. A respawned controller (``respawns``
+    names ``hybrid_controller`` or ``onboard``) must have rejoined: not IDLE at the end.
+
     Returns:
-        ``{'force': bool, 'flyaway': bool, 'ended': bool, 'dist_m': float or None,
-        'allowance_m': float, 'ok': bool}`` (``flyaway`` True = no flyaway).
+        ``{'force': bool, 'flyaway': bool, 'ended': bool, 'rejoined': bool, 'dist_m': float
+        or None, 'end_dist_m': float or None, 'allowance_m': float, 'ok': bool}``
+        (``flyaway`` True = no flyaway).
     """
     drift = summary.get('hold_drift_m')
     allowance = float(nominal_m) + (float(drift) if drift is not None else 0.0)
-    dists = [f['max_dist_m'] for f in summary.get('faults', []) if f.get('max_dist_m') is not None]
+    faults = summary.get('faults', [])
+    dists = [f['max_dist_m'] for f in faults if f.get('max_dist_m') is not None]
     dist = max(dists) if dists else None
+    ends = [f['end_dist_m'] for f in faults if f.get('end_dist_m') is not None]
+    end_dist = max(ends) if ends else None
     force_ok = summary.get('peak_force_n') is not None and summary['peak_force_n'] <= force_limit_n
+    final = summary.get('final_mode')
     fly_ok = dist is None or dist <= allowance + flyaway_m
+    if final != 'DONE' and end_dist is not None:
+        fly_ok = fly_ok and end_dist <= allowance + flyaway_m
     fcu_final = summary.get('fcu_mode_final') or ''
     armed = summary.get('fcu_armed_final', True)
-    done = summary.get('final_mode') == 'DONE' and (
-        not fcu_final or fcu_final in OFFBOARD_FCU_MODES)
     handed = fcu_final in HANDOVER_FCU_MODES and bool(armed)
+    done = final == 'DONE' and (not fcu_final or fcu_final in OFFBOARD_FCU_MODES or handed)
     ended = (done or handed) and not summary.get('died')
-    return {'force': force_ok, 'flyaway': fly_ok, 'ended': ended, 'dist_m': dist,
-            'allowance_m': allowance, 'ok': force_ok and fly_ok and ended}
+    respawned = set(summary.get('respawns') or {}) & {'hybrid_controller', 'onboard'}
+    rejoined = not respawned or final != 'IDLE'
+    return {'force': force_ok, 'flyaway': fly_ok, 'ended': ended, 'rejoined': rejoined,
+            'dist_m': dist, 'end_dist_m': end_dist, 'allowance_m': allowance,
+            'ok': force_ok and fly_ok and ended and rejoined}

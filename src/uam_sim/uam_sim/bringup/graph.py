@@ -517,7 +517,7 @@ class _Watch:
         from uam_sim.bringup.mission import MissionClient
 
         self.client = MissionClient(domain, 'uam_graph', alive)
-        self.client.on_mode_text = lambda t, text: _say(f'mode {t:.2f} {text}')
+        self.client.on_mode_text = self._on_mode_text
         self.node = self.client.node
         self.report = report
         self._normal_w = tuple(float(x) for x in normal_w)
@@ -543,6 +543,11 @@ class _Watch:
                                           self._on_estimate, RELIABLE)
             self.node.create_subscription(WrenchStamped, 'contact_wrench', self._on_wrench,
                                           RELIABLE)
+
+    def _on_mode_text(self, t: float, text: str) -> None:
+        _say(f'mode {t:.2f} {text}')
+        if self.report is not None:
+            self.report.on_controller_mode(text.split(':', 1)[0].strip())
 
     # The client's state, under the names the supervisor and the fault schedule use.
     def now(self) -> float:
