@@ -234,8 +234,9 @@ class FlightAuthority:
                 self.want, self.reason = Flying.OFFBOARD, 'the controller commands'
                 return ''
             self.want = Flying.HOLD
-            self.reason = (f'no cmd/force for {age:.2f} s (failsafe_timeout '
-                           f'{link.config.failsafe_timeout_s:g} s)')
+            # no live figure here: the reason is part of fcu/state's change key
+            self.reason = (f'no cmd/force for failsafe_timeout_s = '
+                           f'{link.config.failsafe_timeout_s:g} s')
             return link.failsafe_mode_name
         if fresh and self.intent and not self._blocked:
             self.want, self.reason = Flying.OFFBOARD, 'the controller commands'
