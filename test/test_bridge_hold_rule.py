@@ -143,6 +143,7 @@ def test_commands_are_flown_in_offboard_at_once(rig, flavour):
     assert thrust_n == pytest.approx(float(np.linalg.norm(r.force)), rel=1e-4)
     assert r.rule.flying is Flying.OFFBOARD and r.rule.want is Flying.OFFBOARD
     assert any('after its first command' in e for e in r.events), r.events
+    assert any("the controller's commands fly" in e for e in r.events), r.events
 
 
 @pytest.mark.parametrize('flavour', FLAVOURS)

@@ -198,6 +198,10 @@ class FlightAuthority:
             req = link.mode_request
             ours = (req is not None and req.mode == mode and now_s - req.sent_s
                     < REQUEST_WINDOW_S and req.result_text not in ('TIMEOUT', 'SUPERSEDED'))
+            if ours and mode == link.offboard_mode and self._first_command_s is not None:
+                self.events.append(f"{mode}: the controller's commands fly, "
+                                   f'{1000.0 * (now_s - self._first_command_s):.0f} ms after '
+                                   'its first command')
             if not ours and mode in self._holds() and self._seen_mode == link.offboard_mode:
                 self._blocked = True
                 self.events.append(f'the autopilot left {self._seen_mode} for {mode} by itself: '
