@@ -18,7 +18,7 @@ from uam_control.config import MissionConfig
 from uam_control.controller import (ControlInput, HANDOVER, HybridController, IDLE,
                                     POSITIONING)
 from uam_control.params import controller_config_from_params, trajectory_from_params
-from uam_control.rejoin import start_mode
+from uam_control.rejoin import knows_the_vehicle, start_mode
 
 
 @pytest.mark.parametrize('state,expected', [
@@ -36,6 +36,14 @@ def test_start_mode_is_handover_only_on_an_armed_vehicle(state, expected):
     assert (out[0] if out else None) == expected
     if out:
         assert out[1].startswith('restarted in flight: the vehicle is armed and in ')
+
+
+@pytest.mark.parametrize('state,knows', [
+    ({'link_alive': True, 'armed': False}, True),
+    ({'link_alive': False, 'armed': False}, False),   # a bridge before its first heartbeat
+    ({'armed': True}, False), ('x', False), (None, False)])
+def test_only_a_state_with_the_autopilot_link_decides(state, knows):
+    assert knows_the_vehicle(state) is knows
 
 
 def test_the_reason_names_the_mode_and_who_flies():
@@ -83,6 +91,10 @@ def test_node_starts_in_handover_on_an_armed_vehicle(rclpy_context, armed):
     h = make_controller(rclpy_context)
     try:
         pub = h.tester.create_publisher(String, 'fcu/state', LATCHED)
+        # a bridge that just started says nothing yet: link down, not armed
+        pub.publish(String(data=json.dumps({'link_alive': False, 'armed': False})))
+        h.spin_for(0.5)
+        assert h.node._fcu_sub is not None and h.node.controller.mode == IDLE
         state = {'link_alive': True, 'autopilot': 'px4', 'armed': armed,
                  'mode': 'AUTO.LOITER' if armed else 'POSCTL',
                  'flying': 'hold' if armed else 'none'}
@@ -115,7 +127,8 @@ def test_node_drops_a_bad_fcu_state(rclpy_context):
         pub = h.tester.create_publisher(String, 'fcu/state', LATCHED)
         pub.publish(String(data='{not json'))
         assert h.spin_until(lambda: h.node.drops.get('bad_fcu_state', 0) == 1)
-        pub.publish(String(data=json.dumps({'armed': True, 'mode': 'AUTO.LOITER'})))
+        pub.publish(String(data=json.dumps({'link_alive': True, 'armed': True,
+                                            'mode': 'AUTO.LOITER'})))
         assert h.spin_until(lambda: h.node.controller.mode == HANDOVER)
         assert not h.got['cmd/force']
     finally:

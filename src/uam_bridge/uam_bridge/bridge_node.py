@@ -40,8 +40,9 @@ timer, and so does this node):
         false -> the intent ends, the hold mode.
     Both answer at once: ``success`` true with ``requested ...`` when the exchange started,
     false when the link is down or another exchange is still pending. The timer sends the
-    COMMAND_LONG (for the intent: the hold request, if the autopilot is not in a hold
-    already), and the COMMAND_ACK's result (or ``no COMMAND_ACK`` after ``ack_timeout_s *
+    COMMAND_LONG (for the intent: once the PX4 pre-stream has run, so that the controller's
+    first command is flown at once; then the hold request, if the autopilot is not in a
+    hold already), and the COMMAND_ACK's result (or ``no COMMAND_ACK`` after ``ack_timeout_s *
     (command_retries + 1)``) goes to the log and to ``command`` in ``fcu/state``, where
     clients wait for it (``uam_sim.bringup.MissionClient``). A deferred service response is
     not used: rclpy 7.1.6's EventsExecutor (the default here) calls an ``async def``
@@ -85,7 +86,7 @@ from std_srvs.srv import SetBool
 
 from uam_bridge.authority import FlightAuthority, Flying
 from uam_bridge.errors import BridgeConfigError
-from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig
+from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM_S
 from uam_bridge.timesync import BootClock
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
@@ -123,6 +124,7 @@ class _Exchange:
     label: str
     offboard: bool                  # the offboard intent (else arm / disarm)
     enable: bool
+    stream_deadline_s: float = math.inf   # the intent: the PX4 pre-stream must be up by then
     ticket: Optional[CommandTicket] = None
     ack_deadline_s: float = math.inf
     sent: bool = False              # the command (or the intent) went out
@@ -303,6 +305,13 @@ class BridgeNode(Node):
             if not self.link.link_alive:
                 self._finish_exchange(False, 'autopilot link down')
                 return
+            if ex.offboard and ex.enable and not self.link.offboard_ready(now):
+                # the intent is taken once PX4 would accept OFFBOARD at once: the
+                # controller's first command must not wait for the 1 s pre-stream
+                if now > ex.stream_deadline_s:
+                    self._finish_exchange(False, 'setpoint stream not established, '
+                                          'offboard intent not taken')
+                return
             ex.sent = True
             ex.ack_deadline_s = now + self._ack_wait_s()
             if not ex.offboard:
@@ -355,8 +364,9 @@ class BridgeNode(Node):
 
     def _on_offboard(self, request: SetBool.Request, response: SetBool.Response):
         enable = bool(request.data)
-        return self._start_exchange(_Exchange('offboard' if enable else 'offboard off', True,
-                                              enable), response)
+        exchange = _Exchange('offboard' if enable else 'offboard off', True, enable,
+                             stream_deadline_s=time.monotonic() + PX4_PRESTREAM_S + 0.5)
+        return self._start_exchange(exchange, response)
 
     # -------------------------------------------------------------- shutdown
     def close_link(self) -> None:

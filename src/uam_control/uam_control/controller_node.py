@@ -13,8 +13,8 @@ Topics (relative names):
     subscribes ``imu`` (sensor_msgs/Imu, LATEST: keep last 1): attitude of base_link in W
         (ENU); ``contact_wrench`` is LATEST too.
     subscribes ``fcu/state`` (std_msgs/String, LATCHED; the bridge's JSON): the first one
-        decides the start mode (``uam_control.rejoin``): the vehicle armed -> HANDOVER
-        ("restarted in flight: ..."), it commands nothing; else IDLE.
+        with ``link_alive`` decides the start mode (``uam_control.rejoin``): the vehicle
+        armed -> HANDOVER ("restarted in flight: ..."), it commands nothing; else IDLE.
     publishes ``cmd/force`` (geometry_msgs/Vector3Stamped, RELIABLE): thrust vector in W,
         N, frame ``world``, stamp = the stamp of the image_moments sample it was computed
         from (see Timer for steps without a sample); nothing in IDLE and TEACH (in TEACH
@@ -94,7 +94,7 @@ from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 mission_config_from_params, MISSION_PARAMETERS,
                                 trajectory_from_params, TRAJECTORY_PARAMETERS,
                                 VEHICLE_GAIN_PARAMETERS, with_tuned_gains)
-from uam_control.rejoin import start_mode
+from uam_control.rejoin import knows_the_vehicle, start_mode
 from uam_control.teach import TeachConfig, Teacher, TeachError
 
 
@@ -287,13 +287,13 @@ class ControllerNode(Node):
 
     # ----- inputs ---------------------------------------------------------------------
     def _on_fcu_state(self, msg: String) -> None:
-        """Decide the start mode on the first fcu/state: armed -> HANDOVER (``rejoin``)."""
+        """Decide the start mode on the first fcu/state with the link: armed -> HANDOVER."""
         try:
             state = json.loads(msg.data)
         except ValueError:
             self._drops.drop('bad_fcu_state', f'fcu/state is not JSON: {msg.data[:40]!r}')
             return
-        if self._fcu_sub is None:
+        if self._fcu_sub is None or not knows_the_vehicle(state):
             return
         self.destroy_subscription(self._fcu_sub)   # only the first one decides
         self._fcu_sub = None

@@ -4,7 +4,8 @@ A ``hybrid_controller`` restarted in flight (``uam-graph --respawn``, launch's
 ``respawn:=true``) must not come back IDLE as if the vehicle stood on the ground, nor take
 the vehicle back by itself. It learns the vehicle's state from the bridge's ``fcu/state``
 (latched: reliable + transient local, so a subscriber that joins late still gets the last
-one) and decides its start mode on the first one it receives (:func:`start_mode`):
+one) and decides its start mode on the first one that knows the vehicle (the bridge hears
+the autopilot: :func:`knows_the_vehicle`) with :func:`start_mode`:
 
 - the vehicle is armed -> HANDOVER, with a reason that says so ("restarted in flight: the
   vehicle is armed and in AUTO.LOITER; the autopilot's hold flies it"). In HANDOVER the
@@ -21,6 +22,16 @@ a vehicle a pilot is flying comes up in HANDOVER too, which is what it should do
 from typing import Any, Mapping, Optional, Tuple
 
 HANDOVER = 'HANDOVER'
+
+
+def knows_the_vehicle(fcu_state: Any) -> bool:
+    """Return True for an ``fcu/state`` that can decide: the bridge hears the autopilot.
+
+    A bridge that has just (re)started publishes its state before the first heartbeat
+    (``link_alive`` false, ``armed`` false): that one says nothing about the vehicle and
+    the decision waits for the next.
+    """
+    return isinstance(fcu_state, Mapping) and fcu_state.get('link_alive') is True
 
 
 def start_mode(fcu_state: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
