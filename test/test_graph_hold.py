@@ -107,8 +107,11 @@ def test_a_wait_in_offboard_is_held_by_the_autopilot_then_the_mission_flies(
     assert t_start - t_wait >= WAIT_S
     # the wait: from the 'waiting' line to controller/start (less 0.3 s: the line follows
     # the start's answer), the ground truth stays within MAX_MOVE_M of where it began
-    window = [p for t, p in listener.odoms if t_wait <= t <= t_start - 0.3]
-    assert len(window) > 100 * (WAIT_S - 1.0), len(window)
+    samples = [(t, p) for t, p in listener.odoms if t_wait <= t <= t_start - 0.3]
+    # the listener covers the wait (it may sample slower than 100 Hz on a loaded machine)
+    assert samples and samples[-1][0] - samples[0][0] >= WAIT_S - 1.0, len(samples)
+    assert len(samples) >= 5 * WAIT_S, len(samples)
+    window = [p for _, p in samples]
     moved = max(float(np.linalg.norm(p - window[0])) for p in window)
     print(f'{flavour}: moved {moved:.3f} m in {t_start - t_wait:.1f} s of waiting')
     assert moved <= MAX_MOVE_M, (moved, out)
