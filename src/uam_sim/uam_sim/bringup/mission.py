@@ -173,7 +173,11 @@ class MissionClient:
         return self._fcu_exchange(self._arm, 'fcu/arm', False, timeout_s)
 
     def offboard(self, enable: bool = True, timeout_s: float = DEFAULT_TIMEOUT_S) -> str:
-        """Enter the offboard mode (or, ``enable`` False, the hold mode); return the result."""
+        """Give the offboard intent (``enable`` False: withdraw it); return the result.
+
+        The autopilot's own hold flies the vehicle until the controller commands; then the
+        bridge switches to offboard by itself (docs/bridge.md, "Who flies").
+        """
         return self._fcu_exchange(self._offboard, 'fcu/offboard', enable, timeout_s)
 
     def start(self, timeout_s: float = DEFAULT_TIMEOUT_S, retry_s: float = 0.2) -> str:
