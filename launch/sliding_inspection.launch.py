@@ -13,7 +13,13 @@ Arguments: those of ``sim.launch.py`` (``namespace``, ``scenario``, ``seed``,
 ``disturbance``, ``camera_delay_frames``, ``actuation``: ``mavlink`` through the bridge and
 the sim's autopilot, the default; ``force``: the sim takes ``cmd/force`` and no bridge
 runs) and of ``vehicle.launch.py`` that make sense in simulation (``composed``,
-``respawn``, ``respawn_delay``, ``rt_priority``, ``cpus``).
+``respawn``, ``respawn_delay``, ``rt_priority``, ``cpus``). With ``respawn:=true`` a vehicle
+node, or the ``onboard`` container, that dies is started again after ``respawn_delay`` s
+(launch_ros' ``respawn``); it rejoins the flight: the controller comes back in HANDOVER, the
+bridge re-reads the autopilot's mode (docs/safety.md). The sim is never respawned: it is
+the world.
+
+    ros2 launch uam_sim sliding_inspection.launch.py respawn:=true respawn_delay:=1.0
 
 ``uam-graph`` also arms, switches to offboard and starts the controller; with ``ros2
 launch`` do it by hand once the nodes are up (mavlink only for the first two); the
@@ -22,6 +28,10 @@ autopilot's hold flies the vehicle until the controller commands (docs/safety.md
     ros2 service call /fcu/arm std_srvs/srv/SetBool "{data: true}"
     ros2 service call /fcu/offboard std_srvs/srv/SetBool "{data: true}"
     ros2 service call /controller/start std_srvs/srv/Trigger
+
+``fcu/offboard`` is the intent: the autopilot's own hold flies the vehicle until the
+controller commands (wait as long as you like between the calls; ``fcu/state`` says
+``"flying": "hold"``), then the bridge switches to offboard at once.
 """
 
 import importlib.util
