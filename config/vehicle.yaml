@@ -10,3 +10,5 @@
     r_v_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]  # virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) in W, rad
     r_c_zyx_rad: [-1.5707963267948966, 0.0, 3.141592653589793]  # camera attitude in base_link (looking down), Rotzyx, rad
     sensor_rotation_zyx_rad: [0.0, 0.0, 0.0]      # force-sensor frame in base_link, Rotzyx, rad (zero: the wrench is in FLU)
+    camera_offset_b_m: [0.0, 0.0, 0.0]            # camera optical centre in base_link, m (tf base_link -> camera_optical)
+    tool_offset_b_m: [0.0, 0.0, -0.35]            # tool tip in base_link, m (tf base_link -> tool_tip, force_sensor)

@@ -35,6 +35,12 @@ class VehicleSettings:
     sensor_rotation_zyx_rad: Vec3T = setting((0.0, 0.0, 0.0), unit='rad',
                                              doc='force-sensor frame in base_link, Rotzyx '
                                                  '(zero: the wrench is in FLU)')
+    camera_offset_b_m: Vec3T = setting((0.0, 0.0, 0.0), lo=-5.0, hi=5.0, unit='m',
+                                       doc='camera optical centre in base_link (the tf '
+                                           'mounting base_link -> camera_optical)')
+    tool_offset_b_m: Vec3T = setting((0.0, 0.0, -0.35), lo=-5.0, hi=5.0, unit='m',
+                                     doc='tool tip in base_link (the tf mountings base_link '
+                                         '-> tool_tip, force_sensor)')
 
     def __post_init__(self) -> None:
         validate(self)

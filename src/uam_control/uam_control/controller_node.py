@@ -19,6 +19,10 @@ Topics (relative names):
     publishes ``controller/mode`` (std_msgs/String, LATCHED): ``'<MODE>: <reason>'`` with
         the core's transition text, at start-up (IDLE) and on every transition.
     publishes ``controller/error`` (geometry_msgs/Vector3Stamped, V): e = q - q*.
+    publishes ``controller/markers`` (visualization_msgs/MarkerArray, LATCHED, 10 Hz,
+        ``uam_common.scene.vehicle_markers``): namespaces ``tool_tip`` (sphere, frame
+        ``tool_tip``), ``contact_force`` (arrow from the tool tip, frame ``force_sensor``,
+        the newest contact_wrench force at 0.02 m/N, stamped as it), ``mode`` (text).
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``hybrid_controller`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates
         (``image_moments`` counts the pairs), cmd/force rate, drops, moments latency.
@@ -75,11 +79,13 @@ from std_srvs.srv import SetBool, Trigger
 
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.geometry import E3, GRAVITY_MPS2, rot_zyx
-from uam_common.ros.conversions import array_to_vector3, sec_to_stamp
+from uam_common.ros.conversions import array_to_vector3, sec_to_stamp, vector3_to_array
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
+from uam_common.ros.viz import marker_array
+from uam_common.scene import vehicle_markers
 from uam_common.settings import from_params, setting
 from uam_common.stamps import MomentPairs, StampGate, StampSettings
 from uam_common.vehicle import vehicle_params
@@ -90,6 +96,7 @@ from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 trajectory_from_params, TRAJECTORY_PARAMETERS,
                                 VEHICLE_GAIN_PARAMETERS, with_tuned_gains)
 from uam_control.teach import TeachConfig, Teacher, TeachError
+from visualization_msgs.msg import MarkerArray
 
 
 @dataclasses.dataclass(frozen=True)
@@ -116,6 +123,8 @@ class ControllerNodeSettings:
     teach_a_star_px2: float = setting(0.0, lo=0.0, hi=1e12, unit='px^2',
                                       doc='a* stored with a taught trajectory (0 = none)')
 
+
+MARKER_PERIOD_S = 0.1    # controller/markers at 10 Hz
 
 PARAMETERS: ParamTable = settings_table(
     VEHICLE_GAIN_PARAMETERS, GAIN_PARAMETERS, MISSION_PARAMETERS, TRAJECTORY_PARAMETERS,
@@ -172,11 +181,12 @@ class ControllerNode(Node):
         self._pub_force = self.create_publisher(Vector3Stamped, 'cmd/force', RELIABLE)
         self._pub_mode = self.create_publisher(String, 'controller/mode', LATCHED)
         self._pub_error = self.create_publisher(Vector3Stamped, 'controller/error', RELIABLE)
+        self._pub_markers = self.create_publisher(MarkerArray, 'controller/markers', LATCHED)
+        self._wrench_s: Optional[Tuple[Any, NDArray]] = None
         # Inputs first: with several messages ready the executor serves them in this order.
         # Sensor inputs keep the newest sample only (a backlog is stale by definition).
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, LATEST)
-        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
-                                 LATEST)
+        self.create_subscription(WrenchStamped, 'contact_wrench', self._on_wrench, LATEST)
         self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
                                  RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
@@ -189,11 +199,21 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.create_timer(self._period_s, self._on_timer)
+        self.create_timer(MARKER_PERIOD_S, self._publish_markers)
         self.mode_text = f'{self.controller.mode}: start-up'
         self._pub_mode.publish(String(data=self.mode_text))
         self.get_logger().info(f'hybrid_controller: m {cfg.mass_kg} kg, {p["trajectory.type"]} '
                                f'trajectory of {trajectory.duration_s:.1f} s, '
                                f'{p["control_rate_hz"]} Hz')
+
+    def _on_wrench(self, msg: WrenchStamped) -> None:
+        self.inputs.on_wrench(msg)
+        self._wrench_s = (msg.header.stamp, vector3_to_array(msg.wrench.force))
+
+    def _publish_markers(self) -> None:
+        stamp, force_s = self._wrench_s if self._wrench_s else (None, None)
+        mode = self.mode_text.split(':', 1)[0]
+        self._pub_markers.publish(marker_array(vehicle_markers(force_s, mode), stamp))
 
     def _mission_for(self, mission: MissionConfig, trajectory: Any) -> MissionConfig:
         """Return ``mission`` approaching the trajectory's start when so configured."""

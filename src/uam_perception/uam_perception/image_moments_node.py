@@ -29,6 +29,13 @@ Topics (relative names; QoS per topic in ``uam_common.ros.qos``):
         valid q.
     publishes ``image_moments/rate`` (geometry_msgs/Vector3Stamped): estimated q_dot (m/s),
         same frame and stamp. The estimator predicts through frames without a tag.
+    publishes ``/tf_static`` (tf2_msgs/TFMessage, transient local, once): the mountings on
+        ``base_link`` of ``camera_optical`` (``camera_offset_b_m``, ``r_c_zyx_rad``),
+        ``tool_tip`` (``tool_offset_b_m``) and ``force_sensor`` (at the tool tip,
+        ``sensor_rotation_zyx_rad``); and ``/tf`` at each ``image_moments`` message (its
+        stamp): ``camera_optical -> virtual_camera`` (R_v in W at the image's attitude) and
+        ``virtual_camera -> tag_seen`` (the tag centroid q, axes of V) while the tag is
+        tracked (``uam_common.scene``).
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``image_moments`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates,
         moments rate, drop counters, corners latency (p50, max).
@@ -69,6 +76,8 @@ from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import camera_info_problem, DropCounter, InputCache
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATEST, RELIABLE
+from uam_common.ros.viz import tf_message, tf_publisher
+from uam_common.scene import mounting_transforms, tag_seen_transform, virtual_camera_transform
 from uam_common.settings import from_params, setting
 from uam_common.stamps import StampGate, StampSettings
 from uam_common.vehicle import vehicle_params
@@ -148,6 +157,11 @@ class ImageMomentsNode(Node):
         self.published = 0
         self._pub_q = self.create_publisher(Vector3Stamped, 'image_moments', RELIABLE)
         self._pub_rate = self.create_publisher(Vector3Stamped, 'image_moments/rate', RELIABLE)
+        self._pub_tf = tf_publisher(self)
+        self._pub_tf_static = tf_publisher(self, static=True)
+        self._pub_tf_static.publish(tf_message(mounting_transforms(
+            self.r_c, p['camera_offset_b_m'], self.r_bs, p['tool_offset_b_m']),
+            self.get_clock().now().to_msg()))
         # Created in this order so that, with several messages ready, the executor hands
         # over the attitude and the model inputs before the corners that need them.
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
@@ -271,6 +285,8 @@ class ImageMomentsNode(Node):
             out.header.frame_id = 'virtual_camera'
             out.vector = array_to_vector3(vec)
             pub.publish(out)
+        self._pub_tf.publish(tf_message(
+            (virtual_camera_transform(r_vc), tag_seen_transform(q)), stamp))
         self.diagnostics.output('image_moments')
         self.published += 1
 

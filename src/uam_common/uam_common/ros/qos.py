@@ -53,6 +53,16 @@ LATCHED = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
+# tf2's own profiles: /tf reliable, keep last 100, volatile; /tf_static reliable, keep last
+# 1, transient local (each publisher sends all of its static transforms in one message).
+TF = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=100,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.VOLATILE)
+
+TF_STATIC = QoSProfile(
+    history=HistoryPolicy.KEEP_LAST, depth=1,
+    reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
 DIAGNOSTICS_TOPIC = '/diagnostics'
 
 # Topic -> the profile its publishers offer, for tools (recorder, graph tests) that need
@@ -73,4 +83,8 @@ TOPIC_QOS = {
     'ground_truth/odom': RELIABLE,
     'fcu/state': LATCHED,
     DIAGNOSTICS_TOPIC: RELIABLE,
+    '/tf': TF,
+    '/tf_static': TF_STATIC,
+    'sim/markers': LATCHED,
+    'controller/markers': LATCHED,
 }

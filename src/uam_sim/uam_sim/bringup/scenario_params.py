@@ -267,6 +267,8 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
         'focal_px': moments.focal_px, 'tag_size_m': moments.tag_size_m,
         'z_star_m': moments.z_star_m, 'r_v_zyx_rad': r_v_zyx, 'r_c_zyx_rad': r_c_zyx,
         'sensor_rotation_zyx_rad': sensor_zyx, 'mass_kg': vehicle_mass,
+        'camera_offset_b_m': [float(x) for x in scn.plant.camera_offset_b],
+        'tool_offset_b_m': [float(x) for x in scn.plant.tool_offset_b],
     }
     gains = {k: v for k, v in ctrl.items()}
     gains['sensor_rotation_zyx_rad'] = sensor_zyx

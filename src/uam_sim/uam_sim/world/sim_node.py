@@ -46,6 +46,14 @@ Topics (relative names):
         mavlink actuation only): the simulated autopilot's own position and velocity
         estimate (noise and drift, ``uam_sim.world.hold``), what its hold modes fly on; at
         ``state_rate_hz``. Tools tell the hold's own drift from it (estimate - truth);
+    publishes ``/tf_static`` (tf2_msgs/TFMessage, once): ``world -> surface`` and
+        ``world -> tag``; ``/tf``: ``world -> base_link``, the ground truth, with the stamps
+        and the pose of ``ground_truth/odom`` (``uam_sim.world.scene``);
+    publishes ``sim/markers`` (visualization_msgs/MarkerArray, LATCHED, every
+        ``MARKER_PERIOD_S`` of plant time): namespaces ``surface``, ``tag``, ``path_flown``
+        (the tool tip every 0.1 s, coloured by the true contact force against the
+        scenario's h*) and ``reference_path`` (the scenario trajectory's p* = p_tag - R_v q*
+        on the surface);
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status ``sim``
         (``uam_common.ros.diagnostics.NodeDiagnostics``): cmd/force rate and latency (force
         mode), image and state rates, drops (bad commands, skipped frames).
@@ -77,7 +85,9 @@ from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_t
                                         sec_to_stamp, vector3_to_array)
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.node import declare_table, ParamTable, run_node
-from uam_common.ros.qos import RELIABLE, SENSOR
+from uam_common.ros.qos import LATCHED, RELIABLE, SENSOR
+from uam_common.ros.viz import marker_array, tf_message, tf_publisher
+from uam_common.scene import BASE_LINK, Transform, WORLD
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 from uam_sim.world.autopilot import SimAutopilot
@@ -85,7 +95,9 @@ from uam_sim.world.hold import ESTIMATE_RANGES, EstimateConfig
 from uam_sim.world.plant import SENSOR_AXES
 from uam_sim.world.realism import Airframe
 from uam_sim.world.scenario import load_scenario
+from uam_sim.world.scene import PathRecorder, reference_path_w, world_markers, world_transforms
 from uam_sim.world.sim_world import ACTUATIONS, default_world, SimWorld, world_from_scenario
+from visualization_msgs.msg import MarkerArray
 
 # name: (default, description, range (lo, hi) or None, read_only); the type is the default's
 PARAMETERS: ParamTable = {
@@ -138,6 +150,9 @@ PARAMETERS: ParamTable = {
     'max_tilt_rad': (0.6, 'force mode: tilt limit of the attitude, rad', (0.01, 1.5), True),
     'imu_topic': ('imu', 'topic of the simulated IMU', None, True),
 }
+
+
+MARKER_PERIOD_S = 0.5       # sim/markers, plant time
 
 
 class SimNodeError(ValueError):
@@ -272,6 +287,7 @@ class SimNode(Node):
         self._estimate_pub = None if self._autopilot is None else self.create_publisher(
             Odometry, 'ground_truth/autopilot_estimate', RELIABLE, event_callbacks=quiet)
         self._info_template = self._camera_info_msg()
+        self._init_scene(p['scenario'])
         self._next_frame_t_s = 0.0
         self._tick_s = 1.0 / p['tick_rate_hz']
         self._state_period_s = 1.0 / min(p['state_rate_hz'], p['tick_rate_hz'])
@@ -310,6 +326,36 @@ class SimNode(Node):
                 self._next_frame_t_s = min(self._next_frame_t_s,
                                            self.plant.t_s + 1.0 / self.camera_rate_hz)
                 self.get_logger().info(f'camera rate now {self.camera_rate_hz:g} Hz')
+
+    def _init_scene(self, scenario: str) -> None:
+        """Publish the static frames; prepare the markers (``uam_sim.world.scene``)."""
+        surface = self.world.plant_config.surface
+        self._tf_pub = tf_publisher(self)
+        self._tf_static_pub = tf_publisher(self, static=True)
+        self._tf_static_pub.publish(tf_message(world_transforms(
+            surface.point_w, surface.normal_w, self.world.tag_center_w, self.world.tag_R_w),
+            self.get_clock().now().to_msg()))
+        self._markers_pub = self.create_publisher(MarkerArray, 'sim/markers', LATCHED)
+        self._path = PathRecorder()
+        self._next_marker_t_s = 0.0
+        self._h_star_n = 5.0
+        self._reference_w = None
+        if scenario:
+            scn = load_scenario(scenario)
+            self._h_star_n = float(scn.controller.get('h_star', [0.0, 0.0, 5.0])[2])
+            self._reference_w = reference_path_w(scn.mission.trajectory, scn.tag_center_w,
+                                                 scn.R_v, surface.point_w, surface.normal_w)
+
+    def _publish_scene(self, stamp) -> None:
+        """Record the tool tip path; publish ``sim/markers`` when due."""
+        st = self.plant.state
+        n = np.asarray(self.world.plant_config.surface.normal_w)
+        self._path.add(st.t_s, self.plant.tool_tip_w(), max(0.0, float(st.f_e_w @ n)))
+        if st.t_s + 1e-9 >= self._next_marker_t_s:
+            self._next_marker_t_s = st.t_s + MARKER_PERIOD_S
+            self._markers_pub.publish(marker_array(world_markers(
+                self.camera.config.tag_size_m, self._path, self._h_star_n, self._reference_w),
+                stamp))
 
     def _camera_info_msg(self) -> CameraInfo:
         info = self.camera.camera_info()
@@ -451,6 +497,10 @@ class SimNode(Node):
         odom.twist.twist.linear = array_to_vector3(st.v_w)
         odom.twist.twist.angular = array_to_vector3(st.R @ st.omega_b)
         self._odom_pub.publish(odom)
+        self._tf_pub.publish(tf_message((Transform(
+            WORLD, BASE_LINK, (float(st.p_w[0]), float(st.p_w[1]), float(st.p_w[2])),
+            (q.w, q.x, q.y, q.z)),), stamp))
+        self._publish_scene(stamp)
         if self._estimate_pub is not None:
             p_est = self._autopilot.estimate_position_w
             v_est = self._autopilot.estimate_velocity_w
