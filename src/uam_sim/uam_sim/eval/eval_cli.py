@@ -4,6 +4,7 @@
              [--seeds K] [--ideal] [--ideal-plant] [--force-sensor xyz|normal] \
              [--window steady|sliding] [--json FILE] [--plots DIR]
     uam-eval --bag DIR [--scenario paper_sim] [--json FILE] [--plots DIR] [--vs DIR2]
+             [--report DIR]
     uam-eval --scenario paper_experiment_a --teach [TRAJ.yaml] [--seed S] [--json FILE]
 
 Prints the table (x, y, z, qx, qy in cm, fez in N; RMSE / STD over the window, stated:
@@ -14,6 +15,9 @@ issue's document (means over seeds when K > 1); ``--plots`` writes PNGs like the
 Figs 4-9 (17-19 with ``--vs``). ``--bag`` first prints the latency of each pipeline stage
 (image stamp to the arrival in the bag of camera/image_raw, tag/corners, image_moments,
 disturbance and cmd/force: p50 / p99 / max in ms) and the images without corners.
+``--plots`` with ``--bag`` adds ``scene_3d.png`` (the 3D scene: surface, tag, paths, force
+arrows); ``--report DIR`` writes the inspection report (``uam_sim.eval.report``: one
+self-contained ``index.html`` and its PNGs).
 ``--teach`` flies the paper's Task A (``uam_sim.eval.teach_run``): teach the scenario's
 path by hand, save it (to TRAJ.yaml if given), repeat it in contact, print the table.
 Ordinary mistakes (unknown scenario, bad bag) print one line and exit 2.
@@ -21,6 +25,7 @@ Ordinary mistakes (unknown scenario, bad bag) print one line and exit 2.
 
 import argparse
 from concurrent.futures import ProcessPoolExecutor
+import os
 import sys
 from typing import Optional, Sequence
 
@@ -63,6 +68,8 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--plots', metavar='DIR', help='write PNG figures into DIR')
     p.add_argument('--bag', metavar='DIR', help='evaluate a recorded run instead')
     p.add_argument('--vs', metavar='DIR2', help='with --bag: a second bag to compare')
+    p.add_argument('--report', metavar='DIR',
+                   help='with --bag: write the inspection report (index.html + PNGs) into DIR')
     p.add_argument('--teach', nargs='?', const='', default=None, metavar='TRAJ',
                    help='Task A: teach by hand, then repeat in contact (taught file to TRAJ)')
     return p
@@ -136,8 +143,23 @@ def _from_bag(ns) -> int:
     scn = load_scenario(ns.scenario)
     print(format_latency(stage_latencies(ns.bag)))     # also for a run too short to evaluate
     arrays, transitions = bag_arrays(ns.bag, scn)
-    metrics = dict(compute_metrics(series_from_arrays(arrays, scn),
-                                   end_trim_s=BAG_END_TRIM_S), seeds=1)
+    try:
+        metrics = dict(compute_metrics(series_from_arrays(arrays, scn),
+                                       end_trim_s=BAG_END_TRIM_S), seeds=1)
+    except MetricsError:
+        if not ns.report:
+            raise
+        metrics = None      # the report still shows the flight, without the table
+    if ns.report:
+        from .report import write_report
+        rep = write_report(ns.report, ns.bag, scn, arrays, transitions, metrics,
+                           PAPER_TABLE_II.get(scn.disturbance_kind))
+        print(f'report: {rep["index"]} ({len(rep["stretches"])} stretches out of band or '
+              f'without contact, force within the band for '
+              f'{100 * rep["in_band_share"]:.1f} % of the {rep["slide_s"]:.1f} s slide)')
+        if metrics is None:
+            print(f'uam-eval: {ns.bag}: no steady sliding window to evaluate', file=sys.stderr)
+            return 1
     title = (f'bag {ns.bag} (scenario {scn.name}), window: sliding after its first 2 s '
              f'to {BAG_END_TRIM_S} s before its end, '
              f't = {metrics["window_s"][0]:.2f}..{metrics["window_s"][1]:.2f} s from the '
@@ -162,6 +184,8 @@ def _from_bag(ns) -> int:
         from .plots import write_plots
         paths = write_plots(arrays, ns.plots, float(scn.controller['h_star'][2]), vs=vs,
                             labels=('bag', 'vs'))
+        from .scene_plot import write_scene_3d
+        paths.append(write_scene_3d(arrays, scn, os.path.join(ns.plots, 'scene_3d.png')))
         print(f'plots: {", ".join(paths)}')
     return 0
 
