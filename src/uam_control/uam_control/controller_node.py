@@ -23,6 +23,9 @@ Topics (relative names):
         ``uam_common.scene.vehicle_markers``): namespaces ``tool_tip`` (sphere, frame
         ``tool_tip``), ``contact_force`` (arrow from the tool tip, frame ``force_sensor``,
         the newest contact_wrench force at 0.02 m/N, stamped as it), ``mode`` (text).
+    publishes ``controller/force`` and ``controller/force_reference``
+        (geometry_msgs/Vector3Stamped, V, N, 10 Hz, for plots): the contact force the tool
+        applies, h = -R_v^T f_e_w, and h*.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``hybrid_controller`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates
         (``image_moments`` counts the pairs), cmd/force rate, drops, moments latency.
@@ -182,6 +185,9 @@ class ControllerNode(Node):
         self._pub_mode = self.create_publisher(String, 'controller/mode', LATCHED)
         self._pub_error = self.create_publisher(Vector3Stamped, 'controller/error', RELIABLE)
         self._pub_markers = self.create_publisher(MarkerArray, 'controller/markers', LATCHED)
+        self._pub_h = self.create_publisher(Vector3Stamped, 'controller/force', RELIABLE)
+        self._pub_h_star = self.create_publisher(Vector3Stamped, 'controller/force_reference',
+                                                 RELIABLE)
         self._wrench_s: Optional[Tuple[Any, NDArray]] = None
         # Inputs first: with several messages ready the executor serves them in this order.
         # Sensor inputs keep the newest sample only (a backlog is stale by definition).
@@ -199,7 +205,7 @@ class ControllerNode(Node):
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.create_timer(self._period_s, self._on_timer)
-        self.create_timer(MARKER_PERIOD_S, self._publish_markers)
+        self.create_timer(MARKER_PERIOD_S, self._publish_viz)
         self.mode_text = f'{self.controller.mode}: start-up'
         self._pub_mode.publish(String(data=self.mode_text))
         self.get_logger().info(f'hybrid_controller: m {cfg.mass_kg} kg, {p["trajectory.type"]} '
@@ -210,10 +216,19 @@ class ControllerNode(Node):
         self.inputs.on_wrench(msg)
         self._wrench_s = (msg.header.stamp, vector3_to_array(msg.wrench.force))
 
-    def _publish_markers(self) -> None:
+    def _publish_viz(self) -> None:
+        """Publish the markers and the force against h* (10 Hz; for viewers and plots)."""
         stamp, force_s = self._wrench_s if self._wrench_s else (None, None)
         mode = self.mode_text.split(':', 1)[0]
         self._pub_markers.publish(marker_array(vehicle_markers(force_s, mode), stamp))
+        cfg = self.controller.config
+        now = self.get_clock().now().to_msg()
+        h = -(np.asarray(cfg.r_v).T @ self.inputs.f_e_w())
+        for pub, vec in ((self._pub_h, h), (self._pub_h_star, cfg.h_star_n)):
+            out = Vector3Stamped(vector=array_to_vector3(vec))
+            out.header.stamp = now
+            out.header.frame_id = 'virtual_camera'
+            pub.publish(out)
 
     def _mission_for(self, mission: MissionConfig, trajectory: Any) -> MissionConfig:
         """Return ``mission`` approaching the trajectory's start when so configured."""

@@ -15,6 +15,8 @@ Topics (relative names):
         (x = u px, y = v px, z = 0) in cv2.aruco order (top-left, top-right, bottom-right,
         bottom-left of the marker bitmap); header = the image header (stamp and frame_id).
         Nothing is published for a frame without the tag.
+    publishes ``tag/corners_marker`` (visualization_msgs/ImageMarker, RELIABLE): the same
+        corners as a polygon over the image (for image viewers; image header).
     publishes ``tag/debug_image`` (sensor_msgs/Image mono8, SENSOR QoS) when
         ``publish_debug_image`` is true and someone subscribes: the frame with the corners.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
@@ -52,11 +54,13 @@ from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import camera_info_problem, DropCounter
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATEST, RELIABLE, SENSOR
+from uam_common.ros.viz import corners_image_marker
 from uam_common.settings import from_params, setting
 from uam_common.stamps import StampGate, StampSettings
 from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
 from uam_perception.image_codec import (decode_gray, encode_mono8, ImageSizeError,
                                         UnsupportedEncodingError)
+from visualization_msgs.msg import ImageMarker
 
 
 @dataclass(frozen=True)
@@ -99,6 +103,7 @@ class TagDetectorNode(Node):
         self.images = 0
         self.published = 0
         self._pub = self.create_publisher(PolygonStamped, 'tag/corners', RELIABLE)
+        self._pub_marker = self.create_publisher(ImageMarker, 'tag/corners_marker', RELIABLE)
         self._pub_debug = self.create_publisher(Image, 'tag/debug_image', SENSOR) \
             if self._debug else None
         self.create_subscription(Image, 'camera/image_raw', self._on_image, LATEST)
@@ -146,6 +151,7 @@ class TagDetectorNode(Node):
             self._pub.publish(out)
             self.diagnostics.output('tag/corners')
             self.published += 1
+            self._pub_marker.publish(corners_image_marker(corners, msg.header))
         if self._pub_debug is not None and self._pub_debug.get_subscription_count() > 0:
             self._pub_debug.publish(self._debug_image(msg, gray, corners))
 

@@ -87,4 +87,7 @@ TOPIC_QOS = {
     '/tf_static': TF_STATIC,
     'sim/markers': LATCHED,
     'controller/markers': LATCHED,
+    'controller/force': RELIABLE,
+    'controller/force_reference': RELIABLE,
+    'tag/corners_marker': RELIABLE,
 }

@@ -11,12 +11,12 @@ from builtin_interfaces.msg import Duration, Time
 from geometry_msgs.msg import Point, TransformStamped
 from rclpy.node import Node
 from rclpy.publisher import Publisher
-from std_msgs.msg import ColorRGBA
+from std_msgs.msg import ColorRGBA, Header
 from tf2_msgs.msg import TFMessage
 
 from uam_common.ros.qos import TF, TF_STATIC
 from uam_common.scene import MarkerSpec, Transform
-from visualization_msgs.msg import Marker, MarkerArray
+from visualization_msgs.msg import ImageMarker, Marker, MarkerArray
 
 TF_TOPIC = '/tf'
 TF_STATIC_TOPIC = '/tf_static'
@@ -76,3 +76,24 @@ def marker_array(specs: Iterable[MarkerSpec], stamp: Optional[Time]) -> MarkerAr
     """Return a ``MarkerArray`` of the specs, all stamped ``stamp`` (None: zero)."""
     stamp = Time() if stamp is None else stamp
     return MarkerArray(markers=[marker_msg(s, stamp) for s in specs])
+
+
+CORNERS_COLOR = (0.1, 1.0, 0.2, 1.0)
+
+
+def corners_image_marker(corners_px, header: Header) -> ImageMarker:
+    """Return the detected tag outline as an ``ImageMarker`` polygon (pixels, image header).
+
+    Image viewers (Foxglove's Image panel, rqt) draw it over the frame of the same stamp.
+    """
+    m = ImageMarker()
+    m.header = header
+    m.ns = 'tag_corners'
+    m.type = ImageMarker.POLYGON
+    m.action = ImageMarker.ADD
+    m.scale = 2.0
+    m.outline_color = _color(CORNERS_COLOR)
+    m.filled = 0
+    m.lifetime = Duration(sec=0, nanosec=200_000_000)
+    m.points = [Point(x=float(u), y=float(v), z=0.0) for u, v in corners_px]
+    return m
