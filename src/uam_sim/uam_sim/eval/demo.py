@@ -3,8 +3,9 @@
 1. ``uam-graph --scenario paper_sim --isolated --bag OUT/bag``: every node as its own
    process over DDS on a private domain, flying through the MAVLink bridge and the
    simulated autopilot, recorded into a rosbag2 (MCAP) bag;
-2. ``uam-eval --bag OUT/bag --plots OUT/plots``: the paper's table of that bag and its
-   figures.
+2. ``uam-eval --bag OUT/bag --plots OUT/plots --report OUT/report``: the paper's table of
+   that bag, its figures (with ``scene_3d.png``, the flight in 3D) and the inspection report
+   (``OUT/report/index.html``, one self-contained page).
 
 ``--headless`` runs the single-process evaluation (``uam-eval``) instead of the graph.
 """
@@ -52,7 +53,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
         print(f'uam-demo: uam-graph exited with {rc}', file=sys.stderr)
         return rc
     cmd = [_exe('uam-eval'), '--bag', bag, '--scenario', ns.scenario, '--plots', plots,
-           '--json', os.path.join(ns.out, 'bag_metrics.json')]
+           '--json', os.path.join(ns.out, 'bag_metrics.json'),
+           '--report', os.path.join(ns.out, 'report')]
     print('$ ' + ' '.join(cmd), flush=True)
     return subprocess.call(cmd)
 
