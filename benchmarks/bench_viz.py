@@ -6,7 +6,9 @@
      ``virtual_camera -> tag_seen``;
    - sim, per state sample (100 Hz): ``/tf`` ``world -> base_link`` and the path recorder;
    - hybrid_controller, 10 Hz: ``controller/markers`` (3 markers);
-   - sim, 2 Hz: ``sim/markers`` with a 600-point path (one minute at 10 Hz).
+   - sim, 2 Hz: ``sim/markers`` with a 600-point path (one minute at 10 Hz), rebuilt
+     from its specs and as the sim sends it (``GrowingMarkers``: points converted once);
+   - sim, 10 Hz: one path sample appended.
 2. ``uam-eval --bag B --report DIR`` (its wall time, the page's size) and a screenshot of
    ``DIR/index.html`` by headless Chromium (Debian's ``chromium``; absent: said, skipped),
    written to ``DIR/screenshot.png`` for a person to look at.
@@ -52,7 +54,7 @@ def publish_costs(calls: int) -> None:
     from tf2_msgs.msg import TFMessage
     from uam_common.geometry import rot_zyx
     from uam_common.ros.qos import LATCHED, TF
-    from uam_common.ros.viz import marker_array, tf_message, tf_publisher
+    from uam_common.ros.viz import GrowingMarkers, marker_array, tf_message, tf_publisher
     from uam_common.scene import (tag_seen_transform, Transform, vehicle_markers,
                                   virtual_camera_transform)
     from uam_sim.world.scene import PathRecorder, world_markers
@@ -92,9 +94,14 @@ def publish_costs(calls: int) -> None:
         for k in range(600):
             long_path.add(0.1 * k, (0.001 * k, 0.0, 0.0), 5.0)
         ref = np.zeros((200, 3))
-        print('  sim sim/markers (600-point path), 2 Hz:       ' + _timed(
-            lambda: sim_markers_pub.publish(marker_array(
-                world_markers(0.1, long_path, 5.0, ref), stamp)), max(50, calls // 20)))
+        specs = world_markers(0.1, long_path, 5.0, ref)
+        print('  sim/markers rebuilt (600-point path):         ' + _timed(
+            lambda: sim_markers_pub.publish(marker_array(specs, stamp)), max(50, calls // 20)))
+        scene = GrowingMarkers(specs)
+        print('  sim/markers as the sim sends it, 2 Hz:        ' + _timed(
+            lambda: sim_markers_pub.publish(scene.stamped(stamp)), max(50, calls // 20)))
+        print('  sim path sample appended, 10 Hz:              ' + _timed(
+            lambda: scene.extend('path_flown', (tip,), ((0.0, 1.0, 0.0, 1.0),)), calls))
     finally:
         node.destroy_node()
         ctx.try_shutdown()

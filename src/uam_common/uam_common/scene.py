@@ -32,7 +32,7 @@ from typing import List, Optional, Sequence, Tuple
 import numpy as np
 from numpy.typing import NDArray
 
-from uam_common.geometry import rot_to_quat
+from uam_common.geometry import quat_to_rot, rot_to_quat
 
 WORLD = 'world'
 BASE_LINK = 'base_link'
@@ -74,12 +74,8 @@ class Transform:
 
     def matrix(self) -> NDArray:
         """Return the 4x4 homogeneous transform (parent <- child)."""
-        w, x, y, z = self.rotation_wxyz
-        R = np.array([[1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)],
-                      [2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)],
-                      [2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)]])
         T = np.eye(4)
-        T[:3, :3] = R
+        T[:3, :3] = quat_to_rot(self.rotation_wxyz)
         T[:3, 3] = self.translation
         return T
 

@@ -78,6 +78,37 @@ def marker_array(specs: Iterable[MarkerSpec], stamp: Optional[Time]) -> MarkerAr
     return MarkerArray(markers=[marker_msg(s, stamp) for s in specs])
 
 
+class GrowingMarkers:
+    """A ``MarkerArray`` built once whose line strips grow in place.
+
+    Building a message point by point costs ~10 us per point in Python: a path of a few
+    hundred points rebuilt at every publication stalled the simulator's tick for 16 ms.
+    Here each point is converted once, when it is added; a publication only re-stamps the
+    markers and serializes them. A strip longer than ``max_points`` loses its oldest half.
+    """
+
+    def __init__(self, specs: Iterable[MarkerSpec], max_points: int = 6000) -> None:
+        self.msg = marker_array(specs, None)
+        self._by_ns = {m.ns: m for m in self.msg.markers}
+        self.max_points = int(max_points)
+
+    def extend(self, ns: str, points, colors=()) -> None:
+        """Append points (m) and, optionally, one colour per point to marker ``ns``."""
+        m = self._by_ns[ns]
+        m.points.extend(Point(x=float(p[0]), y=float(p[1]), z=float(p[2])) for p in points)
+        m.colors.extend(_color(c) for c in colors)
+        if len(m.points) > self.max_points:
+            cut = len(m.points) // 2
+            del m.points[:cut]
+            del m.colors[:min(cut, len(m.colors))]
+
+    def stamped(self, stamp: Time) -> MarkerArray:
+        """Return the array with every marker stamped ``stamp`` (the same object)."""
+        for m in self.msg.markers:
+            m.header.stamp = stamp
+        return self.msg
+
+
 CORNERS_COLOR = (0.1, 1.0, 0.2, 1.0)
 
 

@@ -88,16 +88,15 @@ class PathRecorder:
 
 def world_markers(tag_size_m: float, path: PathRecorder, h_star_n: float,
                   reference_w: Optional[NDArray] = None) -> List[MarkerSpec]:
-    """Return the simulator's markers: surface, tag, path flown, reference path."""
+    """Return the simulator's markers: surface, tag, path flown (``path`` so far), reference."""
     s = SURFACE_PATCH_M
     out = [MarkerSpec(NS_SURFACE, CUBE, SURFACE, (s, s, 0.004), (0.55, 0.55, 0.6, 0.6),
                       position=(0.0, 0.0, -0.002)),
            MarkerSpec(NS_TAG, CUBE, TAG, (tag_size_m, tag_size_m, 0.002), (0.0, 0.0, 0.0, 1.0),
                       position=(0.0, 0.0, 0.001))]
-    if len(path.points) >= 2:
-        out.append(MarkerSpec(NS_PATH_FLOWN, LINE_STRIP, WORLD, (0.004, 0.0, 0.0),
-                              (1.0, 1.0, 1.0, 1.0), points=tuple(path.points),
-                              colors=tuple(force_color(f, h_star_n) for f in path.forces)))
+    out.append(MarkerSpec(NS_PATH_FLOWN, LINE_STRIP, WORLD, (0.004, 0.0, 0.0),
+                          (1.0, 1.0, 1.0, 1.0), points=tuple(path.points),
+                          colors=tuple(force_color(f, h_star_n) for f in path.forces)))
     if reference_w is not None and len(reference_w) >= 2:
         out.append(MarkerSpec(NS_REFERENCE_PATH, LINE_STRIP, WORLD, (0.003, 0.0, 0.0),
                               (1.0, 0.85, 0.0, 1.0),

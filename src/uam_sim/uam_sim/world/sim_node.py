@@ -86,8 +86,8 @@ from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_t
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.node import declare_table, ParamTable, run_node
 from uam_common.ros.qos import LATCHED, RELIABLE, SENSOR
-from uam_common.ros.viz import marker_array, tf_message, tf_publisher
-from uam_common.scene import BASE_LINK, Transform, WORLD
+from uam_common.ros.viz import GrowingMarkers, tf_message, tf_publisher
+from uam_common.scene import BASE_LINK, force_color, NS_PATH_FLOWN, Transform, WORLD
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 from uam_sim.world.autopilot import SimAutopilot
@@ -339,23 +339,27 @@ class SimNode(Node):
         self._path = PathRecorder()
         self._next_marker_t_s = 0.0
         self._h_star_n = 5.0
-        self._reference_w = None
+        reference_w = None
         if scenario:
             scn = load_scenario(scenario)
             self._h_star_n = float(scn.controller.get('h_star', [0.0, 0.0, 5.0])[2])
-            self._reference_w = reference_path_w(scn.mission.trajectory, scn.tag_center_w,
-                                                 scn.R_v, surface.point_w, surface.normal_w)
+            reference_w = reference_path_w(scn.mission.trajectory, scn.tag_center_w, scn.R_v,
+                                           surface.point_w, surface.normal_w)
+        self._scene = GrowingMarkers(world_markers(self.camera.config.tag_size_m, self._path,
+                                                   self._h_star_n, reference_w),
+                                     max_points=self._path.points.maxlen)
 
     def _publish_scene(self, stamp) -> None:
         """Record the tool tip path; publish ``sim/markers`` when due."""
         st = self.plant.state
         n = np.asarray(self.world.plant_config.surface.normal_w)
-        self._path.add(st.t_s, self.plant.tool_tip_w(), max(0.0, float(st.f_e_w @ n)))
+        force_n = max(0.0, float(st.f_e_w @ n))
+        tip = self.plant.tool_tip_w()
+        if self._path.add(st.t_s, tip, force_n):
+            self._scene.extend(NS_PATH_FLOWN, (tip,), (force_color(force_n, self._h_star_n),))
         if st.t_s + 1e-9 >= self._next_marker_t_s:
             self._next_marker_t_s = st.t_s + MARKER_PERIOD_S
-            self._markers_pub.publish(marker_array(world_markers(
-                self.camera.config.tag_size_m, self._path, self._h_star_n, self._reference_w),
-                stamp))
+            self._markers_pub.publish(self._scene.stamped(stamp))
 
     def _camera_info_msg(self) -> CameraInfo:
         info = self.camera.camera_info()
