@@ -8,7 +8,8 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 PKGS := src/uam_common src/uam_perception src/uam_control src/uam_bridge src/uam_bag src/uam_sim
 PKG_FILES := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
-INTERFACE_FILES := $(wildcard interfaces/*/package.xml interfaces/*/CMakeLists.txt interfaces/*/msg/*.msg)
+INTERFACE_FILES := $(wildcard interfaces/*/package.xml interfaces/*/CMakeLists.txt \
+                   interfaces/*/msg/*.msg interfaces/*/srv/*.srv)
 DEMO_OUT ?= demo_out
 
 .PHONY: all setup demo test lint bench clean
