@@ -136,7 +136,7 @@ def test_uam_eval_bag_cli_writes_table_json_and_plots(run_and_bag, tmp_path, cap
     assert set(COLUMNS) <= set(doc) and doc['seeds'] == 1
     assert sorted(p.name for p in plots.glob('*.png')) == sorted(
         ['contact_force.png', 'corners_px.png', 'moments.png', 'observer.png', 'path_3d.png',
-         'positions.png'])                             # corners_px: the bag has tag/corners
+         'positions.png', 'scene_3d.png'])             # corners_px: the bag has tag/corners
     text = capsys.readouterr().out
     assert '| bag' in text and '| vs' in text
     assert 'latency from the image stamp' in text and 'images without corners: ' in text
