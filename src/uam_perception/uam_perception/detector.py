@@ -30,6 +30,23 @@ a straight line is fitted to the crossings (total least squares) and adjacent li
 intersected. Under a pinhole projection the edges are straight and a symmetric blur does
 not move the mid-level crossing, so the result is unbiased. Markers with cells below
 2.5 px keep cv2.aruco's corners.
+
+The image edge: cv2.aruco's ``minDistanceToBorder`` (3 px by default) is set to 0 here: on
+paper_sim renders the default lost every tag whose nearest corner lay within about 1.5
+cells of the border (7-30 px; 15 of 400 random frames), all of which are found without
+it. The edge refinement samples only pixels inside the image: a normal whose white side
+runs off the image takes the white level of the tag's other normals, and one whose
+crossing is not inside the image is left out.
+
+No guessed corners: an edge whose crossings are too few (fewer than ``min_edge_frac`` of
+``edge_samples``) or not on a straight line (after dropping crossings more than
+``_OUTLIER_PX`` off the fitted line, e.g. where the tool hides part of the edge) is not
+refined from cv2.aruco's corners but refused, and the frame is a miss whose reason is in
+``last_reason``: ``'occluded'`` (an edge hidden inside the image), ``'at_edge'`` (a corner
+or an edge outside the image), ``'left_image'`` (nothing found and the track was within a
+cell of the border), ``'lost'`` (nothing found, the track was inside the image: hidden,
+blurred or gone), ``'not_found'`` (nothing found, no track), ``'bad_frame'``. The counts are
+``lost_reasons``.
 """
 
 from dataclasses import dataclass
@@ -59,6 +76,13 @@ _MAX_UNDECODED = 8
 # The confirmation window: the marker's bounding box grown by this many cells (the quiet
 # zone and more) plus a pad (see TagDetector.__init__).
 _WINDOW_CELLS = 2.5
+
+# Edge refinement: a crossing further than this from its edge's fitted line is dropped and
+# the line fitted again (the crossings scatter by ~0.05 px with 3 grey levels of noise; one
+# near an occluder or a blurred-in dark blob is off by a pixel or more).
+_OUTLIER_PX = 0.6
+# The reasons of a miss (see the module doc), in the order of ``lost_reasons``.
+LOST_REASONS = ('occluded', 'at_edge', 'left_image', 'lost', 'not_found', 'bad_frame')
 
 _NEXT = np.array([1, 2, 3, 0])
 _PREV = np.array([3, 0, 1, 2])
@@ -110,6 +134,9 @@ class DetectorConfig:
             px, odd, [3, 99] (one pass: 2-3x faster; a miss falls back to the full search).
         reacquire_decimation: shrink factor of the reacquisition search, integer [1, 8];
             1 turns it off (a lost track is searched in the full frame at once).
+        min_edge_frac: the smallest fraction of the ``edge_samples`` crossings an edge must
+            keep on its line to be refined, [0.1, 1]; fewer: the detection is refused as
+            occluded or at the edge instead of falling back to cv2.aruco's corners.
         reacquire_thresh_win_px: the single adaptive-threshold window of the reacquisition
             search, in decimated px, odd, [3, 99] (3 found as many tags as 5 or 7 in
             renders with noise up to 12 grey levels and blur up to 1.5 px, at a quarter of
@@ -123,6 +150,9 @@ class DetectorConfig:
                           doc='corner refinement: edge | none | subpix | contour | apriltag')
     edge_samples: int = setting(12, lo=3, hi=100,
                                 doc='normals sampled per edge by the edge refinement')
+    min_edge_frac: float = setting(0.34, lo=0.1, hi=1.0,
+                                   doc='smallest fraction of an edge\'s crossings on its line '
+                                       '(fewer: refused as occluded, not guessed)')
     subpix_win_px: int = setting(4, lo=1, hi=20, unit='px',
                                  doc='half window of the sub-pixel refinement')
     roi_margin_px: float = setting(24.0, lo=0.0, hi=1000.0, unit='px',
@@ -178,8 +208,11 @@ class TagDetector:
     in the tracking region), ``decimated_searches`` and ``decimated_hits`` (reacquisition
     searches run and found, see the module doc), ``full_searches`` (full-resolution searches
     of the whole frame), ``wrong_id`` (markers of another id seen at full resolution),
-    ``bad_frames`` (images refused as malformed), ``edge_fallbacks``. ``last_path`` names
-    the path of the last detection: 'roi', 'decimated', 'full', or ``None`` for a miss.
+    ``bad_frames`` (images refused as malformed), ``edge_fallbacks`` (small markers that
+    kept cv2.aruco's corners), ``lost_reasons`` (misses by reason, ``LOST_REASONS``).
+    ``last_path`` names the path of the last detection: 'roi', 'decimated', 'full', or
+    ``None`` for a miss; ``last_reason`` the reason of the last miss (module doc), ``None``
+    for a detection.
     """
 
     def __init__(self, config: DetectorConfig = DetectorConfig()) -> None:
@@ -195,6 +228,7 @@ class TagDetector:
         params.adaptiveThreshWinSizeMin = int(config.thresh_win_px[0])
         params.adaptiveThreshWinSizeMax = int(config.thresh_win_px[1])
         params.adaptiveThreshWinSizeStep = 10
+        params.minDistanceToBorder = 0   # see the module doc: the image edge
         self._detector = cv2.aruco.ArucoDetector(dictionary, params)
         roi_params = cv2.aruco.DetectorParameters()
         roi_params.cornerRefinementMethod = params.cornerRefinementMethod
@@ -203,14 +237,13 @@ class TagDetector:
         roi_params.cornerRefinementMaxIterations = params.cornerRefinementMaxIterations
         roi_params.adaptiveThreshWinSizeMin = int(config.roi_thresh_win_px)
         roi_params.adaptiveThreshWinSizeMax = int(config.roi_thresh_win_px)
+        roi_params.minDistanceToBorder = 0
         self._roi_detector = cv2.aruco.ArucoDetector(dictionary, roi_params)
         small_params = cv2.aruco.DetectorParameters()
         small_params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
         small_params.adaptiveThreshWinSizeMin = int(config.reacquire_thresh_win_px)
         small_params.adaptiveThreshWinSizeMax = int(config.reacquire_thresh_win_px)
-        # cv2.aruco's minDistanceToBorder (3 px) stays in the full-resolution confirmation;
-        # the locator uses 1 decimated px so that it keeps tags within 3 d px of the border.
-        small_params.minDistanceToBorder = 1
+        small_params.minDistanceToBorder = 0
         self._small_detector = cv2.aruco.ArucoDetector(dictionary, small_params)
         # The full search's settings for the confirmation window, its smallest perimeter
         # rescaled per window to the whole frame's in px (cv2.aruco's is relative to the
@@ -221,14 +254,13 @@ class TagDetector:
         for name in ('cornerRefinementMethod', 'cornerRefinementWinSize',
                      'cornerRefinementMinAccuracy', 'cornerRefinementMaxIterations',
                      'adaptiveThreshWinSizeMin', 'adaptiveThreshWinSizeMax',
-                     'adaptiveThreshWinSizeStep'):
+                     'adaptiveThreshWinSizeStep', 'minDistanceToBorder'):
             setattr(self._window_params, name, getattr(params, name))
         self._window_detector = cv2.aruco.ArucoDetector(dictionary, self._window_params)
         self._min_perimeter_rate = float(params.minMarkerPerimeterRate)
         # Confirmation window of a reacquired marker: _WINDOW_CELLS cells plus this pad:
         # the guess's error (2 decimated px), half the largest threshold window (so the
-        # threshold image around the marker is the whole frame's) and cv2.aruco's
-        # minDistanceToBorder (3 px) with 2 px to spare. On 261 random paper_sim frames
+        # threshold image around the marker is the whole frame's) and 5 px to spare. On 261 random paper_sim frames
         # 2 cells gave the same result and 1.5 cells lost one tag.
         self._window_pad_px = 2.0 * config.reacquire_decimation + \
             config.thresh_win_px[1] // 2 + 5.0
@@ -248,6 +280,9 @@ class TagDetector:
         self.wrong_id = 0
         self.bad_frames = 0
         self.last_path: Optional[str] = None
+        self.last_reason: Optional[str] = None
+        self.lost_reasons: Dict[str, int] = {r: 0 for r in LOST_REASONS}
+        self._refused: Optional[str] = None
 
     @property
     def stats(self) -> Dict[str, int]:
@@ -260,15 +295,37 @@ class TagDetector:
         """Forget the tracked corners (the next frame is searched without a track)."""
         self._last = None
 
-    def _refine_edges(self, gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
-        """Return corners refined by fitting the four outer edges (see the module doc)."""
+    def _fit_lines(self, q: np.ndarray, ok: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+        """Return the total-least-squares line of each edge: centroids (4, 2), directions (4, 2).
+
+        ``q`` (4, S, 2) are the crossings, ``ok`` (4, S) the ones to use (>= 2 per edge).
+        """
+        w = ok.astype(np.float64)
+        counts = ok.sum(axis=1)
+        c = (q * w[..., None]).sum(axis=1) / counts[:, None]
+        r = (q - c[:, None, :]) * w[..., None]
+        sxx = (r[..., 0] ** 2).sum(axis=1)
+        syy = (r[..., 1] ** 2).sum(axis=1)
+        sxy = (r[..., 0] * r[..., 1]).sum(axis=1)
+        ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
+        return c, np.column_stack([np.cos(ang), np.sin(ang)])
+
+    def _refine_edges(self, gray: np.ndarray,
+                      pts: np.ndarray) -> Tuple[Optional[np.ndarray], Optional[str]]:
+        """Return ``(corners, None)`` refined by fitting the four outer edges (module doc).
+
+        Returns ``(None, reason)`` with ``reason`` ``'occluded'`` or ``'at_edge'`` when an
+        edge keeps too few crossings on its line or a corner falls outside ``gray``, and
+        cv2.aruco's corners ``(pts, None)`` for markers with cells under 2.5 px.
+        """
         b = pts[_NEXT]
         ab = b - pts
         length = np.sqrt((ab * ab).sum(axis=1))
         cell = float(length.mean()) / self._cells
         if cell < 2.5 or np.any(length < 1e-6):
             self.edge_fallbacks += 1
-            return pts
+            return pts, None
+        h, w = gray.shape
         reach = min(0.7 * cell, 6.0)
         d = ab / length[:, None]
         normal = np.column_stack([d[:, 1], -d[:, 0]])
@@ -279,11 +336,21 @@ class TagDetector:
         n_s, n_m = self._edge_t.size, offs.size
         samp = base[:, :, None, :] + offs[None, None, :, None] * normal[:, None, None, :]
         maps = samp.reshape(4 * n_s, n_m, 2).astype(np.float32)
+        inside = ((maps[..., 0] >= 0.0) & (maps[..., 0] <= w - 1) & (maps[..., 1] >= 0.0)
+                  & (maps[..., 1] <= h - 1))
         prof = cv2.remap(gray, maps, None, cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
         half = n_m // 2
-        lo = prof[:, :half].min(axis=1)
-        hi = prof[:, half + 1:].max(axis=1)
+        lo = np.where(inside[:, :half], prof[:, :half], np.inf).min(axis=1)
+        hi = np.where(inside[:, half + 1:], prof[:, half + 1:], -np.inf).max(axis=1)
+        # A normal whose white (or dark) side lies off the image takes the other normals'
+        # level; the crossing itself must still be inside the image (below).
+        for level in (lo, hi):
+            known = np.isfinite(level)
+            if not np.all(known):
+                if np.count_nonzero(known) < 3:
+                    return None, 'at_edge'
+                level[~known] = np.median(level[known])
         mid = 0.5 * (lo + hi)
         above = prof >= mid[:, None]
         # First index from the dark side at which the profile reaches the mid level.
@@ -291,36 +358,50 @@ class TagDetector:
         rows = np.arange(idx.size)
         i1 = np.maximum(idx, 1)
         v0, v1 = prof[rows, i1 - 1], prof[rows, i1]
-        ok = ((hi - lo > 20.0) & (idx > 0) & (v1 > v0)).reshape(4, n_s)
-        counts = ok.sum(axis=1)
-        if np.any(counts < 3):
-            self.edge_fallbacks += 1
-            return pts
+        in_img = (inside[rows, i1] & inside[rows, i1 - 1]).reshape(4, n_s)
+        ok = ((hi - lo > 20.0) & (idx > 0) & (v1 > v0)).reshape(4, n_s) & in_img
         frac = (mid - v0) / np.maximum(v1 - v0, 1e-9)
         o_edge = (offs[i1 - 1] + frac * (offs[1] - offs[0])).reshape(4, n_s)
-        # Total-least-squares line per edge: centroid + principal direction (closed form).
         q = base + o_edge[..., None] * normal[:, None, :]  # (4, S, 2)
-        w = ok.astype(np.float64)
-        c = (q * w[..., None]).sum(axis=1) / counts[:, None]
-        r = (q - c[:, None, :]) * w[..., None]
-        sxx = (r[..., 0] ** 2).sum(axis=1)
-        syy = (r[..., 1] ** 2).sum(axis=1)
-        sxy = (r[..., 0] * r[..., 1]).sum(axis=1)
-        ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-        t = np.column_stack([np.cos(ang), np.sin(ang)])
+        need = max(3, int(math.ceil(self.config.min_edge_frac * n_s)))
+
+        def refused(keep: np.ndarray) -> Optional[str]:
+            short = keep.sum(axis=1) < need
+            if not np.any(short):
+                return None
+            # An edge that lost its crossings off the image is at the edge, else hidden.
+            return 'at_edge' if np.any(short & ~in_img.all(axis=1)) else 'occluded'
+
+        why = refused(ok)
+        if why is not None:
+            return None, why
+        # Gross outliers off the median offset (an occluder's outline), then fine ones off
+        # the fitted line; the line is fitted again on what is left.
+        med = np.array([np.median(o_edge[k][ok[k]]) for k in range(4)])
+        ok &= np.abs(o_edge - med[:, None]) <= max(1.5, 0.25 * cell)
+        why = refused(ok)
+        if why is not None:
+            return None, why
+        c, t = self._fit_lines(q, ok)
+        res = ((q - c[:, None, :]) * np.column_stack([-t[:, 1], t[:, 0]])[:, None, :]).sum(-1)
+        ok &= np.abs(res) <= _OUTLIER_PX
+        why = refused(ok)
+        if why is not None:
+            return None, why
+        c, t = self._fit_lines(q, ok)
         # Corner i = intersection of edge i-1 and edge i: c1 + s t1 = c + u t.
         c1, t1 = c[_PREV], t[_PREV]
         det = t1[:, 1] * t[:, 0] - t1[:, 0] * t[:, 1]
         if np.any(np.abs(det) < 1e-6):
-            self.edge_fallbacks += 1
-            return pts
+            return None, 'occluded'
         dc = c - c1
         s1 = (dc[:, 1] * t[:, 0] - dc[:, 0] * t[:, 1]) / det
         out = c1 + s1[:, None] * t1
         if np.max(np.abs(out - pts)) > max(2.0, cell):
-            self.edge_fallbacks += 1
-            return pts
-        return out
+            return None, 'occluded'
+        if np.any(out < 0.0) or np.any(out[:, 0] > w - 1) or np.any(out[:, 1] > h - 1):
+            return None, 'at_edge'
+        return out, None
 
     def _search(self, gray: np.ndarray, x0: int, y0: int,
                 detector: 'cv2.aruco.ArucoDetector') -> Optional[np.ndarray]:
@@ -337,7 +418,10 @@ class TagDetector:
             if side < self.config.min_side_px:
                 continue
             if self.config.refine == 'edge':
-                pts = self._refine_edges(gray, pts)
+                pts, why = self._refine_edges(gray, pts)
+                if pts is None:
+                    self._refused = why
+                    continue
             return pts + np.array([x0, y0], dtype=np.float64)
         return None
 
@@ -387,20 +471,39 @@ class TagDetector:
                 return found
         return None
 
+    def _miss_reason(self, shape: Tuple[int, int]) -> str:
+        """Return why this frame is a miss (see the module doc), from the refusals and track."""
+        if self._refused is not None:
+            return self._refused
+        if self._last is None:
+            return 'not_found'
+        h, w = shape
+        size = float(np.max(self._last.max(axis=0) - self._last.min(axis=0)))
+        near = size / self._cells + 1.0
+        lo, hi = self._last.min(axis=0), self._last.max(axis=0)
+        if lo[0] < near or lo[1] < near or hi[0] > w - 1 - near or hi[1] > h - 1 - near:
+            return 'left_image'
+        return 'lost'
+
     def detect(self, gray: np.ndarray) -> Optional[np.ndarray]:
         """Return the tag corners, shape (4, 2) float64 px in cv2.aruco order, or ``None``.
 
         ``gray`` must be a 2-D uint8 image (a 3-channel BGR image is converted). Malformed
-        input returns ``None`` and counts in ``bad_frames``, it never raises.
+        input returns ``None`` and counts in ``bad_frames``, it never raises. A miss says
+        why in ``last_reason`` (counted in ``lost_reasons``).
         """
         self.frames += 1
         self.last_path = None
+        self.last_reason = None
+        self._refused = None
         img = np.asarray(gray)
         if img.ndim == 3 and img.shape[2] == 3 and img.dtype == np.uint8:
             img = cv2.cvtColor(img, cv2.COLOR_BGR2GRAY)
         if img.ndim != 2 or img.dtype != np.uint8 or min(img.shape) < 16:
             self.bad_frames += 1
             self.misses += 1
+            self.last_reason = 'bad_frame'
+            self.lost_reasons['bad_frame'] += 1
             return None
         found, path = None, None
         if self.config.track and self._last is not None:
@@ -423,10 +526,12 @@ class TagDetector:
             found = self._search(img, 0, 0, self._detector)
             if found is not None:
                 path = 'full'
-        self._last = found
         self.last_path = path
         if found is None:
             self.misses += 1
+            self.last_reason = self._miss_reason(img.shape)
+            self.lost_reasons[self.last_reason] += 1
         else:
             self.detections += 1
+        self._last = found
         return found
