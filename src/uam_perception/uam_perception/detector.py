@@ -151,7 +151,7 @@ class DetectorConfig:
     edge_samples: int = setting(12, lo=3, hi=100,
                                 doc='normals sampled per edge by the edge refinement')
     min_edge_frac: float = setting(0.34, lo=0.1, hi=1.0,
-                                   doc='smallest fraction of an edge\'s crossings on its line '
+                                   doc="smallest fraction of an edge's crossings on its line "
                                        '(fewer: refused as occluded, not guessed)')
     subpix_win_px: int = setting(4, lo=1, hi=20, unit='px',
                                  doc='half window of the sub-pixel refinement')
@@ -260,8 +260,8 @@ class TagDetector:
         self._min_perimeter_rate = float(params.minMarkerPerimeterRate)
         # Confirmation window of a reacquired marker: _WINDOW_CELLS cells plus this pad:
         # the guess's error (2 decimated px), half the largest threshold window (so the
-        # threshold image around the marker is the whole frame's) and 5 px to spare. On 261 random paper_sim frames
-        # 2 cells gave the same result and 1.5 cells lost one tag.
+        # threshold image around the marker is the whole frame's) and 5 px to spare. On 261
+        # random paper_sim frames 2 cells gave the same result and 1.5 cells lost one tag.
         self._window_pad_px = 2.0 * config.reacquire_decimation + \
             config.thresh_win_px[1] // 2 + 5.0
         self._cells = int(dictionary.markerSize) + 2

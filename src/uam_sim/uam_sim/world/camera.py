@@ -22,6 +22,16 @@ sub-pixel position instead of snapping to the pixel grid), and given pixel noise
 per frame. Each rendered corner is displaced by ``corner_jitter_px`` (Gaussian, per frame)
 so the corner noise reaches the DESIGN §11 floor. Lens distortion is not rendered:
 ``D`` is all zeros.
+
+What a flight adds (``ImagingConfig``, ``CameraConfig.imaging``; seeded, from a random
+stream of its own, so with every term at 0 the images are those of the plain model):
+motion blur along the tag's image velocity during the exposure (the corners' displacement
+since the previous frame times ``exposure_s * frame_rate_hz``, a line kernel centred on the
+frame's corners, which stay the mid-exposure truth); the exposure/gain (a slow sinusoidal
+drift and random steps, a cloud or the sun on the blade, that the auto-exposure brings
+back with a time constant; saturating at 255); vignetting (a radial fall-off of the
+brightness); and the tool hiding part of the image (a dark polygon: the tool's segment,
+fixed in the camera frame by the rigid mount, projected with its width).
 """
 
 from dataclasses import dataclass
@@ -32,6 +42,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 from uam_common.geometry import is_rotation, vec3_floats
+from uam_common.settings import setting, validate
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -76,6 +87,97 @@ def aruco_dictionary(family: str) -> 'cv2.aruco.Dictionary':
 
 
 @dataclass(frozen=True)
+class ImagingConfig:
+    """What a flight does to the image beyond the optics (see the module doc).
+
+    The defaults are those of a small global-shutter camera flying outdoors next to a
+    blade; each setting's doc says why. All terms at 0 give the plain renderer.
+    """
+
+    exposure_s: float = setting(
+        0.004, lo=0.0, hi=0.05, unit='s',
+        doc='exposure time: motion blur along the image velocity (4 ms: an outdoor '
+            'machine-vision exposure under cloud; paper_sim at 0.1 m/s and 0.5 rad/s gusts '
+            'then streaks 0.2-0.5 px, a fast gust several px)')
+    frame_rate_hz: float = setting(
+        50.0, lo=1.0, hi=1000.0, unit='Hz',
+        doc='frame rate the renders come at (the image velocity is the displacement since '
+            'the previous frame times this; equal to rates.camera_hz)')
+    gain_drift: float = setting(
+        0.08, lo=0.0, hi=0.9,
+        doc='relative amplitude of the slow exposure/gain drift (8 %: the auto-exposure '
+            'hunting as the light and the view of the blade change)')
+    gain_drift_period_s: float = setting(30.0, lo=0.1, hi=1e5, unit='s',
+                                         doc='period of that drift')
+    gain_step_rate_hz: float = setting(
+        0.02, lo=0.0, hi=10.0, unit='1/s',
+        doc='mean rate of sudden exposure steps (a cloud, the sun on the blade: about one '
+            'a minute on a partly cloudy day)')
+    gain_step: float = setting(
+        0.3, lo=0.0, hi=0.9,
+        doc='relative size of a step, random sign (30 %: the sun coming out or going in)')
+    gain_recover_s: float = setting(
+        0.5, lo=0.01, hi=100.0, unit='s',
+        doc='time constant with which the auto-exposure takes a step back (0.5 s: typical '
+            "of a camera's auto-exposure loop at 50 Hz)")
+    vignetting: float = setting(
+        0.3, lo=0.0, hi=0.9,
+        doc='brightness lost at the image corners, falling off with the squared radius '
+            '(30 %: a wide lens, 110 deg here, without shading correction)')
+    tool_width_m: float = setting(
+        0.0, lo=0.0, hi=0.5, unit='m',
+        doc='width of the tool seen by the camera, 0 = not in view (the default: '
+            "paper_sim's camera sits on the tool axis, where the rod would be seen end-on; "
+            'a mount that looks past the tool sets this and the two ends below)')
+    tool_root_c: Tuple[float, float, float] = setting(
+        (0.0, 0.12, 0.05), lo=-10.0, hi=10.0, unit='m',
+        doc='where the tool enters the view, in the camera frame (x right, y down, z ahead)')
+    tool_tip_c: Tuple[float, float, float] = setting(
+        (0.0, 0.03, 0.35), lo=-10.0, hi=10.0, unit='m',
+        doc='the tool tip in the camera frame')
+    tool_grey: float = setting(40.0, lo=0.0, hi=255.0,
+                               doc='grey level of the tool (a dark matte arm)')
+
+    def __post_init__(self) -> None:
+        validate(self, CameraConfigError)
+
+    @property
+    def gain_varies(self) -> bool:
+        """Return True when the exposure/gain is not constant."""
+        return self.gain_drift > 0.0 or (self.gain_step_rate_hz > 0.0 and self.gain_step > 0.0)
+
+
+# Every flight term off: the plain renderer (CameraConfig's default).
+IMAGING_OFF = ImagingConfig(exposure_s=0.0, gain_drift=0.0, gain_step_rate_hz=0.0,
+                            vignetting=0.0, tool_width_m=0.0)
+
+
+def motion_kernel(streak_px: np.ndarray) -> Optional[np.ndarray]:
+    """Return the normalised line kernel (odd square, float32) of a streak (2,) px, or None.
+
+    The kernel is centred: a blurred edge keeps the position it has at mid-exposure. None
+    for a streak under 0.25 px.
+    """
+    v = np.asarray(streak_px, dtype=float).reshape(2)
+    n = float(np.hypot(v[0], v[1]))
+    if not np.isfinite(n) or n < 0.25:
+        return None
+    half = int(math.ceil(0.5 * n)) + 1
+    size = 2 * half + 1
+    steps = max(2, int(math.ceil(4.0 * n)) + 1)
+    k = np.zeros((size, size), np.float64)
+    for t in np.linspace(-0.5, 0.5, steps):
+        x, y = half + t * v[0], half + t * v[1]
+        x0, y0 = int(math.floor(x)), int(math.floor(y))
+        fx, fy = x - x0, y - y0
+        k[y0, x0] += (1 - fx) * (1 - fy)
+        k[y0, x0 + 1] += fx * (1 - fy)
+        k[y0 + 1, x0] += (1 - fx) * fy
+        k[y0 + 1, x0 + 1] += fx * fy
+    return (k / k.sum()).astype(np.float32)
+
+
+@dataclass(frozen=True)
 class CameraConfig:
     """Intrinsics, image formation and the fiducial.
 
@@ -95,6 +197,10 @@ class CameraConfig:
             [0, 5] (vibration, rolling shutter, print flatness); gives the corner noise
             floor of DESIGN §11 (>= 0.3 px), which pixel noise alone does not reach with
             a sub-pixel detector. ``project_corners`` stays the unjittered truth.
+        imaging: what a flight adds (``ImagingConfig``; a mapping of its fields is
+            accepted). ``None`` (the default here) is ``IMAGING_OFF``, the plain renderer;
+            a scenario's camera has ``ImagingConfig``'s flight defaults unless it says
+            otherwise (``uam_sim.world.scenario``).
     """
 
     width: int = 640
@@ -111,8 +217,17 @@ class CameraConfig:
     background_level: float = 110.0
     background_texture: float = 12.0
     corner_jitter_px: float = 0.35
+    imaging: Optional[ImagingConfig] = None
 
     def __post_init__(self) -> None:
+        im = self.imaging
+        if im is None:
+            im = IMAGING_OFF
+        elif isinstance(im, dict):
+            im = ImagingConfig(**im)
+        elif not isinstance(im, ImagingConfig):
+            raise CameraConfigError(f'imaging = {im!r} must be an ImagingConfig or a mapping')
+        object.__setattr__(self, 'imaging', im)
         w = _int('width', self.width, 16, 8192)
         h = _int('height', self.height, 16, 8192)
         _num('focal_px', self.focal_px, 10.0, 1e5)
@@ -214,10 +329,70 @@ class TagCamera:
         else:
             self._has_noise = False
         self._rng = rng
+        self._init_imaging(seed)
         self._blur_cache = {}
         self.frames_rendered = 0
         self.frames_tag_visible = 0
         self.last_rendered_corners: Optional[np.ndarray] = None
+
+    def _init_imaging(self, seed: int) -> None:
+        """Set up the flight terms of ``config.imaging`` (own seeded stream, see module doc)."""
+        im = self.config.imaging
+        h, w = self.config.height, self.config.width
+        self._fx_rng = np.random.default_rng(np.random.SeedSequence([int(seed), 22]))
+        self._drift_phase = float(self._fx_rng.uniform(0.0, 2.0 * math.pi))
+        self._step_gain = 1.0
+        self._prev_corners: Optional[np.ndarray] = None
+        self._vignette: Optional[np.ndarray] = None
+        if im.vignetting > 0.0:
+            jj, ii = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
+            r2 = ((jj - self.config.cx) ** 2 + (ii - self.config.cy) ** 2) / \
+                (self.config.cx ** 2 + self.config.cy ** 2)
+            # 255 = 1: one saturating cv2.multiply applies it with the gain, 0.1 ms a frame.
+            self._vignette = np.round(255.0 * (1.0 - im.vignetting * np.minimum(r2, 1.0))
+                                      ).astype(np.uint8)
+        self.last_gain = 1.0
+        self.last_streak_px = np.zeros(2)
+        self.last_tool_polygon: Optional[np.ndarray] = None
+
+    def new_view(self) -> None:
+        """Forget the previous frame: the next render is not motion-blurred by the jump.
+
+        For callers that render unrelated poses one after another (tests, benchmarks).
+        """
+        self._prev_corners = None
+
+    def _gain(self) -> float:
+        """Advance the exposure/gain process by one frame and return the frame's gain."""
+        im = self.config.imaging
+        dt = 1.0 / im.frame_rate_hz
+        if im.gain_step_rate_hz > 0.0 and im.gain_step > 0.0 and \
+                self._fx_rng.random() < im.gain_step_rate_hz * dt:
+            sign = 1.0 if self._fx_rng.random() < 0.5 else -1.0
+            self._step_gain *= 1.0 + sign * im.gain_step
+        self._step_gain = 1.0 + (self._step_gain - 1.0) * math.exp(-dt / im.gain_recover_s)
+        t = self.frames_rendered * dt
+        drift = im.gain_drift * math.sin(2.0 * math.pi * t / im.gain_drift_period_s +
+                                         self._drift_phase)
+        return (1.0 + drift) * self._step_gain
+
+    def _tool_polygon(self) -> Optional[np.ndarray]:
+        """Return the tool's outline in pixels (4, 2), or None (not in view / no width)."""
+        im = self.config.imaging
+        if im.tool_width_m <= 0.0:
+            return None
+        a, b = np.asarray(im.tool_root_c, float), np.asarray(im.tool_tip_c, float)
+        if a[2] < _NEAR_M or b[2] < _NEAR_M:
+            return None
+        axis = b - a
+        side = np.cross(axis, 0.5 * (a + b))
+        n = float(np.linalg.norm(side))
+        if n < 1e-9:
+            return None
+        side *= 0.5 * im.tool_width_m / n
+        pts = np.array([a - side, b - side, b + side, a + side])
+        f, cx, cy = self.config.focal_px, self.config.cx, self.config.cy
+        return np.column_stack([f * pts[:, 0] / pts[:, 2] + cx, f * pts[:, 1] / pts[:, 2] + cy])
 
     def _blurred(self, cell_src: float, bitmap: np.ndarray, sigma_src: float) -> np.ndarray:
         """Return the bitmap blurred by ``sigma_src`` (cached, sigma quantised to 5 %).
@@ -284,12 +459,18 @@ class TagCamera:
         v_hi = self.config.height - 1 - margin_px
         return all(margin_px <= u <= u_hi and margin_px <= v <= v_hi for u, v in uv.tolist())
 
-    def render(self, p_cam_w: np.ndarray, R_cam_w: np.ndarray) -> np.ndarray:
+    def render(self, p_cam_w: np.ndarray, R_cam_w: np.ndarray,
+               streak_px: Optional[np.ndarray] = None,
+               gain: Optional[float] = None) -> np.ndarray:
         """Return the grayscale image (uint8, shape (height, width)) seen from the pose.
 
         The returned array is a buffer reused by the next call: copy it to keep it.
         The tag is drawn only when its face points towards the camera and its bitmap lies
-        in front of the camera.
+        in front of the camera. Renders are taken to be consecutive frames (the motion
+        blur comes from the displacement since the previous one, see the module doc);
+        ``streak_px`` (2,) px, the tag's motion during the exposure, and ``gain`` replace
+        the model's for this frame (tests, benchmarks). ``last_gain``,
+        ``last_streak_px`` and ``last_tool_polygon`` say what the frame got.
         """
         cfg = self.config
         h, w = cfg.height, cfg.width
@@ -300,8 +481,11 @@ class TagCamera:
         p_cam = np.asarray(p_cam_w, dtype=float)
         facing = float(self.tag_R_w[:, 2] @ (p_cam - self.tag_center_w)) > 0.0
         outer = self._project(self._outer_w, p_cam, R_cam_w) if facing else None
+        im = cfg.imaging
+        prev, self._prev_corners = self._prev_corners, None
         if outer is not None:
             corners = self._project(self._corners_w, p_cam, R_cam_w)
+            self._prev_corners = corners
             side_px = float(np.max(np.linalg.norm(corners - np.roll(corners, 1, axis=0), axis=1)))
             cell_img = side_px / self._cells
             # The finest level that still downsamples by >= 2 (or the finest one).
@@ -328,6 +512,32 @@ class TagCamera:
                                     flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
                 if self.tag_visible(p_cam, R_cam_w):
                     self.frames_tag_visible += 1
+                streak = np.zeros(2)
+                if streak_px is not None:
+                    streak = np.asarray(streak_px, dtype=float).reshape(2)
+                elif prev is not None and im.exposure_s > 0.0:
+                    move = (self._prev_corners - prev).mean(axis=0)
+                    if float(np.hypot(*move)) < 0.25 * w:   # a jump is a new view, not motion
+                        streak = move * im.exposure_s * im.frame_rate_hz
+                self.last_streak_px = streak
+                kernel = motion_kernel(streak)
+                if kernel is not None:
+                    k = kernel.shape[0] // 2
+                    bx0, by0 = max(0, x0 - k), max(0, y0 - k)
+                    bx1, by1 = min(w, x1 + k), min(h, y1 + k)
+                    part = frame[by0:by1, bx0:bx1]
+                    cv2.filter2D(part, -1, kernel, dst=part, borderType=cv2.BORDER_REPLICATE)
+        tool = self._tool_polygon()
+        self.last_tool_polygon = tool
+        if tool is not None:
+            cv2.fillConvexPoly(frame, np.round(tool * 16).astype(np.int32), float(im.tool_grey),
+                               cv2.LINE_AA, 4)
+        g = float(gain) if gain is not None else (self._gain() if im.gain_varies else 1.0)
+        self.last_gain = g
+        if self._vignette is not None:
+            cv2.multiply(frame, self._vignette, dst=frame, scale=g / 255.0)
+        elif g != 1.0:
+            cv2.convertScaleAbs(frame, dst=frame, alpha=g)
         if self._has_noise:
             off = int(self._rng.integers(0, self._noise_extra))
             cv2.add(frame, self._noise_pos[off:off + h * w].reshape(h, w), dst=frame)

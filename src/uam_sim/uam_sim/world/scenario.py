@@ -38,7 +38,7 @@ from uam_common.share import data_dirs
 from uam_control.params import TRAJECTORY_FIELDS, trajectory_from_params, TrajectorySettings
 import yaml
 
-from .camera import CameraConfig, CameraConfigError, TagCamera
+from .camera import CameraConfig, CameraConfigError, ImagingConfig, TagCamera
 from .disturbances import Disturbance, DISTURBANCE_KINDS, DisturbanceError, GustConfig
 from .plant import Plant, PlantConfig, PlantConfigError, SurfaceConfig
 from .realism import RealismConfig, RealismError, true_plant_config
@@ -132,6 +132,10 @@ def _setting_field(cls: Any, name: str, default: Any = None) -> Field:
 # The realism terms are uam_sim.world.realism.RealismConfig's (names, ranges, defaults).
 REALISM_SCHEMA = {f.name: _setting_field(RealismConfig, f.name, default_of(RealismConfig, f.name))
                   for f in fields(RealismConfig)}
+# camera.imaging: uam_sim.world.camera.ImagingConfig's terms (its frame rate is rates.camera_hz).
+CAMERA_SCHEMA['imaging'] = ('optional', {
+    f.name: _setting_field(ImagingConfig, f.name, default_of(ImagingConfig, f.name))
+    for f in fields(ImagingConfig) if f.name != 'frame_rate_hz'})
 
 GUST_SCHEMA = {
     'direction_w': _v3(1e3, 'mean gust direction in W'),
@@ -487,7 +491,9 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
     except PlantConfigError as exc:
         raise ScenarioError(f'plant: {exc}') from None
     try:
-        camera = CameraConfig(**v['camera'])
+        cam = dict(v['camera'])
+        cam['imaging'] = dict(cam['imaging'] or {}, frame_rate_hz=r['camera_hz'])
+        camera = CameraConfig(**cam)
     except CameraConfigError as exc:
         raise ScenarioError(f'camera: {exc}') from None
     gust = None
