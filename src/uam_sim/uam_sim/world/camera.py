@@ -348,9 +348,12 @@ class TagCamera:
             jj, ii = np.meshgrid(np.arange(w, dtype=np.float64), np.arange(h, dtype=np.float64))
             r2 = ((jj - self.config.cx) ** 2 + (ii - self.config.cy) ** 2) / \
                 (self.config.cx ** 2 + self.config.cy ** 2)
-            # 255 = 1: one saturating cv2.multiply applies it with the gain, 0.1 ms a frame.
+            # 255 = 1; the static background is vignetted once, the tag's box per frame.
             self._vignette = np.round(255.0 * (1.0 - im.vignetting * np.minimum(r2, 1.0))
                                       ).astype(np.uint8)
+            self._plain_background = self._background
+            self._background = cv2.multiply(self._background, self._vignette,
+                                            scale=1.0 / 255.0)
         self.last_gain = 1.0
         self.last_streak_px = np.zeros(2)
         self.last_tool_polygon: Optional[np.ndarray] = None
@@ -361,6 +364,20 @@ class TagCamera:
         For callers that render unrelated poses one after another (tests, benchmarks).
         """
         self._prev_corners = None
+
+    def _motion(self, streak_px: Optional[np.ndarray], prev: Optional[np.ndarray],
+                w: int) -> Optional[np.ndarray]:
+        """Set ``last_streak_px`` for this frame and return its motion kernel (or None)."""
+        im = self.config.imaging
+        streak = np.zeros(2)
+        if streak_px is not None:
+            streak = np.asarray(streak_px, dtype=float).reshape(2)
+        elif prev is not None and im.exposure_s > 0.0:
+            move = (self._prev_corners - prev).mean(axis=0)
+            if float(np.hypot(*move)) < 0.25 * w:   # a jump is a new view, not motion
+                streak = move * im.exposure_s * im.frame_rate_hz
+        self.last_streak_px = streak
+        return motion_kernel(streak)
 
     def _gain(self) -> float:
         """Advance the exposure/gain process by one frame and return the frame's gain."""
@@ -506,38 +523,38 @@ class TagCamera:
             x1 = min(w, int(math.ceil(outer[:, 0].max())) + pad + 1)
             y1 = min(h, int(math.ceil(outer[:, 1].max())) + pad + 1)
             if x1 > x0 and y1 > y0:
-                shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
-                roi = frame[y0:y1, x0:x1]
-                cv2.warpPerspective(bitmap, shift @ H, (x1 - x0, y1 - y0), dst=roi,
-                                    flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
                 if self.tag_visible(p_cam, R_cam_w):
                     self.frames_tag_visible += 1
-                streak = np.zeros(2)
-                if streak_px is not None:
-                    streak = np.asarray(streak_px, dtype=float).reshape(2)
-                elif prev is not None and im.exposure_s > 0.0:
-                    move = (self._prev_corners - prev).mean(axis=0)
-                    if float(np.hypot(*move)) < 0.25 * w:   # a jump is a new view, not motion
-                        streak = move * im.exposure_s * im.frame_rate_hz
-                self.last_streak_px = streak
-                kernel = motion_kernel(streak)
-                if kernel is not None:
+                kernel = self._motion(streak_px, prev, w)
+                if kernel is not None:   # the streak reaches beyond the bitmap's box
                     k = kernel.shape[0] // 2
-                    bx0, by0 = max(0, x0 - k), max(0, y0 - k)
-                    bx1, by1 = min(w, x1 + k), min(h, y1 + k)
-                    part = frame[by0:by1, bx0:bx1]
+                    x0, y0, x1, y1 = max(0, x0 - k), max(0, y0 - k), min(w, x1 + k), \
+                        min(h, y1 + k)
+                # The tag is drawn on the plain background, blurred, then vignetted.
+                part = frame[y0:y1, x0:x1] if self._vignette is None else \
+                    self._plain_background[y0:y1, x0:x1].copy()
+                shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+                cv2.warpPerspective(bitmap, shift @ H, (x1 - x0, y1 - y0), dst=part,
+                                    flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_TRANSPARENT)
+                if kernel is not None:
                     cv2.filter2D(part, -1, kernel, dst=part, borderType=cv2.BORDER_REPLICATE)
+                if self._vignette is not None:
+                    cv2.multiply(part, self._vignette[y0:y1, x0:x1], dst=frame[y0:y1, x0:x1],
+                                 scale=1.0 / 255.0)
         tool = self._tool_polygon()
         self.last_tool_polygon = tool
         if tool is not None:
-            cv2.fillConvexPoly(frame, np.round(tool * 16).astype(np.int32), float(im.tool_grey),
-                               cv2.LINE_AA, 4)
+            grey = float(im.tool_grey)
+            if self._vignette is not None:
+                u, v = tool.mean(axis=0)
+                grey *= float(self._vignette[int(min(max(v, 0), h - 1)),
+                                             int(min(max(u, 0), w - 1))]) / 255.0
+            cv2.fillConvexPoly(frame, np.round(tool * 16).astype(np.int32), grey, cv2.LINE_AA, 4)
         g = float(gain) if gain is not None else (self._gain() if im.gain_varies else 1.0)
         self.last_gain = g
-        if self._vignette is not None:
-            cv2.multiply(frame, self._vignette, dst=frame, scale=g / 255.0)
-        elif g != 1.0:
-            cv2.convertScaleAbs(frame, dst=frame, alpha=g)
+        if g != 1.0:
+            lut = np.clip(np.arange(256) * g + 0.5, 0, 255).astype(np.uint8)
+            cv2.LUT(frame, lut, dst=frame)
         if self._has_noise:
             off = int(self._rng.integers(0, self._noise_extra))
             cv2.add(frame, self._noise_pos[off:off + h * w].reshape(h, w), dst=frame)
