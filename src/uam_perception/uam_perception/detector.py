@@ -29,7 +29,7 @@ white quiet zone, the sub-pixel crossing of the mid level between dark and white
 a straight line is fitted to the crossings (total least squares) and adjacent lines are
 intersected. Under a pinhole projection the edges are straight and a symmetric blur does
 not move the mid-level crossing, so the result is unbiased. Markers with cells below
-2.5 px keep cv2.aruco's corners.
+``_MIN_EDGE_CELL_PX`` keep cv2.aruco's corners.
 
 The image edge: cv2.aruco's ``minDistanceToBorder`` (3 px by default) is set to 0 here: on
 paper_sim renders the default lost every tag whose nearest corner lay within about 1.5
@@ -77,10 +77,19 @@ _MAX_UNDECODED = 8
 # zone and more) plus a pad (see TagDetector.__init__).
 _WINDOW_CELLS = 2.5
 
+# Edge refinement of markers with cells of at least this, px (below: cv2.aruco's corners). On
+# 60 paper_sim frames at 0.9 m (24 px tags) 2.0 gave a corner error of 0.12 mean / 0.39 px
+# max, 2.5 (the first choice) 0.15 / 1.28 px: the tracking region's cv2.aruco corners of
+# a tilted far tag, 0.5 px inside, fell under 2.5 px cells and were kept.
+_MIN_EDGE_CELL_PX = 2.0
 # Edge refinement: a crossing further than this from its edge's fitted line is dropped and
 # the line fitted again (the crossings scatter by ~0.05 px with 3 grey levels of noise; one
 # near an occluder or a blurred-in dark blob is off by a pixel or more).
 _OUTLIER_PX = 0.6
+# A frame whose mean grey is outside these is searched again tone-mapped when the full search
+# found nothing (``TagDetector._search_exposure``); paper_sim's frames have a mean of 110.
+_OVER_EXPOSED = 150.0
+_UNDER_EXPOSED = 45.0
 # The reasons of a miss (see the module doc), in the order of ``lost_reasons``.
 LOST_REASONS = ('occluded', 'at_edge', 'left_image', 'lost', 'not_found', 'bad_frame')
 
@@ -150,7 +159,7 @@ class DetectorConfig:
                           doc='corner refinement: edge | none | subpix | contour | apriltag')
     edge_samples: int = setting(12, lo=3, hi=100,
                                 doc='normals sampled per edge by the edge refinement')
-    min_edge_frac: float = setting(0.34, lo=0.1, hi=1.0,
+    min_edge_frac: float = setting(0.34, lo=0.1, hi=1.0, ros=False,
                                    doc="smallest fraction of an edge's crossings on its line "
                                        '(fewer: refused as occluded, not guessed)')
     subpix_win_px: int = setting(4, lo=1, hi=20, unit='px',
@@ -207,12 +216,13 @@ class TagDetector:
     Counters (read-only use): ``frames``, ``detections``, ``misses``, ``roi_hits`` (found
     in the tracking region), ``decimated_searches`` and ``decimated_hits`` (reacquisition
     searches run and found, see the module doc), ``full_searches`` (full-resolution searches
-    of the whole frame), ``wrong_id`` (markers of another id seen at full resolution),
-    ``bad_frames`` (images refused as malformed), ``edge_fallbacks`` (small markers that
-    kept cv2.aruco's corners), ``lost_reasons`` (misses by reason, ``LOST_REASONS``).
-    ``last_path`` names the path of the last detection: 'roi', 'decimated', 'full', or
-    ``None`` for a miss; ``last_reason`` the reason of the last miss (module doc), ``None``
-    for a detection.
+    of the whole frame), ``exposure_searches`` (badly exposed frames searched again
+    tone-mapped, ``_search_exposure``), ``wrong_id`` (markers of another id seen at full
+    resolution), ``bad_frames`` (images refused as malformed), ``edge_fallbacks`` (markers
+    that kept cv2.aruco's corners: cells under 2 px, or no edge with contrast),
+    ``lost_reasons`` (misses by reason, ``LOST_REASONS``). ``last_path`` names the path of
+    the last detection: 'roi', 'decimated', 'full', 'exposure', or ``None`` for a miss;
+    ``last_reason`` the reason of the last miss (module doc), ``None`` for a detection.
     """
 
     def __init__(self, config: DetectorConfig = DetectorConfig()) -> None:
@@ -269,6 +279,10 @@ class TagDetector:
         self._edge_t = np.linspace(0.15, 0.85, n)
         self._prof_u = np.linspace(-1.0, 1.0, 9)
         self.edge_fallbacks = 0
+        self.exposure_searches = 0
+        levels = np.arange(256) / 255.0
+        self._lut_over = np.round(255.0 * levels ** 2.0).astype(np.uint8)
+        self._lut_under = np.round(255.0 * levels ** 0.5).astype(np.uint8)
         self._last: Optional[np.ndarray] = None
         self.frames = 0
         self.detections = 0
@@ -289,7 +303,8 @@ class TagDetector:
         """Return the counters as a dict."""
         return {k: getattr(self, k) for k in (
             'frames', 'detections', 'misses', 'roi_hits', 'decimated_searches',
-            'decimated_hits', 'full_searches', 'wrong_id', 'bad_frames', 'edge_fallbacks')}
+            'decimated_hits', 'full_searches', 'exposure_searches', 'wrong_id', 'bad_frames',
+            'edge_fallbacks')}
 
     def reset(self) -> None:
         """Forget the tracked corners (the next frame is searched without a track)."""
@@ -316,13 +331,13 @@ class TagDetector:
 
         Returns ``(None, reason)`` with ``reason`` ``'occluded'`` or ``'at_edge'`` when an
         edge keeps too few crossings on its line or a corner falls outside ``gray``, and
-        cv2.aruco's corners ``(pts, None)`` for markers with cells under 2.5 px.
+        cv2.aruco's corners ``(pts, None)`` for markers with cells under ``_MIN_EDGE_CELL_PX``.
         """
         b = pts[_NEXT]
         ab = b - pts
         length = np.sqrt((ab * ab).sum(axis=1))
         cell = float(length.mean()) / self._cells
-        if cell < 2.5 or np.any(length < 1e-6):
+        if cell < _MIN_EDGE_CELL_PX or np.any(length < 1e-6):
             self.edge_fallbacks += 1
             return pts, None
         h, w = gray.shape
@@ -372,6 +387,11 @@ class TagDetector:
             # An edge that lost its crossings off the image is at the edge, else hidden.
             return 'at_edge' if np.any(short & ~in_img.all(axis=1)) else 'occluded'
 
+        if np.all(ok.sum(axis=1) < need) and np.all(in_img):
+            # No edge has the contrast (a far, blurred or badly exposed tag), none is hidden
+            # by anything in particular: cv2.aruco's corners, as for small markers.
+            self.edge_fallbacks += 1
+            return pts, None
         why = refused(ok)
         if why is not None:
             return None, why
@@ -404,7 +424,13 @@ class TagDetector:
         return out, None
 
     def _search(self, gray: np.ndarray, x0: int, y0: int,
-                detector: 'cv2.aruco.ArucoDetector') -> Optional[np.ndarray]:
+                detector: 'cv2.aruco.ArucoDetector',
+                refine_gray: Optional[np.ndarray] = None) -> Optional[np.ndarray]:
+        """Return the wanted marker's corners found in ``gray`` (+ ``x0, y0``), or None.
+
+        The edges are refined in ``refine_gray`` when given (the frame itself, when
+        ``gray`` is a tone-mapped copy), else in ``gray``.
+        """
         corners, ids, _ = detector.detectMarkers(gray)
         if ids is None or len(ids) == 0:
             return None
@@ -418,7 +444,7 @@ class TagDetector:
             if side < self.config.min_side_px:
                 continue
             if self.config.refine == 'edge':
-                pts, why = self._refine_edges(gray, pts)
+                pts, why = self._refine_edges(gray if refine_gray is None else refine_gray, pts)
                 if pts is None:
                     self._refused = why
                     continue
@@ -470,6 +496,22 @@ class TagDetector:
             if found is not None:
                 return found
         return None
+
+    def _search_exposure(self, img: np.ndarray) -> Optional[np.ndarray]:
+        """Search a badly exposed frame again, tone-mapped; return the corners or None.
+
+        Over-exposed (mean grey above ``_OVER_EXPOSED``): a gamma of 2 darkens the greys
+        next to white, so that a thin black border that saturation left grey separates the
+        bits from the quiet zone again; under-exposed (mean below ``_UNDER_EXPOSED``): a
+        gamma of 0.5. cv2.aruco runs on the mapped copy, the edges are refined on the frame
+        itself (a curved tone map would move the mid-level crossings).
+        """
+        mean = float(cv2.mean(img)[0])
+        if _UNDER_EXPOSED <= mean <= _OVER_EXPOSED:
+            return None
+        self.exposure_searches += 1
+        lut = self._lut_over if mean > _OVER_EXPOSED else self._lut_under
+        return self._search(cv2.LUT(img, lut), 0, 0, self._detector, refine_gray=img)
 
     def _miss_reason(self, shape: Tuple[int, int]) -> str:
         """Return why this frame is a miss (see the module doc), from the refusals and track."""
@@ -526,6 +568,10 @@ class TagDetector:
             found = self._search(img, 0, 0, self._detector)
             if found is not None:
                 path = 'full'
+        if found is None:
+            found = self._search_exposure(img)
+            if found is not None:
+                path = 'exposure'
         self.last_path = path
         if found is None:
             self.misses += 1

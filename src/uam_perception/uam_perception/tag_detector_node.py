@@ -19,12 +19,20 @@ Topics (relative names):
         ``publish_debug_image`` is true and someone subscribes: the frame with the corners.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``tag_detector`` (``uam_common.ros.diagnostics.NodeDiagnostics``): image and corners
-        rates, drop counters, image latency (p50, max).
+        rates, drop counters, image latency (p50, max), and why frames had no tag:
+        ``tag lost <reason>`` (cumulative count per reason of
+        ``uam_perception.detector.LOST_REASONS``: ``occluded``, ``at_edge``,
+        ``left_image``, ``lost``, ``not_found``, ``bad_frame``) and ``tag lost reason``
+        (the last frame's, ``-`` when it had the tag). A refused detection (an edge hidden
+        or off the image) is not published: the controller sees a lost tag as before.
 
 Parameters: ``PARAMETERS``, generated from the settings dataclasses ``DetectorConfig``,
 ``TagDetectorNodeSettings`` and ``StampSettings`` (units and ranges in each description; it
 uses no vehicle-wide value, see ``uam_common.vehicle``); see
 ``config/tag_detector.yaml``. All read-only (they build the detector).
+
+Frames without the tag are counted in ``node.tag_lost[reason]`` (the detector's
+``lost_reasons``), with a throttled info log when the reason is other than ``not_found``.
 
 Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
 ``bad_encoding``, ``bad_size``, ``future_stamp`` (more than ``max_future_s`` ahead of the
@@ -38,14 +46,16 @@ in ``uam_common.ros`` (``node``, ``inputs``, ``diagnostics``).
 
 from dataclasses import dataclass
 import sys
-from typing import Optional, Sequence, Tuple
+from typing import Callable, Mapping, Optional, Sequence, Tuple
 
 import cv2
+from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32, PolygonStamped
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
+from uam_common.diagnostics import HealthReport
 from uam_common.errors import NodeConfigError
 from uam_common.ros.conversions import stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
@@ -74,6 +84,32 @@ class TagDetectorNodeSettings:
 PARAMETERS: ParamTable = settings_table(DetectorConfig, TagDetectorNodeSettings, StampSettings)
 
 
+class TagDiagnostics(NodeDiagnostics):
+    """``NodeDiagnostics`` with the detector's lost-tag counts and last reason appended."""
+
+    def __init__(self, node: Node, drops: Mapping[str, int], main_input: str,
+                 lost: Callable[[], Tuple[Mapping[str, int], Optional[str]]]) -> None:
+        super().__init__(node, drops, main_input)
+        self._lost = lost
+
+    def publish(self) -> HealthReport:
+        """Publish the status of the period that ends now (with the lost-tag keys)."""
+        now = self._node.get_clock().now()
+        report = self.health.report(now.nanoseconds * 1e-9, dict(self._drops()))
+        counts, last = self._lost()
+        values = [KeyValue(key=k, value=v) for k, v in report.values]
+        values += [KeyValue(key=f'tag lost {r}', value=str(int(n))) for r, n in counts.items()]
+        values.append(KeyValue(key='tag lost reason', value=last or '-'))
+        status = DiagnosticStatus(level=bytes([report.level]), name=self._node.get_name(),
+                                  message=report.message, hardware_id=self.hardware_id,
+                                  values=values)
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = now.to_msg()
+        self._pub.publish(msg)
+        self.last = report
+        return report
+
+
 class TagDetectorNode(Node):
     """The ``tag_detector`` node (see the module docstring).
 
@@ -94,7 +130,10 @@ class TagDetectorNode(Node):
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
         self._max_age_s = p['max_input_age_s']
-        self.diagnostics = NodeDiagnostics(self, self.drops, 'camera/image_raw')
+        self.tag_lost = self.detector.lost_reasons
+        self.diagnostics = TagDiagnostics(
+            self, self.drops, 'camera/image_raw',
+            lambda: (self.tag_lost, self.detector.last_reason))
         self._info_size: Optional[Tuple[int, int]] = None
         self.images = 0
         self.published = 0
@@ -139,6 +178,9 @@ class TagDetectorNode(Node):
                              f'image {msg.width}x{msg.height} but camera_info '
                              f'{self._info_size[0]}x{self._info_size[1]} (image still used)')
         corners = self.detector.detect(gray)
+        reason = self.detector.last_reason
+        if reason is not None and reason != 'not_found':
+            self.get_logger().info(f'no tag in the frame: {reason}', throttle_duration_sec=2.0)
         if corners is not None:
             out = PolygonStamped()
             out.header = msg.header
