@@ -39,14 +39,14 @@ runs off the image takes the white level of the tag's other normals, and one who
 crossing is not inside the image is left out.
 
 No guessed corners: an edge whose crossings are too few (fewer than ``min_edge_frac`` of
-``edge_samples``) or not on a straight line (after dropping crossings more than
-``_OUTLIER_PX`` off the fitted line, e.g. where the tool hides part of the edge) is not
-refined from cv2.aruco's corners but refused, and the frame is a miss whose reason is in
-``last_reason``: ``'occluded'`` (an edge hidden inside the image), ``'at_edge'`` (a corner
-or an edge outside the image), ``'left_image'`` (nothing found and the track was within a
-cell of the border), ``'lost'`` (nothing found, the track was inside the image: hidden,
-blurred or gone), ``'not_found'`` (nothing found, no track), ``'bad_frame'``. The counts are
-``lost_reasons``.
+``edge_samples``) or not on a straight line (crossings more than ``_INLIER_PX`` off the
+line most of them agree on are dropped first, e.g. where the tool hides part of the edge)
+is not refined from cv2.aruco's corners but refused, and the frame is a miss whose reason
+is in ``last_reason``: ``'occluded'`` (an edge hidden inside the image), ``'at_edge'`` (a
+corner or an edge outside the image), ``'left_image'`` (nothing found and the track was
+within ``roi_margin_px`` plus a cell of the border: it may have moved out), ``'lost'``
+(nothing found, the track was inside the image: hidden, blurred or gone), ``'not_found'``
+(nothing found, no track), ``'bad_frame'``. The counts are ``lost_reasons``.
 
 Before a frame is declared a miss it is searched again: tone-mapped when it is badly
 exposed (``_search_exposure``), then sharpened (``_search_sharpened``, motion blur). A miss
@@ -90,6 +90,9 @@ _MIN_EDGE_CELL_PX = 2.0
 # the line fitted again (the crossings scatter by ~0.05 px with 3 grey levels of noise; one
 # near an occluder or a blurred-in dark blob is off by a pixel or more).
 _OUTLIER_PX = 0.6
+# A crossing within this of the line through two others agrees with them (the consensus of
+# ``TagDetector._consensus``).
+_INLIER_PX = 0.2
 # A frame whose mean grey is outside these is searched again tone-mapped when the full search
 # found nothing (``TagDetector._search_exposure``); paper_sim's frames have a mean of 110.
 _OVER_EXPOSED = 150.0
@@ -292,6 +295,7 @@ class TagDetector:
         self._cells = int(dictionary.markerSize) + 2
         n = int(config.edge_samples)
         self._edge_t = np.linspace(0.15, 0.85, n)
+        self._pairs = np.triu_indices(n, 1)
         self._prof_u = np.linspace(-1.0, 1.0, 9)
         self.edge_fallbacks = 0
         self.exposure_searches = 0
@@ -340,6 +344,23 @@ class TagDetector:
         sxy = (r[..., 0] * r[..., 1]).sum(axis=1)
         ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
         return c, np.column_stack([np.cos(ang), np.sin(ang)])
+
+    def _consensus(self, q: np.ndarray, ok: np.ndarray) -> np.ndarray:
+        """Return (4, S) the crossings within ``_INLIER_PX`` of each edge's best pair line.
+
+        ``q`` (4, S, 2) are the crossings, px, ``ok`` (4, S) the usable ones.
+        """
+        i, j = self._pairs
+        d = q[:, j, :] - q[:, i, :]                                        # (4, P, 2)
+        n = np.stack([-d[..., 1], d[..., 0]], axis=-1)
+        n /= np.maximum(np.linalg.norm(n, axis=-1, keepdims=True), 1e-9)
+        r = ((q[:, None, :, :] - q[:, i, None, :]) * n[:, :, None, :]).sum(-1)  # (4, P, S)
+        good = (np.abs(r) <= _INLIER_PX) & ok[:, None, :] & (ok[:, i] & ok[:, j])[..., None]
+        # MSAC score: an inlier counts the more the closer it lies, so that of two lines
+        # with as many inliers the one through them, not a tilted one, wins.
+        score = np.where(good, 1.0 - (r / _INLIER_PX) ** 2, 0.0).sum(axis=2)
+        best = np.argmax(score, axis=1)
+        return good[np.arange(4), best]
 
     def _refine_edges(self, gray: np.ndarray,
                       pts: np.ndarray) -> Tuple[Optional[np.ndarray], Optional[str]]:
@@ -411,10 +432,10 @@ class TagDetector:
         why = refused(ok)
         if why is not None:
             return None, why
-        # Gross outliers off the median offset (an occluder's outline), then fine ones off
-        # the fitted line; the line is fitted again on what is left.
-        med = np.array([np.median(o_edge[k][ok[k]]) for k in range(4)])
-        ok &= np.abs(o_edge - med[:, None]) <= max(1.5, 0.25 * cell)
+        # The line through the two crossings that most others lie on (all pairs: a tool over
+        # part of an edge leaves crossings shifted by less than a pixel that a least-squares
+        # fit would follow), then the least-squares line of those, checked once more.
+        ok &= self._consensus(q, ok)
         why = refused(ok)
         if why is not None:
             return None, why
@@ -551,7 +572,7 @@ class TagDetector:
             return 'not_found'
         h, w = shape
         size = float(np.max(self._last.max(axis=0) - self._last.min(axis=0)))
-        near = size / self._cells + 1.0
+        near = self.config.roi_margin_px + size / self._cells
         lo, hi = self._last.min(axis=0), self._last.max(axis=0)
         if lo[0] < near or lo[1] < near or hi[0] > w - 1 - near or hi[1] > h - 1 - near:
             return 'left_image'
