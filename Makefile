@@ -33,6 +33,7 @@ lint: $(STAMP)
 	$(PY) -m flake8 src test benchmarks
 
 bench: $(STAMP)
+	$(PY) -m pip install --disable-pip-version-check -q -r requirements-bench.txt
 	$(PY) benchmarks/run_all.py
 
 clean:

@@ -21,9 +21,9 @@ R_V_SIM = rot_zyx(-np.pi / 2, 0.0, np.pi)        # looking down (Table I)
 F_PX, W, H, S_M = 220.0, 640, 480, 0.1
 # Corner error bounds (px, the largest of the four corners) against the drawn corners: on
 # these renders the edge cases measured 0.08-0.29 px, near the border as far from it (the
-# 147 px tag's 0.2 px is the renderer's, at 30 px too); over-exposure saturates the white side of each edge, which moves
-# its mid-level crossing into the dark by up to ~0.6 px at a gain of 2 (AprilTag 3 shows
-# the same shift on the same frames, benchmarks/bench_detectors.py).
+# 147 px tag's 0.2 px is the renderer's, at 30 px too); over-exposure saturates the white
+# side of each edge, which moves its mid-level crossing into the dark by up to ~0.6 px at a
+# gain of 2 (AprilTag 3 shows the same shift on the same frames, bench_detectors.py).
 ERR_PX = 0.35
 ERR_OVER_EXPOSED_PX = 1.0
 # Small tags streaked by several px (44 px by up to 6 px, 24 px by up to 4 px): the edge
@@ -96,8 +96,8 @@ def test_tag_leaving_the_image_is_reported_not_guessed():
     assert set(det.lost_reasons) == set(LOST_REASONS)
 
 
-@pytest.mark.parametrize('q_z,max_streak_px', [(0.15, 8.0), (0.35, 8.0), (0.5, 6.0),
-                                                (0.9, 4.0)])
+@pytest.mark.parametrize('q_z,max_streak_px',
+                         [(0.15, 8.0), (0.35, 8.0), (0.5, 6.0), (0.9, 4.0)])
 def test_motion_blurred_tag_is_found_at_its_mid_exposure_corners(q_z, max_streak_px):
     cam = _camera()
     rng = np.random.default_rng(3)
