@@ -17,6 +17,12 @@ depth, the stand-off, the far start), random lateral offsets and tilts, each fra
 with the corner error of each path against the corners the renderer drew (px, max and
 RMS of the corner distance) and the reacquisition target (<= 4 ms median per frame).
 
+Last, misses and corner error per image condition (``bench_detectors.py``'s frames: the
+edge, motion blur, exposure, vignetting, tool occlusion, the flight's terms), the detector
+after ``reset()``, with the target mean corner error <= 0.1 px where the optics alone are
+at work (centred, edge, vignetting, flight); ``bench_detectors.py`` compares the same
+frames with AprilTag 3 and cv2.aruco.
+
     python benchmarks/bench_perception.py [--frames N] [--scenario NAME] [--poses N]
                                           [--repeats N]
 
@@ -30,6 +36,8 @@ import time
 import numpy as np
 
 TARGET_MEDIAN_MS = 2.0
+TARGET_ERROR_PX = 0.1
+ERROR_TARGET_CONDITIONS = ('centred', 'edge', 'vignetting', 'flight')
 REACQUIRE_TARGET_MEDIAN_MS = 4.0
 # Distance groups of the reacquisition figures: (name, depth q_z of the tag, m).
 DEPTHS = (('close 0.15 m', 0.15), ('contact 0.35 m', 0.35), ('stand-off 0.5 m', 0.5),
@@ -74,6 +82,7 @@ def run(frames: int, scenario: str) -> int:
     misses = 0
     dt = 1.0 / scn.camera_hz
     for i, (p_cam, r_cam, r_wb) in enumerate(_poses(scn, frames, rng)):
+        camera.new_view()   # the pose jitter is not motion: no motion blur from it
         t0 = time.perf_counter()
         payload = camera.render(p_cam, r_cam).tobytes()
         t1 = time.perf_counter()
@@ -120,6 +129,7 @@ def _reacquire_poses(scn, camera, q_z: float, n: int, rng: np.random.Generator):
         q = np.array([rng.uniform(-0.8, 0.8) * half_u * q_z,
                       rng.uniform(-0.8, 0.8) * half_v * q_z, q_z])
         r_cam = r_cam0 @ rot_zyx(*rng.uniform(-0.1, 0.1, 3))
+        camera.new_view()   # unrelated poses: no motion blur from the jump
         frame = camera.render(scn.p_star_w(q), r_cam)
         drawn = camera.last_rendered_corners
         if drawn is None or not camera.corners_visible(drawn, 4.0):
@@ -198,6 +208,41 @@ def run_reacquire(scenario: str, poses: int, repeats: int) -> int:
     return 0
 
 
+def run_conditions(frames: int) -> int:
+    """Print the detector's misses and corner error per image condition; return 0."""
+    import os
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    from bench_detectors import CONDITIONS, DEPTHS, _frames
+    from uam_perception.detector import TagDetector
+    from uam_sim.world.scenario import load_scenario
+
+    scn = load_scenario('paper_sim')
+    det = TagDetector()
+    rng = np.random.default_rng(7)
+    print(f'conditions: {len(DEPTHS)} distances x {frames} frames each, TagDetector after '
+          f'reset() (target mean corner error <= {TARGET_ERROR_PX} px on '
+          f'{", ".join(ERROR_TARGET_CONDITIONS)})')
+    for cond in CONDITIONS:
+        errs, misses, n, reasons = [], 0, 0, {}
+        for frame, drawn in _frames(scn, cond, frames, rng):
+            n += 1
+            det.reset()
+            found = det.detect(frame)
+            if found is None:
+                misses += 1
+                reasons[det.last_reason] = reasons.get(det.last_reason, 0) + 1
+            else:
+                errs.append(np.linalg.norm(found - drawn, axis=1))
+        e = np.concatenate(errs) if errs else np.array([np.nan])
+        flag = ''
+        if cond in ERROR_TARGET_CONDITIONS:
+            flag = '   met' if np.mean(e) <= TARGET_ERROR_PX else '   MISSED'
+        why = ', '.join(f'{k} {v}' for k, v in reasons.items())
+        print(f'  {cond:12s} {n:4d} frames, {misses:3d} misses{f" ({why})" if why else ""}, '
+              f'corner error mean {np.mean(e):5.3f} / max {np.max(e):5.2f} px{flag}')
+    return 0
+
+
 def main(argv=None) -> int:
     """Command-line entry."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
@@ -205,9 +250,12 @@ def main(argv=None) -> int:
     ap.add_argument('--scenario', default='paper_sim')
     ap.add_argument('--poses', type=int, default=30, help='frames per distance (reacquisition)')
     ap.add_argument('--repeats', type=int, default=5, help='timings per frame and path')
+    ap.add_argument('--condition-frames', type=int, default=25,
+                    help='frames per distance and image condition')
     args = ap.parse_args(argv)
     run(max(10, args.frames), args.scenario)
-    return run_reacquire(args.scenario, max(3, args.poses), max(1, args.repeats))
+    run_reacquire(args.scenario, max(3, args.poses), max(1, args.repeats))
+    return run_conditions(max(1, args.condition_frames))
 
 
 if __name__ == '__main__':
