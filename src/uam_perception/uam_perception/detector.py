@@ -86,6 +86,8 @@ _WINDOW_CELLS = 2.5
 # max, 2.5 (the first choice) 0.15 / 1.28 px: the tracking region's cv2.aruco corners of
 # a tilted far tag, 0.5 px inside, fell under 2.5 px cells and were kept.
 _MIN_EDGE_CELL_PX = 2.0
+# Points of each edge profile (odd: the middle one sits on cv2.aruco's edge).
+_PROFILE_POINTS = 17
 # Edge refinement: a crossing further than this from its edge's fitted line is dropped and
 # the line fitted again (the crossings scatter by ~0.05 px with 3 grey levels of noise; one
 # near an occluder or a blurred-in dark blob is off by a pixel or more).
@@ -296,7 +298,10 @@ class TagDetector:
         n = int(config.edge_samples)
         self._edge_t = np.linspace(0.15, 0.85, n)
         self._pairs = np.triu_indices(n, 1)
-        self._prof_u = np.linspace(-1.0, 1.0, 9)
+        # 17 points across +-reach: the crossing is interpolated linearly between two of
+        # them, which biases it by a part of their spacing; on 48 paper_sim frames 17 points
+        # gave a mean corner error of 0.044 px, 13 0.048, 9 (the first choice) 0.074.
+        self._prof_u = np.linspace(-1.0, 1.0, _PROFILE_POINTS)
         self.edge_fallbacks = 0
         self.exposure_searches = 0
         self.sharpened_searches = 0
