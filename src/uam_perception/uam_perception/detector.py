@@ -440,17 +440,23 @@ class TagDetector:
         # The line through the two crossings that most others lie on (all pairs: a tool over
         # part of an edge leaves crossings shifted by less than a pixel that a least-squares
         # fit would follow), then the least-squares line of those, checked once more.
-        ok &= self._consensus(q, ok)
-        why = refused(ok)
-        if why is not None:
-            return None, why
+        # A clean edge (every crossing within _INLIER_PX of the least-squares line, the
+        # common case) skips the consensus.
         c, t = self._fit_lines(q, ok)
         res = ((q - c[:, None, :]) * np.column_stack([-t[:, 1], t[:, 0]])[:, None, :]).sum(-1)
-        ok &= np.abs(res) <= _OUTLIER_PX
-        why = refused(ok)
-        if why is not None:
-            return None, why
-        c, t = self._fit_lines(q, ok)
+        if np.any(ok & (np.abs(res) > _INLIER_PX)):
+            ok &= self._consensus(q, ok)
+            why = refused(ok)
+            if why is not None:
+                return None, why
+            c, t = self._fit_lines(q, ok)
+            res = ((q - c[:, None, :]) * np.column_stack([-t[:, 1], t[:, 0]])[:, None, :]
+                   ).sum(-1)
+            ok &= np.abs(res) <= _OUTLIER_PX
+            why = refused(ok)
+            if why is not None:
+                return None, why
+            c, t = self._fit_lines(q, ok)
         # Corner i = intersection of edge i-1 and edge i: c1 + s t1 = c + u t.
         c1, t1 = c[_PREV], t[_PREV]
         det = t1[:, 1] * t[:, 0] - t1[:, 0] * t[:, 1]
