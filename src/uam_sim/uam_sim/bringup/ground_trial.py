@@ -1,0 +1,369 @@
+"""One flight over the ground link: the vehicle graph on one host, the ground on the other.
+
+``fly_over_link(link, case, ...)`` runs, in the two network namespaces of a
+``uam_sim.bringup.netns.GroundLink``:
+
+- on the vehicle host: ``uam-graph --no-start --bag <vehicle bag>`` (the five vehicle nodes
+  and the sim standing in for the camera and the autopilot; its supervisor arms and
+  switches to offboard, confirmed by the COMMAND_ACKs, then waits for ``controller/start``)
+  with one ``--fault mark:sim:SLIDING+<keep>:0``, which only keeps the graph up after DONE
+  long enough that the ground's view after a cut can be watched;
+- on the ground host: ``uam-bag record --all`` (every topic, camera/image_raw included),
+  ``ground_station --role echo`` (the listener of controller/mode and fcu/state) and
+  ``ground_station --role mission`` (the operator's ``MissionClient``: controller/start
+  once the vehicle is armed and offboard, then DONE).
+
+``case``: ``reference`` (the link unlimited), ``limited`` (``tc tbf`` at ``rate`` on both
+ends for the whole flight) or ``cut`` (both ends down ``cut_for_s`` seconds from
+``cut_at_s`` after the vehicle entered SLIDING).
+
+The result (``TrialResult``) holds what the acceptance of issue 16 looks at: the vehicle's
+modes and final mode, fez of the vehicle's bag (``uam_sim.eval`` as ``uam-eval --bag``),
+the image stamp -> ``cmd/force`` latency of the vehicle's bag (``stage_latencies``, the
+figure ``uam-eval --bag`` prints), the largest gap of ``cmd/force`` and ``image_moments`` in
+the vehicle's bag (header stamps and receive times), what the ground recorded, and after a
+cut how long the ground waited for ``fcu/state`` and for the vehicle's current
+``controller/mode``. Times are ``CLOCK_MONOTONIC``, the one clock of every namespace.
+"""
+
+from dataclasses import dataclass, field
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import threading
+import time
+from typing import Dict, List, Optional, Sequence, Tuple
+
+from .netns import GROUND, GroundLink, VEHICLE
+
+CASES = ('reference', 'limited', 'cut')
+GAP_TOPICS = ('/cmd/force', '/image_moments')
+
+
+class TrialError(RuntimeError):
+    """A process of the trial did not come up or did not say what was expected."""
+
+
+class _Proc:
+    """A child process whose stdout lines are collected with their arrival time."""
+
+    def __init__(self, name: str, argv: Sequence[str], env: Dict[str, str],
+                 log: Optional[pathlib.Path] = None, stdin: bool = False) -> None:
+        self.name = name
+        self.lines: List[Tuple[float, str]] = []
+        self._log = open(log, 'w', encoding='utf-8') if log is not None else None
+        self.proc = subprocess.Popen(list(argv), env=env, stdout=subprocess.PIPE,
+                                     stderr=subprocess.STDOUT,
+                                     stdin=subprocess.PIPE if stdin else subprocess.DEVNULL,
+                                     start_new_session=True)
+        self._cond = threading.Condition()
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for raw in self.proc.stdout:
+            line = raw.decode('utf-8', 'replace').rstrip('\n')
+            with self._cond:
+                self.lines.append((time.monotonic(), line))
+                self._cond.notify_all()
+            if self._log is not None:
+                self._log.write(line + '\n')
+                self._log.flush()
+        with self._cond:
+            self._cond.notify_all()
+
+    def wait_line(self, prefix: str, timeout_s: float) -> Optional[Tuple[float, str]]:
+        """Return ``(t, line)`` of the first line starting with ``prefix`` (None: none)."""
+        end = time.monotonic() + timeout_s
+        with self._cond:
+            while True:
+                for item in self.lines:
+                    if item[1].startswith(prefix):
+                        return item
+                left = end - time.monotonic()
+                if left <= 0 or (self.proc.poll() is not None and not self._reader.is_alive()):
+                    return None
+                self._cond.wait(min(left, 0.2))
+
+    def send(self, text: str) -> None:
+        """Write one line to the process's stdin."""
+        self.proc.stdin.write((text + '\n').encode())
+        self.proc.stdin.flush()
+
+    def stop(self, timeout_s: float = 15.0) -> Optional[int]:
+        """SIGINT the process, SIGKILL it after ``timeout_s``; return its exit code."""
+        if self.proc.poll() is None:
+            try:
+                self.proc.send_signal(signal.SIGINT)
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait(5.0)
+        self._reader.join(5.0)
+        if self._log is not None:
+            self._log.close()
+            self._log = None
+        return self.proc.returncode
+
+    def text(self) -> str:
+        """Return every line so far."""
+        return '\n'.join(line for _, line in self.lines)
+
+
+@dataclass
+class TrialResult:
+    """What one flight over the link gave (see the module docstring); times in s."""
+
+    case: str
+    rate: Optional[str]
+    final_mode: str = ''
+    modes: List[str] = field(default_factory=list)
+    vehicle_exit: Optional[int] = None
+    ground_exit: Optional[int] = None
+    fez_rmse_n: Optional[float] = None
+    cmd_p50_ms: Optional[float] = None
+    cmd_p99_ms: Optional[float] = None
+    cmd_count: int = 0
+    gaps: Dict[str, Dict[str, float]] = field(default_factory=dict)  # frame_gaps()
+    frame_period_s: float = 0.02
+    t_cut: Optional[float] = None
+    t_restore: Optional[float] = None
+    cut_mode: str = ''              # the vehicle's mode when the link went down
+    fcu_after_s: Optional[float] = None      # first fcu/state on the ground after restore
+    mode_after_s: Optional[float] = None     # vehicle's current mode on the ground after it
+    mode_missed: Optional[bool] = None       # a transition happened while the link was down
+    ground_counts: Dict[str, int] = field(default_factory=dict)
+    vehicle_counts: Dict[str, int] = field(default_factory=dict)
+    link_bytes: Dict[str, int] = field(default_factory=dict)
+    wall_s: float = 0.0
+    notes: List[str] = field(default_factory=list)
+
+    def figures(self) -> str:
+        """Return one line of the figures of this case, for people."""
+        def f(v, fmt):
+            return format(v, fmt) if v is not None else '-'
+        gaps = ', '.join(f'{t.lstrip("/")} {g["missing"]}/{g["frames"]} missed, run '
+                         f'{g["run"]}, stamp gap {g["stamp_gap_s"]:.3f} s, rx gap '
+                         f'{g["rx_gap_s"]:.3f} s' for t, g in sorted(self.gaps.items()))
+        camera = max((g['camera_gap_s'] for g in self.gaps.values()), default=0.0)
+        img = (f'{self.ground_counts.get("/camera/image_raw", 0)}/'
+               f'{self.vehicle_counts.get("/camera/image_raw", 0)}')
+        cmd = (f'{self.ground_counts.get("/cmd/force", 0)}/'
+               f'{self.vehicle_counts.get("/cmd/force", 0)}')
+        out = (f'{self.case:<9} final {self.final_mode or "-":<5} fez {f(self.fez_rmse_n, ".3f")}'
+               f' N  image->cmd/force p50 {f(self.cmd_p50_ms, ".1f")} p99 '
+               f'{f(self.cmd_p99_ms, ".1f")} ms (n {self.cmd_count})  vehicle bag: {gaps} '
+               f'(camera gap {camera:.3f} s)  '
+               f'ground/vehicle msgs: image {img}, cmd/force {cmd}  '
+               f'link tx vehicle {self.link_bytes.get("vehicle_tx", 0) / 1e6:.1f} MB')
+        if self.case == 'cut':
+            out += (f'  cut in {self.cut_mode}: fcu/state after {f(self.fcu_after_s, ".2f")} s,'
+                    f' mode after {f(self.mode_after_s, ".2f")} s'
+                    f' (transition missed: {self.mode_missed})')
+        return out + f'  wall {self.wall_s:.0f} s'
+
+
+def _bin(name: str) -> str:
+    return str(pathlib.Path(sys.executable).parent / name)
+
+
+def frame_gaps(bag: str, topics: Sequence[str] = GAP_TOPICS) -> Dict[str, Dict[str, float]]:
+    """Return, per topic, the gaps of a vehicle's bag over its flight (first..last cmd/force).
+
+    The camera's frames are the ``camera/camera_info`` stamps (one per image, the stamp every
+    stage copies, as ``benchmarks/bench_graph.py`` counts drops); per topic:
+    ``missing`` frames without a message of that stamp, ``run`` the longest run of
+    consecutive frames without one, ``stamp_gap_s`` the largest gap between its stamps,
+    ``rx_gap_s`` the largest gap between its receive times, and ``camera_gap_s`` the largest
+    gap between the frames themselves (the camera's own, for comparison).
+
+    Raises:
+        TrialError: without any cmd/force or camera_info in the bag.
+    """
+    from uam_bag.reader import read_raw
+    from uam_sim.eval.bag_eval import _header_stamp_ns
+
+    wanted = ['/camera/camera_info', '/cmd/force', *topics]
+    stamps: Dict[str, set] = {t: set() for t in wanted}
+    rx: Dict[str, List[Tuple[int, int]]] = {t: [] for t in wanted}   # (stamp, receive)
+    for rec in read_raw(bag, sorted(set(wanted))):
+        stamp = _header_stamp_ns(rec.data)
+        stamps[rec.topic].add(stamp)
+        rx[rec.topic].append((stamp, rec.t_ns))
+    if not stamps['/cmd/force'] or not stamps['/camera/camera_info']:
+        raise TrialError(f'{bag}: no cmd/force or camera_info recorded on the vehicle')
+    lo, hi = min(stamps['/cmd/force']), max(stamps['/cmd/force'])
+    frames = sorted(s for s in stamps['/camera/camera_info'] if lo <= s <= hi)
+
+    def largest(values: Sequence[int]) -> float:
+        values = sorted(values)
+        return max((b - a for a, b in zip(values, values[1:])), default=0) * 1e-9
+
+    out = {}
+    for topic in topics:
+        run = longest = missing = 0
+        for frame in frames:
+            if frame in stamps[topic]:
+                run = 0
+                continue
+            missing += 1
+            run += 1
+            longest = max(longest, run)
+        mine = [s for s in stamps[topic] if lo <= s <= hi]
+        mine_rx = [t for s, t in rx[topic] if lo <= s <= hi]
+        out[topic] = {'frames': len(frames), 'missing': missing, 'run': longest,
+                      'stamp_gap_s': largest(mine), 'rx_gap_s': largest(mine_rx),
+                      'camera_gap_s': largest(frames)}
+    return out
+
+
+def _counts(bag: str, notes: List[str]) -> Dict[str, int]:
+    """Return the messages per topic of ``bag`` ({} and a note when it cannot be read)."""
+    from uam_bag.errors import BagError
+    from uam_bag.reader import bag_info
+    try:
+        return {t.name: int(t.count) for t in bag_info(bag).topics}
+    except BagError as err:   # a bag the recorder could not finish
+        notes.append(str(err))
+        return {}
+
+
+def _evaluate(res: TrialResult, vehicle_bag: str, ground_bag: str, scenario: str) -> None:
+    from uam_sim.eval.bag_eval import bag_arrays, series_from_arrays, stage_latencies
+    from uam_sim.eval.eval_cli import BAG_END_TRIM_S
+    from uam_sim.eval.metrics import compute_metrics
+    from uam_sim.world.scenario import load_scenario
+
+    scn = load_scenario(scenario)
+    res.frame_period_s = 1.0 / float(scn.camera_hz)
+    arrays, _ = bag_arrays(vehicle_bag, scn)
+    metrics = compute_metrics(series_from_arrays(arrays, scn), end_trim_s=BAG_END_TRIM_S)
+    res.fez_rmse_n = float(metrics['fez_n']['rmse'])
+    for st in stage_latencies(vehicle_bag).stages:
+        if st.topic == '/cmd/force':
+            res.cmd_p50_ms, res.cmd_p99_ms, res.cmd_count = st.p50_ms, st.p99_ms, st.count
+    res.gaps = frame_gaps(vehicle_bag)
+    res.vehicle_counts = _counts(vehicle_bag, res.notes)
+    res.ground_counts = _counts(ground_bag, res.notes)
+
+
+def _ground_view(res: TrialResult, vehicle: _Proc, echo: _Proc) -> None:
+    """After a cut: how long the ground waited for fcu/state and the vehicle's mode."""
+    restore = res.t_restore
+    v_modes = [(t, line.split(' ', 2)[2]) for t, line in vehicle.lines
+               if line.startswith('mode ')]
+    g_modes = [(t, line.split(' ', 3)[3]) for t, line in echo.lines
+               if line.startswith('rx ') and line.split(' ', 3)[2] == 'mode']
+    fcus = [t for t, line in echo.lines if line.startswith('rx ') and ' fcu ' in line]
+    after = [t for t in fcus if t > restore]
+    res.fcu_after_s = after[0] - restore if after else None
+    before_cut = [m for t, m in v_modes if t <= res.t_cut]
+    current = [m for t, m in v_modes if t <= restore]
+    res.cut_mode = before_cut[-1].split(':', 1)[0] if before_cut else ''
+    if not current:
+        return
+    now_text = current[-1]
+    res.mode_missed = len(current) > len(before_cut)
+    seen = [t for t, m in g_modes if m == now_text]
+    if seen:
+        res.mode_after_s = max(0.0, seen[0] - restore) if res.mode_missed else 0.0
+
+
+def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.Path,
+                  rate: str = '2mbit', cut_at_s: float = 7.0, cut_for_s: float = 5.0,
+                  keep_after_s: float = 8.0, duration_s: float = 120.0,
+                  domain: Optional[int] = None) -> TrialResult:
+    """Fly ``scenario`` once over ``link`` in ``case`` (see the module docstring).
+
+    Args:
+        link: the set-up namespaces (its rate limit is removed at the end).
+        case: ``reference``, ``limited`` or ``cut``.
+        scenario: scenario name or YAML path (as ``uam-graph --scenario``).
+        out_dir: where the bags and the logs go (``vehicle_bag``, ``ground_bag``, ``*.log``).
+        rate: the tbf rate of ``limited``.
+        cut_at_s, cut_for_s: the cut of ``cut``, from the vehicle's SLIDING on.
+        keep_after_s: the ``mark`` keeping the vehicle graph up, SLIDING + this.
+        duration_s: the vehicle graph's ``--duration`` (from its bring-up on).
+        domain: the ROS domain (default: a random one; the namespaces isolate it anyway).
+
+    Raises:
+        TrialError: when the graph or the ground did not come up; ValueError: bad case.
+    """
+    if case not in CASES:
+        raise ValueError(f'case {case!r}: expected one of {", ".join(CASES)}')
+    from .graph import pick_free_domain
+
+    t_wall = time.monotonic()
+    out_dir.mkdir(parents=True, exist_ok=True)
+    res = TrialResult(case=case, rate=rate if case == 'limited' else None)
+    base = dict(os.environ, PYTHONUNBUFFERED='1',
+                ROS_DOMAIN_ID=str(domain if domain is not None else pick_free_domain()))
+    v_env, g_env = link.env(VEHICLE, base), link.env(GROUND, base)
+    vehicle_bag, ground_bag = str(out_dir / 'vehicle_bag'), str(out_dir / 'ground_bag')
+    procs: List[_Proc] = []
+    if case == 'limited':
+        link.limit(rate)
+    try:
+        ground_station = [sys.executable, '-m', 'uam_sim.bringup.ground_station']
+        procs.append(_Proc('ground_bag', link.argv(GROUND, [
+            _bin('uam-bag'), 'record', '--all', '-o', ground_bag]), g_env,
+            out_dir / 'ground_bag.log'))
+        echo = _Proc('echo', link.argv(GROUND, ground_station + ['--role', 'echo']), g_env,
+                     out_dir / 'ground_echo.log')
+        procs.append(echo)
+        mission = _Proc('mission', link.argv(GROUND, ground_station + [
+            '--role', 'mission', '--start-on-stdin']), g_env, out_dir / 'ground_mission.log',
+            stdin=True)
+        procs.append(mission)
+        vehicle = _Proc('vehicle', link.argv(VEHICLE, [
+            _bin('uam-graph'), '--scenario', scenario, '--no-start', '--bag', vehicle_bag,
+            '--duration', f'{duration_s:g}', '--log-dir', str(out_dir / 'vehicle_logs'),
+            '--fault', f'mark:sim:SLIDING+{keep_after_s:g}:0']), v_env,
+            out_dir / 'vehicle.log')
+        procs.append(vehicle)
+        if vehicle.wait_line('fcu/offboard:', 90.0) is None:
+            raise TrialError('the vehicle graph did not arm and switch to offboard:\n'
+                             + vehicle.text())
+        if mission.wait_line('ground ready', 60.0) is None:
+            raise TrialError('the ground did not see the vehicle ready:\n' + mission.text())
+        mission.send('start')
+        sliding = None
+        end = time.monotonic() + duration_s
+        while sliding is None and time.monotonic() < end and vehicle.proc.poll() is None:
+            sliding = next(((t, line) for t, line in list(vehicle.lines)
+                            if line.startswith('mode ') and ' SLIDING' in line), None)
+            time.sleep(0.05)
+        if sliding is None:
+            res.notes.append('SLIDING never reached')
+        elif case == 'cut':
+            time.sleep(max(0.0, sliding[0] + cut_at_s - time.monotonic()))
+            res.t_cut = time.monotonic()
+            link.cut()
+            time.sleep(cut_for_s)
+            link.restore()
+            res.t_restore = time.monotonic()
+        if vehicle.wait_line('summary {', duration_s + 30.0) is None:
+            res.notes.append('the vehicle graph printed no summary')
+        res.vehicle_exit = vehicle.stop(30.0)
+        res.ground_exit = mission.stop()
+        for proc in procs:
+            proc.stop()
+        summary = next((json.loads(line.split(' ', 1)[1]) for _, line in
+                        reversed(vehicle.lines) if line.startswith('summary {')), {})
+        res.final_mode = str(summary.get('final_mode', ''))
+        res.modes = [m for _, m in summary.get('modes', [])]
+        res.link_bytes = {'vehicle_tx': link.counters(VEHICLE)['tx_bytes'],
+                          'ground_tx': link.counters(GROUND)['tx_bytes']}
+        if res.t_restore is not None:
+            _ground_view(res, vehicle, echo)
+        _evaluate(res, vehicle_bag, ground_bag, scenario)
+    finally:
+        for proc in procs:
+            proc.stop(5.0)
+        if case == 'limited':
+            link.unlimit()
+        res.wall_s = time.monotonic() - t_wall
+    return res
