@@ -464,16 +464,19 @@ def test_player_clock_loop_and_latched_replay(tmp_path):
         graph.close()
 
 
-def test_recorder_all_topics_skips_hidden_and_unknown_types(tmp_path):
+def test_recorder_all_topics_skips_hidden_excluded_and_unknown_types(tmp_path):
     graph = _Graph()
     try:
         source = graph.add(rclpy.create_node('source', namespace='uam', context=graph.context))
         pub = source.create_publisher(Vector3Stamped, 'image_moments', RELIABLE)
+        image_pub = source.create_publisher(Vector3Stamped, 'camera/image_raw', RELIABLE)
         writer = BagWriter(tmp_path / 'all', flush_period_s=0.2).open()
         rec = graph.add(Recorder(writer, all_topics=True, context=graph.context,
-                                 discovery_period_s=0.1))
+                                 discovery_period_s=0.1, exclude='/camera/image_raw$'))
         assert graph.spin_until(lambda: '/uam/image_moments' in rec.subscribed
                                 and pub.get_subscription_count() > 0, 10.0), rec.subscribed
+        assert '/uam/camera/image_raw' not in rec.subscribed    # excluded: never subscribed
+        assert image_pub.get_subscription_count() == 0
         for k in range(5):
             msg = Vector3Stamped()
             msg.vector.x = float(k)

@@ -67,6 +67,9 @@ def _parser() -> argparse.ArgumentParser:
     rec = sub.add_parser('record', help='record topics into a new bag folder')
     rec.add_argument('topics', nargs='*', metavar='TOPIC', help='topics to record')
     rec.add_argument('--all', '-a', action='store_true', help='record every topic discovered')
+    rec.add_argument('--exclude-regex', '-x', default=None, metavar='REGEX',
+                     help='do not record the topics whose full name matches REGEX (e.g. '
+                     "'^/camera/image_raw$' on a ground station: docs/deploy.md)")
     rec.add_argument('-o', '--output', default=None,
                      help='bag folder to create (default: uam_bag_YYYYmmdd_HHMMSS)')
     rec.add_argument('--duration', type=_positive, default=None, help='stop after S seconds')
@@ -125,7 +128,7 @@ def _record(args: argparse.Namespace, stop: _Stop) -> int:
     node = None
     try:
         rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
-        node = Recorder(writer, args.topics, all_topics=args.all)
+        node = Recorder(writer, args.topics, all_topics=args.all, exclude=args.exclude_regex)
         executor = make_executor()   # the nodes' executor (UAM_EXECUTOR)
         executor.add_node(node)
         deadline = None if args.duration is None else time.monotonic() + args.duration

@@ -2,7 +2,10 @@
 
 Node ``bag_recorder``. Subscribes to the given topics (names resolved in the node's
 namespace) or, with ``all_topics``, to every topic discovered (except ``/rosout`` and
-``/parameter_events``); discovery is polled every ``discovery_period_s``. A topic is
+``/parameter_events``, and the topics matching ``exclude``, a regular expression searched
+in the fully qualified name, as ``ros2 bag record --exclude-regex``: a ground station
+records everything but ``camera/image_raw``, docs/deploy.md); discovery is polled every
+``discovery_period_s``. A topic is
 subscribed once a publisher is seen, with ``ros_qos.subscription_qos`` of the publishers'
 profiles, and stored with those offered profiles and its type hash. Messages are stored as
 received (CDR bytes, no conversion) with the receive time of the node clock. A timer
@@ -10,6 +13,7 @@ flushes the bag so that at most ``flush_period_s`` is lost if the process is kil
 Message types outside the Jazzy typestore are skipped with a warning and counted.
 """
 
+import re
 from typing import Dict, Iterable, Optional
 
 from rclpy.node import Node
@@ -26,10 +30,14 @@ class Recorder(Node):
 
     def __init__(self, writer: BagWriter, topics: Optional[Iterable[str]] = None, *,
                  all_topics: bool = False, discovery_period_s: float = 0.5,
-                 **kwargs) -> None:
+                 exclude: Optional[str] = None, **kwargs) -> None:
         super().__init__('bag_recorder', **kwargs)
         if not all_topics and not topics:
             raise BagError(writer.path, 'no topics to record: give topic names or --all')
+        try:
+            self._exclude = re.compile(exclude) if exclude else None
+        except re.error as err:
+            raise BagError(writer.path, f'--exclude-regex {exclude!r}: {err}') from None
         self._writer = writer
         self._all = bool(all_topics)
         self._wanted = {self._qualify(t) for t in (topics or [])}
@@ -62,6 +70,10 @@ class Recorder(Node):
     def _discover(self) -> None:
         for topic, types in self.get_topic_names_and_types():
             if topic in self._subs or topic in self._skipped:
+                continue
+            if self._exclude is not None and self._exclude.search(topic):
+                self._skipped[topic] = 'excluded'
+                self.get_logger().info(f'not recording {topic}: excluded')
                 continue
             if self._all:
                 if topic in HIDDEN_TOPICS and topic not in self._wanted:

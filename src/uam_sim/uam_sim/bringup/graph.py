@@ -963,7 +963,8 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             return watch.mode == 'DONE'
         if faults.busy() or not watch.report.windows_done(now):
             return False
-        return watch.mode == 'DONE' or (watch.mode not in FLYING
+        waiting = set(watch.mode_entries) == {'IDLE'}   # --no-start: nobody started it yet
+        return watch.mode == 'DONE' or (watch.mode not in FLYING and not waiting
                                         and now - watch.mode_since >= SETTLED_S)
 
     try:

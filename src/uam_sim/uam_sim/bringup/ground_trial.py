@@ -8,7 +8,8 @@
   switches to offboard, confirmed by the COMMAND_ACKs, then waits for ``controller/start``)
   with one ``--fault mark:sim:SLIDING+<keep>:0``, which only keeps the graph up after DONE
   long enough that the ground's view after a cut can be watched;
-- on the ground host: ``uam-bag record --all`` (every topic, camera/image_raw included),
+- on the ground host: ``uam-bag record --all -x '^/camera/image_raw$'`` (every topic but
+  the raw images, which stay on the vehicle: docs/deploy.md),
   ``ground_station --role echo`` (the listener of controller/mode and fcu/state) and
   ``ground_station --role mission`` (the operator's ``MissionClient``: controller/start
   once the vehicle is armed and offboard, then DONE).
@@ -17,13 +18,12 @@
 ends for the whole flight) or ``cut`` (both ends down ``cut_for_s`` seconds from
 ``cut_at_s`` after the vehicle entered SLIDING).
 
-The result (``TrialResult``) holds what the acceptance of issue 16 looks at: the vehicle's
-modes and final mode, fez of the vehicle's bag (``uam_sim.eval`` as ``uam-eval --bag``),
-the image stamp -> ``cmd/force`` latency of the vehicle's bag (``stage_latencies``, the
-figure ``uam-eval --bag`` prints), the largest gap of ``cmd/force`` and ``image_moments`` in
-the vehicle's bag (header stamps and receive times), what the ground recorded, and after a
-cut how long the ground waited for ``fcu/state`` and for the vehicle's current
-``controller/mode``. Times are ``CLOCK_MONOTONIC``, the one clock of every namespace.
+The result (``TrialResult``) holds the vehicle's modes and final mode, the exit codes,
+whether the ground's ``MissionClient`` saw DONE, the two bags (judged by
+``uam_sim.eval.link_eval``: fez, image -> ``cmd/force`` latency, gaps, what the ground
+recorded), the bytes each end sent, and after a cut how long the ground waited for
+``fcu/state`` and for the vehicle's current ``controller/mode``. Times are
+``CLOCK_MONOTONIC``, the one clock of every namespace.
 """
 
 from dataclasses import dataclass, field
@@ -40,7 +40,10 @@ from typing import Dict, List, Optional, Sequence, Tuple
 from .netns import GROUND, GroundLink, VEHICLE
 
 CASES = ('reference', 'limited', 'cut')
-GAP_TOPICS = ('/cmd/force', '/image_moments')
+# What the ground does not subscribe to over the radio (docs/deploy.md: a best-effort
+# writer never backs off, so 640x480 x 50 Hz images would fill a 2 Mbit/s link and starve
+# the operator's services and state).
+GROUND_EXCLUDE = '^/camera/image_raw$'
 
 
 class TrialError(RuntimeError):
@@ -93,8 +96,15 @@ class _Proc:
         self.proc.stdin.write((text + '\n').encode())
         self.proc.stdin.flush()
 
-    def stop(self, timeout_s: float = 15.0) -> Optional[int]:
-        """SIGINT the process, SIGKILL it after ``timeout_s``; return its exit code."""
+    def stop(self, timeout_s: float = 15.0, grace_s: float = 0.0) -> Optional[int]:
+        """SIGINT the process after ``grace_s``, SIGKILL it after ``timeout_s``; return its code.
+
+        ``grace_s``: how long it may take to exit by itself first.
+        """
+        try:
+            self.proc.wait(grace_s)
+        except subprocess.TimeoutExpired:
+            pass
         if self.proc.poll() is None:
             try:
                 self.proc.send_signal(signal.SIGINT)
@@ -123,42 +133,29 @@ class TrialResult:
     modes: List[str] = field(default_factory=list)
     vehicle_exit: Optional[int] = None
     ground_exit: Optional[int] = None
-    fez_rmse_n: Optional[float] = None
-    cmd_p50_ms: Optional[float] = None
-    cmd_p99_ms: Optional[float] = None
-    cmd_count: int = 0
-    gaps: Dict[str, Dict[str, float]] = field(default_factory=dict)  # frame_gaps()
-    frame_period_s: float = 0.02
+    ground_done: bool = False       # the ground's MissionClient saw DONE
+    vehicle_bag: str = ''
+    ground_bag: str = ''
+    start_delay_s: Optional[float] = None   # ground's start sent -> vehicle POSITIONING
     t_cut: Optional[float] = None
     t_restore: Optional[float] = None
     cut_mode: str = ''              # the vehicle's mode when the link went down
     fcu_after_s: Optional[float] = None      # first fcu/state on the ground after restore
     mode_after_s: Optional[float] = None     # vehicle's current mode on the ground after it
     mode_missed: Optional[bool] = None       # a transition happened while the link was down
-    ground_counts: Dict[str, int] = field(default_factory=dict)
-    vehicle_counts: Dict[str, int] = field(default_factory=dict)
     link_bytes: Dict[str, int] = field(default_factory=dict)
     wall_s: float = 0.0
     notes: List[str] = field(default_factory=list)
 
     def figures(self) -> str:
-        """Return one line of the figures of this case, for people."""
+        """Return the trial's own figures on one line, for people."""
         def f(v, fmt):
             return format(v, fmt) if v is not None else '-'
-        gaps = ', '.join(f'{t.lstrip("/")} {g["missing"]}/{g["frames"]} missed, run '
-                         f'{g["run"]}, stamp gap {g["stamp_gap_s"]:.3f} s, rx gap '
-                         f'{g["rx_gap_s"]:.3f} s' for t, g in sorted(self.gaps.items()))
-        camera = max((g['camera_gap_s'] for g in self.gaps.values()), default=0.0)
-        img = (f'{self.ground_counts.get("/camera/image_raw", 0)}/'
-               f'{self.vehicle_counts.get("/camera/image_raw", 0)}')
-        cmd = (f'{self.ground_counts.get("/cmd/force", 0)}/'
-               f'{self.vehicle_counts.get("/cmd/force", 0)}')
-        out = (f'{self.case:<9} final {self.final_mode or "-":<5} fez {f(self.fez_rmse_n, ".3f")}'
-               f' N  image->cmd/force p50 {f(self.cmd_p50_ms, ".1f")} p99 '
-               f'{f(self.cmd_p99_ms, ".1f")} ms (n {self.cmd_count})  vehicle bag: {gaps} '
-               f'(camera gap {camera:.3f} s)  '
-               f'ground/vehicle msgs: image {img}, cmd/force {cmd}  '
-               f'link tx vehicle {self.link_bytes.get("vehicle_tx", 0) / 1e6:.1f} MB')
+        out = (f'{self.case:<9} final {self.final_mode or "-":<5} ground done '
+               f'{int(self.ground_done)}, its start answered in '
+               f'{f(self.start_delay_s, ".2f")} s  link tx vehicle '
+               f'{self.link_bytes.get("vehicle_tx", 0) / 1e6:.1f} MB, ground '
+               f'{self.link_bytes.get("ground_tx", 0) / 1e6:.1f} MB')
         if self.case == 'cut':
             out += (f'  cut in {self.cut_mode}: fcu/state after {f(self.fcu_after_s, ".2f")} s,'
                     f' mode after {f(self.mode_after_s, ".2f")} s'
@@ -168,86 +165,6 @@ class TrialResult:
 
 def _bin(name: str) -> str:
     return str(pathlib.Path(sys.executable).parent / name)
-
-
-def frame_gaps(bag: str, topics: Sequence[str] = GAP_TOPICS) -> Dict[str, Dict[str, float]]:
-    """Return, per topic, the gaps of a vehicle's bag over its flight (first..last cmd/force).
-
-    The camera's frames are the ``camera/camera_info`` stamps (one per image, the stamp every
-    stage copies, as ``benchmarks/bench_graph.py`` counts drops); per topic:
-    ``missing`` frames without a message of that stamp, ``run`` the longest run of
-    consecutive frames without one, ``stamp_gap_s`` the largest gap between its stamps,
-    ``rx_gap_s`` the largest gap between its receive times, and ``camera_gap_s`` the largest
-    gap between the frames themselves (the camera's own, for comparison).
-
-    Raises:
-        TrialError: without any cmd/force or camera_info in the bag.
-    """
-    from uam_bag.reader import read_raw
-    from uam_sim.eval.bag_eval import _header_stamp_ns
-
-    wanted = ['/camera/camera_info', '/cmd/force', *topics]
-    stamps: Dict[str, set] = {t: set() for t in wanted}
-    rx: Dict[str, List[Tuple[int, int]]] = {t: [] for t in wanted}   # (stamp, receive)
-    for rec in read_raw(bag, sorted(set(wanted))):
-        stamp = _header_stamp_ns(rec.data)
-        stamps[rec.topic].add(stamp)
-        rx[rec.topic].append((stamp, rec.t_ns))
-    if not stamps['/cmd/force'] or not stamps['/camera/camera_info']:
-        raise TrialError(f'{bag}: no cmd/force or camera_info recorded on the vehicle')
-    lo, hi = min(stamps['/cmd/force']), max(stamps['/cmd/force'])
-    frames = sorted(s for s in stamps['/camera/camera_info'] if lo <= s <= hi)
-
-    def largest(values: Sequence[int]) -> float:
-        values = sorted(values)
-        return max((b - a for a, b in zip(values, values[1:])), default=0) * 1e-9
-
-    out = {}
-    for topic in topics:
-        run = longest = missing = 0
-        for frame in frames:
-            if frame in stamps[topic]:
-                run = 0
-                continue
-            missing += 1
-            run += 1
-            longest = max(longest, run)
-        mine = [s for s in stamps[topic] if lo <= s <= hi]
-        mine_rx = [t for s, t in rx[topic] if lo <= s <= hi]
-        out[topic] = {'frames': len(frames), 'missing': missing, 'run': longest,
-                      'stamp_gap_s': largest(mine), 'rx_gap_s': largest(mine_rx),
-                      'camera_gap_s': largest(frames)}
-    return out
-
-
-def _counts(bag: str, notes: List[str]) -> Dict[str, int]:
-    """Return the messages per topic of ``bag`` ({} and a note when it cannot be read)."""
-    from uam_bag.errors import BagError
-    from uam_bag.reader import bag_info
-    try:
-        return {t.name: int(t.count) for t in bag_info(bag).topics}
-    except BagError as err:   # a bag the recorder could not finish
-        notes.append(str(err))
-        return {}
-
-
-def _evaluate(res: TrialResult, vehicle_bag: str, ground_bag: str, scenario: str) -> None:
-    from uam_sim.eval.bag_eval import bag_arrays, series_from_arrays, stage_latencies
-    from uam_sim.eval.eval_cli import BAG_END_TRIM_S
-    from uam_sim.eval.metrics import compute_metrics
-    from uam_sim.world.scenario import load_scenario
-
-    scn = load_scenario(scenario)
-    res.frame_period_s = 1.0 / float(scn.camera_hz)
-    arrays, _ = bag_arrays(vehicle_bag, scn)
-    metrics = compute_metrics(series_from_arrays(arrays, scn), end_trim_s=BAG_END_TRIM_S)
-    res.fez_rmse_n = float(metrics['fez_n']['rmse'])
-    for st in stage_latencies(vehicle_bag).stages:
-        if st.topic == '/cmd/force':
-            res.cmd_p50_ms, res.cmd_p99_ms, res.cmd_count = st.p50_ms, st.p99_ms, st.count
-    res.gaps = frame_gaps(vehicle_bag)
-    res.vehicle_counts = _counts(vehicle_bag, res.notes)
-    res.ground_counts = _counts(ground_bag, res.notes)
 
 
 def _ground_view(res: TrialResult, vehicle: _Proc, echo: _Proc) -> None:
@@ -275,7 +192,8 @@ def _ground_view(res: TrialResult, vehicle: _Proc, echo: _Proc) -> None:
 def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.Path,
                   rate: str = '2mbit', cut_at_s: float = 7.0, cut_for_s: float = 5.0,
                   keep_after_s: float = 8.0, duration_s: float = 120.0,
-                  domain: Optional[int] = None) -> TrialResult:
+                  domain: Optional[int] = None,
+                  ground_exclude: Optional[str] = GROUND_EXCLUDE) -> TrialResult:
     """Fly ``scenario`` once over ``link`` in ``case`` (see the module docstring).
 
     Args:
@@ -288,6 +206,8 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
         keep_after_s: the ``mark`` keeping the vehicle graph up, SLIDING + this.
         duration_s: the vehicle graph's ``--duration`` (from its bring-up on).
         domain: the ROS domain (default: a random one; the namespaces isolate it anyway).
+        ground_exclude: the ground recorder's ``--exclude-regex`` (default: the raw
+            images, which must not cross the radio, docs/deploy.md; None: record all).
 
     Raises:
         TrialError: when the graph or the ground did not come up; ValueError: bad case.
@@ -303,14 +223,16 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
                 ROS_DOMAIN_ID=str(domain if domain is not None else pick_free_domain()))
     v_env, g_env = link.env(VEHICLE, base), link.env(GROUND, base)
     vehicle_bag, ground_bag = str(out_dir / 'vehicle_bag'), str(out_dir / 'ground_bag')
+    res.vehicle_bag, res.ground_bag = vehicle_bag, ground_bag
     procs: List[_Proc] = []
     if case == 'limited':
         link.limit(rate)
     try:
         ground_station = [sys.executable, '-m', 'uam_sim.bringup.ground_station']
         procs.append(_Proc('ground_bag', link.argv(GROUND, [
-            _bin('uam-bag'), 'record', '--all', '-o', ground_bag]), g_env,
-            out_dir / 'ground_bag.log'))
+            _bin('uam-bag'), 'record', '--all', *(['-x', ground_exclude] if ground_exclude
+                                                  else []), '-o', ground_bag]),
+            g_env, out_dir / 'ground_bag.log'))
         echo = _Proc('echo', link.argv(GROUND, ground_station + ['--role', 'echo']), g_env,
                      out_dir / 'ground_echo.log')
         procs.append(echo)
@@ -330,6 +252,7 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
         if mission.wait_line('ground ready', 60.0) is None:
             raise TrialError('the ground did not see the vehicle ready:\n' + mission.text())
         mission.send('start')
+        t_start = time.monotonic()
         sliding = None
         end = time.monotonic() + duration_s
         while sliding is None and time.monotonic() < end and vehicle.proc.poll() is None:
@@ -347,19 +270,23 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
             res.t_restore = time.monotonic()
         if vehicle.wait_line('summary {', duration_s + 30.0) is None:
             res.notes.append('the vehicle graph printed no summary')
-        res.vehicle_exit = vehicle.stop(30.0)
+        res.vehicle_exit = vehicle.stop(30.0, grace_s=30.0)
         res.ground_exit = mission.stop()
+        res.ground_done = mission.wait_line('ground done', 0.0) is not None
         for proc in procs:
             proc.stop()
         summary = next((json.loads(line.split(' ', 1)[1]) for _, line in
                         reversed(vehicle.lines) if line.startswith('summary {')), {})
         res.final_mode = str(summary.get('final_mode', ''))
         res.modes = [m for _, m in summary.get('modes', [])]
+        positioning = next((t for t, line in vehicle.lines
+                            if line.startswith('mode ') and ' POSITIONING' in line), None)
+        if positioning is not None:
+            res.start_delay_s = positioning - t_start
         res.link_bytes = {'vehicle_tx': link.counters(VEHICLE)['tx_bytes'],
                           'ground_tx': link.counters(GROUND)['tx_bytes']}
         if res.t_restore is not None:
             _ground_view(res, vehicle, echo)
-        _evaluate(res, vehicle_bag, ground_bag, scenario)
     finally:
         for proc in procs:
             proc.stop(5.0)

@@ -1,0 +1,132 @@
+"""The vehicle's bag of a flight over the ground link, judged as issue 16 asks (pure, no rclpy).
+
+``link_figures(vehicle_bag, ground_bag, scenario)`` reads the bags written by
+``uam_sim.bringup.ground_trial.fly_over_link`` and returns ``LinkFigures``:
+
+- ``fez_rmse_n``: fez of the vehicle's bag, as ``uam-eval --bag`` computes it (the sliding
+  window after its first 2 s, ``BAG_END_TRIM_S`` before its end);
+- ``cmd_p50_ms`` / ``cmd_p99_ms``: the image stamp -> ``cmd/force`` latency of the vehicle's
+  bag (``bag_eval.stage_latencies``: receive time in the vehicle's recorder minus the image
+  stamp the controller copies; the figure ``uam-eval --bag`` prints);
+- ``gaps``: per ``cmd/force`` and ``image_moments``, ``frame_gaps`` over the flight;
+- ``vehicle_counts`` / ``ground_counts``: messages per topic in each bag.
+"""
+
+from dataclasses import dataclass, field
+from typing import Dict, List, Sequence, Set, Tuple
+
+from uam_bag.errors import BagError
+from uam_bag.reader import bag_info, read_raw
+
+from .bag_eval import _header_stamp_ns, bag_arrays, series_from_arrays, stage_latencies
+from .eval_cli import BAG_END_TRIM_S
+from .metrics import compute_metrics
+
+GAP_TOPICS = ('/cmd/force', '/image_moments')
+FRAME_TOPIC = '/camera/camera_info'
+
+
+@dataclass
+class LinkFigures:
+    """The vehicle-side figures of one flight (see the module docstring)."""
+
+    fez_rmse_n: float
+    cmd_p50_ms: float
+    cmd_p99_ms: float
+    cmd_count: int
+    gaps: Dict[str, Dict[str, float]]
+    vehicle_counts: Dict[str, int]
+    ground_counts: Dict[str, int]
+    notes: List[str] = field(default_factory=list)
+
+    def line(self) -> str:
+        """Return the figures on one line, for people."""
+        gaps = ', '.join(f'{t.lstrip("/")} {g["missing"]}/{g["frames"]} missed, run '
+                         f'{g["run"]}, stamp gap {g["stamp_gap_s"]:.3f} s, rx gap '
+                         f'{g["rx_gap_s"]:.3f} s' for t, g in sorted(self.gaps.items()))
+        camera = max((g['camera_gap_s'] for g in self.gaps.values()), default=0.0)
+
+        def pair(topic: str) -> str:
+            return f'{self.ground_counts.get(topic, 0)}/{self.vehicle_counts.get(topic, 0)}'
+        return (f'fez {self.fez_rmse_n:.3f} N  image->cmd/force p50 {self.cmd_p50_ms:.1f} '
+                f'p99 {self.cmd_p99_ms:.1f} ms (n {self.cmd_count})  vehicle bag: {gaps} '
+                f'(camera gap {camera:.3f} s)  ground/vehicle msgs: image '
+                f'{pair("/camera/image_raw")}, cmd/force {pair("/cmd/force")}, fcu/state '
+                f'{pair("/fcu/state")}')
+
+
+def frame_gaps(bag: str, topics: Sequence[str] = GAP_TOPICS) -> Dict[str, Dict[str, float]]:
+    """Return, per topic, the gaps of a vehicle's bag over its flight (first..last cmd/force).
+
+    The camera's frames are the ``camera/camera_info`` stamps (one per image, the stamp every
+    stage copies; ``benchmarks/bench_graph.py`` counts drops the same way). Per topic:
+    ``frames`` in the flight, ``missing`` frames without a message of that stamp, ``run``
+    the longest run of consecutive frames without one, ``stamp_gap_s`` the largest gap
+    between its stamps, ``rx_gap_s`` the largest gap between its receive times, and
+    ``camera_gap_s`` the largest gap between the frames themselves (the camera's own).
+
+    Raises:
+        BagError: for an unreadable bag, or one without cmd/force or camera_info.
+    """
+    wanted = sorted({FRAME_TOPIC, '/cmd/force', *topics})
+    stamps: Dict[str, Set[int]] = {t: set() for t in wanted}
+    rx: Dict[str, List[Tuple[int, int]]] = {t: [] for t in wanted}   # (stamp, receive)
+    for rec in read_raw(bag, wanted):
+        stamp = _header_stamp_ns(rec.data)
+        stamps[rec.topic].add(stamp)
+        rx[rec.topic].append((stamp, rec.t_ns))
+    if not stamps['/cmd/force'] or not stamps[FRAME_TOPIC]:
+        raise BagError(bag, 'no cmd/force or camera/camera_info recorded: no flight to judge')
+    lo, hi = min(stamps['/cmd/force']), max(stamps['/cmd/force'])
+    frames = sorted(s for s in stamps[FRAME_TOPIC] if lo <= s <= hi)
+
+    def largest(values: Sequence[int]) -> float:
+        values = sorted(values)
+        return max((b - a for a, b in zip(values, values[1:])), default=0) * 1e-9
+
+    out = {}
+    for topic in topics:
+        run = longest = missing = 0
+        for frame in frames:
+            if frame in stamps[topic]:
+                run = 0
+                continue
+            missing += 1
+            run += 1
+            longest = max(longest, run)
+        out[topic] = {
+            'frames': len(frames), 'missing': missing, 'run': longest,
+            'stamp_gap_s': largest([s for s in stamps[topic] if lo <= s <= hi]),
+            'rx_gap_s': largest([t for s, t in rx[topic] if lo <= s <= hi]),
+            'camera_gap_s': largest(frames)}
+    return out
+
+
+def topic_counts(bag: str, notes: List[str]) -> Dict[str, int]:
+    """Return the messages per topic of ``bag`` ({} and a note when it cannot be read)."""
+    try:
+        return {t.name: int(t.count) for t in bag_info(bag).topics}
+    except BagError as err:   # e.g. a ground bag the recorder could not finish
+        notes.append(str(err))
+        return {}
+
+
+def link_figures(vehicle_bag: str, ground_bag: str, scenario) -> LinkFigures:
+    """Return the figures of one flight over the link (see the module docstring).
+
+    Args:
+        vehicle_bag, ground_bag: the two bags of the flight.
+        scenario: the flown ``uam_sim.world.scenario.Scenario``.
+
+    Raises:
+        BagError: for an unreadable vehicle bag; MetricsError: when it never slid.
+    """
+    arrays, _ = bag_arrays(vehicle_bag, scenario)
+    metrics = compute_metrics(series_from_arrays(arrays, scenario), end_trim_s=BAG_END_TRIM_S)
+    cmd = next(st for st in stage_latencies(vehicle_bag).stages if st.topic == '/cmd/force')
+    notes: List[str] = []
+    return LinkFigures(
+        fez_rmse_n=float(metrics['fez_n']['rmse']), cmd_p50_ms=cmd.p50_ms,
+        cmd_p99_ms=cmd.p99_ms, cmd_count=cmd.count, gaps=frame_gaps(vehicle_bag),
+        vehicle_counts=topic_counts(vehicle_bag, notes),
+        ground_counts=topic_counts(ground_bag, notes), notes=notes)
