@@ -12,8 +12,10 @@ even when the body raises) and the discovery settings (the PyPI wheels' rmw_fast
 honours them: with the peer a listener across the link hears the talker, without it it
 hears nothing while a listener on the talker's own host does). Then the whole ``paper_sim``
 three times (about 50 s each): the link unlimited (the reference), rate-limited to 2 Mbit/s
-with the ground recording every topic (camera/image_raw too), and cut for 5 s from 7 s
-into SLIDING (so the SLIDING -> RETREAT transition happens while the ground cannot hear).
+with the ground recording every topic but camera/image_raw (``-x '^/camera/image_raw$'``:
+over the radio the raw images would fill the link and starve the operator's own services,
+docs/deploy.md; they are in the vehicle's bag), and cut for 5 s from 7 s into SLIDING (so
+the SLIDING -> RETREAT transition happens while the ground cannot hear).
 Acceptance: DONE, fez <= 0.4 N in the vehicle's bag, image -> cmd/force p99 <= 1.5 x the
 reference's, no run of more than 5 camera frames without cmd/force or image_moments in the
 vehicle's bag, and after the cut the ground has fcu/state and the vehicle's current
@@ -222,7 +224,8 @@ def _fly(case: str, out_dir) -> Tuple[TrialResult, LinkFigures]:
                             cut_for_s=CUT_FOR_S)
     print(res.figures())
     assert res.modes == MODES and res.final_mode == 'DONE', (res.figures(), res.notes, out_dir)
-    fig = link_figures(res.vehicle_bag, res.ground_bag, load_scenario(SCENARIO))
+    window = (res.wall_cut, res.wall_restore) if res.wall_cut is not None else None
+    fig = link_figures(res.vehicle_bag, res.ground_bag, load_scenario(SCENARIO), window)
     print(f'{case:<9} {fig.line()}')
     return res, fig
 
@@ -251,15 +254,16 @@ def test_reference_flight_over_an_unlimited_link(reference):
     assert fig.ground_counts.get('/controller/mode', 0) >= len(MODES)
 
 
-def test_a_2mbit_link_with_the_ground_recording_every_topic(reference, tmp_path):
-    """Rate-limit both ways to 2 Mbit/s, the ground recording all: the vehicle flies on."""
+def test_a_2mbit_link_with_the_ground_recording(reference, tmp_path):
+    """Rate-limit both ways to 2 Mbit/s, the ground recording (all but images): no effect."""
     res, fig = _fly('limited', tmp_path)
     _check_vehicle(res, fig, tmp_path)
     assert fig.cmd_p99_ms <= P99_FACTOR * reference[1].cmd_p99_ms, (fig.line(),
                                                                     reference[1].line())
-    # the ground subscribed every topic the vehicle has, and heard the state it needs
+    # the ground subscribed every topic the vehicle has but the raw images (docs/deploy.md),
+    # and heard the state it needs
     missing = set(fig.vehicle_counts) - set(fig.ground_counts)
-    assert not missing, (missing, fig.line())
+    assert missing == {'/camera/image_raw'}, (missing, fig.line())
     for topic in ('/controller/mode', '/fcu/state', '/cmd/force'):
         assert fig.ground_counts[topic] > 0, (topic, fig.line())
 

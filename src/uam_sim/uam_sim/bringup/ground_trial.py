@@ -139,6 +139,8 @@ class TrialResult:
     start_delay_s: Optional[float] = None   # ground's start sent -> vehicle POSITIONING
     t_cut: Optional[float] = None
     t_restore: Optional[float] = None
+    wall_cut: Optional[float] = None       # the same instants on the wall clock (the stamps')
+    wall_restore: Optional[float] = None
     cut_mode: str = ''              # the vehicle's mode when the link went down
     fcu_after_s: Optional[float] = None      # first fcu/state on the ground after restore
     mode_after_s: Optional[float] = None     # vehicle's current mode on the ground after it
@@ -263,11 +265,11 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
             res.notes.append('SLIDING never reached')
         elif case == 'cut':
             time.sleep(max(0.0, sliding[0] + cut_at_s - time.monotonic()))
-            res.t_cut = time.monotonic()
+            res.t_cut, res.wall_cut = time.monotonic(), time.time()
             link.cut()
             time.sleep(cut_for_s)
             link.restore()
-            res.t_restore = time.monotonic()
+            res.t_restore, res.wall_restore = time.monotonic(), time.time()
         if vehicle.wait_line('summary {', duration_s + 30.0) is None:
             res.notes.append('the vehicle graph printed no summary')
         res.vehicle_exit = vehicle.stop(30.0, grace_s=30.0)

@@ -9,11 +9,16 @@
   bag (``bag_eval.stage_latencies``: receive time in the vehicle's recorder minus the image
   stamp the controller copies; the figure ``uam-eval --bag`` prints);
 - ``gaps``: per ``cmd/force`` and ``image_moments``, ``frame_gaps`` over the flight;
-- ``vehicle_counts`` / ``ground_counts``: messages per topic in each bag.
+- ``vehicle_counts`` / ``ground_counts``: messages per topic in each bag;
+- with a window (the cut, wall-clock seconds as the image stamps): ``window_p99_ms`` and
+  ``rest_p99_ms``, the same latency for the images stamped inside it (and up to 3 s after
+  it) and for the rest of the flight, so that the link's share is told from the load's.
 """
 
 from dataclasses import dataclass, field
-from typing import Dict, List, Sequence, Set, Tuple
+from typing import Dict, List, Optional, Sequence, Set, Tuple
+
+import numpy as np
 
 from uam_bag.errors import BagError
 from uam_bag.reader import bag_info, read_raw
@@ -24,6 +29,7 @@ from .metrics import compute_metrics
 
 GAP_TOPICS = ('/cmd/force', '/image_moments')
 FRAME_TOPIC = '/camera/camera_info'
+WINDOW_AFTER_S = 3.0          # the window runs on this long after the link came back
 
 
 @dataclass
@@ -37,6 +43,8 @@ class LinkFigures:
     gaps: Dict[str, Dict[str, float]]
     vehicle_counts: Dict[str, int]
     ground_counts: Dict[str, int]
+    window_p99_ms: Optional[float] = None
+    rest_p99_ms: Optional[float] = None
     notes: List[str] = field(default_factory=list)
 
     def line(self) -> str:
@@ -52,7 +60,10 @@ class LinkFigures:
                 f'p99 {self.cmd_p99_ms:.1f} ms (n {self.cmd_count})  vehicle bag: {gaps} '
                 f'(camera gap {camera:.3f} s)  ground/vehicle msgs: image '
                 f'{pair("/camera/image_raw")}, cmd/force {pair("/cmd/force")}, fcu/state '
-                f'{pair("/fcu/state")}')
+                f'{pair("/fcu/state")}'
+                + ('' if self.window_p99_ms is None else
+                   f'  p99 in the cut (+{WINDOW_AFTER_S:g} s) {self.window_p99_ms:.1f} ms, '
+                   f'rest {self.rest_p99_ms:.1f} ms'))
 
 
 def frame_gaps(bag: str, topics: Sequence[str] = GAP_TOPICS) -> Dict[str, Dict[str, float]]:
@@ -102,6 +113,18 @@ def frame_gaps(bag: str, topics: Sequence[str] = GAP_TOPICS) -> Dict[str, Dict[s
     return out
 
 
+def cmd_latencies(bag: str) -> Tuple[np.ndarray, np.ndarray]:
+    """Return (image stamps s, image stamp -> first ``cmd/force`` arrival ms) of a bag."""
+    first: Dict[int, int] = {}
+    for rec in read_raw(bag, ['/cmd/force']):
+        stamp = _header_stamp_ns(rec.data)
+        if stamp not in first or rec.t_ns < first[stamp]:
+            first[stamp] = rec.t_ns
+    stamps = np.array(sorted(first), dtype=np.int64)
+    lat = np.array([first[s] - s for s in stamps], dtype=float) * 1e-6
+    return stamps * 1e-9, lat
+
+
 def topic_counts(bag: str, notes: List[str]) -> Dict[str, int]:
     """Return the messages per topic of ``bag`` ({} and a note when it cannot be read)."""
     try:
@@ -111,12 +134,14 @@ def topic_counts(bag: str, notes: List[str]) -> Dict[str, int]:
         return {}
 
 
-def link_figures(vehicle_bag: str, ground_bag: str, scenario) -> LinkFigures:
+def link_figures(vehicle_bag: str, ground_bag: str, scenario,
+                 window: Optional[Tuple[float, float]] = None) -> LinkFigures:
     """Return the figures of one flight over the link (see the module docstring).
 
     Args:
         vehicle_bag, ground_bag: the two bags of the flight.
         scenario: the flown ``uam_sim.world.scenario.Scenario``.
+        window: the cut, (start, end) in wall-clock s, or None.
 
     Raises:
         BagError: for an unreadable vehicle bag; MetricsError: when it never slid.
@@ -125,8 +150,17 @@ def link_figures(vehicle_bag: str, ground_bag: str, scenario) -> LinkFigures:
     metrics = compute_metrics(series_from_arrays(arrays, scenario), end_trim_s=BAG_END_TRIM_S)
     cmd = next(st for st in stage_latencies(vehicle_bag).stages if st.topic == '/cmd/force')
     notes: List[str] = []
-    return LinkFigures(
+    fig = LinkFigures(
         fez_rmse_n=float(metrics['fez_n']['rmse']), cmd_p50_ms=cmd.p50_ms,
         cmd_p99_ms=cmd.p99_ms, cmd_count=cmd.count, gaps=frame_gaps(vehicle_bag),
         vehicle_counts=topic_counts(vehicle_bag, notes),
         ground_counts=topic_counts(ground_bag, notes), notes=notes)
+    if window is not None:
+        stamps, lat = cmd_latencies(vehicle_bag)
+        inside = (stamps >= window[0]) & (stamps <= window[1] + WINDOW_AFTER_S)
+        if inside.any() and (~inside).any():
+            fig.window_p99_ms = float(np.percentile(lat[inside], 99))
+            fig.rest_p99_ms = float(np.percentile(lat[~inside], 99))
+        else:
+            notes.append('no cmd/force stamped inside (or outside) the cut window')
+    return fig
