@@ -191,6 +191,73 @@ def _ground_view(res: TrialResult, vehicle: _Proc, echo: _Proc) -> None:
         res.mode_after_s = max(0.0, seen[0] - restore) if res.mode_missed else 0.0
 
 
+def _start(link: GroundLink, scenario: str, out_dir: pathlib.Path, v_env: Dict[str, str],
+           g_env: Dict[str, str], res: TrialResult, duration_s: float, keep_after_s: float,
+           ground_exclude: Optional[str]) -> List[_Proc]:
+    """Start the ground's recorder, listener and mission driver, then the vehicle graph.
+
+    Returns them in that order once the vehicle is armed and in offboard and the ground
+    has found its services.
+
+    Raises:
+        TrialError: when the vehicle or the ground did not come up.
+    """
+    ground_station = [sys.executable, '-m', 'uam_sim.bringup.ground_station']
+    exclude = ['-x', ground_exclude] if ground_exclude else []
+    procs = [_Proc('ground_bag', link.argv(GROUND, [
+        _bin('uam-bag'), 'record', '--all', *exclude, '-o', res.ground_bag]), g_env,
+        out_dir / 'ground_bag.log')]
+    procs.append(_Proc('echo', link.argv(GROUND, ground_station + ['--role', 'echo']), g_env,
+                       out_dir / 'ground_echo.log'))
+    mission = _Proc('mission', link.argv(GROUND, ground_station + [
+        '--role', 'mission', '--start-on-stdin']), g_env, out_dir / 'ground_mission.log',
+        stdin=True)
+    procs.append(mission)
+    vehicle = _Proc('vehicle', link.argv(VEHICLE, [
+        _bin('uam-graph'), '--scenario', scenario, '--no-start', '--bag', res.vehicle_bag,
+        '--duration', f'{duration_s:g}', '--log-dir', str(out_dir / 'vehicle_logs'),
+        '--fault', f'mark:sim:SLIDING+{keep_after_s:g}:0']), v_env, out_dir / 'vehicle.log')
+    procs.append(vehicle)
+    try:
+        if vehicle.wait_line('fcu/offboard:', 90.0) is None:
+            raise TrialError('the vehicle graph did not arm and switch to offboard:\n'
+                             + vehicle.text())
+        if mission.wait_line('ground ready', 60.0) is None:
+            raise TrialError('the ground did not see the vehicle ready:\n' + mission.text())
+    except TrialError:
+        for proc in procs:
+            proc.stop(5.0)
+        raise
+    return procs
+
+
+def _first_mode_line(vehicle: _Proc, mode: str, timeout_s: float) -> Optional[float]:
+    """Return when the vehicle graph printed its first ``mode <t> MODE:`` line (None: never)."""
+    end = time.monotonic() + timeout_s
+    while True:
+        hit = next((t for t, line in list(vehicle.lines) if line.startswith('mode ')
+                    and line.split(' ', 3)[2:3] == [f'{mode}:']), None)
+        if hit is not None or vehicle.proc.poll() is not None or time.monotonic() >= end:
+            return hit
+        time.sleep(0.05)
+
+
+def _collect(res: TrialResult, link: GroundLink, vehicle: _Proc, echo: _Proc,
+             t_start: float) -> None:
+    """Fill ``res`` from the vehicle's summary, the mode lines and the link counters."""
+    summary = next((json.loads(line.split(' ', 1)[1]) for _, line in
+                    reversed(vehicle.lines) if line.startswith('summary {')), {})
+    res.final_mode = str(summary.get('final_mode', ''))
+    res.modes = [m for _, m in summary.get('modes', [])]
+    positioning = _first_mode_line(vehicle, 'POSITIONING', 0.0)
+    if positioning is not None:
+        res.start_delay_s = positioning - t_start
+    res.link_bytes = {'vehicle_tx': link.counters(VEHICLE)['tx_bytes'],
+                      'ground_tx': link.counters(GROUND)['tx_bytes']}
+    if res.t_restore is not None:
+        _ground_view(res, vehicle, echo)
+
+
 def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.Path,
                   rate: str = '2mbit', cut_at_s: float = 7.0, cut_for_s: float = 5.0,
                   keep_after_s: float = 8.0, duration_s: float = 120.0,
@@ -230,41 +297,16 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
     if case == 'limited':
         link.limit(rate)
     try:
-        ground_station = [sys.executable, '-m', 'uam_sim.bringup.ground_station']
-        procs.append(_Proc('ground_bag', link.argv(GROUND, [
-            _bin('uam-bag'), 'record', '--all', *(['-x', ground_exclude] if ground_exclude
-                                                  else []), '-o', ground_bag]),
-            g_env, out_dir / 'ground_bag.log'))
-        echo = _Proc('echo', link.argv(GROUND, ground_station + ['--role', 'echo']), g_env,
-                     out_dir / 'ground_echo.log')
-        procs.append(echo)
-        mission = _Proc('mission', link.argv(GROUND, ground_station + [
-            '--role', 'mission', '--start-on-stdin']), g_env, out_dir / 'ground_mission.log',
-            stdin=True)
-        procs.append(mission)
-        vehicle = _Proc('vehicle', link.argv(VEHICLE, [
-            _bin('uam-graph'), '--scenario', scenario, '--no-start', '--bag', vehicle_bag,
-            '--duration', f'{duration_s:g}', '--log-dir', str(out_dir / 'vehicle_logs'),
-            '--fault', f'mark:sim:SLIDING+{keep_after_s:g}:0']), v_env,
-            out_dir / 'vehicle.log')
-        procs.append(vehicle)
-        if vehicle.wait_line('fcu/offboard:', 90.0) is None:
-            raise TrialError('the vehicle graph did not arm and switch to offboard:\n'
-                             + vehicle.text())
-        if mission.wait_line('ground ready', 60.0) is None:
-            raise TrialError('the ground did not see the vehicle ready:\n' + mission.text())
+        procs = _start(link, scenario, out_dir, v_env, g_env, res, duration_s, keep_after_s,
+                       ground_exclude)
+        vehicle, echo, mission = procs[-1], procs[1], procs[2]
         mission.send('start')
         t_start = time.monotonic()
-        sliding = None
-        end = time.monotonic() + duration_s
-        while sliding is None and time.monotonic() < end and vehicle.proc.poll() is None:
-            sliding = next(((t, line) for t, line in list(vehicle.lines)
-                            if line.startswith('mode ') and ' SLIDING' in line), None)
-            time.sleep(0.05)
+        sliding = _first_mode_line(vehicle, 'SLIDING', duration_s)
         if sliding is None:
             res.notes.append('SLIDING never reached')
         elif case == 'cut':
-            time.sleep(max(0.0, sliding[0] + cut_at_s - time.monotonic()))
+            time.sleep(max(0.0, sliding + cut_at_s - time.monotonic()))
             res.t_cut, res.wall_cut = time.monotonic(), time.time()
             link.cut()
             time.sleep(cut_for_s)
@@ -277,18 +319,7 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
         res.ground_done = mission.wait_line('ground done', 0.0) is not None
         for proc in procs:
             proc.stop()
-        summary = next((json.loads(line.split(' ', 1)[1]) for _, line in
-                        reversed(vehicle.lines) if line.startswith('summary {')), {})
-        res.final_mode = str(summary.get('final_mode', ''))
-        res.modes = [m for _, m in summary.get('modes', [])]
-        positioning = next((t for t, line in vehicle.lines
-                            if line.startswith('mode ') and ' POSITIONING' in line), None)
-        if positioning is not None:
-            res.start_delay_s = positioning - t_start
-        res.link_bytes = {'vehicle_tx': link.counters(VEHICLE)['tx_bytes'],
-                          'ground_tx': link.counters(GROUND)['tx_bytes']}
-        if res.t_restore is not None:
-            _ground_view(res, vehicle, echo)
+        _collect(res, link, vehicle, echo, t_start)
     finally:
         for proc in procs:
             proc.stop(5.0)
