@@ -9,6 +9,7 @@ each end sent, how fast the ground's ``controller/start`` was answered, and afte
 how long the ground waited for ``fcu/state`` and for the vehicle's current mode.
 
     python benchmarks/bench_ground_link.py [--cases reference,limited,cut] [--rate 2mbit]
+                                           [--cut-at S] [--keep-after S]
                                            [--ground-images] [--out DIR]
 
 ``--ground-images``: the ground records camera/image_raw too (what docs/deploy.md says it
@@ -29,6 +30,11 @@ def main(argv=None) -> int:
     ap.add_argument('--rate', default='2mbit', help='tbf rate of the limited case')
     ap.add_argument('--ground-images', action='store_true',
                     help='the ground records camera/image_raw too')
+    ap.add_argument('--cut-at', type=float, default=2.0,
+                    help='the cut begins this many s into SLIDING (default 2; 7 puts the '
+                    'SLIDING -> RETREAT transition inside it)')
+    ap.add_argument('--keep-after', type=float, default=None,
+                    help='keep the vehicle graph up until SLIDING + this + 10 s (a late cut)')
     ap.add_argument('--scenario', default='paper_sim')
     ap.add_argument('--out', default=None, help='keep the bags and logs in DIR')
     args = ap.parse_args(argv)
@@ -51,6 +57,7 @@ def main(argv=None) -> int:
         with GroundLink() as link:
             try:
                 res = fly_over_link(link, case, args.scenario, out / case, rate=args.rate,
+                                    cut_at_s=args.cut_at, keep_after_s=args.keep_after,
                                     ground_exclude=exclude)
             except TrialError as err:
                 print(f'{case}: failed: {str(err).splitlines()[0]}', flush=True)

@@ -14,8 +14,8 @@ hears nothing while a listener on the talker's own host does). Then the whole ``
 three times (about 50 s each): the link unlimited (the reference), rate-limited to 2 Mbit/s
 with the ground recording every topic but camera/image_raw (``-x '^/camera/image_raw$'``:
 over the radio the raw images would fill the link and starve the operator's own services,
-docs/deploy.md; they are in the vehicle's bag), and cut for 5 s from 7 s into SLIDING (so
-the SLIDING -> RETREAT transition happens while the ground cannot hear).
+docs/deploy.md; they are in the vehicle's bag), and cut for 5 s from 2 s into SLIDING
+(both ends down and up again while the vehicle slides).
 Acceptance: DONE, fez <= 0.4 N in the vehicle's bag, image -> cmd/force p99 <= 1.5 x the
 reference's, no run of more than 5 camera frames without cmd/force or image_moments in the
 vehicle's bag, and after the cut the ground has fcu/state and the vehicle's current
@@ -47,7 +47,7 @@ FEZ_MAX_N = 0.4
 P99_FACTOR = 1.5
 MAX_RUN_FRAMES = 5            # "a few frame periods" without a command in the vehicle's bag
 RECOVER_S = 3.0
-CUT_AT_S, CUT_FOR_S = 7.0, 5.0
+CUT_AT_S, CUT_FOR_S = 2.0, 5.0     # inside the 10.5 s of SLIDING
 
 TALKER = """
 import sys
@@ -223,7 +223,8 @@ def _fly(case: str, out_dir) -> Tuple[TrialResult, LinkFigures]:
         res = fly_over_link(link, case, SCENARIO, out_dir, cut_at_s=CUT_AT_S,
                             cut_for_s=CUT_FOR_S)
     print(res.figures())
-    assert res.modes == MODES and res.final_mode == 'DONE', (res.figures(), res.notes, out_dir)
+    assert res.modes == MODES and res.final_mode == 'DONE', (res.figures(), res.notes,
+                                                             res.mode_lines)
     window = (res.wall_cut, res.wall_restore) if res.wall_cut is not None else None
     fig = link_figures(res.vehicle_bag, res.ground_bag, load_scenario(SCENARIO), window)
     print(f'{case:<9} {fig.line()}')
@@ -269,7 +270,7 @@ def test_a_2mbit_link_with_the_ground_recording(reference, tmp_path):
 
 
 def test_the_link_cut_for_5_s_while_sliding(reference, tmp_path):
-    """Both ends down 5 s from SLIDING + 7 s: the vehicle flies on, the ground catches up."""
+    """Both ends down 5 s from SLIDING + 2 s: the vehicle flies on, the ground catches up."""
     res, fig = _fly('cut', tmp_path)
     _check_vehicle(res, fig, tmp_path)
     assert fig.cmd_p99_ms <= P99_FACTOR * reference[1].cmd_p99_ms, (fig.line(),

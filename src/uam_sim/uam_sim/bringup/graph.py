@@ -69,8 +69,8 @@ Placement (issue 12):
   OFFBOARD (a hand-over). With faults, the run goes on after DONE until every fault has
   ended and its 10 s window is observed, and it also ends once a mode other than
   POSITIONING / CONTACT / SLIDING / RETREAT / HOLD has lasted 5 s (HANDOVER, a respawned
-  controller's IDLE; HOLD resumes or hands over by itself within ``t_hold_resume_s``);
-  ``--duration`` caps it.
+  controller's IDLE; HOLD resumes or hands over by itself within ``t_hold_resume_s``;
+  not the IDLE of a ``--no-start`` graph nobody has started yet); ``--duration`` caps it.
 - Last line of every run: ``summary {json}`` (modes, final mode, faults with their report,
   respawns, deaths, pids, peak forces, autopilot modes, hand-over, hold drift when known,
   ``composed``, ``cpus``, ``rt_priority``: the requested priority and the policy of each

@@ -5,9 +5,9 @@
 
 - on the vehicle host: ``uam-graph --no-start --bag <vehicle bag>`` (the five vehicle nodes
   and the sim standing in for the camera and the autopilot; its supervisor arms and
-  switches to offboard, confirmed by the COMMAND_ACKs, then waits for ``controller/start``)
-  with one ``--fault mark:sim:SLIDING+<keep>:0``, which only keeps the graph up after DONE
-  long enough that the ground's view after a cut can be watched;
+  switches to offboard, confirmed by the COMMAND_ACKs, then waits for ``controller/start``;
+  optionally with ``--fault mark:sim:SLIDING+<keep>:0``, which only keeps the graph up after
+  DONE long enough that the ground's view after a late cut can be watched);
 - on the ground host: ``uam-bag record --all -x '^/camera/image_raw$'`` (every topic but
   the raw images, which stay on the vehicle: docs/deploy.md),
   ``ground_station --role echo`` (the listener of controller/mode and fcu/state) and
@@ -131,6 +131,7 @@ class TrialResult:
     rate: Optional[str]
     final_mode: str = ''
     modes: List[str] = field(default_factory=list)
+    mode_lines: List[str] = field(default_factory=list)   # the vehicle's, with the reasons
     vehicle_exit: Optional[int] = None
     ground_exit: Optional[int] = None
     ground_done: bool = False       # the ground's MissionClient saw DONE
@@ -192,8 +193,8 @@ def _ground_view(res: TrialResult, vehicle: _Proc, echo: _Proc) -> None:
 
 
 def _start(link: GroundLink, scenario: str, out_dir: pathlib.Path, v_env: Dict[str, str],
-           g_env: Dict[str, str], res: TrialResult, duration_s: float, keep_after_s: float,
-           ground_exclude: Optional[str]) -> List[_Proc]:
+           g_env: Dict[str, str], res: TrialResult, duration_s: float,
+           keep_after_s: Optional[float], ground_exclude: Optional[str]) -> List[_Proc]:
     """Start the ground's recorder, listener and mission driver, then the vehicle graph.
 
     Returns them in that order once the vehicle is armed and in offboard and the ground
@@ -213,10 +214,11 @@ def _start(link: GroundLink, scenario: str, out_dir: pathlib.Path, v_env: Dict[s
         '--role', 'mission', '--start-on-stdin']), g_env, out_dir / 'ground_mission.log',
         stdin=True)
     procs.append(mission)
+    keep = [] if keep_after_s is None else ['--fault', f'mark:sim:SLIDING+{keep_after_s:g}:0']
     vehicle = _Proc('vehicle', link.argv(VEHICLE, [
         _bin('uam-graph'), '--scenario', scenario, '--no-start', '--bag', res.vehicle_bag,
-        '--duration', f'{duration_s:g}', '--log-dir', str(out_dir / 'vehicle_logs'),
-        '--fault', f'mark:sim:SLIDING+{keep_after_s:g}:0']), v_env, out_dir / 'vehicle.log')
+        '--duration', f'{duration_s:g}', '--log-dir', str(out_dir / 'vehicle_logs'), *keep]),
+        v_env, out_dir / 'vehicle.log')
     procs.append(vehicle)
     try:
         if vehicle.wait_line('fcu/offboard:', 90.0) is None:
@@ -249,6 +251,8 @@ def _collect(res: TrialResult, link: GroundLink, vehicle: _Proc, echo: _Proc,
                     reversed(vehicle.lines) if line.startswith('summary {')), {})
     res.final_mode = str(summary.get('final_mode', ''))
     res.modes = [m for _, m in summary.get('modes', [])]
+    res.mode_lines = [line for _, line in vehicle.lines
+                      if line.startswith(('mode ', 'fault ', 'exit ', 'node '))]
     positioning = _first_mode_line(vehicle, 'POSITIONING', 0.0)
     if positioning is not None:
         res.start_delay_s = positioning - t_start
@@ -259,8 +263,8 @@ def _collect(res: TrialResult, link: GroundLink, vehicle: _Proc, echo: _Proc,
 
 
 def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.Path,
-                  rate: str = '2mbit', cut_at_s: float = 7.0, cut_for_s: float = 5.0,
-                  keep_after_s: float = 8.0, duration_s: float = 120.0,
+                  rate: str = '2mbit', cut_at_s: float = 2.0, cut_for_s: float = 5.0,
+                  keep_after_s: Optional[float] = None, duration_s: float = 120.0,
                   domain: Optional[int] = None,
                   ground_exclude: Optional[str] = GROUND_EXCLUDE) -> TrialResult:
     """Fly ``scenario`` once over ``link`` in ``case`` (see the module docstring).
@@ -272,7 +276,9 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
         out_dir: where the bags and the logs go (``vehicle_bag``, ``ground_bag``, ``*.log``).
         rate: the tbf rate of ``limited``.
         cut_at_s, cut_for_s: the cut of ``cut``, from the vehicle's SLIDING on.
-        keep_after_s: the ``mark`` keeping the vehicle graph up, SLIDING + this.
+        keep_after_s: with a value, ``--fault mark:sim:SLIDING+<value>:0`` keeps the vehicle
+            graph up until SLIDING + value + 10 s (its report window) even after DONE, so
+            that the ground's view after a late cut is watched; None: it ends at DONE.
         duration_s: the vehicle graph's ``--duration`` (from its bring-up on).
         domain: the ROS domain (default: a random one; the namespaces isolate it anyway).
         ground_exclude: the ground recorder's ``--exclude-regex`` (default: the raw
