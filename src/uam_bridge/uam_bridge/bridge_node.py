@@ -27,7 +27,9 @@ Topics (relative names):
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``mavlink_bridge`` (``uam_common.ros.diagnostics.NodeDiagnostics``): cmd/force and imu
         rates, drops (bad commands, foreign / corrupt / badly signed packets), cmd/force
-        latency (node clock minus its image stamp: the whole pipeline).
+        latency (node clock minus its image stamp: the whole pipeline); ``ready``
+        (``uam_common.diagnostics.READINESS``): imu (the autopilot's attitude stream)
+        published within 0.5 s.
 
 Services (they never block: px4_ros_com's offboard example advances the exchange in its
 timer, and so does this node):
@@ -81,6 +83,7 @@ from std_srvs.srv import SetBool
 from uam_bridge.errors import BridgeConfigError
 from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM_S
 from uam_bridge.timesync import BootClock
+from uam_common.diagnostics import READINESS
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         sec_to_stamp, vector3_to_array)
@@ -153,7 +156,8 @@ class BridgeNode(Node):
         self.diagnostics = NodeDiagnostics(self, lambda: {
             'bad_command': self.bad_commands, 'rx_foreign': self.link.rx.foreign,
             'rx_corrupt': self.link.rx.corrupt,
-            'rx_bad_signature': self.link.rx.bad_signature}, 'cmd/force')
+            'rx_bad_signature': self.link.rx.bad_signature}, 'cmd/force',
+            readiness=READINESS['mavlink_bridge'])
         self._imu_pub = self.create_publisher(Imu, 'imu', RELIABLE)
         self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
         self._hover_pub = self.create_publisher(Float64, 'fcu/hover_thrust', LATCHED)

@@ -21,7 +21,9 @@ Topics (relative names):
     publishes ``controller/error`` (geometry_msgs/Vector3Stamped, V): e = q - q*.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``hybrid_controller`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates
-        (``image_moments`` counts the pairs), cmd/force rate, drops, moments latency.
+        (``image_moments`` counts the pairs), cmd/force rate, drops, moments latency;
+        ``ready`` (``uam_common.diagnostics.READINESS``): the moment pairs, imu and
+        contact_wrench fresh and controller/mode published.
 
 Timer: at ``control_rate_hz`` the controller steps with q = None when no moment arrived
 for more than ``lost_periods`` (1.5) periods, so tag loss leads to HOLD after ``t_lost_s``
@@ -36,8 +38,11 @@ node clock minus the newest stamp.
 
 Services:
     ``controller/start`` (std_srvs/Trigger): IDLE / HOLD / HANDOVER / DONE -> POSITIONING;
-        refused with ``not ready: ...`` while the imu or contact_wrench input is older
-        than ``t_stale_s`` (it would only trip the stale-input failsafe).
+        refused with ``not ready: <the missing pieces>`` until the whole image pipeline
+        is live: an ``image_moments`` / ``image_moments/rate`` pair stamped within
+        ``t_lost_s`` and ``imu`` and ``contact_wrench`` within ``t_stale_s`` (starting
+        earlier would only trip the tag-lost or the stale-input failsafe), e.g. ``not
+        ready: waiting for image_moments with image_moments/rate``.
     ``controller/abort`` (std_srvs/Trigger): any flying mode -> RETREAT.
     ``controller/teach`` (std_srvs/SetBool): true -> TEACH, records q(t) from
         image_moments; false -> the recording is smoothed, resampled to
@@ -61,6 +66,7 @@ Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never 
 """
 
 import dataclasses
+import math
 import sys
 from typing import Any, Dict, List, Optional, Sequence, Tuple
 
@@ -73,9 +79,10 @@ from sensor_msgs.msg import Imu
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 
+from uam_common.diagnostics import READINESS
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.geometry import E3, GRAVITY_MPS2, rot_zyx
-from uam_common.ros.conversions import array_to_vector3, sec_to_stamp
+from uam_common.ros.conversions import array_to_vector3, sec_to_stamp, stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
@@ -157,7 +164,8 @@ class ControllerNode(Node):
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
-        self.diagnostics = NodeDiagnostics(self, self.drops, 'image_moments')
+        self.diagnostics = NodeDiagnostics(self, self.drops, 'image_moments',
+                                           readiness=READINESS['hybrid_controller'])
         self.inputs = InputCache(self, self._drops, self._gate,
                                  rot_zyx(*p['sensor_rotation_zyx_rad']),
                                  diagnostics=self.diagnostics)
@@ -191,6 +199,7 @@ class ControllerNode(Node):
         self.create_timer(self._period_s, self._on_timer)
         self.mode_text = f'{self.controller.mode}: start-up'
         self._pub_mode.publish(String(data=self.mode_text))
+        self.diagnostics.output('controller/mode')
         self.get_logger().info(f'hybrid_controller: m {cfg.mass_kg} kg, {p["trajectory.type"]} '
                                f'trajectory of {trajectory.duration_s:.1f} s, '
                                f'{p["control_rate_hz"]} Hz')
@@ -227,13 +236,29 @@ class ControllerNode(Node):
     # ----- services -------------------------------------------------------------------
     def _on_start(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
-        force_age, att_age = self._ages(node_now_s(self))
-        limit = self.controller.mission.t_stale_s
-        if att_age > limit or force_age > limit:
-            # starting now would only trip the stale-input failsafe on the first step
+        # Refused until the whole image pipeline is live: the image moments with their rate
+        # (camera -> tag_detector -> image_moments) younger than t_lost, the attitude and
+        # the contact force younger than t_stale. Starting earlier would only trip the
+        # tag-lost or the stale-input failsafe on the first steps.
+        now = node_now_s(self)
+        force_age, att_age = self._ages(now)
+        mission = self.controller.mission
+        missing = []
+        if self._last_stamp is None:
+            missing.append('waiting for image_moments with image_moments/rate')
+        else:
+            q_age = max(0.0, now - stamp_to_sec(self._last_stamp))
+            if q_age > mission.t_lost_s:
+                missing.append(f'image_moments {q_age:.2f} s old (t_lost {mission.t_lost_s:g} '
+                               's)')
+        for name, age in (('imu', att_age), ('contact_wrench', force_age)):
+            if math.isinf(age):
+                missing.append(f'waiting for {name}')
+            elif age > mission.t_stale_s:
+                missing.append(f'{name} {age:.2f} s old (t_stale {mission.t_stale_s:g} s)')
+        if missing:
             response.success = False
-            response.message = (f'not ready: imu {att_age:.2f} s, contact_wrench '
-                                f'{force_age:.2f} s old (t_stale {limit:g} s)')
+            response.message = 'not ready: ' + '; '.join(missing)
             return response
         response.success, response.message = self.controller.start('start service')
         return response
@@ -320,6 +345,7 @@ class ControllerNode(Node):
             self.mode_text = f'{mode}: {reason}'
             self._pub_mode.publish(String(data=self.mode_text))
             self.get_logger().info(f'mode {self.mode_text}')
+            self.diagnostics.output('controller/mode')
         self._logged = len(entries)
         f_w = out.f_w
         if f_w is None and out.mode == TEACH and self._teach_hold:

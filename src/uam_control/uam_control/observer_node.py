@@ -24,7 +24,9 @@ Topics (relative names; RELIABLE QoS unless stated, see ``uam_common.ros.qos``):
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``disturbance_observer`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input
         rates (``image_moments`` counts the (q, q_dot) pairs), disturbance rate, drop
-        counters, moments latency (p50, max).
+        counters, moments latency (p50, max); ``ready``
+        (``uam_common.diagnostics.READINESS``): moment pairs, imu and contact_wrench fresh
+        (its output waits for cmd/force, which follows controller/start).
 
 Parameters: ``PARAMETERS``, generated from the settings: the ``ControllerConfig`` table of
 ``uam_control.params`` (the observer uses ``k_s``, ``lambda_``, ``k_d``, ``d_hat_limit_n``;
@@ -51,6 +53,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
 
+from uam_common.diagnostics import READINESS
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.geometry import GRAVITY_MPS2, rot_zyx
 from uam_common.ros.conversions import all_finite, array_to_vector3
@@ -100,7 +103,8 @@ class ObserverNode(Node):
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
-        self.diagnostics = NodeDiagnostics(self, self.drops, 'image_moments')
+        self.diagnostics = NodeDiagnostics(self, self.drops, 'image_moments',
+                                           readiness=READINESS['disturbance_observer'])
         self.inputs = InputCache(self, self._drops, self._gate,
                                  rot_zyx(*p['sensor_rotation_zyx_rad']),
                                  diagnostics=self.diagnostics)

@@ -31,7 +31,9 @@ Topics (relative names; QoS per topic in ``uam_common.ros.qos``):
         same frame and stamp. The estimator predicts through frames without a tag.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``image_moments`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates,
-        moments rate, drop counters, corners latency (p50, max).
+        moments rate, drop counters, corners latency (p50, max); ``ready``
+        (``uam_common.diagnostics.READINESS``): corners, camera_info and imu fresh,
+        image_moments published once.
 
 Parameters: ``PARAMETERS``, generated from ``MomentsConfig``, ``RateEstimatorConfig``, the
 vehicle-wide ``uam_common.vehicle.VehicleSettings``, ``ImageMomentsNodeSettings`` and
@@ -61,6 +63,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Imu
 
 from uam_common.attitude import AttitudeBuffer
+from uam_common.diagnostics import READINESS
 from uam_common.dynamics import image_acceleration
 from uam_common.errors import NodeConfigError
 from uam_common.geometry import quat_to_rot, rot_zyx
@@ -133,7 +136,8 @@ class ImageMomentsNode(Node):
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
-        self.diagnostics = NodeDiagnostics(self, self.drops, 'tag/corners')
+        self.diagnostics = NodeDiagnostics(self, self.drops, 'tag/corners',
+                                           readiness=READINESS['image_moments'])
         self.inputs = InputCache(self, self._drops, self._gate, self.r_bs,
                                  horizon_s=p['imu_buffer_s'],
                                  tolerance_s=p['attitude_tolerance_s'],

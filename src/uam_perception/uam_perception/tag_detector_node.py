@@ -19,7 +19,9 @@ Topics (relative names):
         ``publish_debug_image`` is true and someone subscribes: the frame with the corners.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``tag_detector`` (``uam_common.ros.diagnostics.NodeDiagnostics``): image and corners
-        rates, drop counters, image latency (p50, max).
+        rates, drop counters, image latency (p50, max); ``ready``
+        (``uam_common.diagnostics.READINESS``): images and camera_info fresh, tag/corners
+        published once.
 
 Parameters: ``PARAMETERS``, generated from the settings dataclasses ``DetectorConfig``,
 ``TagDetectorNodeSettings`` and ``StampSettings`` (units and ranges in each description; it
@@ -46,6 +48,7 @@ import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
+from uam_common.diagnostics import READINESS
 from uam_common.errors import NodeConfigError
 from uam_common.ros.conversions import stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
@@ -94,7 +97,8 @@ class TagDetectorNode(Node):
         self.drops = self._drops.counts
         self._gate = StampGate(self._drops, p['max_future_s'])
         self._max_age_s = p['max_input_age_s']
-        self.diagnostics = NodeDiagnostics(self, self.drops, 'camera/image_raw')
+        self.diagnostics = NodeDiagnostics(self, self.drops, 'camera/image_raw',
+                                           readiness=READINESS['tag_detector'])
         self._info_size: Optional[Tuple[int, int]] = None
         self.images = 0
         self.published = 0

@@ -5,7 +5,7 @@ from typing import Any, Callable, Mapping, Optional, Union
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.event_handler import PublisherEventCallbacks
 from rclpy.node import Node
-from uam_common.diagnostics import HealthConfig, HealthReport, NodeHealth
+from uam_common.diagnostics import HealthConfig, HealthReport, NodeHealth, ReadinessSpec
 from uam_common.ros.conversions import stamp_to_sec
 from uam_common.ros.node import node_now_s
 from uam_common.ros.qos import DIAGNOSTICS_TOPIC, TOPIC_QOS
@@ -22,7 +22,10 @@ class NodeDiagnostics:
     per topic, output rates, the drop counters by reason (cumulative) and the latency of
     ``main_input`` (node clock at arrival minus its stamp, p50 and max). The callbacks call
     ``input(topic, stamp)`` for every message received and ``output(topic)`` for every one
-    published.
+    published. With ``readiness`` (the node's entry of ``uam_common.diagnostics.READINESS``)
+    the status also says whether the node is ready: the key
+    ``ready`` (``yes`` or ``no: waiting for camera/image_raw``...) and, while not, level
+    WARN with the message ``not ready: ...``; ``ready()`` asks the same at any time.
 
     Args:
         node: the node that publishes (the timer runs on its clock).
@@ -32,16 +35,19 @@ class NodeDiagnostics:
         hardware_id: the DiagnosticStatus ``hardware_id``.
         period_s: the reporting period, s.
         config: the level thresholds.
+        readiness: what the node needs to be ready (None: no readiness).
     """
 
     def __init__(self, node: Node, drops: DropSource, main_input: Optional[str] = None,
                  hardware_id: str = 'uam', period_s: float = 1.0,
-                 config: HealthConfig = HealthConfig()) -> None:
+                 config: HealthConfig = HealthConfig(),
+                 readiness: Optional[ReadinessSpec] = None) -> None:
         self._node = node
         self._drops = drops if callable(drops) else (lambda: drops)
         self._main = main_input
         self.hardware_id = hardware_id
-        self.health = NodeHealth(main_input, node_now_s(node), config)
+        self._track = readiness is not None
+        self.health = NodeHealth(main_input, node_now_s(node), config, readiness)
         self.last: Optional[HealthReport] = None
         self._pub = node.create_publisher(
             DiagnosticArray, DIAGNOSTICS_TOPIC, TOPIC_QOS[DIAGNOSTICS_TOPIC],
@@ -50,14 +56,22 @@ class NodeDiagnostics:
 
     def input(self, topic: str, stamp: Any = None) -> None:
         """Count a message received on ``topic``; its header ``stamp`` gives the latency."""
-        latency = None
+        latency = now = None
+        if self._track or (stamp is not None and topic == self._main):
+            now = node_now_s(self._node)
         if stamp is not None and topic == self._main:
-            latency = node_now_s(self._node) - stamp_to_sec(stamp)
-        self.health.input(topic, latency)
+            latency = now - stamp_to_sec(stamp)
+        self.health.input(topic, latency, now)
 
     def output(self, topic: str) -> None:
         """Count a message published on ``topic``."""
-        self.health.output(topic)
+        self.health.output(topic, node_now_s(self._node) if self._track else None)
+
+    def ready(self) -> str:
+        """Return ``yes``, ``no: <the missing pieces>``, or ``-`` without a readiness."""
+        if self.health.readiness is None:
+            return '-'
+        return self.health.readiness.text(node_now_s(self._node))
 
     def publish(self) -> HealthReport:
         """Publish the status of the period that ends now; return it."""

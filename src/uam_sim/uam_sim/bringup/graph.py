@@ -22,10 +22,15 @@ Flow:
 5. the public ``uam_sim.bringup.MissionClient`` waits for the services; with ``--actuation
    mavlink`` (the default: controller -> ``cmd/force`` -> bridge -> MAVLink over UDP
    loopback -> the sim's autopilot -> plant) it waits for the autopilot link
-   (``fcu/state``), arms and switches to offboard, each confirmed by the COMMAND_ACK that
-   ``fcu/state`` reports (the bridge's services answer at once); once ``image_moments`` and
-   ``contact_wrench`` stream it calls ``controller/start`` (unless ``--no-start``), and
-   follows ``controller/mode``, printing each transition;
+   (``fcu/state``); then until every node of the graph says ``ready: yes`` on
+   ``/diagnostics`` (inputs fresh, first output produced: ``uam_common.diagnostics
+   .READINESS``), printed ``ready <t>: every node``; it arms and switches to offboard, each
+   confirmed by the COMMAND_ACK that ``fcu/state`` reports (the bridge's services answer at
+   once), and calls ``controller/start`` (unless ``--no-start``), which the controller
+   refuses until the image pipeline is live (asked again once it reports ready). No step
+   waits a fixed time; each has ``--startup-timeout`` and its error names what was missing
+   (``timed out after 60 s waiting for every node to be ready: image_moments: waiting
+   for imu``). Then it follows ``controller/mode``, printing each transition;
 6. the run ends at DONE, after ``--duration`` seconds (default: the scenario's), on
    Ctrl-C / SIGTERM, or when a node dies (reported with its exit code); then SIGCONT and
    SIGINT to every child (the recorder last), a wait, SIGKILL for stragglers.
@@ -81,7 +86,8 @@ arming refused, ...); 2 for bad arguments or a bad scenario. Lines printed on st
 meant to be read by people and by the graph test: ``ROS_DOMAIN_ID=<n>``,
 ``started <node> pid <pid>``, ``respawn <node> pid <pid>``, ``busy <i> pid <pid>``,
 ``cpus <name> <list>``, ``rt-priority <name> <policy>``,
-``mode <t> <MODE>: <reason>``, ``fault <t> <kind> <node> ...``, ``bag: <DIR>``,
+``ready <t>: every node``, ``mode <t> <MODE>: <reason>``, ``fault <t> <kind> <node> ...``,
+``bag: <DIR>``,
 ``exit <node> <code>``, ``summary {json}``.
 """
 
@@ -464,8 +470,9 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--params-dir', default=None, help='keep the params files in DIR')
     ap.add_argument('--no-start', action='store_true',
                     help='do not call controller/start (the graph idles until --duration)')
-    ap.add_argument('--startup-timeout', type=float, default=30.0,
-                    help='seconds to wait for services and the autopilot link')
+    ap.add_argument('--startup-timeout', type=float, default=60.0,
+                    help='seconds each start-up step may wait (services, the autopilot link, '
+                    "every node's readiness, the COMMAND_ACKs, controller/start)")
     ap.add_argument('--fault', action='append', default=[], metavar='KIND:NODE:AT:FOR',
                     help='inject a fault, repeatable. KIND: stop (SIGSTOP, SIGCONT after FOR '
                     's), kill (SIGKILL; FOR ignored), link (NODE sim or mavlink_bridge: the '
@@ -498,16 +505,16 @@ def _build_parser() -> argparse.ArgumentParser:
 class _Watch:
     """The supervisor's view of the graph: a ``MissionClient`` plus the fault report's inputs.
 
-    The mission verbs (arm, offboard, start) and the controller / fcu state come from the
-    public ``uam_sim.bringup.MissionClient``; on its node this adds, for the fault report,
-    ground_truth/odom, the autopilot estimate and contact_wrench, the sim's set_parameters
-    for a camera fault, and the start-up check that image_moments and contact_wrench stream.
+    The mission verbs (arm, offboard, start), the controller / fcu state and the nodes'
+    readiness come from the public ``uam_sim.bringup.MissionClient``; on its node this adds,
+    for the fault report, ground_truth/odom, the autopilot estimate and contact_wrench, and
+    the sim's set_parameters for a camera fault.
     """
 
     def __init__(self, domain: int, report: Optional[FaultReport] = None,
                  normal_w: Sequence[float] = (0.0, 0.0, 1.0),
                  parameter_node: Optional[str] = None, alive=None) -> None:
-        from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+        from geometry_msgs.msg import WrenchStamped
         from nav_msgs.msg import Odometry
 
         from uam_common.ros.qos import RELIABLE
@@ -524,12 +531,6 @@ class _Watch:
             from rcl_interfaces.srv import SetParameters
             self._param_client = self.node.create_client(
                 SetParameters, f'{parameter_node}/set_parameters')
-        # Data flow: the controller is started only once moments and wrenches stream.
-        self.last_rx: Dict[str, float] = {}
-        self._data_subs = [
-            self.node.create_subscription(kind, topic, self._seen(topic), RELIABLE)
-            for topic, kind in (('image_moments', Vector3Stamped),
-                                ('contact_wrench', WrenchStamped))]
         if report is not None:
             from std_msgs.msg import String
 
@@ -615,27 +616,6 @@ class _Watch:
         request = SetParameters.Request(parameters=[
             Parameter(name, Parameter.Type.DOUBLE, float(value)).to_parameter_msg()])
         return self._param_client.call_async(request)
-
-    def stop_watching_data(self) -> None:
-        """Drop the start-up data subscriptions once the controller is started.
-
-        They bring 150 messages/s the supervisor no longer needs; on 2 cores its CPU
-        competes with the graph's own latency.
-        """
-        for sub in self._data_subs:
-            self.node.destroy_subscription(sub)
-        self._data_subs = []
-
-    def _seen(self, topic: str):
-        def callback(_msg) -> None:
-            self.last_rx[topic] = time.monotonic()
-        return callback
-
-    def streaming(self, max_age_s: float = 0.5) -> bool:
-        """Return True when image_moments and contact_wrench arrived in the last max_age_s."""
-        now = time.monotonic()
-        return all(now - self.last_rx.get(t, -1e9) < max_age_s
-                   for t in ('image_moments', 'contact_wrench'))
 
 
 class _Faults:
@@ -767,8 +747,8 @@ class _Faults:
         return out
 
 
-def _bring_up(watch: _Watch, args) -> None:
-    """Arm, switch to offboard and start through the ``MissionClient``, checking each step.
+def _bring_up(watch: _Watch, args, nodes: Sequence[str]) -> None:
+    """Wait for ``nodes`` to be ready, arm, offboard and start through the ``MissionClient``.
 
     Raises:
         GraphError: when a step is refused or times out (``MissionError``'s reason).
@@ -777,18 +757,17 @@ def _bring_up(watch: _Watch, args) -> None:
 
     client, t_out = watch.client, args.startup_timeout
     try:
-        client.wait_until_ready(mavlink=args.actuation == 'mavlink', timeout_s=t_out)
+        client.wait_until_ready(mavlink=args.actuation == 'mavlink', timeout_s=t_out,
+                                nodes=nodes)
+        _say(f'ready {client.now():.2f}: every node ({", ".join(nodes)})')
         if args.actuation == 'mavlink':
             _say(f'fcu/arm: {client.arm(t_out) or "ok"}')
             _say(f'fcu/offboard: {client.offboard(True, t_out) or "ok"}')
-        client.wait_for('image_moments and contact_wrench to stream', watch.streaming, t_out)
-        client.spin(0.5)
         if args.no_start:
             return
         _say(f'controller/start: {client.start(t_out) or "ok"}')
     except MissionError as err:
         raise GraphError(str(err)) from None
-    watch.stop_watching_data()
 
 
 def _parse_faults(args, options, nodes: Sequence[str]) -> List[FaultSpec]:
@@ -988,7 +967,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         watch = _Watch(domain, FaultReport() if record else None, scn.plant.surface.normal_w,
                        'sim' if any(f.kind == 'camera' for f in specs) else None, alive)
         faults = _Faults(specs, sup, watch, relay, args.camera_rate_hz)
-        _bring_up(watch, args)
+        _bring_up(watch, args, nodes)
         if args.rt_priority:
             rt = _rt_report(sup, args.rt_priority)
         flight_start = watch.now()

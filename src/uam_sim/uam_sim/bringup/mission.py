@@ -15,8 +15,16 @@ own rclpy node, context and executor, so a user's script needs no ROS plumbing::
     finally:
         client.close()
 
-Every verb waits (spinning the client's own executor, never a ROS callback) and raises
-``MissionError`` with the reason when the graph refuses or does not answer in time.
+Every verb waits (spinning the client's own executor, never a ROS callback, never a fixed
+sleep) and raises ``MissionError`` with the reason when the graph refuses or does not
+answer in time; a timeout names what was still missing.
+
+Readiness: every node reports on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz)
+whether it is ready, the key ``ready`` = ``yes`` or ``no: <the missing pieces>``
+(``uam_common.diagnostics.READINESS``: inputs fresh, first output produced).
+``wait_until_ready`` waits until every node of ``nodes`` says ``yes``; ``start`` asks
+``controller/start`` again after a ``not ready: ...`` refusal only once the controller's
+status says ready again.
 
 Services and topics used (relative names): ``fcu/arm``, ``fcu/offboard`` (std_srvs/SetBool;
 the bridge answers ``requested ...`` at once and reports the COMMAND_ACK as ``command`` in
@@ -27,16 +35,22 @@ latched ``controller/mode`` and ``fcu/state`` (std_msgs/String).
 
 import json
 import time
-from typing import Callable, Dict, List, Optional, Tuple
+from typing import Callable, Dict, List, Optional, Sequence, Tuple
 
+from diagnostic_msgs.msg import DiagnosticArray
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 from uam_common.ros.node import make_executor
-from uam_common.ros.qos import LATCHED
+from uam_common.ros.qos import DIAGNOSTICS_TOPIC, LATCHED, TOPIC_QOS
 
 DEFAULT_TIMEOUT_S = 30.0
+# The vehicle-side nodes whose readiness wait_until_ready waits for (the bridge with
+# mavlink); a graph with the simulator adds ``sim``.
+VEHICLE_NODES = ('tag_detector', 'image_moments', 'disturbance_observer', 'hybrid_controller')
+BRIDGE_NODE = 'mavlink_bridge'
+CONTROLLER_NODE = 'hybrid_controller'
 
 
 class MissionError(RuntimeError):
@@ -68,9 +82,13 @@ class MissionClient:
         self.mode_entries: Dict[str, float] = {}     # first entry of each mode name
         self.mode_since = 0.0
         self.fcu: Dict[str, object] = {}
+        # node name -> (client time of its last status, its ``ready`` value)
+        self.readiness: Dict[str, Tuple[float, str]] = {}
         self.on_mode_text: Optional[Callable[[float, str], None]] = None
         self.node.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
         self.node.create_subscription(String, 'fcu/state', self._on_fcu, LATCHED)
+        self.node.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, self._on_diagnostics,
+                                      TOPIC_QOS[DIAGNOSTICS_TOPIC])
         self._arm = self.node.create_client(SetBool, 'fcu/arm')
         self._offboard = self.node.create_client(SetBool, 'fcu/offboard')
         self._start = self.node.create_client(Trigger, 'controller/start')
@@ -104,6 +122,30 @@ class MissionClient:
             state = {}
         self.fcu = state if isinstance(state, dict) else {}
 
+    def _on_diagnostics(self, msg: DiagnosticArray) -> None:
+        t = self.now()
+        for status in msg.status:
+            ready = next((kv.value for kv in status.values if kv.key == 'ready'), None)
+            if ready is not None:
+                self.readiness[status.name.lstrip('/')] = (t, ready)
+
+    def is_ready(self, node: str, since: float = -1.0) -> bool:
+        """Return True when ``node``'s last status (received after ``since``) says ready."""
+        t, ready = self.readiness.get(node, (None, ''))
+        return t is not None and t > since and ready == 'yes'
+
+    def not_ready(self, nodes: Sequence[str]) -> List[str]:
+        """Return ``node: what it misses`` for each node of ``nodes`` that is not ready."""
+        out = []
+        for node in nodes:
+            if node not in self.readiness:
+                out.append(f'{node}: no /diagnostics status yet (not running, or still '
+                           'starting)')
+            elif not self.is_ready(node):
+                text = self.readiness[node][1]
+                out.append(f'{node}: {text[4:] if text.startswith("no: ") else text}')
+        return out
+
     # ------------------------------------------------------------------ waiting
     def spin(self, seconds: float) -> None:
         """Process callbacks for about ``seconds``."""
@@ -115,15 +157,21 @@ class MissionClient:
             self.executor.spin_once(timeout_sec=min(left, 0.05))
 
     def wait_for(self, what: str, cond: Callable[[], bool],
-                 timeout_s: float = DEFAULT_TIMEOUT_S) -> None:
-        """Spin until ``cond()``; raise ``MissionError`` naming ``what`` on timeout."""
+                 timeout_s: float = DEFAULT_TIMEOUT_S,
+                 detail: Optional[Callable[[], str]] = None) -> None:
+        """Spin until ``cond()``; raise ``MissionError`` naming ``what`` on timeout.
+
+        ``detail`` (optional) says what is still missing; its text ends the message.
+        """
         end = time.monotonic() + timeout_s
         while not cond():
             if not self._alive():
                 raise MissionError(f'stopped while waiting for {what}')
             if time.monotonic() > end:
-                raise MissionError(f'timed out after {timeout_s:.0f} s waiting for {what}')
-            self.spin(0.1)
+                more = detail() if detail is not None else ''
+                raise MissionError(f'timed out after {timeout_s:.0f} s waiting for {what}'
+                                   + (f': {more}' if more else ''))
+            self.executor.spin_once(timeout_sec=0.05)
 
     def _call(self, client, request, what: str, timeout_s: float):
         self.wait_for(f'the {what} service', client.service_is_ready, timeout_s)
@@ -133,12 +181,19 @@ class MissionClient:
 
     # ------------------------------------------------------------------ verbs
     def wait_until_ready(self, mavlink: bool = True,
-                         timeout_s: float = DEFAULT_TIMEOUT_S) -> None:
-        """Wait for the controller's services and mode (with ``mavlink``: the bridge too).
+                         timeout_s: float = DEFAULT_TIMEOUT_S,
+                         nodes: Optional[Sequence[str]] = None) -> None:
+        """Wait until the graph is ready to fly: services, mode and every node's readiness.
 
         With ``mavlink`` it first waits for ``fcu/arm``, ``fcu/offboard`` and the autopilot
-        link (``fcu/state`` ``link_alive``).
+        link (``fcu/state`` ``link_alive``); then for ``controller/start`` and
+        ``controller/mode``; then until every node of ``nodes`` (default: ``VEHICLE_NODES``
+        and, with ``mavlink``, ``mavlink_bridge``) says ``ready: yes`` on ``/diagnostics``.
+        Each wait has ``timeout_s``; a timeout names the nodes not ready and what each
+        misses (``image_moments: waiting for imu``).
         """
+        if nodes is None:
+            nodes = VEHICLE_NODES + ((BRIDGE_NODE,) if mavlink else ())
         if mavlink:
             self.wait_for('fcu/arm and fcu/offboard', lambda: self._arm.service_is_ready()
                           and self._offboard.service_is_ready(), timeout_s)
@@ -146,6 +201,8 @@ class MissionClient:
                           lambda: bool(self.fcu.get('link_alive')), timeout_s)
         self.wait_for('controller/start', self._start.service_is_ready, timeout_s)
         self.wait_for('controller/mode', lambda: bool(self.modes), timeout_s)
+        self.wait_for('every node to be ready', lambda: not self.not_ready(nodes), timeout_s,
+                      lambda: '; '.join(self.not_ready(nodes)))
 
     def _fcu_exchange(self, client, what: str, value: bool, timeout_s: float) -> str:
         answer = self._call(client, SetBool.Request(data=value), what, timeout_s)
@@ -176,20 +233,30 @@ class MissionClient:
         """Enter the offboard mode (or, ``enable`` False, the hold mode); return the result."""
         return self._fcu_exchange(self._offboard, 'fcu/offboard', enable, timeout_s)
 
-    def start(self, timeout_s: float = DEFAULT_TIMEOUT_S, retry_s: float = 0.2) -> str:
+    def start(self, timeout_s: float = DEFAULT_TIMEOUT_S) -> str:
         """Start the mission (``controller/start``); return its message.
 
-        The controller refuses to start until its own imu and contact_wrench inputs are
-        fresh (``not ready: ...``): it is asked again until then, for at most ``timeout_s``.
+        The controller refuses to start until the image pipeline is live (``not ready:
+        <the missing pieces>``: fresh image_moments with their rate, imu, contact_wrench).
+        After such a refusal it is asked again once a newer ``/diagnostics`` status of
+        ``hybrid_controller`` says ready, for at most ``timeout_s`` in all; the error then
+        carries the controller's last answer.
         """
         deadline = time.monotonic() + timeout_s
         while True:
             answer = self._call(self._start, Trigger.Request(), 'controller/start', timeout_s)
             if answer.success:
                 return answer.message
-            if not answer.message.startswith('not ready') or time.monotonic() > deadline:
+            if not answer.message.startswith('not ready'):
                 raise MissionError(f'controller/start refused: {answer.message}')
-            self.spin(retry_s)
+            refused, text = self.now(), answer.message
+            try:
+                self.wait_for('hybrid_controller to be ready',
+                              lambda: self.is_ready(CONTROLLER_NODE, since=refused),
+                              max(0.0, deadline - time.monotonic()))
+            except MissionError:
+                raise MissionError(f'controller/start refused for {timeout_s:.0f} s: '
+                                   f'{text}') from None
 
     def abort(self, timeout_s: float = DEFAULT_TIMEOUT_S) -> str:
         """Abort the mission (``controller/abort``); return its message."""

@@ -48,7 +48,9 @@ Topics (relative names):
         ``state_rate_hz``. Tools tell the hold's own drift from it (estimate - truth);
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status ``sim``
         (``uam_common.ros.diagnostics.NodeDiagnostics``): cmd/force rate and latency (force
-        mode), image and state rates, drops (bad commands, skipped frames).
+        mode), image and state rates, drops (bad commands, skipped frames); ``ready``
+        (``uam_common.diagnostics.READINESS``): images and contact_wrench published within
+        0.5 s.
 
 Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
 ``config/sim.yaml``. All are read-only (structural) except ``camera_rate_hz``, which may be
@@ -71,6 +73,7 @@ from rclpy.node import Node
 from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, Imu
 
+from uam_common.diagnostics import READINESS
 from uam_common.errors import NodeConfigError
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat
 from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
@@ -230,7 +233,7 @@ class SimNode(Node):
         self.counters: Dict[str, int] = collections.Counter()
         self.diagnostics = NodeDiagnostics(self, lambda: {
             k: self.counters[k] for k in ('bad_command', 'frames_skipped')},
-            'cmd/force' if self.actuation == 'force' else None)
+            'cmd/force' if self.actuation == 'force' else None, readiness=READINESS['sim'])
         self.frames_published = 0
         self._delay: Deque[Tuple[float, bytes]] = collections.deque()
         self._last_cmd_s = -math.inf
