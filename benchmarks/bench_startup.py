@@ -5,9 +5,10 @@ Each run is one ``uam-graph --isolated --busy B`` of a short ``paper_sim`` (the 
 through the bridge (the default actuation), one process per node (``separate``) and with
 ``--composed`` (the vehicle side in one ``onboard`` process). A run counts as a start that
 reached DONE when uam-graph exits 0 with ``final_mode`` DONE in its ``summary``. Every
-other run prints its reason: the ``uam-graph: ...`` line (a start-up step that timed out
-or was refused, naming what was missing), a node that died, or the mode it ended in, and
-its mode sequence; the logs of a failed run are kept (``--keep-dir``).
+other run prints its reason: ``did not start:`` and the ``uam-graph: ...`` line (a start-up
+step that timed out or was refused, naming what was missing), a node that died, or
+``started, then`` the mode it ended in and its mode sequence (a failsafe in flight, not a
+start-up failure); the logs of a failed run are kept (``--keep-dir``).
 
     python benchmarks/bench_startup.py [--runs 20] [--layouts separate,composed]
                                        [--busy 1] [--timeout 240] [--keep-dir DIR]
@@ -54,12 +55,14 @@ def _reason(lines: List[str], summary: Optional[Dict[str, object]], code: int) -
     for prefix in ('uam-graph: ', 'node ', 'stopping on signal'):
         hits = [ln for ln in lines if ln.startswith(prefix)]
         if hits:
-            return hits[0]
+            return 'did not start: ' + hits[0] if prefix == 'uam-graph: ' else hits[0]
     if summary is None:
         return f'no summary (exit code {code}); last lines: ' + ' | '.join(lines[-4:])
     tail = [ln for ln in lines if ln.startswith(('duration ', 'run settled'))]
     modes = ' > '.join(m for _, m in summary.get('modes', []))
-    return (tail[0] if tail else f'exit code {code}') + f'; modes {modes or "none"}'
+    started = any(ln.startswith('controller/start: ') for ln in lines)
+    return ('started, then ' if started else 'did not start: ') + (
+        tail[0] if tail else f'exit code {code}') + f'; modes {modes or "none"}'
 
 
 def run_once(scenario: pathlib.Path, layout: str, busy: int, log_dir: pathlib.Path,

@@ -333,9 +333,11 @@ def modes(h):
     return [m.data for m in h.got['controller/mode']]
 
 
-def start(h, attempts=20):
-    """Call controller/start; ask again while it answers 'not ready' (stale imu / wrench)."""
+def start(h, attempts=20, q=(-0.1, 0.0, 0.5)):
+    """Call controller/start after a fresh moment pair at ``q``; again while 'not ready'."""
     for _ in range(attempts):
+        h.publish_pair(q, (0.0, 0.0, 0.0), h.now_s() - 0.005)
+        assert h.spin_until(lambda: h.node.diagnostics.ready() == 'yes')
         res = h.call(Trigger, 'controller/start', Trigger.Request())
         if not res.message.startswith('not ready'):
             return res
