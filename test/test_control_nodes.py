@@ -258,6 +258,10 @@ def test_observer_converges_to_a_constant_disturbance_with_contact_in_body(obser
 
 def test_observer_bad_inputs_and_runtime_gains(observer):
     h = observer
+    # imu and contact_wrench keep only the newest sample (LATEST): the feed would replace
+    # the bad ones before the observer takes them
+    h.feed_sensors = False
+    h.spin_for(0.1)
     t0 = h.now_s() - 1.0
     h.publish_vec('cmd/force', [math.nan, 0.0, 14.0], t0)
     h.publish_vec('image_moments', [0.0, math.inf, 0.3], t0)
@@ -274,6 +278,7 @@ def test_observer_bad_inputs_and_runtime_gains(observer):
     want = {'bad_force': 1, 'bad_moments': 1, 'bad_rate': 1, 'future_stamp': 1,
             'bad_wrench': 1, 'bad_imu': 1}
     assert h.spin_until(lambda: all(h.node.drops.get(k) == v for k, v in want.items()))
+    h.feed_sensors = True
     # No command: the observer waits (counted), then runs once commands come.
     h.publish_pair([0.0, 0.0, 0.3], [0.0, 0.0, 0.0], t0 + 0.1)
     assert h.spin_until(lambda: h.node.skipped == 1)
@@ -516,6 +521,7 @@ def test_controller_bad_moments_are_dropped(controller):
     h.publish_vec('disturbance', [0.0, math.inf, 0.0], t)
     want = {'bad_moments': 1, 'out_of_order': 2, 'future_stamp': 2, 'bad_disturbance': 1}
     assert h.spin_until(lambda: all(h.node.drops.get(k) == v for k, v in want.items()))
+    h.feed_sensors = True
     assert len(h.got['controller/error']) == 1
 
 
