@@ -19,7 +19,8 @@ Flow:
    ``<venv>/bin/onboard --components ... --params-dir D`` (``uam_common.ros.onboard``: the
    same nodes, names, params files, topics and services in one executor), and the sim
    another;
-5. the public ``uam_sim.bringup.MissionClient`` waits for the services; with ``--actuation
+5. the public ``uam_sim.bringup.MissionClient`` waits until every node is up (its first
+   ``/diagnostics`` status), then for the services; with ``--actuation
    mavlink`` (the default: controller -> ``cmd/force`` -> bridge -> MAVLink over UDP
    loopback -> the sim's autopilot -> plant) it waits for the autopilot link
    (``fcu/state``); then until every node of the graph says ``ready: yes`` on

@@ -185,15 +185,22 @@ class MissionClient:
                          nodes: Optional[Sequence[str]] = None) -> None:
         """Wait until the graph is ready to fly: services, mode and every node's readiness.
 
-        With ``mavlink`` it first waits for ``fcu/arm``, ``fcu/offboard`` and the autopilot
-        link (``fcu/state`` ``link_alive``); then for ``controller/start`` and
-        ``controller/mode``; then until every node of ``nodes`` (default: ``VEHICLE_NODES``
-        and, with ``mavlink``, ``mavlink_bridge``) says ``ready: yes`` on ``/diagnostics``.
-        Each wait has ``timeout_s``; a timeout names the nodes not ready and what each
-        misses (``image_moments: waiting for imu``).
+        It first waits until every node of ``nodes`` (default: ``VEHICLE_NODES`` and, with
+        ``mavlink``, ``mavlink_bridge``) is up (its first ``/diagnostics`` status: the
+        process has started and built its node); with ``mavlink`` then for ``fcu/arm``,
+        ``fcu/offboard`` and the autopilot link (``fcu/state`` ``link_alive``); then for
+        ``controller/start`` and ``controller/mode``; then until every node says ``ready:
+        yes``. Each wait has ``timeout_s``; a timeout names the nodes not up or not ready
+        and what each misses (``image_moments: waiting for imu``).
         """
         if nodes is None:
             nodes = VEHICLE_NODES + ((BRIDGE_NODE,) if mavlink else ())
+
+        def not_up() -> List[str]:
+            return [n for n in nodes if n not in self.readiness]
+        self.wait_for('every node to come up (its first /diagnostics status)',
+                      lambda: not not_up(), timeout_s,
+                      lambda: 'still starting: ' + ', '.join(not_up()))
         if mavlink:
             self.wait_for('fcu/arm and fcu/offboard', lambda: self._arm.service_is_ready()
                           and self._offboard.service_is_ready(), timeout_s)
