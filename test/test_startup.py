@@ -8,7 +8,9 @@
   status says what it waits for;
 - ``image_moments`` in-process: not ready before its inputs, naming each;
 - the public ``MissionClient`` against that controller: ``wait_until_ready`` times out
-  naming the node and the missing piece, ``start`` reports the controller's refusal.
+  naming the node and the missing piece, ``start`` reports the controller's refusal;
+- ``uam-graph`` with a detector looking for another tag: it never calls controller/start
+  and its error names what each node misses.
 """
 
 import re
@@ -21,7 +23,7 @@ from test_control_nodes import diagnostics_of, make_controller
 from uam_common.diagnostics import (HealthConfigError, NodeHealth, OK, READINESS, Readiness,
                                     ReadinessSpec, WARN)
 from uam_perception.image_moments_node import ImageMomentsNode
-from uam_sim.bringup.graph import EXECUTABLES
+from uam_sim.bringup.graph import EXECUTABLES, free_udp_port, GraphProcess
 from uam_sim.bringup.mission import MissionClient, MissionError
 
 APPROACH_Q = (-0.1, 0.0, 0.5)
@@ -189,3 +191,36 @@ def test_mission_client_waits_on_readiness_and_names_the_missing_piece(
         client.close()
         run[0] = False
         thread.join(5.0)
+
+
+# ----- the graph ------------------------------------------------------------------------
+
+def test_graph_does_not_start_without_the_tag_and_says_what_is_missing(tmp_path):
+    """The detector looks for another tag id: no corners, so nothing downstream is ready."""
+    graph = GraphProcess(['--isolated', '--actuation', 'force', '--startup-timeout', '25',
+                          '--set', 'tag_detector.tag_id=5', '--log-dir', str(tmp_path)])
+    try:
+        code = graph.wait(120.0)
+    finally:
+        graph.stop()
+    out = '\n'.join(graph.lines)
+    assert code == 1, out
+    failure = [ln for ln in graph.lines if ln.startswith('uam-graph: ')]
+    assert failure and failure[0].startswith(
+        'uam-graph: timed out after 25 s waiting for every node to be ready: '), out
+    assert 'tag_detector: no tag/corners produced yet' in failure[0], out
+    assert 'image_moments: waiting for tag/corners' in failure[0], out
+    assert 'hybrid_controller: waiting for image_moments' in failure[0], out
+    assert 'controller/start' not in out          # never asked: the controller stayed IDLE
+    assert (graph.summary() or {}).get('final_mode') == 'IDLE', out
+
+
+def test_free_udp_port_is_outside_the_ephemeral_range_and_the_dds_ports():
+    """The sim's MAVLink port: nothing binding port 0, and no DDS participant, may take it."""
+    with open('/proc/sys/net/ipv4/ip_local_port_range', encoding='ascii') as f:
+        low = int(f.read().split()[0])
+    ports = [free_udp_port() for _ in range(200)]
+    assert all(7400 < p < low for p in ports), ports
+    # Fast DDS: participant i of domain d binds 7400 + 250 d + 10 + 2 i and the next port
+    assert all((p - 7400) % 250 >= 200 for p in ports), ports
+    assert len(set(ports)) > 150                      # random, so two graphs rarely meet

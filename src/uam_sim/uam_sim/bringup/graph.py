@@ -125,6 +125,7 @@ CPU_GROUPS = ('vehicle', 'sim', 'busy', 'bag')
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 DOMAIN_RANGE = (100, 200)
 _RTPS_PORT = (7400, 250, 10)  # port base, domain gain, participant 0 unicast offset
+_FREE_PORT_OFFSETS = (200, 249)   # free_udp_port: offsets in a domain block no DDS uses
 _PR_SET_PDEATHSIG = 1
 BUSY_ARGV = ('sh', '-c', 'while :; do :; done')
 # Modes a run with faults waits through: HOLD too, which the controller bounds itself
@@ -158,8 +159,40 @@ def pick_free_domain(attempts: int = 30) -> int:
     return domain
 
 
-def free_udp_port() -> int:
-    """Return a UDP port on 127.0.0.1 that was free a moment ago."""
+def _ephemeral_low(default: int = 32768) -> int:
+    """Return the lowest port the kernel hands to a socket bound to port 0 (Linux)."""
+    try:
+        with open('/proc/sys/net/ipv4/ip_local_port_range', encoding='ascii') as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return default
+
+
+def free_udp_port(attempts: int = 50) -> int:
+    """Return a UDP port on 127.0.0.1 that is free now and that nobody takes by chance.
+
+    The port is chosen where neither the kernel nor DDS puts a socket of its own: below
+    the ephemeral range (``ip_local_port_range``, 32768-60999 by default; a port there that
+    was "free a moment ago" is the next one handed to any socket bound to port 0), and at
+    offsets 200-249 of a DDS domain's block of 250 ports (Fast DDS participant ``i`` of
+    domain ``d`` binds ``7400 + 250 d + 10 + 2 i`` and the next port: offset 200 would be
+    participant 95). Seen in issue 16: the sim's MAVLink port, picked with port 0 in the
+    ephemeral range, was bound by a DDS participant of a domain 100-200 before the bridge
+    started ("Address already in use"); the bridge died, no imu, no image_moments, the
+    controller stayed IDLE. Random among about 5 000 ports (so two graphs rarely pick the
+    same) and bound once to check that it is free; after ``attempts`` taken ones, port 0.
+    """
+    rng = random.SystemRandom()
+    base, gain, _ = _RTPS_PORT
+    blocks = (_ephemeral_low() - base) // gain       # whole domain blocks below it
+    for _ in range(attempts if blocks >= 2 else 0):
+        port = base + gain * rng.randint(1, blocks - 1) + rng.randint(*_FREE_PORT_OFFSETS)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            try:
+                sock.bind(('127.0.0.1', port))
+                return port
+            except OSError:
+                continue
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(('127.0.0.1', 0))
         return int(sock.getsockname()[1])
