@@ -21,7 +21,9 @@ Topics (relative names):
         ``publish_debug_image`` is true and someone subscribes: the frame with the corners.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``tag_detector`` (``uam_common.ros.diagnostics.NodeDiagnostics``): image and corners
-        rates, drop counters, image latency (p50, max), and why frames had no tag:
+        rates, drop counters, image latency (p50, max); ``ready``
+        (``uam_common.diagnostics.READINESS``): images and camera_info fresh, tag/corners
+        published once; and why frames had no tag:
         ``tag lost <reason>`` (cumulative count per reason of
         ``uam_perception.detector.LOST_REASONS``: ``occluded``, ``at_edge``,
         ``left_image``, ``lost``, ``not_found``, ``bad_frame``) and ``tag lost reason``
@@ -48,16 +50,15 @@ in ``uam_common.ros`` (``node``, ``inputs``, ``diagnostics``).
 
 from dataclasses import dataclass
 import sys
-from typing import Callable, Mapping, Optional, Sequence, Tuple
+from typing import List, Optional, Sequence, Tuple
 
 import cv2
-from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from geometry_msgs.msg import Point32, PolygonStamped
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
-from uam_common.diagnostics import HealthReport
+from uam_common.diagnostics import READINESS
 from uam_common.errors import NodeConfigError
 from uam_common.ros.conversions import stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
@@ -88,32 +89,6 @@ class TagDetectorNodeSettings:
 PARAMETERS: ParamTable = settings_table(DetectorConfig, TagDetectorNodeSettings, StampSettings)
 
 
-class TagDiagnostics(NodeDiagnostics):
-    """``NodeDiagnostics`` with the detector's lost-tag counts and last reason appended."""
-
-    def __init__(self, node: Node, drops: Mapping[str, int], main_input: str,
-                 lost: Callable[[], Tuple[Mapping[str, int], Optional[str]]]) -> None:
-        super().__init__(node, drops, main_input)
-        self._lost = lost
-
-    def publish(self) -> HealthReport:
-        """Publish the status of the period that ends now (with the lost-tag keys)."""
-        now = self._node.get_clock().now()
-        report = self.health.report(now.nanoseconds * 1e-9, dict(self._drops()))
-        counts, last = self._lost()
-        values = [KeyValue(key=k, value=v) for k, v in report.values]
-        values += [KeyValue(key=f'tag lost {r}', value=str(int(n))) for r, n in counts.items()]
-        values.append(KeyValue(key='tag lost reason', value=last or '-'))
-        status = DiagnosticStatus(level=bytes([report.level]), name=self._node.get_name(),
-                                  message=report.message, hardware_id=self.hardware_id,
-                                  values=values)
-        msg = DiagnosticArray(status=[status])
-        msg.header.stamp = now.to_msg()
-        self._pub.publish(msg)
-        self.last = report
-        return report
-
-
 class TagDetectorNode(Node):
     """The ``tag_detector`` node (see the module docstring).
 
@@ -135,9 +110,9 @@ class TagDetectorNode(Node):
         self._gate = StampGate(self._drops, p['max_future_s'])
         self._max_age_s = p['max_input_age_s']
         self.tag_lost = self.detector.lost_reasons
-        self.diagnostics = TagDiagnostics(
-            self, self.drops, 'camera/image_raw',
-            lambda: (self.tag_lost, self.detector.last_reason))
+        self.diagnostics = NodeDiagnostics(self, self.drops, 'camera/image_raw',
+                                           readiness=READINESS['tag_detector'],
+                                           extra=self._lost_values)
         self._info_size: Optional[Tuple[int, int]] = None
         self.images = 0
         self.published = 0
@@ -149,6 +124,11 @@ class TagDetectorNode(Node):
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
         self.get_logger().info(f'tag_detector: {cfg.family} id {cfg.tag_id}, refine '
                                f'{cfg.refine}, debug image {self._debug}')
+
+    def _lost_values(self) -> List[Tuple[str, str]]:
+        """Return the lost-tag keys of ``/diagnostics``: counts per reason, the last one."""
+        values = [(f'tag lost {reason}', str(int(n))) for reason, n in self.tag_lost.items()]
+        return values + [('tag lost reason', self.detector.last_reason or '-')]
 
     def _on_info(self, msg: CameraInfo) -> None:
         self.diagnostics.input('camera/camera_info')

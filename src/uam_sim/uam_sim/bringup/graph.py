@@ -19,13 +19,19 @@ Flow:
    ``<venv>/bin/onboard --components ... --params-dir D`` (``uam_common.ros.onboard``: the
    same nodes, names, params files, topics and services in one executor), and the sim
    another;
-5. the public ``uam_sim.bringup.MissionClient`` waits for the services; with ``--actuation
+5. the public ``uam_sim.bringup.MissionClient`` waits until every node is up (its first
+   ``/diagnostics`` status), then for the services; with ``--actuation
    mavlink`` (the default: controller -> ``cmd/force`` -> bridge -> MAVLink over UDP
    loopback -> the sim's autopilot -> plant) it waits for the autopilot link
-   (``fcu/state``), arms and switches to offboard, each confirmed by the COMMAND_ACK that
-   ``fcu/state`` reports (the bridge's services answer at once); once ``image_moments`` and
-   ``contact_wrench`` stream it calls ``controller/start`` (unless ``--no-start``), and
-   follows ``controller/mode``, printing each transition;
+   (``fcu/state``); then until every node of the graph says ``ready: yes`` on
+   ``/diagnostics`` (inputs fresh, first output produced: ``uam_common.diagnostics
+   .READINESS``), printed ``ready <t>: every node``; it arms and switches to offboard, each
+   confirmed by the COMMAND_ACK that ``fcu/state`` reports (the bridge's services answer at
+   once), and calls ``controller/start`` (unless ``--no-start``), which the controller
+   refuses until the image pipeline is live (asked again once it reports ready). No step
+   waits a fixed time; each has ``--startup-timeout`` and its error names what was missing
+   (``timed out after 60 s waiting for every node to be ready: image_moments: waiting
+   for imu``). Then it follows ``controller/mode``, printing each transition;
 6. the run ends at DONE, after ``--duration`` seconds (default: the scenario's), on
    Ctrl-C / SIGTERM, or when a node dies (reported with its exit code); then SIGCONT and
    SIGINT to every child (the recorder last), a wait, SIGKILL for stragglers.
@@ -81,7 +87,8 @@ arming refused, ...); 2 for bad arguments or a bad scenario. Lines printed on st
 meant to be read by people and by the graph test: ``ROS_DOMAIN_ID=<n>``,
 ``started <node> pid <pid>``, ``respawn <node> pid <pid>``, ``busy <i> pid <pid>``,
 ``cpus <name> <list>``, ``rt-priority <name> <policy>``,
-``mode <t> <MODE>: <reason>``, ``fault <t> <kind> <node> ...``, ``bag: <DIR>``,
+``ready <t>: every node``, ``mode <t> <MODE>: <reason>``, ``fault <t> <kind> <node> ...``,
+``bag: <DIR>``,
 ``exit <node> <code>``, ``summary {json}``.
 """
 
@@ -115,6 +122,7 @@ CPU_GROUPS = ('vehicle', 'sim', 'busy', 'bag')
 EXIT_OK, EXIT_FAILED, EXIT_USAGE = 0, 1, 2
 DOMAIN_RANGE = (100, 200)
 _RTPS_PORT = (7400, 250, 10)  # port base, domain gain, participant 0 unicast offset
+_FREE_PORT_OFFSETS = (200, 249)   # free_udp_port: offsets in a domain block no DDS uses
 _PR_SET_PDEATHSIG = 1
 BUSY_ARGV = ('sh', '-c', 'while :; do :; done')
 # Modes a run with faults waits through: HOLD too, which the controller bounds itself
@@ -148,8 +156,40 @@ def pick_free_domain(attempts: int = 30) -> int:
     return domain
 
 
-def free_udp_port() -> int:
-    """Return a UDP port on 127.0.0.1 that was free a moment ago."""
+def _ephemeral_low(default: int = 32768) -> int:
+    """Return the lowest port the kernel hands to a socket bound to port 0 (Linux)."""
+    try:
+        with open('/proc/sys/net/ipv4/ip_local_port_range', encoding='ascii') as f:
+            return int(f.read().split()[0])
+    except (OSError, ValueError, IndexError):
+        return default
+
+
+def free_udp_port(attempts: int = 50) -> int:
+    """Return a UDP port on 127.0.0.1 that is free now and that nobody takes by chance.
+
+    The port is chosen where neither the kernel nor DDS puts a socket of its own: below
+    the ephemeral range (``ip_local_port_range``, 32768-60999 by default; a port there that
+    was "free a moment ago" is the next one handed to any socket bound to port 0), and at
+    offsets 200-249 of a DDS domain's block of 250 ports (Fast DDS participant ``i`` of
+    domain ``d`` binds ``7400 + 250 d + 10 + 2 i`` and the next port: offset 200 would be
+    participant 95). Seen in issue 16: the sim's MAVLink port, picked with port 0 in the
+    ephemeral range, was bound by a DDS participant of a domain 100-200 before the bridge
+    started ("Address already in use"); the bridge died, no imu, no image_moments, the
+    controller stayed IDLE. Random among about 5 000 ports (so two graphs rarely pick the
+    same) and bound once to check that it is free; after ``attempts`` taken ones, port 0.
+    """
+    rng = random.SystemRandom()
+    base, gain, _ = _RTPS_PORT
+    blocks = (_ephemeral_low() - base) // gain       # whole domain blocks below it
+    for _ in range(attempts if blocks >= 2 else 0):
+        port = base + gain * rng.randint(1, blocks - 1) + rng.randint(*_FREE_PORT_OFFSETS)
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+            try:
+                sock.bind(('127.0.0.1', port))
+                return port
+            except OSError:
+                continue
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(('127.0.0.1', 0))
         return int(sock.getsockname()[1])
@@ -464,8 +504,9 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--wait-before-start', type=float, default=0.0, metavar='S',
                     help='wait S seconds between fcu/offboard and controller/start (the '
                     "autopilot's hold flies the vehicle meanwhile)")
-    ap.add_argument('--startup-timeout', type=float, default=30.0,
-                    help='seconds to wait for services and the autopilot link')
+    ap.add_argument('--startup-timeout', type=float, default=60.0,
+                    help='seconds each start-up step may wait (services, the autopilot link, '
+                    "every node's readiness, the COMMAND_ACKs, controller/start)")
     ap.add_argument('--fault', action='append', default=[], metavar='KIND:NODE:AT:FOR',
                     help='inject a fault, repeatable. KIND: stop (SIGSTOP, SIGCONT after FOR '
                     's), kill (SIGKILL; FOR ignored), link (NODE sim or mavlink_bridge: the '
@@ -498,16 +539,16 @@ def _build_parser() -> argparse.ArgumentParser:
 class _Watch:
     """The supervisor's view of the graph: a ``MissionClient`` plus the fault report's inputs.
 
-    The mission verbs (arm, offboard, start) and the controller / fcu state come from the
-    public ``uam_sim.bringup.MissionClient``; on its node this adds, for the fault report,
-    ground_truth/odom, the autopilot estimate and contact_wrench, the sim's set_parameters
-    for a camera fault, and the start-up check that image_moments and contact_wrench stream.
+    The mission verbs (arm, offboard, start), the controller / fcu state and the nodes'
+    readiness come from the public ``uam_sim.bringup.MissionClient``; on its node this adds,
+    for the fault report, ground_truth/odom, the autopilot estimate and contact_wrench, and
+    the sim's set_parameters for a camera fault.
     """
 
     def __init__(self, domain: int, report: Optional[FaultReport] = None,
                  normal_w: Sequence[float] = (0.0, 0.0, 1.0),
                  parameter_node: Optional[str] = None, alive=None) -> None:
-        from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+        from geometry_msgs.msg import WrenchStamped
         from nav_msgs.msg import Odometry
 
         from uam_common.ros.qos import RELIABLE
@@ -524,12 +565,6 @@ class _Watch:
             from rcl_interfaces.srv import SetParameters
             self._param_client = self.node.create_client(
                 SetParameters, f'{parameter_node}/set_parameters')
-        # Data flow: the controller is started only once moments and wrenches stream.
-        self.last_rx: Dict[str, float] = {}
-        self._data_subs = [
-            self.node.create_subscription(kind, topic, self._seen(topic), RELIABLE)
-            for topic, kind in (('image_moments', Vector3Stamped),
-                                ('contact_wrench', WrenchStamped))]
         if report is not None:
             from std_msgs.msg import String
 
@@ -620,27 +655,6 @@ class _Watch:
         request = SetParameters.Request(parameters=[
             Parameter(name, Parameter.Type.DOUBLE, float(value)).to_parameter_msg()])
         return self._param_client.call_async(request)
-
-    def stop_watching_data(self) -> None:
-        """Drop the start-up data subscriptions once the controller is started.
-
-        They bring 150 messages/s the supervisor no longer needs; on 2 cores its CPU
-        competes with the graph's own latency.
-        """
-        for sub in self._data_subs:
-            self.node.destroy_subscription(sub)
-        self._data_subs = []
-
-    def _seen(self, topic: str):
-        def callback(_msg) -> None:
-            self.last_rx[topic] = time.monotonic()
-        return callback
-
-    def streaming(self, max_age_s: float = 0.5) -> bool:
-        """Return True when image_moments and contact_wrench arrived in the last max_age_s."""
-        now = time.monotonic()
-        return all(now - self.last_rx.get(t, -1e9) < max_age_s
-                   for t in ('image_moments', 'contact_wrench'))
 
 
 class _Faults:
@@ -772,8 +786,8 @@ class _Faults:
         return out
 
 
-def _bring_up(watch: _Watch, args) -> None:
-    """Arm, switch to offboard and start through the ``MissionClient``, checking each step.
+def _bring_up(watch: _Watch, args, nodes: Sequence[str]) -> None:
+    """Wait for ``nodes`` to be ready, arm, offboard and start through the ``MissionClient``.
 
     Raises:
         GraphError: when a step is refused or times out (``MissionError``'s reason).
@@ -782,20 +796,19 @@ def _bring_up(watch: _Watch, args) -> None:
 
     client, t_out = watch.client, args.startup_timeout
     try:
-        client.wait_until_ready(mavlink=args.actuation == 'mavlink', timeout_s=t_out)
+        client.wait_until_ready(mavlink=args.actuation == 'mavlink', timeout_s=t_out,
+                                nodes=nodes)
+        _say(f'ready {client.now():.2f}: every node ({", ".join(nodes)})')
         if args.actuation == 'mavlink':
             _say(f'fcu/arm: {client.arm(t_out) or "ok"}')
             _say(f'fcu/offboard: {client.offboard(True, t_out) or "ok"}')
             if args.wait_before_start > 0:     # an operator checking the vehicle: the
                 _wait_before_start(watch, args.wait_before_start)   # autopilot's hold flies
-        client.wait_for('image_moments and contact_wrench to stream', watch.streaming, t_out)
-        client.spin(0.5)
         if args.no_start:
             return
         _say(f'controller/start: {client.start(t_out) or "ok"}')
     except MissionError as err:
         raise GraphError(str(err)) from None
-    watch.stop_watching_data()
 
 
 def _wait_before_start(watch: _Watch, wait_s: float) -> None:
@@ -1014,7 +1027,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         watch = _Watch(domain, FaultReport() if record else None, scn.plant.surface.normal_w,
                        'sim' if any(f.kind == 'camera' for f in specs) else None, alive)
         faults = _Faults(specs, sup, watch, relay, args.camera_rate_hz)
-        _bring_up(watch, args)
+        _bring_up(watch, args, nodes)
         if args.rt_priority:
             rt = _rt_report(sup, args.rt_priority)
         flight_start = watch.now()
