@@ -12,6 +12,7 @@
 """
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
@@ -59,6 +60,7 @@ class NonlinearDisturbanceObserver:
         self.r_v = np.asarray(config.r_v, dtype=float)
         self.z = None
         self._d_hat = np.zeros(3)
+        self._d0 = np.zeros(3)
         self._force_filter = ForceFilter(config.force_filter_tau_s)
 
     @property
@@ -66,10 +68,17 @@ class NonlinearDisturbanceObserver:
         """Return the disturbance estimate in W (3,), N."""
         return self._d_hat.copy()
 
-    def reset(self) -> None:
-        """Forget the state."""
+    def reset(self, d_hat_w: Optional[NDArray] = None) -> None:
+        """Forget the state: the next update restarts from ``d_hat = d_hat_w`` (default 0).
+
+        ``d_hat_w`` (W, N) is e.g. the hover-thrust error the autopilot's hover revealed
+        (``uam_control.observer.hover_disturbance_w``); clipped per axis.
+        """
+        lim = self.config.d_limit_n
         self.z = None
-        self._d_hat = np.zeros(3)
+        self._d0 = np.zeros(3) if d_hat_w is None else np.clip(
+            np.asarray(d_hat_w, dtype=float), -lim, lim)
+        self._d_hat = self._d0.copy()
         self._force_filter.reset()
 
     def update(self, dt_s: float, q: np.ndarray, q_dot: np.ndarray, f_w: np.ndarray,
@@ -79,7 +88,7 @@ class NonlinearDisturbanceObserver:
         v = -self.r_v @ np.asarray(q_dot, dtype=float)
         p = c.gain_l * c.mass_kg * v
         if self.z is None:
-            self.z = -p                       # d_hat starts at 0
+            self.z = self._d0 - p             # d_hat starts at d0 (reset)
         if dt_s > 0.0:
             ext = np.asarray(f_w, dtype=float) + self._force_filter.update(dt_s, f_e_w)
             if known_w is not None:

@@ -19,7 +19,7 @@ from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_common.geometry import GRAVITY_MPS2, vec3_floats
+from uam_common.geometry import E3, GRAVITY_MPS2, vec3_floats
 from uam_common.settings import MISSING, same_as, setting, validate
 from uam_common.vehicle import VehicleSettings
 
@@ -65,16 +65,22 @@ class ObserverConfig:
                    k_d=cfg.k_d, d_limit_n=cfg.d_hat_limit_n)
 
 
-def hover_disturbance_w(mass_kg: float, hover_thrust_n: float) -> NDArray:
-    """Return the disturbance a hover reveals: ``(m g - T_hover) e3`` (W, N).
+def hover_disturbance_w(mass_kg: float, hover_thrust_n: float,
+                        hover_axis_w: Optional[NDArray] = None) -> NDArray:
+    """Return the disturbance a hover reveals: ``m g e3 - T_hover a_hover`` (W, N).
 
     ``hover_thrust_n`` is the thrust, in the bridge model's newtons, that held the vehicle
     while its autopilot flew it (``fcu/hover_thrust``): where the model says ``m g``, the
     vehicle needed ``T_hover``, and the laws' ``- d_hat`` makes up the difference from the
     first command on (a heavier or weaker vehicle no longer drops while the observer
-    learns what the hover already showed).
+    learns what the hover already showed). ``hover_axis_w`` (default ``e3``) is the thrust
+    direction the hold's attitude setpoint had, in the autopilot's (estimated) W: with a
+    biased attitude estimate the hold trims the setpoint by the bias, and a level command
+    would push sideways by ``T_hover sin(bias)`` (0.29 N at 0.5 deg on Task B's vehicle).
     """
-    return np.array([0.0, 0.0, float(mass_kg) * GRAVITY_MPS2 - float(hover_thrust_n)])
+    axis = E3 if hover_axis_w is None else np.asarray(hover_axis_w, dtype=float)
+    axis = axis / float(np.linalg.norm(axis))
+    return float(mass_kg) * GRAVITY_MPS2 * E3 - float(hover_thrust_n) * axis
 
 
 class DisturbanceObserver:

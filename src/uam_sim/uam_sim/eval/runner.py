@@ -11,9 +11,11 @@ One control period (``1 / control_hz``):
    filter fuses it, driven by the model acceleration (11); the laws get the measured q and
    the estimated q_dot, as the ``image_moments`` node publishes them;
 3. the observer (proposed: sliding mode (14)-(16); ref25: NDO; no_observer/ref23: none)
-   updates ``d_hat`` (the sliding-mode observer starts from the hover-thrust error the
-   autopilot's own hover shows, as the graph's does from the bridge's
-   ``fcu/hover_thrust``); the hybrid controller steps its mode machine and law. The force
+   updates ``d_hat``. Every method starts from the hover-thrust error the autopilot's own
+   hover shows (the bridge's ``fcu/hover_thrust`` in the graph): the observers start their
+   estimate from it, ``no_observer`` and ``ref23`` keep it as a constant feed-forward
+   ``d_hat = (m g - T_hover) e3`` (the autopilot's knowledge, not an observer's); the
+   hybrid controller steps its mode machine and law. The force
    they use is the sensor's reading turned into W with the attitude estimate, as the nodes
    do;
 4. the thrust vector becomes an attitude + thrust setpoint; the vehicle
@@ -211,12 +213,15 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     perception = _Perception(scn, opts)
     estimator = RateEstimator(RateEstimatorConfig())
     observer = _make_observer(opts.method, cfg)
-    if isinstance(observer, DisturbanceObserver):
-        # as the graph: the observer starts from the hover-thrust error the autopilot's own
-        # hover showed (the bridge's fcu/hover_thrust), in the model's newtons
-        weight_n = plant.config.mass_kg * GRAVITY_MPS2
-        hover_n = airframe.model_thrust.to_newton(airframe.normalized_from_thrust(weight_n))
-        observer.reset(hover_disturbance_w(cfg.mass_kg, hover_n))
+    # Every method starts from the hover the autopilot's own hold flew (the bridge's
+    # fcu/hover_thrust, in the model's newtons, along the hold's trimmed thrust axis: level
+    # in truth is R_bias e3 in the autopilot's estimate): the observers start their estimate
+    # from it, the methods without one keep it as a constant feed-forward.
+    weight_n = plant.config.mass_kg * GRAVITY_MPS2
+    hover_n = airframe.model_thrust.to_newton(airframe.normalized_from_thrust(weight_n))
+    d_hover = hover_disturbance_w(cfg.mass_kg, hover_n, airframe.r_bias @ E3)
+    if observer is not None:
+        observer.reset(d_hover)
     if opts.method == 'ref23':
         controller = HybridController(cfg, mission, scn.mission.trajectory,
                                       positioning=pd_positioning_accel, feedforward=False)
@@ -232,7 +237,7 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     log = RunLog(scenario=scn.name, options=opts, h_star=cfg.h_star, p_tag_w=scn.tag_center_w,
                  r_v=r_v)
     f_cmd = cfg.mass_kg * GRAVITY_MPS2 * E3
-    d_hat = np.zeros(3)
+    d_hat = np.clip(d_hover, -cfg.d_hat_limit_n, cfg.d_hat_limit_n)
     next_frame = 0.0
     t_obs: Optional[float] = None
     q_last: Optional[np.ndarray] = None
