@@ -112,6 +112,59 @@ def test_contact_settles_at_force_over_stiffness_and_sensor_reads_it(push):
     np.testing.assert_allclose(noisy_w, [0.0, 0.0, push], atol=0.3)
 
 
+def _compliant_plant(extra_n: float, k_t: float = 83.3, c_t: float = 2.0) -> Plant:
+    cfg = PlantConfig(surface=SurfaceConfig(friction_mu=0.1), tool_stiffness_n_per_m=k_t,
+                      tool_damping_ns_per_m=c_t)
+    # the tip 1 mm above the blade: the arm catches the body before it bounces
+    plant = Plant(cfg, [0.0, 0.0, 0.351], np.eye(3))
+    plant.command(cfg.mass_kg * GRAVITY_MPS2 - extra_n, LEVEL_Q)
+    return plant
+
+
+@pytest.mark.parametrize('push', [0.5, 2.0])
+@pytest.mark.parametrize('c_t', [15.0, 30.0])
+def test_compliant_tool_is_in_series_with_the_surface(push, c_t):
+    # (a damped arm: with the 1.5 kg body on 80 N/m, 15 N s/m is a damping ratio of 0.7)
+    plant = _compliant_plant(push, c_t=c_t)
+    for _ in range(500):               # 10 s: the body on the arm and board settles
+        plant.advance(0.02)
+    s = plant.state
+    np.testing.assert_allclose(s.f_e_w, [0.0, 0.0, push], atol=1e-3)
+    # the board takes push / k, the arm push / k_t: the body sits lower by push / k_eff
+    assert s.penetration_m == pytest.approx(push / 2000.0, rel=1e-2)
+    k_eff = 83.3 * 2000.0 / 2083.3
+    assert s.p_w[2] == pytest.approx(0.35 - push / k_eff, abs=2e-5)
+
+
+def test_compliant_tool_force_follows_the_body_at_its_stiffness():
+    # a body oscillation of 2 mm at 0.5 Hz: the force swings by ~k_eff x 2 mm (80 N/m)
+    plant = _compliant_plant(0.5, c_t=15.0)
+    plant.advance(8.0)
+    forces, heights = [], []
+    for i in range(500):
+        t = i * 0.02
+        plant.command(1.5 * GRAVITY_MPS2 - 0.5 + 1.5 * 0.002 * (math.pi ** 2)
+                      * math.sin(math.pi * t), LEVEL_Q)
+        plant.advance(0.02)
+        forces.append(plant.state.f_e_w[2])
+        heights.append(plant.state.p_w[2])
+    slope = np.polyfit(np.asarray(heights), np.asarray(forces), 1)[0]
+    assert -slope == pytest.approx(83.3 * 2000.0 / 2083.3, rel=0.1)
+    assert min(forces) > 0.0
+
+
+def test_compliant_tool_leaves_the_surface_and_relaxes():
+    plant = _compliant_plant(1.0, c_t=15.0)
+    plant.advance(5.0)
+    assert plant.state.in_contact
+    plant.command(1.5 * GRAVITY_MPS2 + 15.0, LEVEL_Q)
+    plant.advance(0.5)
+    s = plant.state
+    assert not s.in_contact
+    np.testing.assert_allclose(s.f_e_w, 0.0)
+    assert plant._delta < 1e-9                   # relaxed on its own spring and damper
+
+
 @pytest.mark.parametrize('direction', [(1.0, 0.0), (0.0, -1.0), (-0.6, 0.8)])
 def test_friction_opposes_sliding(direction):
     plant = _contact_plant(5.0, mu=0.3)

@@ -30,6 +30,17 @@ semi-implicit Euler step. Defaults: ``k = 2000 N/m`` (a stiff plastic or composi
 behind a compliant tool tip), ``c = 80 N s/m`` (damping ratio 0.73 for 1.5 kg, 0.52 for
 3 kg), ``mu = 0.1``; 5 N then penetrates 2.5 mm.
 
+Compliant tool (``tool_stiffness_n_per_m`` > 0): the arm between the body and its tip gives
+along the surface normal, a spring ``k_t`` with damping ``c_t`` in series with the surface's
+``k, c`` (the paper's servo arm). With ``P`` the penetration the undeflected tip would have and
+``delta >= 0`` the tool's compression, the tip penetrates ``P - delta``; the massless tip
+balances ``k_t delta + c_t delta_dot = k (P - delta) + c (P_dot - delta_dot)``, integrated
+exactly per substep with ``P_dot`` held (first order, time constant ``(c_t + c) / (k_t +
+k)``); out of contact ``delta`` relaxes at ``k_t / c_t``. The normal force is the tool's,
+``k_t delta + c_t delta_dot``; at rest the stiffness is ``k k_t / (k + k_t)``. Defaults:
+``k_t = 0`` (rigid arm, the earlier model). Task B's arm: k_t = 83.3 N/m, 80 N/m with its
+2000 N/m board (config/scenarios/paper_experiment_b.yaml).
+
 Force sensor: the reading is the force the TOOL APPLIES TO THE SURFACE, ``-f_e``, expressed
 in the sensor frame S, ``h_s = R_s^T R^T (-f_e) + bias + noise``, where ``R_s`` (sensor in
 B, ``sensor_R_b``) is a fixed mounting rotation, identity by default (S = B, FLU). The
@@ -154,6 +165,9 @@ class PlantConfig:
         sensor_bias_drift_n_per_sqrt_s: random walk of the bias per axis, N/sqrt(s), [0, 1].
         sensor_saturation_n: the sensor's range per axis, N, [0.1, 1e4].
         sensor_axes: ``xyz`` (three-axis) or ``normal`` (one axis along the tool).
+        tool_stiffness_n_per_m: the arm's normal compliance in series with the surface,
+            N/m, [0, 1e6]; 0 = a rigid arm (module doc).
+        tool_damping_ns_per_m: the arm's normal damping, N s/m, [0, 1e4].
         thrust_lag_s: time constant of the thrust (rotor spin-up), s, [0, 1]; 0 = none.
         rotor_drag_nspm: linear rotor drag coefficient, N s/m, [0, 10].
         surface: the inspected plane.
@@ -177,6 +191,8 @@ class PlantConfig:
     thrust_lag_s: float = 0.0
     rotor_drag_nspm: float = 0.0
     surface: SurfaceConfig = field(default_factory=SurfaceConfig)
+    tool_stiffness_n_per_m: float = 0.0
+    tool_damping_ns_per_m: float = 0.0
 
     def __post_init__(self) -> None:
         m = _num('mass_kg', self.mass_kg, 0.05, 100.0)
@@ -202,6 +218,8 @@ class PlantConfig:
                                    f'{SENSOR_AXES}')
         _num('thrust_lag_s', self.thrust_lag_s, 0.0, 1.0)
         _num('rotor_drag_nspm', self.rotor_drag_nspm, 0.0, 10.0)
+        _num('tool_stiffness_n_per_m', self.tool_stiffness_n_per_m, 0.0, 1e6)
+        _num('tool_damping_ns_per_m', self.tool_damping_ns_per_m, 0.0, 1e4)
         if not isinstance(self.surface, SurfaceConfig):
             raise PlantConfigError(f'surface = {self.surface!r} must be a SurfaceConfig')
 
@@ -319,6 +337,58 @@ def _contact(params: tuple, px: float, py: float, pz: float, vx: float, vy: floa
     return fx, fy, fz, pen
 
 
+def _contact_compliant(params: tuple, tool: tuple, delta: float, px: float, py: float,
+                       pz: float, vx: float, vy: float, vz: float, R9: tuple, wx: float,
+                       wy: float, wz: float) -> Tuple[float, float, float, float, float]:
+    """Return ``(fx, fy, fz, penetration, delta)`` with the compliant tool (module doc).
+
+    ``tool`` is ``(k_t, c_t, dt)``; ``delta`` the tool's compression before the substep, m.
+    The contact force is on the UAM in W, N; the penetration is the tip's, m.
+    """
+    (nx, ny, nz), (sx, sy, sz), (bx, by, bz), k, c, mu, v_eps0, dt_m = params
+    k_t, c_t, dt = tool
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R9
+    tx = px + (r00 * bx + r01 * by + r02 * bz)
+    ty = py + (r10 * bx + r11 * by + r12 * bz)
+    tz = pz + (r20 * bx + r21 * by + r22 * bz)
+    p_rigid = -(nx * (tx - sx) + ny * (ty - sy) + nz * (tz - sz))
+    if p_rigid <= delta:
+        # the tip is off the surface: the tool relaxes on its own spring and damper
+        delta = delta * math.exp(-dt * k_t / c_t) if c_t > 0.0 else 0.0
+        if p_rigid <= delta:
+            return 0.0, 0.0, 0.0, 0.0, delta
+    cx, cy, cz = wy * bz - wz * by, wz * bx - wx * bz, wx * by - wy * bx
+    ux = vx + (r00 * cx + r01 * cy + r02 * cz)
+    uy = vy + (r10 * cx + r11 * cy + r12 * cz)
+    uz = vz + (r20 * cx + r21 * cy + r22 * cz)
+    vn = nx * ux + ny * uy + nz * uz
+    p_dot = -vn
+    kk, cc = k + k_t, c + c_t
+    target = (k * p_rigid + c * p_dot) / kk
+    if cc > 0.0:
+        tau = cc / kk
+        delta = target + (delta - target) * math.exp(-dt / tau)
+        delta_dot = (target - delta) / tau
+    else:
+        delta, delta_dot = target, 0.0
+    if delta < 0.0:
+        delta, delta_dot = 0.0, 0.0
+    pen = max(0.0, p_rigid - delta)
+    normal = k_t * delta + c_t * delta_dot
+    if normal <= 0.0 or pen <= 0.0:
+        return 0.0, 0.0, 0.0, pen, delta
+    fx, fy, fz = normal * nx, normal * ny, normal * nz
+    if mu > 0.0:
+        ex, ey, ez = ux - vn * nx, uy - vn * ny, uz - vn * nz
+        speed = math.sqrt(ex * ex + ey * ey + ez * ez)
+        if speed > 1e-12:
+            fric = mu * normal
+            v_eps = max(v_eps0, fric * dt_m)
+            a = fric * math.tanh(speed / v_eps) / speed
+            fx, fy, fz = fx - a * ex, fy - a * ey, fz - a * ez
+    return fx, fy, fz, pen, delta
+
+
 def _attitude_step(q: tuple, q_cmd: tuple, frac: float, tau_s: float) -> Optional[tuple]:
     """Advance the attitude one substep: ``(q, R9, wx, wy, wz)``, or None once converged.
 
@@ -417,6 +487,9 @@ class Plant:
             tuple(float(x) for x in config.tool_offset_b), float(s.stiffness_n_per_m),
             float(s.damping_ns_per_m), float(s.friction_mu), float(s.friction_v_eps_mps),
             self._dt / self._m)
+        self._tool = (float(config.tool_stiffness_n_per_m), float(config.tool_damping_ns_per_m),
+                      self._dt)
+        self._delta = 0.0                       # the compliant tool's compression, m
         self._f_e = self._contact_force(self._p, self._v, self._R, self._omega)
         self._noise_block = np.empty((0, 3))
         self._noise_next = 0
@@ -455,6 +528,12 @@ class Plant:
     # ------------------------------------------------------------------------ integration
     def _contact_force(self, p: Vec3, v: Vec3, R: Mat3, omega_b: Vec3) -> Vec3:
         """Return the contact force on the UAM in W for a state; sets ``_penetration``."""
+        if self._tool[0] > 0.0:
+            fx, fy, fz, self._penetration, self._delta = _contact_compliant(
+                self._contact_params, self._tool, self._delta, *(float(x) for x in p),
+                *(float(x) for x in v), tuple(float(x) for x in np.asarray(R).ravel()),
+                *(float(x) for x in omega_b))
+            return np.array([fx, fy, fz])
         fx, fy, fz, self._penetration = _contact(
             self._contact_params, *(float(x) for x in p), *(float(x) for x in v),
             tuple(float(x) for x in np.asarray(R).ravel()), *(float(x) for x in omega_b))
@@ -514,6 +593,9 @@ class Plant:
                 ux, uy, uz = ex / sv, ey / sv, ez / sv
                 keep = 1.0 - frac
         pen = self._penetration
+        tool = self._tool
+        compliant = tool[0] > 0.0
+        delta = self._delta
         d = self._d_xyz
         index = self._step_index
         times = [(index + i) * dt for i in range(n)]
@@ -561,7 +643,10 @@ class Plant:
             # The tip is within |tool_offset_b| of the body origin: farther from the plane
             # than that (plus a margin), there is no contact to compute.
             if nx * (px - sx) + ny * (py - sy) + nz * (pz - sz) > reach:
-                fx = fy = fz = pen = 0.0
+                fx = fy = fz = pen = delta = 0.0
+            elif compliant:
+                fx, fy, fz, pen, delta = _contact_compliant(cp, tool, delta, px, py, pz, vx,
+                                                            vy, vz, R9, wx, wy, wz)
             else:
                 fx, fy, fz, pen = contact(cp, px, py, pz, vx, vy, vz, R9, wx, wy, wz)
         self._step_index = index
@@ -575,6 +660,7 @@ class Plant:
         self._R = np.array(R9).reshape(3, 3)
         self._att_active = active
         self._penetration = pen
+        self._delta = delta
         self._d_xyz = d
         self._d = np.array(d)
         self._pose_w = None
