@@ -25,7 +25,7 @@ def test_shipped_scenarios_load(name):
     assert s.name == name
     assert s.physics_hz >= 500.0 and s.control_hz == 50.0 and s.camera_hz == 50.0
     assert s.camera_delay_frames == 1
-    assert s.plant.surface.friction_mu >= 0.1 and s.plant.sensor_noise_n >= 0.05
+    assert s.plant.surface.friction_mu >= 0.1 and s.plant.sensor_noise_n >= 0.1
     assert s.plant.attitude_tau_s >= 0.05
     # A level body at the nominal yaw sees along the virtual camera with the configured
     # mounting R_c (the model); the real camera is off by the realism's mounting error.
@@ -65,13 +65,23 @@ def test_table_four_values(name):
     np.testing.assert_allclose(s.R_v[:, 2], [1.0, 0.0, 0.0], atol=1e-12)
 
 
-def test_experiment_b_has_a_gust_and_30_s_of_contact():
+def test_experiment_b_has_a_zero_mean_fan_from_the_start_and_30_s_of_contact():
     s = load_scenario('paper_experiment_b')
-    assert s.gust is not None and s.gust.mean_n > 0.0
+    assert s.gust is not None and s.gust.mean_n == 0.0 and s.gust.start_s == 0.0
     assert s.mission.trajectory.type == 'hold' and s.mission.trajectory.duration_s == 30.0
+    std = np.asarray(s.gust.turbulence_std_w)
+    live = np.flatnonzero(std > 0.0)
+    assert len(live) >= 2                     # calibrated per axis (docs/paper_tables.md)
     d = s.make_disturbance()
-    mean = np.mean([d.at(5.0 + k / 50.0) for k in range(1500)], axis=0)
-    assert np.linalg.norm(mean) > 0.2
+    f = np.array([d.at(k / 50.0) for k in range(50 * 2000)])     # 2000 s at 50 Hz
+    assert np.linalg.norm(f[0]) > 0.0                            # on at t = 0
+    np.testing.assert_allclose(f.std(axis=0), std, rtol=0.1)
+    # zero mean: within 4 standard errors of a process with a 1 s correlation time
+    assert np.all(np.abs(f.mean(axis=0)) <= 4.0 * std * np.sqrt(2.0 * 1.0 / 2000.0))
+    # band-limited: the correlation one correlation time apart is exp(-1)
+    lag = int(round(50 * s.gust.turbulence_tau_s))
+    rho = [np.corrcoef(f[:-lag, i], f[lag:, i])[0, 1] for i in live]
+    np.testing.assert_allclose(rho, np.exp(-1.0), atol=0.08)
 
 
 def test_experiment_a_rectangle_is_closed():
@@ -94,11 +104,14 @@ def test_tag_stays_in_view_and_tip_touches_at_the_contact_depth(name):
         q, _, _ = tr.sample(t)
         p_cam = s.p_star_w(q)
         assert cam.tag_visible(p_cam, s.R_v, margin_px=20.0), (name, t)
-    # At the reference pose (level body) the tip lies on the surface plane.
+    # At the reference pose (level body) the tip lies on the surface plane; a compliant
+    # arm's undeflected tip lies past it by the arm's compression under h*.
     q, _, _ = tr.sample(0.0)
     tip = s.p_star_w(q) + np.asarray(s.plant.tool_offset_b) @ np.eye(3)
     n = np.asarray(s.plant.surface.normal_w)
-    assert abs(float(n @ (tip - np.asarray(s.plant.surface.point_w)))) < 1e-9
+    k_t = s.plant.tool_stiffness_n_per_m
+    press = float(s.controller['h_star'][2]) / k_t if k_t > 0.0 else 0.0
+    assert abs(float(n @ (tip - np.asarray(s.plant.surface.point_w))) + press) < 1e-4
     # And the tag is visible, and detected, from the start pose.
     plant = s.make_plant()
     p, R = plant.camera_pose_w()
@@ -149,7 +162,7 @@ def _delete(d: dict, dotted: str) -> dict:
     ('mission.trajectory.x_rate_mps', 5.0, r'mission\.trajectory\.x_rate_mps.*\[-1\.0, 1\.0\]'),
     ('controller.k_c', float('nan'), r'controller\.k_c'),
     ('controller.h_star', [0.0, 'x', 5.0], r'controller\.h_star\[1\]'),
-    ('plant.sensor_noise_n', 0.01, r'plant\.sensor_noise_n.*\[0\.05, 10\.0\]'),
+    ('plant.sensor_noise_n', 0.01, r'plant\.sensor_noise_n.*\[0\.1, 10\.0\]'),
     ('plant.max_thrust_n', 10.0, r'plant.*max_thrust_n.*weight'),
     ('tag.center_w', [0.0, 0.0, 0.2], r'tag\.center_w.*surface'),
     ('rates.control_hz', 60.0, r'rates\.physics_hz.*multiple'),

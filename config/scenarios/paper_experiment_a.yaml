@@ -21,7 +21,7 @@ plant:
   max_tilt_rad: 0.5
   tool_offset_b: [0.6, 0.0, 0.0]
   camera_offset_b: [0.0, 0.0, 0.0]
-  sensor_noise_n: 0.05
+  sensor_noise_n: 0.1           # DESIGN §11 floor: the paper's Task A fez STD 0.113 N with the fan off
   sensor_bias_n: [0.02, 0.02, 0.02]
   surface:
     point_w: [1.0, 0.0, 0.0]

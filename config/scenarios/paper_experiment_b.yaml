@@ -5,26 +5,30 @@
 # The arm points forward 0.6 m, so the tip touches the board at the depth q_z* = 0.6 m.
 # In view: with c = 775 px the 0.08 m tag spans 103 px at 0.6 m, centred in the image
 # while holding q* = [0, 0, 0.6]; test_scenario.py checks it.
-# The fan blows from the side and slightly into the board: a 0.4 N mean along
-# (0.3, 1, 0) (normalised) varying +-30 % over 6 s, plus 0.15 N turbulence (0.3 s).
+# The fan (DESIGN §11): the paper says only that a small fan faces the work area, and its
+# no-observer row has RMSE ~ STD on every image axis, so its force is zero-mean: a
+# band-limited force per world axis, on from the start. Its amplitudes are calibrated on the
+# paper's no-observer row ONLY (docs/paper_tables.md, "Task B's fan"): Y_W (along the
+# board, = -x_v) on qx 0.80 cm, Z_W (= -y_v) on qy 0.45 cm, X_W (the board normal) on fez
+# STD 0.26 N; the proposed and [23] rows are then predictions. Correlation time 1 s, not
+# fitted: DESIGN §11's band-limited disturbance (the paper's random rows), the slow
+# wandering of a fan's wake at ~1 m/s over a ~1 m work area; a faster fan is filtered by the
+# loop itself (0.3 s: docs/paper_tables.md gives the sensitivity).
 name: paper_experiment_b
-description: Table IV Task B, 30 s of contact on the board under a fan-like gust
+description: Table IV Task B, 30 s of contact on the board under a fan (zero-mean, on from the start)
 duration_s: 52.0
 seed: 0
 rates: {physics_hz: 500.0, camera_hz: 50.0, control_hz: 50.0}
 camera_delay_frames: 1
 disturbance:
   kind: none
-  gust:
-    direction_w: [0.3, 1.0, 0.0]
-    mean_n: 0.4
-    variation: 0.3
-    period_s: 6.0
-    phase_rad: 0.0
-    turbulence_std_n: 0.15
-    turbulence_tau_s: 0.3
-    start_s: 16.0     # the fan is switched on once the tool is in contact (Task B; touch at ~11.5 s)
-    ramp_s: 2.0
+  gust:                 # the fan: zero mean, band-limited, on from the start (see above)
+    direction_w: [0.0, 1.0, 0.0]
+    mean_n: 0.0
+    turbulence_std_xyz_n: [0.17, 0.04, 0.0]   # N per W axis: the calibration (docs/paper_tables.md)
+    turbulence_tau_s: 1.0
+    start_s: 0.0
+    ramp_s: 0.0
 plant:
   mass_kg: 3.0
   attitude_tau_s: 0.1
@@ -32,8 +36,14 @@ plant:
   max_tilt_rad: 0.5
   tool_offset_b: [0.6, 0.0, 0.0]
   camera_offset_b: [0.0, 0.0, 0.0]
-  sensor_noise_n: 0.05
+  sensor_noise_n: 0.1           # the paper's Task A floor: fez STD 0.113 N with the fan off
   sensor_bias_n: [0.02, 0.02, 0.02]
+  # The servo arm's normal compliance (plant.py): Table VI's fez-STD / x-STD is 66-92 N/m
+  # in all three columns (the force follows the position through ~80 N/m), so the arm is
+  # 83.3 N/m, 80 N/m in series with the 2000 N/m board. Damping 2 N s/m: the arm's corner
+  # k_t / c_t = 42 rad/s lies well above the loop's ~2 rad/s, a spring where it matters.
+  tool_stiffness_n_per_m: 83.3
+  tool_damping_ns_per_m: 2.0
   surface:
     point_w: [1.0, 0.0, 0.0]
     normal_w: [-1.0, 0.0, 0.0]
@@ -91,7 +101,9 @@ controller:
   max_tilt: 0.5
 mission:
   standoff_m: 0.15
-  contact_depth_m: 0.6
+  # q*_z in contact: the arm (0.6 m) compressed by h* / 80 N/m = 6 mm, so that x (the
+  # normal) measures the error from where h* holds, not the arm's static compression
+  contact_depth_m: 0.594
   retreat_m: 0.2
   # h* is 0.5 N and the board's damping 80 N s/m: touching at 6 mm/s keeps the onset
   # (about c v + f_detect) under 1.5 h* (docs/safety.md)

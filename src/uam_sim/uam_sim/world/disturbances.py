@@ -28,8 +28,10 @@ discretised exactly at that rate (``x_k+1 = a x_k + sqrt(1 - a^2) s w_k``, ``a =
 An optional fan-like gust adds, along a unit direction, a slowly varying mean
 ``mean_n * (1 + variation * sin(2 pi t / period_s + phase))`` that ramps in linearly from
 ``start_s`` over ``ramp_s``, plus turbulence: a first-order (Ornstein-Uhlenbeck) process of
-standard deviation ``turbulence_std_n`` and correlation time ``turbulence_tau_s`` on each
-world axis, discretised exactly at ``sample_rate_hz`` and held between samples.
+standard deviation ``turbulence_std_n`` (or ``turbulence_std_xyz_n`` per axis) and
+correlation time ``turbulence_tau_s`` on each world axis, discretised exactly at
+``sample_rate_hz`` and held between samples. With ``mean_n = 0`` and ``start_s = 0`` this
+is Task B's fan: a zero-mean band-limited force, on from the start (DESIGN §11).
 """
 
 from dataclasses import dataclass
@@ -77,6 +79,9 @@ class GustConfig:
         period_s: period of the slow variation, s, (0, 1e4].
         phase_rad: phase of the slow variation, rad.
         turbulence_std_n: standard deviation of the turbulence per axis, N, [0, 50].
+        turbulence_std_xyz_n: per-axis standard deviations in W, N, each in [0, 50];
+            when given it replaces ``turbulence_std_n`` (a fan's force is not isotropic:
+            Task B's is calibrated per axis, config/scenarios/paper_experiment_b.yaml).
         turbulence_tau_s: correlation time of the turbulence, s, (0, 1e3].
         start_s: time the fan starts, s, >= 0.
         ramp_s: duration of the linear spin-up, s, >= 0.
@@ -91,6 +96,7 @@ class GustConfig:
     turbulence_tau_s: float = 0.5
     start_s: float = 0.0
     ramp_s: float = 1.0
+    turbulence_std_xyz_n: Optional[Tuple[float, float, float]] = None
 
     def __post_init__(self) -> None:
         d = np.asarray(self.direction_w, dtype=float)
@@ -106,6 +112,19 @@ class GustConfig:
         _finite('turbulence_tau_s', self.turbulence_tau_s, 1e-6, 1e3)
         _finite('start_s', self.start_s, 0.0, 1e6)
         _finite('ramp_s', self.ramp_s, 0.0, 1e6)
+        if self.turbulence_std_xyz_n is not None:
+            std = tuple(self.turbulence_std_xyz_n)
+            if len(std) != 3:
+                raise DisturbanceError(f'turbulence_std_xyz_n = {std!r} must be 3 numbers')
+            object.__setattr__(self, 'turbulence_std_xyz_n', tuple(
+                _finite(f'turbulence_std_xyz_n[{i}]', v, 0.0, 50.0) for i, v in enumerate(std)))
+
+    @property
+    def turbulence_std_w(self) -> Tuple[float, float, float]:
+        """Return the turbulence's standard deviation per world axis, N."""
+        if self.turbulence_std_xyz_n is not None:
+            return self.turbulence_std_xyz_n
+        return (float(self.turbulence_std_n),) * 3
 
     def mean_w(self, t_s: float) -> Vec3:
         """Return the deterministic (mean) part of the gust force at ``t_s``, N, in W."""
@@ -187,7 +206,7 @@ class Disturbance:
         self._band = (_OuSeries(self._rng_kind, self.std_n, self.tau_s, self.sample_rate_hz)
                       if kind == 'random' else None)
         self._turbulence = None if gust is None else _OuSeries(
-            np.random.default_rng(gust_seq), (gust.turbulence_std_n,) * 3,
+            np.random.default_rng(gust_seq), gust.turbulence_std_w,
             gust.turbulence_tau_s, self.sample_rate_hz)
 
     def _index(self, t_s: float) -> int:
@@ -243,7 +262,7 @@ class Disturbance:
                 2.0 * math.pi * t_s / g.period_s + g.phase_rad)))
             ux, uy, uz = g.direction_w
             dx, dy, dz = dx + a * ux, dy + a * uy, dz + a * uz
-        if t_s >= g.start_s and g.turbulence_std_n > 0.0:
+        if t_s >= g.start_s and max(g.turbulence_std_w) > 0.0:
             k = self._index(t_s)
             if k != self._ou_k:
                 self._ou_k, self._ou_row = k, tuple(self._turbulence.sample(k).tolist())

@@ -100,8 +100,11 @@ PLANT_SCHEMA = {
     'tool_offset_b': _v3(5.0, 'arm tip in the body frame, m'),
     'camera_offset_b': _v3(5.0, 'camera centre in the body frame, m', False, (0.0, 0.0, 0.0)),
     'sensor_rot_zyx_deg': _v3(360.0, 'force sensor frame in B, deg', False, (0.0, 0.0, 0.0)),
-    'sensor_noise_n': _f(0.05, 10.0, 'force noise std per axis, N'),
+    'sensor_noise_n': _f(0.1, 10.0, 'force noise std per axis, N (DESIGN §11: >= 0.1)'),
     'sensor_bias_n': _v3(10.0, 'force bias in the sensor frame, N'),
+    'tool_stiffness_n_per_m': _f(0.0, 1e6, "the arm's normal compliance in series with the "
+                                 'surface, N/m (0 = rigid)', False, 0.0),
+    'tool_damping_ns_per_m': _f(0.0, 1e4, "the arm's normal damping, N s/m", False, 0.0),
     'surface': SURFACE_SCHEMA,
 }
 
@@ -140,6 +143,8 @@ GUST_SCHEMA = {
     'period_s': _f(1e-3, 1e4, 'slow variation period, s', False, 8.0),
     'phase_rad': _f(-1e3, 1e3, 'slow variation phase, rad', False, 0.0),
     'turbulence_std_n': _f(0.0, 50.0, 'turbulence std per axis, N', False, 0.1),
+    'turbulence_std_xyz_n': _v3(50.0, 'turbulence std per world axis, N (replaces '
+                                'turbulence_std_n)', False, None),
     'turbulence_tau_s': _f(1e-3, 1e3, 'turbulence correlation time, s', False, 0.5),
     'start_s': _f(0.0, 1e6, 'fan start, s', False, 0.0),
     'ramp_s': _f(0.0, 1e6, 'fan spin-up, s', False, 1.0),
@@ -483,7 +488,9 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
             physics_rate_hz=r['physics_hz'], tool_offset_b=pl['tool_offset_b'],
             camera_offset_b=pl['camera_offset_b'], R_c=R_c,
             sensor_R_b=_rot_deg(pl['sensor_rot_zyx_deg']), sensor_noise_n=pl['sensor_noise_n'],
-            sensor_bias_n=pl['sensor_bias_n'], surface=surface)
+            sensor_bias_n=pl['sensor_bias_n'], surface=surface,
+            tool_stiffness_n_per_m=pl['tool_stiffness_n_per_m'],
+            tool_damping_ns_per_m=pl['tool_damping_ns_per_m'])
     except PlantConfigError as exc:
         raise ScenarioError(f'plant: {exc}') from None
     try:
