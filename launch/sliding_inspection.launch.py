@@ -13,9 +13,10 @@ executor) beside the sim, as ``uam-graph --composed``.
 Arguments: ``scenario`` (name or YAML path), ``actuation`` (``mavlink``: controller ->
 bridge -> MAVLink over UDP loopback -> the sim's autopilot, the default; ``force``: the sim
 takes ``cmd/force``), ``seed`` (-1 = the scenario's), ``disturbance`` ('' = the
-scenario's), ``camera_delay_frames``, ``composed`` (``false``: one process per node, the
-default; ``true``: the vehicle side as one ``onboard`` process; the container is not given
-a ``name``, which would rename every node in it).
+scenario's), ``camera_delay_frames``, ``method`` (as ``uam-graph --method``),
+``composed`` (``false``: one process per node, the default; ``true``: the vehicle side as
+one ``onboard`` process; the container is not given a ``name``, which would rename every
+node in it).
 
 ``uam-graph`` also arms, switches to offboard and starts the controller; with ``ros2
 launch`` do it by hand once the nodes are up (mavlink only for the first two)::
@@ -55,7 +56,8 @@ def _nodes(context):
     seed = int(arg('seed'))
     options = GraphOptions(actuation=arg('actuation'), mavlink_port=free_udp_port(),
                            seed=None if seed < 0 else seed, disturbance=arg('disturbance'),
-                           camera_delay_frames=int(arg('camera_delay_frames')))
+                           camera_delay_frames=int(arg('camera_delay_frames')),
+                           method=arg('method'))
     params = node_parameters(load_scenario(arg('scenario')), options)
     paths = write_params_files(params)
     names = graph_nodes(options)
@@ -79,6 +81,9 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('seed', default_value='-1'),
         DeclareLaunchArgument('disturbance', default_value=''),
         DeclareLaunchArgument('camera_delay_frames', default_value='0'),
+        DeclareLaunchArgument('method', default_value='',
+                              description="proposed | proposed_ff | no_observer | ref23 | "
+                                          "ref25 ('' = proposed)"),
         DeclareLaunchArgument('composed', default_value='false',
                               description='true: the vehicle side as one onboard process'),
         OpaqueFunction(function=_nodes),

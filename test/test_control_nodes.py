@@ -527,6 +527,51 @@ def test_controller_bad_configuration_raises(rclpy_context, overrides, match):
                        parameter_overrides=[Parameter(k, value=v) for k, v in overrides.items()])
 
 
+@pytest.mark.parametrize('method', ['no_observer', 'ref23'])
+def test_observer_node_without_an_observer_publishes_the_hover_feed_forward(
+        rclpy_context, method):
+    """no_observer / ref23 start where the observer methods do: from the autopilot's hover."""
+    from std_msgs.msg import Float64
+    node = ObserverNode(context=rclpy_context,
+                        parameter_overrides=[Parameter('method', value=method)])
+    h = Harness(rclpy_context, node)
+    h.collect('disturbance', Vector3Stamped)
+    hover = h.tester.create_publisher(Float64, 'fcu/hover_thrust', LATCHED)
+    h.wait_matched()
+    assert node.observer is None
+    thrust = 1.5 * GRAVITY_MPS2 * 1.1                 # the vehicle needed 10 % more
+    hover.publish(Float64(data=thrust))
+    assert h.spin_until(lambda: node._d0 is not None)
+    for k in range(5):                                # no cmd/force: the feed-forward needs none
+        h.publish_pair(np.array([0.0, 0.0, 0.4]), np.zeros(3), h.now_s() - 0.02)
+        h.spin_for(0.02)
+    assert h.spin_until(lambda: len(h.got['disturbance']) >= 5)
+    for msg in h.got['disturbance']:
+        np.testing.assert_allclose(vector3_to_array(msg.vector),
+                                   [0.0, 0.0, 1.5 * GRAVITY_MPS2 - thrust], atol=1e-9)
+    h.close()
+
+
+def test_method_parameter_chooses_the_estimator_and_the_law(rclpy_context):
+    from uam_control.baselines import NonlinearDisturbanceObserver, pd_positioning_accel
+    from uam_control.observer import DisturbanceObserver
+    obs = ObserverNode(context=rclpy_context,
+                       parameter_overrides=[Parameter('method', value='ref25')])
+    assert isinstance(obs.observer, NonlinearDisturbanceObserver)
+    obs.destroy_node()
+    obs = ObserverNode(context=rclpy_context)
+    assert isinstance(obs.observer, DisturbanceObserver) and obs.method == 'proposed'
+    obs.destroy_node()
+    ctrl = ControllerNode(context=rclpy_context,
+                          parameter_overrides=[Parameter('method', value='ref23')])
+    assert ctrl.controller.positioning is pd_positioning_accel
+    assert not ctrl.controller.feedforward
+    ctrl.destroy_node()
+    with pytest.raises(NodeConfigError, match='method'):
+        ObserverNode(context=rclpy_context,
+                     parameter_overrides=[Parameter('method', value='nope')])
+
+
 def test_observer_bad_configuration_raises(rclpy_context):
     with pytest.raises(NodeConfigError, match='weight'):
         ObserverNode(context=rclpy_context,

@@ -115,3 +115,19 @@ def test_a_node_started_with_an_undeclared_params_key_refuses_to_start(
     assert proc.returncode == 1, proc.stdout + proc.stderr
     assert 'bad configuration' in proc.stderr
     assert 'observer.yaml' in proc.stderr and 'input_timeout_sec' in proc.stderr
+
+
+def test_graph_method_reaches_the_observer_and_the_controller():
+    from uam_sim.bringup.graph import _build_parser
+    from uam_sim.bringup.scenario_params import GraphOptions, node_parameters, \
+        ScenarioParamsError
+    from uam_sim.world.scenario import load_scenario
+    scn = load_scenario('paper_experiment_b')
+    params = node_parameters(scn, GraphOptions(method='ref23'))
+    assert params['disturbance_observer'].params['method'] == 'ref23'
+    assert params['hybrid_controller'].params['method'] == 'ref23'
+    default = node_parameters(scn, GraphOptions())
+    assert default['hybrid_controller'].params['method'] == 'proposed'
+    with pytest.raises(ScenarioParamsError, match='method'):
+        GraphOptions(method='nope')
+    assert _build_parser().parse_args(['--method', 'proposed_ff']).method == 'proposed_ff'

@@ -27,6 +27,21 @@ from .laws import Errors, ForceFilter
 # force (uam_control.friction, DESIGN §13); no_observer: proposed with d_hat = 0;
 # ref23 / ref25: the paper's compared methods.
 METHODS = ('proposed', 'proposed_ff', 'no_observer', 'ref23', 'ref25')
+# the methods without a disturbance observer: they keep the hover feed-forward as d_hat
+NO_OBSERVER_METHODS = ('no_observer', 'ref23')
+
+
+@dataclass(frozen=True)
+class MethodSettings:
+    """Which method a node flies (``uam-graph --method``; the headless ``--method``)."""
+
+    method: str = setting('proposed', choices=METHODS,
+                          doc='proposed | proposed_ff | no_observer | ref23 | ref25 (the '
+                              'observer node: sliding mode, the NDO of ref25, or only the '
+                              "hover feed-forward; the controller: ref23's PD law)")
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 def pd_positioning_accel(err: Errors, q_star_ddot: np.ndarray, k_c: float,

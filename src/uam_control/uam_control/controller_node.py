@@ -34,6 +34,11 @@ The core steps such a sample on the moments' timeline: the node clock minus the 
 the last sample. Data ages (q, force, attitude) are the
 node clock minus the newest stamp.
 
+The ``method`` parameter (``uam_control.baselines.MethodSettings``, ``uam-graph --method``):
+``ref23`` flies that method's PD positioning without the reference feed-forward; every other
+method flies the proposed laws with the ``disturbance`` it gets (the observer node's
+estimate, or for ``no_observer`` / ``ref23`` the hover feed-forward it publishes).
+
 Services:
     ``controller/start`` (std_srvs/Trigger): IDLE / HOLD / HANDOVER / DONE -> POSITIONING;
         refused with ``not ready: ...`` while the imu or contact_wrench input is older
@@ -83,6 +88,7 @@ from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
 from uam_common.settings import from_params, setting
 from uam_common.stamps import MomentPairs, StampGate, StampSettings
 from uam_common.vehicle import vehicle_params
+from uam_control.baselines import MethodSettings, pd_positioning_accel
 from uam_control.config import MissionConfig
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
@@ -120,7 +126,7 @@ class ControllerNodeSettings:
 PARAMETERS: ParamTable = settings_table(
     VEHICLE_GAIN_PARAMETERS, GAIN_PARAMETERS, MISSION_PARAMETERS, TRAJECTORY_PARAMETERS,
     TeachConfig, ControllerNodeSettings, vehicle_params('sensor_rotation_zyx_rad'),
-    StampSettings)
+    StampSettings, MethodSettings)
 
 
 class ControllerNode(Node):
@@ -141,12 +147,18 @@ class ControllerNode(Node):
             self._approach_at_start = p['approach_at_trajectory_start']
             mission = self._mission_for(mission, trajectory)
             self._teach_config = from_params(TeachConfig, p)
+            self.method = from_params(MethodSettings, p).method
         except (ConfigError, OSError, ValueError) as exc:
             raise NodeConfigError(str(exc)) from None
         if p['teach_output'].rsplit('.', 1)[-1].lower() not in ('yaml', 'yml', 'csv'):
             raise NodeConfigError(f'teach_output = {p["teach_output"]!r} must end in .yaml, '
                                   '.yml or .csv')
-        self.controller = HybridController(cfg, mission, trajectory)
+        if self.method == 'ref23':
+            self.controller = HybridController(cfg, mission, trajectory,
+                                               positioning=pd_positioning_accel,
+                                               feedforward=False)
+        else:
+            self.controller = HybridController(cfg, mission, trajectory)
         self.teacher = Teacher(self._teach_config)
         self._period_s = 1.0 / p['control_rate_hz']
         self._lost_after_s = p['lost_periods'] * self._period_s

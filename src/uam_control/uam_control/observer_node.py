@@ -19,6 +19,13 @@ Topics (relative names; RELIABLE QoS unless stated, see ``uam_common.ros.qos``):
         that held the vehicle in its autopilot's hover; the observer starts (and restarts)
         from ``d_hat = (m g - T_hover) e3`` (``uam_control.observer.hover_disturbance_w``)
         instead of 0. Without it (no bridge) it starts from 0.
+
+The ``method`` parameter (``uam_control.baselines.MethodSettings``; ``uam-graph --method``)
+chooses the estimator: ``proposed`` / ``proposed_ff`` the sliding-mode observer, ``ref25``
+the NDO of ref25 (``NonlinearDisturbanceObserver``, also started from the hover), and
+``no_observer`` / ``ref23`` none: the node then publishes the hover feed-forward
+``(m g - T_hover) e3`` as ``disturbance`` on every (q, q_dot) pair (0 before the bridge's
+hover thrust), so every method starts from what the autopilot's hover showed, as headless.
     publishes ``disturbance`` (geometry_msgs/Vector3Stamped): d_hat in W, N, frame
         ``world``, stamp = the image_moments stamp.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
@@ -45,6 +52,7 @@ import sys
 from typing import Any, Dict, List, Optional, Sequence
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+import numpy as np
 from numpy.typing import NDArray
 from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
@@ -58,9 +66,11 @@ from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
-from uam_common.settings import setting
+from uam_common.settings import from_params, setting
 from uam_common.stamps import MomentPairs, StampGate, StampSettings
 from uam_common.vehicle import vehicle_params
+from uam_control.baselines import (MethodSettings, NdoConfig, NO_OBSERVER_METHODS,
+                                   NonlinearDisturbanceObserver)
 from uam_control.observer import DisturbanceObserver, hover_disturbance_w, ObserverConfig
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 VEHICLE_GAIN_PARAMETERS, with_tuned_gains)
@@ -77,7 +87,7 @@ class ObserverNodeSettings:
 
 PARAMETERS: ParamTable = settings_table(
     VEHICLE_GAIN_PARAMETERS, GAIN_PARAMETERS, vehicle_params('sensor_rotation_zyx_rad'),
-    ObserverNodeSettings, StampSettings)
+    ObserverNodeSettings, StampSettings, MethodSettings)
 
 
 class ObserverNode(Node):
@@ -93,9 +103,17 @@ class ObserverNode(Node):
         self._params: Dict[str, Any] = dict(p)
         try:
             cfg = controller_config_from_params(p)
+            self.method = from_params(MethodSettings, p).method
         except ConfigError as exc:
             raise NodeConfigError(str(exc)) from None
-        self.observer = DisturbanceObserver(ObserverConfig.from_controller(cfg))
+        # the estimator of the method: the SMO, ref25's NDO, or none (the hover feed-forward)
+        self.observer: Optional[Any] = None
+        if self.method == 'ref25':
+            self.observer = NonlinearDisturbanceObserver(NdoConfig(mass_kg=cfg.mass_kg,
+                                                                   r_v=cfg.r_v))
+        elif self.method not in NO_OBSERVER_METHODS:
+            self.observer = DisturbanceObserver(ObserverConfig.from_controller(cfg))
+        self._running = False          # the estimator has been updated since its last reset
         self._timeout_s = p['input_timeout_s']
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
@@ -123,8 +141,8 @@ class ObserverNode(Node):
             self, self._drops, self._gate, self._pairs, 'rate', self._on_pair), RELIABLE)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        self.get_logger().info(f'disturbance_observer: k_s {cfg.k_s}, lambda {cfg.lambda_}, '
-                               f'k_d {cfg.k_d}, m {cfg.mass_kg} kg')
+        self.get_logger().info(f'disturbance_observer: method {self.method}, k_s {cfg.k_s}, '
+                               f'lambda {cfg.lambda_}, k_d {cfg.k_d}, m {cfg.mass_kg} kg')
 
     def _tuned(self, params: List[Any]) -> Dict[str, Any]:
         """Return the parameter values with the tunable gains of ``params`` applied."""
@@ -142,7 +160,8 @@ class ObserverNode(Node):
         """Apply an accepted change through the core (``retune`` keeps s_hat and d_o)."""
         new = self._tuned(params)
         cfg = controller_config_from_params(new)
-        self.observer.retune(ObserverConfig.from_controller(cfg))
+        if isinstance(self.observer, DisturbanceObserver):
+            self.observer.retune(ObserverConfig.from_controller(cfg))
         self._params = new
         self.get_logger().info(f'observer gains now k_s {cfg.k_s}, lambda {cfg.lambda_}, '
                                f'k_d {cfg.k_d}')
@@ -155,14 +174,32 @@ class ObserverNode(Node):
             return
         first = self._d0 is None
         self._d0 = hover_disturbance_w(self._mass_kg, thrust_n)
-        if self.observer.s_hat is None:
-            self.observer.reset(self._d0)
+        if not self._running:
+            self._reset()
         if first:
-            self.get_logger().info(f'fcu/hover_thrust {thrust_n:.2f} N: the observer starts '
+            self.get_logger().info(f'fcu/hover_thrust {thrust_n:.2f} N: {self.method} starts '
                                    f'from d_hat_z = {self._d0[2]:+.2f} N')
+
+    def _reset(self) -> None:
+        """Restart the estimator from the hover's disturbance (or 0 before it is known)."""
+        self._running = False
+        if self.observer is not None:
+            self.observer.reset(self._d0)
+
+    def _publish(self, msg: Vector3Stamped, d_hat: NDArray) -> None:
+        self.updates += 1
+        out = Vector3Stamped()
+        out.header.stamp = msg.header.stamp
+        out.header.frame_id = 'world'
+        out.vector = array_to_vector3(d_hat)
+        self._pub.publish(out)
+        self.diagnostics.output('disturbance')
 
     def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
         self.diagnostics.input('image_moments', msg.header.stamp)
+        if self.observer is None:          # no_observer, ref23: the hover feed-forward only
+            self._publish(msg, np.zeros(3) if self._d0 is None else self._d0.copy())
+            return
         force, wrench = self.inputs.force, self.inputs.wrench
         # Both the command and the contact force must be fresh: a contact force taken as
         # zero (a respawned observer before its first wrench, a stalled sensor) would be
@@ -171,24 +208,19 @@ class ObserverNode(Node):
         if force is None or abs(t_s - force[0]) > self._timeout_s or wrench is None or \
                 node_now_s(self) - wrench[0] > self._timeout_s:
             self.skipped += 1
-            if self.observer.s_hat is not None:
-                self.observer.reset(self._d0)
+            if self._running:
+                self._reset()
             self._t_prev = None
             return
         dt = 0.0 if self._t_prev is None else t_s - self._t_prev
         self._t_prev = t_s
+        self._running = True
         d_hat = self.observer.update(dt, q, q_dot, force[1], self.inputs.f_e_w())
         if not all_finite(d_hat):
             self._drops.drop('observer_diverged', f'd_hat = {d_hat.tolist()}; restarting')
-            self.observer.reset(self._d0)
+            self._reset()
             return
-        self.updates += 1
-        out = Vector3Stamped()
-        out.header.stamp = msg.header.stamp
-        out.header.frame_id = 'world'
-        out.vector = array_to_vector3(d_hat)
-        self._pub.publish(out)
-        self.diagnostics.output('disturbance')
+        self._publish(msg, d_hat)
 
 
 def main(args: Optional[Sequence[str]] = None) -> int:

@@ -1,7 +1,7 @@
 """``uam-graph``: run the whole UAM graph, one OS process per node, and supervise it.
 
     uam-graph [--scenario NAME|PATH] [--duration S] [--bag DIR] [--isolated]
-              [--actuation mavlink|force] [--seed N] [--disturbance KIND]
+              [--actuation mavlink|force] [--seed N] [--disturbance KIND] [--method M]
               [--camera-rate-hz HZ] [--camera-delay-frames N] [--set NODE.PARAM=VALUE ...]
               [--log-dir DIR] [--params-dir DIR] [--no-start]
               [--fault KIND:NODE:AT:FOR ...] [--respawn] [--busy N] [--report]
@@ -102,6 +102,7 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from uam_common.geometry import quat_to_rot
+from uam_control.baselines import METHODS
 import yaml
 
 
@@ -456,6 +457,9 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="switch the scenario's realism terms off: the vehicle is its model")
     ap.add_argument('--force-sensor', default='', choices=('', 'xyz', 'normal'),
                     help="xyz | normal (one axis along the tool); default: the scenario's")
+    ap.add_argument('--method', default='', choices=('',) + METHODS,
+                    help='proposed | proposed_ff | no_observer | ref23 | ref25 (the observer '
+                         "and controller nodes; default: their files' proposed)")
     ap.add_argument('--camera-rate-hz', type=float, default=0.0)
     ap.add_argument('--camera-delay-frames', type=int, default=0)
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',
@@ -894,7 +898,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             actuation=args.actuation, mavlink_port=sim_port, seed=args.seed,
             disturbance=args.disturbance, camera_rate_hz=args.camera_rate_hz,
             camera_delay_frames=args.camera_delay_frames, ideal_plant=args.ideal_plant,
-            force_sensor=args.force_sensor, overrides=overrides)
+            force_sensor=args.force_sensor, method=args.method, overrides=overrides)
         nodes = graph_nodes(options)
         vehicle = tuple(n for n in nodes if n != 'sim')
         specs = _parse_faults(args, options, nodes + ((ONBOARD,) if args.composed else ()))

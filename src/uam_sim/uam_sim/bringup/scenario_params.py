@@ -171,6 +171,8 @@ class GraphOptions:
         ideal_plant: switch the scenario's realism terms off in the sim.
         force_sensor: ``xyz`` or ``normal`` overrides the sim's force sensor ('' = the
             scenario's).
+        method: the method the observer and controller nodes fly (``METHODS``; '' = their
+            files' ``proposed``).
         overrides: extra ``{node: {param: value}}`` applied last.
     """
 
@@ -182,6 +184,7 @@ class GraphOptions:
     camera_delay_frames: int = 0
     ideal_plant: bool = False
     force_sensor: str = ''
+    method: str = ''
     overrides: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
     def __post_init__(self) -> None:
@@ -200,6 +203,9 @@ class GraphOptions:
         if self.force_sensor not in ('', 'xyz', 'normal'):
             raise ScenarioParamsError(f'force_sensor = {self.force_sensor!r} must be xyz or '
                                       'normal')
+        from uam_control.baselines import METHODS
+        if self.method and self.method not in METHODS:
+            raise ScenarioParamsError(f'method = {self.method!r} must be one of {METHODS}')
         if not 0 <= int(self.camera_delay_frames) <= 50:
             raise ScenarioParamsError(f'camera_delay_frames = {self.camera_delay_frames!r} '
                                       'must be in [0, 50]')
@@ -270,6 +276,8 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     }
     gains = {k: v for k, v in ctrl.items()}
     gains['sensor_rotation_zyx_rad'] = sensor_zyx
+    if options.method:
+        gains['method'] = options.method
     controller = dict(gains)
     # Every MissionConfig field, so new mode-machine settings reach the node unchanged.
     for f in fields(mission):
