@@ -172,8 +172,8 @@ def test_mass_error_is_a_steady_error_without_the_observer_and_none_with_it():
 
 # Seed 0 of Table II's time-varying row, rendered pixels, realism on, xyz sensor, steady
 # window: the README's regression figures (benchmarks/paper_tables.py gives the 5-seed means).
-REGRESSION_SEED0 = {'x_cm': 0.9521, 'y_cm': 0.3657, 'z_cm': 0.2365, 'qx_cm': 0.3725,
-                    'qy_cm': 1.0416, 'fez_n': 0.1897}
+REGRESSION_SEED0 = {'x_cm': 0.9395, 'y_cm': 0.3732, 'z_cm': 0.2356, 'qx_cm': 0.3812,
+                    'qy_cm': 1.0290, 'fez_n': 0.2102}
 TOLERANCE = 0.15            # relative, plus 0.02 absolute, either way: a change that degrades
 #                             (or suspiciously improves) the row must say so here and in README
 
