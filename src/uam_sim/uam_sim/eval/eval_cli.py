@@ -2,7 +2,8 @@
 
     uam-eval --scenario paper_sim --disturbance time_varying --method proposed --seed 0 \
              [--seeds K] [--ideal] [--ideal-plant] [--force-sensor xyz|normal] \
-             [--window steady|sliding] [--json FILE] [--plots DIR]
+             [--window steady|sliding] [--json FILE] [--plots DIR] [--jobs N]
+             [--scheduler local|ADDRESS] [--campaign N]
     uam-eval --bag DIR [--scenario paper_sim] [--json FILE] [--plots DIR] [--vs DIR2]
     uam-eval --scenario paper_experiment_a --teach [TRAJ.yaml] [--seed S] [--json FILE]
 
@@ -16,11 +17,16 @@ Figs 4-9 (17-19 with ``--vs``). ``--bag`` first prints the latency of each pipel
 disturbance and cmd/force: p50 / p99 / max in ms) and the images without corners.
 ``--teach`` flies the paper's Task A (``uam_sim.eval.teach_run``): teach the scenario's
 path by hand, save it (to TRAJ.yaml if given), repeat it in contact, print the table.
+``--scheduler local`` runs the seeds on a dask LocalCluster of ``--jobs`` workers, an
+address (``tcp://host:8786``) on a lab's dask cluster; the metrics are those of the serial
+run (``uam_sim.eval.campaign``). ``--campaign N``: a Monte-Carlo of N runs, run i on seed
+``--seed + i`` with the realism terms drawn from ``campaign.CAMPAIGN_RANGES`` (mass, hover
+thrust, attitude bias, camera mounting, force-sensor noise); it prints each column's median
+and 95th percentile and the share of runs that never slid or handed over.
 Ordinary mistakes (unknown scenario, bad bag) print one line and exit 2.
 """
 
 import argparse
-from concurrent.futures import ProcessPoolExecutor
 import sys
 from typing import Optional, Sequence
 
@@ -32,6 +38,8 @@ from uam_sim.world.plant import SENSOR_AXES
 from uam_sim.world.scenario import load_scenario, ScenarioError
 
 from .bag_eval import bag_arrays, format_latency, series_from_arrays, stage_latencies
+from .campaign import (apply_terms, CAMPAIGN_RANGES, CampaignError, draw_terms,
+                       format_summary, map_runs, summarise)
 from .metrics import (compute_metrics, format_table, mean_metrics, MetricsError, PAPER_TABLE_II,
                       to_json, WINDOW_TEXT, WINDOWS)
 from .runner import run_closed_loop, RunError, RunOptions
@@ -58,7 +66,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument('--window', choices=tuple(WINDOWS), default='steady',
                    help='steady: the slide after its first 2 s (the paper); sliding: all of it')
     p.add_argument('--duration', type=float, default=None, help='override duration, s')
-    p.add_argument('--jobs', type=int, default=1, help='parallel runs (processes)')
+    p.add_argument('--jobs', type=int, default=1, help='parallel runs (processes, or dask '
+                   'workers with --scheduler local)')
+    p.add_argument('--scheduler', default='', metavar='local|ADDRESS',
+                   help='run on dask: a LocalCluster (local) or a scheduler address')
+    p.add_argument('--campaign', type=int, default=0, metavar='N',
+                   help='Monte-Carlo: N runs with the realism terms drawn per run')
     p.add_argument('--json', metavar='FILE', help='write the metrics as JSON')
     p.add_argument('--plots', metavar='DIR', help='write PNG figures into DIR')
     p.add_argument('--bag', metavar='DIR', help='evaluate a recorded run instead')
@@ -69,9 +82,10 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _one(args) -> tuple:
-    scenario, opts, window = args
-    log = run_closed_loop(load_scenario(scenario), opts)
-    scn = load_scenario(scenario)
+    scenario, opts, window = args[:3]
+    terms = args[3] if len(args) > 3 else None
+    scn = apply_terms(load_scenario(scenario), terms)
+    log = run_closed_loop(scn, opts)
     from .bag_eval import series_from_arrays as to_series
     arrays = log.arrays()
     try:
@@ -88,11 +102,7 @@ def _headless(ns) -> int:
                                      ideal_features=ns.ideal, duration_s=ns.duration,
                                      ideal_plant=ns.ideal_plant, force_sensor=ns.force_sensor),
              ns.window) for i in range(max(1, ns.seeds))]
-    if ns.jobs > 1 and len(jobs) > 1:
-        with ProcessPoolExecutor(max_workers=ns.jobs) as pool:
-            results = list(pool.map(_one, jobs))
-    else:
-        results = [_one(j) for j in jobs]
+    results = map_runs(_one, jobs, ns.scheduler, ns.jobs)
     failed = [(i, r[0]['error']) for i, r in enumerate(results) if 'error' in r[0]]
     for i, err in failed:
         print(f'seed {ns.seed + i}: {err}', file=sys.stderr)
@@ -129,6 +139,24 @@ def _headless(ns) -> int:
         from .plots import write_plots
         paths = write_plots(good[0][2], ns.plots, float(scn.controller['h_star'][2]))
         print(f'plots: {", ".join(paths)}')
+    return 0
+
+
+def _campaign(ns) -> int:
+    scn = load_scenario(ns.scenario)
+    dist = ns.disturbance or scn.disturbance_kind
+    jobs = [(ns.scenario, RunOptions(method=ns.method, disturbance=dist, seed=ns.seed + i,
+                                     ideal_features=ns.ideal, duration_s=ns.duration,
+                                     force_sensor=ns.force_sensor),
+             ns.window, draw_terms(ns.seed, i)) for i in range(ns.campaign)]
+    results = map_runs(_one, jobs, ns.scheduler, ns.jobs)
+    runs = [(None if 'error' in r[0] else r[0], any(m == 'HANDOVER' for _, m, _ in r[1]))
+            for r in results]
+    ranges = ', '.join(f'{k} [{lo:g}, {hi:g}]' for k, (lo, hi) in CAMPAIGN_RANGES.items())
+    title = (f'campaign: scenario {scn.name}, disturbance {dist}, method {ns.method}, '
+             f'{ns.campaign} runs (seeds {ns.seed}..{ns.seed + ns.campaign - 1}), window '
+             f'{ns.window}; drawn uniformly per run: {ranges}')
+    print(format_summary(summarise(runs), title))
     return 0
 
 
@@ -187,12 +215,17 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run ``uam-eval``; return the exit code (2 for an ordinary mistake)."""
     ns = _parser().parse_args(argv)
     try:
-        if ns.seeds < 1 or ns.jobs < 1:
-            raise RunError('--seeds and --jobs must be >= 1')
+        if ns.seeds < 1 or ns.jobs < 1 or ns.campaign < 0:
+            raise RunError('--seeds and --jobs must be >= 1, --campaign >= 0')
         if ns.teach is not None:
             return _teach(ns)
+        if ns.campaign:
+            if ns.ideal_plant:
+                raise RunError('--campaign draws the realism terms: not with --ideal-plant')
+            return _campaign(ns)
         return _from_bag(ns) if ns.bag else _headless(ns)
-    except (ScenarioError, ConfigError, RunError, BagError, MetricsError, OSError) as exc:
+    except (ScenarioError, ConfigError, RunError, BagError, MetricsError, OSError,
+            CampaignError) as exc:
         print(f'uam-eval: {exc}', file=sys.stderr)
         return 2
 
