@@ -2,6 +2,8 @@
 
     .venv/bin/python benchmarks/paper_tables.py [--seeds 5] [--jobs 2] [--out FILE]
                                                 [--features pixels|ideal] [--ideal-plant]
+                                                [--tables II,III,V,VI] [--sensors xyz,normal]
+                                                [--scheduler local|ADDRESS]
 
 Every run flies a shipped scenario with its realism on (``--ideal-plant`` switches it off)
 through ``uam_sim.eval.runner.run_closed_loop`` - the cores the nodes run - on rendered
@@ -22,7 +24,6 @@ printed under each table, and the issue's targets are checked at the end (steady
 """
 
 import argparse
-from concurrent.futures import ProcessPoolExecutor
 import os
 import sys
 import time
@@ -31,6 +32,7 @@ from typing import Dict, List, Optional, Tuple
 import numpy as np
 
 from uam_sim.eval.bag_eval import series_from_arrays
+from uam_sim.eval.campaign import CampaignError, map_runs
 from uam_sim.eval.metrics import (COLUMNS, compute_metrics, MetricsError, PAPER_TABLE_II,
                                   PAPER_TABLE_III, WINDOW_TEXT, WINDOWS)
 from uam_sim.eval.runner import run_closed_loop, RunOptions
@@ -60,7 +62,17 @@ TABLE_VI_METHODS = ('proposed', 'proposed_ff', 'ref23', 'no_observer')
 Job = Tuple[str, str, str, str, str, int, bool, bool]   # table, scenario, dist, method, ...
 
 
-def _jobs(seeds: int, ideal_features: bool, ideal_plant: bool) -> List[Job]:
+TABLES = ('II', 'III', 'V', 'VI')
+
+
+def _jobs(seeds: int, ideal_features: bool, ideal_plant: bool,
+          tables: Tuple[str, ...] = TABLES, sensors: Tuple[str, ...] = SENSORS) -> List[Job]:
+    out: List[Job] = [job for job in _all_jobs(seeds, ideal_features, ideal_plant)
+                      if job[0] in tables and job[4] in sensors]
+    return out
+
+
+def _all_jobs(seeds: int, ideal_features: bool, ideal_plant: bool) -> List[Job]:
     out: List[Job] = []
     for sensor in SENSORS:
         for seed in range(seeds):
@@ -147,6 +159,8 @@ def _targets(res: Dict[Tuple, List[Dict[str, object]]]) -> List[str]:
         lines.append(f'- {"met" if not over else "MISSED"} {what}'
                      + ('' if not over else ': ' + ', '.join(over)))
 
+    if not any(key[0] == 'II' for key in res):
+        return _task_b_targets(res) if any(key[0] == 'VI' for key in res) else lines
     for dist in ('time_varying', 'constant', 'random'):
         paper = {c: PAPER_TABLE_II[dist][c][0] for c in COLUMNS}
         prop = _means(res.get(('II', dist, 'proposed', 'xyz'), []))
@@ -161,10 +175,56 @@ def _targets(res: Dict[Tuple, List[Dict[str, object]]]) -> List[str]:
     paper = {c: PAPER_TABLE_II['time_varying'][c][0] for c in COLUMNS}
     check('normal, time_varying: proposed_ff <= paper Table II',
           _means(res.get(('II', 'time_varying', 'proposed_ff', 'normal'), [])), paper)
-    check('xyz, Task B: proposed <= paper Table VI',
-          _means(res.get(('VI', '', 'proposed', 'xyz'), [])),
-          {c: PAPER_TABLE_VI['proposed'][c][0] for c in COLUMNS})
+    if any(key[0] == 'VI' for key in res):
+        lines += _task_b_targets(res)
     return lines
+
+
+def _task_b_targets(res: Dict[Tuple, List[Dict[str, object]]]) -> List[str]:
+    """Check issue 19's Task B targets (xyz sensor, steady window, mean RMSE over seeds)."""
+    lines = []
+    prop = _means(res.get(('VI', '', 'proposed', 'xyz'), []))
+    noobs = _means(res.get(('VI', '', 'no_observer', 'xyz'), []))
+    paper_p, paper_n = PAPER_TABLE_VI['proposed'], PAPER_TABLE_VI['no_observer']
+    if noobs is None or prop is None:
+        lines.append('- MISSED Task B: ' + ('no_observer' if noobs is None else 'proposed')
+                     + ' never slid')
+        return lines
+    for c in ('qx_cm', 'qy_cm'):
+        ratio = noobs[c] / paper_n[c][0]
+        lines.append(f'- {"met" if 0.6 <= ratio <= 1.6 else "MISSED"} Task B calibration: '
+                     f'no_observer {c} {noobs[c]:.4f} = {ratio:.2f} x paper '
+                     f'{paper_n[c][0]:.4f} (within [0.6, 1.6])')
+    for c in ('qx_cm', 'qy_cm', 'fez_n'):
+        ok = prop[c] <= paper_p[c][0]
+        lines.append(f'- {"met" if ok else "MISSED"} Task B: proposed {c} {prop[c]:.4f} <= '
+                     f'paper {paper_p[c][0]:.4f}'
+                     + ('' if ok else f' (by {prop[c] / paper_p[c][0]:.2f} x)'))
+    for c in ('qx_cm', 'qy_cm'):
+        ours, paper = prop[c] / noobs[c], paper_p[c][0] / paper_n[c][0]
+        lines.append(f'- {"met" if ours <= paper else "MISSED"} Task B: proposed / no_observer '
+                     f'{c} {ours:.2f} <= paper {paper:.2f}')
+    return lines
+
+
+def _table_v(res: Dict[Tuple, List[Dict[str, object]]], head: str, sensor: str,
+             window: str) -> List[str]:
+    out = ['Table V, paper_experiment_a, Task A (taught rectangle, disturbance N(0, 0.1) '
+           'band-limited):', '', head]
+    for m in TABLE_V_METHODS:
+        out.append(_row(m, res.get(('V', '', m, sensor), []), window))
+    return out + [_paper_row('paper, proposed', PAPER_TABLE_V), '']
+
+
+def _table_vi(res: Dict[Tuple, List[Dict[str, object]]], head: str, sensor: str,
+              window: str) -> List[str]:
+    out = ['Table VI, paper_experiment_b, Task B (the calibrated fan, docs/paper_tables.md):',
+           '', head]
+    for m in TABLE_VI_METHODS:
+        out.append(_row(m, res.get(('VI', '', m, sensor), []), window))
+    for m in ('proposed', 'ref23', 'no_observer'):
+        out.append(_paper_row(f'paper, {m}', PAPER_TABLE_VI[m]))
+    return out + ['']
 
 
 def render(results: List[Tuple[Job, Dict[str, object]]], seeds: int, ideal_features: bool,
@@ -181,12 +241,18 @@ def render(results: List[Tuple[Job, Dict[str, object]]], seeds: int, ideal_featu
            'over the seeds that slid; x, y, z, qx, qy in cm, fez in N. Paper rows in italics.',
            '']
     head = '| method | ' + ' | '.join(HEAD) + ' |\n|---|' + '---|' * len(HEAD)
+
+    def flown(table: str, sensor: str) -> bool:
+        return any(key[0] == table and key[3] == sensor for key in res)
+
     for window in WINDOWS:
         wtext = WINDOW_TEXT[window]
         for sensor in SENSORS:
+            if not any(key[3] == sensor for key in res):
+                continue
             out.append(f'### Window {window} ({wtext}), force sensor {sensor}')
             out.append('')
-            for dist in ('time_varying', 'constant', 'random'):
+            for dist in ('time_varying', 'constant', 'random') if flown('II', sensor) else ():
                 out.append(f'Table II, paper_sim, {dist}:')
                 out.append('')
                 out.append(head)
@@ -194,32 +260,22 @@ def render(results: List[Tuple[Job, Dict[str, object]]], seeds: int, ideal_featu
                     out.append(_row(m, res.get(('II', dist, m, sensor), []), window))
                 out.append(_paper_row('paper, proposed', PAPER_TABLE_II[dist]))
                 out.append('')
-            out.append('Table III, paper_sim, time_varying (proposed, proposed_ff, '
-                       'no_observer: Table II above):')
-            out.append('')
-            out.append(head)
-            for m in TABLE_III_METHODS:
-                out.append(_row(m, res.get(('III', 'time_varying', m, sensor), []), window))
-            for m in TABLE_III_METHODS:
-                out.append(_paper_row(f'paper, {m} (RMSE)', PAPER_TABLE_III[m]))
-            out.append('')
-            out.append('Table V, paper_experiment_a, Task A (taught rectangle, disturbance '
-                       'N(0, 0.1) band-limited):')
-            out.append('')
-            out.append(head)
-            for m in TABLE_V_METHODS:
-                out.append(_row(m, res.get(('V', '', m, sensor), []), window))
-            out.append(_paper_row('paper, proposed', PAPER_TABLE_V))
-            out.append('')
-            out.append('Table VI, paper_experiment_b, Task B (fan):')
-            out.append('')
-            out.append(head)
-            for m in TABLE_VI_METHODS:
-                out.append(_row(m, res.get(('VI', '', m, sensor), []), window))
-            for m in ('proposed', 'ref23', 'no_observer'):
-                out.append(_paper_row(f'paper, {m}', PAPER_TABLE_VI[m]))
-            out.append('')
-    out.append('### Targets (issue 10; steady window, mean RMSE)')
+            if flown('III', sensor):
+                out.append('Table III, paper_sim, time_varying (proposed, proposed_ff, '
+                           'no_observer: Table II above):')
+                out.append('')
+                out.append(head)
+                for m in TABLE_III_METHODS:
+                    out.append(_row(m, res.get(('III', 'time_varying', m, sensor), []),
+                                    window))
+                for m in TABLE_III_METHODS:
+                    out.append(_paper_row(f'paper, {m} (RMSE)', PAPER_TABLE_III[m]))
+                out.append('')
+            if flown('V', sensor):
+                out += _table_v(res, head, sensor, window)
+            if flown('VI', sensor):
+                out += _table_vi(res, head, sensor, window)
+    out.append('### Targets (issues 10 and 19; steady window, mean RMSE)')
     out.append('')
     out += _targets(res)
     failures = [(job, r['error']) for job, r in results if 'error' in r]
@@ -247,18 +303,29 @@ def main(argv: Optional[List[str]] = None) -> int:
     ap.add_argument('--out', help='write the Markdown here too')
     ap.add_argument('--features', choices=('pixels', 'ideal'), default='pixels')
     ap.add_argument('--ideal-plant', action='store_true', help='switch realism off')
+    ap.add_argument('--tables', default=','.join(TABLES),
+                    help='comma-separated tables to fly (default: II,III,V,VI)')
+    ap.add_argument('--sensors', default=','.join(SENSORS),
+                    help='comma-separated force sensors (default: xyz,normal)')
+    ap.add_argument('--scheduler', default='', metavar='local|ADDRESS',
+                    help='run on dask: a LocalCluster of --jobs workers, or a scheduler '
+                         'address (default: a local process pool)')
     args = ap.parse_args(argv)
-    if args.seeds < 1 or args.jobs < 1:
-        print('paper_tables: --seeds and --jobs must be >= 1', file=sys.stderr)
+    tables = tuple(t.strip() for t in args.tables.split(',') if t.strip())
+    sensors = tuple(t.strip() for t in args.sensors.split(',') if t.strip())
+    if args.seeds < 1 or args.jobs < 1 or not tables or set(tables) - set(TABLES) or \
+            not sensors or set(sensors) - set(SENSORS):
+        print('paper_tables: --seeds and --jobs must be >= 1, --tables among '
+              f'{",".join(TABLES)}, --sensors among {",".join(SENSORS)}', file=sys.stderr)
         return 2
     ideal = args.features == 'ideal'
-    jobs = _jobs(args.seeds, ideal, args.ideal_plant)
+    jobs = _jobs(args.seeds, ideal, args.ideal_plant, tables, sensors)
     t0 = time.time()
-    if args.jobs > 1:
-        with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-            results = list(pool.map(_run, jobs, chunksize=2))
-    else:
-        results = [_run(j) for j in jobs]
+    try:
+        results = map_runs(_run, jobs, args.scheduler, args.jobs)
+    except CampaignError as exc:
+        print(f'paper_tables: {exc}', file=sys.stderr)
+        return 2
     doc = render(results, args.seeds, ideal, args.ideal_plant, time.time() - t0)
     print(doc)
     if args.out:
