@@ -86,4 +86,4 @@ hybrid_controller:
     teach_smoothing_window_s: 0.5                 # local-polynomial smoothing window of the taught trajectory, s
     teach_a_star_px2: 0.0                         # a* stored with a taught trajectory, px^2 (0 = none)
     max_future_s: 0.5                             # messages stamped further ahead of the node clock are dropped, s
-    method: proposed                              # proposed | proposed_ff | no_observer | ref23 | ref25 (uam-graph --method)
+    method: proposed                              # proposed | no_observer | ref23 | ref25 (uam-graph --method)

@@ -82,8 +82,8 @@ def generate_launch_description() -> LaunchDescription:
         DeclareLaunchArgument('disturbance', default_value=''),
         DeclareLaunchArgument('camera_delay_frames', default_value='0'),
         DeclareLaunchArgument('method', default_value='',
-                              description="proposed | proposed_ff | no_observer | ref23 | "
-                                          "ref25 ('' = proposed)"),
+                              description="proposed | no_observer | ref23 | ref25 "
+                                          "('' = proposed)"),
         DeclareLaunchArgument('composed', default_value='false',
                               description='true: the vehicle side as one onboard process'),
         OpaqueFunction(function=_nodes),

@@ -130,4 +130,6 @@ def test_graph_method_reaches_the_observer_and_the_controller():
     assert default['hybrid_controller'].params['method'] == 'proposed'
     with pytest.raises(ScenarioParamsError, match='method'):
         GraphOptions(method='nope')
-    assert _build_parser().parse_args(['--method', 'proposed_ff']).method == 'proposed_ff'
+    with pytest.raises(ScenarioParamsError, match='proposed_ff is headless only'):
+        GraphOptions(method='proposed_ff')
+    assert _build_parser().parse_args(['--method', 'ref25']).method == 'ref25'

@@ -21,7 +21,7 @@ Topics (relative names; RELIABLE QoS unless stated, see ``uam_common.ros.qos``):
         instead of 0. Without it (no bridge) it starts from 0.
 
 The ``method`` parameter (``uam_control.baselines.MethodSettings``; ``uam-graph --method``)
-chooses the estimator: ``proposed`` / ``proposed_ff`` the sliding-mode observer, ``ref25``
+chooses the estimator: ``proposed`` the sliding-mode observer, ``ref25``
 the NDO of ref25 (``NonlinearDisturbanceObserver``, also started from the hover), and
 ``no_observer`` / ``ref23`` none: the node then publishes the hover feed-forward
 ``(m g - T_hover) e3`` as ``disturbance`` on every (q, q_dot) pair (0 before the bridge's

@@ -102,7 +102,7 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from uam_common.geometry import quat_to_rot
-from uam_control.baselines import METHODS
+from uam_control.baselines import NODE_METHODS
 import yaml
 
 
@@ -457,9 +457,10 @@ def _build_parser() -> argparse.ArgumentParser:
                     help="switch the scenario's realism terms off: the vehicle is its model")
     ap.add_argument('--force-sensor', default='', choices=('', 'xyz', 'normal'),
                     help="xyz | normal (one axis along the tool); default: the scenario's")
-    ap.add_argument('--method', default='', choices=('',) + METHODS,
-                    help='proposed | proposed_ff | no_observer | ref23 | ref25 (the observer '
-                         "and controller nodes; default: their files' proposed)")
+    ap.add_argument('--method', default='', choices=('',) + NODE_METHODS,
+                    help='proposed | no_observer | ref23 | ref25 (the observer and '
+                         "controller nodes; default: their files' proposed; proposed_ff "
+                         'is headless only)')
     ap.add_argument('--camera-rate-hz', type=float, default=0.0)
     ap.add_argument('--camera-delay-frames', type=int, default=0)
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',

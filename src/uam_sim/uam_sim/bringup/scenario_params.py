@@ -203,9 +203,11 @@ class GraphOptions:
         if self.force_sensor not in ('', 'xyz', 'normal'):
             raise ScenarioParamsError(f'force_sensor = {self.force_sensor!r} must be xyz or '
                                       'normal')
-        from uam_control.baselines import METHODS
-        if self.method and self.method not in METHODS:
-            raise ScenarioParamsError(f'method = {self.method!r} must be one of {METHODS}')
+        from uam_control.baselines import NODE_METHODS
+        if self.method and self.method not in NODE_METHODS:
+            raise ScenarioParamsError(
+                f'method = {self.method!r}: the nodes fly {", ".join(NODE_METHODS)} '
+                '(proposed_ff is headless only: uam-eval --method proposed_ff)')
         if not 0 <= int(self.camera_delay_frames) <= 50:
             raise ScenarioParamsError(f'camera_delay_frames = {self.camera_delay_frames!r} '
                                       'must be in [0, 50]')
