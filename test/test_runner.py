@@ -67,6 +67,19 @@ def test_comparison_methods_run(paper_sim, method):
     assert [m for _, m, _ in log.transitions][:2] == ['POSITIONING', 'CONTACT']
 
 
+@pytest.mark.parametrize('method', ['no_observer', 'ref23'])
+def test_methods_without_an_observer_fly_the_realistic_vehicle_on_the_hover(paper_sim,
+                                                                            method):
+    # realism on: 13 % of the weight missing from the model and a 0.5 deg attitude bias;
+    # without the hover feed-forward these sank onto the blade in POSITIONING
+    log = run_closed_loop(paper_sim, RunOptions(method=method, ideal_features=True,
+                                                duration_s=10.0))
+    assert [m for _, m, _ in log.transitions][:2] == ['POSITIONING', 'CONTACT']
+    d = log.arrays()['d_hat_w']
+    assert np.all(d == d[0])                              # a feed-forward, not an estimate
+    assert d[0, 2] < -1.0 and np.hypot(d[0, 0], d[0, 1]) > 0.05     # thrust and the trim
+
+
 def test_pixel_pipeline_detects_the_tag(paper_sim):
     log = run_closed_loop(paper_sim, RunOptions(duration_s=3.0))
     assert log.frames >= 150 and log.detections == log.frames
