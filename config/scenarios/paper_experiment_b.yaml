@@ -1,19 +1,18 @@
 # Paper experiment, Table IV, Task B (DESIGN §12): the board of Task A, 30 s of contact
-# under a fan-like gust (run with and without the observer).
+# under the fan (run with and without the observer).
 # R_v = Rotzyx(-90, 0, -90) deg -> z_v = +X_w (x_v = -Y_w, y_v = -Z_w).
 # The board is the plane x = 1.0 m facing -X_w; the tag (0.08 m) is on it at 1.5 m height.
-# The arm points forward 0.6 m, so the tip touches the board at the depth q_z* = 0.6 m.
+# The arm points forward 0.6 m (compliant: 6 mm under h*), so q_z* = 0.594 m in contact.
 # In view: with c = 775 px the 0.08 m tag spans 103 px at 0.6 m, centred in the image
-# while holding q* = [0, 0, 0.6]; test_scenario.py checks it.
+# while holding q* = [0, 0, 0.594]; test_scenario.py checks it.
 # The fan (DESIGN §11): the paper says only that a small fan faces the work area, and its
 # no-observer row has RMSE ~ STD on every image axis, so its force is zero-mean: a
 # band-limited force per world axis, on from the start. Its amplitudes are calibrated on the
-# paper's no-observer row ONLY (docs/paper_tables.md, "Task B's fan"): Y_W (along the
+# paper's no-observer row ONLY (docs/paper_tables.md, "Task B: the fan"): Y_W (along the
 # board, = -x_v) on qx 0.80 cm, Z_W (= -y_v) on qy 0.45 cm, X_W (the board normal) on fez
 # STD 0.26 N; the proposed and [23] rows are then predictions. Correlation time 1 s, not
 # fitted: DESIGN §11's band-limited disturbance (the paper's random rows), the slow
-# wandering of a fan's wake at ~1 m/s over a ~1 m work area; a faster fan is filtered by the
-# loop itself (0.3 s: docs/paper_tables.md gives the sensitivity).
+# wandering of a fan's wake over a work area of about a metre.
 name: paper_experiment_b
 description: Table IV Task B, 30 s of contact on the board under a fan (zero-mean, on from the start)
 duration_s: 52.0
@@ -101,7 +100,7 @@ controller:
   max_tilt: 0.5
 mission:
   standoff_m: 0.15
-  # q*_z in contact: the arm (0.6 m) compressed by h* / 80 N/m = 6 mm, so that x (the
+  # q*_z in contact: the arm (0.6 m) compressed by h* / 83.3 N/m = 6 mm, so that x (the
   # normal) measures the error from where h* holds, not the arm's static compression
   contact_depth_m: 0.594
   retreat_m: 0.2

@@ -82,7 +82,7 @@ def map_runs(fn: Callable[[Any], Any], items: Sequence[Any], scheduler: str = ''
     try:
         if scheduler == 'local':
             cluster = LocalCluster(n_workers=max(1, int(jobs)), threads_per_worker=1,
-                                   processes=True, dashboard_address=None)
+                                   processes=True, dashboard_address=':0')
             client = Client(cluster)
         else:
             client = Client(scheduler, timeout='10s')
