@@ -173,8 +173,9 @@ def _targets(res: Dict[Tuple, List[Dict[str, object]]]) -> List[str]:
         else:
             check(f'xyz, {dist}: proposed < no_observer', prop, noobs, strict=True)
     paper = {c: PAPER_TABLE_II['time_varying'][c][0] for c in COLUMNS}
-    check('normal, time_varying: proposed_ff <= paper Table II',
-          _means(res.get(('II', 'time_varying', 'proposed_ff', 'normal'), [])), paper)
+    if ('II', 'time_varying', 'proposed_ff', 'normal') in res:
+        check('normal, time_varying: proposed_ff <= paper Table II',
+              _means(res[('II', 'time_varying', 'proposed_ff', 'normal')]), paper)
     if any(key[0] == 'VI' for key in res):
         lines += _task_b_targets(res)
     return lines
