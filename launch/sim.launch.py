@@ -18,6 +18,7 @@ params_dir:=...`` reads; ``fcu_url`` there already points at this simulator's po
 
 Arguments: ``namespace`` (''), ``scenario`` (name or YAML path, ``paper_sim``), ``seed`` (-1 =
 the scenario's), ``disturbance`` ('' = the scenario's), ``camera_delay_frames`` (0),
+``method`` (the vehicle nodes' method, written into their parameters; '' = proposed),
 ``actuation`` (``mavlink``: the simulated autopilot behind MAVLink, the default; ``force``:
 the sim takes ``cmd/force`` and no bridge runs), ``mavlink_port`` (14540), ``params_out``.
 """
@@ -35,6 +36,8 @@ ARGUMENTS = (
     ('seed', '-1', "-1 = the scenario's"),
     ('disturbance', '', "'' = the scenario's"),
     ('camera_delay_frames', '0', 'frames of camera latency'),
+    ('method', '', "the vehicle nodes' method: proposed | no_observer | ref23 | ref25 "
+                   "('' = proposed), as uam-graph --method"),
     ('actuation', 'mavlink', 'mavlink (simulated autopilot) | force (cmd/force)'),
     ('mavlink_port', '14540', 'UDP port the bridge listens on'),
     ('params_out', '', "folder for the scenario's node parameters ('' = a temporary one)"),
@@ -55,7 +58,8 @@ def sim_params(context, overrides=None):
     seed = int(arg('seed'))
     options = GraphOptions(actuation=arg('actuation'), mavlink_port=int(arg('mavlink_port')),
                            seed=None if seed < 0 else seed, disturbance=arg('disturbance'),
-                           camera_delay_frames=int(arg('camera_delay_frames')))
+                           camera_delay_frames=int(arg('camera_delay_frames')),
+                           method=arg('method'))
     params = node_parameters(load_scenario(arg('scenario')), options)
     out = arg('params_out').strip()
     paths = write_params_files(params, os.path.expanduser(out) if out else None)

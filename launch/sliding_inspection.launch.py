@@ -10,8 +10,8 @@ autopilot and the bridge meet on a free UDP port.
     ros2 launch uam_sim sliding_inspection.launch.py composed:=true namespace:=uav1
 
 Arguments: those of ``sim.launch.py`` (``namespace``, ``scenario``, ``seed``,
-``disturbance``, ``camera_delay_frames``, ``actuation``: ``mavlink`` through the bridge and
-the sim's autopilot, the default; ``force``: the sim takes ``cmd/force`` and no bridge
+``disturbance``, ``camera_delay_frames``, ``method``, ``actuation``: ``mavlink`` through the
+bridge and the sim's autopilot, the default; ``force``: the sim takes ``cmd/force`` and no bridge
 runs) and of ``vehicle.launch.py`` that make sense in simulation (``composed``,
 ``respawn``, ``respawn_delay``, ``rt_priority``, ``cpus``). With ``respawn:=true`` a vehicle
 node, or the ``onboard`` container, that dies is started again after ``respawn_delay`` s

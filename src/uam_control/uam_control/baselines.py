@@ -12,6 +12,7 @@
 """
 
 from dataclasses import dataclass
+from typing import Optional
 
 import numpy as np
 from numpy.typing import NDArray
@@ -26,6 +27,24 @@ from .laws import Errors, ForceFilter
 # force (uam_control.friction, DESIGN §13); no_observer: proposed with d_hat = 0;
 # ref23 / ref25: the paper's compared methods.
 METHODS = ('proposed', 'proposed_ff', 'no_observer', 'ref23', 'ref25')
+# the methods without a disturbance observer: they keep the hover feed-forward as d_hat
+NO_OBSERVER_METHODS = ('no_observer', 'ref23')
+# the methods the nodes fly (proposed_ff's friction model needs the controller's q*_dot in
+# the observer node: headless only so far)
+NODE_METHODS = ('proposed', 'no_observer', 'ref23', 'ref25')
+
+
+@dataclass(frozen=True)
+class MethodSettings:
+    """Which method a node flies (``uam-graph --method``; the headless ``--method``)."""
+
+    method: str = setting('proposed', choices=NODE_METHODS,
+                          doc='proposed | no_observer | ref23 | ref25 (the observer node: '
+                              'sliding mode, the NDO of ref25, or only the hover '
+                              "feed-forward; the controller: ref23's PD law)")
+
+    def __post_init__(self) -> None:
+        validate(self)
 
 
 def pd_positioning_accel(err: Errors, q_star_ddot: np.ndarray, k_c: float,
@@ -59,6 +78,7 @@ class NonlinearDisturbanceObserver:
         self.r_v = np.asarray(config.r_v, dtype=float)
         self.z = None
         self._d_hat = np.zeros(3)
+        self._d0 = np.zeros(3)
         self._force_filter = ForceFilter(config.force_filter_tau_s)
 
     @property
@@ -66,10 +86,17 @@ class NonlinearDisturbanceObserver:
         """Return the disturbance estimate in W (3,), N."""
         return self._d_hat.copy()
 
-    def reset(self) -> None:
-        """Forget the state."""
+    def reset(self, d_hat_w: Optional[NDArray] = None) -> None:
+        """Forget the state: the next update restarts from ``d_hat = d_hat_w`` (default 0).
+
+        ``d_hat_w`` (W, N) is e.g. the hover-thrust error the autopilot's hover revealed
+        (``uam_control.observer.hover_disturbance_w``); clipped per axis.
+        """
+        lim = self.config.d_limit_n
         self.z = None
-        self._d_hat = np.zeros(3)
+        self._d0 = np.zeros(3) if d_hat_w is None else np.clip(
+            np.asarray(d_hat_w, dtype=float), -lim, lim)
+        self._d_hat = self._d0.copy()
         self._force_filter.reset()
 
     def update(self, dt_s: float, q: np.ndarray, q_dot: np.ndarray, f_w: np.ndarray,
@@ -79,7 +106,7 @@ class NonlinearDisturbanceObserver:
         v = -self.r_v @ np.asarray(q_dot, dtype=float)
         p = c.gain_l * c.mass_kg * v
         if self.z is None:
-            self.z = -p                       # d_hat starts at 0
+            self.z = self._d0 - p             # d_hat starts at d0 (reset)
         if dt_s > 0.0:
             ext = np.asarray(f_w, dtype=float) + self._force_filter.update(dt_s, f_e_w)
             if known_w is not None:
