@@ -63,7 +63,10 @@ TF_STATIC = QoSProfile(
     history=HistoryPolicy.KEEP_LAST, depth=1,
     reliability=ReliabilityPolicy.RELIABLE, durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
-DIAGNOSTICS_TOPIC = '/diagnostics'
+# Relative, as every topic of a vehicle: ``/diagnostics`` at the root, ``/uav1/diagnostics``
+# under a namespace, so that the readiness of one vehicle's nodes never reaches the
+# MissionClient of another in the same domain (the statuses are named by node name only).
+DIAGNOSTICS_TOPIC = 'diagnostics'
 
 # Topic -> the profile its publishers offer, for tools (recorder, graph tests) that need
 # the graph's QoS by name.

@@ -94,11 +94,13 @@ meant to be read by people and by the graph test: ``ROS_DOMAIN_ID=<n>``,
 
 import argparse
 import ctypes
+import dataclasses
 import json
 import math
 import os
 import pathlib
 import random
+import re
 import shutil
 import signal
 import socket
@@ -131,6 +133,12 @@ BUSY_ARGV = ('sh', '-c', 'while :; do :; done')
 FLYING = ('POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT', 'HOLD')
 SETTLED_S = 5.0          # with faults: a non-flying mode held this long ends the run
 FAULT_STEP_S = 0.02      # supervisor loop period while faults are scheduled, s
+MAX_VEHICLES = 16
+_NS_RE = re.compile(r'^[A-Za-z][A-Za-z0-9_]*(/[A-Za-z][A-Za-z0-9_]*)*$')
+# summary keys of one vehicle: top-level with one vehicle, in ``vehicles`` rows always
+VEHICLE_KEYS = ('final_mode', 'modes', 'fcu_mode_final', 'fcu_armed_final', 'recorded',
+                'hold_drift_m', 'peak_force_n', 'peak_normal_force_n', 'force_samples',
+                'fcu_modes', 'handover')
 
 
 class GraphError(RuntimeError):
@@ -194,6 +202,42 @@ def free_udp_port(attempts: int = 50) -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
         sock.bind(('127.0.0.1', 0))
         return int(sock.getsockname()[1])
+
+
+def _base(name: str) -> str:
+    """Return a process name without its vehicle's prefix (``uav1/sim`` -> ``sim``)."""
+    return name.rsplit('/', 1)[-1]
+
+
+def vehicle_namespaces(namespace: str, vehicles: int) -> List[str]:
+    """Return the namespace of each vehicle (``--namespace``, ``--vehicles``).
+
+    One vehicle: ``[namespace]`` ('' = the root); N > 1: ``<prefix>1 .. <prefix>N`` with
+    ``namespace`` as the prefix (default ``uav``).
+
+    Raises:
+        ValueError: for N < 1 or a namespace ROS does not accept.
+    """
+    ns = namespace.strip('/')
+    if not 1 <= vehicles <= MAX_VEHICLES:
+        raise ValueError(f'--vehicles {vehicles} must be in [1, {MAX_VEHICLES}]')
+    if ns and not _NS_RE.match(ns):
+        raise ValueError(f'--namespace {namespace!r}: expected names like uav1 or fleet/uav '
+                         '(letters, digits, _; each part starting with a letter)')
+    if vehicles == 1:
+        return [ns]
+    return [f'{ns or "uav"}{i}' for i in range(1, vehicles + 1)]
+
+
+def namespace_args(ns: str) -> List[str]:
+    """Return the ``--ros-args`` rules that put a process's nodes under ``/ns``.
+
+    tf2's absolute ``/tf`` and ``/tf_static`` are remapped into the namespace too (as
+    multi-robot launch files do), so that two vehicles' frames never meet.
+    """
+    if not ns:
+        return []
+    return ['-r', f'__ns:=/{ns}', '-r', '/tf:=tf', '-r', '/tf_static:=tf_static']
 
 
 def _die_with_parent() -> None:
@@ -279,7 +323,9 @@ class Child:
         self._log = None
         out = None
         if log_dir is not None:
-            self._log = open(log_dir / f'{name}.log', 'ab' if append else 'wb')
+            path = log_dir / f'{name}.log'        # uav1/sim.log with --vehicles
+            path.parent.mkdir(parents=True, exist_ok=True)
+            self._log = open(path, 'ab' if append else 'wb')
             out = self._log
         self.proc = subprocess.Popen(argv, env=env, stdout=out, stderr=subprocess.STDOUT
                                      if out is not None else None, stdin=subprocess.DEVNULL,
@@ -327,6 +373,7 @@ class Supervisor:
             return self.cpus[name]
         if name in self.vehicle:
             return self.cpus.get('vehicle')
+        name = _base(name)
         return self.cpus.get(name if name in CPU_GROUPS else '')
 
     def start(self, name: str, argv: List[str], env: Optional[Dict[str, str]] = None
@@ -391,7 +438,7 @@ class Supervisor:
             code = child.poll()
             if code is None or child.stopping:
                 continue
-            if self.respawn and child.name != 'bag':
+            if self.respawn and _base(child.name) != 'bag':
                 child.close_log()
                 _say(f'{child.name} exited with code {code}')
                 new = Child(child.name, child.argv, child.env, self.log_dir, append=True,
@@ -423,8 +470,8 @@ class Supervisor:
         child (the recorder last), a wait, SIGKILL for stragglers.
         """
         self._stop_busy()
-        nodes = [c for c in self.children if c.name != 'bag']
-        bags = [c for c in self.children if c.name == 'bag']
+        nodes = [c for c in self.children if _base(c.name) != 'bag']
+        bags = [c for c in self.children if _base(c.name) == 'bag']
         codes: Dict[str, int] = {}
         for group, wait_s in ((nodes, timeout_s), (bags, timeout_s)):
             for child in group:
@@ -538,6 +585,13 @@ def _build_parser() -> argparse.ArgumentParser:
                     help='SCHED_FIFO priority 1-99 for the vehicle-side processes (refused '
                     'without CAP_SYS_NICE / an rtprio limit: they then say so in their log '
                     'and run with the normal scheduler); 0 = off (default)')
+    ap.add_argument('--namespace', default='', metavar='NS',
+                    help='run every node (and the recorder, the supervisor) under /NS; with '
+                    '--vehicles N > 1 the prefix of the namespaces of the vehicles (default uav)')
+    ap.add_argument('--vehicles', type=int, default=1, metavar='N',
+                    help='N vehicles in one domain, each its own sim and vehicle side under '
+                    'uav1 .. uavN, MAVLink ports and params apart; the run ends when every '
+                    'one is done (default 1)')
     return ap
 
 
@@ -552,14 +606,16 @@ class _Watch:
 
     def __init__(self, domain: int, report: Optional[FaultReport] = None,
                  normal_w: Sequence[float] = (0.0, 0.0, 1.0),
-                 parameter_node: Optional[str] = None, alive=None) -> None:
+                 parameter_node: Optional[str] = None, alive=None, namespace: str = '',
+                 label: str = '') -> None:
         from geometry_msgs.msg import WrenchStamped
         from nav_msgs.msg import Odometry
 
         from uam_common.ros.qos import RELIABLE
         from uam_sim.bringup.mission import MissionClient
 
-        self.client = MissionClient(domain, 'uam_graph', alive)
+        self.client = MissionClient(domain, 'uam_graph', alive, namespace=namespace)
+        self.label = label          # 'uav1 ' before its lines with --vehicles
         self.client.on_mode_text = self._on_mode_text
         self.node = self.client.node
         self.report = report
@@ -582,7 +638,7 @@ class _Watch:
                                           RELIABLE)
 
     def _on_mode_text(self, t: float, text: str) -> None:
-        _say(f'mode {t:.2f} {text}')
+        _say(f'{self.label}mode {t:.2f} {text}')
         if self.report is not None:
             self.report.on_controller_mode(text.split(':', 1)[0].strip())
 
@@ -791,29 +847,35 @@ class _Faults:
         return out
 
 
-def _bring_up(watch: _Watch, args, nodes: Sequence[str]) -> None:
+def _bring_up(watches: Sequence[_Watch], args, nodes: Sequence[str]) -> None:
     """Wait for ``nodes`` to be ready, arm, offboard and start through the ``MissionClient``.
+
+    Each step is done for every vehicle (``watches``, one per vehicle) before the next, so
+    that the missions start together.
 
     Raises:
         GraphError: when a step is refused or times out (``MissionError``'s reason).
     """
     from uam_sim.bringup.mission import MissionError
 
-    client, t_out = watch.client, args.startup_timeout
+    t_out, w = args.startup_timeout, watches[0]
     try:
-        client.wait_until_ready(mavlink=args.actuation == 'mavlink', timeout_s=t_out,
-                                nodes=nodes)
-        _say(f'ready {client.now():.2f}: every node ({", ".join(nodes)})')
+        for w in watches:
+            w.client.wait_until_ready(mavlink=args.actuation == 'mavlink', timeout_s=t_out,
+                                      nodes=nodes)
+            _say(f'{w.label}ready {w.client.now():.2f}: every node ({", ".join(nodes)})')
         if args.actuation == 'mavlink':
-            _say(f'fcu/arm: {client.arm(t_out) or "ok"}')
-            _say(f'fcu/offboard: {client.offboard(True, t_out) or "ok"}')
+            for w in watches:
+                _say(f'{w.label}fcu/arm: {w.client.arm(t_out) or "ok"}')
+                _say(f'{w.label}fcu/offboard: {w.client.offboard(True, t_out) or "ok"}')
             if args.wait_before_start > 0:     # an operator checking the vehicle: the
-                _wait_before_start(watch, args.wait_before_start)   # autopilot's hold flies
+                _wait_before_start(watches[0], args.wait_before_start)   # autopilot's hold
         if args.no_start:
             return
-        _say(f'controller/start: {client.start(t_out) or "ok"}')
+        for w in watches:
+            _say(f'{w.label}controller/start: {w.client.start(t_out) or "ok"}')
     except MissionError as err:
-        raise GraphError(str(err)) from None
+        raise GraphError(f'{w.label}{err}') from None
 
 
 def _wait_before_start(watch: _Watch, wait_s: float) -> None:
@@ -931,8 +993,17 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
                              '[0, 3600] s')
         executor_kind()      # a bad UAM_EXECUTOR stops here, not in every child
         scn = load_scenario(args.scenario)
+        namespaces = vehicle_namespaces(args.namespace, args.vehicles)
+        multi = len(namespaces) > 1
+        if multi and args.fault:
+            raise ValueError('--fault acts on one vehicle: not with --vehicles > 1')
         overrides = parse_set(args.set)
         sim_port, bridge_port = _relay_options(args, overrides)
+        ports = [sim_port]
+        while len(ports) < len(namespaces):     # one MAVLink port per vehicle, all apart
+            port = free_udp_port()
+            if port not in ports:
+                ports.append(port)
         options = GraphOptions(
             actuation=args.actuation, mavlink_port=sim_port, seed=args.seed,
             disturbance=args.disturbance, camera_rate_hz=args.camera_rate_hz,
@@ -948,7 +1019,8 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
                              '--cpus vehicle=... (or onboard=...)')
         if not 0 <= args.rt_priority <= 99:
             raise ValueError(f'--rt-priority {args.rt_priority} must be in [0, 99]')
-        params = node_parameters(scn, options)
+        params_of = [node_parameters(scn, dataclasses.replace(options, mavlink_port=port))
+                     for port in ports]
     except ValueError as err:
         _say(f'uam-graph: {err}')
         return EXIT_USAGE
@@ -962,36 +1034,49 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             _say(f'uam-graph: ROS_DOMAIN_ID={os.environ["ROS_DOMAIN_ID"]!r} is not a number')
             return EXIT_USAGE
     _say(f'ROS_DOMAIN_ID={domain}')
-    for np_ in params.values():
+    for np_ in params_of[0].values():
         if not np_.base_found:
             _say(f'warning: config/{np_.node}.yaml not found; scenario values passed as they '
                  'are')
     own_dir = args.params_dir is None
-    paths = write_params_files(params, args.params_dir)
-    params_dir = pathlib.Path(next(iter(paths.values()))).parent
-    _say(f'params: {params_dir}')
+    paths_of, params_dirs = [], []       # one params folder per vehicle
+    for ns, params in zip(namespaces, params_of):
+        out = os.path.join(args.params_dir, ns) if multi and args.params_dir else \
+            args.params_dir
+        paths_of.append(write_params_files(params, out))
+        params_dirs.append(pathlib.Path(next(iter(paths_of[-1].values()))).parent)
+        _say(f'params{" " + ns if multi else ""}: {params_dirs[-1]}')
     log_dir = None
     if args.log_dir:
         log_dir = pathlib.Path(args.log_dir)
         log_dir.mkdir(parents=True, exist_ok=True)
     env = dict(os.environ, ROS_DOMAIN_ID=str(domain), PYTHONUNBUFFERED='1')
     bin_dir = pathlib.Path(sys.executable).parent
-    # the processes of the vehicle side: the onboard container, or one per node
+    # the processes of the vehicle side: the onboard container, or one per node; with
+    # --vehicles each vehicle's names start with its namespace (uav1/onboard)
     processes = (('sim', ONBOARD) if args.composed else nodes)
+
+    def named(ns: str, name: str) -> str:
+        return f'{ns}/{name}' if multi else name
     sup = Supervisor(env, log_dir, respawn=args.respawn, cpus=cpus,
-                     vehicle=(ONBOARD,) if args.composed else vehicle)
+                     vehicle=[named(ns, n) for ns in namespaces
+                              for n in ((ONBOARD,) if args.composed else vehicle)])
     if args.composed:
-        sup.aliases = {n: ONBOARD for n in vehicle}
+        sup.aliases = {named(ns, n): named(ns, ONBOARD) for ns in namespaces for n in vehicle}
     vehicle_env = dict(env, UAM_RT_PRIORITY=str(args.rt_priority)) if args.rt_priority \
         else env
     rt: Optional[Dict[str, object]] = None
     stop = _Stop()
     stop.install()
     watch: Optional[_Watch] = None
+    watches: List[_Watch] = []
+    bags = [os.path.join(args.bag, ns) if multi else args.bag for ns in namespaces] \
+        if args.bag else []
     faults: Optional[_Faults] = None
     relay: Optional[UdpRelay] = None
     flight_start: Optional[float] = None
     fcu_final: Dict[str, object] = {}
+    fcu_finals: List[Dict[str, object]] = []
     code = EXIT_OK
     record = bool(specs or args.busy or args.report)
 
@@ -1003,7 +1088,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
 
     def finished(now: float) -> bool:
         if not specs:
-            return watch.mode == 'DONE'
+            return all(w.mode == 'DONE' for w in watches)
         if faults.busy() or not watch.report.windows_done(now):
             return False
         waiting = set(watch.mode_entries) == {'IDLE'}   # --no-start: nobody started it yet
@@ -1019,20 +1104,32 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             _say(f'relay: sim -> 127.0.0.1:{sim_port} -> mavlink_bridge 127.0.0.1:'
                  f'{bridge_port}')
         sup.start_busy(args.busy)
-        if args.bag:
-            sup.start('bag', [str(bin_dir / 'uam-bag'), 'record', '-o', args.bag, '--all'])
-        for name in processes:
-            if name == ONBOARD:
-                argv = [str(bin_dir / ONBOARD), '--components', ','.join(vehicle),
-                        '--params-dir', str(params_dir)]
-            else:
-                argv = [str(bin_dir / EXECUTABLES[name]), '--ros-args',
-                        *params_file_args(paths, name)]
-            sup.start(name, argv, vehicle_env if name in sup.vehicle else env)
-        watch = _Watch(domain, FaultReport() if record else None, scn.plant.surface.normal_w,
-                       'sim' if any(f.kind == 'camera' for f in specs) else None, alive)
+        for ns, bag in zip(namespaces, bags):
+            if multi:
+                os.makedirs(args.bag, exist_ok=True)
+            # --all records the whole domain: under a namespace only that vehicle's topics
+            only = ['--exclude-regex', f'^/(?!{re.escape(ns)}/)'] if ns else []
+            sup.start(named(ns, 'bag'), [str(bin_dir / 'uam-bag'), 'record', '-o', bag,
+                                         '--all', *only])
+        for ns, paths, params_dir in zip(namespaces, paths_of, params_dirs):
+            for name in processes:
+                if name == ONBOARD:
+                    argv = [str(bin_dir / ONBOARD), '--components', ','.join(vehicle),
+                            '--params-dir', str(params_dir)]
+                    argv += ['--ros-args', *namespace_args(ns)] if ns else []
+                else:
+                    argv = [str(bin_dir / EXECUTABLES[name]), '--ros-args',
+                            *params_file_args(paths, name), *namespace_args(ns)]
+                sup.start(named(ns, name), argv,
+                          vehicle_env if named(ns, name) in sup.vehicle else env)
+        for ns in namespaces:
+            watches.append(_Watch(domain, FaultReport() if record else None,
+                                  scn.plant.surface.normal_w,
+                                  'sim' if any(f.kind == 'camera' for f in specs) else None,
+                                  alive, namespace=ns, label=f'{ns} ' if multi else ''))
+        watch = watches[0]
         faults = _Faults(specs, sup, watch, relay, args.camera_rate_hz)
-        _bring_up(watch, args, nodes)
+        _bring_up(watches, args, nodes)
         if args.rt_priority:
             rt = _rt_report(sup, args.rt_priority)
         flight_start = watch.now()
@@ -1042,16 +1139,19 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             faults.step(watch.now(), flight_start)
             if finished(watch.now()):
                 break
-            watch.spin(step)
-        fcu_final = dict(watch.fcu) if isinstance(watch.fcu, dict) else {}
+            for w in watches:
+                w.spin(step / len(watches))
+        fcu_finals = [dict(w.fcu) if isinstance(w.fcu, dict) else {} for w in watches]
+        fcu_final = fcu_finals[0]
+        modes_now = ', '.join(f'{w.label}{w.mode}' for w in watches)
         if stop.event.is_set():
             _say(f'stopping on signal {stop.signal}')
-        elif watch.mode == 'DONE':
+        elif all(w.mode == 'DONE' for w in watches):
             _say('scenario done')
         elif not sup.died and time.monotonic() >= end:
-            _say(f'duration {duration:g} s reached in mode {watch.mode}')
+            _say(f'duration {duration:g} s reached in mode {modes_now}')
         elif not sup.died:
-            _say(f'run settled in mode {watch.mode} (faults over, windows observed)')
+            _say(f'run settled in mode {modes_now} (faults over, windows observed)')
     except GraphError as err:
         if stop.event.is_set():
             _say(f'stopping on signal {stop.signal} (during start-up)')
@@ -1061,22 +1161,37 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
     finally:
         if faults is not None:
             faults.finish_all(watch.now())
-        if watch is not None:
-            watch.close()
+        for w in watches:
+            w.close()
         sup.stop()
         if relay is not None:
             relay.close()
         if own_dir:
-            shutil.rmtree(params_dir, ignore_errors=True)
+            for params_dir in params_dirs:
+                shutil.rmtree(params_dir, ignore_errors=True)
     if sup.died:
         for name, died_code in sup.died:
             _say(f'node {name} died with exit code {died_code}')
         code = EXIT_FAILED
-    if args.bag:
-        _say(f'bag: {os.path.abspath(args.bag)}')
+    for ns, bag in zip(namespaces, bags):
+        _say(f'bag{" " + ns if multi else ""}: {os.path.abspath(bag)}')
     h_star = float(scn.controller['h_star'][2]) if 'h_star' in scn.controller else 0.0
-    _say('summary ' + json.dumps(_summary(code, sup, watch, faults, flight_start, fcu_final,
-                                          h_star, relay, t_wall0, rt), sort_keys=True))
+    out = _summary(code, sup, watch, faults, flight_start, fcu_final, h_star, relay, t_wall0,
+                   rt)
+    rows = []
+    for i, ns in enumerate(namespaces):
+        w = watches[i] if i < len(watches) else None
+        one = _summary(code, sup, w, None, flight_start, fcu_finals[i] if i < len(fcu_finals)
+                       else {}, h_star, None, t_wall0)
+        rows.append(dict({k: one[k] for k in VEHICLE_KEYS}, namespace=ns,
+                         mavlink_port=ports[i], bag=os.path.abspath(bags[i]) if bags else None))
+    out['vehicles'] = rows
+    if multi:       # one row per vehicle; the run's final_mode is theirs when they agree
+        for key in VEHICLE_KEYS:
+            out.pop(key)
+        finals = {row['final_mode'] for row in rows}
+        out['final_mode'] = finals.pop() if len(finals) == 1 else 'mixed'
+    _say('summary ' + json.dumps(out, sort_keys=True))
     return code
 
 

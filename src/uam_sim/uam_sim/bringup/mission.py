@@ -6,6 +6,8 @@ own rclpy node, context and executor, so a user's script needs no ROS plumbing::
     from uam_sim.bringup import MissionClient
 
     client = MissionClient()                 # ROS_DOMAIN_ID from the environment
+    # a vehicle under a namespace (uam-graph --namespace uav1, vehicle.launch.py
+    # namespace:=uav1): MissionClient(namespace='uav1')
     try:
         client.wait_until_ready(mavlink=True)
         client.arm()
@@ -19,9 +21,10 @@ Every verb waits (spinning the client's own executor, never a ROS callback, neve
 sleep) and raises ``MissionError`` with the reason when the graph refuses or does not
 answer in time; a timeout names what was still missing.
 
-Readiness: every node reports on ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz)
-whether it is ready, the key ``ready`` = ``yes`` or ``no: <the missing pieces>``
-(``uam_common.diagnostics.READINESS``: inputs fresh, first output produced).
+Readiness: every node reports on ``diagnostics`` (``/diagnostics`` at the root;
+diagnostic_msgs/DiagnosticArray, 1 Hz) whether it is ready, the key ``ready`` = ``yes``
+or ``no: <the missing pieces>`` (``uam_common.diagnostics.READINESS``: inputs fresh,
+first output produced).
 ``wait_until_ready`` waits until every node of ``nodes`` says ``yes``; ``start`` asks
 ``controller/start`` again after a ``not ready: ...`` refusal only once the controller's
 status says ready again.
@@ -30,7 +33,9 @@ Services and topics used (relative names): ``fcu/arm``, ``fcu/offboard`` (std_sr
 the bridge answers ``requested ...`` at once and reports the COMMAND_ACK as ``command`` in
 ``fcu/state``, where ``arm``/``offboard`` wait for it), ``controller/start``,
 ``controller/abort`` (std_srvs/Trigger), ``controller/teach`` (std_srvs/SetBool), and the
-latched ``controller/mode`` and ``fcu/state`` (std_msgs/String).
+latched ``controller/mode`` and ``fcu/state`` (std_msgs/String), and ``diagnostics``. With
+``namespace`` the client's node lives in it, so every one of them resolves under it
+(``/uav1/fcu/arm``, ``/uav1/diagnostics``): one client per vehicle of a domain.
 """
 
 import json
@@ -65,15 +70,19 @@ class MissionClient:
         node_name: the name of the client's node.
         alive: called while waiting; a False return aborts the wait (``MissionError``),
             e.g. when the supervisor saw a node die.
+        namespace: the vehicle's namespace (``uav1`` or ``/uav1``; '' or None: the root).
     """
 
     def __init__(self, domain_id: Optional[int] = None, node_name: str = 'mission_client',
-                 alive: Optional[Callable[[], bool]] = None) -> None:
+                 alive: Optional[Callable[[], bool]] = None,
+                 namespace: Optional[str] = None) -> None:
         self.context = rclpy.Context()
         kwargs = {} if domain_id is None else {'domain_id': int(domain_id)}
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO,
                    **kwargs)
-        self.node = rclpy.create_node(node_name, context=self.context)
+        self.namespace = '/' + (namespace or '').strip('/')
+        self.node = rclpy.create_node(node_name, namespace=self.namespace,
+                                      context=self.context)
         self.executor = make_executor(context=self.context)   # the nodes' (UAM_EXECUTOR)
         self.executor.add_node(self.node)
         self._alive = alive or (lambda: True)

@@ -4,7 +4,8 @@ Reads ``ground_truth/odom`` (camera position = body pose + camera offset), ``ima
 (q as the perception saw it), ``controller/error`` (e = q - q*, so q* = q - e),
 ``contact_wrench`` (force on the UAM in the body frame, turned into ``h = -R_v^T R f``),
 ``controller/mode``, ``disturbance`` and ``tag/corners``, and samples them all at the stamps
-of ``image_moments`` (the last value at or before each stamp).
+of ``image_moments`` (the last value at or before each stamp). A bag of one vehicle under
+a namespace (``/uav1/ground_truth/odom``, ...) is read there (``bag_namespace``).
 
 ``stage_latencies`` measures the pipeline of a recorded run: for each stage
 (``camera/image_raw``, ``tag/corners``, ``image_moments``, ``disturbance``, ``cmd/force``)
@@ -16,7 +17,7 @@ which no corners arrived.
 import bisect
 from dataclasses import dataclass
 import struct
-from typing import Dict, List, Optional, Sequence, Tuple
+from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from uam_bag.reader import bag_info, read_bag, read_raw
@@ -61,6 +62,25 @@ class _Track:
         return self.v[i] if i >= 0 else default
 
 
+def bag_namespace(present: Iterable[str]) -> str:
+    """Return the namespace of the one vehicle a bag holds ('' or e.g. ``/uav1``).
+
+    A bag of ``uam-graph --namespace uav1`` (or of one vehicle of ``--vehicles``) has its
+    topics under ``/uav1``; the evaluation then reads them there. '' when the bag has the
+    root's ``/ground_truth/odom`` or no single namespaced one.
+    """
+    present = set(present)
+    if REQUIRED[0] in present:
+        return ''
+    found = [t[:-len(REQUIRED[0])] for t in present if t.endswith(REQUIRED[0])]
+    return found[0] if len(found) == 1 else ''
+
+
+def _in_namespace(present: Iterable[str], ns: str) -> set:
+    """Return the topics of ``present`` under ``ns``, with ``ns`` taken off."""
+    return {t[len(ns):] for t in present if t.startswith(ns + '/')} if ns else set(present)
+
+
 def bag_arrays(path: str, scn: Scenario) -> Tuple[Dict[str, np.ndarray], List[Tuple]]:
     """Return ``(arrays, transitions)`` of a recorded run (see the module doc).
 
@@ -71,11 +91,14 @@ def bag_arrays(path: str, scn: Scenario) -> Tuple[Dict[str, np.ndarray], List[Tu
     tr = {t: _Track() for t in TOPICS}
     transitions: List[Tuple[float, str, str]] = []
     present = {s.name for s in bag_info(path).topics}
+    ns = bag_namespace(present)
+    present = _in_namespace(present, ns)
     missing = [t for t in REQUIRED if t not in present]
     if missing:
         raise MetricsError(f'{path}: the bag needs {" and ".join(missing)} to be evaluated '
                            f'(it has {", ".join(sorted(present)) or "no topics"})')
-    for topic, t_ns, _, msg in read_bag(path, [t for t in TOPICS if t in present]):
+    for topic, t_ns, _, msg in read_bag(path, [ns + t for t in TOPICS if t in present]):
+        topic = topic[len(ns):]
         if topic == '/controller/mode':
             text = str(msg.data)
             mode, _, reason = text.partition(': ')
@@ -193,10 +216,12 @@ def stage_latencies(path: str, stages: Sequence[str] = LATENCY_STAGES) -> Latenc
         BagError: for a missing or unreadable bag.
     """
     present = {t.name for t in bag_info(path).topics}
-    wanted = [t for t in stages if t in present]
+    ns = bag_namespace(present)
+    present = _in_namespace(present, ns)
+    wanted = [ns + t for t in stages if t in present]
     first: Dict[str, Dict[int, int]] = {t: {} for t in stages}
     for rec in read_raw(path, wanted) if wanted else ():
-        arrivals = first[rec.topic]
+        arrivals = first[rec.topic[len(ns):]]
         stamp = _header_stamp_ns(rec.data)
         if stamp not in arrivals or rec.t_ns < arrivals[stamp]:
             arrivals[stamp] = rec.t_ns
