@@ -1,6 +1,7 @@
 """``uam-bag``: record, play, inspect and repair rosbag2 (MCAP) flight bags.
 
     uam-bag record [-o DIR] [TOPIC ...|--all] [--duration S] [--flush-period S]
+                   [--ros-args ...]   (e.g. -r __ns:=/uav1: relative TOPICs resolve there)
     uam-bag play DIR [--rate R] [--loop] [--start S] [--topics T ...] [--clock]
     uam-bag info DIR
     uam-bag repair DIR [--force]
@@ -127,7 +128,8 @@ def _record(args: argparse.Namespace, stop: _Stop) -> int:
     writer.open()
     node = None
     try:
-        rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
+        rclpy.init(args=['uam-bag', *args.ros_args],
+                   signal_handler_options=SignalHandlerOptions.NO)
         node = Recorder(writer, args.topics, all_topics=args.all, exclude=args.exclude_regex)
         executor = make_executor()   # the nodes' executor (UAM_EXECUTOR)
         executor.add_node(node)
@@ -183,7 +185,10 @@ def _repair(args: argparse.Namespace, stop: _Stop) -> int:
 
 def main(argv: Optional[List[str]] = None) -> int:
     """Run ``uam-bag``; return the exit code (0 ok, 2 ordinary mistake)."""
-    args = _parser().parse_args(argv)
+    argv = list(sys.argv[1:] if argv is None else argv)
+    ros_args = argv[argv.index('--ros-args'):] if '--ros-args' in argv else []
+    args = _parser().parse_args(argv[:len(argv) - len(ros_args)])
+    args.ros_args = ros_args          # record: e.g. -r __ns:=/uav1 (uam-graph --namespace)
     stop = _Stop()
     stop.install()
     handler = {'record': _record, 'play': _play, 'info': _info, 'repair': _repair}

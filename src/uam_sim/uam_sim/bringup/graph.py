@@ -6,6 +6,7 @@
               [--log-dir DIR] [--params-dir DIR] [--no-start] [--wait-before-start S]
               [--fault KIND:NODE:AT:FOR ...] [--respawn] [--busy N] [--report]
               [--composed] [--cpus GROUP=CPUS ...] [--rt-priority N]
+              [--namespace NS] [--vehicles N]
 
 Flow:
 1. the ROS domain: ``ROS_DOMAIN_ID`` of the environment, or with ``--isolated`` a random
@@ -35,6 +36,21 @@ Flow:
 6. the run ends at DONE, after ``--duration`` seconds (default: the scenario's), on
    Ctrl-C / SIGTERM, or when a node dies (reported with its exit code); then SIGCONT and
    SIGINT to every child (the recorder last), a wait, SIGKILL for stragglers.
+
+Namespaces and several vehicles (issue 23):
+- ``--namespace NS``: every process is started with ``--ros-args -r __ns:=/NS -r
+  /tf:=tf -r /tf_static:=tf_static`` (the ``onboard`` process takes them process-wide),
+  so every topic and service is under ``/NS`` (``diagnostics`` is relative too); the
+  ``--bag`` recorder runs there and records only ``/NS/...`` (``--exclude-regex``); the
+  supervisor's ``MissionClient`` and the fault report's subscriptions live in ``/NS``.
+- ``--vehicles N`` (N > 1): namespaces ``uav1`` .. ``uavN`` (``--namespace`` is then the
+  prefix), one sim and one vehicle side each, in one domain; per vehicle its MAVLink port
+  (``free_udp_port``), params folder (``--params-dir D``: ``D/uav1``, ...), bag (``--bag
+  D``: ``D/uav1``, ...) and logs (``--log-dir D``: ``D/uav1/<process>.log``); processes
+  are named ``uav1/sim``, ``uav1/onboard``, ... and the supervisor's lines of one vehicle
+  start with its namespace (``uav1 mode ...``). Each bring-up step is done for every
+  vehicle before the next, so the missions start together; the run ends when every
+  vehicle is DONE (or on the usual failures). ``--fault`` needs one vehicle.
 
 Fault injection (issue 9; specs parsed by ``uam_sim.bringup.faults``):
 - ``--fault KIND:NODE:AT:FOR`` (repeatable). ``AT`` is ``MODE[+S]`` (S seconds after the
@@ -80,7 +96,10 @@ Placement (issue 12):
 - Last line of every run: ``summary {json}`` (modes, final mode, faults with their report,
   respawns, deaths, pids, peak forces, autopilot modes, hand-over, hold drift when known,
   ``composed``, ``cpus``, ``rt_priority``: the requested priority and the policy of each
-  vehicle-side process).
+  vehicle-side process), and ``vehicles``: one row per vehicle (``namespace``,
+  ``mavlink_port``, ``bag`` and the per-vehicle keys: modes, final mode, fcu mode, peak
+  forces...). With N > 1 the per-vehicle keys are only in the rows and ``final_mode`` is
+  theirs when they agree (else ``mixed``).
 
 Exit codes: 0 on a clean run; 1 when a node died or the start-up failed (service missing,
 arming refused, ...); 2 for bad arguments or a bad scenario. Lines printed on stdout are
@@ -1110,7 +1129,8 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             # --all records the whole domain: under a namespace only that vehicle's topics
             only = ['--exclude-regex', f'^/(?!{re.escape(ns)}/)'] if ns else []
             sup.start(named(ns, 'bag'), [str(bin_dir / 'uam-bag'), 'record', '-o', bag,
-                                         '--all', *only])
+                                         '--all', *only,
+                                         *(['--ros-args', *namespace_args(ns)] if ns else [])])
         for ns, paths, params_dir in zip(namespaces, paths_of, params_dirs):
             for name in processes:
                 if name == ONBOARD:
