@@ -58,10 +58,10 @@ def _graph_of(node, timeout_s: float) -> Dict[Tuple[str, str], Set[str]]:
     want = {(f'/{ns}', n) for ns in NAMESPACES for n in VEHICLE_NODES}
     end = time.monotonic() + timeout_s
     while True:
-        seen = set(node.get_node_names_and_namespaces()) & want
+        seen = {(ns, name) for name, ns in node.get_node_names_and_namespaces()} & want
         if seen == want or time.monotonic() > end:
             break
-        rclpy.spin_once(node, timeout_sec=0.2)
+        time.sleep(0.2)           # graph queries need no spinning: poll discovery
     assert seen == want, f'not discovered: {sorted(want - seen)}'
     out = {}
     for ns, name in sorted(want):
