@@ -133,8 +133,11 @@ def test_two_vehicles_fly_at_once_and_never_meet(short_scenario, tmp_path):
     assert rows[0]['mavlink_port'] != rows[1]['mavlink_port']
     assert len(summary['pids']) == 6          # per vehicle: sim, onboard, recorder
     assert not [p for p in graph.all_pids() + [graph.proc.pid] if pid_alive(p)]
+    fez = {}
     for ns, row in zip(NAMESPACES, rows):
         assert row['bag'] == str(bag / ns)
         arrays, _ = bag_arrays(row['bag'], scn)     # read under /uavN
         m = compute_metrics(series_from_arrays(arrays, scn), end_trim_s=BAG_END_TRIM_S)
-        assert m['fez_n']['rmse'] <= 0.4, (ns, m['fez_n'], out)
+        fez[ns] = m['fez_n']['rmse']
+    # One vehicle of this scenario, unloaded: fez 0.21 N (uam-eval --bag).
+    assert all(v <= 0.4 for v in fez.values()), (fez, out)
