@@ -159,8 +159,9 @@ def _targets(res: Dict[Tuple, List[Dict[str, object]]]) -> List[str]:
         lines.append(f'- {"met" if not over else "MISSED"} {what}'
                      + ('' if not over else ': ' + ', '.join(over)))
 
+    task_b = ('VI', '', 'proposed', 'xyz') in res       # the targets are on the xyz sensor
     if not any(key[0] == 'II' for key in res):
-        return _task_b_targets(res) if any(key[0] == 'VI' for key in res) else lines
+        return _task_b_targets(res) if task_b else lines
     for dist in ('time_varying', 'constant', 'random'):
         paper = {c: PAPER_TABLE_II[dist][c][0] for c in COLUMNS}
         prop = _means(res.get(('II', dist, 'proposed', 'xyz'), []))
@@ -176,7 +177,7 @@ def _targets(res: Dict[Tuple, List[Dict[str, object]]]) -> List[str]:
     if ('II', 'time_varying', 'proposed_ff', 'normal') in res:
         check('normal, time_varying: proposed_ff <= paper Table II',
               _means(res[('II', 'time_varying', 'proposed_ff', 'normal')]), paper)
-    if any(key[0] == 'VI' for key in res):
+    if task_b:
         lines += _task_b_targets(res)
     return lines
 
