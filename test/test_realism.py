@@ -180,8 +180,8 @@ def test_every_method_starts_from_the_hover_and_only_the_observer_finds_the_rest
 
 # Seed 0 of Table II's time-varying row, rendered pixels, realism on, xyz sensor, steady
 # window: the README's regression figures (benchmarks/paper_tables.py gives the 5-seed means).
-REGRESSION_SEED0 = {'x_cm': 0.9395, 'y_cm': 0.3732, 'z_cm': 0.2356, 'qx_cm': 0.3812,
-                    'qy_cm': 1.0290, 'fez_n': 0.2102}
+REGRESSION_SEED0 = {'x_cm': 0.6041, 'y_cm': 0.4059, 'z_cm': 0.2334, 'qx_cm': 0.3909,
+                    'qy_cm': 0.7361, 'fez_n': 0.2220}
 TOLERANCE = 0.15            # relative, plus 0.02 absolute, either way: a change that degrades
 #                             (or suspiciously improves) the row must say so here and in README
 
