@@ -1,6 +1,8 @@
 """ROS 2 node ``mavlink_bridge``: force commands to a PX4 / ArduPilot autopilot over MAVLink.
 
-Thin shell around ``uam_bridge.link.BridgeLink`` (DESIGN §10); all MAVLink logic is there.
+Thin shell around ``uam_bridge.link.BridgeLink`` (DESIGN §10); all MAVLink logic is there, and
+the contract shared with the other drone stacks (topics, services, exchange, hold rule,
+``fcu/state``) is ``uam_common.ros.fcu_shell.FcuBridgeNode``.
 
 Topics (relative names):
     subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, RELIABLE): thrust vector in W
@@ -10,7 +12,7 @@ Topics (relative names):
         hover setpoint once the command is older than ``command_timeout_s``).
     publishes ``imu`` (sensor_msgs/Imu, RELIABLE): orientation of base_link (FLU) in ENU
         and angular velocity in FLU from ATTITUDE_QUATERNION; header.stamp is the
-        autopilot's ``time_boot_ms`` on the ROS clock (``uam_bridge.timesync.BootClock``:
+        autopilot's ``time_boot_ms`` on the ROS clock (``uam_common.fcu.timesync.BootClock``:
         the offset of the least delayed packet), so a packet the bridge read late keeps
         its own time; frame_id ``base_link``; linear acceleration unknown (covariance[0]
         = -1).
@@ -72,28 +74,16 @@ offboard, the hold request) go out over MAVLink itself.
 """
 
 from dataclasses import dataclass
-import json
-import math
 import sys
-import time
-from typing import Dict, Optional, Sequence
+from typing import Optional, Sequence
 
-from geometry_msgs.msg import Vector3Stamped
-from rclpy.node import Node
-from sensor_msgs.msg import Imu
-from std_msgs.msg import Float64, String
-from std_srvs.srv import SetBool
-
-from uam_bridge.authority import FlightAuthority, Flying
 from uam_bridge.errors import BridgeConfigError
-from uam_bridge.link import BridgeLink, CommandTicket, LinkConfig, PX4_PRESTREAM_S
-from uam_bridge.timesync import BootClock
+from uam_bridge.link import BridgeLink, LinkConfig
 from uam_common.errors import ConfigError, NodeConfigError
-from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
-                                        sec_to_stamp, vector3_to_array)
-from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.fcu.session import AttitudeSample
+from uam_common.fcu.timesync import BootClock
+from uam_common.ros.fcu_shell import FcuBridgeNode
 from uam_common.ros.node import declare_table, ParamTable, run_node, settings_table
-from uam_common.ros.qos import LATCHED, RELIABLE
 from uam_common.settings import from_params, param_names, setting
 from uam_common.thrust_model import ThrustModel
 from uam_common.vehicle import vehicle_params
@@ -117,20 +107,7 @@ PARAMETERS: ParamTable = settings_table(LinkConfig, vehicle_params('mass_kg'), T
 _RENAMED = {**param_names(LinkConfig), **param_names(ThrustModel)}
 
 
-@dataclass
-class _Exchange:
-    """One fcu/arm or fcu/offboard exchange, advanced by the timer (never in the callback)."""
-
-    label: str
-    offboard: bool                  # the offboard intent (else arm / disarm)
-    enable: bool
-    stream_deadline_s: float = math.inf   # the intent: the PX4 pre-stream must be up by then
-    ticket: Optional[CommandTicket] = None
-    ack_deadline_s: float = math.inf
-    sent: bool = False              # the command (or the intent) went out
-
-
-class BridgeNode(Node):
+class BridgeNode(FcuBridgeNode):
     """The ``mavlink_bridge`` node (see the module docstring).
 
     Raises:
@@ -153,234 +130,38 @@ class BridgeNode(Node):
                     text = param + text[len(core_name):]
             raise BridgeConfigError(f'parameter {text}') from None
         self.link = BridgeLink(self._config, self._model)
-        self.bad_commands = 0
-        self._closed = False
-        self._last_state_key: Optional[tuple] = None
-        self._exchange: Optional[_Exchange] = None      # the fcu/arm or fcu/offboard one
-        self.command: Optional[Dict[str, str]] = None   # its outcome, for fcu/state
-        self._next_state_s = -math.inf
-        self.diagnostics = NodeDiagnostics(self, lambda: {
-            'bad_command': self.bad_commands, 'rx_foreign': self.link.rx.foreign,
-            'rx_corrupt': self.link.rx.corrupt,
-            'rx_bad_signature': self.link.rx.bad_signature}, 'cmd/force')
-        self._imu_pub = self.create_publisher(Imu, 'imu', RELIABLE)
-        self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
-        self._hover_pub = self.create_publisher(Float64, 'fcu/hover_thrust', LATCHED)
-        self._hover_sent: Optional[float] = None
-        self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
         self._boot_clock = BootClock()
-        self.authority = FlightAuthority(self.link, values['resume_offboard'])
-        self.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
-        self.create_service(SetBool, 'fcu/arm', self._on_arm)
-        self.create_service(SetBool, 'fcu/offboard', self._on_offboard)
-        self._timer = self.create_timer(1.0 / values['spin_rate_hz'], self._tick)
+        self.start_shell(self.link, values['resume_offboard'], values['spin_rate_hz'],
+                         lambda: {'rx_foreign': self.link.rx.foreign,
+                                  'rx_corrupt': self.link.rx.corrupt,
+                                  'rx_bad_signature': self.link.rx.bad_signature},
+                         no_answer='no COMMAND_ACK')
         self.get_logger().info(
             f'mavlink_bridge on {self._config.fcu_url} (autopilot {self._config.autopilot}, '
             f'{self._model.model} thrust model, hover {self._model.hover_thrust:.3f} at '
             f'{self._model.mass_kg:.3f} kg, signing '
             f'{"on" if self._config.signing_key else "off"}); waiting for the heartbeat')
 
-    # ------------------------------------------------------------- callbacks
-    def _on_force(self, msg: Vector3Stamped) -> None:
-        self.diagnostics.input('cmd/force', msg.header.stamp)
-        f = vector3_to_array(msg.vector)
-        if not all_finite(f):
-            self.bad_commands += 1
-            self.get_logger().warning(
-                f'cmd/force not finite, dropped ({self.bad_commands} so far)',
-                throttle_duration_sec=1.0)
-            return
-        now = time.monotonic()
-        if not self.link.submit_force(f, now) and not self.link.link_alive:
-            self.get_logger().warning('cmd/force while the autopilot link is down: not sent',
-                                      throttle_duration_sec=2.0)
-        elif self.authority.want is not Flying.OFFBOARD:
-            self.authority.step(now)   # the first command: offboard at once, not next tick
-            self._log_events()
+    def imu_stamp_s(self, sample: AttitudeSample, now: float) -> float:
+        """Return the autopilot's sample time on the ROS clock (``BootClock``), s."""
+        # the stamp is the autopilot's sample time on the local clock, not the (late,
+        # jittering) time this process got to read it
+        rx_ros_s = self.get_clock().now().nanoseconds * 1e-9 - (now - sample.rx_s)
+        return self._boot_clock.to_local(sample.time_boot_ms, rx_ros_s)
 
-    def _on_mode(self, msg: String) -> None:
-        """Take the controller's mode: the hold rule may switch at once (HANDOVER, DONE)."""
-        self.authority.on_controller_mode(msg.data, time.monotonic())
-        self._log_events()
-
-    def _log_events(self) -> None:
-        for text in self.authority.take_events():
-            if 'handed over' in text or 'by itself' in text or 'ended' in text:
-                self.get_logger().warning(text)
-            else:
-                self.get_logger().info(text)
-
-    def _tick(self) -> None:
-        now = time.monotonic()
-        self._advance_exchange(now)
-        was_alive = self.link.link_alive
-        samples = self.link.spin(now)
-        self.authority.step(now)
-        self._log_events()
-        for sample in samples:
-            # the stamp is the autopilot's sample time on the local clock, not the (late,
-            # jittering) time this process got to read it
-            rx_ros_s = self.get_clock().now().nanoseconds * 1e-9 - (now - sample.rx_s)
-            stamp_s = self._boot_clock.to_local(sample.time_boot_ms, rx_ros_s)
-            self._imu_pub.publish(self._imu_msg(sample, stamp_s))
-            self.diagnostics.output('imu')
-        if self.link.link_alive != was_alive:
-            if self.link.link_alive:
-                self.get_logger().info(
-                    f'autopilot {self.link.autopilot} system {self.link.target_system} '
-                    f'found, mode {self.link.mode}')
-            else:
-                self.get_logger().error('autopilot link lost: no heartbeat for '
-                                        f'{self._config.link_timeout_s} s, setpoints stopped')
-        self._publish_state(now)
-        self._publish_hover()
-
-    def _publish_hover(self) -> None:
-        u = self.link.hover_thrust_seen
-        if u is None:
-            return
-        thrust_n = self.link.thrust_model.to_newton(u)
-        if self._hover_sent is None or abs(thrust_n - self._hover_sent) > 0.005 * thrust_n:
-            if self._hover_sent is None:
-                self.get_logger().info(
-                    f'the autopilot hovers at thrust {u:.3f} ({thrust_n:.2f} N in the '
-                    f'model; configured {self.link.thrust_model.hover_thrust:.3f})')
-            self._hover_sent = thrust_n
-            self._hover_pub.publish(Float64(data=float(thrust_n)))
-
-    def _imu_msg(self, sample, stamp_s: float) -> Imu:
-        msg = Imu()
-        msg.header.stamp = sec_to_stamp(stamp_s)
-        msg.header.frame_id = 'base_link'
-        msg.orientation = array_to_quaternion(sample.q_enu_flu)
-        msg.angular_velocity = array_to_vector3(sample.omega_flu)
-        msg.linear_acceleration_covariance[0] = -1.0
-        return msg
-
-    def _publish_state(self, now: float, force: bool = False) -> None:
-        st = self.link.status()
-        auth = self.authority
-        key = (st.link_alive, st.autopilot, st.armed, st.mode, st.watchdog,
-               json.dumps(self.command, sort_keys=True), auth.flying, auth.intent, auth.want,
-               auth.reason)
-        if not force and key == self._last_state_key and now < self._next_state_s:
-            return
-        self._last_state_key = key
-        self._next_state_s = now + 1.0
-        body = {'link_alive': st.link_alive, 'autopilot': st.autopilot,
-                'target_system': st.target_system, 'armed': st.armed, 'mode': st.mode,
-                'offboard': st.offboard, 'watchdog': st.watchdog, 'command': self.command,
-                'flying': auth.flying.value, 'offboard_intent': auth.intent,
-                'wants': auth.want.value, 'rule': auth.reason,
-                'counters': dict(st.counters, bad_commands=self.bad_commands,
-                                 offboard_requests=auth.offboard_requests,
-                                 hold_requests=auth.hold_requests)}
-        self._state_pub.publish(String(data=json.dumps(body, sort_keys=True)))
-
-    def _start_exchange(self, exchange: '_Exchange', response: SetBool.Response
-                        ) -> SetBool.Response:
-        """Begin ``exchange`` unless the link is down or another one is pending; answer."""
-        if not self.link.link_alive:
-            response.success, response.message = False, 'autopilot link down'
-        elif self._exchange is not None:
-            response.success = False
-            response.message = f'busy: {self._exchange.label} is still pending'
+    def on_link_change(self, alive: bool) -> None:
+        """Log the autopilot found or the link lost."""
+        if alive:
+            self.get_logger().info(
+                f'autopilot {self.link.autopilot} system {self.link.target_system} '
+                f'found, mode {self.link.mode}')
         else:
-            self._exchange = exchange
-            self._set_command(exchange.label, 'pending', 'requested')
-            response.success, response.message = True, f'requested {exchange.label}'
-            self._advance_exchange(time.monotonic())
-        return response
+            self.get_logger().error('autopilot link lost: no heartbeat for '
+                                    f'{self._config.link_timeout_s} s, setpoints stopped')
 
-    def _set_command(self, label: str, state: str, result: str) -> None:
-        self.command = {'label': label, 'state': state, 'result': result}
-        self._publish_state(time.monotonic(), force=True)
-
-    def _advance_exchange(self, now: float) -> None:
-        """One step of the pending exchange: wait for the stream, send, wait for the ACK."""
-        ex = self._exchange
-        if ex is None:
-            return
-        if not ex.sent:
-            if not self.link.link_alive:
-                self._finish_exchange(False, 'autopilot link down')
-                return
-            if ex.offboard and ex.enable and not self.link.offboard_ready(now):
-                # the intent is taken once PX4 would accept OFFBOARD at once: the
-                # controller's first command must not wait for the 1 s pre-stream
-                if now > ex.stream_deadline_s:
-                    self._finish_exchange(False, 'setpoint stream not established, '
-                                          'offboard intent not taken')
-                return
-            ex.sent = True
-            ex.ack_deadline_s = now + self._ack_wait_s()
-            if not ex.offboard:
-                ex.ticket = self.link.request_arm(ex.enable, now)
-                return
-            # fcu/offboard is the intent: the hold flies until the controller commands
-            ex.ticket = self.authority.set_intent(ex.enable, now)
-            self._log_events()
-            if ex.ticket is None:
-                self._finish_exchange(True, self._intent_text())
-            return
-        if ex.ticket.done:
-            ok = ex.ticket.accepted
-            if ex.offboard and ex.enable and not ok:
-                self.authority.drop_intent(f'{ex.ticket.label} refused')
-                self._log_events()
-            text = f'{ex.ticket.label}: {ex.ticket.result_text}'
-            self._finish_exchange(ok, f'{self._intent_text()} ({text})' if ex.offboard and ok
-                                  else text)
-        elif now > ex.ack_deadline_s:
-            if ex.offboard and ex.enable:
-                self.authority.drop_intent(f'{ex.ticket.label}: no COMMAND_ACK')
-                self._log_events()
-            self._finish_exchange(False, f'{ex.ticket.label}: no COMMAND_ACK')
-
-    def _intent_text(self) -> str:
-        """Return what the offboard intent means now, for the exchange's result."""
-        auth = self.authority
-        if not auth.intent:
-            return f'offboard intent withdrawn; {self.link.mode} flies'
-        if auth.flying is Flying.OFFBOARD:
-            return f'offboard intent taken; {self.link.mode}: the controller commands'
-        return (f'offboard intent taken; {self.link.mode} flies until the controller '
-                'commands')
-
-    def _ack_wait_s(self) -> float:
-        cfg = self._config
-        return cfg.ack_timeout_s * (cfg.command_retries + 1) + 0.1
-
-    def _finish_exchange(self, ok: bool, result: str) -> None:
-        label = self._exchange.label
-        self._exchange = None
-        self._set_command(label, 'accepted' if ok else 'failed', result)
-        log = self.get_logger().info if ok else self.get_logger().warning
-        log(f'fcu/{label}: {result}')
-
-    def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
-        arm = bool(request.data)
-        return self._start_exchange(_Exchange('arm' if arm else 'disarm', False, arm), response)
-
-    def _on_offboard(self, request: SetBool.Request, response: SetBool.Response):
-        enable = bool(request.data)
-        exchange = _Exchange('offboard' if enable else 'offboard off', True, enable,
-                             stream_deadline_s=time.monotonic() + PX4_PRESTREAM_S + 0.5)
-        return self._start_exchange(exchange, response)
-
-    # -------------------------------------------------------------- shutdown
     def close_link(self) -> None:
         """Send the last words over MAVLink (hover setpoint, hold request) and close it."""
-        if self._closed:
-            return
-        self._closed = True
-        self.link.send_last_words(time.monotonic())
-        self.link.close()
-
-    def destroy_node(self) -> None:
-        """Close the MAVLink link, then destroy the node."""
-        self.close_link()
-        super().destroy_node()
+        super().close_link()
 
 
 def main(args: Optional[Sequence[str]] = None) -> int:

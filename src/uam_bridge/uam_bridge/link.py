@@ -27,33 +27,27 @@ Frames: the force command comes in ENU (W), the attitude setpoint is built in EN
 attitude samples go out in ENU/FLU.
 """
 
-from dataclasses import dataclass, field
-import enum
+from dataclasses import dataclass
 import math
-from typing import Dict, List, Optional, Tuple
+from typing import List, Optional, Tuple
 
 import numpy as np
 
+from uam_common.fcu.frames import frd_to_flu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
+from uam_common.fcu.session import (AttitudeSample, CommandTicket, HoverLearner,  # noqa: F401
+                                    LinkStatus, PX4_PRESTREAM_S, SetpointStream, STREAM_GAP_S,
+                                    Watchdog, WatchdogState)
 from uam_common.geometry import quat_to_rot
 from uam_common.settings import setting, validate
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 
 from .errors import BridgeConfigError
-from .frames import frd_to_flu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from .mav import (ATTITUDE_THRUST_TYPE_MASK, custom_mode_of, FAILSAFE_CHOICES, FAILSAFE_MODES,
-                  MAV_AUTOPILOT_TO_NAME, MAV_RESULT_NAMES, mavlink, mode_name, OFFBOARD_MODE,
+                  MAV_AUTOPILOT_TO_NAME, mavlink, mode_name, OFFBOARD_MODE,
                   open_connection, PacketReader, set_mode_params, signing_key_bytes)
 
 AUTOPILOT_CHOICES = ('auto', 'px4', 'ardupilot')
-# PX4 needs the setpoint stream above 2 Hz for about 1 s before it accepts OFFBOARD;
-# the bridge waits 0.2 s longer so that link latency and jitter cannot make it early.
-PX4_PRESTREAM_S = 1.2
-# Longest gap between two setpoints that still counts as one continuous stream.
-STREAM_GAP_S = 0.5
-
-HOVER_SEEN_GAIN = 0.05   # low-pass of ATTITUDE_TARGET.thrust per message (~0.2 s at 100 Hz)
-HOVER_LEARN_HOLDOFF_S = 2.0   # no learning this long after an offboard request
 # An accepted DO_SET_MODE is the mode from its COMMAND_ACK on; a heartbeat still showing the
 # mode before it (sent before the switch, read after the ACK) is not taken for this long.
 MODE_SETTLE_S = 0.5
@@ -152,91 +146,6 @@ class LinkConfig:
                 f' = {self.command_timeout_s}')
 
 
-class WatchdogState(enum.Enum):
-    """Freshness of the force command stream."""
-
-    NO_COMMAND = 'no_command'  # none received yet: hover setpoint, no failsafe
-    ACTIVE = 'active'          # fresh command: it is sent
-    STALE = 'stale'            # older than command_timeout_s: level hover setpoint
-    FAILSAFE = 'failsafe'      # older than failsafe_timeout_s: hold mode requested
-
-
-class Watchdog:
-    """Command watchdog; a pure state machine over the times it is given.
-
-    ``update(now_s)`` returns ``(state, entered_failsafe)`` where ``entered_failsafe`` is True
-    exactly once per loss of the command stream.
-    """
-
-    def __init__(self, command_timeout_s: float, failsafe_timeout_s: float) -> None:
-        self.command_timeout_s = command_timeout_s
-        self.failsafe_timeout_s = failsafe_timeout_s
-        self.last_command_s: Optional[float] = None
-        self.state = WatchdogState.NO_COMMAND
-
-    def command(self, now_s: float) -> None:
-        """Record a force command received at ``now_s``."""
-        self.last_command_s = now_s
-        self.state = WatchdogState.ACTIVE
-
-    def update(self, now_s: float) -> Tuple[WatchdogState, bool]:
-        """Advance to ``now_s``; return the state and whether FAILSAFE was just entered."""
-        if self.last_command_s is None:
-            return self.state, False
-        age = now_s - self.last_command_s
-        if age >= self.failsafe_timeout_s:
-            new = WatchdogState.FAILSAFE
-        elif age >= self.command_timeout_s:
-            new = WatchdogState.STALE
-        else:
-            new = WatchdogState.ACTIVE
-        entered = new is WatchdogState.FAILSAFE and self.state is not WatchdogState.FAILSAFE
-        self.state = new
-        return new, entered
-
-
-@dataclass
-class CommandTicket:
-    """An outstanding COMMAND_LONG; ``result`` is set by its COMMAND_ACK or by a timeout.
-
-    ``result`` is the MAV_RESULT number (``None`` while pending, ``-1`` for no answer) and
-    ``result_text`` its name ('ACCEPTED', 'DENIED', ..., 'TIMEOUT').
-    """
-
-    command: int
-    params: Tuple[float, ...]
-    label: str
-    sent_s: float
-    attempts: int = 1
-    result: Optional[int] = None
-    result_text: str = ''
-    mode: str = ''          # MAV_CMD_DO_SET_MODE: the mode it asks for
-
-    @property
-    def done(self) -> bool:
-        """Return True once answered or timed out."""
-        return self.result is not None
-
-    @property
-    def accepted(self) -> bool:
-        """Return True when the autopilot answered MAV_RESULT_ACCEPTED."""
-        return self.result == mavlink.MAV_RESULT_ACCEPTED
-
-
-@dataclass
-class AttitudeSample:
-    """One ATTITUDE_QUATERNION converted to ENU/FLU.
-
-    ``q_enu_flu`` (w, x, y, z) body attitude in ENU, ``omega_flu`` angular velocity in FLU
-    (rad/s), ``rx_s`` the caller's time of receipt, ``time_boot_ms`` the autopilot's stamp.
-    """
-
-    q_enu_flu: np.ndarray
-    omega_flu: np.ndarray
-    rx_s: float
-    time_boot_ms: int
-
-
 @dataclass
 class TxCounters:
     """Transmit counters of the bridge link."""
@@ -247,20 +156,6 @@ class TxCounters:
     commands: int = 0
     interval_requests: int = 0
     errors: int = 0
-
-
-@dataclass
-class LinkStatus:
-    """Snapshot of the session for ``fcu/state``."""
-
-    link_alive: bool
-    autopilot: str
-    target_system: int
-    armed: bool
-    mode: str
-    offboard: bool
-    watchdog: str
-    counters: Dict[str, int] = field(default_factory=dict)
 
 
 class BridgeLink:
@@ -308,17 +203,15 @@ class BridgeLink:
         self._next_interval_request_s = -math.inf
         self._attitude_seen = False
         # the hover thrust the autopilot flies with in its own modes (ATTITUDE_TARGET)
-        self.hover_thrust_seen: Optional[float] = None
-        self._offboard_requested_s = -math.inf
+        self._hover = HoverLearner()
         # the last DO_SET_MODE sent (its ticket: mode, time, outcome), for the hold rule
         self.mode_request: Optional[CommandTicket] = None
         self._mode_set_s = -math.inf        # when a DO_SET_MODE was ACCEPTED ...
         self._mode_before: Optional[int] = None   # ... and the custom mode before it
         self._link_alive = False
         self._tickets: List[CommandTicket] = []
-        self._last_setpoint_tx_s = -math.inf
+        self._stream = SetpointStream()
         self._last_spin_s = math.inf          # no spin yet: the first spin interval is 0
-        self._stream_start_s: Optional[float] = None
         self._cmd_q_ned: Optional[np.ndarray] = None
         self._cmd_u = 0.0
         self._yaw_ref_rad = float(config.yaw_ref_rad)
@@ -353,11 +246,14 @@ class BridgeLink:
         """Return the pymavlink connection, for tests and diagnostics."""
         return self._conn
 
+    @property
+    def hover_thrust_seen(self) -> Optional[float]:
+        """Return the thrust the autopilot hovers with in its own modes (None: not seen)."""
+        return self._hover.value
+
     def stream_duration_s(self, now_s: float) -> float:
         """Return for how long the setpoint stream has run without a gap > 0.5 s, s."""
-        if self._stream_start_s is None or now_s - self._last_setpoint_tx_s > STREAM_GAP_S:
-            return 0.0
-        return now_s - self._stream_start_s
+        return self._stream.duration_s(now_s)
 
     def offboard_ready(self, now_s: float) -> bool:
         """Return True when the offboard mode may be requested now (PX4: 1 s of stream)."""
@@ -441,7 +337,7 @@ class BridgeLink:
         if enable:
             # from here on ATTITUDE_TARGET may echo our own setpoints (the heartbeat that
             # shows the new mode can be a second late): stop learning the hover thrust
-            self._offboard_requested_s = now_s
+            self._hover.offboard_requested(now_s)
         return self.request_mode(self.offboard_mode if enable else self.failsafe_mode_name,
                                  now_s)
 
@@ -488,7 +384,7 @@ class BridgeLink:
         # 20 ms period to 22 ms with 2 ms spins and to 25 ms with the node's 5 ms timer.
         spin_dt = min(max(0.0, now_s - self._last_spin_s), 1.0 / self.config.setpoint_rate_hz)
         self._last_spin_s = now_s
-        if now_s - self._last_setpoint_tx_s + 0.5 * spin_dt >= 1.0 / self.config.setpoint_rate_hz:
+        if now_s - self._stream.last_s + 0.5 * spin_dt >= 1.0 / self.config.setpoint_rate_hz:
             if state is WatchdogState.ACTIVE and self._cmd_q_ned is not None:
                 self._send_setpoint(self._cmd_q_ned, self._cmd_u, now_s)
             else:
@@ -561,20 +457,14 @@ class BridgeLink:
             # the calibration the level hover setpoint takes over with. Not in offboard, nor
             # from an offboard request until a heartbeat 2 s later shows another mode (its
             # echo of our setpoints); a disarmed autopilot reports 0 thrust.
-            own = not self.in_offboard and now_s - self._offboard_requested_s > \
-                HOVER_LEARN_HOLDOFF_S
-            if own and math.isfinite(u) and 0.02 < u < 1.0:
-                h = self.hover_thrust_seen
-                self.hover_thrust_seen = u if h is None else h + HOVER_SEEN_GAIN * (u - h)
+            self._hover.observe(u, self.in_offboard, now_s)
         elif kind == 'COMMAND_ACK':
             for ticket in self._tickets:
                 if ticket.command == msg.command and not ticket.done:
                     if msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
                         ticket.sent_s = now_s
                         break
-                    ticket.result = int(msg.result)
-                    ticket.result_text = MAV_RESULT_NAMES.get(ticket.result,
-                                                              f'RESULT_{ticket.result}')
+                    ticket.answer(int(msg.result))
                     if ticket.mode and ticket.accepted and self.autopilot:
                         self._mode_accepted(ticket.mode, now_s)
                     break
@@ -616,9 +506,7 @@ class BridgeLink:
             self.tx.errors += 1
             return
         self.tx.setpoints += 1
-        if now_s - self._last_setpoint_tx_s > STREAM_GAP_S or self._stream_start_s is None:
-            self._stream_start_s = now_s
-        self._last_setpoint_tx_s = now_s
+        self._stream.sent(now_s)
 
     def _send_heartbeat(self) -> None:
         try:

@@ -20,6 +20,8 @@ from typing import Callable, Dict, List, Optional, Tuple
 os.environ.setdefault('MAVLINK20', '1')
 from pymavlink import mavutil  # noqa: E402  (MAVLINK20 must be set before the import)
 
+from uam_common.fcu.px4 import PX4_MODES as _PX4_MODES  # noqa: E402,I100
+
 if getattr(mavutil.mavlink, 'WIRE_PROTOCOL_VERSION', '1.0') != '2.0':
     os.environ['MAVLINK20'] = '1'
     mavutil.set_dialect('ardupilotmega')
@@ -28,16 +30,8 @@ mavlink = mavutil.mavlink
 
 AUTOPILOTS = ('px4', 'ardupilot')
 
-# PX4 (main mode, sub mode) by name; px4_custom_mode.h.
-PX4_MODES: Dict[str, Tuple[int, int]] = {
-    'MANUAL': (1, 0),
-    'ALTCTL': (2, 0),
-    'POSCTL': (3, 0),
-    'AUTO.LOITER': (4, 3),
-    'AUTO.LAND': (4, 6),
-    'OFFBOARD': (6, 0),
-    'STABILIZED': (7, 0),
-}
+# PX4 (main mode, sub mode) by name: uam_common.fcu.px4 (shared with the uXRCE-DDS bridge).
+PX4_MODES: Dict[str, Tuple[int, int]] = _PX4_MODES
 # ArduCopter custom mode numbers by name.
 ARDUCOPTER_MODES: Dict[str, int] = {
     'STABILIZE': 0,

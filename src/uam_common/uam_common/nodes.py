@@ -10,7 +10,8 @@ bridge to another drone stack, is one entry here.
 - ``package`` / ``executable``: what ``ros2 run <package> <executable>`` starts;
 - ``vehicle``: deployed on the vehicle (the onboard process, the vehicle launch file) rather
   than on the bench (the simulator);
-- ``stack``: for a bridge to the autopilot, the drone stack it speaks (``mavlink``, ...);
+- ``stack``: for a bridge to the autopilot, the drone stack it speaks (``mavlink``, ``px4``
+  (PX4 uXRCE-DDS), ``mavros``);
   a graph runs the vehicle nodes with exactly one bridge, the one of its stack.
 
 The parameters file of a node is ``config/<name>.yaml`` of its package, beside the vehicle
@@ -53,6 +54,8 @@ NODE_REGISTRY: Tuple[NodeEntry, ...] = (
     NodeEntry('hybrid_controller', 'uam_control', 'hybrid_controller', vehicle=True),
     NodeEntry('mavlink_bridge', 'uam_bridge', 'mavlink_bridge', vehicle=True,
               stack='mavlink'),
+    NodeEntry('px4_bridge', 'uam_px4', 'px4_bridge', vehicle=True, stack='px4'),
+    NodeEntry('mavros_bridge', 'uam_mavros', 'mavros_bridge', vehicle=True, stack='mavros'),
 )
 
 

@@ -1,0 +1,40 @@
+"""The ``fcu/state`` JSON of every bridge (pure): the same keys whatever the drone stack.
+
+Keys: ``link_alive``, ``autopilot``, ``target_system``, ``armed``, ``mode``, ``offboard``,
+``watchdog``, ``command`` (the last ``fcu/arm`` / ``fcu/offboard`` exchange, null before the
+first), ``flying``, ``offboard_intent``, ``wants``, ``rule`` and ``counters`` (the session's,
+plus ``bad_commands``, ``offboard_requests``, ``hold_requests``).
+"""
+
+import json
+from typing import Any, Dict, Optional
+
+from uam_common.fcu.authority import FlightAuthority
+from uam_common.fcu.session import LinkStatus
+
+
+def state_key(st: LinkStatus, command: Optional[Dict[str, str]],
+              auth: FlightAuthority) -> tuple:
+    """Return what, when it changes, makes the shell publish ``fcu/state`` at once."""
+    return (st.link_alive, st.autopilot, st.armed, st.mode, st.watchdog,
+            json.dumps(command, sort_keys=True), auth.flying, auth.intent, auth.want,
+            auth.reason)
+
+
+def state_body(st: LinkStatus, command: Optional[Dict[str, str]], auth: FlightAuthority,
+               bad_commands: int) -> Dict[str, Any]:
+    """Return the ``fcu/state`` object (module docstring)."""
+    return {'link_alive': st.link_alive, 'autopilot': st.autopilot,
+            'target_system': st.target_system, 'armed': st.armed, 'mode': st.mode,
+            'offboard': st.offboard, 'watchdog': st.watchdog, 'command': command,
+            'flying': auth.flying.value, 'offboard_intent': auth.intent,
+            'wants': auth.want.value, 'rule': auth.reason,
+            'counters': dict(st.counters, bad_commands=bad_commands,
+                             offboard_requests=auth.offboard_requests,
+                             hold_requests=auth.hold_requests)}
+
+
+def state_text(st: LinkStatus, command: Optional[Dict[str, str]], auth: FlightAuthority,
+               bad_commands: int) -> str:
+    """Return the ``fcu/state`` JSON text (keys sorted)."""
+    return json.dumps(state_body(st, command, auth, bad_commands), sort_keys=True)

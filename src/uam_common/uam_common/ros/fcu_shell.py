@@ -1,0 +1,211 @@
+"""The ROS shell every bridge to an autopilot shares: one vehicle-side contract, any stack.
+
+``mavlink_bridge``, ``px4_bridge`` and ``mavros_bridge`` are subclasses of it.
+
+``FcuBridgeNode`` subclasses ``rclpy.node.Node``; a front-end declares its parameters, builds
+its session (a ``uam_common.fcu.session.FcuSession``: the protocol adapter) and calls
+:meth:`FcuBridgeNode.start_shell`, which gives it (docs/bridge.md):
+
+- subscriptions ``cmd/force`` (geometry_msgs/Vector3Stamped, RELIABLE; non-finite vectors
+  counted in ``bad_commands`` and dropped) and ``controller/mode`` (LATCHED: the hold rule);
+- publishers ``imu`` (sensor_msgs/Imu, RELIABLE; the stamp from :meth:`imu_stamp_s`, the
+  front-end's mapping of the autopilot's sample time onto the ROS clock), ``fcu/state``
+  (LATCHED JSON, ``uam_common.fcu.state``: on every change and at 1 Hz) and
+  ``fcu/hover_thrust`` (LATCHED, N: the learnt hover thrust, when it moves by 0.5 %);
+- services ``fcu/arm`` and ``fcu/offboard`` (std_srvs/SetBool) answering at once, the
+  exchange advanced by the timer (``uam_common.fcu.exchange``);
+- the timer at ``spin_rate_hz``: the exchange, ``session.spin``, the hold rule, ``imu``,
+  ``fcu/state``, ``fcu/hover_thrust``;
+- ``/diagnostics`` (``NodeDiagnostics``) and, on shutdown, the session's last words.
+"""
+
+import math
+import time
+from typing import Callable, Dict, Optional
+
+from geometry_msgs.msg import Vector3Stamped
+from rclpy.node import Node
+from sensor_msgs.msg import Imu
+from std_msgs.msg import Float64, String
+from std_srvs.srv import SetBool
+
+from uam_common.fcu.authority import FlightAuthority, Flying
+from uam_common.fcu.exchange import arm_exchange, Exchange, ExchangeRunner, offboard_exchange
+from uam_common.fcu.session import AttitudeSample, FcuSession
+from uam_common.fcu.state import state_key, state_text
+from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
+                                        sec_to_stamp, vector3_to_array)
+from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.ros.qos import LATCHED, RELIABLE
+
+
+class FcuBridgeNode(Node):
+    """Base of the bridge nodes (module docstring); subclasses call :meth:`start_shell`."""
+
+    session: FcuSession
+
+    def start_shell(self, session: FcuSession, resume_offboard: bool, spin_rate_hz: float,
+                    drops: Callable[[], Dict[str, int]], no_answer: str = 'no answer') -> None:
+        """Create the shared topics, services and timer over ``session``.
+
+        Args:
+            session: the front-end's session (its protocol adapter).
+            resume_offboard: keep the offboard intent through a hand-over.
+            spin_rate_hz: the timer's rate, Hz.
+            drops: the front-end's drop counters for ``/diagnostics`` (``bad_command`` is
+                added here).
+            no_answer: the result text of an unanswered command.
+        """
+        self.session = session
+        self.bad_commands = 0
+        self._closed = False
+        self._last_state_key: Optional[tuple] = None
+        self._next_state_s = -math.inf
+        self.diagnostics = NodeDiagnostics(
+            self, lambda: dict({'bad_command': self.bad_commands}, **drops()), 'cmd/force')
+        self._imu_pub = self.create_publisher(Imu, 'imu', RELIABLE)
+        self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
+        self._hover_pub = self.create_publisher(Float64, 'fcu/hover_thrust', LATCHED)
+        self._hover_sent: Optional[float] = None
+        self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
+        self.authority = FlightAuthority(session, resume_offboard)
+        self.exchanges = ExchangeRunner(
+            session, self.authority,
+            on_command=lambda: self._publish_state(time.monotonic(), force=True),
+            on_finish=self._log_finish, on_events=self._log_events, no_answer=no_answer)
+        self.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
+        self.create_service(SetBool, 'fcu/arm', self._on_arm)
+        self.create_service(SetBool, 'fcu/offboard', self._on_offboard)
+        self._timer = self.create_timer(1.0 / spin_rate_hz, self._tick)
+
+    @property
+    def command(self) -> Optional[Dict[str, str]]:
+        """Return the last exchange's outcome (``fcu/state`` ``command``)."""
+        return self.exchanges.command
+
+    # ------------------------------------------------------- front-end hooks
+    def imu_stamp_s(self, sample: AttitudeSample, now: float) -> float:
+        """Return the ROS time of ``sample`` (default: when it was received), s."""
+        return self.get_clock().now().nanoseconds * 1e-9 - (now - sample.rx_s)
+
+    def before_spin(self, now: float) -> None:
+        """Hand the session what it needs before its spin (default: nothing)."""
+
+    def on_link_change(self, alive: bool) -> None:
+        """Log a change of the link (front-ends name their autopilot)."""
+        if alive:
+            self.get_logger().info(f'autopilot {self.session.autopilot} system '
+                                   f'{self.session.target_system} found, mode '
+                                   f'{self.session.mode}')
+        else:
+            self.get_logger().error('autopilot link lost: setpoints stopped')
+
+    # ------------------------------------------------------------- callbacks
+    def _on_force(self, msg: Vector3Stamped) -> None:
+        self.diagnostics.input('cmd/force', msg.header.stamp)
+        f = vector3_to_array(msg.vector)
+        if not all_finite(f):
+            self.bad_commands += 1
+            self.get_logger().warning(
+                f'cmd/force not finite, dropped ({self.bad_commands} so far)',
+                throttle_duration_sec=1.0)
+            return
+        now = time.monotonic()
+        if not self.session.submit_force(f, now) and not self.session.link_alive:
+            self.get_logger().warning('cmd/force while the autopilot link is down: not sent',
+                                      throttle_duration_sec=2.0)
+        elif self.authority.want is not Flying.OFFBOARD:
+            self.authority.step(now)   # the first command: offboard at once, not next tick
+            self._log_events()
+
+    def _on_mode(self, msg: String) -> None:
+        """Take the controller's mode: the hold rule may switch at once (HANDOVER, DONE)."""
+        self.authority.on_controller_mode(msg.data, time.monotonic())
+        self._log_events()
+
+    def _log_events(self) -> None:
+        for text in self.authority.take_events():
+            if 'handed over' in text or 'by itself' in text or 'ended' in text:
+                self.get_logger().warning(text)
+            else:
+                self.get_logger().info(text)
+
+    def _log_finish(self, ok: bool, text: str) -> None:
+        (self.get_logger().info if ok else self.get_logger().warning)(text)
+
+    def _tick(self) -> None:
+        now = time.monotonic()
+        self.exchanges.advance(now)
+        was_alive = self.session.link_alive
+        self.before_spin(now)
+        samples = self.session.spin(now)
+        self.authority.step(now)
+        self._log_events()
+        for sample in samples:
+            self._imu_pub.publish(self._imu_msg(sample, self.imu_stamp_s(sample, now)))
+            self.diagnostics.output('imu')
+        if self.session.link_alive != was_alive:
+            self.on_link_change(self.session.link_alive)
+        self._publish_state(now)
+        self._publish_hover()
+
+    def _publish_hover(self) -> None:
+        u = self.session.hover_thrust_seen
+        if u is None:
+            return
+        model = self.session.thrust_model
+        thrust_n = model.to_newton(u)
+        if self._hover_sent is None or abs(thrust_n - self._hover_sent) > 0.005 * thrust_n:
+            if self._hover_sent is None:
+                self.get_logger().info(
+                    f'the autopilot hovers at thrust {u:.3f} ({thrust_n:.2f} N in the '
+                    f'model; configured {model.hover_thrust:.3f})')
+            self._hover_sent = thrust_n
+            self._hover_pub.publish(Float64(data=float(thrust_n)))
+
+    @staticmethod
+    def _imu_msg(sample: AttitudeSample, stamp_s: float) -> Imu:
+        msg = Imu()
+        msg.header.stamp = sec_to_stamp(stamp_s)
+        msg.header.frame_id = 'base_link'
+        msg.orientation = array_to_quaternion(sample.q_enu_flu)
+        msg.angular_velocity = array_to_vector3(sample.omega_flu)
+        msg.linear_acceleration_covariance[0] = -1.0
+        if not sample.omega_known:
+            msg.angular_velocity_covariance[0] = -1.0
+        return msg
+
+    def _publish_state(self, now: float, force: bool = False) -> None:
+        st = self.session.status()
+        key = state_key(st, self.exchanges.command, self.authority)
+        if not force and key == self._last_state_key and now < self._next_state_s:
+            return
+        self._last_state_key = key
+        self._next_state_s = now + 1.0
+        self._state_pub.publish(String(data=state_text(st, self.exchanges.command,
+                                                       self.authority, self.bad_commands)))
+
+    def _start(self, exchange: Exchange, response: SetBool.Response) -> SetBool.Response:
+        response.success, response.message = self.exchanges.start(exchange, time.monotonic())
+        return response
+
+    def _on_arm(self, request: SetBool.Request, response: SetBool.Response):
+        return self._start(arm_exchange(bool(request.data)), response)
+
+    def _on_offboard(self, request: SetBool.Request, response: SetBool.Response):
+        return self._start(offboard_exchange(bool(request.data), time.monotonic()), response)
+
+    # -------------------------------------------------------------- shutdown
+    def close_link(self) -> None:
+        """Send the session's last words (hover setpoint, hold request) and close it."""
+        if self._closed:
+            return
+        self._closed = True
+        self.session.send_last_words(time.monotonic())
+        self.session.close()
+
+    def destroy_node(self) -> None:
+        """Close the session, then destroy the node."""
+        if getattr(self, 'session', None) is not None:
+            self.close_link()
+        super().destroy_node()
