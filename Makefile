@@ -6,7 +6,8 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-PKGS := src/uam_common src/uam_perception src/uam_control src/uam_bridge src/uam_bag src/uam_sim
+PKGS := src/uam_common src/uam_perception src/uam_control src/uam_bridge src/uam_px4 src/uam_mavros \
+        src/uam_bag src/uam_sim
 PKG_FILES := $(foreach p,$(PKGS),$(p)/setup.py $(p)/setup.cfg $(p)/package.xml)
 INTERFACE_FILES := $(wildcard interfaces/*/package.xml interfaces/*/CMakeLists.txt \
                    interfaces/*/msg/*.msg interfaces/*/srv/*.srv)

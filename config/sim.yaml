@@ -11,6 +11,9 @@
     actuation: 'force'               # force (cmd/force) | mavlink (simulated autopilot)
     mavlink_url: 'udpout:127.0.0.1:14540'   # the bridge listens with udpin on this port
     autopilot_flavour: 'px4'         # px4 | ardupilot
+    autopilot_frontend: 'mavlink'    # mavlink (mavlink_url) | px4 (uXRCE-DDS stand-in) | mavros (MAVROS stand-in)
+    fmu_namespace: ''                # px4 front-end: '' -> /fmu/..., '/px4_1' -> /px4_1/fmu/...
+    mavros_prefix: '/mavros'         # mavros front-end: prefix of its topics and services
     hover_thrust: 0.5                # must match mavlink_bridge's thrust model
     thrust_model: 'quadratic'
     # mavlink: the autopilot's own position/velocity estimate its hold modes fly on

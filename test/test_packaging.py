@@ -26,12 +26,15 @@ import pytest
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
 SRC = REPO_ROOT / 'src'
-PACKAGES = ('uam_common', 'uam_perception', 'uam_control', 'uam_bridge', 'uam_bag', 'uam_sim')
+PACKAGES = ('uam_common', 'uam_perception', 'uam_control', 'uam_bridge', 'uam_px4', 'uam_mavros',
+            'uam_bag', 'uam_sim')
 # The node executables of the design (DESIGN.md section 9); the parsed entry points must hold them.
 REQUIRED_NODES = {
     'uam_perception': {'tag_detector', 'image_moments'},
     'uam_control': {'disturbance_observer', 'hybrid_controller'},
     'uam_bridge': {'mavlink_bridge'},
+    'uam_px4': {'px4_bridge'},
+    'uam_mavros': {'mavros_bridge'},
     'uam_sim': {'sim'},
 }
 COLCON_TIMEOUT_S = 180.0

@@ -102,7 +102,7 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from uam_common.geometry import quat_to_rot
-from uam_common.nodes import graph_entries, node_entry
+from uam_common.nodes import DEFAULT_STACK, graph_entries, node_entry, stacks
 import yaml
 
 
@@ -446,6 +446,10 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--actuation', choices=('mavlink', 'force'), default='mavlink',
                     help='mavlink: through the bridge and the sim autopilot (default); '
                     'force: the sim takes cmd/force directly')
+    ap.add_argument('--stack', choices=stacks(), default=DEFAULT_STACK,
+                    help='the drone stack between the bridge and the sim autopilot: mavlink '
+                    '(mavlink_bridge, default), px4 (px4_bridge over the PX4 uXRCE-DDS '
+                    'stand-in), mavros (mavros_bridge over the MAVROS stand-in)')
     ap.add_argument('--seed', type=int, default=None)
     ap.add_argument('--disturbance', default='',
                     help='none | time_varying | constant | random | white (default: the scenario)')
@@ -824,6 +828,9 @@ def _parse_faults(args, options, nodes: Sequence[str]) -> List[FaultSpec]:
     if any(f.kind == 'link' for f in specs) and options.actuation != 'mavlink':
         raise FaultError('--fault link:...: needs --actuation mavlink (there is no MAVLink '
                          'link with --actuation force)')
+    if any(f.kind == 'link' for f in specs) and options.stack != 'mavlink':
+        raise FaultError(f'--fault link:...: needs --stack mavlink (the relay is a UDP one; '
+                         f'--stack {options.stack} speaks DDS)')
     if args.busy < 0 or args.busy > 64:
         raise ValueError(f'--busy {args.busy} must be in [0, 64]')
     return specs
@@ -916,7 +923,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         overrides = parse_set(args.set)
         sim_port, bridge_port = _relay_options(args, overrides)
         options = GraphOptions(
-            actuation=args.actuation, mavlink_port=sim_port, seed=args.seed,
+            actuation=args.actuation, stack=args.stack, mavlink_port=sim_port, seed=args.seed,
             disturbance=args.disturbance, camera_rate_hz=args.camera_rate_hz,
             camera_delay_frames=args.camera_delay_frames, ideal_plant=args.ideal_plant,
             force_sensor=args.force_sensor, overrides=overrides)
@@ -1007,7 +1014,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
                 argv = [str(bin_dir / ONBOARD), '--components', ','.join(vehicle),
                         '--params-dir', str(params_dir)]
             else:
-                argv = [str(bin_dir / EXECUTABLES[name]), '--ros-args',
+                argv = [str(bin_dir / node_entry(name).executable), '--ros-args',
                         *params_file_args(paths, name)]
             sup.start(name, argv, vehicle_env if name in sup.vehicle else env)
         watch = _Watch(domain, FaultReport() if record else None, scn.plant.surface.normal_w,

@@ -17,7 +17,8 @@ import tempfile
 from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
-from uam_common.nodes import config_packages, node_names
+from uam_common.nodes import (config_packages, DEFAULT_STACK, graph_entries, node_names,
+                              NODE_REGISTRY, stacks)
 from uam_common.settings import find_node_parameters, node_section
 from uam_common.share import data_dirs
 from uam_common.thrust_model import ThrustModel
@@ -170,6 +171,8 @@ class GraphOptions:
 
     Attributes:
         actuation: ``mavlink`` (through the bridge, the default) or ``force``.
+        stack: the drone stack between the bridge and the sim autopilot: ``mavlink`` (the
+            default), ``px4`` (PX4 uXRCE-DDS) or ``mavros`` (``uam_common.nodes``).
         mavlink_port: UDP port on 127.0.0.1 between the sim autopilot and the bridge.
         seed: seed of the run (None = the scenario's).
         disturbance: disturbance kind override ('' = the scenario's).
@@ -182,6 +185,7 @@ class GraphOptions:
     """
 
     actuation: str = 'mavlink'
+    stack: str = DEFAULT_STACK
     mavlink_port: int = 14540
     seed: Optional[int] = None
     disturbance: str = ''
@@ -195,6 +199,8 @@ class GraphOptions:
         if self.actuation not in ACTUATIONS:
             raise ScenarioParamsError(f'actuation = {self.actuation!r} must be one of '
                                       f'{ACTUATIONS}')
+        if self.stack not in stacks():
+            raise ScenarioParamsError(f'stack = {self.stack!r} must be one of {stacks()}')
         if not 1 <= int(self.mavlink_port) <= 65535:
             raise ScenarioParamsError(f'mavlink_port = {self.mavlink_port!r} must be in '
                                       '[1, 65535]')
@@ -210,10 +216,11 @@ class GraphOptions:
         if not 0 <= int(self.camera_delay_frames) <= 50:
             raise ScenarioParamsError(f'camera_delay_frames = {self.camera_delay_frames!r} '
                                       'must be in [0, 50]')
-        unknown = sorted(set(self.overrides) - set(NODES))
+        known = [e.name for e in graph_entries(self.stack)]
+        unknown = sorted(set(self.overrides) - set(known))
         if unknown:
             raise ScenarioParamsError(f'overrides for unknown node(s) {unknown}; nodes: '
-                                      f'{list(NODES)}')
+                                      f'{known}')
 
 
 def bridge_thrust_model(mass_kg: float) -> ThrustModel:
@@ -227,11 +234,16 @@ def bridge_thrust_model(mass_kg: float) -> ThrustModel:
                        model=str(base.get('thrust_model', 'quadratic')))
 
 
+def bridge_name(stack: str = DEFAULT_STACK) -> str:
+    """Return the name of the bridge node of ``stack``."""
+    return next(e.name for e in NODE_REGISTRY if e.stack == stack)
+
+
 def graph_nodes(options: GraphOptions) -> Tuple[str, ...]:
-    """Return the nodes of the graph, in start order."""
-    nodes = list(NODES)
+    """Return the nodes of the graph on ``options.stack``, in start order."""
+    nodes = [e.name for e in graph_entries(options.stack)]
     if options.actuation != 'mavlink':
-        nodes.remove('mavlink_bridge')
+        nodes.remove(bridge_name(options.stack))
     return tuple(nodes)
 
 
@@ -252,12 +264,14 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     # One vehicle mass (config/vehicle.yaml): the controller's model mass, else the plant's.
     vehicle_mass = float(ctrl.get('mass_kg', scn.plant.mass_kg))
     mavlink = options.actuation == 'mavlink'
-    bridge_base = base_parameters('mavlink_bridge') or {}
+    bridge_node = bridge_name(options.stack)
+    bridge_base = base_parameters(bridge_node) or {}
     seed = scn.seed if options.seed is None else int(options.seed)
     sim = {
         'scenario': os.path.abspath(scn.source) if scn.source else scn.name,
         'seed': seed, 'disturbance': options.disturbance, 'actuation': options.actuation,
         'mavlink_url': f'udpout:127.0.0.1:{options.mavlink_port}',
+        'autopilot_frontend': options.stack,
         'hover_thrust': bridge_base.get('hover_thrust', 0.5),
         'thrust_model': bridge_base.get('thrust_model', 'quadratic'),
         'camera_rate_hz': float(options.camera_rate_hz),
@@ -291,14 +305,15 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     for key, value in traj.params.items():
         controller[f'trajectory.{key}'] = value
     bridge = {
-        'fcu_url': f'udpin:127.0.0.1:{options.mavlink_port}',
         'mass_kg': vehicle_mass,
         'max_tilt_rad': float(ctrl.get('max_tilt_rad', scn.plant.max_tilt_rad)),
         'yaw_ref_rad': float(scn.yaw0_rad),
     }
+    if options.stack == 'mavlink':
+        bridge['fcu_url'] = f'udpin:127.0.0.1:{options.mavlink_port}'
     out = {'sim': sim, 'tag_detector': detector, 'image_moments': image_moments,
            'disturbance_observer': gains, 'hybrid_controller': controller,
-           'mavlink_bridge': bridge}
+           bridge_node: bridge}
     return {n: out[n] for n in graph_nodes(options)}
 
 

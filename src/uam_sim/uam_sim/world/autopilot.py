@@ -58,10 +58,10 @@ from typing import Callable, Optional, Tuple
 
 import numpy as np
 
-from uam_bridge.frames import flu_to_frd, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from uam_bridge.mav import (ATTITUDE_THRUST_TYPE_MASK, AUTOPILOTS, custom_mode_of, mavlink,
                             mode_from_set_mode, NAME_TO_MAV_AUTOPILOT, OFFBOARD_MODE,
                             open_connection, PacketReader, signing_key_bytes)
+from uam_common.fcu.frames import flu_to_frd, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, yaw_of
 from uam_common.thrust_model import ThrustModel
 from uam_sim.world.hold import EstimateConfig, HoldConfig, HoldEstimator, PositionHold
@@ -106,9 +106,16 @@ class AutopilotCounters:
 class SimAutopilot:
     """MAVLink autopilot endpoint of the simulator (see the module docstring).
 
+    The autopilot logic (modes, arming, the offboard stream and its loss, the holds) is
+    reached without MAVLink too, by the other front-ends (``uam_sim.world.px4_frontend``,
+    ``uam_sim.world.mavros_frontend``): ``url`` None opens no connection, and
+    :meth:`offboard_signal`, :meth:`take_target`, :meth:`command` and :meth:`own_thrust_u`
+    are what the MAVLink wire maps onto.
+
     Args:
         url: pymavlink connection string, e.g. ``'udpout:127.0.0.1:14540'`` (the bridge
-            listens with ``udpin:0.0.0.0:14540``) or ``'udpin:127.0.0.1:14550'``.
+            listens with ``udpin:0.0.0.0:14540``) or ``'udpin:127.0.0.1:14550'``; None: no
+            MAVLink (another front-end speaks for it).
         flavour: ``'px4'`` or ``'ardupilot'``.
         thrust_model: the same newton <-> normalised thrust model as the bridge's.
         system_id: our system id; component id is 1 (autopilot).
@@ -142,7 +149,7 @@ class SimAutopilot:
         bad hold; OSError when the connection cannot be opened.
     """
 
-    def __init__(self, url: str = 'udpout:127.0.0.1:14540', flavour: str = 'px4',
+    def __init__(self, url: Optional[str] = 'udpout:127.0.0.1:14540', flavour: str = 'px4',
                  thrust_model: Optional[ThrustModel] = None, system_id: int = 1,
                  signing_key: Optional[str] = None, offboard_loss_timeout_s: float = 0.5,
                  offboard_prestream_s: float = 1.0, heartbeat_period_s: float = 1.0,
@@ -185,8 +192,9 @@ class SimAutopilot:
         self.heartbeat_period_s = float(heartbeat_period_s)
         self.estimator = HoldEstimator(estimate, seed)
         self.hold = PositionHold(hold, hover_mass, self.thrust_model.max_thrust_n)
-        self._conn = open_connection(url, 115200, self.system_id, 1, key, link_id=1)
-        self._reader = PacketReader(self._conn)
+        self._conn = None if url is None else open_connection(url, 115200, self.system_id, 1,
+                                                              key, link_id=1)
+        self._reader = None if self._conn is None else PacketReader(self._conn)
         self.counters = AutopilotCounters()
         self.armed = False
         # Armed, it flies a position hold (the pilot's hover at the start pose, handed over
@@ -326,8 +334,9 @@ class SimAutopilot:
         if self._t0_s is None:
             self._t0_s = now_s
         self._now_s = now_s
-        for msg in self._reader.read(self._accept):
-            self._handle(msg, now_s)
+        if self._reader is not None:
+            for msg in self._reader.read(self._accept):
+                self._handle(msg, now_s)
         if (self.flavour == 'px4' and self.offboard and now_s - max(
                 self._last_sp_s, self._mode_since_s) > self.offboard_loss_timeout_s):
             self.mode = 'AUTO.LOITER'
@@ -337,6 +346,8 @@ class SimAutopilot:
             self.estimator.update(now_s, position_w, velocity_w)
         self._sync_hold(attitude_r_enu_flu)
         self._detect_touchdown(now_s, on_ground)
+        if self._conn is None:
+            return
         if now_s >= self._next_heartbeat_s:
             self._send_heartbeat()
             self._next_heartbeat_s = now_s + self.heartbeat_period_s
@@ -348,10 +359,48 @@ class SimAutopilot:
 
     def close(self) -> None:
         """Close the connection."""
+        if self._conn is None:
+            return
         try:
             self._conn.close()
         except OSError:
             pass
+
+    # ------------------------------------------------- the front-ends' inputs
+    def offboard_signal(self, now_s: float) -> None:
+        """Take the offboard heartbeat (MAVLink: a setpoint; PX4: OffboardControlMode)."""
+        if self._stream_start_s is None or now_s - self._last_sp_s > STREAM_GAP_S:
+            self._stream_start_s = now_s
+        self._last_sp_s = now_s
+
+    def take_target(self, u: float, q_ned_frd: np.ndarray) -> None:
+        """Take an attitude + normalised thrust target (NED/FRD), flown in offboard."""
+        self.counters.setpoints += 1
+        self._sp = (self._thrust_curve(u), quat_ned_frd_to_enu_flu(q_ned_frd))
+
+    def command(self, cmd: int, param1: float, param2: float, param3: float,
+                now_s: float) -> int:
+        """Execute arm (400) or DO_SET_MODE (176); return the MAV_RESULT."""
+        self.counters.commands += 1
+        result = mavlink.MAV_RESULT_UNSUPPORTED
+        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
+            self.armed = param1 > 0.5
+            result = mavlink.MAV_RESULT_ACCEPTED
+        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
+            mode = mode_from_set_mode(self.flavour, param2, param3)
+            if mode is None:
+                result = mavlink.MAV_RESULT_DENIED
+            elif (mode == OFFBOARD_MODE['px4'] and self.flavour == 'px4'
+                  and self.stream_duration_s(now_s) < self.offboard_prestream_s):
+                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
+            else:
+                self.set_mode(mode, now_s)
+                result = mavlink.MAV_RESULT_ACCEPTED
+        return result
+
+    def own_thrust_u(self) -> Optional[float]:
+        """Return the normalised thrust its own hold last commanded (None: none yet)."""
+        return self._own_u()
 
     # ------------------------------------------------------------ internals
     def _sync_hold(self, attitude_r_enu_flu: np.ndarray) -> None:
@@ -404,31 +453,13 @@ class SimAutopilot:
                 or not math.isfinite(msg.thrust):
             self.counters.setpoints_ignored += 1
             return
-        self.counters.setpoints += 1
-        thrust_n = self._thrust_curve(msg.thrust)
-        self._sp = (thrust_n, quat_ned_frd_to_enu_flu(q))
-        if self._stream_start_s is None or now_s - self._last_sp_s > STREAM_GAP_S:
-            self._stream_start_s = now_s
-        self._last_sp_s = now_s
+        self.take_target(msg.thrust, q)
+        self.offboard_signal(now_s)
 
     def _on_command(self, msg, now_s: float) -> None:
-        self.counters.commands += 1
         cmd = msg.command
-        result = mavlink.MAV_RESULT_UNSUPPORTED
-        if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
-            self.armed = msg.param1 > 0.5
-            result = mavlink.MAV_RESULT_ACCEPTED
-        elif cmd == mavlink.MAV_CMD_DO_SET_MODE:
-            mode = mode_from_set_mode(self.flavour, msg.param2, msg.param3)
-            if mode is None:
-                result = mavlink.MAV_RESULT_DENIED
-            elif (mode == OFFBOARD_MODE['px4'] and self.flavour == 'px4'
-                  and self.stream_duration_s(now_s) < self.offboard_prestream_s):
-                result = mavlink.MAV_RESULT_TEMPORARILY_REJECTED
-            else:
-                self.set_mode(mode, now_s)
-                result = mavlink.MAV_RESULT_ACCEPTED
-        elif cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
+        result = self.command(cmd, msg.param1, msg.param2, msg.param3, now_s)
+        if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             if int(msg.param1) == mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION:
                 interval_us = msg.param2
                 if interval_us < 0:

@@ -117,6 +117,14 @@ PARAMETERS: ParamTable = {
                     'simulated autopilot (the bridge listens with udpin on that port)', None,
                     True),
     'autopilot_flavour': ('px4', 'px4 | ardupilot', None, True),
+    'autopilot_frontend': ('mavlink', 'how the simulated autopilot is reached: mavlink '
+                           '(mavlink_url) | px4 (the uXRCE-DDS stand-in, px4_msgs under '
+                           'fmu_namespace) | mavros (the MAVROS stand-in under mavros_prefix)',
+                           None, True),
+    'fmu_namespace': ('', "px4 front-end: namespace of its topics ('' -> /fmu/...)", None,
+                      True),
+    'mavros_prefix': ('/mavros', 'mavros front-end: prefix of its topics and services', None,
+                      True),
     'hover_thrust': (0.5, 'normalised hover thrust of the autopilot thrust model (must '
                      "match the bridge's)", (0.01, 0.99), True),
     'thrust_model': ('quadratic', 'linear | quadratic (must match the bridge)', None, True),
@@ -250,6 +258,7 @@ class SimNode(Node):
         self._delay: Deque[Tuple[float, bytes]] = collections.deque()
         self._last_cmd_s = -math.inf
         self._autopilot = None
+        self._standin = None
         self._closed = False
         self._ever_armed = False
         if self.actuation == 'force':
@@ -266,11 +275,25 @@ class SimNode(Node):
                 velocity_noise_mps=p['hold_velocity_noise_mps'],
                 drift_xy_m_per_sqrt_s=p['hold_drift_xy_m_per_sqrt_s'],
                 drift_z_m_per_sqrt_s=p['hold_drift_z_m_per_sqrt_s'])
+            frontend = p['autopilot_frontend']
+            if frontend not in ('mavlink', 'px4', 'mavros'):
+                raise SimNodeError(f'autopilot_frontend = {frontend!r} must be mavlink, px4 '
+                                   'or mavros')
+            mavlink = frontend == 'mavlink'
+            # the stand-ins are PX4 behind its own ROS 2 interface: COM_OF_LOSS_T 1 s
             self._autopilot = SimAutopilot(
-                p['mavlink_url'], flavour=p['autopilot_flavour'], thrust_model=model_thrust,
+                p['mavlink_url'] if mavlink else None,
+                flavour=p['autopilot_flavour'] if mavlink else 'px4',
+                offboard_loss_timeout_s=0.5 if mavlink else 1.0, thrust_model=model_thrust,
                 estimate=estimate, seed=p['hold_seed'] if p['hold_seed'] >= 0 else p['seed'],
                 thrust_curve=self.airframe.thrust_from_normalized, hover_mass_kg=self.mass_kg,
                 thrust_to_normalized=self.airframe.normalized_from_thrust)
+            if frontend == 'px4':
+                from uam_sim.world.ros.px4_standin import Px4StandIn
+                self._standin = Px4StandIn(self, self._autopilot, p['fmu_namespace'])
+            elif frontend == 'mavros':
+                from uam_sim.world.ros.mavros_standin import MavrosStandIn
+                self._standin = MavrosStandIn(self, self._autopilot, p['mavros_prefix'])
         self._hover()
         # No QoS event handlers: each one joins the executor's wait set at every tick.
         quiet = PublisherEventCallbacks(use_default_callbacks=False)
@@ -297,7 +320,8 @@ class SimNode(Node):
         self.add_post_set_parameters_callback(self._on_parameters_set)
         self.get_logger().info(
             f'sim: scenario {p["scenario"] or "(built-in)"}, actuation {self.actuation}'
-            + (f' on {p["mavlink_url"]}' if self._autopilot else '')
+            + (f' on {p["mavlink_url"]}' if self._autopilot and self._standin is None else '')
+            + (f' through the {p["autopilot_frontend"]} stand-in' if self._standin else '')
             + f', camera {self.camera_rate_hz:g} Hz delay {self.camera_delay_frames} frames, '
             f'tick {p["tick_rate_hz"]:g} Hz, disturbance {world.disturbance_kind}, '
             f'seed {p["seed"]}')
@@ -406,8 +430,11 @@ class SimNode(Node):
             # so the bridge can put its attitude stamps on the images' time line.
             # It sends and flies its own attitude estimate (bias, noise, late: realism).
             r_est = self.airframe.attitude_estimate(st, st.t_s)
-            self._autopilot.poll(self.clock_map.stamp_s(st.t_s), r_est, state.omega_b,
+            now_s = self.clock_map.stamp_s(st.t_s)
+            self._autopilot.poll(now_s, r_est, state.omega_b,
                                  position_w=state.p_w, velocity_w=state.v_w, on_ground=ground)
+            if self._standin is not None:
+                self._standin.poll(now_s, r_est, state.omega_b)
             self._ever_armed = self._ever_armed or self._autopilot.armed
             if not self._ever_armed:
                 self._hover()  # launch hold: hovered in place until the first arming
