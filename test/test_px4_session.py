@@ -138,7 +138,7 @@ def test_an_accepted_mode_is_taken_at_once_and_a_late_status_does_not_undo_it():
 
 
 def test_bad_attitudes_are_counted_and_never_become_samples():
-    """NaN / zero quaternions, zero and non-increasing sample times and a flood."""
+    """Bad attitudes: NaN / zero quaternions, zero and non-increasing sample times and a flood."""
     s, _ = session()
     s.on_status(status(), 1.0)
     assert not s.on_attitude(attitude(10, (math.nan, 0, 0, 1)), 1.0)
