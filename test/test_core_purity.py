@@ -28,7 +28,7 @@ SRC = REPO_ROOT / 'src'
 BLOCKED = (
     'rclpy', 'std_msgs', 'geometry_msgs', 'sensor_msgs', 'nav_msgs', 'builtin_interfaces',
     'std_srvs', 'rosgraph_msgs', 'rcl_interfaces', 'diagnostic_msgs', 'visualization_msgs',
-    'rosidl_runtime_py',
+    'rosidl_runtime_py', 'px4_msgs', 'mavros_msgs',
 )
 # Modules that are ROS glue although their name does not say so.
 SHELL_MODULES: Dict[str, str] = {
