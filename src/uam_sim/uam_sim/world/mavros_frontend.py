@@ -93,6 +93,7 @@ class MavrosFrontEnd:
         self._imu_period_s = 1.0 / imu_rate_hz
         self._state_period_s = float(state_period_s)
         self._next_imu_s = -math.inf
+        self._last_imu_s = -math.inf
         self._next_state_s = -math.inf
         self._last_state: Optional[StateOut] = None
         self._now_s = 0.0
@@ -144,7 +145,8 @@ class MavrosFrontEnd:
         self._now_s = now_s
         if now_s >= self._next_state_s or self.state() != self._last_state:
             self._publish_state(now_s)
-        if now_s >= self._next_imu_s:
+        if now_s >= self._next_imu_s and now_s > self._last_imu_s:   # one sample per instant
+            self._last_imu_s = now_s
             q = rot_to_quat(np.asarray(attitude_r_enu_flu, dtype=float))
             w = np.asarray(angular_velocity_flu, dtype=float)
             self._send_imu(ImuOut(now_s, tuple(float(c) for c in q),

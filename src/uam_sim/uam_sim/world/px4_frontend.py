@@ -112,6 +112,7 @@ class Px4FrontEnd:
         self._attitude_period_s = 1.0 / attitude_rate_hz
         self._status_period_s = float(status_period_s)
         self._next_attitude_s = -math.inf
+        self._last_attitude_s = -math.inf
         self._next_status_s = -math.inf
         self._t0_s: Optional[float] = None
         self._now_s = 0.0
@@ -178,7 +179,8 @@ class Px4FrontEnd:
         status = (self.ap.armed, self.nav_state())
         if now_s >= self._next_status_s or status != self._last_status:
             self._publish_status(now_s)
-        if now_s >= self._next_attitude_s:
+        if now_s >= self._next_attitude_s and now_s > self._last_attitude_s:
+            self._last_attitude_s = now_s        # one sample per instant, as PX4
             stamp = self.boot_us(now_s)
             q = quat_enu_flu_to_ned_frd(rot_to_quat(np.asarray(attitude_r_enu_flu,
                                                                dtype=float)))
