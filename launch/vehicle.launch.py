@@ -42,6 +42,8 @@ ARGUMENTS = (
     ('namespace', '', 'namespace of every vehicle node, topic and service'),
     ('stack', DEFAULT_STACK, f'drone stack of the bridge: {" | ".join(stacks())}'),
     ('fcu_url', '', "MAVLink connection ('' = config/mavlink_bridge.yaml)"),
+    ('fmu_namespace', '', "stack px4: uXRCE-DDS namespace ('' = config/px4_bridge.yaml)"),
+    ('mavros_prefix', '', "stack mavros: MAVROS namespace ('' = config/mavros_bridge.yaml)"),
     ('camera', 'camera', 'topic prefix of the camera driver (image_raw, camera_info)'),
     ('params_dir', '', "folder of the user's vehicle.yaml / <node>.yaml (override)"),
     ('composed', 'false', 'true: the vehicle side as one onboard process'),

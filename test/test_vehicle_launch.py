@@ -108,3 +108,18 @@ def test_launch_arguments_from_strings():
                                            'rt_priority': '10', 'namespace': 'uav1'})
     assert args.composed and not args.respawn and args.rt_priority == 10
     assert args.namespace == 'uav1' and args.stack == 'mavlink'
+
+
+def test_each_stack_gets_its_own_connection_argument():
+    """stack:=px4 passes fmu_namespace, stack:=mavros mavros_prefix, to their bridge only."""
+    px4 = vehicle_processes(VehicleLaunchArgs(stack='px4', fmu_namespace='/px4_1',
+                                              fcu_url='udpin:0.0.0.0:1'))
+    assert [s.executable for s in px4][-1] == 'px4_bridge'
+    assert dict(px4[-1].parameters) == {'fmu_namespace': '/px4_1'}
+    assert all(not s.parameters for s in px4[:-1])
+    mavros = vehicle_processes(VehicleLaunchArgs.from_strings(
+        {'stack': 'mavros', 'mavros_prefix': '/mavros/mavros', 'composed': 'true'}))
+    args = list(mavros[0].arguments)
+    assert args[args.index('--node-args') + 1] == \
+        'mavros_bridge=-p mavros_prefix:=/mavros/mavros'
+    assert 'mavros_bridge' in args[args.index('--components') + 1]

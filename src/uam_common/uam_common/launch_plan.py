@@ -7,7 +7,9 @@ PyPI wheels have none) and keeps the vehicle's launch free of the simulator.
 
 Arguments (:class:`VehicleLaunchArgs`, from the launch file's strings with
 :meth:`VehicleLaunchArgs.from_strings`): ``namespace``, ``stack`` (a stack of the node
-registry), ``fcu_url`` (the bridge's connection; '' = its params file's), ``camera`` (the
+registry), ``fcu_url`` (mavlink: the bridge's connection), ``fmu_namespace`` (px4: the
+uXRCE-DDS topics' namespace) and ``mavros_prefix`` (mavros: MAVROS' namespace), each given
+to the stack's bridge only and '' = its params file's, ``camera`` (the
 driver's topic prefix, remapped onto ``camera/image_raw`` and ``camera/camera_info``),
 ``params_dir`` (the user's ``vehicle.yaml`` / ``<node>.yaml``, read after the installed
 files), ``composed`` (one ``onboard`` process), ``respawn`` / ``respawn_delay``,
@@ -24,7 +26,7 @@ from uam_common.nodes import (DEFAULT_STACK, installed_params_files, node_entry,
                               user_params_files, vehicle_node_names)
 
 # the bridge parameter that names the autopilot connection, per stack
-BRIDGE_URL_PARAMETER = {'mavlink': 'fcu_url'}
+BRIDGE_URL_PARAMETER = {'mavlink': 'fcu_url', 'px4': 'fmu_namespace', 'mavros': 'mavros_prefix'}
 RT_PRIORITY_ENV = 'UAM_RT_PRIORITY'   # SCHED_FIFO priority (1-99) of the node processes
 ONBOARD = ('uam_common', 'onboard')
 _CPU_LIST = re.compile(r'^\d+(-\d+)?(,\d+(-\d+)?)*$')
@@ -69,6 +71,8 @@ class VehicleLaunchArgs:
     namespace: str = ''
     stack: str = DEFAULT_STACK
     fcu_url: str = ''
+    fmu_namespace: str = ''
+    mavros_prefix: str = ''
     camera: str = 'camera'
     params_dir: str = ''
     composed: bool = False
@@ -100,7 +104,8 @@ class VehicleLaunchArgs:
     @classmethod
     def from_strings(cls, values: Mapping[str, str]) -> 'VehicleLaunchArgs':
         """Build from launch-argument strings; unknown names are refused."""
-        known = {'namespace', 'stack', 'fcu_url', 'camera', 'params_dir', 'composed',
+        known = {'namespace', 'stack', 'fcu_url', 'fmu_namespace', 'mavros_prefix', 'camera',
+                 'params_dir', 'composed',
                  'respawn', 'respawn_delay', 'rt_priority', 'cpus', 'with_bridge'}
         unknown = sorted(set(values) - known)
         if unknown:
@@ -112,7 +117,9 @@ class VehicleLaunchArgs:
         except ValueError as err:
             raise LaunchArgumentError(f'respawn_delay / rt_priority: {err}') from err
         return cls(namespace=get.get('namespace', ''), stack=get.get('stack', DEFAULT_STACK),
-                   fcu_url=get.get('fcu_url', ''), camera=get.get('camera', 'camera'),
+                   fcu_url=get.get('fcu_url', ''), fmu_namespace=get.get('fmu_namespace', ''),
+                   mavros_prefix=get.get('mavros_prefix', ''),
+                   camera=get.get('camera', 'camera'),
                    params_dir=get.get('params_dir', ''),
                    composed=_flag('composed', get.get('composed', 'false')),
                    respawn=_flag('respawn', get.get('respawn', 'false')),
@@ -145,6 +152,7 @@ def vehicle_processes(args: VehicleLaunchArgs) -> List[ProcessSpec]:
         names = tuple(n for n in names if n != bridge)
     user_dir = os.path.abspath(os.path.expanduser(args.params_dir)) if args.params_dir else ''
     url_key = BRIDGE_URL_PARAMETER[args.stack]
+    url = getattr(args, url_key)      # the launch argument is named as the parameter
     common = dict(namespace=args.namespace, remappings=camera_remappings(args.camera),
                   prefix=f'taskset -c {args.cpus}' if args.cpus else None,
                   respawn=args.respawn, respawn_delay_s=args.respawn_delay_s)
@@ -152,8 +160,8 @@ def vehicle_processes(args: VehicleLaunchArgs) -> List[ProcessSpec]:
         arguments = ['--components', ','.join(names), '--rt-priority', str(args.rt_priority)]
         if user_dir:
             arguments += ['--user-params-dir', user_dir]
-        if args.fcu_url and bridge in names:
-            arguments += ['--node-args', f'{bridge}=-p {url_key}:={args.fcu_url}']
+        if url and bridge in names:
+            arguments += ['--node-args', f'{bridge}=-p {url_key}:={url}']
         return [ProcessSpec(*ONBOARD, arguments=tuple(arguments), **common)]
     env: Dict[str, str] = {RT_PRIORITY_ENV: str(args.rt_priority)} if args.rt_priority else {}
     out = []
@@ -161,7 +169,7 @@ def vehicle_processes(args: VehicleLaunchArgs) -> List[ProcessSpec]:
         entry = node_entry(name)
         files = installed_params_files(name) + (user_params_files(name, user_dir)
                                                 if user_dir else ())
-        parameters = {url_key: args.fcu_url} if args.fcu_url and name == bridge else {}
+        parameters = {url_key: url} if url and name == bridge else {}
         out.append(ProcessSpec(entry.package, entry.executable, name=name, params_files=files,
                                parameters=parameters, env=env, **common))
     return out
