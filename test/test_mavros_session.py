@@ -150,7 +150,9 @@ def test_bad_imu_is_counted_and_never_becomes_a_sample():
     for k in range(2 * MAX_SAMPLES_PER_SPIN):
         s.on_imu(q, w, 9.0 + 0.001 * (k + 1), 1.0, 10.0)
     assert s.counters.rx_flood == MAX_SAMPLES_PER_SPIN + 1
-    assert len(s.spin(1.0)) == MAX_SAMPLES_PER_SPIN
+    kept = s.spin(1.0)
+    assert len(kept) == MAX_SAMPLES_PER_SPIN          # the newest of the flood
+    assert kept[-1].time_boot_ms == pytest.approx((9.0 + 0.001 * 2 * MAX_SAMPLES_PER_SPIN) * 1e3)
 
 
 def test_arm_intent_offboard_and_hold_through_the_services():

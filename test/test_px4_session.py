@@ -152,7 +152,9 @@ def test_bad_attitudes_are_counted_and_never_become_samples():
         s.on_attitude(attitude(2000 + k), 1.0)
     assert s.counters.rx_flood == MAX_SAMPLES_PER_SPIN + 1
     samples = s.spin(1.0)
-    assert len(samples) == MAX_SAMPLES_PER_SPIN
+    assert len(samples) == MAX_SAMPLES_PER_SPIN      # the newest of the flood
+    assert samples[-1].time_boot_ms == pytest.approx((2000 + 2 * MAX_SAMPLES_PER_SPIN - 1) * 1e-3)
+    assert samples[0].time_boot_ms == pytest.approx((2000 + MAX_SAMPLES_PER_SPIN) * 1e-3)
     assert all(np.all(np.isfinite(x.q_enu_flu)) and x.time_boot_ms > 0 for x in samples)
     assert not s.on_attitude(SimpleNamespace(q=[1, 0, 0, 0]), 1.0)   # no timestamp_sample
 

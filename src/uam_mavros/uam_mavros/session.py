@@ -9,8 +9,9 @@ what it asks through a ``MavrosWire``:
   ``link_timeout_s`` (MAVROS latches it and republishes at 1 Hz);
 - ``on_imu(Imu)``: ``/mavros/imu/data`` is already FLU in ENU and stamped on the ROS clock by
   MAVROS' time sync; NaN or zero quaternions (``rx_corrupt``), zero, future or
-  non-increasing stamps (``rx_stale``) and more than ``MAX_SAMPLES_PER_SPIN`` between two
-  spins (``rx_flood``) are counted and never become samples;
+  non-increasing stamps (``rx_stale``) are counted and never become samples; of more than
+  ``MAX_SAMPLES_PER_SPIN`` between two spins the newest are kept and the older ones counted
+  (``rx_flood``);
 - ``on_target(AttitudeTarget)``: ``/mavros/setpoint_raw/target_attitude``, the thrust the
   autopilot flies with in its own modes: the hover-thrust learner's input.
 
@@ -293,7 +294,7 @@ class MavrosSession:
         """Take ``/mavros/imu/data`` (orientation FLU in ENU, rates FLU, its stamp, s).
 
         Returns:
-            False when it was counted (corrupt, stale, flood) and dropped.
+            False when it was counted (corrupt, stale) and dropped.
         """
         q = np.asarray(q_wxyz, dtype=float).reshape(-1)
         w = np.asarray(omega_flu, dtype=float).reshape(-1)
@@ -307,8 +308,8 @@ class MavrosSession:
             self.counters.rx_stale += 1
             return False
         if len(self._samples) >= MAX_SAMPLES_PER_SPIN:
+            self._samples.pop(0)        # a flood: the oldest goes, the newest is kept
             self.counters.rx_flood += 1
-            return False
         self._last_stamp_s = stamp_s
         self.counters.rx_imu += 1
         q = q / np.linalg.norm(q)

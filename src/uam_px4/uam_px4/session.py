@@ -11,8 +11,9 @@ fields) and publishes on ``/fmu/in`` what it returns through a ``Px4Wire``:
   ``link_timeout_s``;
 - ``on_attitude(VehicleAttitude | VehicleOdometry)``: ``q`` (FRD -> NED) becomes the ENU/FLU
   sample stamped with ``timestamp_sample``; NaN or zero quaternions (``rx_corrupt``), zero or
-  non-increasing sample times (``rx_stale``) and more than ``MAX_SAMPLES_PER_SPIN`` samples
-  between two spins (``rx_flood``) are counted and never become samples;
+  non-increasing sample times (``rx_stale``) are counted and never become samples; of more
+  than ``MAX_SAMPLES_PER_SPIN`` samples between two spins (a flood) the newest are kept and
+  the older ones dropped and counted (``rx_flood``);
 - ``on_ack(VehicleCommandAck)``: answers our tickets; acks addressed to another system or
   component are counted (``rx_foreign``);
 - ``on_thrust(VehicleThrustSetpoint)``: the thrust PX4 flies with in its own modes
@@ -54,7 +55,7 @@ from uam_common.thrust_model import ThrustModel
 MODE_SETTLE_S = 0.5
 # The stream runs this long after the exchange asked whether offboard may be requested.
 PRESTREAM_HOLD_S = 3.0
-# Attitude samples kept between two spins; more are a flood, dropped and counted.
+# Attitude samples kept between two spins; beyond that the oldest are dropped and counted.
 MAX_SAMPLES_PER_SPIN = 8
 HOLD_CHOICES = ('hold', 'posctl')
 FAILSAFE_CHOICES = ('hold', 'posctl', 'land')
@@ -333,7 +334,7 @@ class Px4Session:
         """Take a ``VehicleAttitude`` (or, with its ``angular_velocity``, ``VehicleOdometry``).
 
         Returns:
-            False when it was counted (corrupt, stale, flood) and dropped.
+            False when it was counted (corrupt, stale) and dropped.
         """
         try:
             ts = int(msg.timestamp_sample)
@@ -349,8 +350,8 @@ class Px4Session:
             self.counters.rx_stale += 1
             return False
         if len(self._samples) >= MAX_SAMPLES_PER_SPIN:
+            self._samples.pop(0)        # a flood: the oldest goes, the newest is kept
             self.counters.rx_flood += 1
-            return False
         self._last_sample_us = ts
         self.counters.rx_attitude += 1
         self.attitude = sample
