@@ -1,7 +1,8 @@
 """``uam-graph``: run the whole UAM graph, one OS process per node, and supervise it.
 
     uam-graph [--scenario NAME|PATH] [--duration S] [--bag DIR] [--isolated]
-              [--actuation mavlink|force] [--seed N] [--disturbance KIND]
+              [--actuation mavlink|force] [--stack mavlink|px4|mavros] [--seed N]
+              [--disturbance KIND]
               [--camera-rate-hz HZ] [--camera-delay-frames N] [--set NODE.PARAM=VALUE ...]
               [--log-dir DIR] [--params-dir DIR] [--no-start] [--wait-before-start S]
               [--fault KIND:NODE:AT:FOR ...] [--respawn] [--busy N] [--report]

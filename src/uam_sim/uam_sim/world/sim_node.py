@@ -22,6 +22,11 @@ Actuation (parameter ``actuation``):
         plant's true position, velocity and ground contact (in contact with a surface facing
         up); the plant tracks its setpoint or its documented fallback: disarmed 0 N, else the
         mode's hold, flown on the autopilot's own noisy, drifting estimate (``hold_*``).
+        ``autopilot_frontend`` (``uam-graph --stack``) says how the autopilot is reached:
+        ``mavlink`` (the above), ``px4`` (no MAVLink: the PX4 uXRCE-DDS stand-in
+        ``uam_sim.world.ros.px4_standin`` under ``fmu_namespace``) or ``mavros`` (the MAVROS
+        stand-in ``uam_sim.world.ros.mavros_standin`` under ``mavros_prefix``); both are
+        front-ends of the same SimAutopilot, PX4 flavour, ``COM_OF_LOSS_T`` 1 s.
         Launch hold: until the autopilot is armed for the first time (and, in ``force``
         mode, until the first command) the plant is commanded level hover at ``m g``, as
         if a pilot held it at the start pose; after a disarm it falls.
