@@ -119,6 +119,8 @@ def _needs(*names: str) -> Tuple[Tuple[str, Optional[float]], ...]:
     return tuple((n, None) for n in names)
 
 
+# The readiness of an autopilot bridge, whichever stack it speaks: imu flowing.
+BRIDGE_READINESS = ReadinessSpec((), (('imu', 0.5),))
 # The readiness of every node of the graph, by node name. Inputs at the default freshness;
 # an output with an age must keep flowing, one without must have been produced once.
 READINESS: Dict[str, ReadinessSpec] = {
@@ -135,9 +137,12 @@ READINESS: Dict[str, ReadinessSpec] = {
     # its first output is the latched controller/mode (cmd/force follows the start)
     'hybrid_controller': ReadinessSpec(_needs('image_moments', 'imu', 'contact_wrench'),
                                        _needs('controller/mode')),
-    # the autopilot's attitude stream flowing out as imu (it only flows while the MAVLink
-    # link is up); cmd/force follows controller/start
-    'mavlink_bridge': ReadinessSpec((), (('imu', 0.5),)),
+    # every bridge (uam_common.ros.fcu_shell): the autopilot's attitude stream flowing out
+    # as imu (it only flows while the link to the autopilot is up); cmd/force follows
+    # controller/start
+    'mavlink_bridge': BRIDGE_READINESS,
+    'px4_bridge': BRIDGE_READINESS,
+    'mavros_bridge': BRIDGE_READINESS,
     # the simulator's camera and force sensor flowing
     'sim': ReadinessSpec((), (('camera/image_raw', 0.5), ('contact_wrench', 0.5))),
 }

@@ -42,14 +42,17 @@ import rclpy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
+from uam_common.nodes import NODE_REGISTRY
 from uam_common.ros.node import make_executor
 from uam_common.ros.qos import DIAGNOSTICS_TOPIC, LATCHED, TOPIC_QOS
 
 DEFAULT_TIMEOUT_S = 30.0
-# The vehicle-side nodes whose readiness wait_until_ready waits for (the bridge with
-# mavlink); a graph with the simulator adds ``sim``.
-VEHICLE_NODES = ('tag_detector', 'image_moments', 'disturbance_observer', 'hybrid_controller')
-BRIDGE_NODE = 'mavlink_bridge'
+# The vehicle-side nodes whose readiness wait_until_ready waits for (with ``mavlink``, i.e.
+# through an autopilot bridge, also the bridge: whichever of the registry's bridges is up,
+# so the same call serves the mavlink, px4 and mavros stacks); a graph with the simulator
+# adds ``sim``.
+VEHICLE_NODES = tuple(e.name for e in NODE_REGISTRY if e.vehicle and not e.stack)
+BRIDGE_NODES = tuple(e.name for e in NODE_REGISTRY if e.stack)
 CONTROLLER_NODE = 'hybrid_controller'
 
 
@@ -186,21 +189,26 @@ class MissionClient:
         """Wait until the graph is ready to fly: services, mode and every node's readiness.
 
         It first waits until every node of ``nodes`` (default: ``VEHICLE_NODES`` and, with
-        ``mavlink``, ``mavlink_bridge``) is up (its first ``/diagnostics`` status: the
-        process has started and built its node); with ``mavlink`` then for ``fcu/arm``,
-        ``fcu/offboard`` and the autopilot link (``fcu/state`` ``link_alive``); then for
-        ``controller/start`` and ``controller/mode``; then until every node says ``ready:
-        yes``. Each wait has ``timeout_s``; a timeout names the nodes not up or not ready
-        and what each misses (``image_moments: waiting for imu``).
+        ``mavlink``, the bridge of whichever stack runs: one of ``BRIDGE_NODES``) is up
+        (its first ``/diagnostics`` status: the process has started and built its node);
+        with ``mavlink`` then for ``fcu/arm``, ``fcu/offboard`` and the autopilot link
+        (``fcu/state`` ``link_alive``); then for ``controller/start`` and
+        ``controller/mode``; then until every node says ``ready: yes``. Each wait has
+        ``timeout_s``; a timeout names the nodes not up or not ready and what each misses
+        (``image_moments: waiting for imu``).
         """
-        if nodes is None:
-            nodes = VEHICLE_NODES + ((BRIDGE_NODE,) if mavlink else ())
+        bridges = BRIDGE_NODES if nodes is None and mavlink else ()
 
         def not_up() -> List[str]:
-            return [n for n in nodes if n not in self.readiness]
+            missing = [n for n in (nodes or VEHICLE_NODES) if n not in self.readiness]
+            if bridges and not any(b in self.readiness for b in bridges):
+                missing.append(' | '.join(bridges))
+            return missing
         self.wait_for('every node to come up (its first /diagnostics status)',
                       lambda: not not_up(), timeout_s,
                       lambda: 'still starting: ' + ', '.join(not_up()))
+        if nodes is None:
+            nodes = VEHICLE_NODES + tuple(b for b in bridges if b in self.readiness)
         if mavlink:
             self.wait_for('fcu/arm and fcu/offboard', lambda: self._arm.service_is_ready()
                           and self._offboard.service_is_ready(), timeout_s)
