@@ -1,7 +1,8 @@
 """``uam-graph``: run the whole UAM graph, one OS process per node, and supervise it.
 
     uam-graph [--scenario NAME|PATH] [--duration S] [--bag DIR] [--isolated]
-              [--actuation mavlink|force] [--seed N] [--disturbance KIND] [--method M]
+              [--actuation mavlink|force] [--stack mavlink|px4|mavros] [--seed N]
+              [--disturbance KIND] [--method M]
               [--camera-rate-hz HZ] [--camera-delay-frames N] [--set NODE.PARAM=VALUE ...]
               [--log-dir DIR] [--params-dir DIR] [--no-start] [--wait-before-start S]
               [--fault KIND:NODE:AT:FOR ...] [--respawn] [--busy N] [--report]
@@ -130,7 +131,7 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from uam_common.geometry import quat_to_rot
-from uam_common.nodes import graph_entries, node_entry
+from uam_common.nodes import DEFAULT_STACK, graph_entries, node_entry, stacks
 from uam_control.baselines import NODE_METHODS
 import yaml
 
@@ -553,6 +554,10 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--actuation', choices=('mavlink', 'force'), default='mavlink',
                     help='mavlink: through the bridge and the sim autopilot (default); '
                     'force: the sim takes cmd/force directly')
+    ap.add_argument('--stack', choices=stacks(), default=DEFAULT_STACK,
+                    help='the drone stack between the bridge and the sim autopilot: mavlink '
+                    '(mavlink_bridge, default), px4 (px4_bridge over the PX4 uXRCE-DDS '
+                    'stand-in), mavros (mavros_bridge over the MAVROS stand-in)')
     ap.add_argument('--seed', type=int, default=None)
     ap.add_argument('--disturbance', default='',
                     help='none | time_varying | constant | random | white (default: the scenario)')
@@ -923,6 +928,9 @@ def _parse_faults(args, options, nodes: Sequence[str]) -> List[FaultSpec]:
     if any(f.kind == 'link' for f in specs) and options.actuation != 'mavlink':
         raise FaultError('--fault link:...: needs --actuation mavlink (there is no MAVLink '
                          'link with --actuation force)')
+    if any(f.kind == 'link' for f in specs) and options.stack != 'mavlink':
+        raise FaultError(f'--fault link:...: needs --stack mavlink (the relay is a UDP one; '
+                         f'--stack {options.stack} speaks DDS)')
     if args.busy < 0 or args.busy > 64:
         raise ValueError(f'--busy {args.busy} must be in [0, 64]')
     return specs
@@ -1024,7 +1032,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             if port not in ports:
                 ports.append(port)
         options = GraphOptions(
-            actuation=args.actuation, mavlink_port=sim_port, seed=args.seed,
+            actuation=args.actuation, stack=args.stack, mavlink_port=sim_port, seed=args.seed,
             disturbance=args.disturbance, camera_rate_hz=args.camera_rate_hz,
             camera_delay_frames=args.camera_delay_frames, ideal_plant=args.ideal_plant,
             force_sensor=args.force_sensor, method=args.method, overrides=overrides)
@@ -1138,7 +1146,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
                             '--params-dir', str(params_dir)]
                     argv += ['--ros-args', *namespace_args(ns)] if ns else []
                 else:
-                    argv = [str(bin_dir / EXECUTABLES[name]), '--ros-args',
+                    argv = [str(bin_dir / node_entry(name).executable), '--ros-args',
                             *params_file_args(paths, name), *namespace_args(ns)]
                 sup.start(named(ns, name), argv,
                           vehicle_env if named(ns, name) in sup.vehicle else env)
