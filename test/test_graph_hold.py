@@ -93,9 +93,9 @@ def test_a_wait_in_offboard_is_held_by_the_autopilot_then_the_mission_flies(
     try:
         listener = _Listener(graph.domain_id())
         assert graph.wait_line('waiting ', 90.0) is not None, graph.lines
-        t_wait = time.monotonic()
         assert graph.wait_line('controller/start:', WAIT_S + 60.0) is not None, graph.lines
-        t_start = time.monotonic()
+        # when the lines arrived (not when this test noticed them)
+        t_wait, t_start = graph.line_time('waiting '), graph.line_time('controller/start:')
         code = graph.wait(90.0)
     finally:
         if listener is not None:

@@ -22,8 +22,9 @@ from std_srvs.srv import Trigger
 from test_control_nodes import diagnostics_of, make_controller
 from uam_common.diagnostics import (HealthConfigError, NodeHealth, OK, READINESS, Readiness,
                                     ReadinessSpec, WARN)
+from uam_common.nodes import NODE_REGISTRY
 from uam_perception.image_moments_node import ImageMomentsNode
-from uam_sim.bringup.graph import EXECUTABLES, free_udp_port, GraphProcess
+from uam_sim.bringup.graph import free_udp_port, GraphProcess
 from uam_sim.bringup.mission import MissionClient, MissionError
 
 APPROACH_Q = (-0.1, 0.0, 0.5)
@@ -92,7 +93,7 @@ def test_node_health_without_readiness_has_no_ready_key():
 
 
 def test_every_node_of_the_graph_has_a_readiness():
-    assert set(READINESS) == set(EXECUTABLES)
+    assert set(READINESS) == {e.name for e in NODE_REGISTRY}    # every stack's bridge too
     # the controller and the observer need the moments, the moments need the attitude
     for node in ('hybrid_controller', 'disturbance_observer'):
         assert 'image_moments' in dict(READINESS[node].inputs)

@@ -1237,6 +1237,7 @@ class GraphProcess:
                                      stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                      env=dict(env or os.environ, PYTHONUNBUFFERED='1'))
         self.lines: List[str] = []
+        self.line_times: List[float] = []        # time.monotonic() at each line's arrival
         self._cond = threading.Condition()
         self._reader = threading.Thread(target=self._read, daemon=True)
         self._reader.start()
@@ -1245,6 +1246,7 @@ class GraphProcess:
         for raw in self.proc.stdout:
             with self._cond:
                 self.lines.append(raw.decode('utf-8', 'replace').rstrip('\n'))
+                self.line_times.append(time.monotonic())
                 self._cond.notify_all()
         with self._cond:
             self._cond.notify_all()
@@ -1261,6 +1263,18 @@ class GraphProcess:
                 if left <= 0 or (self.proc.poll() is not None and not self._reader.is_alive()):
                     return None
                 self._cond.wait(min(left, 0.2))
+
+    def line_time(self, prefix: str) -> Optional[float]:
+        """Return when the first line starting with ``prefix`` arrived (monotonic s), or None.
+
+        The arrival, not when a caller noticed it: a test that was busy when the line came
+        still times the graph's own steps.
+        """
+        with self._cond:
+            for line, t_s in zip(self.lines, self.line_times):
+                if line.startswith(prefix):
+                    return t_s
+        return None
 
     def domain_id(self, timeout_s: float = 30.0) -> int:
         """Return the ROS domain the graph uses.
