@@ -339,9 +339,13 @@ def modes(h):
 
 
 def start(h, attempts=20, q=(-0.1, 0.0, 0.5)):
-    """Call controller/start after a fresh moment pair at ``q``; again while 'not ready'."""
+    """Call controller/start after a fresh moment pair at ``q``; again while 'not ready'.
+
+    The pair is stamped 20 ms behind the clock, so a pair a test publishes afterwards
+    ("now - 10 ms") is always newer (an older one is dropped as out of order).
+    """
     for _ in range(attempts):
-        h.publish_pair(q, (0.0, 0.0, 0.0), h.now_s() - 0.005)
+        h.publish_pair(q, (0.0, 0.0, 0.0), h.now_s() - 0.02)
         assert h.spin_until(lambda: h.node.diagnostics.ready() == 'yes')
         res = h.call(Trigger, 'controller/start', Trigger.Request())
         if not res.message.startswith('not ready'):
