@@ -32,7 +32,7 @@ from typing import Tuple
 
 import pytest
 
-from uam_sim.bringup.ground_trial import fly_over_link, TrialResult
+from uam_sim.bringup.ground_trial import fly_over_link, SIM_ONLY_TOPICS, TrialResult, VIEW_TOPICS
 from uam_sim.bringup.netns import GROUND, GroundLink, unavailable_reason, VEHICLE
 from uam_sim.eval.link_eval import link_figures, LinkFigures
 from uam_sim.world.scenario import load_scenario
@@ -261,10 +261,12 @@ def test_a_2mbit_link_with_the_ground_recording(reference, tmp_path):
     _check_vehicle(res, fig, tmp_path)
     assert fig.cmd_p99_ms <= P99_FACTOR * reference[1].cmd_p99_ms, (fig.line(),
                                                                     reference[1].line())
-    # the ground subscribed every topic the vehicle has but the raw images (docs/deploy.md),
-    # and heard the state it needs
+    # the ground subscribed every topic the vehicle has but the raw images, the simulator's
+    # own ground truth and markers and the 3D view's streams (docs/deploy.md), and heard
+    # the state it needs
     missing = set(fig.vehicle_counts) - set(fig.ground_counts)
-    assert missing == {'/camera/image_raw'}, (missing, fig.line())
+    left_out = set(SIM_ONLY_TOPICS + VIEW_TOPICS) & set(fig.vehicle_counts)
+    assert missing == {'/camera/image_raw'} | left_out, (missing, fig.line())
     for topic in ('/controller/mode', '/fcu/state', '/cmd/force'):
         assert fig.ground_counts[topic] > 0, (topic, fig.line())
 

@@ -30,6 +30,7 @@ from dataclasses import dataclass, field
 import json
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -40,10 +41,21 @@ from typing import Dict, List, Optional, Sequence, Tuple
 from .netns import GROUND, GroundLink, VEHICLE
 
 CASES = ('reference', 'limited', 'cut')
-# What the ground does not subscribe to over the radio (docs/deploy.md: a best-effort
-# writer never backs off, so 640x480 x 50 Hz images would fill a 2 Mbit/s link and starve
-# the operator's services and state).
-GROUND_EXCLUDE = '^/camera/image_raw$'
+# What the ground does not subscribe to over the radio (docs/deploy.md): the raw images (a
+# best-effort writer never backs off, so 640x480 x 50 Hz images would fill a 2 Mbit/s link
+# and starve the operator's services and state), and what only the simulator has: its
+# ground truth (odom, imu, the autopilot's estimate: 100 Hz each, 4.7 of the 8.7 MB the
+# ground took in a 37 s flight) and its own markers. A real vehicle sends neither; they
+# stay in the vehicle host's bag.
+SIM_ONLY_TOPICS = ('/ground_truth/odom', '/ground_truth/imu', '/ground_truth/autopilot_estimate',
+                   '/sim/markers')
+# The 3D view's streams (issue 21: tf per image and per state tick, the corner polygon per
+# frame, the controller's markers at 10 Hz) and camera_info at the frame rate: with them the
+# ground's share of a 2 Mbit/s link was still full (fcu/state 0 of 55 in one flight); watch
+# them from the vehicle host or its bag.
+VIEW_TOPICS = ('/tf', '/tag/corners_marker', '/controller/markers', '/camera/camera_info')
+GROUND_EXCLUDE = '^(' + '|'.join(re.escape(t) for t in (
+    '/camera/image_raw',) + SIM_ONLY_TOPICS + VIEW_TOPICS) + ')$'
 
 
 class TrialError(RuntimeError):
