@@ -82,9 +82,12 @@ def test_two_vehicles_fly_at_once_and_never_meet(short_scenario, tmp_path):
 
     scn = load_scenario(str(short_scenario))
     bag = tmp_path / 'bag'
+    # Two vehicles and their two simulators share this machine's 2 cores: each camera at
+    # 25 Hz (the control loop stays at 50 Hz), or the four processes starve each other's
+    # attitude stream (HOLD on "attitude data stale" in a fresh-clone run at 50 Hz).
     graph = GraphProcess(['--scenario', str(short_scenario), '--isolated', '--vehicles', '2',
                           '--composed', '--duration', '30', '--bag', str(bag),
-                          '--log-dir', str(tmp_path / 'logs')])
+                          '--camera-rate-hz', '25', '--log-dir', str(tmp_path / 'logs')])
     context = rclpy.Context()
     try:
         rclpy.init(context=context, domain_id=graph.domain_id(),
