@@ -135,6 +135,10 @@ class Harness(NodeHarness):
         self.r_wb = np.eye(3)
         self.f_s = np.zeros(3)
         self.feed_sensors = True
+        # the observer's stand-in for a controller under test: a disturbance estimate with
+        # every moment pair, as the observer node publishes its hover estimate before the
+        # start (None: no disturbance, for the tests of the controller's readiness)
+        self.d_hat_with_pairs = None
         self.tester.create_timer(0.02, self._sensors)
 
     def _sensors(self):
@@ -160,6 +164,8 @@ class Harness(NodeHarness):
     def publish_pair(self, q, q_dot, t_s):
         self.publish_vec('image_moments', q, t_s)
         self.publish_vec('image_moments/rate', q_dot, t_s)
+        if self.d_hat_with_pairs is not None:
+            self.publish_vec('disturbance', self.d_hat_with_pairs, t_s)
 
     def wait_matched(self):
         assert self.spin_until(lambda: all(p.get_subscription_count() > 0
@@ -320,6 +326,7 @@ def make_controller(context, **overrides):
     params = [Parameter(k, value=v) for k, v in overrides.items()]
     node = ControllerNode(context=context, parameter_overrides=params)
     h = Harness(context, node)
+    h.d_hat_with_pairs = np.zeros(3)
     h.collect('cmd/force', Vector3Stamped)
     h.collect('controller/error', Vector3Stamped)
     h.collect('controller/mode', String, LATCHED)
@@ -517,6 +524,7 @@ def test_controller_runtime_gains_are_validated(controller):
 
 def test_controller_bad_moments_are_dropped(controller):
     h = controller
+    h.d_hat_with_pairs = None                   # the counts are of the moments' drops
     t = h.now_s() - 0.5
     h.publish_pair([math.nan, 0.0, 0.3], [0.0, 0.0, 0.0], t)
     h.publish_pair([0.0, 0.0, 0.3], [0.0, 0.0, 0.0], t + 0.1)
@@ -561,6 +569,42 @@ def test_observer_node_without_an_observer_publishes_the_hover_feed_forward(
     for msg in h.got['disturbance']:
         np.testing.assert_allclose(vector3_to_array(msg.vector),
                                    [0.0, 0.0, 1.5 * GRAVITY_MPS2 - thrust], atol=1e-9)
+    h.close()
+
+
+@pytest.mark.parametrize('method', ['proposed', 'ref25'])
+def test_observer_publishes_its_hover_estimate_until_commands_flow(rclpy_context, method):
+    """Before controller/start the estimate is the hover's: the first command is bumpless."""
+    from std_msgs.msg import Float64
+    node = ObserverNode(context=rclpy_context,
+                        parameter_overrides=[Parameter('method', value=method)])
+    h = Harness(rclpy_context, node)
+    h.collect('disturbance', Vector3Stamped)
+    hover = h.tester.create_publisher(Float64, 'fcu/hover_thrust', LATCHED)
+    h.wait_matched()
+    assert node.observer is not None
+    thrust = 1.5 * GRAVITY_MPS2 * 1.12                # the vehicle needed 12 % more
+    d0 = [0.0, 0.0, 1.5 * GRAVITY_MPS2 - thrust]
+    hover.publish(Float64(data=thrust))
+    assert h.spin_until(lambda: node._d0 is not None)
+    for _ in range(5):                                # no cmd/force yet: nobody commands
+        h.publish_pair(np.array([0.0, 0.0, 0.4]), np.zeros(3), h.now_s() - 0.02)
+        h.spin_for(0.02)
+    assert h.spin_until(lambda: len(h.got['disturbance']) >= 5)
+    for msg in h.got['disturbance']:
+        np.testing.assert_allclose(vector3_to_array(msg.vector), d0, atol=1e-9)
+    assert node.updates == 0 and node.initial_published >= 5 and node.skipped >= 5
+    # commands flow (the vehicle hovers on thrust = T_hover): the estimator runs from d0
+    n = len(h.got['disturbance'])
+    f_w = np.array([0.0, 0.0, thrust])
+    for _ in range(5):
+        t = h.now_s() - 0.02
+        h.publish_vec('cmd/force', f_w, t)
+        h.publish_pair(np.array([0.0, 0.0, 0.4]), np.zeros(3), t)
+        h.spin_for(0.02)
+    assert h.spin_until(lambda: node.updates >= 3)
+    for msg in h.got['disturbance'][n:]:
+        np.testing.assert_allclose(vector3_to_array(msg.vector), d0, atol=0.05)
     h.close()
 
 

@@ -91,6 +91,26 @@ def test_blind_hold_brakes_then_levels_at_the_thrust_that_last_held():
     assert abs(np.median(f[:, 2]) - weight_model_n) < 0.8
 
 
+def test_a_blind_hold_right_after_the_start_hovers_on_the_autopilots_hover():
+    """Before the start the thrust that holds is the hold's, as the estimate shows it."""
+    ctl = HybridController(ControllerConfig(), MissionConfig(), Hold((-0.1, 0.0, 0.35)))
+    q = np.array([-0.1, 0.0, 0.5])
+    t_hover = 1.12 * 1.5 * GRAVITY_MPS2                # the vehicle needs 12 % more than m g
+    d0 = np.array([0.0, 0.0, 1.5 * GRAVITY_MPS2 - t_hover])
+    for k in range(5):                                 # IDLE: nobody commands
+        out = ctl.step(ControlInput(k * DT, q, np.zeros(3), np.zeros(3), d0))
+        assert out.f_w is None
+    assert ctl.start()[0]
+    out = ctl.step(ControlInput(5 * DT, q, np.zeros(3), np.zeros(3), d0))
+    assert out.mode == POSITIONING
+    assert out.f_w[2] == pytest.approx(t_hover, abs=0.3)       # bumpless from the hold
+    out = ctl.step(ControlInput(6 * DT, None, None, np.zeros(3), d0))  # the tag gone at once
+    for k in range(7, 7 + int(0.6 / DT)):
+        out = ctl.step(ControlInput(k * DT, None, None, np.zeros(3), d0))
+    assert out.mode == HOLD and out.blind
+    assert out.f_w[2] == pytest.approx(t_hover, abs=0.3)       # not m g = 14.7 N
+
+
 def test_tag_lost_while_sliding_backs_off_and_never_presses_harder():
     log, a = _fly(blackout=(SLIDING, 1.0, 2.0))
     i = _fault_index(a, SLIDING, 1.0)

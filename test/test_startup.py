@@ -115,18 +115,29 @@ def _start(h):
 
 def test_start_is_refused_until_image_moments_flow_and_names_them(controller):
     h = controller
+    h.d_hat_with_pairs = None                    # no observer yet
     res = _start(h)
     assert not res.success
-    assert res.message == 'not ready: waiting for image_moments with image_moments/rate'
+    assert res.message == ('not ready: waiting for image_moments with image_moments/rate; '
+                           'waiting for disturbance')
     assert h.node.controller.mode == 'IDLE'
     report = h.node.diagnostics.publish()
-    assert report.level == WARN and report.value('ready') == 'no: waiting for image_moments'
+    assert report.level == WARN and report.value('ready') == (
+        'no: waiting for image_moments; waiting for disturbance')
     # moments without their rate do not make a pair: still refused
     h.publish_vec('image_moments', APPROACH_Q, h.now_s() - 0.005)
     h.spin_for(0.2)
-    assert _start(h).message == 'not ready: waiting for image_moments with image_moments/rate'
-    # a fresh pair: accepted, and the status says ready
+    assert _start(h).message.startswith(
+        'not ready: waiting for image_moments with image_moments/rate')
+    # a fresh pair without the observer's estimate: refused, naming it (a first command
+    # without it would be m g alone, short of the hover the autopilot flew)
     h.publish_pair(APPROACH_Q, (0.0, 0.0, 0.0), h.now_s() - 0.005)
+    h.spin_for(0.2)
+    assert _start(h).message == 'not ready: waiting for disturbance'
+    assert h.node.controller.mode == 'IDLE'
+    # with the estimate: accepted, and the status says ready
+    h.d_hat_with_pairs = (0.0, 0.0, -1.8)
+    h.publish_pair(APPROACH_Q, (0.0, 0.0, 0.0), h.now_s() - 0.004)
     assert h.spin_until(lambda: h.node.diagnostics.ready() == 'yes')
     res = _start(h)
     assert res.success and 'POSITIONING' in res.message
@@ -142,10 +153,11 @@ def test_start_is_refused_with_stale_moments_naming_their_age(controller):
     assert h.spin_until(lambda: 'image_moments' in h.node.diagnostics.health.received)
     res = _start(h)
     assert not res.success
-    found = re.fullmatch(r'not ready: image_moments (\d+\.\d\d) s old \(t_lost (\S+) s\)',
-                         res.message)
+    found = re.fullmatch(r'not ready: image_moments (\d+\.\d\d) s old \(t_lost (\S+) s\); '
+                         r'disturbance (\d+\.\d\d) s old \(t_lost (\S+) s\)', res.message)
     assert found, res.message
     assert float(found.group(1)) >= t_lost + 0.3 and float(found.group(2)) == t_lost
+    assert float(found.group(3)) >= t_lost + 0.3 and float(found.group(4)) == t_lost
     h.feed_sensors = False                       # imu and wrench stop too: all three named
     h.spin_for(0.5)
     res = _start(h)

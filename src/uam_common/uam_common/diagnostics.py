@@ -130,12 +130,15 @@ READINESS: Dict[str, ReadinessSpec] = {
     # corners, camera_info and attitude flowing, one q (and q_dot) published
     'image_moments': ReadinessSpec(_needs('tag/corners', 'camera/camera_info', 'imu'),
                                    _needs('image_moments')),
-    # the moment pairs, attitude and contact force flowing; its output (disturbance) waits
-    # for cmd/force, which only flows after controller/start, so it is not required
-    'disturbance_observer': ReadinessSpec(_needs('image_moments', 'imu', 'contact_wrench')),
-    # the moment pairs (image_moments with its rate), attitude and contact force flowing;
-    # its first output is the latched controller/mode (cmd/force follows the start)
-    'hybrid_controller': ReadinessSpec(_needs('image_moments', 'imu', 'contact_wrench'),
+    # the moment pairs, attitude and contact force flowing, one disturbance published
+    # (before controller/start: the hover estimate the observer will start from)
+    'disturbance_observer': ReadinessSpec(_needs('image_moments', 'imu', 'contact_wrench'),
+                                          _needs('disturbance')),
+    # the moment pairs (image_moments with its rate), the disturbance estimate, attitude
+    # and contact force flowing; its first output is the latched controller/mode (cmd/force
+    # follows the start)
+    'hybrid_controller': ReadinessSpec(_needs('image_moments', 'disturbance', 'imu',
+                                              'contact_wrench'),
                                        _needs('controller/mode')),
     # every bridge (uam_common.ros.fcu_shell): the autopilot's attitude stream flowing out
     # as imu (it only flows while the link to the autopilot is up); cmd/force follows

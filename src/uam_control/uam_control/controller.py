@@ -618,6 +618,12 @@ class HybridController:
         if out.f_w is not None and not out.blind:
             a = 1.0 - math.exp(-dt / HOVER_FILTER_S) if dt > 0.0 else 0.0
             self.f_hover_n += a * (float(out.f_w[2]) + float(f_e[2]) - self.f_hover_n)
+        elif out.f_w is None and inp.d_hat_w is not None and np.all(np.isfinite(inp.d_hat_w)):
+            # nobody commands (IDLE, HANDOVER, DONE): the thrust that holds is the one the
+            # autopilot's hold flies, as the disturbance estimate shows it (m g - d_hat_z);
+            # a HOLD right after the start then hovers on it, not on m g alone (seen: a
+            # blind HOLD 0.1 s after the start sank onto the blade at 14.7 N of 16.5 N)
+            self.f_hover_n = self.config.mass_kg * GRAVITY_MPS2 - float(inp.d_hat_w[2])
         return out
 
     def _command(self, t_s: float, dt: float, inp: ControlInput, have_q: bool,

@@ -33,8 +33,8 @@ Topics (relative names):
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``hybrid_controller`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates
         (``image_moments`` counts the pairs), cmd/force rate, drops, moments latency;
-        ``ready`` (``uam_common.diagnostics.READINESS``): the moment pairs, imu and
-        contact_wrench fresh and controller/mode published.
+        ``ready`` (``uam_common.diagnostics.READINESS``): the moment pairs, disturbance,
+        imu and contact_wrench fresh and controller/mode published.
 
 Timer: at ``control_rate_hz`` the controller steps with q = None when no moment arrived
 for more than ``lost_periods`` (1.5) periods, so tag loss leads to HOLD after ``t_lost_s``
@@ -55,10 +55,12 @@ estimate, or for ``no_observer`` / ``ref23`` the hover feed-forward it publishes
 Services:
     ``controller/start`` (std_srvs/Trigger): IDLE / HOLD / HANDOVER / DONE -> POSITIONING;
         refused with ``not ready: <the missing pieces>`` until the whole image pipeline
-        is live: an ``image_moments`` / ``image_moments/rate`` pair stamped within
-        ``t_lost_s`` and ``imu`` and ``contact_wrench`` within ``t_stale_s`` (starting
-        earlier would only trip the tag-lost or the stale-input failsafe), e.g. ``not
-        ready: waiting for image_moments with image_moments/rate``.
+        is live: an ``image_moments`` / ``image_moments/rate`` pair and a ``disturbance``
+        stamped within ``t_lost_s`` and ``imu`` and ``contact_wrench`` within
+        ``t_stale_s`` (starting earlier would only trip the tag-lost or the stale-input
+        failsafe, or, without the disturbance observer's hover estimate, command m g alone
+        instead of the thrust the hold flew with), e.g. ``not ready: waiting for
+        image_moments with image_moments/rate; waiting for disturbance``.
     ``controller/abort`` (std_srvs/Trigger): any flying mode -> RETREAT.
     ``controller/teach`` (std_srvs/SetBool): true -> TEACH, records q(t) from
         image_moments; false -> the recording is smoothed, resampled to
@@ -294,9 +296,9 @@ class ControllerNode(Node):
     def _on_start(self, request: Trigger.Request, response: Trigger.Response
                   ) -> Trigger.Response:
         # Refused until the whole image pipeline is live: the image moments with their rate
-        # (camera -> tag_detector -> image_moments) younger than t_lost, the attitude and
-        # the contact force younger than t_stale. Starting earlier would only trip the
-        # tag-lost or the stale-input failsafe on the first steps.
+        # (camera -> tag_detector -> image_moments) and the disturbance estimate younger
+        # than t_lost, the attitude and the contact force younger than t_stale. Starting
+        # earlier would only trip the tag-lost or the stale-input failsafe on the first steps.
         now = node_now_s(self)
         force_age, att_age = self._ages(now)
         mission = self.controller.mission
@@ -308,6 +310,14 @@ class ControllerNode(Node):
             if q_age > mission.t_lost_s:
                 missing.append(f'image_moments {q_age:.2f} s old (t_lost {mission.t_lost_s:g} '
                                's)')
+        # the disturbance estimate too (the observer's hover estimate before the start):
+        # a first command without it is m g alone, short of the thrust the hold flew with
+        if self.inputs.d_hat is None:
+            missing.append('waiting for disturbance')
+        else:
+            d_age = max(0.0, now - self.inputs.d_hat[0])
+            if d_age > mission.t_lost_s:
+                missing.append(f'disturbance {d_age:.2f} s old (t_lost {mission.t_lost_s:g} s)')
         for name, age in (('imu', att_age), ('contact_wrench', force_age)):
             if math.isinf(age):
                 missing.append(f'waiting for {name}')

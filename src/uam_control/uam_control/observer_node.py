@@ -27,13 +27,17 @@ the NDO of ref25 (``NonlinearDisturbanceObserver``, also started from the hover)
 ``(m g - T_hover) e3`` as ``disturbance`` on every (q, q_dot) pair (0 before the bridge's
 hover thrust), so every method starts from what the autopilot's hover showed, as headless.
     publishes ``disturbance`` (geometry_msgs/Vector3Stamped): d_hat in W, N, frame
-        ``world``, stamp = the image_moments stamp.
+        ``world``, stamp = the image_moments stamp. While no cmd/force is fresh (before
+        controller/start, after a hand-over) the estimator cannot run and the node publishes
+        the estimate it will start from (the hover's, 0 before it is known) on every pair:
+        the controller's first command is then bumpless from the autopilot's hover, and
+        ``controller/start`` waits for it.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``disturbance_observer`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input
         rates (``image_moments`` counts the (q, q_dot) pairs), disturbance rate, drop
         counters, moments latency (p50, max); ``ready``
         (``uam_common.diagnostics.READINESS``): moment pairs, imu and contact_wrench fresh
-        (its output waits for cmd/force, which follows controller/start).
+        (its output: the hover estimate until cmd/force follows controller/start).
 
 Parameters: ``PARAMETERS``, generated from the settings: the ``ControllerConfig`` table of
 ``uam_control.params`` (the observer uses ``k_s``, ``lambda_``, ``k_d``, ``d_hat_limit_n``;
@@ -130,6 +134,7 @@ class ObserverNode(Node):
         self._t_prev: Optional[float] = None
         self.skipped = 0
         self.updates = 0
+        self.initial_published = 0      # the hover estimate published while nobody commands
         self._pub = self.create_publisher(Vector3Stamped, 'disturbance', RELIABLE)
         # Inputs first: with several messages ready the executor serves them in this order.
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, LATEST)
@@ -190,8 +195,11 @@ class ObserverNode(Node):
         if self.observer is not None:
             self.observer.reset(self._d0)
 
-    def _publish(self, msg: Vector3Stamped, d_hat: NDArray) -> None:
-        self.updates += 1
+    def _publish(self, msg: Vector3Stamped, d_hat: NDArray, update: bool = True) -> None:
+        if update:
+            self.updates += 1
+        else:
+            self.initial_published += 1
         out = Vector3Stamped()
         out.header.stamp = msg.header.stamp
         out.header.frame_id = 'world'
@@ -205,12 +213,24 @@ class ObserverNode(Node):
             self._publish(msg, np.zeros(3) if self._d0 is None else self._d0.copy())
             return
         force, wrench = self.inputs.force, self.inputs.wrench
+        if force is None or abs(t_s - force[0]) > self._timeout_s:
+            # Nobody commands (before controller/start, after a hand-over): the estimator
+            # cannot run, and it publishes the estimate it will start from, the autopilot's
+            # hover, so the controller's first command takes over the hold's thrust instead
+            # of m g alone (seen: 14.7 N instead of 16.5 N, a 0.3 m/s sag onto the blade 5 cm
+            # below when the first commands beat the first d_hat under load).
+            self.skipped += 1
+            if self._running:
+                self._reset()
+            self._t_prev = None
+            self._publish(msg, np.zeros(3) if self._d0 is None else self._d0.copy(),
+                          update=False)
+            return
         # Both the command and the contact force must be fresh: a contact force taken as
         # zero (a respawned observer before its first wrench, a stalled sensor) would be
         # estimated as a disturbance and fed back on top of the measured one (seen: 38 N on
         # the blade after a respawn in CONTACT).
-        if force is None or abs(t_s - force[0]) > self._timeout_s or wrench is None or \
-                node_now_s(self) - wrench[0] > self._timeout_s:
+        if wrench is None or node_now_s(self) - wrench[0] > self._timeout_s:
             self.skipped += 1
             if self._running:
                 self._reset()
