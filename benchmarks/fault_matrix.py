@@ -7,14 +7,20 @@ Cases (each fault in POSITIONING, CONTACT and SLIDING, at ``PHASE+offset``):
   hybrid_controller and mavlink_bridge killed at once, and the whole vehicle side
   (``--composed``, the ``onboard`` process) killed, each with ``--respawn``: they must rejoin
   (a respawned controller ends in HANDOVER, not IDLE; the autopilot's hold flies);
-- ``link``: the MAVLink link between bridge and sim silent for 2 s;
+- ``link``: the MAVLink link between bridge and sim silent for 2 s (``--stack px4|mavros``:
+  the stand-in's uXRCE-DDS agent / MAVROS serial link stalled for 2 s, ``--fault link:sim``);
 - ``camera``: the camera at 10 Hz for 3 s;
 - ``busy``: one and two competing busy loops for the whole flight (no fault);
 - ``baseline``: one fault-free run with a ``mark`` at each phase: the mission's own motion in
   the 10 s after each instant (the flyaway allowance) and the fault-free peak force.
 
     python benchmarks/fault_matrix.py [--only stop,kill,respawn,link,camera,busy] [--nodes a,b]
-        [--phases POSITIONING,CONTACT,SLIDING] [--quick] [--cap S] [--out FILE] [--list]
+        [--phases POSITIONING,CONTACT,SLIDING] [--stack mavlink|px4|mavros] [--quick] [--cap S]
+        [--out FILE] [--list]
+
+``--stack`` flies every case on that drone stack (``uam-graph --stack``); ``bridge`` in
+``--nodes`` names the stack's bridge (``mavlink_bridge``, ``px4_bridge``, ``mavros_bridge``):
+``--stack px4 --only stop,link --nodes bridge`` are the link-silent and bridge-stop rows.
 
 Each case is one ``uam-graph --isolated`` run capped at ``--cap`` seconds of flight, run one
 after the other. Columns: final controller mode (and the autopilot's mode at the end), peak
@@ -45,6 +51,8 @@ NODES = ('sim', 'tag_detector', 'image_moments', 'disturbance_observer', 'hybrid
          'mavlink_bridge')
 PHASES = ('POSITIONING', 'CONTACT', 'SLIDING')
 KINDS = ('stop', 'kill', 'respawn', 'link', 'camera', 'busy')
+STACKS = ('mavlink', 'px4', 'mavros')
+BRIDGE = 'bridge'            # in --nodes: the stack's bridge
 # Seconds after the phase's entry: inside it on the full and on the short scenario.
 OFFSETS = {'POSITIONING': 1.5, 'CONTACT': 0.5, 'SLIDING': 1.5}
 QUICK_OFFSETS = {'POSITIONING': 0.5, 'CONTACT': 0.3, 'SLIDING': 1.0}
@@ -63,9 +71,16 @@ class Case:
         self.phase = phase
 
 
+def bridge_of(stack: str) -> str:
+    """Return the bridge node of ``stack``."""
+    return f'{stack}_bridge'
+
+
 def build_cases(kinds: Sequence[str], nodes: Sequence[str], phases: Sequence[str],
-                offsets: Dict[str, float]) -> List[Case]:
-    """Return the selected cases in run order."""
+                offsets: Dict[str, float], stack: str = 'mavlink') -> List[Case]:
+    """Return the selected cases in run order (``nodes`` may say ``bridge``)."""
+    bridge = bridge_of(stack)
+    nodes = [bridge if n in (BRIDGE, 'mavlink_bridge') else n for n in nodes]
     cases = []
     for phase in phases:
         at = f'{phase}+{offsets[phase]:g}'
@@ -79,15 +94,15 @@ def build_cases(kinds: Sequence[str], nodes: Sequence[str], phases: Sequence[str
                 cases.append(Case(f'kill {node} + respawn @ {at}',
                                   ['--fault', f'kill:{node}:{at}', '--respawn'], phase))
         if 'respawn' in kinds:
-            cases.append(Case(f'kill hybrid_controller + mavlink_bridge + respawn @ {at}',
+            cases.append(Case(f'kill hybrid_controller + {bridge} + respawn @ {at}',
                               ['--fault', f'kill:hybrid_controller:{at}', '--fault',
-                               f'kill:mavlink_bridge:{at}', '--respawn'], phase))
+                               f'kill:{bridge}:{at}', '--respawn'], phase))
             cases.append(Case(f'kill onboard (composed) + respawn @ {at}',
                               ['--composed', '--fault', f'kill:onboard:{at}', '--respawn'],
                               phase))
         if 'link' in kinds:
             cases.append(Case(f'link silent {LINK_S:g} s @ {at}',
-                              ['--fault', f'link:mavlink_bridge:{at}:{LINK_S:g}'], phase))
+                              ['--fault', f'link:{bridge}:{at}:{LINK_S:g}'], phase))
         if 'camera' in kinds:
             cases.append(Case(f'camera 10 Hz {CAMERA_S:g} s @ {at}',
                               ['--fault', f'camera:sim:{at}:{CAMERA_S:g}'], phase))
@@ -125,12 +140,13 @@ def short_scenario(folder: str) -> str:
     return str(path)
 
 
-def run_case(case: Case, scenario: str, cap_s: float, log_dir: str) -> Dict[str, object]:
+def run_case(case: Case, scenario: str, cap_s: float, log_dir: str,
+             stack: str = 'mavlink') -> Dict[str, object]:
     """Fly one case; return its summary with ``left`` (pids still alive) and ``code``."""
     from uam_sim.bringup.graph import GraphProcess, pid_alive
 
     graph = GraphProcess(['--scenario', scenario, '--isolated', '--duration', f'{cap_s:g}',
-                          '--log-dir', log_dir, *case.args])
+                          '--log-dir', log_dir, '--stack', stack, *case.args])
     try:
         code = graph.wait(cap_s + 90.0)       # start-up and shutdown on top of the flight
     finally:
@@ -216,7 +232,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     """Run the selected cases one after the other; print the table; return 0."""
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--only', default=','.join(KINDS), help=f'kinds, from {",".join(KINDS)}')
-    ap.add_argument('--nodes', default=','.join(NODES), help='nodes for stop and kill')
+    ap.add_argument('--nodes', default=','.join(NODES),
+                    help=f'nodes for stop and kill ({BRIDGE}: the bridge of --stack)')
+    ap.add_argument('--stack', default='mavlink', choices=STACKS,
+                    help='the drone stack of every case (uam-graph --stack)')
     ap.add_argument('--phases', default=','.join(PHASES), help='phases the faults hit')
     ap.add_argument('--quick', action='store_true',
                     help="the graph test's short paper_sim (about half the time per case)")
@@ -230,10 +249,10 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     ap.add_argument('--list', action='store_true', help='list the cases and exit')
     args = ap.parse_args(argv)
     kinds = _csv(args.only, KINDS, 'kind')
-    nodes = _csv(args.nodes, NODES, 'node')
+    nodes = _csv(args.nodes, NODES + (BRIDGE,), 'node')
     phases = _csv(args.phases, PHASES, 'phase')
     offsets = QUICK_OFFSETS if args.quick else OFFSETS
-    cases = build_cases(kinds, nodes, phases, offsets)
+    cases = build_cases(kinds, nodes, phases, offsets, args.stack)
     if not args.no_baseline:
         cases.insert(0, baseline_case(phases, offsets))
     if args.list:
@@ -251,7 +270,7 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                   f'(load {os.getloadavg()[0]:.1f})', file=sys.stderr, flush=True)
             t_case = time.monotonic()
             log_dir = logs_root / f'case_{i:02d}'
-            res = run_case(case, scenario, args.cap, str(log_dir))
+            res = run_case(case, scenario, args.cap, str(log_dir), args.stack)
             if args.keep_logs:
                 (log_dir / 'summary.json').write_text(json.dumps(res, indent=1, sort_keys=True))
             if case.name.startswith('baseline') and 'error' not in res:
@@ -264,7 +283,8 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
                   file=sys.stderr, flush=True)
     text = table(rows)
     scen = 'paper_sim short (--quick)' if args.quick else args.scenario
-    legend = (f'Scenario {scen}, each case capped at {args.cap:g} s of flight; '
+    legend = (f'Scenario {scen}, stack {args.stack}, each case capped at {args.cap:g} s of '
+              'flight; '
               'peak force: |contact_wrench| from the fault on (whole flight for busy and '
               'baseline); max dist: from the ground-truth position at the fault, over the next '
               '10 s (in brackets: the fault-free run at the same instant, the allowance); hold '

@@ -9,7 +9,9 @@ A fault is ``KIND:NODE:AT:FOR`` (:func:`parse_fault`):
 - ``kill``: SIGKILL the node (``FOR`` is ignored and may be left out); with ``--respawn`` the
   supervisor restarts it with the same argv, otherwise the run ends with the node dead;
 - ``link``: the MAVLink link between ``mavlink_bridge`` and ``sim`` silent for ``FOR`` s, both
-  directions (:class:`UdpRelay` drops the datagrams); ``NODE`` names either end;
+  directions (:class:`UdpRelay` drops the datagrams); ``NODE`` names either end; on the DDS
+  stacks (``px4_bridge``, ``mavros_bridge``) the sim's stand-in stalls its link for ``FOR`` s
+  (``uam_sim.world.link_stall``), as a stalled uXRCE-DDS agent or MAVROS serial link does;
 - ``camera``: the ``sim`` camera at ``CAMERA_FAULT_HZ`` for ``FOR`` s (``NODE`` is ``sim``);
 - ``mark``: no action, only the report's bookkeeping (a fault-free reference run);
   ``NODE`` is ``-`` or any node.
@@ -36,7 +38,7 @@ import time
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
 KINDS = ('stop', 'kill', 'link', 'camera', 'mark')
-LINK_ENDS = ('sim', 'mavlink_bridge')
+LINK_ENDS = ('sim', 'mavlink_bridge', 'px4_bridge', 'mavros_bridge')
 CAMERA_FAULT_HZ = 10.0
 WINDOW_S = 10.0
 MAX_FOR_S = 600.0
@@ -82,7 +84,7 @@ class FaultSpec:
             raise FaultError(f'{self.kind}: FOR = {self.for_s!r} s must be > 0')
         if self.kind == 'link' and self.node not in LINK_ENDS:
             raise FaultError(f'link: NODE = {self.node!r} must be one of {", ".join(LINK_ENDS)}'
-                             ' (either end of the MAVLink link)')
+                             ' (either end of the autopilot link)')
         if self.kind == 'camera' and self.node != 'sim':
             raise FaultError(f'camera: NODE = {self.node!r} must be sim')
 

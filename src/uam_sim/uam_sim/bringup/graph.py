@@ -61,6 +61,8 @@ Fault injection (issue 9; specs parsed by ``uam_sim.bringup.faults``):
   ``link`` (NODE ``sim`` or ``mavlink_bridge``) the MAVLink link silent for FOR s, both
   ways: with a link fault the sim talks to the bridge through a UDP relay inside uam-graph
   (``uam_sim.bringup.faults.UdpRelay``) that drops the datagrams, otherwise they talk directly;
+  on ``--stack px4|mavros`` (NODE ``sim`` or the stack's bridge) the stand-in's link stalls
+  (the sim's ``link_silent_s``: ``uam_sim.world.link_stall``);
   ``camera`` (NODE ``sim``) the camera at 10 Hz for FOR s, set through the sim's
   ``set_parameters`` service (``camera_rate_hz``) and set back after; ``mark`` no action,
   only the report (a fault-free reference). One ``fault <t> <kind> <node> ...`` line per
@@ -585,8 +587,9 @@ def _build_parser() -> argparse.ArgumentParser:
                     "every node's readiness, the COMMAND_ACKs, controller/start)")
     ap.add_argument('--fault', action='append', default=[], metavar='KIND:NODE:AT:FOR',
                     help='inject a fault, repeatable. KIND: stop (SIGSTOP, SIGCONT after FOR '
-                    's), kill (SIGKILL; FOR ignored), link (NODE sim or mavlink_bridge: the '
-                    'MAVLink link silent for FOR s), camera (NODE sim: 10 Hz for FOR s), mark '
+                    's), kill (SIGKILL; FOR ignored), link (NODE sim or the bridge: the '
+                    'autopilot link silent for FOR s; px4/mavros: in the stand-in), camera '
+                    '(NODE sim: 10 Hz for FOR s), mark '
                     '(no action, report only). AT: MODE[+S] (S s after the first entry into '
                     'MODE, e.g. SLIDING+1.5) or seconds from controller/start. Example: '
                     'stop:tag_detector:SLIDING+1:2. With --composed, stop and kill of any '
@@ -786,7 +789,10 @@ class _Faults:
                 self._say(i, now, f'set_parameters ({what}): no answer in 5 s')
 
     def _set_camera(self, i: int, now: float, hz: float, what: str) -> None:
-        self._answers.append((i, what, now, self.watch.set_parameter('camera_rate_hz', hz)))
+        self._set_param(i, now, 'camera_rate_hz', hz, what)
+
+    def _set_param(self, i: int, now: float, name: str, value: float, what: str) -> None:
+        self._answers.append((i, what, now, self.watch.set_parameter(name, value)))
 
     def _begin(self, i: int, now: float) -> None:
         spec = self.specs[i]
@@ -807,6 +813,9 @@ class _Faults:
             self._say(i, now, f'SIGKILL pid {pid}{where}' if pid else
                       'not running: nothing killed')
             self._finish(i, now)
+        elif spec.kind == 'link' and self.relay is None:    # px4 / mavros: the stand-in
+            self._set_param(i, now, 'link_silent_s', spec.for_s, 'stall')
+            self._say(i, now, f"the stand-in's link stalled for {spec.for_s:g} s")
         elif spec.kind == 'link':
             self.relay.silence(spec.for_s)
             self.detail[i]['dropped_before'] = self.relay.counts['dropped']
@@ -828,6 +837,9 @@ class _Faults:
                     self._say(i, now, f'SIGCONT pid {pid}{why}')
                 except ProcessLookupError:
                     self._say(i, now, f'pid {pid} gone before SIGCONT{why}')
+        elif spec.kind == 'link' and self.relay is None:
+            self._set_param(i, now, 'link_silent_s', 0.0, 'resume')
+            self._say(i, now, f"the stand-in's link back{why}")
         elif spec.kind == 'link':
             self.relay.silence(0.0)
             dropped = self.relay.counts['dropped'] - int(self.detail[i]['dropped_before'])
@@ -928,9 +940,6 @@ def _parse_faults(args, options, nodes: Sequence[str]) -> List[FaultSpec]:
     if any(f.kind == 'link' for f in specs) and options.actuation != 'mavlink':
         raise FaultError('--fault link:...: needs --actuation mavlink (there is no MAVLink '
                          'link with --actuation force)')
-    if any(f.kind == 'link' for f in specs) and options.stack != 'mavlink':
-        raise FaultError(f'--fault link:...: needs --stack mavlink (the relay is a UDP one; '
-                         f'--stack {options.stack} speaks DDS)')
     if args.busy < 0 or args.busy > 64:
         raise ValueError(f'--busy {args.busy} must be in [0, 64]')
     return specs
@@ -940,8 +949,8 @@ def _relay_options(args, overrides: Dict[str, Dict[str, object]]
                    ) -> Tuple[int, Optional[int]]:
     """Return ``(sim port, bridge port or None)``; with a relay, route the bridge to it."""
     sim_port = free_udp_port()
-    if not any(f.split(':', 1)[0] == 'link' for f in args.fault):
-        return sim_port, None
+    if args.stack != 'mavlink' or not any(f.split(':', 1)[0] == 'link' for f in args.fault):
+        return sim_port, None       # the DDS stacks' link stalls in the sim's stand-in
     for node, name in (('sim', 'mavlink_url'), ('mavlink_bridge', 'fcu_url')):
         if name in overrides.get(node, {}):
             raise FaultError(f'--set {node}.{name} cannot be combined with a link fault (the '
@@ -1153,7 +1162,8 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         for ns in namespaces:
             watches.append(_Watch(domain, FaultReport() if record else None,
                                   scn.plant.surface.normal_w,
-                                  'sim' if any(f.kind == 'camera' for f in specs) else None,
+                                  'sim' if any(f.kind in ('camera', 'link') for f in specs)
+                                  else None,
                                   alive, namespace=ns, label=f'{ns} ' if multi else ''))
         watch = watches[0]
         faults = _Faults(specs, sup, watch, relay, args.camera_rate_hz)

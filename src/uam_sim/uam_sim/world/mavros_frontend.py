@@ -15,7 +15,13 @@ front-end speaks for it as MAVROS does (the ROS glue, mavros_msgs and MAVROS' Qo
   normalised thrust (counted as PX4 counts the stream; others ignored and counted);
 - ``cmd/arming`` (arming through the autopilot: its MAV_RESULT in ``result``) and
   ``set_mode`` (``custom_mode`` a PX4 mode name: ``mode_sent`` false for an unknown name and,
-  for OFFBOARD, until setpoints have streamed ``offboard_prestream_s``).
+  for OFFBOARD, until setpoints have streamed ``offboard_prestream_s``);
+- ``stall`` (``uam_sim.world.link_stall.LinkStall``): while MAVROS' serial link is stalled
+  nothing is published (no ``state``: MAVROS publishes it on the autopilot's heartbeats),
+  setpoints are dropped, and a service call executes nothing: ``cmd/arming`` answers
+  ``success`` false (MAVROS: no COMMAND_ACK), ``set_mode`` ``mode_sent`` false. (A ROS
+  service cannot leave a request unanswered here: rclpy's executors raise on a callback
+  that returns no response.) The autopilot flies on by itself (``COM_OF_LOSS_T``).
 """
 
 from dataclasses import dataclass
@@ -29,7 +35,9 @@ from uam_common.fcu.px4 import (PX4_MODES, set_mode_params, VEHICLE_CMD_COMPONEN
                                 VEHICLE_CMD_DO_SET_MODE)
 from uam_common.geometry import rot_to_quat
 from uam_sim.world.autopilot import SimAutopilot
+from uam_sim.world.link_stall import LinkStall
 
+MAV_RESULT_FAILED = 4
 RATES_IGNORED = 7
 IGNORE_THRUST = 64
 IGNORE_ATTITUDE = 128
@@ -87,6 +95,7 @@ class MavrosFrontEnd:
             raise ValueError(f'imu_rate_hz = {imu_rate_hz!r} must be in [1, 1000]')
         self.ap = autopilot
         self.counters = MavrosFrontEndCounters()
+        self.stall = LinkStall()
         self._send_state = send_state
         self._send_imu = send_imu
         self._send_target = send_target
@@ -105,6 +114,8 @@ class MavrosFrontEnd:
     # ----------------------------------------------------------- bridge side
     def on_attitude(self, type_mask: int, q_enu_flu, thrust: float) -> bool:
         """Take a ``setpoint_raw/attitude``; return False when it was ignored."""
+        if self.stall.drop_in(self._now_s):
+            return False
         q = np.asarray(q_enu_flu, dtype=float)
         if (int(type_mask) & RATES_IGNORED) != RATES_IGNORED \
                 or int(type_mask) & (IGNORE_THRUST | IGNORE_ATTITUDE) \
@@ -120,6 +131,8 @@ class MavrosFrontEnd:
     def on_arming(self, value: bool) -> Tuple[bool, int]:
         """Serve ``cmd/arming``: ``(success, MAV_RESULT)`` from the autopilot."""
         self.counters.arming_calls += 1
+        if self.stall.drop_in(self._now_s):
+            return False, MAV_RESULT_FAILED
         result = self.ap.command(VEHICLE_CMD_COMPONENT_ARM_DISARM, 1.0 if value else 0.0,
                                  0.0, 0.0, self._now_s)
         self._publish_state(self._now_s)
@@ -128,6 +141,8 @@ class MavrosFrontEnd:
     def on_set_mode(self, custom_mode: str) -> bool:
         """Serve ``set_mode``: ``mode_sent`` (False: unknown mode, or OFFBOARD too early)."""
         self.counters.set_mode_calls += 1
+        if self.stall.drop_in(self._now_s):
+            return False
         if custom_mode not in PX4_MODES:
             self.counters.set_mode_refused += 1
             return False
@@ -143,6 +158,8 @@ class MavrosFrontEnd:
              angular_velocity_flu: np.ndarray) -> None:
         """Send what is due at ``now_s`` (call after ``SimAutopilot.poll``)."""
         self._now_s = now_s
+        if self.stall.hold_out(now_s):
+            return
         if now_s >= self._next_state_s or self.state() != self._last_state:
             self._publish_state(now_s)
         if now_s >= self._next_imu_s and now_s > self._last_imu_s:   # one sample per instant

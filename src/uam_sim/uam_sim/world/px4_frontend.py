@@ -17,7 +17,10 @@ is ``uam_sim.world.ros.px4_standin``):
   14 OFFBOARD, 4 AUTO.LOITER, 2 POSCTL) every ``status_period_s`` and on a change;
   ``VehicleAttitude`` (``q`` NED/FRD, ``timestamp_sample`` in PX4 boot microseconds) and
   ``VehicleOdometry`` (with the FRD body rates) at ``attitude_rate_hz``; while armed and not in
-  offboard, ``VehicleThrustSetpoint`` with the thrust its hold flies.
+  offboard, ``VehicleThrustSetpoint`` with the thrust its hold flies;
+- ``stall`` (``uam_sim.world.link_stall.LinkStall``): while the agent's link is stalled
+  nothing is sent and whatever arrives is dropped (no heartbeat, no setpoint, no command
+  executed or answered); the autopilot flies on by itself (``COM_OF_LOSS_T``).
 """
 
 from dataclasses import dataclass
@@ -31,6 +34,7 @@ from uam_common.fcu.px4 import (MODE_NAV_STATES, VEHICLE_CMD_COMPONENT_ARM_DISAR
                                 VEHICLE_CMD_DO_SET_MODE)
 from uam_common.geometry import rot_to_quat
 from uam_sim.world.autopilot import SimAutopilot
+from uam_sim.world.link_stall import LinkStall
 
 ARMING_STATE_DISARMED = 1
 ARMING_STATE_ARMED = 2
@@ -105,6 +109,7 @@ class Px4FrontEnd:
             raise ValueError(f'attitude_rate_hz = {attitude_rate_hz!r} must be in [1, 1000]')
         self.ap = autopilot
         self.counters = Px4FrontEndCounters()
+        self.stall = LinkStall()
         self._send_status = send_status
         self._send_attitude = send_attitude
         self._send_ack = send_ack
@@ -131,6 +136,8 @@ class Px4FrontEnd:
     # ------------------------------------------------------------- /fmu/in
     def on_offboard_mode(self, msg) -> None:
         """Take an ``OffboardControlMode``: the heartbeat when it asks for attitude control."""
+        if self.stall.drop_in(self._now_s):
+            return
         if bool(msg.attitude) and not (msg.position or msg.velocity or msg.acceleration
                                        or msg.body_rate or msg.thrust_and_torque
                                        or msg.direct_actuator):
@@ -141,6 +148,8 @@ class Px4FrontEnd:
 
     def on_attitude_setpoint(self, msg) -> None:
         """Take a ``VehicleAttitudeSetpoint``: the attitude and thrust flown in offboard."""
+        if self.stall.drop_in(self._now_s):
+            return
         q = np.asarray(msg.q_d, dtype=float)
         t = np.asarray(msg.thrust_body, dtype=float)
         finite = q.shape == (4,) and t.shape == (3,) and bool(
@@ -153,6 +162,8 @@ class Px4FrontEnd:
 
     def on_command(self, msg) -> None:
         """Execute a ``VehicleCommand`` for us and answer it; drop one for another system."""
+        if self.stall.drop_in(self._now_s):
+            return
         if int(msg.target_system) not in (0, self.ap.system_id):
             self.counters.commands_foreign += 1     # PX4 drops it silently
             return
@@ -176,6 +187,8 @@ class Px4FrontEnd:
              angular_velocity_flu: np.ndarray) -> None:
         """Send what is due at ``now_s`` (call after ``SimAutopilot.poll``)."""
         self._now_s = now_s
+        if self.stall.hold_out(now_s):
+            return
         status = (self.ap.armed, self.nav_state())
         if now_s >= self._next_status_s or status != self._last_status:
             self._publish_status(now_s)

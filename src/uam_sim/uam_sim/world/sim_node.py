@@ -67,7 +67,9 @@ Topics (relative names):
 
 Parameters: see ``PARAMETERS`` below (units and ranges in each description) and
 ``config/sim.yaml``. All are read-only (structural) except ``camera_rate_hz``, which may be
-set at run time (``uam-graph --fault camera:...`` drops the camera rate that way).
+set at run time (``uam-graph --fault camera:...`` drops the camera rate that way), and
+``link_silent_s`` (``--fault link:...`` on the px4 / mavros stacks stalls the stand-in's link:
+``uam_sim.world.link_stall``).
 """
 
 import array
@@ -158,6 +160,9 @@ PARAMETERS: ParamTable = {
     'camera_rate_hz': (0.0, "camera frame rate, Hz; 0 = the scenario's; settable at run time "
                        '(0 or [1, 1000]; the next frame comes at most one new period later)',
                        (0.0, 1000.0), False),
+    'link_silent_s': (0.0, 'px4 / mavros front-end: its link to the autopilot stalled for '
+                      'this many seconds from when it is set (settable at run time; 0 ends a '
+                      'stall; uam-graph --fault link:...)', (0.0, 600.0), False),
     'camera_delay_frames': (0, 'frames between capture and publication', (0, 50), True),
     'command_timeout_s': (0.5, 'force mode: command age giving level hover, s',
                           (0.01, 60.0), True),
@@ -347,6 +352,10 @@ class SimNode(Node):
                 return SetParametersResult(successful=False, reason=(
                     f'camera_rate_hz = {prm.value} must be 0 (the scenario rate) or in '
                     '[1, 1000] Hz'))
+            if prm.name == 'link_silent_s' and self._standin is None:
+                return SetParametersResult(successful=False, reason=(
+                    'link_silent_s needs autopilot_frontend px4 or mavros (the MAVLink link '
+                    "is stalled by uam-graph's UDP relay)"))
         return SetParametersResult(successful=True)
 
     def _on_parameters_set(self, params: List[Parameter]) -> None:
@@ -358,6 +367,12 @@ class SimNode(Node):
                 self._next_frame_t_s = min(self._next_frame_t_s,
                                            self.plant.t_s + 1.0 / self.camera_rate_hz)
                 self.get_logger().info(f'camera rate now {self.camera_rate_hz:g} Hz')
+            elif prm.name == 'link_silent_s' and self._standin is not None:
+                stall = self._standin.frontend.stall
+                stall.start(self.clock_map.stamp_s(self.plant.t_s), float(prm.value))
+                self.get_logger().info(
+                    f'stand-in link stalled for {prm.value:g} s' if prm.value else
+                    f'stand-in link back ({stall.counters})')
 
     def _init_scene(self, scenario: str) -> None:
         """Publish the static frames; prepare the markers (``uam_sim.world.scene``)."""
