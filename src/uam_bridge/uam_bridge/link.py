@@ -34,12 +34,11 @@ from typing import List, Optional, Tuple
 import numpy as np
 
 from uam_common.fcu.frames import frd_to_flu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
-from uam_common.fcu.session import (AttitudeSample, CommandTicket, HoverLearner,  # noqa: F401
-                                    LinkStatus, PX4_PRESTREAM_S, SetpointStream, STREAM_GAP_S,
+from uam_common.fcu.session import (AttitudeSample, CommandShaper, CommandTicket,  # noqa: F401
+                                    HoverLearner, LinkStatus, MODE_SETTLE_S, ModeSettle,
+                                    PX4_PRESTREAM_S, SetpointStream, STREAM_GAP_S, TicketBook,
                                     Watchdog, WatchdogState)
-from uam_common.geometry import quat_to_rot
 from uam_common.settings import setting, validate
-from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 
 from .errors import BridgeConfigError
@@ -48,9 +47,6 @@ from .mav import (ATTITUDE_THRUST_TYPE_MASK, custom_mode_of, FAILSAFE_CHOICES, F
                   open_connection, PacketReader, set_mode_params, signing_key_bytes)
 
 AUTOPILOT_CHOICES = ('auto', 'px4', 'ardupilot')
-# An accepted DO_SET_MODE is the mode from its COMMAND_ACK on; a heartbeat still showing the
-# mode before it (sent before the switch, read after the ACK) is not taken for this long.
-MODE_SETTLE_S = 0.5
 HOLD_CHOICES = ('hold', 'posctl')
 
 
@@ -173,7 +169,6 @@ class BridgeLink:
     def __init__(self, config: LinkConfig, thrust_model: ThrustModel, conn=None) -> None:
         self.config = config
         self.thrust_model = thrust_model
-        self._limits = ThrustLimits(0.0, thrust_model.max_thrust_n, config.max_tilt_rad)
         key = None
         if config.signing_key:
             try:
@@ -206,16 +201,13 @@ class BridgeLink:
         self._hover = HoverLearner()
         # the last DO_SET_MODE sent (its ticket: mode, time, outcome), for the hold rule
         self.mode_request: Optional[CommandTicket] = None
-        self._mode_set_s = -math.inf        # when a DO_SET_MODE was ACCEPTED ...
-        self._mode_before: Optional[int] = None   # ... and the custom mode before it
+        # an ACCEPTED DO_SET_MODE against a heartbeat still showing the custom mode before it
+        self._settle = ModeSettle(MODE_SETTLE_S)
         self._link_alive = False
-        self._tickets: List[CommandTicket] = []
+        self._book = TicketBook()
         self._stream = SetpointStream()
-        self._last_spin_s = math.inf          # no spin yet: the first spin interval is 0
-        self._cmd_q_ned: Optional[np.ndarray] = None
-        self._cmd_u = 0.0
-        self._yaw_ref_rad = float(config.yaw_ref_rad)
-        self.clamped_commands = 0
+        self._shaper = CommandShaper(thrust_model, config.max_tilt_rad, config.yaw_ref_rad,
+                                     config.hold_current_yaw)
         self.failsafe_requests = 0
 
     # ----------------------------------------------------------------- status
@@ -272,7 +264,7 @@ class BridgeLink:
             'rx_bad_signature': rx.bad_signature, 'tx_heartbeats': self.tx.heartbeats,
             'tx_setpoints': self.tx.setpoints, 'tx_hover_setpoints': self.tx.hover_setpoints,
             'tx_commands': self.tx.commands, 'tx_errors': self.tx.errors,
-            'clamped_commands': self.clamped_commands,
+            'clamped_commands': self._shaper.clamped,
             'failsafe_requests': self.failsafe_requests,
         }
         return LinkStatus(self._link_alive, self.autopilot or 'unknown', self.target_system,
@@ -287,22 +279,14 @@ class BridgeLink:
             True when a SET_ATTITUDE_TARGET went out (the link is alive), else False.
             A non-finite vector is refused (False) and not counted as a command.
         """
-        f = np.asarray(f_enu_n, dtype=float).reshape(-1)
-        if f.shape != (3,) or not np.all(np.isfinite(f)):
+        if not self._shaper.command(f_enu_n, self.attitude,
+                                    self.watchdog.state is not WatchdogState.ACTIVE):
             return False
         self._start_clock(now_s)
-        if self.watchdog.state is not WatchdogState.ACTIVE:
-            self._latch_yaw()
-        sp = thrust_vector_to_attitude(f, self._yaw_ref_rad, self._limits)
-        u, u_clamped = self.thrust_model.to_normalized(sp.thrust_n)
-        if u_clamped or sp.tilt_clamped or sp.thrust_clamped:
-            self.clamped_commands += 1
-        self._cmd_q_ned = quat_enu_flu_to_ned_frd(sp.q_wxyz)
-        self._cmd_u = u
         self.watchdog.command(now_s)
         if not self._link_alive:
             return False
-        self._send_setpoint(self._cmd_q_ned, u, now_s)
+        self._send_setpoint(quat_enu_flu_to_ned_frd(self._shaper.q_enu), self._shaper.u, now_s)
         return True
 
     def request_arm(self, arm: bool, now_s: float) -> CommandTicket:
@@ -379,14 +363,11 @@ class BridgeLink:
         if entered_failsafe and self.in_offboard and self.failsafe_mode_name:
             self.failsafe_requests += 1
             self.request_mode(self.failsafe_mode_name, now_s)
-        # Re-send at the spin nearest to one period after the last setpoint (half a spin
-        # interval early at most): waiting for the first spin at or past it stretched the
-        # 20 ms period to 22 ms with 2 ms spins and to 25 ms with the node's 5 ms timer.
-        spin_dt = min(max(0.0, now_s - self._last_spin_s), 1.0 / self.config.setpoint_rate_hz)
-        self._last_spin_s = now_s
-        if now_s - self._stream.last_s + 0.5 * spin_dt >= 1.0 / self.config.setpoint_rate_hz:
-            if state is WatchdogState.ACTIVE and self._cmd_q_ned is not None:
-                self._send_setpoint(self._cmd_q_ned, self._cmd_u, now_s)
+        # Re-sent at the spin nearest to one period after the last setpoint (SetpointStream.due)
+        if self._stream.due(now_s, self.config.setpoint_rate_hz):
+            if state is WatchdogState.ACTIVE and self._shaper.q_enu is not None:
+                self._send_setpoint(quat_enu_flu_to_ned_frd(self._shaper.q_enu),
+                                    self._shaper.u, now_s)
             else:
                 self._send_hover(now_s)
         self._service_tickets(now_s)
@@ -436,8 +417,7 @@ class BridgeLink:
             if not self.autopilot:
                 self.autopilot = MAV_AUTOPILOT_TO_NAME.get(msg.autopilot, '')
             self.armed = bool(msg.base_mode & mavlink.MAV_MODE_FLAG_SAFETY_ARMED)
-            if not (int(msg.custom_mode) == self._mode_before
-                    and now_s - self._mode_set_s < MODE_SETTLE_S):
+            if self._settle.takes(int(msg.custom_mode), now_s):
                 self.custom_mode = int(msg.custom_mode)
             self.last_heartbeat_s = now_s
         elif kind == 'ATTITUDE_QUATERNION':
@@ -459,37 +439,21 @@ class BridgeLink:
             # echo of our setpoints); a disarmed autopilot reports 0 thrust.
             self._hover.observe(u, self.in_offboard, now_s)
         elif kind == 'COMMAND_ACK':
-            for ticket in self._tickets:
-                if ticket.command == msg.command and not ticket.done:
-                    if msg.result == mavlink.MAV_RESULT_IN_PROGRESS:
-                        ticket.sent_s = now_s
-                        break
-                    ticket.answer(int(msg.result))
-                    if ticket.mode and ticket.accepted and self.autopilot:
-                        self._mode_accepted(ticket.mode, now_s)
-                    break
+            ticket = self._book.answer(msg.command, int(msg.result), now_s)
+            if ticket is not None and ticket.mode and ticket.accepted and self.autopilot:
+                self._mode_accepted(ticket.mode, now_s)
         return None
 
     def _mode_accepted(self, mode: str, now_s: float) -> None:
         """Take the mode of an ACCEPTED DO_SET_MODE at once (its heartbeat may be 1 s away)."""
         new = custom_mode_of(self.autopilot, mode)
-        if new != self.custom_mode:
-            self._mode_before = self.custom_mode
-            self._mode_set_s = now_s
+        self._settle.accepted(self.custom_mode, new, now_s)
         self.custom_mode = new
 
-    def _latch_yaw(self) -> None:
-        if self.config.hold_current_yaw and self.attitude is not None:
-            r = quat_to_rot(self.attitude.q_enu_flu)
-            self._yaw_ref_rad = float(math.atan2(r[1, 0], r[0, 0]))
-
     def _hover_setpoint(self) -> Tuple[np.ndarray, float]:
-        if self.watchdog.state is WatchdogState.NO_COMMAND:
-            self._latch_yaw()
-        half = 0.5 * self._yaw_ref_rad
-        q_enu = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
-        u = self.hover_thrust_seen if self.hover_thrust_seen is not None else \
-            self.thrust_model.hover_thrust
+        q_enu, u = self._shaper.hover(self.attitude,
+                                      self.watchdog.state is WatchdogState.NO_COMMAND,
+                                      self.hover_thrust_seen)
         return quat_enu_flu_to_ned_frd(q_enu), u
 
     def _send_hover(self, now_s: float) -> None:
@@ -528,11 +492,8 @@ class BridgeLink:
     def _send_command(self, command: int, params: Tuple[float, ...], label: str,
                       now_s: float) -> CommandTicket:
         # A newer request of the same command supersedes a pending one.
-        for old in self._tickets:
-            if old.command == command and not old.done:
-                old.result, old.result_text = -1, 'SUPERSEDED'
-        ticket = CommandTicket(command, tuple(float(p) for p in params), label, now_s)
-        self._tickets = [t for t in self._tickets if not t.done] + [ticket]
+        ticket = self._book.issue(CommandTicket(command, tuple(float(p) for p in params), label,
+                                                now_s))
         self._transmit(ticket, 0)
         return ticket
 
@@ -546,13 +507,6 @@ class BridgeLink:
         self.tx.commands += 1
 
     def _service_tickets(self, now_s: float) -> None:
-        for ticket in self._tickets:
-            if ticket.done or now_s - ticket.sent_s < self.config.ack_timeout_s:
-                continue
-            if ticket.attempts > self.config.command_retries:
-                ticket.result, ticket.result_text = -1, 'TIMEOUT'
-                continue
-            ticket.attempts += 1
-            ticket.sent_s = now_s
+        for ticket in self._book.retries(now_s, self.config.ack_timeout_s,
+                                         self.config.command_retries):
             self._transmit(ticket, ticket.attempts - 1)
-        self._tickets = [t for t in self._tickets if not t.done]

@@ -32,16 +32,14 @@ from typing import Any, List, Optional, Protocol, Tuple
 import numpy as np
 
 from uam_common.errors import ConfigError
-from uam_common.fcu.session import (AttitudeSample, CommandTicket, HoverLearner, LinkStatus,
-                                    NO_ANSWER, PX4_PRESTREAM_S, RESULT_ACCEPTED,
-                                    RESULT_DENIED, SetpointStream, Watchdog, WatchdogState)
-from uam_common.geometry import quat_to_rot
+from uam_common.fcu.session import (AttitudeSample, CommandShaper, CommandTicket, HoverLearner,
+                                    LinkStatus, ModeSettle, NO_ANSWER, PX4_PRESTREAM_S,
+                                    RESULT_ACCEPTED, RESULT_DENIED, SampleQueue, SetpointStream,
+                                    Watchdog, WatchdogState)
+from uam_common.fcu.session import MAX_SAMPLES_PER_SPIN, MODE_SETTLE_S  # noqa: F401 (re-export)
 from uam_common.settings import setting, validate
-from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 
-MODE_SETTLE_S = 0.5
-MAX_SAMPLES_PER_SPIN = 8
 ATTITUDE_THRUST_TYPE_MASK = 7        # ignore the three body rates
 AUTOPILOT_CHOICES = ('px4', 'ardupilot')
 # Mode names by autopilot and role (MAVROS prints PX4's and ArduCopter's names).
@@ -180,7 +178,6 @@ class MavrosSession:
         self.config = config
         self.thrust_model = thrust_model
         self.wire = wire
-        self._limits = ThrustLimits(0.0, thrust_model.max_thrust_n, config.max_tilt_rad)
         self.counters = MavrosCounters()
         self.watchdog = Watchdog(config.command_timeout_s, config.failsafe_timeout_s)
         self.autopilot = config.autopilot
@@ -191,21 +188,17 @@ class MavrosSession:
         self.last_state_s: Optional[float] = None
         self.attitude: Optional[AttitudeSample] = None
         self.mode_request: Optional[CommandTicket] = None
-        self.clamped_commands = 0
         self.failsafe_requests = 0
         self._names = MODES[config.autopilot]
+        self._shaper = CommandShaper(thrust_model, config.max_tilt_rad, config.yaw_ref_rad,
+                                     config.hold_current_yaw)
         self._hover = HoverLearner()
         self._stream = SetpointStream()
         self._calls: List[_Call] = []
-        self._samples: List[AttitudeSample] = []
+        self._samples = SampleQueue()
         self._last_stamp_s = 0.0
         self._link_alive = False
-        self._mode_set_s = -math.inf
-        self._mode_before: Optional[str] = None
-        self._last_spin_s = math.inf
-        self._cmd_q: Optional[np.ndarray] = None
-        self._cmd_u = 0.0
-        self._yaw_ref_rad = float(config.yaw_ref_rad)
+        self._settle = ModeSettle()
 
     # ----------------------------------------------------------------- status
     @property
@@ -262,7 +255,7 @@ class MavrosSession:
             'rx_state': c.rx_state, 'rx_imu': c.rx_imu, 'rx_corrupt': c.rx_corrupt,
             'rx_stale': c.rx_stale, 'rx_flood': c.rx_flood, 'tx_setpoints': c.tx_setpoints,
             'tx_hover_setpoints': c.tx_hover_setpoints, 'tx_calls': c.tx_calls,
-            'tx_errors': c.tx_errors, 'clamped_commands': self.clamped_commands,
+            'tx_errors': c.tx_errors, 'clamped_commands': self._shaper.clamped,
             'failsafe_requests': self.failsafe_requests,
         }
         return LinkStatus(self._link_alive, self.autopilot, self.target_system, self.armed,
@@ -283,7 +276,7 @@ class MavrosSession:
             self.last_state_s = None
             return True
         self.armed = armed
-        if not (mode == self._mode_before and now_s - self._mode_set_s < MODE_SETTLE_S):
+        if self._settle.takes(mode, now_s):
             self._mode = mode
         self.last_state_s = now_s
         self._link_alive = True
@@ -307,15 +300,13 @@ class MavrosSession:
                 or stamp_s <= self._last_stamp_s:
             self.counters.rx_stale += 1
             return False
-        if len(self._samples) >= MAX_SAMPLES_PER_SPIN:
-            self._samples.pop(0)        # a flood: the oldest goes, the newest is kept
+        q = q / np.linalg.norm(q)
+        sample = AttitudeSample(-q if q[0] < 0 else q, w, now_s, stamp_s * 1e3)
+        if self._samples.push(sample):    # a flood: the oldest went, the newest is kept
             self.counters.rx_flood += 1
         self._last_stamp_s = stamp_s
         self.counters.rx_imu += 1
-        q = q / np.linalg.norm(q)
-        sample = AttitudeSample(-q if q[0] < 0 else q, w, now_s, stamp_s * 1e3)
         self.attitude = sample
-        self._samples.append(sample)
         return True
 
     def on_target(self, thrust: float, now_s: float) -> None:
@@ -326,21 +317,13 @@ class MavrosSession:
     # ---------------------------------------------------------------- inputs
     def submit_force(self, f_enu_n: np.ndarray, now_s: float) -> bool:
         """Take a thrust vector command (N, ENU); True when a setpoint went out at once."""
-        f = np.asarray(f_enu_n, dtype=float).reshape(-1)
-        if f.shape != (3,) or not np.all(np.isfinite(f)):
+        if not self._shaper.command(f_enu_n, self.attitude,
+                                    self.watchdog.state is not WatchdogState.ACTIVE):
             return False
-        if self.watchdog.state is not WatchdogState.ACTIVE:
-            self._latch_yaw()
-        sp = thrust_vector_to_attitude(f, self._yaw_ref_rad, self._limits)
-        u, u_clamped = self.thrust_model.to_normalized(sp.thrust_n)
-        if u_clamped or sp.tilt_clamped or sp.thrust_clamped:
-            self.clamped_commands += 1
-        self._cmd_q = np.asarray(sp.q_wxyz, dtype=float)
-        self._cmd_u = u
         self.watchdog.command(now_s)
         if not self._link_alive:
             return False
-        self._send(self._cmd_q, u, now_s)
+        self._send(self._shaper.q_enu, self._shaper.u, now_s)
         return True
 
     def request_arm(self, arm: bool, now_s: float) -> CommandTicket:
@@ -367,7 +350,7 @@ class MavrosSession:
     # ------------------------------------------------------------------ spin
     def spin(self, now_s: float) -> List[AttitudeSample]:
         """Do what is due at ``now_s``; return the imu samples since the last spin."""
-        samples, self._samples = self._samples, []
+        samples = self._samples.take()
         self._link_alive = (self.connected and self.last_state_s is not None
                             and now_s - self.last_state_s < self.config.link_timeout_s)
         self._service_calls(now_s)
@@ -377,12 +360,9 @@ class MavrosSession:
         if entered_failsafe and self.in_offboard:
             self.failsafe_requests += 1
             self.request_mode(self.failsafe_mode_name, now_s)
-        period = 1.0 / self.config.setpoint_rate_hz
-        spin_dt = min(max(0.0, now_s - self._last_spin_s), period)
-        self._last_spin_s = now_s
-        if now_s - self._stream.last_s + 0.5 * spin_dt >= period:
-            if state is WatchdogState.ACTIVE and self._cmd_q is not None:
-                self._send(self._cmd_q, self._cmd_u, now_s)
+        if self._stream.due(now_s, self.config.setpoint_rate_hz):
+            if state is WatchdogState.ACTIVE and self._shaper.q_enu is not None:
+                self._send(self._shaper.q_enu, self._shaper.u, now_s)
             else:
                 self._send_hover(now_s)
         return samples
@@ -440,23 +420,12 @@ class MavrosSession:
         self._calls = [c for c in self._calls if not c.ticket.done]
 
     def _mode_accepted(self, mode: str, now_s: float) -> None:
-        if mode != self._mode:
-            self._mode_before = self._mode
-            self._mode_set_s = now_s
+        self._settle.accepted(self._mode, mode, now_s)
         self._mode = mode
 
-    def _latch_yaw(self) -> None:
-        if self.config.hold_current_yaw and self.attitude is not None:
-            r = quat_to_rot(self.attitude.q_enu_flu)
-            self._yaw_ref_rad = float(math.atan2(r[1, 0], r[0, 0]))
-
     def _send_hover(self, now_s: float) -> None:
-        if self.watchdog.state is WatchdogState.NO_COMMAND:
-            self._latch_yaw()
-        half = 0.5 * self._yaw_ref_rad
-        q = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
-        u = self._hover.value if self._hover.value is not None else \
-            self.thrust_model.hover_thrust
+        q, u = self._shaper.hover(self.attitude, self.watchdog.state is WatchdogState.NO_COMMAND,
+                                  self._hover.value)
         self._send(q, u, now_s)
         self.counters.tx_hover_setpoints += 1
 

@@ -42,21 +42,15 @@ from uam_common.fcu.frames import frd_to_flu, quat_enu_flu_to_ned_frd, quat_ned_
 from uam_common.fcu.px4 import (ARMING_STATE_ARMED, MODE_NAV_STATES, nav_state_name,
                                 NAV_STATE_OFFBOARD, PX4_HOLD_MODES, set_mode_params,
                                 VEHICLE_CMD_COMPONENT_ARM_DISARM, VEHICLE_CMD_DO_SET_MODE)
-from uam_common.fcu.session import (AttitudeSample, CommandTicket, HoverLearner, LinkStatus,
-                                    NO_ANSWER, PX4_PRESTREAM_S, RESULT_IN_PROGRESS,
-                                    SetpointStream, Watchdog, WatchdogState)
-from uam_common.geometry import quat_to_rot
+from uam_common.fcu.session import (AttitudeSample, CommandShaper, CommandTicket, HoverLearner,
+                                    LinkStatus, ModeSettle, PX4_PRESTREAM_S, SampleQueue,
+                                    SetpointStream, TicketBook, Watchdog, WatchdogState)
+from uam_common.fcu.session import MAX_SAMPLES_PER_SPIN, MODE_SETTLE_S  # noqa: F401 (re-export)
 from uam_common.settings import setting, validate
-from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 
-# An accepted DO_SET_MODE is the mode from its ack on; a status still showing the mode before
-# it (sent before the switch, read after the ack) is not taken for this long.
-MODE_SETTLE_S = 0.5
 # The stream runs this long after the exchange asked whether offboard may be requested.
 PRESTREAM_HOLD_S = 3.0
-# Attitude samples kept between two spins; beyond that the oldest are dropped and counted.
-MAX_SAMPLES_PER_SPIN = 8
 HOLD_CHOICES = ('hold', 'posctl')
 FAILSAFE_CHOICES = ('hold', 'posctl', 'land')
 
@@ -210,7 +204,6 @@ class Px4Session:
         self.config = config
         self.thrust_model = thrust_model
         self.wire = wire
-        self._limits = ThrustLimits(0.0, thrust_model.max_thrust_n, config.max_tilt_rad)
         self.counters = Px4Counters()
         self.watchdog = Watchdog(config.command_timeout_s, config.failsafe_timeout_s)
         self.autopilot = 'px4'
@@ -221,21 +214,17 @@ class Px4Session:
         self.attitude: Optional[AttitudeSample] = None
         self.mode_request: Optional[CommandTicket] = None
         self.intent = False              # the hold rule's offboard intent (set by the shell)
-        self.clamped_commands = 0
         self.failsafe_requests = 0
+        self._shaper = CommandShaper(thrust_model, config.max_tilt_rad, config.yaw_ref_rad,
+                                     config.hold_current_yaw)
         self._hover = HoverLearner()
         self._stream = SetpointStream()
         self._prestream_until_s = -math.inf
-        self._tickets: List[CommandTicket] = []
-        self._samples: List[AttitudeSample] = []
+        self._book = TicketBook()
+        self._samples = SampleQueue()
         self._last_sample_us = 0
         self._link_alive = False
-        self._mode_set_s = -math.inf
-        self._nav_before: Optional[int] = None
-        self._last_spin_s = math.inf
-        self._cmd_q_ned: Optional[np.ndarray] = None
-        self._cmd_u = 0.0
-        self._yaw_ref_rad = float(config.yaw_ref_rad)
+        self._settle = ModeSettle()
 
     # ----------------------------------------------------------------- status
     @property
@@ -302,7 +291,7 @@ class Px4Session:
             'rx_foreign': c.rx_foreign, 'rx_corrupt': c.rx_corrupt, 'rx_stale': c.rx_stale,
             'rx_flood': c.rx_flood, 'tx_offboard_mode': c.tx_offboard_mode,
             'tx_setpoints': c.tx_setpoints, 'tx_hover_setpoints': c.tx_hover_setpoints,
-            'tx_commands': c.tx_commands, 'clamped_commands': self.clamped_commands,
+            'tx_commands': c.tx_commands, 'clamped_commands': self._shaper.clamped,
             'failsafe_requests': self.failsafe_requests,
         }
         return LinkStatus(self._link_alive, 'px4', self.target_system, self.armed, self.mode,
@@ -324,7 +313,7 @@ class Px4Session:
             return False
         self.counters.rx_status += 1
         self.armed = arming == ARMING_STATE_ARMED
-        if not (nav == self._nav_before and now_s - self._mode_set_s < MODE_SETTLE_S):
+        if self._settle.takes(nav, now_s):
             self.nav_state = nav
         self.last_status_s = now_s
         self._link_alive = True
@@ -349,13 +338,11 @@ class Px4Session:
         if ts <= 0 or ts <= self._last_sample_us:
             self.counters.rx_stale += 1
             return False
-        if len(self._samples) >= MAX_SAMPLES_PER_SPIN:
-            self._samples.pop(0)        # a flood: the oldest goes, the newest is kept
+        if self._samples.push(sample):    # a flood: the oldest went, the newest is kept
             self.counters.rx_flood += 1
         self._last_sample_us = ts
         self.counters.rx_attitude += 1
         self.attitude = sample
-        self._samples.append(sample)
         return True
 
     def on_ack(self, msg, now_s: float) -> bool:
@@ -371,15 +358,9 @@ class Px4Session:
             self.counters.rx_foreign += 1
             return False
         self.counters.rx_acks += 1
-        for ticket in self._tickets:
-            if ticket.command == command and not ticket.done:
-                if result == RESULT_IN_PROGRESS:
-                    ticket.sent_s = now_s
-                    break
-                ticket.answer(result)
-                if ticket.mode and ticket.accepted:
-                    self._mode_accepted(ticket.mode, now_s)
-                break
+        ticket = self._book.answer(command, result, now_s)
+        if ticket is not None and ticket.mode and ticket.accepted:
+            self._mode_accepted(ticket.mode, now_s)
         return True
 
     def on_thrust(self, msg, now_s: float) -> None:
@@ -395,21 +376,13 @@ class Px4Session:
     # ---------------------------------------------------------------- inputs
     def submit_force(self, f_enu_n: np.ndarray, now_s: float) -> bool:
         """Take a thrust vector command (N, ENU); True when a setpoint went out at once."""
-        f = np.asarray(f_enu_n, dtype=float).reshape(-1)
-        if f.shape != (3,) or not np.all(np.isfinite(f)):
+        if not self._shaper.command(f_enu_n, self.attitude,
+                                    self.watchdog.state is not WatchdogState.ACTIVE):
             return False
-        if self.watchdog.state is not WatchdogState.ACTIVE:
-            self._latch_yaw()
-        sp = thrust_vector_to_attitude(f, self._yaw_ref_rad, self._limits)
-        u, u_clamped = self.thrust_model.to_normalized(sp.thrust_n)
-        if u_clamped or sp.tilt_clamped or sp.thrust_clamped:
-            self.clamped_commands += 1
-        self._cmd_q_ned = quat_enu_flu_to_ned_frd(sp.q_wxyz)
-        self._cmd_u = u
         self.watchdog.command(now_s)
         if not self._link_alive:
             return False
-        self._send_setpoint(self._cmd_q_ned, u, now_s)
+        self._send_setpoint(quat_enu_flu_to_ned_frd(self._shaper.q_enu), self._shaper.u, now_s)
         return True
 
     def request_arm(self, arm: bool, now_s: float) -> CommandTicket:
@@ -440,7 +413,7 @@ class Px4Session:
     # ------------------------------------------------------------------ spin
     def spin(self, now_s: float) -> List[AttitudeSample]:
         """Do what is due at ``now_s``; return the attitude samples since the last spin."""
-        samples, self._samples = self._samples, []
+        samples = self._samples.take()
         self._link_alive = (self.last_status_s is not None
                             and now_s - self.last_status_s < self.config.link_timeout_s)
         if not self._link_alive:
@@ -449,12 +422,11 @@ class Px4Session:
         if entered_failsafe and self.in_offboard:
             self.failsafe_requests += 1
             self.request_mode(self.failsafe_mode_name, now_s)
-        period = 1.0 / self.config.setpoint_rate_hz
-        spin_dt = min(max(0.0, now_s - self._last_spin_s), period)
-        self._last_spin_s = now_s
-        if self.streaming(now_s) and now_s - self._stream.last_s + 0.5 * spin_dt >= period:
-            if state is WatchdogState.ACTIVE and self._cmd_q_ned is not None:
-                self._send_setpoint(self._cmd_q_ned, self._cmd_u, now_s)
+        due = self._stream.due(now_s, self.config.setpoint_rate_hz)
+        if self.streaming(now_s) and due:
+            if state is WatchdogState.ACTIVE and self._shaper.q_enu is not None:
+                self._send_setpoint(quat_enu_flu_to_ned_frd(self._shaper.q_enu),
+                                    self._shaper.u, now_s)
             else:
                 self._send_hover(now_s)
         self._service_tickets(now_s)
@@ -474,23 +446,13 @@ class Px4Session:
     # -------------------------------------------------------------- internals
     def _mode_accepted(self, mode: str, now_s: float) -> None:
         new = MODE_NAV_STATES[mode]
-        if new != self.nav_state:
-            self._nav_before = self.nav_state
-            self._mode_set_s = now_s
+        self._settle.accepted(self.nav_state, new, now_s)
         self.nav_state = new
 
-    def _latch_yaw(self) -> None:
-        if self.config.hold_current_yaw and self.attitude is not None:
-            r = quat_to_rot(self.attitude.q_enu_flu)
-            self._yaw_ref_rad = float(math.atan2(r[1, 0], r[0, 0]))
-
     def _send_hover(self, now_s: float) -> None:
-        if self.watchdog.state is WatchdogState.NO_COMMAND:
-            self._latch_yaw()
-        half = 0.5 * self._yaw_ref_rad
-        q_enu = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
-        u = self._hover.value if self._hover.value is not None else \
-            self.thrust_model.hover_thrust
+        q_enu, u = self._shaper.hover(self.attitude,
+                                      self.watchdog.state is WatchdogState.NO_COMMAND,
+                                      self._hover.value)
         self._send_setpoint(quat_enu_flu_to_ned_frd(q_enu), u, now_s)
         self.counters.tx_hover_setpoints += 1
 
@@ -505,11 +467,8 @@ class Px4Session:
 
     def _send_command(self, command: int, params: Tuple[float, ...], label: str,
                       now_s: float) -> CommandTicket:
-        for old in self._tickets:
-            if old.command == command and not old.done:
-                old.result, old.result_text = NO_ANSWER, 'SUPERSEDED'
-        ticket = CommandTicket(command, tuple(float(p) for p in params), label, now_s)
-        self._tickets = [t for t in self._tickets if not t.done] + [ticket]
+        ticket = self._book.issue(CommandTicket(command, tuple(float(p) for p in params), label,
+                                                now_s))
         self._transmit(ticket, 0)
         return ticket
 
@@ -521,13 +480,6 @@ class Px4Session:
         self.counters.tx_commands += 1
 
     def _service_tickets(self, now_s: float) -> None:
-        for ticket in self._tickets:
-            if ticket.done or now_s - ticket.sent_s < self.config.ack_timeout_s:
-                continue
-            if ticket.attempts > self.config.command_retries:
-                ticket.result, ticket.result_text = NO_ANSWER, 'TIMEOUT'
-                continue
-            ticket.attempts += 1
-            ticket.sent_s = now_s
+        for ticket in self._book.retries(now_s, self.config.ack_timeout_s,
+                                         self.config.command_retries):
             self._transmit(ticket, ticket.attempts - 1)
-        self._tickets = [t for t in self._tickets if not t.done]

@@ -9,7 +9,13 @@
   low-passed, not learnt in offboard nor for ``HOVER_LEARN_HOLDOFF_S`` after an offboard
   request (the autopilot may echo our own setpoints then);
 - ``SetpointStream``: for how long the setpoint stream has run without a gap (PX4 wants > 2 Hz
-  for 1 s before it accepts offboard);
+  for 1 s before it accepts offboard), and when the next periodic setpoint is due;
+- ``CommandShaper``: the controller's thrust vector -> the attitude (FLU in ENU) and normalised
+  thrust every bridge sends, the level hover setpoint, the held yaw, the clamp count;
+- ``SampleQueue``: the attitude samples between two spins (a flood keeps the newest);
+- ``ModeSettle``: an accepted mode change against a late report of the mode before it;
+- ``TicketBook``: the outstanding commands (a newer one of the same command supersedes,
+  an answer completes, retries and TIMEOUT after ``ack_timeout_s``);
 - ``AttitudeSample``/``LinkStatus``: what a session reports to its node shell;
 - ``FcuSession``: the protocol ``uam_common.fcu.authority.FlightAuthority``, the exchange of
   ``uam_common.fcu.exchange`` and the shell ``uam_common.ros.fcu_shell`` use.
@@ -22,6 +28,8 @@ from typing import Dict, List, Optional, Protocol, Tuple
 
 import numpy as np
 
+from uam_common.geometry import quat_to_rot
+from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 
 # PX4 needs the setpoint stream above 2 Hz for about 1 s before it accepts OFFBOARD;
@@ -31,6 +39,11 @@ PX4_PRESTREAM_S = 1.2
 STREAM_GAP_S = 0.5
 HOVER_SEEN_GAIN = 0.05   # low-pass of the autopilot's own thrust per sample
 HOVER_LEARN_HOLDOFF_S = 2.0   # no learning this long after an offboard request
+# An accepted mode change is the mode from its answer on; a report still showing the mode
+# before it (sent before the switch, read after the answer) is not taken for this long.
+MODE_SETTLE_S = 0.5
+# Attitude samples kept between two spins; beyond that the oldest are dropped and counted.
+MAX_SAMPLES_PER_SPIN = 8
 
 # MAV_RESULT (and PX4 VehicleCommandAck.VEHICLE_CMD_RESULT_*) numbers and names.
 RESULT_ACCEPTED = 0
@@ -163,6 +176,7 @@ class SetpointStream:
     def __init__(self) -> None:
         self.start_s: Optional[float] = None
         self.last_s = -math.inf
+        self._last_spin_s = math.inf      # no spin yet: the first spin interval is 0
 
     def sent(self, now_s: float) -> None:
         """Note a setpoint sent at ``now_s``."""
@@ -175,6 +189,168 @@ class SetpointStream:
         if self.start_s is None or now_s - self.last_s > STREAM_GAP_S:
             return 0.0
         return now_s - self.start_s
+
+    def due(self, now_s: float, rate_hz: float) -> bool:
+        """Return True when the periodic setpoint is due at this spin (call it at every spin).
+
+        Due at the spin nearest to one period after the last setpoint (half a spin interval
+        early at most): waiting for the first spin at or past it stretched the 20 ms period to
+        22 ms with 2 ms spins and to 25 ms with the node's 5 ms timer.
+        """
+        period = 1.0 / rate_hz
+        spin_dt = min(max(0.0, now_s - self._last_spin_s), period)
+        self._last_spin_s = now_s
+        return now_s - self.last_s + 0.5 * spin_dt >= period
+
+
+class CommandShaper:
+    """The controller's thrust vector -> the setpoint a bridge sends (module docstring).
+
+    ``q_enu`` (w, x, y, z, the FLU body in ENU) and ``u`` (normalised) are the last command
+    (``q_enu`` None before the first); ``clamped`` counts the commands the tilt, thrust or
+    normalisation limits changed; the yaw is held at the heading measured when a command
+    stream starts (``hold_current_yaw``) or at ``yaw_ref_rad``.
+    """
+
+    def __init__(self, thrust_model: ThrustModel, max_tilt_rad: float, yaw_ref_rad: float,
+                 hold_current_yaw: bool) -> None:
+        self.thrust_model = thrust_model
+        self.limits = ThrustLimits(0.0, thrust_model.max_thrust_n, max_tilt_rad)
+        self.yaw_ref_rad = float(yaw_ref_rad)
+        self.hold_current_yaw = bool(hold_current_yaw)
+        self.q_enu: Optional[np.ndarray] = None
+        self.u = 0.0
+        self.clamped = 0
+
+    def latch_yaw(self, attitude: Optional['AttitudeSample']) -> None:
+        """Hold the heading of ``attitude`` from now (with ``hold_current_yaw``)."""
+        if self.hold_current_yaw and attitude is not None:
+            r = quat_to_rot(attitude.q_enu_flu)
+            self.yaw_ref_rad = float(math.atan2(r[1, 0], r[0, 0]))
+
+    def command(self, f_enu_n: np.ndarray, attitude: Optional['AttitudeSample'],
+                stream_starts: bool) -> bool:
+        """Take a thrust vector (N, ENU); False (nothing taken) when it is not 3 finite numbers.
+
+        ``stream_starts``: the first command of a stream (the watchdog not active): the yaw
+        of ``attitude`` is latched first.
+        """
+        f = np.asarray(f_enu_n, dtype=float).reshape(-1)
+        if f.shape != (3,) or not np.all(np.isfinite(f)):
+            return False
+        if stream_starts:
+            self.latch_yaw(attitude)
+        sp = thrust_vector_to_attitude(f, self.yaw_ref_rad, self.limits)
+        u, u_clamped = self.thrust_model.to_normalized(sp.thrust_n)
+        if u_clamped or sp.tilt_clamped or sp.thrust_clamped:
+            self.clamped += 1
+        self.q_enu = np.asarray(sp.q_wxyz, dtype=float)
+        self.u = u
+        return True
+
+    def hover(self, attitude: Optional['AttitudeSample'], no_command: bool,
+              hover_seen: Optional[float]) -> Tuple[np.ndarray, float]:
+        """Return the level hover setpoint ``(q_enu, u)`` at the held yaw.
+
+        ``no_command``: no command yet (the yaw of ``attitude`` is latched); ``u`` is the
+        learnt ``hover_seen`` or the thrust model's hover thrust.
+        """
+        if no_command:
+            self.latch_yaw(attitude)
+        half = 0.5 * self.yaw_ref_rad
+        q_enu = np.array([math.cos(half), 0.0, 0.0, math.sin(half)])
+        return q_enu, hover_seen if hover_seen is not None else self.thrust_model.hover_thrust
+
+
+class SampleQueue:
+    """The attitude samples between two spins: at most ``limit``, the newest kept."""
+
+    def __init__(self, limit: int = MAX_SAMPLES_PER_SPIN) -> None:
+        self.limit = int(limit)
+        self._items: List['AttitudeSample'] = []
+
+    def push(self, sample: 'AttitudeSample') -> bool:
+        """Add ``sample``; return True when the oldest was dropped to make room (a flood)."""
+        flood = len(self._items) >= self.limit
+        if flood:
+            self._items.pop(0)
+        self._items.append(sample)
+        return flood
+
+    def take(self) -> List['AttitudeSample']:
+        """Return the samples since the last call and start anew."""
+        items, self._items = self._items, []
+        return items
+
+
+class ModeSettle:
+    """An accepted mode change against a late report of the mode before it (``MODE_SETTLE_S``).
+
+    Modes are whatever the session compares (MAVLink custom mode, PX4 nav_state, a name).
+    """
+
+    def __init__(self, settle_s: float = MODE_SETTLE_S) -> None:
+        self.settle_s = float(settle_s)
+        self.before = None
+        self.set_s = -math.inf
+
+    def accepted(self, current, new, now_s: float) -> None:
+        """Note that ``new`` was accepted at ``now_s`` while the mode was ``current``."""
+        if new != current:
+            self.before = current
+            self.set_s = now_s
+
+    def takes(self, reported, now_s: float) -> bool:
+        """Return False for a report of the mode before an accepted change, within settle_s."""
+        return not (reported == self.before and now_s - self.set_s < self.settle_s)
+
+
+class TicketBook:
+    """The outstanding commands of a session (``tickets``, pending first to last)."""
+
+    def __init__(self) -> None:
+        self.tickets: List[CommandTicket] = []
+
+    def issue(self, ticket: CommandTicket) -> CommandTicket:
+        """Add ``ticket``; a pending one of the same command is SUPERSEDED."""
+        for old in self.tickets:
+            if old.command == ticket.command and not old.done:
+                old.result, old.result_text = NO_ANSWER, 'SUPERSEDED'
+        self.tickets = [t for t in self.tickets if not t.done] + [ticket]
+        return ticket
+
+    def answer(self, command: int, result: int, now_s: float) -> Optional[CommandTicket]:
+        """Complete the oldest pending ticket of ``command`` and return it.
+
+        None when there is none, or for IN_PROGRESS (which restarts its timer).
+        """
+        for ticket in self.tickets:
+            if ticket.command == command and not ticket.done:
+                if result == RESULT_IN_PROGRESS:
+                    ticket.sent_s = now_s
+                    return None
+                ticket.answer(result)
+                return ticket
+        return None
+
+    def retries(self, now_s: float, ack_timeout_s: float, retries: int) -> List[CommandTicket]:
+        """Return the tickets to send again now (``attempts`` and ``sent_s`` updated).
+
+        One unanswered for ``ack_timeout_s`` is sent again ``retries`` times, then TIMEOUT;
+        done tickets are dropped.
+        """
+        again = []
+        for ticket in self.tickets:
+            if ticket.done or now_s - ticket.sent_s < ack_timeout_s:
+                continue
+            if ticket.attempts > retries:
+                ticket.result, ticket.result_text = NO_ANSWER, 'TIMEOUT'
+                continue
+            ticket.attempts += 1
+            ticket.sent_s = now_s
+            again.append(ticket)
+        self.tickets = [t for t in self.tickets if not t.done]
+        return again
 
 
 @dataclass
