@@ -21,7 +21,7 @@ a vehicle a pilot is flying comes up in HANDOVER too, which is what it should do
 
 from typing import Any, Mapping, Optional, Tuple
 
-HANDOVER = 'HANDOVER'
+from uam_common.modes import Mode
 
 
 def knows_the_vehicle(fcu_state: Any) -> bool:
@@ -34,7 +34,7 @@ def knows_the_vehicle(fcu_state: Any) -> bool:
     return isinstance(fcu_state, Mapping) and fcu_state.get('link_alive') is True
 
 
-def start_mode(fcu_state: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
+def start_mode(fcu_state: Mapping[str, Any]) -> Optional[Tuple[Mode, str]]:
     """Return ``(HANDOVER, reason)`` for an armed vehicle, None to stay IDLE.
 
     Args:
@@ -49,4 +49,4 @@ def start_mode(fcu_state: Mapping[str, Any]) -> Optional[Tuple[str, str]]:
         who = 'the bridge hands it to the autopilot hold'
     else:
         who = "the autopilot's hold flies it"
-    return HANDOVER, f'restarted in flight: the vehicle is armed and in {mode}; {who}'
+    return Mode.HANDOVER, f'restarted in flight: the vehicle is armed and in {mode}; {who}'

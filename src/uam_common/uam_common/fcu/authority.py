@@ -10,9 +10,9 @@ vehicle, and asks the autopilot for that mode through the bridge's session (any
   LOITER) while the bridge's setpoint stream runs on (hover setpoints, not flown: the
   autopilot is in its hold), so PX4's "> 2 Hz for 1 s before OFFBOARD" is met long before
   it matters;
-- the controller commands (``controller/mode`` names a commanding mode, or none was ever
-  heard, and ``cmd/force`` is fresh): the offboard mode is requested at once, and the
-  commands are flown from its COMMAND_ACK on;
+- the controller commands (``controller/mode`` names a mode of ``uam_common.modes.FLOWN``,
+  or none was ever heard, and ``cmd/force`` is fresh): the offboard mode is requested at
+  once, and the commands are flown from its COMMAND_ACK on;
 - the commands stop: the hold again. ``failsafe_mode`` when commanding was lost (the
   controller handed over, or ``cmd/force`` stopped for ``failsafe_timeout_s`` while the
   controller was commanding or is gone), ``hold_mode`` when the controller is done with the
@@ -37,10 +37,8 @@ import math
 from typing import List, Optional, Tuple
 
 from uam_common.fcu.session import CommandTicket, FcuSession, WatchdogState
+from uam_common.modes import controller_mode_name, FLOWN, Mode
 
-# Controller modes (uam_control.controller) in which it commands the vehicle.
-COMMANDING_MODES = ('POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT', 'HOLD', 'TEACH')
-HANDOVER_MODE = 'HANDOVER'
 RETRY_S = 1.0           # a mode request that failed is sent again after this, s
 REQUEST_WINDOW_S = 5.0  # a mode change within this of our request for it is ours, s
 
@@ -51,11 +49,6 @@ class Flying(str, enum.Enum):
     NONE = 'none'          # disarmed, or no autopilot link
     HOLD = 'hold'          # the autopilot's own mode (its position hold) flies it
     OFFBOARD = 'offboard'  # the controller's commands are flown
-
-
-def controller_mode_name(text: str) -> str:
-    """Return the mode name of a ``controller/mode`` text ``'<MODE>: <reason>'``."""
-    return text.split(':', 1)[0].strip()
 
 
 class FlightAuthority:
@@ -109,7 +102,7 @@ class FlightAuthority:
         return tuple(m for m in (self.link.hold_mode_name, self.link.failsafe_mode_name) if m)
 
     def _commanding(self) -> bool:
-        return self.controller_mode is None or self.controller_mode in COMMANDING_MODES
+        return self.controller_mode is None or self.controller_mode in FLOWN
 
     def _command_age_s(self, now_s: float) -> float:
         """Return the age of the last command, counted from the first heartbeat at most."""
@@ -158,7 +151,7 @@ class FlightAuthority:
         if mode == self.controller_mode:
             return
         self.controller_mode = mode
-        if mode == HANDOVER_MODE:
+        if mode == Mode.HANDOVER:
             self.events.append(f'controller handed over ({text}); the autopilot is in '
                                f'{self.link.mode or "no mode"}')
             if not self.resume_offboard and self.intent:
@@ -227,7 +220,7 @@ class FlightAuthority:
         if not link.armed:
             self.want, self.reason = Flying.NONE, 'disarmed'
             return ''
-        if self.controller_mode == HANDOVER_MODE:
+        if self.controller_mode == Mode.HANDOVER:
             self.want, self.reason = Flying.HOLD, 'the controller handed over'
             return link.failsafe_mode_name if link.in_offboard else ''
         if not self._commanding():
