@@ -293,7 +293,7 @@ def test_retune_keeps_the_state_and_refuses_structural_changes():
     ctl.filter.sigma = np.array([0.0, 0.0, 0.3])
     mode, since = ctl.mode, ctl._t.mode_since
     ctl.retune(dataclasses.replace(ControllerConfig(), k_c=2.5, M=5.0, C=6.0, K=1.0))
-    assert ctl.config.k_c == 2.5 and (ctl.lam, ctl.gam) == pytest.approx((1.0, 0.2))
+    assert ctl.config.k_c == 2.5 and (ctl.Lambda_, ctl.Gamma_) == pytest.approx((1.0, 0.2))
     assert ctl.filter.gamma_imp == pytest.approx(0.2) and ctl.filter.m_imp == 5.0
     np.testing.assert_allclose(ctl.filter.sigma, [0.0, 0.0, 0.3])        # bumpless
     assert (ctl.mode, ctl._t.mode_since) == (mode, since)

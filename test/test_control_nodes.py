@@ -509,7 +509,7 @@ def test_controller_runtime_gains_are_validated(controller):
                                              Parameter('C', value=6.0),
                                              Parameter('K', value=1.0)])
     assert res.successful, res.reason
-    assert h.node.controller.lam == pytest.approx(1.0)
+    assert h.node.controller.Lambda_ == pytest.approx(1.0)
     assert h.node.controller.filter.gamma_imp == pytest.approx(0.2)
     res = h.set_params('hybrid_controller', [Parameter('t_lost_s', value=2.0)])
     assert not res.successful

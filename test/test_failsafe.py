@@ -235,7 +235,7 @@ def test_handover_resumes_only_on_start_or_auto_resume():
 def test_envelope_catches_a_diverging_law_before_it_flies_away():
     """The paper's printed (26) diverges; the envelope hands over before it is 0.4 m off."""
     ctl = _core(positioning=positioning_accel_printed)
-    plant = Plant11(ctl.r_v, 1.5, np.array([-0.05, 0.02, 0.5]))
+    plant = Plant11(ctl.R_v, 1.5, np.array([-0.05, 0.02, 0.5]))
     q_star = np.array([-0.1, 0.0, 0.5])
     for k in range(500):
         out = ctl.step(ControlInput(k * DT, plant.q.copy(), plant.q_dot.copy(), np.zeros(3),

@@ -5,8 +5,9 @@ measured contact force, the disturbance estimate, data ages) and returns the thr
 in W with the mode and errors. The node ``hybrid_controller`` and the headless evaluation
 both run this class.
 
-Modes: ``IDLE -> POSITIONING -> CONTACT -> SLIDING -> RETREAT -> DONE``, plus ``TEACH``
-(records q, commands nothing), ``HOLD`` and ``HANDOVER`` (failsafes, docs/safety.md):
+Modes (``uam_common.modes.Mode``): ``IDLE -> POSITIONING -> CONTACT -> SLIDING -> RETREAT
+-> DONE``, plus ``TEACH`` (records q, commands nothing), ``HOLD`` and ``HANDOVER``
+(failsafes, docs/safety.md):
 
 - HOLD with the tag in view: positioning to the stand-off on the last good reference, the
   reference moving away from the surface at ``backoff_speed_mps`` at most; it resumes
@@ -21,41 +22,54 @@ Modes: ``IDLE -> POSITIONING -> CONTACT -> SLIDING -> RETREAT -> DONE``, plus ``
 
 CONTACT approaches the contact depth on a speed-limited reference (``approach_speed_mps``,
 then ``touch_speed_mps`` within ``slow_zone_m``) that stops where the tool first touches,
-so the contact onset stays under 1.5 h*. A safety envelope (tilt, thrust, commanded
-acceleration and its rate, |e_dot|, growth of |e|) is checked in every mode that commands with the
-image; leaving it gives RETREAT from CONTACT / SLIDING and HANDOVER otherwise.
+so the contact onset stays under 1.5 h*. A safety envelope (``uam_control.envelope``) is
+checked in every mode that commands with the image; leaving it gives RETREAT from CONTACT /
+SLIDING and HANDOVER otherwise. The references are ``uam_control.references``'.
+
+One step (:meth:`HybridController.step`) runs :meth:`HybridController._settle`: the
+failsafes, then the mode's own handler (one per mode, ``_handlers``: it returns the next
+mode and its reason, or None), then the command and its envelope; a transition re-checks
+the failsafes in the new mode, at most ``MAX_TRANSITIONS`` times per step.
+
+Names of the paper's symbols (this module, ``references`` and ``envelope``): a symbol is
+written as the paper writes it. Latin letters keep their case (``M``, ``R_v``, ``h``,
+``q``); Greek letters are spelled out, lower case for the lower-case letter (``gamma``, the
+positioning gain of (26); ``sigma`` of (32)) and capitalised with a trailing underscore for
+the upper-case one (``Lambda_``, ``Gamma_``, the impedance roots of (33)-(34)), so that no
+two quantities differ by case alone or by an abbreviation. Decorations follow the letter:
+``_star`` for the desired value, ``_dot`` / ``_ddot`` for time derivatives, ``_hat`` for an
+estimate, the frame last (``f_e_w``, ``d_hat_w``). A quantity has one name here, its array
+(``R_v`` (3, 3), ``h_star`` (3,)); the settings' plain numbers (``ControllerConfig.r_v``
+rows, ``h_star_n``) are read only through the config's array properties.
 """
 
 from dataclasses import dataclass, field
 import math
-from typing import Callable, List, Optional, Tuple
+from typing import Callable, Dict, List, NamedTuple, Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
 from uam_common.dynamics import tool_force_in_v
 from uam_common.errors import ConfigError
 from uam_common.geometry import E3, GRAVITY_MPS2
+from uam_common.modes import COMMANDING, Mode, MODES  # noqa: F401 (MODES re-exported)
 
 from .config import ControllerConfig, MissionConfig
+from .envelope import SafetyEnvelope
 from .laws import (Errors, ForceFilter, hybrid_accel, image_errors, impedance_accel,
                    ImpedanceFilter, positioning_accel, SELECT_ALL, SELECT_PLANE,
                    thrust_vector)
+from .references import (approach_depth, approach_pose, backoff_accel, lead_limited, Ramp,
+                         sliding_reference)
 from .trajectory import Trajectory
 
-IDLE = 'IDLE'
-POSITIONING = 'POSITIONING'
-CONTACT = 'CONTACT'
-SLIDING = 'SLIDING'
-RETREAT = 'RETREAT'
-DONE = 'DONE'
-TEACH = 'TEACH'
-HOLD = 'HOLD'
-HANDOVER = 'HANDOVER'
-MODES = (IDLE, POSITIONING, CONTACT, SLIDING, RETREAT, DONE, TEACH, HOLD, HANDOVER)
-COMMANDING = (POSITIONING, CONTACT, SLIDING, RETREAT, DONE, HOLD)
+# the modes under their own names too (uam_common.modes.Mode; str-valued)
+IDLE, POSITIONING, CONTACT = Mode.IDLE, Mode.POSITIONING, Mode.CONTACT
+SLIDING, RETREAT, DONE = Mode.SLIDING, Mode.RETREAT, Mode.DONE
+TEACH, HOLD, HANDOVER = Mode.TEACH, Mode.HOLD, Mode.HANDOVER
 HOVER_FILTER_S = 1.0      # low-pass of the thrust that holds (f_z + f_e,z) for blind HOLD
-APPROACH_LEAD_S = 0.3     # the approach reference leads the vehicle by at most this much of
-APPROACH_LEAD_MIN_M = 0.003   # its speed (at least 3 mm: the image noise on q_z)
+MAX_TRANSITIONS = 3       # transitions one step may make before it commands
+Next = Optional[Tuple[Mode, str]]     # a handler's answer: the next mode and why, or None
 
 
 @dataclass
@@ -89,18 +103,27 @@ class ControlOutput:
     """
 
     f_w: Optional[NDArray]
-    mode: str
+    mode: Mode
     q_star: NDArray
     e: NDArray
     e_f: NDArray
     accel_v: NDArray
-    transition: Optional[Tuple[float, str, str]] = None
+    transition: Optional[Tuple[float, Mode, str]] = None
     blind: bool = False
     q_star_dot: Optional[NDArray] = None
 
 
 @dataclass
+class ModeLog:
+    """Every transition as ``(t_s, mode, reason)``."""
+
+    entries: List[Tuple[float, Mode, str]] = field(default_factory=list)
+
+
+@dataclass
 class _Timers:
+    """The timers of the current mode (new ones at every transition)."""
+
     settle_since: Optional[float] = None
     detect_since: Optional[float] = None
     force_since: Optional[float] = None
@@ -110,110 +133,28 @@ class _Timers:
     contact_since: Optional[float] = None
     e_f_lp: float = 0.0
     touched: bool = False             # CONTACT: the tool touched, the approach stopped
-    e_entry: Optional[float] = None   # |e| at the mode's first image step (envelope)
     track_since: Optional[float] = None   # HANDOVER: tag tracked and still since
 
 
-class _Ramp:
-    """A reference moving in a straight line from ``start`` to ``target`` at ``speed``."""
+class _Sample(NamedTuple):
+    """One step's filtered inputs: ``f_e_w`` low-passed (W), ``h`` the tool force in V."""
 
-    def __init__(self, t0_s: float, start: NDArray, target: NDArray, speed: float) -> None:
-        self.t0_s = t0_s
-        self.start = np.asarray(start, dtype=float).copy()
-        self.target = np.asarray(target, dtype=float).copy()
-        delta = self.target - self.start
-        dist = float(np.linalg.norm(delta))
-        self.duration_s = dist / speed
-        self.velocity = delta * (speed / dist) if dist > 0.0 else np.zeros(3)
-
-    def sample(self, t_s: float) -> Tuple[NDArray, NDArray]:
-        """Return ``(q*, q*_dot)`` at ``t_s``."""
-        tau = t_s - self.t0_s
-        if tau >= self.duration_s:
-            return self.target.copy(), np.zeros(3)
-        return self.start + self.velocity * max(0.0, tau), self.velocity.copy()
-
-    def done(self, t_s: float) -> bool:
-        """Return True once the reference has reached its target."""
-        return t_s - self.t0_s >= self.duration_s
+    t_s: float
+    dt_s: float
+    inp: ControlInput
+    have_q: bool
+    f_e_w: NDArray
+    h: NDArray
 
 
-def approach_depth(t_s: float, z0_m: float, contact_depth_m: float, m: MissionConfig
-                   ) -> Tuple[float, float]:
-    """Return ``(q*_z, q*_z_dot)`` of the CONTACT approach ``t_s`` after it started at ``z0_m``.
+class _Frame(NamedTuple):
+    """The mode's reference and errors at one step (recomputed after a transition)."""
 
-    The reference moves toward the surface at ``approach_speed_mps`` down to
-    ``contact_depth + slow_zone_m``, then at ``touch_speed_mps`` down to
-    ``contact_depth - approach_overshoot_m``, where it stops.
-    """
-    z_slow = contact_depth_m + m.slow_zone_m
-    z_end = contact_depth_m - m.approach_overshoot_m
-    fast = max(0.0, z0_m - max(z_slow, z_end))
-    t_fast = fast / m.approach_speed_mps
-    if t_s < t_fast:
-        return z0_m - m.approach_speed_mps * t_s, -m.approach_speed_mps
-    z1 = z0_m - fast
-    z = z1 - m.touch_speed_mps * (t_s - t_fast)
-    if z <= z_end:
-        return min(z1, z_end), 0.0
-    return z, -m.touch_speed_mps
-
-
-def backoff_accel(tau_s: float, m: MissionConfig) -> float:
-    """Return the blind back-off's acceleration away from the surface at ``tau_s``, m/s^2.
-
-    A trapezoidal speed profile: ``backoff_accel_mps2`` up to ``backoff_speed_mps``, a
-    coast, the same deceleration to rest after ``backoff_distance_m`` (a triangle when the
-    distance is too short for the full speed).
-    """
-    a, v, d = m.backoff_accel_mps2, m.backoff_speed_mps, m.backoff_distance_m
-    t_acc = v / a
-    if a * t_acc * t_acc > d:                 # triangle: never reaches v
-        t_acc = math.sqrt(d / a)
-        t_coast = 0.0
-    else:
-        t_coast = (d - a * t_acc * t_acc) / v
-    if tau_s < 0.0:
-        return 0.0
-    if tau_s < t_acc:
-        return a
-    if tau_s < t_acc + t_coast:
-        return 0.0
-    if tau_s < 2.0 * t_acc + t_coast:
-        return -a
-    return 0.0
-
-
-@dataclass
-class ModeLog:
-    """Every transition as ``(t_s, mode, reason)``."""
-
-    entries: List[Tuple[float, str, str]] = field(default_factory=list)
-
-
-def sliding_reference(trajectory: Trajectory, t_s: float, ramp_s: float
-                      ) -> Tuple[NDArray, NDArray, NDArray]:
-    """Return ``(q*, q*_dot, q*_ddot)`` ``t_s`` after SLIDING entry, with a smooth start.
-
-    With ``ramp_s > 0`` the trajectory runs on a warped time ``tau(t)`` whose rate
-    ``r = 3 x^2 - 2 x^3`` (``x = t / ramp_s``) rises from 0 to 1 over ``ramp_s``:
-    ``q* = traj(tau)``, ``q*_dot = traj'(tau) r``,
-    ``q*_ddot = traj''(tau) r^2 + traj'(tau) r_dot``.
-    The reference leaves the contact point at rest; from ``ramp_s`` on it is the trajectory
-    ``ramp_s / 2`` late.
-    """
-    if ramp_s <= 0.0 or t_s >= ramp_s:
-        q, qd, qdd = trajectory.sample(t_s - 0.5 * ramp_s if ramp_s > 0.0 else t_s)
-        return np.asarray(q, dtype=float), np.asarray(qd, dtype=float), \
-            np.asarray(qdd, dtype=float)
-    x = max(0.0, t_s) / ramp_s
-    tau = ramp_s * (x ** 3 - 0.5 * x ** 4)
-    r = 3.0 * x * x - 2.0 * x ** 3
-    r_dot = (6.0 * x - 6.0 * x * x) / ramp_s
-    q, qd, qdd = trajectory.sample(tau)
-    qd = np.asarray(qd, dtype=float)
-    return (np.asarray(q, dtype=float), qd * r, np.asarray(qdd, dtype=float) * r * r
-            + qd * r_dot)
+    e_f: NDArray
+    q_star: NDArray
+    q_star_dot: NDArray
+    q_star_ddot: NDArray
+    err: Errors
 
 
 class HybridController:
@@ -237,30 +178,33 @@ class HybridController:
         self.feedforward = feedforward
         self.mission = mission
         self.trajectory = trajectory
-        self.r_v = config.R_v
-        self.lam, self.gam = config.Lambda, config.Gamma
-        self.filter = ImpedanceFilter(self.gam, config.M)
+        self.R_v = config.R_v
+        self.Lambda_, self.Gamma_ = config.Lambda, config.Gamma
+        self.filter = ImpedanceFilter(self.Gamma_, config.M)
         self.force_filter = ForceFilter(config.force_filter_tau_s)
+        self.envelope = SafetyEnvelope()
         self.mode = IDLE
         self.log = ModeLog()
         self._t = _Timers()
         self._t_prev: Optional[float] = None
-        self._pending: List[Tuple[str, str]] = []
-        self._last_q_star = self._approach_reference()
+        self._pending: List[Tuple[Mode, str]] = []
+        self._last_q_star = approach_pose(mission)
         self.last_good_q: Optional[NDArray] = None
         self._last_q_dot = np.zeros(3)
         self._t_last_q: Optional[float] = None
         self._commanding_since = -math.inf
         self._h_lp = 0.0
         self.f_hover_n = config.mass_kg * GRAVITY_MPS2   # the thrust that last held, N
-        self._ramp: Optional[_Ramp] = None
+        self._ramp: Optional[Ramp] = None
         self._approach_z0 = 0.0
         self._touch_z: Optional[float] = None
         self._backoff_since: Optional[float] = None
-        self._a_lp: Optional[NDArray] = None
-        self._jerk = 0.0
-        self._env_since: Optional[float] = None
         self._gap_s = 0.0
+        # one handler per mode: its own progress (the failsafes come before it)
+        self._handlers: Dict[Mode, Callable[[_Sample, _Frame], Next]] = {
+            POSITIONING: self._progress_positioning, CONTACT: self._progress_contact,
+            SLIDING: self._progress_sliding, RETREAT: self._progress_retreat,
+            HOLD: self._progress_hold, HANDOVER: self._progress_handover}
 
     def retune(self, config: ControllerConfig) -> None:
         """Take new gains from the next step on, keeping every state (bumpless).
@@ -275,8 +219,8 @@ class HybridController:
             raise ConfigError('retune: r_v and mass_kg are structural and cannot change at '
                               'run time')
         self.config = config
-        self.lam, self.gam = config.Lambda, config.Gamma
-        self.filter.retune(self.gam, config.M)
+        self.Lambda_, self.Gamma_ = config.Lambda, config.Gamma
+        self.filter.retune(self.Gamma_, config.M)
         self.force_filter.tau_s = float(config.force_filter_tau_s)
 
     @property
@@ -322,54 +266,73 @@ class HybridController:
         self.trajectory = trajectory
 
     # ----- references -----------------------------------------------------------------
-    def _approach_reference(self) -> NDArray:
-        m = self.mission
-        return np.array([m.approach_xy_m[0], m.approach_xy_m[1],
-                         m.contact_depth_m + m.standoff_m])
-
     def _reference(self, t_s: float) -> Tuple[NDArray, NDArray, NDArray]:
-        m = self.mission
+        """Return the current mode's ``(q*, q*_dot, q*_ddot)`` at ``t_s`` (V)."""
         zero = np.zeros(3)
         if self.mode == POSITIONING:
-            return self._approach_reference(), zero, zero
+            return approach_pose(self.mission), zero, zero
         if self.mode == CONTACT:
-            q = self._approach_reference()
-            if self._touch_z is not None:
-                q[2] = self._touch_z
-                return q, zero, zero
-            z, z_dot = approach_depth(t_s - self._t.mode_since, self._approach_z0,
-                                      m.contact_depth_m, m)
-            if self.last_good_q is not None and z_dot < 0.0:
-                # never lead the vehicle by more than ``APPROACH_LEAD_S`` of the ramp's speed:
-                # a vehicle held back (wind, a lagging observer) then closes in at the ramp's
-                # speed, not at whatever speed its accumulated lag would command
-                lead = max(APPROACH_LEAD_MIN_M, -z_dot * APPROACH_LEAD_S)
-                z = max(z, float(self.last_good_q[2]) - lead)
-            q[2] = z
-            return q, np.array([0.0, 0.0, z_dot]), zero
+            return self._approach_reference(t_s, zero)
         if self.mode == SLIDING:
             return sliding_reference(self.trajectory, t_s - self._t.mode_since,
-                                     m.slide_ramp_s)
+                                     self.mission.slide_ramp_s)
         if self.mode in (RETREAT, DONE, HOLD) and self._ramp is not None:
-            q, qd = self._ramp.sample(t_s)
-            return q, qd, zero
+            q_star, q_star_dot = self._ramp.sample(t_s)
+            return q_star, q_star_dot, zero
         return self._hold_target(), zero, zero
+
+    def _approach_reference(self, t_s: float, zero: NDArray
+                            ) -> Tuple[NDArray, NDArray, NDArray]:
+        """Return CONTACT's reference: the approach ramp, stopped where the tool touched."""
+        m = self.mission
+        q_star = approach_pose(m)
+        if self._touch_z is not None:
+            q_star[2] = self._touch_z
+            return q_star, zero, zero
+        z, z_dot = approach_depth(t_s - self._t.mode_since, self._approach_z0,
+                                  m.contact_depth_m, m)
+        if self.last_good_q is not None and z_dot < 0.0:
+            z = lead_limited(z, z_dot, float(self.last_good_q[2]))
+        q_star[2] = z
+        return q_star, np.array([0.0, 0.0, z_dot]), zero
 
     def _hold_target(self) -> NDArray:
         """Return where HOLD, RETREAT and DONE go: the last good reference, moved back."""
         m = self.mission
-        q = self._last_q_star.copy()
-        q[2] = m.retreat_depth_m if self.mode in (RETREAT, DONE) else \
+        q_star = self._last_q_star.copy()
+        q_star[2] = m.retreat_depth_m if self.mode in (RETREAT, DONE) else \
             m.contact_depth_m + m.standoff_m
-        return q
+        return q_star
 
     def _start_ramp(self, t_s: float) -> None:
         """Start the speed-limited reference of HOLD / RETREAT from the last image."""
         start = self.last_good_q if self.last_good_q is not None else self._last_q_star
-        self._ramp = _Ramp(t_s, start, self._hold_target(), self.mission.backoff_speed_mps)
+        self._ramp = Ramp(t_s, start, self._hold_target(), self.mission.backoff_speed_mps)
+
+    def _h_star(self, t_s: float) -> NDArray:
+        """Return the desired force: reduced while approaching, ramped after contact onset."""
+        h_star = self.config.h_star.copy()
+        if self.mode != CONTACT:
+            return h_star
+        m = self.mission
+        f_app = min(m.f_approach_n, h_star[2])
+        if not self._t.in_contact:
+            h_star[2] = f_app
+        elif m.t_force_ramp_s > 0.0:
+            x = min(1.0, (t_s - self._t.contact_since) / m.t_force_ramp_s)
+            h_star[2] = f_app + x * (h_star[2] - f_app)
+        return h_star
+
+    def _frame(self, s: _Sample) -> _Frame:
+        """Return the current mode's reference and errors for the sample ``s``."""
+        e_f = s.h - self._h_star(s.t_s)
+        q_star, q_star_dot, q_star_ddot = self._reference(s.t_s)
+        err = image_errors(s.inp.q, s.inp.q_dot, q_star, q_star_dot) if s.have_q else \
+            Errors(np.zeros(3), np.zeros(3))
+        return _Frame(e_f, q_star, q_star_dot, q_star_ddot, err)
 
     # ----- the machine ------------------------------------------------------------------
-    def _enter(self, t_s: float, mode: str, reason: str) -> Tuple[float, str, str]:
+    def _enter(self, t_s: float, mode: Mode, reason: str) -> Tuple[float, Mode, str]:
         if self.mode in (POSITIONING, CONTACT, SLIDING):
             self._last_q_star = self._reference(t_s)[0]
         prev = self.mode
@@ -380,13 +343,13 @@ class HybridController:
             self._commanding_since = t_s
         self._ramp = None
         self._touch_z = None
-        self._env_since = None
+        self.envelope.enter_mode()
         if mode == CONTACT:
             self.filter.reset()
             self._approach_z0 = float(self._last_q_star[2]) if prev == POSITIONING else \
-                self._approach_reference()[2]
+                approach_pose(self.mission)[2]
         if mode == DONE and prev == RETREAT:
-            self._ramp = _Ramp(t_s, self._hold_target(), self._hold_target(), 1.0)
+            self._ramp = Ramp(t_s, self._hold_target(), self._hold_target(), 1.0)
         self._backoff_since = t_s if mode == HOLD and near and not self._seeing(t_s) else None
         if mode in (HOLD, RETREAT) and self._seeing(t_s):
             self._start_ramp(t_s)
@@ -407,7 +370,8 @@ class HybridController:
         last = -math.inf if self._t_last_q is None else self._t_last_q
         return t_s - max(last, self._commanding_since)
 
-    def _failsafe(self, inp: ControlInput, have_q: bool) -> Optional[Tuple[str, str]]:
+    # ----- failsafes, then one handler per mode -----------------------------------------
+    def _failsafe(self, inp: ControlInput, have_q: bool) -> Next:
         m = self.mission
         t_s = inp.t_s
         if self.mode not in COMMANDING:
@@ -446,58 +410,72 @@ class HybridController:
                 ' near the surface: backing off' if near else '')
         return None
 
-    def _progress(self, t_s: float, dt: float, err: Errors, e_f: NDArray, h: NDArray,
-                  inp: ControlInput, have_q: bool) -> Optional[Tuple[str, str]]:
+    def _progress_positioning(self, s: _Sample, fr: _Frame) -> Next:
+        if s.have_q and self._settled(s.t_s, fr.err):
+            return CONTACT, 'settled at the stand-off'
+        return None
+
+    def _progress_hold(self, s: _Sample, fr: _Frame) -> Next:
+        if not s.have_q:
+            return None
         m = self.mission
-        tm = self._t
-        if self.mode == POSITIONING and have_q:
-            if self._settled(t_s, err):
-                return CONTACT, 'settled at the stand-off'
-        elif self.mode == HOLD and have_q:
-            fresh = inp.attitude_age_s <= m.t_stale_s and inp.force_age_s <= m.t_stale_s
-            if self._ramp is not None and self._ramp.done(t_s) and fresh and \
-                    self._settled(t_s, err):
-                return POSITIONING, 'tag back and settled: resuming'
-        elif self.mode == HANDOVER:
-            if not (m.auto_resume and have_q and inp.q_dot is not None and
-                    float(np.linalg.norm(inp.q_dot)) < m.resume_rate_mps):
-                tm.track_since = None
-                return None
-            tm.track_since = t_s if tm.track_since is None else tm.track_since
-            if t_s - tm.track_since >= m.t_resume_s:
-                return POSITIONING, f'auto_resume: tag tracked and still for {m.t_resume_s:g} s'
-        elif self.mode == CONTACT:
-            if not tm.in_contact:
-                if h[2] > m.f_detect_n:
-                    if self._touch_z is None:            # stop the approach where it touches
-                        self._touch_z = float(self._reference(t_s)[0][2])
-                    tm.detect_since = t_s if tm.detect_since is None else tm.detect_since
-                    if t_s - tm.detect_since >= m.t_detect_s:
-                        tm.in_contact = True
-                        tm.contact_since = t_s
-                        tm.e_f_lp = float(e_f[2])
-                        self.filter.reset()          # sigma resets on contact onset (§7)
-                else:
-                    tm.detect_since = None
-                if not tm.in_contact and t_s - tm.mode_since > m.t_contact_timeout_s:
-                    return RETREAT, f'no contact within {m.t_contact_timeout_s} s'
-                return None
-            # the settle test looks at the low-passed force error, not at its noise, and
-            # only once h* has ramped up to its final value
-            tm.e_f_lp += (1.0 - math.exp(-dt / m.force_filter_s)) * (float(e_f[2]) - tm.e_f_lp)
-            ramped = t_s - tm.contact_since >= m.t_force_ramp_s
-            if ramped and abs(tm.e_f_lp) < m.force_tol_n:
-                tm.force_since = t_s if tm.force_since is None else tm.force_since
-                if t_s - tm.force_since >= m.t_force_settle_s:
-                    return SLIDING, f'force settled within {m.force_tol_n} N'
+        fresh = s.inp.attitude_age_s <= m.t_stale_s and s.inp.force_age_s <= m.t_stale_s
+        if self._ramp is not None and self._ramp.done(s.t_s) and fresh and \
+                self._settled(s.t_s, fr.err):
+            return POSITIONING, 'tag back and settled: resuming'
+        return None
+
+    def _progress_handover(self, s: _Sample, fr: _Frame) -> Next:
+        m, tm, q_dot = self.mission, self._t, s.inp.q_dot
+        if not (m.auto_resume and s.have_q and q_dot is not None and
+                float(np.linalg.norm(q_dot)) < m.resume_rate_mps):
+            tm.track_since = None
+            return None
+        tm.track_since = s.t_s if tm.track_since is None else tm.track_since
+        if s.t_s - tm.track_since >= m.t_resume_s:
+            return POSITIONING, f'auto_resume: tag tracked and still for {m.t_resume_s:g} s'
+        return None
+
+    def _progress_contact(self, s: _Sample, fr: _Frame) -> Next:
+        """Detect the contact onset, then wait for the force error to settle."""
+        m, tm, t_s = self.mission, self._t, s.t_s
+        if not tm.in_contact:
+            if s.h[2] > m.f_detect_n:
+                if self._touch_z is None:            # stop the approach where it touches
+                    self._touch_z = float(self._reference(t_s)[0][2])
+                tm.detect_since = t_s if tm.detect_since is None else tm.detect_since
+                if t_s - tm.detect_since >= m.t_detect_s:
+                    tm.in_contact = True
+                    tm.contact_since = t_s
+                    tm.e_f_lp = float(fr.e_f[2])
+                    self.filter.reset()          # sigma resets on contact onset (§7)
             else:
-                tm.force_since = None
-        elif self.mode == SLIDING:
-            if t_s - tm.mode_since >= self.trajectory.duration_s + 0.5 * m.slide_ramp_s:
-                return RETREAT, 'trajectory finished'
-        elif self.mode == RETREAT:
-            if t_s - tm.mode_since >= m.retreat_time_s:
-                return DONE, 'retreated'
+                tm.detect_since = None
+            if not tm.in_contact and t_s - tm.mode_since > m.t_contact_timeout_s:
+                return RETREAT, f'no contact within {m.t_contact_timeout_s} s'
+            return None
+        # the settle test looks at the low-passed force error, not at its noise, and
+        # only once h* has ramped up to its final value
+        tm.e_f_lp += (1.0 - math.exp(-s.dt_s / m.force_filter_s)) * \
+            (float(fr.e_f[2]) - tm.e_f_lp)
+        ramped = t_s - tm.contact_since >= m.t_force_ramp_s
+        if ramped and abs(tm.e_f_lp) < m.force_tol_n:
+            tm.force_since = t_s if tm.force_since is None else tm.force_since
+            if t_s - tm.force_since >= m.t_force_settle_s:
+                return SLIDING, f'force settled within {m.force_tol_n} N'
+        else:
+            tm.force_since = None
+        return None
+
+    def _progress_sliding(self, s: _Sample, fr: _Frame) -> Next:
+        if s.t_s - self._t.mode_since >= self.trajectory.duration_s + \
+                0.5 * self.mission.slide_ramp_s:
+            return RETREAT, 'trajectory finished'
+        return None
+
+    def _progress_retreat(self, s: _Sample, fr: _Frame) -> Next:
+        if s.t_s - self._t.mode_since >= self.mission.retreat_time_s:
+            return DONE, 'retreated'
         return None
 
     def _settled(self, t_s: float, err: Errors) -> bool:
@@ -509,64 +487,34 @@ class HybridController:
         tm.settle_since = None
         return False
 
-    def _h_star_now(self, t_s: float) -> NDArray:
-        """Return the desired force: reduced while approaching, ramped after contact onset."""
-        h_star = self.config.h_star.copy()
-        if self.mode != CONTACT:
-            return h_star
-        m = self.mission
-        f_app = min(m.f_approach_n, h_star[2])
-        if not self._t.in_contact:
-            h_star[2] = f_app
-        elif m.t_force_ramp_s > 0.0:
-            x = min(1.0, (t_s - self._t.contact_since) / m.t_force_ramp_s)
-            h_star[2] = f_app + x * (h_star[2] - f_app)
-        return h_star
-
-    def _envelope(self, t_s: float, dt: float, f_w: NDArray, accel: NDArray,
-                  err: Errors) -> Optional[str]:
-        """Return why the command leaves the safety envelope, or None."""
-        m = self.mission
-        a = np.asarray(accel, dtype=float)
-        if self._a_lp is None or dt <= 0.0:
-            self._a_lp = a.copy() if self._a_lp is None else self._a_lp
-            self._jerk = 0.0
-        else:
-            a_new = self._a_lp + (1.0 - math.exp(-dt / m.env_filter_s)) * (a - self._a_lp)
-            self._jerk = float(np.linalg.norm(a_new - self._a_lp)) / dt
-            self._a_lp = a_new
-        f_n = float(np.linalg.norm(f_w))
-        tilt = math.acos(max(-1.0, min(1.0, float(f_w[2]) / f_n))) if f_n > 0.0 else 0.0
-        e_n = float(np.linalg.norm(err.e))
-        if self._t.e_entry is None:
-            self._t.e_entry = e_n
-        if tilt > m.env_tilt_rad:
-            return f'commanded tilt {tilt:.2f} rad above {m.env_tilt_rad:g} rad'
-        f_env = m.env_thrust_frac * self.config.thrust.f_max_n
-        if f_n > f_env:
-            return f'commanded thrust {f_n:.1f} N above {f_env:.1f} N'
-        a_n = float(np.linalg.norm(a))
-        if a_n > m.env_accel_mps2:
-            return f'commanded acceleration {a_n:.2f} m/s^2 above {m.env_accel_mps2:g} m/s^2'
-        v_n = float(np.linalg.norm(err.e_dot))
-        if v_n > m.env_speed_mps:
-            return f'image error rate {v_n:.2f} m/s above {m.env_speed_mps:g} m/s'
-        if self._jerk > m.env_jerk_mps3:
-            return f'commanded acceleration rate {self._jerk:.1f} m/s^3 above ' \
-                   f'{m.env_jerk_mps3:g} m/s^3'
-        if e_n > self._t.e_entry + m.env_distance_m:
-            return f'image error {e_n:.3f} m grew beyond {m.env_distance_m:g} m from ' \
-                   f'{self._t.e_entry:.3f} m'
-        return None
-
+    # ----- the step ---------------------------------------------------------------------
     def step(self, inp: ControlInput) -> ControlOutput:
         """Run one control step on ``inp`` and return the command."""
+        s = self._take(inp)
+        transition = None
+        for mode, reason in self._pending:
+            transition = self._enter(s.t_s, mode, reason)
+        self._pending.clear()
+        if s.have_q:
+            self._t.lost_since = None
+        elif self._t.lost_since is None:
+            self._t.lost_since = s.t_s
+        out, fr, settled = self._settle(s)
+        out.transition = settled or transition
+        out.q_star_dot = fr.q_star_dot
+        if out.f_w is not None and not out.blind:
+            a = 1.0 - math.exp(-s.dt_s / HOVER_FILTER_S) if s.dt_s > 0.0 else 0.0
+            self.f_hover_n += a * (float(out.f_w[2]) + float(s.f_e_w[2]) - self.f_hover_n)
+        return out
+
+    def _take(self, inp: ControlInput) -> _Sample:
+        """Advance the clock and the input filters on ``inp``; remember the last image."""
         t_s = inp.t_s
         dt = 0.0 if self._t_prev is None else max(0.0, t_s - self._t_prev)
         self._t_prev = t_s
         self._gap_s = dt
-        f_e = self.force_filter.update(dt, inp.f_e_w)
-        h = tool_force_in_v(self.r_v, f_e)
+        f_e_w = self.force_filter.update(dt, inp.f_e_w)
+        h = tool_force_in_v(self.R_v, f_e_w)
         if dt > 0.0:
             self._h_lp += (1.0 - math.exp(-dt / self.mission.t_abort_s)) * (h[2] - self._h_lp)
         have_q = inp.q is not None and inp.q_dot is not None
@@ -574,88 +522,83 @@ class HybridController:
             self.last_good_q = np.asarray(inp.q, dtype=float)
             self._last_q_dot = np.asarray(inp.q_dot, dtype=float)
             self._t_last_q = t_s
+        return _Sample(t_s, dt, inp, have_q, f_e_w, h)
+
+    def _settle(self, s: _Sample
+                ) -> Tuple[ControlOutput, _Frame, Optional[Tuple[float, Mode, str]]]:
+        """Settle this step's mode, then command in it; return the command, frame, transition.
+
+        Steps, at most ``MAX_TRANSITIONS`` transitions in all:
+
+        1. the failsafes of the current mode (``_failsafe``), then, in the first round only,
+           the mode's own handler (``_handlers``); a transition goes back to 1 (HOLD entered
+           may already be over);
+        2. the command (``_command``); one made with the image is checked against the
+           envelope, and a breach that has lasted ``env_time_s`` leaves the mode
+           (``_envelope_exit``) and goes back to 1;
+        3. after ``MAX_TRANSITIONS`` transitions the command of the mode reached, unchecked.
+        """
         transition = None
-        for mode, reason in self._pending:
-            transition = self._enter(t_s, mode, reason)
-        self._pending.clear()
-        if have_q:
-            self._t.lost_since = None
-        elif self._t.lost_since is None:
-            self._t.lost_since = t_s
+        for round_ in range(MAX_TRANSITIONS):
+            fr = self._frame(s)
+            nxt = self._failsafe(s.inp, s.have_q)
+            if nxt is None and round_ == 0 and self.mode in self._handlers:
+                nxt = self._handlers[self.mode](s, fr)
+            if nxt is None:
+                out = self._command(s, fr)
+                nxt = self._envelope_exit(s, fr, out)
+                if nxt is None:
+                    return out, fr, transition
+            transition = self._enter(s.t_s, *nxt)
+        fr = self._frame(s)
+        return self._command(s, fr), fr, transition
 
-        out = None
-        for attempt in range(4):
-            # failsafes first (again after a transition: HOLD may already be over), then
-            # the mode's own progress (first pass only), then the command and its envelope
-            nxt = self._failsafe(inp, have_q) if attempt < 3 else None
-            e_f = h - self._h_star_now(t_s)
-            q_star, qd_star, qdd_star = self._reference(t_s)
-            err = image_errors(inp.q, inp.q_dot, q_star, qd_star) if have_q else \
-                Errors(np.zeros(3), np.zeros(3))
-            if nxt is None and attempt == 0:
-                nxt = self._progress(t_s, dt, err, e_f, h, inp, have_q)
-            if nxt is not None:
-                transition = self._enter(t_s, *nxt)
-                continue
-            out = self._command(t_s, dt, inp, have_q, f_e, h, e_f, err, q_star, qdd_star)
-            if out.f_w is None or out.blind or attempt == 3:
-                break
-            reason = self._envelope(t_s, dt, out.f_w, out.accel_v, err)
-            if reason is None:
-                self._env_since = None
-                break
-            self._env_since = t_s if self._env_since is None else self._env_since
-            if t_s - self._env_since < self.mission.env_time_s:
-                break
-            self._env_since = None
-            transition = self._enter(t_s, RETREAT if self.mode in (CONTACT, SLIDING) else
-                                     HANDOVER, f'safety envelope: {reason}')
-            out = None
-        if out is None:
-            out = self._command(t_s, dt, inp, have_q, f_e, h, e_f, err, q_star, qdd_star)
-        out.transition = transition
-        out.q_star_dot = qd_star
-        if out.f_w is not None and not out.blind:
-            a = 1.0 - math.exp(-dt / HOVER_FILTER_S) if dt > 0.0 else 0.0
-            self.f_hover_n += a * (float(out.f_w[2]) + float(f_e[2]) - self.f_hover_n)
-        return out
+    def _envelope_exit(self, s: _Sample, fr: _Frame, out: ControlOutput) -> Next:
+        """Return the mode to leave for when the image-fed command ``out`` lasts out of bounds."""
+        if out.f_w is None or out.blind:
+            return None
+        reason = self.envelope.lasting_breach(self.mission, self.config.thrust.f_max_n, s.t_s,
+                                              s.dt_s, out.f_w, out.accel_v, fr.err)
+        if reason is None:
+            return None
+        return (RETREAT if self.mode in (CONTACT, SLIDING) else HANDOVER,
+                f'safety envelope: {reason}')
 
-    def _command(self, t_s: float, dt: float, inp: ControlInput, have_q: bool,
-                 f_e: NDArray, h: NDArray, e_f: NDArray, err: Errors, q_star: NDArray,
-                 qdd_star: NDArray) -> ControlOutput:
+    def _command(self, s: _Sample, fr: _Frame) -> ControlOutput:
         """Return the command of the current mode (no transition here)."""
+        q_star, err, e_f = fr.q_star, fr.err, fr.e_f
         if self.mode not in COMMANDING:
             return ControlOutput(None, self.mode, q_star, err.e, e_f, np.zeros(3))
-        d_hat = np.asarray(inp.d_hat_w, dtype=float)
+        d_hat_w = np.asarray(s.inp.d_hat_w, dtype=float)
         contact_axis = self.mode in (CONTACT, SLIDING)
         approaching = self.mode == CONTACT and self._touch_z is None
         if contact_axis and not approaching:
-            sigma = self.filter.update(dt, e_f)
+            sigma = self.filter.update(s.dt_s, e_f)
         else:
             sigma = self.filter.sigma      # frozen until the touch: the approach tracks q*
-        if not have_q and self.mode == HOLD:
-            return self._blind_command(t_s, q_star, err, e_f)
-        if not have_q:
+        if not s.have_q and self.mode == HOLD:
+            return self._blind_command(s.t_s, q_star, err, e_f)
+        c = self.config
+        if not s.have_q:
             # a frame merely late (before HOLD): brake the last rate, cancelling d_hat
-            accel = self._brake_accel(t_s)
-            f_w = thrust_vector(accel, self.r_v, self.config.mass_kg, f_e, d_hat)
+            accel = self._brake_accel(s.t_s)
+            f_w = thrust_vector(accel, self.R_v, c.mass_kg, s.f_e_w, d_hat_w)
             return ControlOutput(f_w, self.mode, q_star, err.e, e_f, accel, blind=True)
         if self.mode == HOLD and self._ramp is None:
-            self._start_ramp(t_s)                  # the tag came back in a blind HOLD
-            q_star, qd_star = self._ramp.sample(t_s)
-            err = image_errors(inp.q, inp.q_dot, q_star, qd_star)
-        c = self.config
-        if not self.feedforward:
-            qdd_star = np.zeros(3)
-        a_pos = self.positioning(err, qdd_star, c.k_c, c.gamma)
+            self._start_ramp(s.t_s)                # the tag came back in a blind HOLD
+            q_star, q_star_dot = self._ramp.sample(s.t_s)
+            err = image_errors(s.inp.q, s.inp.q_dot, q_star, q_star_dot)
+        q_star_ddot = fr.q_star_ddot if self.feedforward else np.zeros(3)
+        a_pos = self.positioning(err, q_star_ddot, c.k_c, c.gamma)
         if contact_axis and not approaching:
-            a_imp = impedance_accel(err, sigma, e_f, qdd_star, c.k_r, self.lam, self.gam, c.M)
+            a_imp = impedance_accel(err, sigma, e_f, q_star_ddot, c.k_r, self.Lambda_,
+                                    self.Gamma_, c.M)
             accel = hybrid_accel(a_pos, a_imp, SELECT_PLANE)
         else:
             # before the touch the approach tracks its speed-limited reference on every
             # axis: the impedance's force term would push ahead of it
             accel = hybrid_accel(a_pos, a_pos, SELECT_ALL)
-        f_w = thrust_vector(accel, self.r_v, c.mass_kg, f_e, d_hat)
+        f_w = thrust_vector(accel, self.R_v, c.mass_kg, s.f_e_w, d_hat_w)
         return ControlOutput(f_w, self.mode, q_star, err.e, e_f, accel)
 
     def _brake_accel(self, t_s: float) -> NDArray:
@@ -672,5 +615,5 @@ class HybridController:
             backoff_accel(t_s - self._backoff_since, self.mission)
         # away from the surface is +q_z: q_ddot = -a, so a = -a_away e3 (V)
         accel = np.array([0.0, 0.0, -a_away]) + self._brake_accel(t_s)
-        f_w = self.config.mass_kg * (self.r_v @ accel) + self.f_hover_n * E3
+        f_w = self.config.mass_kg * (self.R_v @ accel) + self.f_hover_n * E3
         return ControlOutput(f_w, self.mode, q_star, err.e, e_f, accel, blind=True)
