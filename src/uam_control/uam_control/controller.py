@@ -22,25 +22,21 @@ Modes (``uam_common.modes.Mode``): ``IDLE -> POSITIONING -> CONTACT -> SLIDING -
 
 CONTACT approaches the contact depth on a speed-limited reference (``approach_speed_mps``,
 then ``touch_speed_mps`` within ``slow_zone_m``) that stops where the tool first touches,
-so the contact onset stays under 1.5 h*. A safety envelope (``uam_control.envelope``) is
-checked in every mode that commands with the image; leaving it gives RETREAT from CONTACT /
-SLIDING and HANDOVER otherwise. The references are ``uam_control.references``'.
+so the contact onset stays under 1.5 h*. The references are ``uam_control.references``'; the
+safety envelope (``uam_control.envelope``) is checked in every mode that commands with the
+image, and leaving it gives RETREAT from CONTACT / SLIDING and HANDOVER otherwise. A step
+runs the failsafes, then the mode's own handler (one per mode: the next mode and its reason,
+or None), then the command (``HybridController._settle``).
 
-One step (:meth:`HybridController.step`) runs :meth:`HybridController._settle`: the
-failsafes, then the mode's own handler (one per mode, ``_handlers``: it returns the next
-mode and its reason, or None), then the command and its envelope; a transition re-checks
-the failsafes in the new mode, at most ``MAX_TRANSITIONS`` times per step.
-
-Names of the paper's symbols (this module, ``references`` and ``envelope``): a symbol is
-written as the paper writes it. Latin letters keep their case (``M``, ``R_v``, ``h``,
-``q``); Greek letters are spelled out, lower case for the lower-case letter (``gamma``, the
-positioning gain of (26); ``sigma`` of (32)) and capitalised with a trailing underscore for
-the upper-case one (``Lambda_``, ``Gamma_``, the impedance roots of (33)-(34)), so that no
-two quantities differ by case alone or by an abbreviation. Decorations follow the letter:
-``_star`` for the desired value, ``_dot`` / ``_ddot`` for time derivatives, ``_hat`` for an
-estimate, the frame last (``f_e_w``, ``d_hat_w``). A quantity has one name here, its array
-(``R_v`` (3, 3), ``h_star`` (3,)); the settings' plain numbers (``ControllerConfig.r_v``
-rows, ``h_star_n``) are read only through the config's array properties.
+Names of the paper's symbols (here, in ``references`` and ``envelope``) are written as the
+paper writes them: Latin letters keep their case (``M``, ``R_v``, ``h``, ``q``); Greek
+letters are spelled out, lower case for a lower-case letter (``gamma`` of (26), ``sigma``
+of (32)), capitalised with a trailing underscore for an upper-case one (``Lambda_``,
+``Gamma_``: the impedance roots (33)-(34)), so no two quantities differ by case alone or by
+an abbreviation. ``_star`` marks the desired value, ``_dot`` / ``_ddot`` time derivatives,
+``_hat`` an estimate; the frame comes last (``f_e_w``, ``d_hat_w``). A quantity has one name,
+its array (``R_v`` (3, 3), ``h_star`` (3,)); the settings' plain numbers (``config.r_v``
+rows, ``config.h_star_n``) are read only through the config's array properties.
 """
 
 from dataclasses import dataclass, field
@@ -59,14 +55,12 @@ from .envelope import SafetyEnvelope
 from .laws import (Errors, ForceFilter, hybrid_accel, image_errors, impedance_accel,
                    ImpedanceFilter, positioning_accel, SELECT_ALL, SELECT_PLANE,
                    thrust_vector)
-from .references import (approach_depth, approach_pose, backoff_accel, lead_limited, Ramp,
-                         sliding_reference)
+from .references import (approach_pose, backoff_accel, contact_force_reference,
+                         contact_reference, Ramp, sliding_reference)
 from .trajectory import Trajectory
 
-# the modes under their own names too (uam_common.modes.Mode; str-valued)
-IDLE, POSITIONING, CONTACT = Mode.IDLE, Mode.POSITIONING, Mode.CONTACT
-SLIDING, RETREAT, DONE = Mode.SLIDING, Mode.RETREAT, Mode.DONE
-TEACH, HOLD, HANDOVER = Mode.TEACH, Mode.HOLD, Mode.HANDOVER
+# the members under their own names (uam_common.modes.Mode)
+IDLE, POSITIONING, CONTACT, SLIDING, RETREAT, DONE, TEACH, HOLD, HANDOVER = MODES
 HOVER_FILTER_S = 1.0      # low-pass of the thrust that holds (f_z + f_e,z) for blind HOLD
 MAX_TRANSITIONS = 3       # transitions one step may make before it commands
 Next = Optional[Tuple[Mode, str]]     # a handler's answer: the next mode and why, or None
@@ -132,7 +126,6 @@ class _Timers:
     in_contact: bool = False
     contact_since: Optional[float] = None
     e_f_lp: float = 0.0
-    touched: bool = False             # CONTACT: the tool touched, the approach stopped
     track_since: Optional[float] = None   # HANDOVER: tag tracked and still since
 
 
@@ -272,7 +265,10 @@ class HybridController:
         if self.mode == POSITIONING:
             return approach_pose(self.mission), zero, zero
         if self.mode == CONTACT:
-            return self._approach_reference(t_s, zero)
+            q_z = None if self.last_good_q is None else float(self.last_good_q[2])
+            q_star, q_star_dot = contact_reference(t_s - self._t.mode_since, self._approach_z0,
+                                                   self._touch_z, q_z, self.mission)
+            return q_star, q_star_dot, zero
         if self.mode == SLIDING:
             return sliding_reference(self.trajectory, t_s - self._t.mode_since,
                                      self.mission.slide_ramp_s)
@@ -280,21 +276,6 @@ class HybridController:
             q_star, q_star_dot = self._ramp.sample(t_s)
             return q_star, q_star_dot, zero
         return self._hold_target(), zero, zero
-
-    def _approach_reference(self, t_s: float, zero: NDArray
-                            ) -> Tuple[NDArray, NDArray, NDArray]:
-        """Return CONTACT's reference: the approach ramp, stopped where the tool touched."""
-        m = self.mission
-        q_star = approach_pose(m)
-        if self._touch_z is not None:
-            q_star[2] = self._touch_z
-            return q_star, zero, zero
-        z, z_dot = approach_depth(t_s - self._t.mode_since, self._approach_z0,
-                                  m.contact_depth_m, m)
-        if self.last_good_q is not None and z_dot < 0.0:
-            z = lead_limited(z, z_dot, float(self.last_good_q[2]))
-        q_star[2] = z
-        return q_star, np.array([0.0, 0.0, z_dot]), zero
 
     def _hold_target(self) -> NDArray:
         """Return where HOLD, RETREAT and DONE go: the last good reference, moved back."""
@@ -309,23 +290,13 @@ class HybridController:
         start = self.last_good_q if self.last_good_q is not None else self._last_q_star
         self._ramp = Ramp(t_s, start, self._hold_target(), self.mission.backoff_speed_mps)
 
-    def _h_star(self, t_s: float) -> NDArray:
-        """Return the desired force: reduced while approaching, ramped after contact onset."""
-        h_star = self.config.h_star.copy()
-        if self.mode != CONTACT:
-            return h_star
-        m = self.mission
-        f_app = min(m.f_approach_n, h_star[2])
-        if not self._t.in_contact:
-            h_star[2] = f_app
-        elif m.t_force_ramp_s > 0.0:
-            x = min(1.0, (t_s - self._t.contact_since) / m.t_force_ramp_s)
-            h_star[2] = f_app + x * (h_star[2] - f_app)
-        return h_star
-
     def _frame(self, s: _Sample) -> _Frame:
         """Return the current mode's reference and errors for the sample ``s``."""
-        e_f = s.h - self._h_star(s.t_s)
+        h_star = self.config.h_star.copy()
+        if self.mode == CONTACT:     # reduced while approaching, ramped after the onset
+            onset_s = s.t_s - self._t.contact_since if self._t.in_contact else None
+            h_star = contact_force_reference(h_star, onset_s, self.mission)
+        e_f = s.h - h_star
         q_star, q_star_dot, q_star_ddot = self._reference(s.t_s)
         err = image_errors(s.inp.q, s.inp.q_dot, q_star, q_star_dot) if s.have_q else \
             Errors(np.zeros(3), np.zeros(3))

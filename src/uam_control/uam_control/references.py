@@ -2,7 +2,7 @@
 
 The controller (``uam_control.controller``) picks one per mode: the stand-off pose of
 POSITIONING (:func:`approach_pose`), the speed-limited approach of CONTACT
-(:func:`approach_depth`, led by the vehicle at most :data:`APPROACH_LEAD_S`), the sliding
+(:func:`contact_reference`) and its desired force (:func:`contact_force_reference`), the sliding
 trajectory entered at rest (:func:`sliding_reference`), the straight ramps of HOLD and
 RETREAT (:class:`Ramp`) and the blind back-off's acceleration (:func:`backoff_accel`).
 Names follow the rule of ``uam_control.controller``: ``q_star``, ``q_star_dot``,
@@ -10,7 +10,7 @@ Names follow the rule of ``uam_control.controller``: ``q_star``, ``q_star_dot``,
 """
 
 import math
-from typing import Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -73,16 +73,44 @@ def approach_depth(t_s: float, z0_m: float, contact_depth_m: float, m: MissionCo
     return z, -m.touch_speed_mps
 
 
-def lead_limited(z_m: float, z_dot_mps: float, q_z_m: float) -> float:
-    """Return the approach depth ``z_m`` led by the vehicle's ``q_z_m`` by a bounded amount.
+def contact_reference(tau_s: float, z0_m: float, touch_z_m: Optional[float],
+                      q_z_m: Optional[float], m: MissionConfig) -> Tuple[NDArray, NDArray]:
+    """Return CONTACT's ``(q*, q*_dot)`` ``tau_s`` after the mode began at depth ``z0_m``.
 
-    The reference never leads the vehicle by more than ``APPROACH_LEAD_S`` of the ramp's
-    speed (at least ``APPROACH_LEAD_MIN_M``): a vehicle held back (wind, a lagging observer)
-    then closes in at the ramp's speed, not at whatever speed its accumulated lag would
-    command.
+    The approach of :func:`approach_depth` at the stand-off's ``(q*_x, q*_y)``, stopped at
+    ``touch_z_m`` once the tool touched (None before). It never leads the vehicle's depth
+    ``q_z_m`` (None: no image yet) by more than ``APPROACH_LEAD_S`` of its speed (at least
+    ``APPROACH_LEAD_MIN_M``): a vehicle held back (wind, a lagging observer) then closes in
+    at the ramp's speed, not at whatever speed its accumulated lag would command.
     """
-    lead = max(APPROACH_LEAD_MIN_M, -z_dot_mps * APPROACH_LEAD_S)
-    return max(z_m, q_z_m - lead)
+    q_star = approach_pose(m)
+    if touch_z_m is not None:
+        q_star[2] = touch_z_m
+        return q_star, np.zeros(3)
+    z, z_dot = approach_depth(tau_s, z0_m, m.contact_depth_m, m)
+    if q_z_m is not None and z_dot < 0.0:
+        lead = max(APPROACH_LEAD_MIN_M, -z_dot * APPROACH_LEAD_S)
+        z = max(z, q_z_m - lead)
+    q_star[2] = z
+    return q_star, np.array([0.0, 0.0, z_dot])
+
+
+def contact_force_reference(h_star: NDArray, since_onset_s: Optional[float],
+                            m: MissionConfig) -> NDArray:
+    """Return CONTACT's desired force h* (3,), N, from the final ``h_star`` (V).
+
+    Before the contact onset (``since_onset_s`` None) ``h*_z`` is ``f_approach_n`` (at most
+    the final ``h*_z``); after it, it ramps linearly to the final value over
+    ``t_force_ramp_s``.
+    """
+    h = np.array(h_star, dtype=float)
+    f_app = min(m.f_approach_n, h[2])
+    if since_onset_s is None:
+        h[2] = f_app
+    elif m.t_force_ramp_s > 0.0:
+        x = min(1.0, since_onset_s / m.t_force_ramp_s)
+        h[2] = f_app + x * (h[2] - f_app)
+    return h
 
 
 def backoff_accel(tau_s: float, m: MissionConfig) -> float:
