@@ -72,9 +72,10 @@ Parameters: ``PARAMETERS``, generated from the settings: the tables of
 ``r_v_zyx_rad``, ``sensor_rotation_zyx_rad`` (``uam_common.vehicle``), ``TeachConfig``
 (``control_rate_hz``, ``teach_smoothing_window_s``), ``ControllerNodeSettings`` and
 ``StampSettings``; see ``config/hybrid_controller.yaml``. The gains of
-``uam_control.params.TUNABLE_GAINS`` may change at run time: the on-set callback validates
-a change by building the ``ControllerConfig`` (refused with its reason if invalid), the
-post-set callback applies it through ``HybridController.retune``, which keeps the state.
+``uam_control.params.TUNABLE_GAINS`` may change at run time (``uam_common.ros.tunable``):
+the on-set callback validates a change by building the ``ControllerConfig`` (refused with
+its reason if invalid), the post-set callback applies it through
+``HybridController.retune``, which keeps the state.
 
 Bad input (dropped, counted in ``node.drops[reason]``, throttled warning, never a crash):
 ``bad_moments``, ``bad_rate``, ``bad_disturbance``, ``bad_wrench``, ``bad_imu``,
@@ -85,12 +86,11 @@ import dataclasses
 import json
 import math
 import sys
-from typing import Any, Dict, List, Optional, Sequence, Tuple
+from typing import Any, Optional, Sequence, Tuple
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 import numpy as np
 from numpy.typing import NDArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import String
@@ -99,20 +99,22 @@ from std_srvs.srv import SetBool, Trigger
 from uam_common.diagnostics import READINESS
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.geometry import E3, GRAVITY_MPS2, rot_zyx
+from uam_common.modes import Mode
 from uam_common.ros.conversions import (array_to_vector3, sec_to_stamp, stamp_to_sec,
                                         vector3_to_array)
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
+from uam_common.ros.tunable import TunableGains
 from uam_common.ros.viz import marker_array
 from uam_common.scene import vehicle_markers
 from uam_common.settings import from_params, setting
 from uam_common.stamps import MomentPairs, StampGate, StampSettings
 from uam_common.vehicle import vehicle_params
 from uam_control.baselines import MethodSettings, pd_positioning_accel
-from uam_control.config import MissionConfig
-from uam_control.controller import ControlInput, HybridController, TEACH
+from uam_control.config import ControllerConfig, MissionConfig
+from uam_control.controller import ControlInput, HybridController
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 mission_config_from_params, MISSION_PARAMETERS,
                                 trajectory_from_params, TRAJECTORY_PARAMETERS,
@@ -165,7 +167,6 @@ class ControllerNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('hybrid_controller', **kwargs)
         p = declare_table(self, PARAMETERS)
-        self._params: Dict[str, Any] = dict(p)
         try:
             cfg = controller_config_from_params(p)
             mission = mission_config_from_params(p)
@@ -232,8 +233,8 @@ class ControllerNode(Node):
         self.create_service(Trigger, 'controller/start', self._on_start)
         self.create_service(Trigger, 'controller/abort', self._on_abort)
         self.create_service(SetBool, 'controller/teach', self._on_teach)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.gains = TunableGains(self, p, with_tuned_gains, controller_config_from_params,
+                                  self._retune)
         self.create_timer(self._period_s, self._on_timer)
         self.create_timer(MARKER_PERIOD_S, self._publish_viz)
         self.mode_text = f'{self.controller.mode}: start-up'
@@ -269,24 +270,9 @@ class ControllerNode(Node):
         return dataclasses.replace(mission, approach_xy_m=(float(q0[0]), float(q0[1])))
 
     # ----- parameters -----------------------------------------------------------------
-    def _tuned(self, params: List[Any]) -> Dict[str, Any]:
-        """Return the parameter values with the tunable gains of ``params`` applied."""
-        return with_tuned_gains(self._params, ((prm.name, prm.value) for prm in params))
-
-    def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
-        """Validate a change (nothing is applied here: see ``_on_parameters_set``)."""
-        try:
-            controller_config_from_params(self._tuned(params))
-        except (ConfigError, TypeError, ValueError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
-
-    def _on_parameters_set(self, params: List[Any]) -> None:
-        """Apply an accepted change through the core (``retune`` keeps its state)."""
-        new = self._tuned(params)
-        cfg = controller_config_from_params(new)
+    def _retune(self, cfg: ControllerConfig) -> None:
+        """Apply accepted gains through the core (``retune`` keeps its state)."""
         self.controller.retune(cfg)
-        self._params = new
         self.get_logger().info(f'gains now k_c {cfg.k_c}, gamma {cfg.gamma}, k_r {cfg.k_r}, '
                                f'M {cfg.M}, C {cfg.C}, K {cfg.K}, h* {list(cfg.h_star_n)}')
 
@@ -334,10 +320,10 @@ class ControllerNode(Node):
                 self.teacher.reset()
             response.success, response.message = ok, text
             return response
-        if c.mode != TEACH:
+        if c.mode != Mode.TEACH:
             response.success, response.message = c.teach(False)
             return response
-        p = self._params
+        p = self.gains.values
         a_star = p['teach_a_star_px2'] if p['teach_a_star_px2'] > 0.0 else None
         try:
             traj = self.teacher.finish(
@@ -389,11 +375,11 @@ class ControllerNode(Node):
         self._last_rx_s = now
         self._last_stamp = msg.header.stamp
         self._latency_s = max(0.0, now - t_s)
-        if self._auto_start and not self._auto_started and self.controller.mode == 'IDLE':
+        if self._auto_start and not self._auto_started and self.controller.mode == Mode.IDLE:
             self._auto_started = True
             self.controller.start('auto_start: first valid sample')
         self._step(t_s, q, q_dot, now, msg.header.stamp)
-        if self.controller.mode == TEACH:      # after the step: it applies a pending TEACH
+        if self.controller.mode == Mode.TEACH:      # after the step: it applies a pending TEACH
             self.teacher.add(t_s, q)
 
     def _on_timer(self) -> None:
@@ -423,7 +409,7 @@ class ControllerNode(Node):
             self.diagnostics.output('controller/mode')
         self._logged = len(entries)
         f_w = out.f_w
-        if f_w is None and out.mode == TEACH and self._teach_hold:
+        if f_w is None and out.mode == Mode.TEACH and self._teach_hold:
             f_w = self.controller.config.mass_kg * GRAVITY_MPS2 * E3
         if f_w is not None and publish:
             cmd = Vector3Stamped()

@@ -37,7 +37,8 @@ hover thrust), so every method starts from what the autopilot's hover showed, as
 
 Parameters: ``PARAMETERS``, generated from the settings: the ``ControllerConfig`` table of
 ``uam_control.params`` (the observer uses ``k_s``, ``lambda_``, ``k_d``, ``d_hat_limit_n``;
-the gains can be changed at run time and are validated), the vehicle-wide ``mass_kg``,
+the gains can be changed at run time, validated and applied by ``uam_common.ros.tunable``
+through ``DisturbanceObserver.retune``), the vehicle-wide ``mass_kg``,
 ``r_v_zyx_rad``, ``sensor_rotation_zyx_rad`` (``uam_common.vehicle``),
 ``ObserverNodeSettings`` (``input_timeout_s``) and ``StampSettings`` (``max_future_s``);
 see ``config/disturbance_observer.yaml``.
@@ -51,12 +52,11 @@ a fresh command or contact force.
 from dataclasses import dataclass
 import math
 import sys
-from typing import Any, Dict, List, Optional, Sequence
+from typing import Any, Optional, Sequence
 
 from geometry_msgs.msg import Vector3Stamped, WrenchStamped
 import numpy as np
 from numpy.typing import NDArray
-from rcl_interfaces.msg import SetParametersResult
 from rclpy.node import Node
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Float64
@@ -69,11 +69,13 @@ from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
 from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
+from uam_common.ros.tunable import TunableGains
 from uam_common.settings import from_params, setting
 from uam_common.stamps import MomentPairs, StampGate, StampSettings
 from uam_common.vehicle import vehicle_params
 from uam_control.baselines import (MethodSettings, NdoConfig, NO_OBSERVER_METHODS,
                                    NonlinearDisturbanceObserver)
+from uam_control.config import ControllerConfig
 from uam_control.observer import DisturbanceObserver, hover_disturbance_w, ObserverConfig
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 VEHICLE_GAIN_PARAMETERS, with_tuned_gains)
@@ -103,7 +105,6 @@ class ObserverNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('disturbance_observer', **kwargs)
         p = declare_table(self, PARAMETERS)
-        self._params: Dict[str, Any] = dict(p)
         try:
             cfg = controller_config_from_params(p)
             self.method = from_params(MethodSettings, p).method
@@ -143,30 +144,15 @@ class ObserverNode(Node):
             self, self._drops, self._gate, self._pairs, 'q', self._on_pair), RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments/rate', moment_handler(
             self, self._drops, self._gate, self._pairs, 'rate', self._on_pair), RELIABLE)
-        self.add_on_set_parameters_callback(self._on_set_parameters)
-        self.add_post_set_parameters_callback(self._on_parameters_set)
+        self.gains = TunableGains(self, p, with_tuned_gains, controller_config_from_params,
+                                  self._retune)
         self.get_logger().info(f'disturbance_observer: method {self.method}, k_s {cfg.k_s}, '
                                f'lambda {cfg.lambda_}, k_d {cfg.k_d}, m {cfg.mass_kg} kg')
 
-    def _tuned(self, params: List[Any]) -> Dict[str, Any]:
-        """Return the parameter values with the tunable gains of ``params`` applied."""
-        return with_tuned_gains(self._params, ((prm.name, prm.value) for prm in params))
-
-    def _on_set_parameters(self, params: List[Any]) -> SetParametersResult:
-        """Validate a change (nothing is applied here: see ``_on_parameters_set``)."""
-        try:
-            controller_config_from_params(self._tuned(params))
-        except (ConfigError, TypeError, ValueError) as exc:
-            return SetParametersResult(successful=False, reason=str(exc))
-        return SetParametersResult(successful=True)
-
-    def _on_parameters_set(self, params: List[Any]) -> None:
-        """Apply an accepted change through the core (``retune`` keeps s_hat and d_o)."""
-        new = self._tuned(params)
-        cfg = controller_config_from_params(new)
+    def _retune(self, cfg: ControllerConfig) -> None:
+        """Apply accepted gains through the core (``retune`` keeps s_hat and d_o)."""
         if isinstance(self.observer, DisturbanceObserver):
             self.observer.retune(ObserverConfig.from_controller(cfg))
-        self._params = new
         self.get_logger().info(f'observer gains now k_s {cfg.k_s}, lambda {cfg.lambda_}, '
                                f'k_d {cfg.k_d}')
 
