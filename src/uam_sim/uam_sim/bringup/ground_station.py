@@ -31,6 +31,8 @@ import threading
 import time
 from typing import Optional, Sequence
 
+from uam_common.modes import Mode
+
 EXIT_OK, EXIT_FAILED = 0, 1
 
 
@@ -113,7 +115,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
             _say('ground ready')
             client.wait_for('a "start" line on stdin', go.is_set, args.timeout)
             _say(f'ground started: {client.start(args.ready_timeout) or "ok"}')
-            client.wait_for_mode('DONE', args.mission_timeout)
+            client.wait_for_mode(Mode.DONE, args.mission_timeout)
             _say(f'ground done {time.monotonic():.3f}')
         while alive():
             client.spin(0.1)

@@ -38,6 +38,8 @@ import threading
 import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
+from uam_common.modes import Mode
+
 from .netns import GROUND, GroundLink, VEHICLE
 
 CASES = ('reference', 'limited', 'cut')
@@ -265,7 +267,7 @@ def _collect(res: TrialResult, link: GroundLink, vehicle: _Proc, echo: _Proc,
     res.modes = [m for _, m in summary.get('modes', [])]
     res.mode_lines = [line for _, line in vehicle.lines
                       if line.startswith(('mode ', 'fault ', 'exit ', 'node '))]
-    positioning = _first_mode_line(vehicle, 'POSITIONING', 0.0)
+    positioning = _first_mode_line(vehicle, Mode.POSITIONING, 0.0)
     if positioning is not None:
         res.start_delay_s = positioning - t_start
     res.link_bytes = {'vehicle_tx': link.counters(VEHICLE)['tx_bytes'],
@@ -320,7 +322,7 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
         vehicle, echo, mission = procs[-1], procs[1], procs[2]
         mission.send('start')
         t_start = time.monotonic()
-        sliding = _first_mode_line(vehicle, 'SLIDING', duration_s)
+        sliding = _first_mode_line(vehicle, Mode.SLIDING, duration_s)
         if sliding is None:
             res.notes.append('SLIDING never reached')
         elif case == 'cut':

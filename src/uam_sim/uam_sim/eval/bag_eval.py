@@ -22,6 +22,7 @@ from typing import Dict, Iterable, List, Optional, Sequence, Tuple
 import numpy as np
 from uam_bag.reader import bag_info, read_bag, read_raw
 from uam_common.geometry import quat_to_rot
+from uam_common.modes import Mode
 from uam_sim.world.scenario import Scenario
 
 from .metrics import MetricsError, Series
@@ -130,7 +131,6 @@ def bag_arrays(path: str, scn: Scenario) -> Tuple[Dict[str, np.ndarray], List[Tu
             'corners_px')
     out: Dict[str, list] = {k: [] for k in keys}
     nan3 = np.full(3, np.nan)
-    t_first_mode = tr['/controller/mode'].t[0] if tr['/controller/mode'].t else None
     for t, q in zip(tr['/image_moments'].t, tr['/image_moments'].v):
         odom = tr['/ground_truth/odom'].at(t)
         if odom is None:
@@ -138,7 +138,7 @@ def bag_arrays(path: str, scn: Scenario) -> Tuple[Dict[str, np.ndarray], List[Tu
         p, rot = odom
         e = tr['/controller/error'].at(t)
         f_b = tr['/contact_wrench'].at(t)
-        mode = tr['/controller/mode'].at(t, 'IDLE' if t_first_mode is None else 'IDLE')
+        mode = tr['/controller/mode'].at(t, Mode.IDLE)
         out['t_s'].append(t)
         out['mode'].append(mode)
         out['p_cam_w'].append(p + rot @ cam_b)

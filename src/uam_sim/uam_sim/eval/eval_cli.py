@@ -37,6 +37,7 @@ from typing import Optional, Sequence
 
 from uam_bag.errors import BagError
 from uam_common.errors import ConfigError
+from uam_common.modes import Mode
 from uam_control.baselines import METHODS
 from uam_sim.world.disturbances import DISTURBANCE_KINDS
 from uam_sim.world.plant import SENSOR_AXES
@@ -157,7 +158,7 @@ def _campaign(ns) -> int:
                                      force_sensor=ns.force_sensor),
              ns.window, draw_terms(ns.seed, i)) for i in range(ns.campaign)]
     results = map_runs(_one, jobs, ns.scheduler, ns.jobs)
-    runs = [(None if 'error' in r[0] else r[0], any(m == 'HANDOVER' for _, m, _ in r[1]))
+    runs = [(None if 'error' in r[0] else r[0], any(m == Mode.HANDOVER for _, m, _ in r[1]))
             for r in results]
     ranges = ', '.join(f'{k} [{lo:g}, {hi:g}]' for k, (lo, hi) in CAMPAIGN_RANGES.items())
     title = (f'campaign: scenario {scn.name}, disturbance {dist}, method {ns.method}, '

@@ -12,6 +12,7 @@ import json
 from typing import Dict, List, Mapping, Optional, Sequence, Tuple
 
 import numpy as np
+from uam_common.modes import Mode
 
 COLUMNS = ('x_cm', 'y_cm', 'z_cm', 'qx_cm', 'qy_cm', 'fez_n')
 WINDOWS = {'steady': 2.0, 'sliding': 0.0}      # the window's skip after SLIDING entry, s
@@ -74,12 +75,12 @@ def sliding_window(t_s: np.ndarray, mode: np.ndarray, skip_s: float = 2.0,
     Raises:
         MetricsError: if the run never slid for longer than ``skip_s``.
     """
-    sl = np.flatnonzero(np.asarray(mode) == 'SLIDING')
+    sl = np.flatnonzero(np.asarray(mode) == Mode.SLIDING)
     if len(sl) == 0:
         raise MetricsError('the run never reached SLIDING')
     start = sl[0]
     end = start
-    while end + 1 < len(mode) and mode[end + 1] == 'SLIDING':
+    while end + 1 < len(mode) and mode[end + 1] == Mode.SLIDING:
         end += 1
     t0, t1 = float(t_s[start]) + skip_s, float(t_s[end]) - end_trim_s
     if t1 <= t0:

@@ -12,6 +12,7 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from uam_common.modes import Mode  # noqa: E402
 
 
 def _h_z(a: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -19,7 +20,7 @@ def _h_z(a: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def _shade_sliding(ax, a: Mapping[str, np.ndarray]) -> None:
-    sl = np.asarray(a['mode']) == 'SLIDING'
+    sl = np.asarray(a['mode']) == Mode.SLIDING
     if sl.any():
         t = a['t_s'][sl]
         ax.axvspan(t[0], t[-1], color='0.9', zorder=0, label='SLIDING')

@@ -27,15 +27,16 @@ import matplotlib
 matplotlib.use('Agg')
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from uam_common.modes import Mode  # noqa: E402
 
 from .metrics import COLUMNS, LABELS  # noqa: E402
 from .scene_plot import h_z_of, surface_geometry, write_scene_3d  # noqa: E402
 
 FORCE_BAND_N = 1.0
 LOST, ABOVE, BELOW = 'contact lost', 'above band', 'below band'
-MODE_COLORS = {'IDLE': '#bbbbbb', 'POSITIONING': '#6baed6', 'CONTACT': '#fd8d3c',
-               'SLIDING': '#31a354', 'RETREAT': '#9e9ac8', 'HOLD': '#e7ba52',
-               'HANDOVER': '#d62728', 'DONE': '#636363', 'TEACH': '#8c6d31'}
+MODE_COLORS = {Mode.IDLE: '#bbbbbb', Mode.POSITIONING: '#6baed6', Mode.CONTACT: '#fd8d3c',
+               Mode.SLIDING: '#31a354', Mode.RETREAT: '#9e9ac8', Mode.HOLD: '#e7ba52',
+               Mode.HANDOVER: '#d62728', Mode.DONE: '#636363', Mode.TEACH: '#8c6d31'}
 
 
 @dataclass(frozen=True)
@@ -69,7 +70,7 @@ def classify(h_z: float, h_star_n: float, f_contact_n: float,
 
 def stretches(t_s: Sequence[float], mode: Sequence[str], h_z: Sequence[float],
               h_star_n: float, f_contact_n: float, band_n: float = FORCE_BAND_N,
-              modes: Tuple[str, ...] = ('SLIDING',)) -> List[Stretch]:
+              modes: Tuple[str, ...] = (Mode.SLIDING,)) -> List[Stretch]:
     """Return the stretches of consecutive samples in ``modes`` that share a kind."""
     out: List[Stretch] = []
     cur: Optional[Tuple[str, int]] = None
@@ -236,13 +237,13 @@ def write_report(out_dir: str, bag: str, scn, a: Mapping[str, np.ndarray],
         'modes': modes_figure(transitions, t_end, os.path.join(out_dir, 'report_modes.png')),
         'scene': write_scene_3d(a, scn, os.path.join(out_dir, 'scene_3d.png')),
     }
-    sliding = mode == 'SLIDING'
+    sliding = mode == Mode.SLIDING
     n_slide = int(sliding.sum())
     in_band = int(sum(1 for i in np.flatnonzero(sliding)
                       if classify(h[i], h_star, f_contact) is None))
     slide_s = float(t[sliding][-1] - t[sliding][0]) if n_slide else 0.0
     share = in_band / n_slide if n_slide else float('nan')
-    final = transitions[-1][1] if transitions else 'IDLE'
+    final = transitions[-1][1] if transitions else Mode.IDLE
     verdict = (n_slide > 0 and not found)
     rows = []
     for st in found:

@@ -44,6 +44,7 @@ from typing import Dict, List, Optional, Tuple, Union
 import numpy as np
 from numpy.typing import NDArray
 from uam_common.geometry import E3, GRAVITY_MPS2, rot_to_quat, rot_z, rot_zyx
+from uam_common.modes import Mode
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.teach import (local_poly, TaughtTrajectory, TeachConfig, Teacher, TeachError,
                                TrajectoryFileError)
@@ -454,7 +455,7 @@ def contact_tracking(log: RunLog, skip_s: float = 2.0) -> Dict[str, float]:
     window with a positive normal force), ``sliding_s`` (length of the whole SLIDING phase).
     """
     a = log.arrays()
-    sl = a['mode'] == 'SLIDING'
+    sl = a['mode'] == Mode.SLIDING
     if not sl.any():
         raise MetricsError('the run never reached SLIDING')
     t_sl = a['t_s'][sl]
