@@ -35,6 +35,8 @@ import threading
 import time
 from typing import Any, Callable, Dict, List, Mapping, Optional, Sequence, Tuple
 
+from uam_common.modes import Mode
+
 KINDS = ('stop', 'kill', 'link', 'camera', 'mark')
 LINK_ENDS = ('sim', 'mavlink_bridge')
 CAMERA_FAULT_HZ = 10.0
@@ -351,7 +353,7 @@ class FaultReport:
 
     def on_controller_mode(self, mode: str) -> None:
         """Add a controller mode name: the hold that follows DONE is the end, not a hand-over."""
-        self._done = mode == 'DONE'
+        self._done = mode == Mode.DONE
 
     def fault_started(self, index: int, t_s: float) -> None:
         """Open the window of fault ``index`` at ``t_s`` (at the last position received)."""
@@ -409,15 +411,15 @@ def judge(summary: Mapping[str, Any], force_limit_n: float, flyaway_m: float = 0
     force_ok = summary.get('peak_force_n') is not None and summary['peak_force_n'] <= force_limit_n
     final = summary.get('final_mode')
     fly_ok = dist is None or dist <= allowance + flyaway_m
-    if final != 'DONE' and end_dist is not None:
+    if final != Mode.DONE and end_dist is not None:
         fly_ok = fly_ok and end_dist <= allowance + flyaway_m
     fcu_final = summary.get('fcu_mode_final') or ''
     armed = summary.get('fcu_armed_final', True)
     handed = fcu_final in HANDOVER_FCU_MODES and bool(armed)
-    done = final == 'DONE' and (not fcu_final or fcu_final in OFFBOARD_FCU_MODES or handed)
+    done = final == Mode.DONE and (not fcu_final or fcu_final in OFFBOARD_FCU_MODES or handed)
     ended = (done or handed) and not summary.get('died')
     respawned = set(summary.get('respawns') or {}) & {'hybrid_controller', 'onboard'}
-    rejoined = not respawned or final != 'IDLE'
+    rejoined = not respawned or final != Mode.IDLE
     return {'force': force_ok, 'flyaway': fly_ok, 'ended': ended, 'rejoined': rejoined,
             'dist_m': dist, 'end_dist_m': end_dist, 'allowance_m': allowance,
             'ok': force_ok and fly_ok and ended and rejoined}

@@ -131,6 +131,7 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from uam_common.geometry import quat_to_rot
+from uam_common.modes import FLYING, Mode
 from uam_common.nodes import DEFAULT_STACK, graph_entries, node_entry, stacks
 from uam_control.baselines import NODE_METHODS
 import yaml
@@ -148,9 +149,6 @@ _RTPS_PORT = (7400, 250, 10)  # port base, domain gain, participant 0 unicast of
 _FREE_PORT_OFFSETS = (200, 249)   # free_udp_port: offsets in a domain block no DDS uses
 _PR_SET_PDEATHSIG = 1
 BUSY_ARGV = ('sh', '-c', 'while :; do :; done')
-# Modes a run with faults waits through: HOLD too, which the controller bounds itself
-# (it resumes or hands over within t_hold_resume_s).
-FLYING = ('POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT', 'HOLD')
 SETTLED_S = 5.0          # with faults: a non-flying mode held this long ends the run
 FAULT_STEP_S = 0.02      # supervisor loop period while faults are scheduled, s
 MAX_VEHICLES = 16
@@ -1115,12 +1113,12 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
 
     def finished(now: float) -> bool:
         if not specs:
-            return all(w.mode == 'DONE' for w in watches)
+            return all(w.mode == Mode.DONE for w in watches)
         if faults.busy() or not watch.report.windows_done(now):
             return False
-        waiting = set(watch.mode_entries) == {'IDLE'}   # --no-start: nobody started it yet
-        return watch.mode == 'DONE' or (watch.mode not in FLYING and not waiting
-                                        and now - watch.mode_since >= SETTLED_S)
+        waiting = set(watch.mode_entries) == {Mode.IDLE}   # --no-start: nobody started it yet
+        return watch.mode == Mode.DONE or (watch.mode not in FLYING and not waiting
+                                           and now - watch.mode_since >= SETTLED_S)
 
     try:
         if bridge_port is not None:
@@ -1174,7 +1172,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         modes_now = ', '.join(f'{w.label}{w.mode}' for w in watches)
         if stop.event.is_set():
             _say(f'stopping on signal {stop.signal}')
-        elif all(w.mode == 'DONE' for w in watches):
+        elif all(w.mode == Mode.DONE for w in watches):
             _say('scenario done')
         elif not sup.died and time.monotonic() >= end:
             _say(f'duration {duration:g} s reached in mode {modes_now}')
