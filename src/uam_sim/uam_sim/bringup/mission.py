@@ -3,6 +3,7 @@
 Modelled on nav2_simple_commander's ``BasicNavigator``: a class with verbs that owns its
 own rclpy node, context and executor, so a user's script needs no ROS plumbing::
 
+    from uam_common.modes import Mode
     from uam_sim.bringup import MissionClient
 
     client = MissionClient()                 # ROS_DOMAIN_ID from the environment
@@ -13,7 +14,7 @@ own rclpy node, context and executor, so a user's script needs no ROS plumbing::
         client.arm()
         client.offboard()
         client.start()
-        client.wait_for_mode('DONE', timeout_s=120.0)
+        client.wait_for_mode(Mode.DONE, timeout_s=120.0)
     finally:
         client.close()
 
@@ -303,7 +304,7 @@ class MissionClient:
         return answer.message
 
     def wait_for_mode(self, mode: str, timeout_s: float = DEFAULT_TIMEOUT_S) -> None:
-        """Wait until ``controller/mode`` names ``mode`` (e.g. ``SLIDING``, ``DONE``)."""
+        """Wait until ``controller/mode`` names ``mode`` (a ``Mode``, or its text)."""
         self.wait_for(f'controller/mode {mode}', lambda: self.mode == mode, timeout_s)
 
     def close(self) -> None:
