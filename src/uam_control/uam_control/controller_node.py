@@ -255,8 +255,8 @@ class ControllerNode(Node):
         self._pub_markers.publish(marker_array(vehicle_markers(force_s, mode), stamp))
         cfg = self.controller.config
         now = self.get_clock().now().to_msg()
-        h = -(np.asarray(cfg.r_v).T @ self.inputs.f_e_w())
-        for pub, vec in ((self._pub_h, h), (self._pub_h_star, cfg.h_star_n)):
+        h = -(cfg.R_v.T @ self.inputs.f_e_w())
+        for pub, vec in ((self._pub_h, h), (self._pub_h_star, cfg.h_star)):
             out = Vector3Stamped(vector=array_to_vector3(vec))
             out.header.stamp = now
             out.header.frame_id = 'virtual_camera'
