@@ -512,17 +512,23 @@ class HybridController:
         transition = None
         for round_ in range(MAX_TRANSITIONS):
             fr = self._frame(s)
-            nxt = self._failsafe(s.inp, s.have_q)
-            if nxt is None and round_ == 0 and self.mode in self._handlers:
-                nxt = self._handlers[self.mode](s, fr)
+            nxt = self._next_mode(s, fr, with_progress=round_ == 0)       # step 1
             if nxt is None:
-                out = self._command(s, fr)
+                out = self._command(s, fr)                                  # step 2
                 nxt = self._envelope_exit(s, fr, out)
                 if nxt is None:
                     return out, fr, transition
             transition = self._enter(s.t_s, *nxt)
         fr = self._frame(s)
-        return self._command(s, fr), fr, transition
+        return self._command(s, fr), fr, transition                         # step 3
+
+    def _next_mode(self, s: _Sample, fr: _Frame, with_progress: bool) -> Next:
+        """Return the failsafes' next mode, else (``with_progress``) the mode handler's."""
+        nxt = self._failsafe(s.inp, s.have_q)
+        handler = self._handlers.get(self.mode)
+        if nxt is None and with_progress and handler is not None:
+            nxt = handler(s, fr)
+        return nxt
 
     def _envelope_exit(self, s: _Sample, fr: _Frame, out: ControlOutput) -> Next:
         """Return the mode to leave for when the image-fed command ``out`` lasts out of bounds."""
