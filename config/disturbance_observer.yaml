@@ -21,4 +21,4 @@
     force_filter_tau_s: 0.04                      # force low-pass of the laws, s (the observer takes the raw force)
     input_timeout_s: 0.3                          # cmd/force older than this (vs the moments stamp) stops the observer, s
     max_future_s: 0.5                             # messages stamped further ahead of the node clock are dropped, s
-    method: proposed                              # proposed | no_observer | ref23 | ref25 (uam-graph --method)
+    method: proposed                              # proposed | proposed_ff | no_observer | ref23 | ref25 (uam-graph --method)

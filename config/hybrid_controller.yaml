@@ -87,4 +87,12 @@
     teach_smoothing_window_s: 0.5                 # local-polynomial smoothing window of the taught trajectory, s
     teach_a_star_px2: 0.0                         # a* stored with a taught trajectory, px^2 (0 = none)
     max_future_s: 0.5                             # messages stamped further ahead of the node clock are dropped, s
-    method: proposed                              # proposed | no_observer | ref23 | ref25 (uam-graph --method)
+    method: proposed                              # proposed | proposed_ff | no_observer | ref23 | ref25 (uam-graph --method)
+    friction.mu0: 0.1                             # proposed_ff: initial friction coefficient mu_hat (the surface's mu as known)
+    friction.k_mu: 0.2                            # proposed_ff: adaptation gain of mu_hat (0: fixed mu0), 1/s
+    friction.mu_max: 1.0                          # proposed_ff: largest mu_hat
+    friction.v_eps_mps: 0.005                     # proposed_ff: regularisation speed of the friction direction, m/s
+    friction.v_min_mps: 0.01                      # proposed_ff: least reference speed for the adaptation, m/s
+    friction.h_min_n: 0.2                         # proposed_ff: least normal force for the model, N
+    friction.h_adapt_n: 1.0                       # proposed_ff: least normal force for the adaptation, N
+    friction.sensor_axes: 'normal'                # proposed_ff: the force sensor, normal (the model acts) or xyz (off)

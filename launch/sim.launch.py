@@ -36,8 +36,8 @@ ARGUMENTS = (
     ('seed', '-1', "-1 = the scenario's"),
     ('disturbance', '', "'' = the scenario's"),
     ('camera_delay_frames', '0', 'frames of camera latency'),
-    ('method', '', "the vehicle nodes' method: proposed | no_observer | ref23 | ref25 "
-                   "('' = proposed), as uam-graph --method"),
+    ('method', '', "the vehicle nodes' method: proposed | proposed_ff | no_observer | ref23 "
+                   "| ref25 ('' = proposed), as uam-graph --method"),
     ('actuation', 'mavlink', 'mavlink (simulated autopilot) | force (cmd/force)'),
     ('mavlink_port', '14540', 'UDP port the bridge listens on'),
     ('params_out', '', "folder for the scenario's node parameters ('' = a temporary one)"),

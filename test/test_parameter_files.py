@@ -131,6 +131,15 @@ def test_graph_method_reaches_the_observer_and_the_controller():
     assert default['hybrid_controller'].params['method'] == 'proposed'
     with pytest.raises(ScenarioParamsError, match='method'):
         GraphOptions(method='nope')
-    with pytest.raises(ScenarioParamsError, match='proposed_ff is headless only'):
-        GraphOptions(method='proposed_ff')
+    # proposed_ff: the controller's friction model starts from the surface's mu and the
+    # sensor the sim flies, as headless (uam_sim.world.scenario_control.friction_config)
+    ff = node_parameters(scn, GraphOptions(method='proposed_ff', force_sensor='normal'))
+    assert ff['disturbance_observer'].params['method'] == 'proposed_ff'
+    ctrl = ff['hybrid_controller'].params
+    assert ctrl['method'] == 'proposed_ff'
+    assert ctrl['friction.mu0'] == scn.plant.surface.friction_mu
+    assert ctrl['friction.sensor_axes'] == 'normal'
+    xyz = node_parameters(scn, GraphOptions(method='proposed_ff', force_sensor='xyz'))
+    assert xyz['hybrid_controller'].params['friction.sensor_axes'] == 'xyz'
     assert _build_parser().parse_args(['--method', 'ref25']).method == 'ref25'
+    assert _build_parser().parse_args(['--method', 'proposed_ff']).method == 'proposed_ff'

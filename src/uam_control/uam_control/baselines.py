@@ -29,9 +29,9 @@ from .laws import Errors, ForceFilter
 METHODS = ('proposed', 'proposed_ff', 'no_observer', 'ref23', 'ref25')
 # the methods without a disturbance observer: they keep the hover feed-forward as d_hat
 NO_OBSERVER_METHODS = ('no_observer', 'ref23')
-# the methods the nodes fly (proposed_ff's friction model needs the controller's q*_dot in
-# the observer node: headless only so far)
-NODE_METHODS = ('proposed', 'no_observer', 'ref23', 'ref25')
+# the methods the nodes fly: all of them (proposed_ff: the controller owns the friction model
+# and publishes its part of the contact force, uam_control.friction.ContactFeedforward)
+NODE_METHODS = METHODS
 
 
 @dataclass(frozen=True)
@@ -39,9 +39,10 @@ class MethodSettings:
     """Which method a node flies (``uam-graph --method``; the headless ``--method``)."""
 
     method: str = setting('proposed', choices=NODE_METHODS,
-                          doc='proposed | no_observer | ref23 | ref25 (the observer node: '
-                              'sliding mode, the NDO of ref25, or only the hover '
-                              "feed-forward; the controller: ref23's PD law)")
+                          doc='proposed | proposed_ff | no_observer | ref23 | ref25 (the '
+                              'observer node: sliding mode, the NDO of ref25, or only the '
+                              "hover feed-forward; the controller: ref23's PD law; "
+                              'proposed_ff: the friction model in both)')
 
     def __post_init__(self) -> None:
         validate(self)

@@ -51,6 +51,14 @@ The ``method`` parameter (``uam_control.baselines.MethodSettings``, ``uam-graph 
 ``ref23`` flies that method's PD positioning without the reference feed-forward; every other
 method flies the proposed laws with the ``disturbance`` it gets (the observer node's
 estimate, or for ``no_observer`` / ``ref23`` the hover feed-forward it publishes).
+``proposed_ff``: this node owns the friction model (``uam_control.friction
+.ContactFeedforward``, settings ``friction.*``: ``mu0`` the surface's mu, ``sensor_axes`` the
+sensor flown; ``mu_hat`` adapts from the ``disturbance`` it gets). Each step takes the contact
+force as the model gives it (with a normal sensor the reading put on the surface normal,
+plus the friction ``f_mu`` from the previous step's ``q*_dot`` while SLIDING) and
+publishes its known part ``f_model - f_e`` on ``controller/contact_feedforward``
+(geometry_msgs/Vector3Stamped, W, N, frame ``world``, RELIABLE, stamped as ``cmd/force``),
+which ``disturbance_observer`` and ``image_moments`` add to their measured ``f_e``.
 
 Services:
     ``controller/start`` (std_srvs/Trigger): IDLE / HOLD / HANDOVER / DONE -> POSITIONING;
@@ -104,7 +112,7 @@ from uam_common.ros.conversions import (array_to_vector3, sec_to_stamp, stamp_to
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
-from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
+from uam_common.ros.qos import CONTACT_FEEDFORWARD_TOPIC, LATCHED, LATEST, RELIABLE
 from uam_common.ros.viz import marker_array
 from uam_common.scene import vehicle_markers
 from uam_common.settings import from_params, setting
@@ -113,6 +121,7 @@ from uam_common.vehicle import vehicle_params
 from uam_control.baselines import MethodSettings, pd_positioning_accel
 from uam_control.config import MissionConfig
 from uam_control.controller import ControlInput, HybridController, TEACH
+from uam_control.friction import ContactFeedforward, FrictionConfig
 from uam_control.params import (controller_config_from_params, GAIN_PARAMETERS,
                                 mission_config_from_params, MISSION_PARAMETERS,
                                 trajectory_from_params, TRAJECTORY_PARAMETERS,
@@ -152,7 +161,7 @@ MARKER_PERIOD_S = 0.1    # controller/markers at 10 Hz
 PARAMETERS: ParamTable = settings_table(
     VEHICLE_GAIN_PARAMETERS, GAIN_PARAMETERS, MISSION_PARAMETERS, TRAJECTORY_PARAMETERS,
     TeachConfig, ControllerNodeSettings, vehicle_params('sensor_rotation_zyx_rad'),
-    StampSettings, MethodSettings)
+    StampSettings, MethodSettings, FrictionConfig)
 
 
 class ControllerNode(Node):
@@ -174,6 +183,7 @@ class ControllerNode(Node):
             mission = self._mission_for(mission, trajectory)
             self._teach_config = from_params(TeachConfig, p)
             self.method = from_params(MethodSettings, p).method
+            friction = from_params(FrictionConfig, p)
         except (ConfigError, OSError, ValueError) as exc:
             raise NodeConfigError(str(exc)) from None
         if p['teach_output'].rsplit('.', 1)[-1].lower() not in ('yaml', 'yml', 'csv'):
@@ -216,6 +226,12 @@ class ControllerNode(Node):
         self._pub_h_star = self.create_publisher(Vector3Stamped, 'controller/force_reference',
                                                  RELIABLE)
         self._wrench_s: Optional[Tuple[Any, NDArray]] = None
+        # proposed_ff: the friction model is this node's; its known force goes out each step
+        self.friction = ContactFeedforward(friction, cfg.r_v) \
+            if self.method == 'proposed_ff' else None
+        self._pub_ff = self.create_publisher(Vector3Stamped, CONTACT_FEEDFORWARD_TOPIC,
+                                             RELIABLE) if self.friction else None
+        self._t_ff: Optional[float] = None
         # Inputs first: with several messages ready the executor serves them in this order.
         # Sensor inputs keep the newest sample only (a backlog is stale by definition).
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, LATEST)
@@ -239,9 +255,11 @@ class ControllerNode(Node):
         self.mode_text = f'{self.controller.mode}: start-up'
         self._pub_mode.publish(String(data=self.mode_text))
         self.diagnostics.output('controller/mode')
-        self.get_logger().info(f'hybrid_controller: m {cfg.mass_kg} kg, {p["trajectory.type"]} '
-                               f'trajectory of {trajectory.duration_s:.1f} s, '
-                               f'{p["control_rate_hz"]} Hz')
+        ff = f', friction model mu0 {friction.mu0}, k_mu {friction.k_mu} 1/s, ' \
+            f'{friction.sensor_axes} sensor' if self.friction else ''
+        self.get_logger().info(f'hybrid_controller: method {self.method}{ff}, m {cfg.mass_kg} '
+                               f'kg, {p["trajectory.type"]} trajectory of '
+                               f'{trajectory.duration_s:.1f} s, {p["control_rate_hz"]} Hz')
 
     def _on_wrench(self, msg: WrenchStamped) -> None:
         self.inputs.on_wrench(msg)
@@ -411,10 +429,15 @@ class ControllerNode(Node):
               stamp: Any, publish: bool = True) -> None:
         force_age, att_age = self._ages(now_s)
         d_hat = np.zeros(3) if self.inputs.d_hat is None else self.inputs.d_hat[1]
+        f_e = self.inputs.f_e_w()
+        if self.friction is not None:      # proposed_ff: the contact force as the model has it
+            f_e = self._contact_feedforward(t_s, f_e, d_hat, stamp)
         out = self.controller.step(ControlInput(
-            t_s=t_s, q=q, q_dot=q_dot, f_e_w=self.inputs.f_e_w(), d_hat_w=d_hat,
+            t_s=t_s, q=q, q_dot=q_dot, f_e_w=f_e, d_hat_w=d_hat,
             q_age_s=max(0.0, now_s - t_s), force_age_s=force_age, attitude_age_s=att_age))
         self.steps += 1
+        if self.friction is not None:
+            self.friction.stepped(out.q_star_dot, out.mode)
         entries = self.controller.log.entries
         for _, mode, reason in entries[self._logged:]:
             self.mode_text = f'{mode}: {reason}'
@@ -439,6 +462,20 @@ class ControllerNode(Node):
             err.header.frame_id = 'virtual_camera'
             err.vector = array_to_vector3(out.e)
             self._pub_error.publish(err)
+
+    def _contact_feedforward(self, t_s: float, f_e: NDArray, d_hat: NDArray, stamp: Any
+                             ) -> NDArray:
+        """Return the model's contact force of this step; publish its known part."""
+        dt = 0.0 if self._t_ff is None else max(0.0, t_s - self._t_ff)
+        self._t_ff = t_s
+        f_model, known = self.friction.contact_force_w(f_e, d_hat, dt)
+        if self._last_stamp is None:       # on the moments' timeline only (stamps in order)
+            return f_model
+        msg = Vector3Stamped(vector=array_to_vector3(known))
+        msg.header.stamp = stamp
+        msg.header.frame_id = 'world'
+        self._pub_ff.publish(msg)
+        return f_model
 
 
 def main(args: Optional[Sequence[str]] = None) -> int:

@@ -31,7 +31,7 @@ same runs. With a three-axis sensor the friction is already in
 
 from dataclasses import dataclass
 import math
-from typing import Optional
+from typing import Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -40,23 +40,32 @@ from uam_common.settings import setting, validate
 
 @dataclass(frozen=True)
 class FrictionConfig:
-    """Settings of the friction model (module doc)."""
+    """Settings of the friction model (module doc).
 
-    mu0: float = setting(0.1, lo=0.0, hi=2.0, doc='initial friction coefficient mu_hat')
+    The ``hybrid_controller`` node declares them as ``friction.<field>`` (read-only: the
+    node flying ``proposed_ff`` owns the model, see :class:`ContactFeedforward`).
+    """
+
+    mu0: float = setting(0.1, lo=0.0, hi=2.0, doc='initial friction coefficient mu_hat',
+                         param='friction.mu0')
     k_mu: float = setting(0.2, lo=0.0, hi=100.0, unit='1/s',
-                          doc='adaptation gain of mu_hat (0: fixed mu0)', tunable=True)
-    mu_max: float = setting(1.0, lo=1e-6, hi=2.0, doc='largest mu_hat')
+                          doc='adaptation gain of mu_hat (0: fixed mu0)', param='friction.k_mu')
+    mu_max: float = setting(1.0, lo=1e-6, hi=2.0, doc='largest mu_hat', param='friction.mu_max')
     v_eps_mps: float = setting(0.005, lo=1e-6, hi=1.0, unit='m/s',
-                               doc='regularisation speed of the friction direction')
+                               doc='regularisation speed of the friction direction',
+                               param='friction.v_eps_mps')
     v_min_mps: float = setting(0.01, lo=0.0, hi=1.0, unit='m/s',
-                               doc='least reference speed for the adaptation')
+                               doc='least reference speed for the adaptation',
+                               param='friction.v_min_mps')
     h_min_n: float = setting(0.2, lo=0.0, hi=100.0, unit='N',
-                             doc='least normal force for the model')
+                             doc='least normal force for the model', param='friction.h_min_n')
     h_adapt_n: float = setting(1.0, lo=0.0, hi=100.0, unit='N',
                                doc='least normal force for the adaptation (below it the '
-                                   "residual over h_z is mostly the disturbance's)")
+                                   "residual over h_z is mostly the disturbance's)",
+                               param='friction.h_adapt_n')
     sensor_axes: str = setting('normal', choices=('xyz', 'normal'),
-                               doc='the force sensor: normal (the model acts) or xyz (off)')
+                               doc='the force sensor: normal (the model acts) or xyz (off)',
+                               param='friction.sensor_axes')
 
     def __post_init__(self) -> None:
         validate(self)
@@ -126,3 +135,44 @@ class FrictionFeedforward:
             self.mu_hat = min(c.mu_max, max(0.0, self.mu_hat + c.k_mu * residual / h_z_n
                                             * dt_s))
         return -self.mu_hat * h_z_n * math.tanh(speed / c.v_eps_mps) * u
+
+
+class ContactFeedforward:
+    """``proposed_ff`` step by step: the contact force of a control step and the known part.
+
+    One owner of :class:`FrictionFeedforward` and its ``mu_hat`` per loop: the headless
+    runner, or in the graph the ``hybrid_controller`` node (it has ``q*_dot``, the mode and,
+    through ``disturbance``, ``d_hat``). A step takes the reference rate and the mode of the
+    step before (:meth:`stepped`), as the laws only know them after stepping. The known part
+    (:meth:`contact_force_w`'s second value, ``f_model - f_e``: the friction ``f_mu`` plus,
+    with a normal sensor, the reading put back onto the surface normal) is what the graph's
+    controller publishes as ``controller/contact_feedforward`` for the observer and the rate
+    estimator to add to their measured ``f_e``.
+
+    Args:
+        config: the friction model's settings.
+        r_v: virtual camera attitude ``R_v`` (3x3).
+    """
+
+    def __init__(self, config: FrictionConfig, r_v: NDArray) -> None:
+        self.model = FrictionFeedforward(config, r_v)
+        self.q_star_dot: Optional[NDArray] = None
+        self.sliding = False
+
+    def contact_force_w(self, f_e_w: NDArray, d_hat_w: Optional[NDArray], dt_s: float
+                        ) -> Tuple[NDArray, NDArray]:
+        """Return ``(f_model_w, known_w)``: the contact force the step takes, and its model part.
+
+        Args:
+            f_e_w: the measured contact force on the UAM, N (W).
+            d_hat_w: the newest disturbance estimate, N (W), for the adaptation (None: none).
+            dt_s: time since the previous step, s (0: no adaptation).
+        """
+        f = np.asarray(f_e_w, dtype=float)
+        out = self.model.contact_force_w(f, self.q_star_dot, self.sliding, d_hat_w, dt_s)
+        return out, out - f
+
+    def stepped(self, q_star_dot: Optional[NDArray], mode: str) -> None:
+        """Take the reference rate (V, m/s; None: none) and the mode a step produced."""
+        self.q_star_dot = q_star_dot
+        self.sliding = mode == 'SLIDING'          # the mode's str value (uam_control.controller)

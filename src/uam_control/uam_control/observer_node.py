@@ -26,6 +26,13 @@ the NDO of ref25 (``NonlinearDisturbanceObserver``, also started from the hover)
 ``no_observer`` / ``ref23`` none: the node then publishes the hover feed-forward
 ``(m g - T_hover) e3`` as ``disturbance`` on every (q, q_dot) pair (0 before the bridge's
 hover thrust), so every method starts from what the autopilot's hover showed, as headless.
+``proposed_ff``: the sliding-mode observer with the friction model's known force added to
+the measured one, ``f_e + k`` in (14) (``uam_control.friction``; the model and its ``mu_hat``
+are the controller's):
+    subscribes ``controller/contact_feedforward`` (geometry_msgs/Vector3Stamped, W, N,
+        RELIABLE; from ``hybrid_controller``): the known part ``k`` of the contact force,
+        used while stamped within ``input_timeout_s`` of the moments (else the measured
+        force alone, counted in ``node.no_feedforward``).
     publishes ``disturbance`` (geometry_msgs/Vector3Stamped): d_hat in W, N, frame
         ``world``, stamp = the image_moments stamp.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
@@ -68,7 +75,7 @@ from uam_common.ros.conversions import all_finite, array_to_vector3
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
-from uam_common.ros.qos import LATCHED, LATEST, RELIABLE
+from uam_common.ros.qos import CONTACT_FEEDFORWARD_TOPIC, LATCHED, LATEST, RELIABLE
 from uam_common.settings import from_params, setting
 from uam_common.stamps import MomentPairs, StampGate, StampSettings
 from uam_common.vehicle import vehicle_params
@@ -137,6 +144,11 @@ class ObserverNode(Node):
                                  LATEST)
         self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
         self.create_subscription(Float64, 'fcu/hover_thrust', self._on_hover, LATCHED)
+        self.feedforward = self.method == 'proposed_ff'   # the controller's friction model
+        self.no_feedforward = 0
+        if self.feedforward:
+            self.create_subscription(Vector3Stamped, CONTACT_FEEDFORWARD_TOPIC,
+                                     self.inputs.on_contact_feedforward, RELIABLE)
         self._mass_kg = cfg.mass_kg
         self._d0: Optional[NDArray] = None
         self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
@@ -145,7 +157,8 @@ class ObserverNode(Node):
             self, self._drops, self._gate, self._pairs, 'rate', self._on_pair), RELIABLE)
         self.add_on_set_parameters_callback(self._on_set_parameters)
         self.add_post_set_parameters_callback(self._on_parameters_set)
-        self.get_logger().info(f'disturbance_observer: method {self.method}, k_s {cfg.k_s}, '
+        ff = f', adds {CONTACT_FEEDFORWARD_TOPIC} to f_e' if self.feedforward else ''
+        self.get_logger().info(f'disturbance_observer: method {self.method}{ff}, k_s {cfg.k_s}, '
                                f'lambda {cfg.lambda_}, k_d {cfg.k_d}, m {cfg.mass_kg} kg')
 
     def _tuned(self, params: List[Any]) -> Dict[str, Any]:
@@ -219,7 +232,14 @@ class ObserverNode(Node):
         dt = 0.0 if self._t_prev is None else t_s - self._t_prev
         self._t_prev = t_s
         self._running = True
-        d_hat = self.observer.update(dt, q, q_dot, force[1], self.inputs.f_e_w())
+        f_e = self.inputs.f_e_w()
+        if self.feedforward:             # proposed_ff: the model's known part of the force
+            known = self.inputs.known_w(t_s, self._timeout_s)
+            if known is None:
+                self.no_feedforward += 1
+            else:
+                f_e += known
+        d_hat = self.observer.update(dt, q, q_dot, force[1], f_e)
         if not all_finite(d_hat):
             self._drops.drop('observer_diverged', f'd_hat = {d_hat.tolist()}; restarting')
             self._reset()

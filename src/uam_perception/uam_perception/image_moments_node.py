@@ -24,6 +24,9 @@ Topics (relative names; QoS per topic in ``uam_common.ros.qos``):
         ``q_ddot = -R_v^T ((f + f_e + d)/m - g e3)`` (11) that drives the estimator when
         ``use_model_input`` is true; each is used only while younger than
         ``model_input_timeout_s``, otherwise its term is left out (f missing: no model).
+    subscribes ``controller/contact_feedforward`` (geometry_msgs/Vector3Stamped, W, N,
+        RELIABLE): with ``proposed_ff`` the controller's known part of the contact force,
+        added to ``f_e`` in (11) while as fresh (nobody publishes it otherwise).
     publishes ``image_moments`` (geometry_msgs/Vector3Stamped): measured q (m) in V, frame
         ``virtual_camera``, stamp = the image stamp, for every corners message giving a
         valid q.
@@ -78,7 +81,7 @@ from uam_common.ros.conversions import all_finite, array_to_vector3, stamp_to_se
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import camera_info_problem, DropCounter, InputCache
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
-from uam_common.ros.qos import LATEST, RELIABLE
+from uam_common.ros.qos import CONTACT_FEEDFORWARD_TOPIC, LATEST, RELIABLE
 from uam_common.ros.viz import tf_message, tf_publisher
 from uam_common.scene import mounting_transforms, tag_seen_transform, virtual_camera_transform
 from uam_common.settings import from_params, setting
@@ -175,6 +178,8 @@ class ImageMomentsNode(Node):
                                  LATEST)
         self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
                                  RELIABLE)
+        self.create_subscription(Vector3Stamped, CONTACT_FEEDFORWARD_TOPIC,
+                                 self.inputs.on_contact_feedforward, RELIABLE)
         self.create_subscription(PolygonStamped, 'tag/corners', self._on_corners, LATEST)
         self.get_logger().info(
             f'image_moments: c = {p["focal_px"]} px, a* = {self.moments_config.a_star:.1f} '
@@ -209,6 +214,9 @@ class ImageMomentsNode(Node):
         if f is None:
             return None
         f_e = self._fresh(self.inputs.wrench, t_s)
+        known = self.inputs.known_w(t_s, self._input_timeout_s)
+        if f_e is not None and known is not None:    # proposed_ff's model part (controller)
+            f_e = f_e + known
         d = self._fresh(self.inputs.d_hat, t_s)
         return image_acceleration(self.r_v, self.mass_kg, f,
                                   np.zeros(3) if f_e is None else f_e,

@@ -3,7 +3,9 @@
 - ``DropCounter``: ``uam_common.stamps.DropTally`` warning through the node's logger;
 - ``camera_info_problem``: what is wrong with a CameraInfo, or None;
 - ``InputCache``: the imu, contact_wrench, cmd/force and disturbance inputs that several
-  nodes share, each checked (finite, ``StampGate``) and dropped with a count otherwise;
+  nodes share, each checked (finite, ``StampGate``) and dropped with a count otherwise
+  (and ``controller/contact_feedforward``, the known part of the contact force that a
+  controller flying ``proposed_ff`` publishes);
 - ``moment_handler``: the ``image_moments`` / ``image_moments/rate`` callbacks that pair
   the two by stamp (``uam_common.stamps.MomentPairs``), for the observer and the controller.
 """
@@ -22,6 +24,7 @@ from uam_common.ros.conversions import (all_finite, quaternion_to_array, stamp_t
                                         vector3_to_array)
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.node import node_now_s
+from uam_common.ros.qos import CONTACT_FEEDFORWARD_TOPIC
 from uam_common.stamps import DropTally, MomentPairs, StampGate, WARN_THROTTLE_S
 
 
@@ -69,6 +72,7 @@ class InputCache:
         self.wrench: Optional[Tuple[float, NDArray]] = None
         self.force: Optional[Tuple[float, NDArray]] = None
         self.d_hat: Optional[Tuple[float, NDArray]] = None
+        self.known: Optional[Tuple[float, NDArray]] = None     # controller/contact_feedforward
 
     def on_imu(self, msg: Imu) -> None:
         """Buffer a finite attitude."""
@@ -123,9 +127,20 @@ class InputCache:
         """Keep the newest finite disturbance estimate."""
         self.d_hat = self._vector(msg, 'disturbance', 'bad_disturbance') or self.d_hat
 
+    def on_contact_feedforward(self, msg: Vector3Stamped) -> None:
+        """Keep the newest finite known contact force (``proposed_ff``'s model part, W)."""
+        self.known = self._vector(msg, CONTACT_FEEDFORWARD_TOPIC,
+                                  'bad_contact_feedforward') or self.known
+
     def f_e_w(self) -> NDArray:
         """Return the newest contact force in W (zero before the first wrench)."""
         return np.zeros(3) if self.wrench is None else self.wrench[1].copy()
+
+    def known_w(self, t_s: float, timeout_s: float) -> Optional[NDArray]:
+        """Return the known contact force stamped within ``timeout_s`` of ``t_s``, or None."""
+        if self.known is None or abs(t_s - self.known[0]) > timeout_s:
+            return None
+        return self.known[1].copy()
 
 
 def moment_handler(node: Node, drops: DropCounter, gate: StampGate, pairs: MomentPairs,

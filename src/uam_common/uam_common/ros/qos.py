@@ -68,6 +68,11 @@ TF_STATIC = QoSProfile(
 # MissionClient of another in the same domain (the statuses are named by node name only).
 DIAGNOSTICS_TOPIC = 'diagnostics'
 
+# The known part of the contact force (geometry_msgs/Vector3Stamped, W, N) that a
+# hybrid_controller flying proposed_ff publishes (uam_control.friction.ContactFeedforward);
+# disturbance_observer and image_moments add it to the measured f_e.
+CONTACT_FEEDFORWARD_TOPIC = 'controller/contact_feedforward'
+
 # Topic -> the profile its publishers offer, for tools (recorder, graph tests) that need
 # the graph's QoS by name.
 TOPIC_QOS = {
@@ -93,4 +98,5 @@ TOPIC_QOS = {
     'controller/force': RELIABLE,
     'controller/force_reference': RELIABLE,
     'tag/corners_marker': RELIABLE,
+    CONTACT_FEEDFORWARD_TOPIC: RELIABLE,
 }

@@ -566,9 +566,8 @@ def _build_parser() -> argparse.ArgumentParser:
     ap.add_argument('--force-sensor', default='', choices=('', 'xyz', 'normal'),
                     help="xyz | normal (one axis along the tool); default: the scenario's")
     ap.add_argument('--method', default='', choices=('',) + NODE_METHODS,
-                    help='proposed | no_observer | ref23 | ref25 (the observer and '
-                         "controller nodes; default: their files' proposed; proposed_ff "
-                         'is headless only)')
+                    help='proposed | proposed_ff | no_observer | ref23 | ref25 (the '
+                         "observer and controller nodes; default: their files' proposed)")
     ap.add_argument('--camera-rate-hz', type=float, default=0.0)
     ap.add_argument('--camera-delay-frames', type=int, default=0)
     ap.add_argument('--set', action='append', default=[], metavar='NODE.PARAM=VALUE',

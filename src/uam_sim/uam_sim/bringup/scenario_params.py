@@ -219,8 +219,7 @@ class GraphOptions:
         from uam_control.baselines import NODE_METHODS
         if self.method and self.method not in NODE_METHODS:
             raise ScenarioParamsError(
-                f'method = {self.method!r}: the nodes fly {", ".join(NODE_METHODS)} '
-                '(proposed_ff is headless only: uam-eval --method proposed_ff)')
+                f'method = {self.method!r}: the nodes fly {", ".join(NODE_METHODS)}')
         if not 0 <= int(self.camera_delay_frames) <= 50:
             raise ScenarioParamsError(f'camera_delay_frames = {self.camera_delay_frames!r} '
                                       'must be in [0, 50]')
@@ -262,7 +261,8 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     The sim reads the scenario file itself (so plant, camera and tag stay one source);
     the other nodes get the scenario's gains, geometry and mission as parameters.
     """
-    from uam_sim.world.scenario_control import controller_mapping, mission_config, moments_config
+    from uam_sim.world.scenario_control import (controller_mapping, friction_config,
+                                                mission_config, moments_config)
     ctrl = controller_mapping(scn)
     r_v_zyx = [float(a) for a in scn.R_v_zyx_rad]
     r_c_zyx = list(zyx_from_rot(np.asarray(scn.plant.R_c)))
@@ -309,6 +309,10 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
         value = getattr(mission, f.name)
         controller[f.name] = list(value) if isinstance(value, tuple) else value
     controller['control_rate_hz'] = float(scn.control_hz)
+    # proposed_ff's friction model: the surface's mu and the sensor the sim flies (as headless)
+    friction = friction_config(scn, options.force_sensor or None)
+    controller['friction.mu0'] = float(friction.mu0)
+    controller['friction.sensor_axes'] = friction.sensor_axes
     traj = scn.mission.trajectory
     controller['trajectory.type'] = traj.type
     controller['trajectory.duration_s'] = float(traj.duration_s)

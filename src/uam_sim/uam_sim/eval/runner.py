@@ -47,8 +47,8 @@ from uam_common.geometry import E3, GRAVITY_MPS2
 from uam_common.thrust import thrust_vector_to_attitude
 from uam_control.baselines import (METHODS, NdoConfig, NonlinearDisturbanceObserver,
                                    pd_positioning_accel)
-from uam_control.controller import ControlInput, HANDOVER, HybridController, MODES, SLIDING
-from uam_control.friction import FrictionConfig, FrictionFeedforward
+from uam_control.controller import ControlInput, HANDOVER, HybridController, MODES
+from uam_control.friction import ContactFeedforward
 from uam_control.observer import DisturbanceObserver, hover_disturbance_w, ObserverConfig
 from uam_perception.detector import DetectorConfig, TagDetector
 from uam_perception.moments import image_moments
@@ -59,7 +59,8 @@ from uam_sim.world.hold import HoldEstimator, PositionHold
 from uam_sim.world.plant import SENSOR_AXES
 from uam_sim.world.realism import Airframe
 from uam_sim.world.scenario import Scenario
-from uam_sim.world.scenario_control import controller_config, mission_config, moments_config
+from uam_sim.world.scenario_control import (controller_config, friction_config,
+                                            mission_config, moments_config)
 
 
 class RunError(ValueError):
@@ -205,11 +206,9 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
     airframe = Airframe(scn.realism, bridge_thrust_model(cfg.mass_kg), opts.seed)
     r_s = np.asarray(scn.plant.sensor_R_b)
     # proposed_ff: the friction model starts from the surface's mu as the operator knows it
-    friction = FrictionFeedforward(FrictionConfig(
-        mu0=scn.plant.surface.friction_mu, sensor_axes=scn.realism.force_sensor_axes),
-        scn.R_v) if opts.method == 'proposed_ff' else None
-    qd_star: Optional[np.ndarray] = None
-    mode = ''
+    # (the graph's hybrid_controller owns the same ContactFeedforward: friction_config)
+    friction = ContactFeedforward(friction_config(scn), scn.R_v) \
+        if opts.method == 'proposed_ff' else None
     perception = _Perception(scn, opts)
     estimator = RateEstimator(RateEstimatorConfig())
     observer = _make_observer(opts.method, cfg)
@@ -270,7 +269,7 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
         # The wrench in W with the autopilot's attitude, as the nodes turn it (f_e = R R_s f_s).
         f_e_meas = -(airframe.attitude_estimate(plant, t) @ (r_s @ plant.force_sensor()))
         if friction is not None:       # friction as a known part of the contact force
-            f_e_meas = friction.contact_force_w(f_e_meas, qd_star, mode == SLIDING, d_hat, dt)
+            f_e_meas = friction.contact_force_w(f_e_meas, d_hat, dt)[0]
         new_q = None
         shown = None
         while queue and queue[0][0] + delay_s <= t + 1e-9:
@@ -298,7 +297,8 @@ def run_closed_loop(scn: Scenario, opts: RunOptions = RunOptions()) -> RunLog:
         out = controller.step(ControlInput(
             t, new_q[0] if have else None, new_q[1] if have else None, f_e_meas, d_hat,
             q_age_s=(t - new_q[2]) if have else 0.0))
-        qd_star, mode = out.q_star_dot, out.mode
+        if friction is not None:
+            friction.stepped(out.q_star_dot, out.mode)
         if out.mode == HANDOVER:
             st = plant.state
             p_est, v_est = hold_estimate.update(t, st.p_w, st.v_w)

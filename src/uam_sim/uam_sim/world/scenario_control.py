@@ -3,14 +3,16 @@
 The scenario's ``controller`` block uses the paper's names (``lambda_``, ``h_star``,
 ``f_min``, ``f_max``, ``max_tilt``, ``focal_px``, ``dt_s``); this module turns it, with the
 scenario's ``R_v`` and ``mission`` block, into the core's ``ControllerConfig``,
-``MissionConfig`` and ``MomentsConfig``.
+``MissionConfig`` and ``MomentsConfig``; ``friction_config`` gives ``proposed_ff``'s model
+its start (the surface's mu as the operator knows it) and the sensor kind flown.
 """
 
-from typing import Any, Dict, Mapping
+from typing import Any, Dict, Mapping, Optional
 
 from uam_common.errors import ConfigError
 from uam_common.thrust import ThrustLimits
 from uam_control.config import ControllerConfig, MissionConfig
+from uam_control.friction import FrictionConfig
 from uam_perception.moments import MomentsConfig
 
 from .scenario import Scenario
@@ -75,6 +77,16 @@ def mission_config(scn: Scenario, **overrides: Any) -> MissionConfig:
         touch_speed_mps=m.touch_speed_mps, slow_zone_m=m.slow_zone_m, f_abort_n=m.f_abort_n)
     values.update(overrides)
     return MissionConfig(**values)
+
+
+def friction_config(scn: Scenario, sensor_axes: Optional[str] = None) -> FrictionConfig:
+    """Return ``proposed_ff``'s friction settings: mu0 = the surface's, the sensor flown.
+
+    ``sensor_axes`` (``xyz`` | ``normal``) replaces the scenario's force sensor when given
+    (``uam-eval`` / ``uam-graph --force-sensor``).
+    """
+    return FrictionConfig(mu0=scn.plant.surface.friction_mu,
+                          sensor_axes=sensor_axes or scn.realism.force_sensor_axes)
 
 
 def moments_config(scn: Scenario) -> MomentsConfig:
