@@ -21,7 +21,7 @@ from uam_common.geometry import E3, GRAVITY_MPS2
 from uam_common.ros.conversions import vector3_to_array
 from uam_common.ros.qos import CONTACT_FEEDFORWARD_TOPIC
 from uam_control.controller_node import ControllerNode
-from uam_control.friction import ContactFeedforward
+from uam_control.friction import ContactFeedforward, FrictionConfig
 from uam_control.observer_node import ObserverNode
 from uam_perception.image_moments_node import ImageMomentsNode
 
@@ -119,3 +119,18 @@ def test_image_moments_adds_the_known_force_to_its_model_input(rclpy_context):
         np.testing.assert_allclose(node.model_acceleration(t), plain)
     finally:
         node.destroy_node()
+
+
+def test_contact_feedforward_takes_the_previous_steps_reference_and_mode():
+    """The core both loops fly: a step uses the q*_dot and mode the step before produced."""
+    ff = ContactFeedforward(FrictionConfig(mu0=MU, k_mu=0.0), R_V)
+    f_meas = NORMAL_N * E3
+    f, known = ff.contact_force_w(f_meas, None, 0.02)          # nothing stepped yet
+    np.testing.assert_allclose(known, np.zeros(3), atol=1e-12)
+    ff.stepped(Q_STAR_DOT, 'CONTACT')
+    np.testing.assert_allclose(ff.contact_force_w(f_meas, None, 0.02)[1], np.zeros(3),
+                               atol=1e-12)                     # not sliding: no friction
+    ff.stepped(Q_STAR_DOT, 'SLIDING')
+    f, known = ff.contact_force_w(f_meas, None, 0.02)
+    np.testing.assert_allclose(known, F_MU_W, atol=1e-9)
+    np.testing.assert_allclose(f, f_meas + F_MU_W, atol=1e-9)
