@@ -13,9 +13,10 @@ import pytest
 from uam_bridge.frames import quat_enu_flu_to_ned_frd
 from uam_bridge.mav import ATTITUDE_THRUST_TYPE_MASK, open_connection, PacketReader
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, rot_y, rot_z
+from uam_common.settings import spec_of
 from uam_common.thrust_model import ThrustModel
 from uam_sim.world.autopilot import AutopilotConfigError, SimAutopilot
-from uam_sim.world.hold import (ESTIMATE_RANGES, EstimateConfig, HoldConfig, HoldConfigError,
+from uam_sim.world.hold import (EstimateConfig, HoldConfig, HoldConfigError,
                                 HoldEstimator, PositionHold)
 from uam_sim.world.plant import Plant, PlantConfig, SurfaceConfig
 from uam_sim.world.sim_node import PARAMETERS as SIM_PARAMETERS
@@ -333,5 +334,5 @@ def test_sim_node_parameters_come_from_the_estimate_settings(repo_root):
                  'drift_z_m_per_sqrt_s'):
         default, _, bounds, _ = SIM_PARAMETERS[f'hold_{name}']
         assert default == getattr(EstimateConfig(), name) == values[f'hold_{name}']
-        assert bounds == ESTIMATE_RANGES[name]
+        assert bounds == spec_of(EstimateConfig, name).bounds
     assert SIM_PARAMETERS['hold_seed'][0] == values['hold_seed'] == -1

@@ -55,6 +55,7 @@ class Setting:
     param: Optional[str] = None          # ROS parameter name when it differs from the field
     param_default: Any = None            # ROS default when the field's representation differs
     ros: bool = True                     # False: not a node parameter
+    optional: bool = False               # None is allowed (and means: not given)
 
     @property
     def bounds(self) -> Optional[Tuple[float, float]]:
@@ -93,7 +94,8 @@ def _kind_of(default: Any) -> str:
 def setting(default: Any = MISSING, *, lo: Optional[float] = None, hi: Optional[float] = None,
             unit: str = '', doc: str = '', tunable: bool = False, kind: Optional[str] = None,
             size: Optional[int] = None, choices: Tuple[str, ...] = (),
-            param: Optional[str] = None, param_default: Any = None, ros: bool = True) -> Any:
+            param: Optional[str] = None, param_default: Any = None, ros: bool = True,
+            optional: bool = False) -> Any:
     """Return a dataclass field carrying one setting's default, unit, range and description.
 
     Args:
@@ -108,13 +110,15 @@ def setting(default: Any = MISSING, *, lo: Optional[float] = None, hi: Optional[
         param, param_default: the ROS parameter's name and default when they differ from
             the field's (a rotation matrix given as three angles).
         ros: False for a setting that is not a node parameter.
+        optional: None is a valid value (not given: the owner picks its meaning); give
+            ``kind`` when the default is None.
     """
     k = kind or _kind_of(default)
     if k == 'vec' and size is None:
         size = len(default)
     meta = Setting(kind=k, lo=lo, hi=hi, unit=unit, doc=doc, tunable=tunable,
                    size=size or 0, choices=tuple(choices), param=param,
-                   param_default=param_default, ros=ros)
+                   param_default=param_default, ros=ros, optional=optional)
     md = {SETTING: meta}
     if default is MISSING:
         return field(metadata=md)
@@ -190,8 +194,13 @@ def validate(instance: Any, error: Type[ConfigError] = ConfigError) -> None:
             if s is None:
                 continue
             value = getattr(instance, f.name)
-            if s.kind in ('float', 'int'):
-                _check_number(f.name, value, s, s.kind == 'int')
+            if value is None and s.optional:
+                continue
+            if s.kind == 'float':
+                _check_number(f.name, value, s, False)
+                object.__setattr__(instance, f.name, float(value))
+            elif s.kind == 'int':
+                _check_number(f.name, value, s, True)
             elif s.kind == 'bool':
                 object.__setattr__(instance, f.name, bool(value))
             elif s.kind == 'str':

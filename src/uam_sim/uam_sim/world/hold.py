@@ -46,118 +46,77 @@ Frames: W is ENU (z up); positions m, velocities m/s, times s.
 
 from dataclasses import dataclass
 import math
-from typing import Dict, Optional, Tuple
+from typing import Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
+from uam_common.errors import ConfigError
 from uam_common.geometry import E3, GRAVITY_MPS2
+from uam_common.settings import default_of, setting, validate
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
+from uam_common.vehicle import VehicleSettings
 
 Vec3 = NDArray[np.float64]
 
 HOLD_KINDS = ('position', 'altitude', 'land')
 
-# Allowed ranges of the estimate's settings, (lo, hi); the sim node's parameters use them.
-ESTIMATE_RANGES: Dict[str, Tuple[float, float]] = {
-    'position_noise_m': (0.0, 1.0),
-    'velocity_noise_mps': (0.0, 1.0),
-    'drift_xy_m_per_sqrt_s': (0.0, 0.2),
-    'drift_z_m_per_sqrt_s': (0.0, 0.2),
-    'update_rate_hz': (1.0, 1000.0),
-}
-HOLD_RANGES: Dict[str, Tuple[float, float]] = {
-    'omega_xy_rad_s': (0.1, 5.0),
-    'omega_z_rad_s': (0.1, 5.0),
-    'damping': (0.5, 2.0),
-    'ki_xy_per_s2': (0.0, 2.0),
-    'ki_z_per_s2': (0.0, 4.0),
-    'max_integral_mps2': (0.0, 5.0),
-    'max_speed_xy_mps': (0.1, 20.0),
-    'max_climb_mps': (0.1, 10.0),
-    'max_descent_mps': (0.1, 10.0),
-    'land_speed_mps': (0.1, 3.0),
-    'max_tilt_rad': (0.05, 1.0),
-    'min_thrust_ratio': (0.0, 0.9),
-}
 # Second seed word of the estimate's generator (keeps it apart from other users of a seed).
 ESTIMATE_STREAM = 0x401D
 # Ticks drawn per block when catching up on a long gap (memory bound, same sequence).
 _DRAW_BLOCK = 4096
 
 
-class HoldConfigError(ValueError):
+class HoldConfigError(ConfigError):
     """A hold or estimate setting is invalid; the message names it, its value and range."""
-
-
-def _check_ranges(obj, ranges: Dict[str, Tuple[float, float]]) -> None:
-    for name, (lo, hi) in ranges.items():
-        value = getattr(obj, name)
-        try:
-            v = float(value)
-        except (TypeError, ValueError):
-            raise HoldConfigError(f'{name} = {value!r} is not a number') from None
-        if not math.isfinite(v) or not lo <= v <= hi:
-            raise HoldConfigError(f'{name} = {value!r} is outside the allowed range '
-                                  f'[{lo}, {hi}]')
-        object.__setattr__(obj, name, v)
 
 
 @dataclass(frozen=True)
 class EstimateConfig:
-    """Errors of the autopilot's position/velocity estimate (numbers in the module doc).
+    """Errors of the autopilot's position/velocity estimate (numbers in the module doc)."""
 
-    Attributes:
-        position_noise_m: white position noise per axis, m, [0, 1].
-        velocity_noise_mps: white velocity noise per axis, m/s, [0, 1].
-        drift_xy_m_per_sqrt_s: horizontal random-walk drift, m/sqrt(s), [0, 0.2].
-        drift_z_m_per_sqrt_s: vertical random-walk drift, m/sqrt(s), [0, 0.2].
-        update_rate_hz: rate at which the error is redrawn (held between), Hz, [1, 1000].
-    """
-
-    position_noise_m: float = 0.03
-    velocity_noise_mps: float = 0.03
-    drift_xy_m_per_sqrt_s: float = 0.015
-    drift_z_m_per_sqrt_s: float = 0.005
-    update_rate_hz: float = 10.0
+    position_noise_m: float = setting(0.03, lo=0.0, hi=1.0, unit='m',
+                                      doc='white position noise per axis')
+    velocity_noise_mps: float = setting(0.03, lo=0.0, hi=1.0, unit='m/s',
+                                        doc='white velocity noise per axis')
+    drift_xy_m_per_sqrt_s: float = setting(0.015, lo=0.0, hi=0.2, unit='m/sqrt(s)',
+                                           doc='horizontal random-walk drift')
+    drift_z_m_per_sqrt_s: float = setting(0.005, lo=0.0, hi=0.2, unit='m/sqrt(s)',
+                                          doc='vertical random-walk drift')
+    update_rate_hz: float = setting(10.0, lo=1.0, hi=1000.0, unit='Hz',
+                                    doc='rate at which the error is redrawn (held between)')
 
     def __post_init__(self) -> None:
-        _check_ranges(self, ESTIMATE_RANGES)
+        validate(self, HoldConfigError)
 
 
 @dataclass(frozen=True)
 class HoldConfig:
-    """Gains and limits of the hold loop (numbers in the module doc).
+    """Gains and limits of the hold loop (numbers in the module doc)."""
 
-    Attributes:
-        omega_xy_rad_s: horizontal bandwidth, rad/s, [0.1, 5].
-        omega_z_rad_s: vertical bandwidth, rad/s, [0.1, 5].
-        damping: damping ratio of both loops, [0.5, 2].
-        ki_xy_per_s2: horizontal velocity-error integral gain, 1/s^2, [0, 2].
-        ki_z_per_s2: vertical velocity-error integral gain, 1/s^2, [0, 4].
-        max_integral_mps2: bound of each integral (xy as a norm), m/s^2, [0, 5].
-        max_speed_xy_mps: horizontal speed limit of the hold, m/s, [0.1, 20].
-        max_climb_mps: climb-rate limit, m/s, [0.1, 10].
-        max_descent_mps: descent-rate limit, m/s, [0.1, 10].
-        land_speed_mps: descent rate while landing, m/s, [0.1, 3].
-        max_tilt_rad: tilt limit of the hold, rad, [0.05, 1].
-        min_thrust_ratio: smallest thrust as a fraction of the model weight, [0, 0.9].
-    """
-
-    omega_xy_rad_s: float = 1.0
-    omega_z_rad_s: float = 1.5
-    damping: float = 1.0
-    ki_xy_per_s2: float = 0.4
-    ki_z_per_s2: float = 2.0
-    max_integral_mps2: float = 3.0
-    max_speed_xy_mps: float = 1.0
-    max_climb_mps: float = 1.0
-    max_descent_mps: float = 1.0
-    land_speed_mps: float = 0.5
-    max_tilt_rad: float = 0.35
-    min_thrust_ratio: float = 0.1
+    omega_xy_rad_s: float = setting(1.0, lo=0.1, hi=5.0, unit='rad/s',
+                                    doc='horizontal bandwidth')
+    omega_z_rad_s: float = setting(1.5, lo=0.1, hi=5.0, unit='rad/s', doc='vertical bandwidth')
+    damping: float = setting(1.0, lo=0.5, hi=2.0, doc='damping ratio of both loops')
+    ki_xy_per_s2: float = setting(0.4, lo=0.0, hi=2.0, unit='1/s^2',
+                                  doc='horizontal velocity-error integral gain')
+    ki_z_per_s2: float = setting(2.0, lo=0.0, hi=4.0, unit='1/s^2',
+                                 doc='vertical velocity-error integral gain')
+    max_integral_mps2: float = setting(3.0, lo=0.0, hi=5.0, unit='m/s^2',
+                                       doc='bound of each integral (xy as a norm)')
+    max_speed_xy_mps: float = setting(1.0, lo=0.1, hi=20.0, unit='m/s',
+                                      doc='horizontal speed limit of the hold')
+    max_climb_mps: float = setting(1.0, lo=0.1, hi=10.0, unit='m/s', doc='climb-rate limit')
+    max_descent_mps: float = setting(1.0, lo=0.1, hi=10.0, unit='m/s',
+                                     doc='descent-rate limit')
+    land_speed_mps: float = setting(0.5, lo=0.1, hi=3.0, unit='m/s',
+                                    doc='descent rate while landing')
+    max_tilt_rad: float = setting(0.35, lo=0.05, hi=1.0, unit='rad',
+                                  doc='tilt limit of the hold')
+    min_thrust_ratio: float = setting(0.1, lo=0.0, hi=0.9,
+                                      doc='smallest thrust as a fraction of the model weight')
 
     def __post_init__(self) -> None:
-        _check_ranges(self, HOLD_RANGES)
+        validate(self, HoldConfigError)
 
 
 class HoldEstimator:
@@ -232,7 +191,8 @@ class PositionHold:
         integral_mps2: the integral terms, m/s^2.
     """
 
-    def __init__(self, config: Optional[HoldConfig] = None, mass_kg: float = 1.5,
+    def __init__(self, config: Optional[HoldConfig] = None,
+                 mass_kg: float = default_of(VehicleSettings, 'mass_kg'),
                  max_thrust_n: float = 30.0) -> None:
         self.config = c = config or HoldConfig()
         if not (math.isfinite(mass_kg) and mass_kg > 0.0):

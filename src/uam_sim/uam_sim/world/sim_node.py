@@ -72,6 +72,7 @@ set at run time (``uam-graph --fault camera:...`` drops the camera rate that way
 
 import array
 import collections
+from dataclasses import dataclass
 import math
 import sys
 from typing import Any, Deque, Dict, List, Optional, Sequence, Tuple
@@ -87,7 +88,7 @@ from rclpy.parameter import Parameter
 from sensor_msgs.msg import CameraInfo, Image, Imu
 
 from uam_common.diagnostics import READINESS
-from uam_common.errors import NodeConfigError
+from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat
 from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
                                         sec_to_stamp, vector3_to_array)
@@ -96,10 +97,12 @@ from uam_common.ros.node import declare_table, ParamTable, run_node
 from uam_common.ros.qos import LATCHED, RELIABLE, SENSOR
 from uam_common.ros.viz import GrowingMarkers, tf_message, tf_publisher
 from uam_common.scene import BASE_LINK, force_color, NS_PATH_FLOWN, Transform, WORLD
+from uam_common.settings import from_params, param_table, same_as, setting, validate
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
 from uam_sim.world.autopilot import SimAutopilot
-from uam_sim.world.hold import ESTIMATE_RANGES, EstimateConfig
+from uam_sim.world.disturbances import DISTURBANCE_KINDS
+from uam_sim.world.hold import EstimateConfig
 from uam_sim.world.plant import SENSOR_AXES
 from uam_sim.world.realism import Airframe
 from uam_sim.world.scenario import load_scenario
@@ -107,72 +110,97 @@ from uam_sim.world.scene import PathRecorder, reference_path_w, world_markers, w
 from uam_sim.world.sim_world import ACTUATIONS, default_world, SimWorld, world_from_scenario
 from visualization_msgs.msg import MarkerArray
 
-# name: (default, description, range (lo, hi) or None, read_only); the type is the default's
-PARAMETERS: ParamTable = {
-    'scenario': ('', 'scenario name (config/scenarios/<name>.yaml) or path; empty = the '
-                 'built-in paper_sim-shaped world', None, True),
-    'seed': (0, 'seed of the force-sensor noise, the disturbance and the pixel noise',
-             (0, 2 ** 31 - 1), True),
-    'disturbance': ('', 'none | time_varying | constant | random | white; empty = the '
-                    "scenario's", None, True),
-    'ideal_plant': (False, 'switch every realism term off (uam_sim.world.realism): the '
-                    'vehicle is its model', None, True),
-    'force_sensor_axes': ('', 'xyz | normal (one axis along the tool); empty = the '
-                          "scenario's", None, True),
-    'actuation': ('force', 'force (subscribe cmd/force) | mavlink (SimAutopilot on '
-                  'mavlink_url)', None, True),
-    'mavlink_url': ('udpout:127.0.0.1:14540', 'pymavlink connection string of the '
-                    'simulated autopilot (the bridge listens with udpin on that port)', None,
-                    True),
-    'autopilot_flavour': ('px4', 'px4 | ardupilot', None, True),
-    'autopilot_frontend': ('mavlink', 'how the simulated autopilot is reached: mavlink '
-                           '(mavlink_url) | px4 (the uXRCE-DDS stand-in, px4_msgs under '
-                           'fmu_namespace) | mavros (the MAVROS stand-in under mavros_prefix)',
-                           None, True),
-    'fmu_namespace': ('', "px4 front-end: namespace of its topics ('' -> /fmu/...)", None,
-                      True),
-    'mavros_prefix': ('/mavros', 'mavros front-end: prefix of its topics and services', None,
-                      True),
-    'hover_thrust': (0.5, 'normalised hover thrust of the autopilot thrust model (must '
-                     "match the bridge's)", (0.01, 0.99), True),
-    'thrust_model': ('quadratic', 'linear | quadratic (must match the bridge)', None, True),
-    'hold_position_noise_m': (EstimateConfig.position_noise_m, 'mavlink: white noise per '
-                              'axis of the position estimate of the autopilot, m',
-                              ESTIMATE_RANGES['position_noise_m'], True),
-    'hold_velocity_noise_mps': (EstimateConfig.velocity_noise_mps, 'mavlink: white noise per '
-                                'axis of the velocity estimate of the autopilot, m/s',
-                                ESTIMATE_RANGES['velocity_noise_mps'], True),
-    'hold_drift_xy_m_per_sqrt_s': (EstimateConfig.drift_xy_m_per_sqrt_s, 'mavlink: horizontal '
-                                   'random-walk drift of the estimate, m/sqrt(s)',
-                                   ESTIMATE_RANGES['drift_xy_m_per_sqrt_s'], True),
-    'hold_drift_z_m_per_sqrt_s': (EstimateConfig.drift_z_m_per_sqrt_s, 'mavlink: vertical '
-                                  'random-walk drift of the estimate, m/sqrt(s)',
-                                  ESTIMATE_RANGES['drift_z_m_per_sqrt_s'], True),
-    'hold_seed': (-1, "mavlink: seed of the estimate's errors; -1 = seed", (-1, 2 ** 31 - 1),
-                  True),
-    'tick_rate_hz': (200.0, 'rate of the physics timer, Hz (frames are captured at the '
-                     'tick nearest to each camera instant)', (10.0, 1000.0), True),
-    'state_rate_hz': (100.0, 'rate of imu, contact_wrench and ground_truth/odom, Hz (at '
-                      'most the tick rate)', (1.0, 1000.0), True),
-    'max_step_s': (0.05, 'largest plant advance per tick, s', (0.001, 1.0), True),
-    'camera_rate_hz': (0.0, "camera frame rate, Hz; 0 = the scenario's; settable at run time "
-                       '(0 or [1, 1000]; the next frame comes at most one new period later)',
-                       (0.0, 1000.0), False),
-    'camera_delay_frames': (0, 'frames between capture and publication', (0, 50), True),
-    'command_timeout_s': (0.5, 'force mode: command age giving level hover, s',
-                          (0.01, 60.0), True),
-    'f_min_n': (0.5, 'force mode: smallest thrust, N', (0.0, 1e4), True),
-    'f_max_n': (30.0, 'force mode: largest thrust, N', (0.1, 1e4), True),
-    'max_tilt_rad': (0.6, 'force mode: tilt limit of the attitude, rad', (0.01, 1.5), True),
-    'imu_topic': ('imu', 'topic of the simulated IMU', None, True),
-}
+
+class SimNodeError(ConfigError):
+    """A ``sim`` parameter is invalid; the message names it."""
+
+
+def _estimate(name: str, doc: str) -> Any:
+    """Return the ``hold_<name>`` parameter: the estimate setting ``name`` (its range, default)."""
+    return same_as(EstimateConfig, name, param=f'hold_{name}', doc=doc)
+
+
+@dataclass(frozen=True)
+class SimSettings:
+    """The ``sim`` node's parameters (``PARAMETERS``), declared once; ``config/sim.yaml``."""
+
+    scenario: str = setting('', doc='scenario name (config/scenarios/<name>.yaml) or path; '
+                            'empty = the built-in paper_sim-shaped world')
+    seed: int = setting(0, lo=0, hi=2 ** 31 - 1,
+                        doc='seed of the force-sensor noise, the disturbance and the pixel noise')
+    disturbance: str = setting('', choices=('',) + DISTURBANCE_KINDS,
+                               doc='none | time_varying | constant | random | white; empty = '
+                                   "the scenario's")
+    ideal_plant: bool = setting(False, doc='switch every realism term off '
+                                '(uam_sim.world.realism): the vehicle is its model')
+    force_sensor_axes: str = setting('', choices=('',) + SENSOR_AXES,
+                                     doc='xyz | normal (one axis along the tool); empty = the '
+                                         "scenario's")
+    actuation: str = setting('force', choices=ACTUATIONS,
+                             doc='force (subscribe cmd/force) | mavlink (SimAutopilot on '
+                                 'mavlink_url)')
+    mavlink_url: str = setting('udpout:127.0.0.1:14540',
+                               doc='pymavlink connection string of the simulated autopilot '
+                                   '(the bridge listens with udpin on that port)')
+    autopilot_flavour: str = setting('px4', choices=('px4', 'ardupilot'),
+                                     doc='px4 | ardupilot')
+    autopilot_frontend: str = setting(
+        'mavlink', choices=('mavlink', 'px4', 'mavros'),
+        doc='how the simulated autopilot is reached: mavlink (mavlink_url) | px4 (the '
+            'uXRCE-DDS stand-in, px4_msgs under fmu_namespace) | mavros (the MAVROS stand-in '
+            'under mavros_prefix)')
+    fmu_namespace: str = setting('', doc="px4 front-end: namespace of its topics ('' -> "
+                                 '/fmu/...)')
+    mavros_prefix: str = setting('/mavros',
+                                 doc='mavros front-end: prefix of its topics and services')
+    hover_thrust: float = same_as(ThrustModel, 'hover_thrust', ros=True,
+                                  doc='normalised hover thrust of the autopilot thrust model '
+                                      "(must match the bridge's)")
+    thrust_model: str = same_as(ThrustModel, 'model', param=None,
+                                doc='linear | quadratic (must match the bridge)')
+    hold_position_noise_m: float = _estimate(
+        'position_noise_m', 'mavlink: white noise per axis of the position estimate of the '
+        'autopilot')
+    hold_velocity_noise_mps: float = _estimate(
+        'velocity_noise_mps', 'mavlink: white noise per axis of the velocity estimate of the '
+        'autopilot')
+    hold_drift_xy_m_per_sqrt_s: float = _estimate(
+        'drift_xy_m_per_sqrt_s', 'mavlink: horizontal random-walk drift of the estimate')
+    hold_drift_z_m_per_sqrt_s: float = _estimate(
+        'drift_z_m_per_sqrt_s', 'mavlink: vertical random-walk drift of the estimate')
+    hold_seed: int = setting(-1, lo=-1, hi=2 ** 31 - 1,
+                             doc="mavlink: seed of the estimate's errors; -1 = seed")
+    tick_rate_hz: float = setting(200.0, lo=10.0, hi=1000.0,
+                                  doc='rate of the physics timer, Hz (frames are captured at '
+                                      'the tick nearest to each camera instant)')
+    state_rate_hz: float = setting(100.0, lo=1.0, hi=1000.0,
+                                   doc='rate of imu, contact_wrench and ground_truth/odom, Hz '
+                                       '(at most the tick rate)')
+    max_step_s: float = setting(0.05, lo=0.001, hi=1.0, unit='s',
+                                doc='largest plant advance per tick')
+    camera_rate_hz: float = setting(0.0, lo=0.0, hi=1000.0, tunable=True,
+                                    doc="camera frame rate, Hz; 0 = the scenario's; settable at "
+                                        'run time (0 or [1, 1000]; the next frame comes at most '
+                                        'one new period later)')
+    camera_delay_frames: int = setting(0, lo=0, hi=50,
+                                       doc='frames between capture and publication')
+    command_timeout_s: float = setting(0.5, lo=0.01, hi=60.0, unit='s',
+                                       doc='force mode: command age giving level hover')
+    f_min_n: float = setting(0.5, lo=0.0, hi=1e4, unit='N', doc='force mode: smallest thrust')
+    f_max_n: float = setting(30.0, lo=0.1, hi=1e4, unit='N', doc='force mode: largest thrust')
+    max_tilt_rad: float = setting(0.6, lo=0.01, hi=1.5, unit='rad',
+                                  doc='force mode: tilt limit of the attitude')
+    imu_topic: str = setting('imu', doc='topic of the simulated IMU')
+
+    def __post_init__(self) -> None:
+        validate(self, SimNodeError)
+
+
+# name: (default, description with unit, (lo, hi) or None, read_only), from SimSettings
+PARAMETERS: ParamTable = param_table(SimSettings)
 
 
 MARKER_PERIOD_S = 0.5       # sim/markers, plant time
-
-
-class SimNodeError(ValueError):
-    """A ``sim`` parameter is invalid; the message names it."""
 
 
 def specific_force_b(R: np.ndarray, thrust_n: float, f_e_w: np.ndarray, d_w: np.ndarray,
@@ -234,15 +262,10 @@ class SimNode(Node):
     def __init__(self, **kwargs) -> None:
         super().__init__('sim', **kwargs)
         p = self._declare()
-        if p['actuation'] not in ACTUATIONS:
-            raise SimNodeError(f'actuation = {p["actuation"]!r} must be one of {ACTUATIONS}')
         world = load_world(p['scenario'])
         if p['disturbance']:
             world.disturbance_kind = p['disturbance']
             world.__post_init__()
-        if p['force_sensor_axes'] not in ('',) + SENSOR_AXES:
-            raise SimNodeError(f'force_sensor_axes = {p["force_sensor_axes"]!r} must be empty '
-                               f'or one of {SENSOR_AXES}')
         world.realism = world.realism.flown(p['ideal_plant'], p['force_sensor_axes'] or None)
         self.world = world
         self.plant = world.make_plant(p['seed'])
@@ -284,9 +307,6 @@ class SimNode(Node):
                 drift_xy_m_per_sqrt_s=p['hold_drift_xy_m_per_sqrt_s'],
                 drift_z_m_per_sqrt_s=p['hold_drift_z_m_per_sqrt_s'])
             frontend = p['autopilot_frontend']
-            if frontend not in ('mavlink', 'px4', 'mavros'):
-                raise SimNodeError(f'autopilot_frontend = {frontend!r} must be mavlink, px4 '
-                                   'or mavros')
             mavlink = frontend == 'mavlink'
             # the stand-ins are PX4 behind its own ROS 2 interface: COM_OF_LOSS_T 1 s
             self._autopilot = SimAutopilot(
@@ -336,10 +356,13 @@ class SimNode(Node):
 
     # ------------------------------------------------------------------ set-up
     def _declare(self) -> Dict[str, Any]:
+        """Declare ``PARAMETERS``; return their values, checked by ``SimSettings``."""
         try:
-            return declare_table(self, PARAMETERS)
+            p = declare_table(self, PARAMETERS)
         except NodeConfigError as err:
             raise SimNodeError(str(err)) from None
+        from_params(SimSettings, p)
+        return p
 
     def _on_set_parameters(self, params: List[Parameter]) -> SetParametersResult:
         for prm in params:
