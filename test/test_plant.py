@@ -327,11 +327,11 @@ def test_bad_command_is_refused_and_previous_kept():
 
 
 def test_closed_form_attitude_matches_the_substep_recursion():
-    """Plant.advance's closed-form attitude loop equals the _attitude_step recursion.
+    """Plant.advance's closed-form attitude loop equals the attitude_step recursion.
 
     The rotation-vector error keeps its axis and shrinks by 1 - frac per substep.
     """
-    from uam_sim.world.plant import _attitude_step
+    from uam_sim.world.attitude_loop import attitude_step
     cfg = PlantConfig(attitude_tau_s=0.08, max_tilt_rad=0.6)
     plant = Plant(cfg, np.array([0.0, 0.0, 5.0]), np.eye(3))
     q_cmd = rot_to_quat(rot_z(0.7) @ rot_y(-0.2) @ rot_x(0.3))
@@ -339,7 +339,7 @@ def test_closed_form_attitude_matches_the_substep_recursion():
     q = tuple(rot_to_quat(np.eye(3)).tolist())
     frac = 1.0 - math.exp(-(1.0 / cfg.physics_rate_hz) / cfg.attitude_tau_s)
     for _ in range(7):
-        step = _attitude_step(q, tuple(np.asarray(q_cmd).tolist()), frac, cfg.attitude_tau_s)
+        step = attitude_step(q, tuple(np.asarray(q_cmd).tolist()), frac, cfg.attitude_tau_s)
         q, omega = step[0], np.array(step[2:])
     plant.advance(7 / cfg.physics_rate_hz)
     np.testing.assert_allclose(plant.attitude_q(), q, atol=1e-12)

@@ -27,7 +27,7 @@ class ThrustModel:
     """Newton <-> normalised thrust mapping, calibrated by the hover thrust.
 
     Attributes:
-        mass_kg: vehicle mass, kg, (0, 1000].
+        mass_kg: vehicle mass, kg, [0.05, 100] (uam_common.vehicle).
         hover_thrust: normalised thrust that holds ``mass_kg`` at hover, (0, 1).
         model: ``'linear'`` or ``'quadratic'``.
         gravity_mps2: gravitational acceleration, m/s^2, (0, 100].

@@ -27,7 +27,7 @@ DOWN_ZYX_RAD: Vec3T = (-math.pi / 2, 0.0, math.pi)
 class VehicleSettings:
     """Vehicle-wide values (``config/vehicle.yaml``)."""
 
-    mass_kg: float = setting(1.5, lo=1e-3, hi=1000.0, unit='kg', doc='UAM mass m')
+    mass_kg: float = setting(1.5, lo=0.05, hi=100.0, unit='kg', doc='UAM mass m')
     r_v_zyx_rad: Vec3T = setting(DOWN_ZYX_RAD, unit='rad',
                                  doc='virtual camera attitude R_v = Rz(a) Ry(b) Rx(c) in W')
     r_c_zyx_rad: Vec3T = setting(DOWN_ZYX_RAD, unit='rad',

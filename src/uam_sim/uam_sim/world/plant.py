@@ -20,26 +20,8 @@ Attitude: an inner loop with first-order lag. The commanded attitude (tilt clamp
 constant command, so the loop is stable at any step. Torques from the contact are assumed
 rejected by the autopilot's attitude loop (not modelled).
 
-Contact: a plane through ``point_w`` with outward unit normal ``n``. The arm tip sits at
-the body-frame offset ``tool_offset_b``. Penetration ``delta = max(0, -n . (p_tip -
-point_w))``; the normal force is ``max(0, k delta - c n . v_tip)`` along ``n`` (pushes,
-never pulls). Coulomb friction of magnitude ``mu N`` opposes the tangential tip velocity,
-regularised as ``-mu N tanh(|v_t| / v_eps) v_t / |v_t|``; ``v_eps`` is raised to at least
-``mu N dt / m`` so the equivalent viscous term stays inside the stability region of the
-semi-implicit Euler step. Defaults: ``k = 2000 N/m`` (a stiff plastic or composite panel
-behind a compliant tool tip), ``c = 80 N s/m`` (damping ratio 0.73 for 1.5 kg, 0.52 for
-3 kg), ``mu = 0.1``; 5 N then penetrates 2.5 mm.
-
-Compliant tool (``tool_stiffness_n_per_m`` > 0): the arm between the body and its tip gives
-along the surface normal, a spring ``k_t`` with damping ``c_t`` in series with the surface's
-``k, c`` (the paper's servo arm). With ``P`` the penetration the undeflected tip would have and
-``delta >= 0`` the tool's compression, the tip penetrates ``P - delta``; the massless tip
-balances ``k_t delta + c_t delta_dot = k (P - delta) + c (P_dot - delta_dot)``, integrated
-exactly per substep with ``P_dot`` held (first order, time constant ``(c_t + c) / (k_t +
-k)``); out of contact ``delta`` relaxes at ``k_t / c_t``. The normal force is the tool's,
-``k_t delta + c_t delta_dot``; at rest the stiffness is ``k k_t / (k + k_t)``. Defaults:
-``k_t = 0`` (rigid arm, the earlier model). Task B's arm: k_t = 83.3 N/m, 80 N/m with its
-2000 N/m board (config/scenarios/paper_experiment_b.yaml).
+Contact: a plane with a compliant (or rigid) tool tip, Coulomb friction
+(``uam_sim.world.contact``, whose module doc gives the model and its defaults).
 
 Force sensor: the reading is the force the TOOL APPLIES TO THE SURFACE, ``-f_e``, expressed
 in the sensor frame S, ``h_s = R_s^T R^T (-f_e) + bias + noise``, where ``R_s`` (sensor in
@@ -57,15 +39,20 @@ Integration: semi-implicit (symplectic) Euler at ``physics_rate_hz`` (>= 500 Hz)
 """
 
 from collections import deque
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 import math
 from typing import Callable, List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
-from uam_common.geometry import (E3, GRAVITY_MPS2, is_rotation, quat_normalize,
+from uam_common.errors import ConfigError
+from uam_common.geometry import (GRAVITY_MPS2, is_rotation, quat_normalize,
                                  quat_normalize_floats, quat_to_rot, rot_to_quat)
+from uam_common.settings import same_as, setting, validate
+from uam_common.vehicle import VehicleSettings
 
+from .attitude_loop import attitude_error, clamp_attitude_tilt
+from .contact import compliant_contact, rigid_contact
 from .disturbances import Disturbance
 
 
@@ -78,32 +65,16 @@ SENSOR_AXES = ('xyz', 'normal')
 _HISTORY = 128                  # attitude samples kept for attitude_at (0.256 s at 500 Hz)
 
 
-class PlantConfigError(ValueError):
+class PlantConfigError(ConfigError):
     """A plant setting is invalid; the message names the field, the value and the range."""
 
 
-def _num(name: str, value: float, lo: float, hi: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise PlantConfigError(f'{name} = {value!r} is not a number') from None
-    if not math.isfinite(v) or not lo <= v <= hi:
-        raise PlantConfigError(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
-    return v
+def rotation_setting(name: str, value) -> Tuple[Tuple[float, ...], ...]:
+    """Return the 3x3 rotation ``value`` as rows of floats (a ``kind='other'`` setting).
 
-
-def _vec3(name: str, value, bound: float) -> Tuple[float, float, float]:
-    try:
-        a = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise PlantConfigError(f'{name} = {value!r} must be 3 numbers') from None
-    if a.shape != (3,) or not np.all(np.isfinite(a)) or np.any(np.abs(a) > bound):
-        raise PlantConfigError(
-            f'{name} = {value!r} must be 3 finite numbers within [-{bound}, {bound}]')
-    return tuple(float(x) for x in a)
-
-
-def _rot(name: str, value) -> Tuple[Tuple[float, ...], ...]:
+    Raises:
+        PlantConfigError: naming ``name`` unless it is a rotation (orthonormal, det +1).
+    """
     try:
         m = np.asarray(value, dtype=float)
     except (TypeError, ValueError):
@@ -114,112 +85,87 @@ def _rot(name: str, value) -> Tuple[Tuple[float, ...], ...]:
     return tuple(tuple(float(x) for x in row) for row in m)
 
 
+_IDENTITY = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
+
+
 @dataclass(frozen=True)
 class SurfaceConfig:
-    """The inspected plane and its contact model.
+    """The inspected plane and its contact model (``uam_sim.world.contact``)."""
 
-    Attributes:
-        point_w: a point of the plane in W, m, each within [-1e3, 1e3].
-        normal_w: outward normal in W (normalised here; not zero).
-        stiffness_n_per_m: normal spring constant, N/m, [1, 1e6].
-        damping_ns_per_m: normal damping, N s/m, [0, 1e5].
-        friction_mu: Coulomb friction coefficient, [0, 2].
-        friction_v_eps_mps: regularisation speed of the friction, m/s, [1e-5, 1].
-    """
-
-    point_w: Tuple[float, float, float] = (0.0, 0.0, 0.0)
-    normal_w: Tuple[float, float, float] = (0.0, 0.0, 1.0)
-    stiffness_n_per_m: float = 2000.0
-    damping_ns_per_m: float = 80.0
-    friction_mu: float = 0.1
-    friction_v_eps_mps: float = _V_EPS_MPS
+    point_w: Tuple[float, float, float] = setting((0.0, 0.0, 0.0), lo=-1e3, hi=1e3, unit='m',
+                                                  doc='a point of the plane in W')
+    normal_w: Tuple[float, float, float] = setting(
+        (0.0, 0.0, 1.0), lo=-1e6, hi=1e6, doc='outward normal in W (normalised here; not zero)')
+    stiffness_n_per_m: float = setting(2000.0, lo=1.0, hi=1e6, unit='N/m',
+                                       doc='normal spring constant')
+    damping_ns_per_m: float = setting(80.0, lo=0.0, hi=1e5, unit='N s/m', doc='normal damping')
+    friction_mu: float = setting(0.1, lo=0.0, hi=2.0, doc='Coulomb friction coefficient')
+    friction_v_eps_mps: float = setting(_V_EPS_MPS, lo=1e-5, hi=1.0, unit='m/s',
+                                        doc='regularisation speed of the friction')
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, 'point_w', _vec3('point_w', self.point_w, 1e3))
-        n = np.asarray(_vec3('normal_w', self.normal_w, 1e6))
+        validate(self, PlantConfigError)
+        n = np.asarray(self.normal_w)
         if np.linalg.norm(n) < 1e-9:
             raise PlantConfigError(f'normal_w = {self.normal_w!r} must not be zero')
         object.__setattr__(self, 'normal_w', tuple(float(x) for x in n / np.linalg.norm(n)))
-        _num('stiffness_n_per_m', self.stiffness_n_per_m, 1.0, 1e6)
-        _num('damping_ns_per_m', self.damping_ns_per_m, 0.0, 1e5)
-        _num('friction_mu', self.friction_mu, 0.0, 2.0)
-        _num('friction_v_eps_mps', self.friction_v_eps_mps, 1e-5, 1.0)
 
 
 @dataclass(frozen=True)
 class PlantConfig:
-    """Physical parameters of the UAM plant.
+    """Physical parameters of the UAM plant (each setting's doc; DESIGN §11).
 
-    Attributes:
-        mass_kg: total mass, kg, [0.05, 100].
-        attitude_tau_s: time constant of the attitude inner loop, s, [0.05, 2] (DESIGN §11).
-        max_thrust_n: thrust limit, N, (0, 1e4]; must exceed the weight.
-        max_tilt_rad: largest tilt of the body z axis from world up, rad, [0.01, 1.5].
-        physics_rate_hz: fixed integration rate, Hz, [500, 1e5].
-        tool_offset_b: arm tip in B relative to the body origin, m, each within [-5, 5].
-        camera_offset_b: camera optical centre in B, m, each within [-5, 5].
-        R_c: camera optical frame in B (3x3 rotation).
-        sensor_R_b: force-sensor frame S in B (3x3 rotation), identity = FLU.
-        sensor_noise_n: force-sensor noise standard deviation per axis, N, [0.05, 10].
-        sensor_bias_n: sensor bias in S at the start, N, each within [-10, 10].
-        sensor_bias_drift_n_per_sqrt_s: random walk of the bias per axis, N/sqrt(s), [0, 1].
-        sensor_saturation_n: the sensor's range per axis, N, [0.1, 1e4].
-        sensor_axes: ``xyz`` (three-axis) or ``normal`` (one axis along the tool).
-        tool_stiffness_n_per_m: the arm's normal compliance in series with the surface,
-            N/m, [0, 1e6]; 0 = a rigid arm (module doc).
-        tool_damping_ns_per_m: the arm's normal damping, N s/m, [0, 1e4].
-        thrust_lag_s: time constant of the thrust (rotor spin-up), s, [0, 1]; 0 = none.
-        rotor_drag_nspm: linear rotor drag coefficient, N s/m, [0, 10].
-        surface: the inspected plane.
+    ``mass_kg`` is the vehicle-wide mass (``uam_common.vehicle``); ``max_thrust_n`` must
+    exceed its weight. ``R_c`` and ``sensor_R_b`` are 3x3 rotations.
     """
 
-    mass_kg: float = 1.5
-    attitude_tau_s: float = 0.08
-    max_thrust_n: float = 40.0
-    max_tilt_rad: float = 0.6
-    physics_rate_hz: float = 500.0
-    tool_offset_b: Tuple[float, float, float] = (0.0, 0.0, -0.35)
-    camera_offset_b: Tuple[float, float, float] = (0.0, 0.0, 0.0)
-    R_c: Tuple[Tuple[float, ...], ...] = ((1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    sensor_R_b: Tuple[Tuple[float, ...], ...] = (
-        (1.0, 0.0, 0.0), (0.0, 1.0, 0.0), (0.0, 0.0, 1.0))
-    sensor_noise_n: float = 0.05
-    sensor_bias_n: Tuple[float, float, float] = (0.02, 0.02, 0.02)
-    sensor_bias_drift_n_per_sqrt_s: float = 0.0
-    sensor_saturation_n: float = 1e4
-    sensor_axes: str = 'xyz'
-    thrust_lag_s: float = 0.0
-    rotor_drag_nspm: float = 0.0
-    surface: SurfaceConfig = field(default_factory=SurfaceConfig)
-    tool_stiffness_n_per_m: float = 0.0
-    tool_damping_ns_per_m: float = 0.0
+    mass_kg: float = same_as(VehicleSettings, 'mass_kg')
+    attitude_tau_s: float = setting(0.08, lo=0.05, hi=2.0, unit='s',
+                                    doc='time constant of the attitude inner loop')
+    max_thrust_n: float = setting(40.0, lo=1e-6, hi=1e4, unit='N',
+                                  doc='thrust limit (must exceed the weight)')
+    max_tilt_rad: float = setting(0.6, lo=0.01, hi=1.5, unit='rad',
+                                  doc='largest tilt of the body z axis from world up')
+    physics_rate_hz: float = setting(500.0, lo=500.0, hi=1e5, unit='Hz',
+                                     doc='fixed integration rate')
+    tool_offset_b: Tuple[float, float, float] = setting(
+        (0.0, 0.0, -0.35), lo=-5.0, hi=5.0, unit='m',
+        doc='arm tip in B relative to the body origin')
+    camera_offset_b: Tuple[float, float, float] = setting(
+        (0.0, 0.0, 0.0), lo=-5.0, hi=5.0, unit='m', doc='camera optical centre in B')
+    R_c: Tuple[Tuple[float, ...], ...] = setting(_IDENTITY, kind='other',
+                                                 doc='camera optical frame in B (rotation)')
+    sensor_R_b: Tuple[Tuple[float, ...], ...] = setting(
+        _IDENTITY, kind='other', doc='force-sensor frame S in B (rotation), identity = FLU')
+    sensor_noise_n: float = setting(0.05, lo=0.05, hi=10.0, unit='N',
+                                    doc='force-sensor noise standard deviation per axis')
+    sensor_bias_n: Tuple[float, float, float] = setting(
+        (0.02, 0.02, 0.02), lo=-10.0, hi=10.0, unit='N', doc='sensor bias in S at the start')
+    sensor_bias_drift_n_per_sqrt_s: float = setting(0.0, lo=0.0, hi=1.0, unit='N/sqrt(s)',
+                                                    doc='random walk of the bias per axis')
+    sensor_saturation_n: float = setting(1e4, lo=0.1, hi=1e4, unit='N',
+                                         doc="the sensor's range per axis")
+    sensor_axes: str = setting('xyz', choices=SENSOR_AXES,
+                               doc='xyz (three-axis) | normal (one axis along the tool)')
+    thrust_lag_s: float = setting(0.0, lo=0.0, hi=1.0, unit='s',
+                                  doc='time constant of the thrust (rotor spin-up); 0 = none')
+    rotor_drag_nspm: float = setting(0.0, lo=0.0, hi=10.0, unit='N s/m',
+                                     doc='linear rotor drag coefficient')
+    surface: SurfaceConfig = setting(SurfaceConfig(), kind='other', doc='the inspected plane')
+    tool_stiffness_n_per_m: float = setting(
+        0.0, lo=0.0, hi=1e6, unit='N/m',
+        doc="the arm's normal compliance in series with the surface; 0 = a rigid arm")
+    tool_damping_ns_per_m: float = setting(0.0, lo=0.0, hi=1e4, unit='N s/m',
+                                           doc="the arm's normal damping")
 
     def __post_init__(self) -> None:
-        m = _num('mass_kg', self.mass_kg, 0.05, 100.0)
-        _num('attitude_tau_s', self.attitude_tau_s, 0.05, 2.0)
-        f = _num('max_thrust_n', self.max_thrust_n, 1e-6, 1e4)
-        if f <= m * GRAVITY_MPS2:
+        validate(self, PlantConfigError)
+        weight = self.mass_kg * GRAVITY_MPS2
+        if self.max_thrust_n <= weight:
             raise PlantConfigError(f'max_thrust_n = {self.max_thrust_n!r} must exceed the weight '
-                                   f'{m * GRAVITY_MPS2:.3f} N')
-        _num('max_tilt_rad', self.max_tilt_rad, 0.01, 1.5)
-        _num('physics_rate_hz', self.physics_rate_hz, 500.0, 1e5)
-        object.__setattr__(self, 'tool_offset_b', _vec3('tool_offset_b', self.tool_offset_b, 5.0))
-        object.__setattr__(self, 'camera_offset_b',
-                           _vec3('camera_offset_b', self.camera_offset_b, 5.0))
-        object.__setattr__(self, 'R_c', _rot('R_c', self.R_c))
-        object.__setattr__(self, 'sensor_R_b', _rot('sensor_R_b', self.sensor_R_b))
-        _num('sensor_noise_n', self.sensor_noise_n, 0.05, 10.0)
-        object.__setattr__(self, 'sensor_bias_n',
-                           _vec3('sensor_bias_n', self.sensor_bias_n, 10.0))
-        _num('sensor_bias_drift_n_per_sqrt_s', self.sensor_bias_drift_n_per_sqrt_s, 0.0, 1.0)
-        _num('sensor_saturation_n', self.sensor_saturation_n, 0.1, 1e4)
-        if self.sensor_axes not in SENSOR_AXES:
-            raise PlantConfigError(f'sensor_axes = {self.sensor_axes!r} must be one of '
-                                   f'{SENSOR_AXES}')
-        _num('thrust_lag_s', self.thrust_lag_s, 0.0, 1.0)
-        _num('rotor_drag_nspm', self.rotor_drag_nspm, 0.0, 10.0)
-        _num('tool_stiffness_n_per_m', self.tool_stiffness_n_per_m, 0.0, 1e6)
-        _num('tool_damping_ns_per_m', self.tool_damping_ns_per_m, 0.0, 1e4)
+                                   f'{weight:.3f} N')
+        object.__setattr__(self, 'R_c', rotation_setting('R_c', self.R_c))
+        object.__setattr__(self, 'sensor_R_b', rotation_setting('sensor_R_b', self.sensor_R_b))
         if not isinstance(self.surface, SurfaceConfig):
             raise PlantConfigError(f'surface = {self.surface!r} must be a SurfaceConfig')
 
@@ -256,31 +202,6 @@ class PlantState:
         return rot_to_quat(self.R)
 
 
-def clamp_attitude_tilt(R_cmd: Mat3, max_tilt_rad: float) -> Tuple[Mat3, bool]:
-    """Return ``(R, clamped)``: ``R_cmd`` with its body-z tilt limited, heading kept.
-
-    The tilt is the angle between the commanded body z axis and world up; when it exceeds
-    ``max_tilt_rad`` the z axis is rotated towards up in its vertical plane and the body x
-    axis is rebuilt from the commanded heading.
-    """
-    z = R_cmd[:, 2]
-    tilt = math.acos(max(-1.0, min(1.0, float(z[2]))))
-    if tilt <= max_tilt_rad:
-        return R_cmd, False
-    horiz = np.array([z[0], z[1], 0.0])
-    hn = float(np.linalg.norm(horiz))
-    az_dir = horiz / hn if hn > 1e-12 else np.array([1.0, 0.0, 0.0])
-    z_new = math.sin(max_tilt_rad) * az_dir + math.cos(max_tilt_rad) * E3
-    x_cmd = R_cmd[:, 0]
-    heading = np.array([x_cmd[0], x_cmd[1], 0.0])
-    if np.linalg.norm(heading) < 1e-6:
-        heading = np.cross(R_cmd[:, 1], E3)
-    y_new = np.cross(z_new, heading)
-    y_new /= np.linalg.norm(y_new)
-    x_new = np.cross(y_new, z_new)
-    return np.column_stack([x_new, y_new, z_new]), True
-
-
 def _disturbance_xyz(disturbance) -> Optional[Callable[[Sequence[float]], List[tuple]]]:
     """Return ``times -> [(dx, dy, dz), ...]`` for a disturbance model (None for none).
 
@@ -297,132 +218,6 @@ def _disturbance_xyz(disturbance) -> Optional[Callable[[Sequence[float]], List[t
         return dx, dy, dz
 
     return lambda times_s: [at_xyz(t) for t in times_s]
-
-
-def _contact(params: tuple, px: float, py: float, pz: float, vx: float, vy: float,
-             vz: float, R9: tuple, wx: float, wy: float,
-             wz: float) -> Tuple[float, float, float, float]:
-    """Return ``(fx, fy, fz, penetration)``: the contact force on the UAM in W, N, and m.
-
-    ``params`` is ``(n, p_surf, tool_b, k, c, mu, v_eps, dt / m)`` with 3-tuples of floats;
-    ``R9`` the body attitude row-major. Plain float arithmetic (see the module doc).
-    """
-    (nx, ny, nz), (sx, sy, sz), (bx, by, bz), k, c, mu, v_eps0, dt_m = params
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R9
-    tx = px + (r00 * bx + r01 * by + r02 * bz)
-    ty = py + (r10 * bx + r11 * by + r12 * bz)
-    tz = pz + (r20 * bx + r21 * by + r22 * bz)
-    dist = nx * (tx - sx) + ny * (ty - sy) + nz * (tz - sz)
-    if dist >= 0.0:
-        return 0.0, 0.0, 0.0, 0.0
-    pen = -dist
-    # Tip velocity v + R (omega x b).
-    cx, cy, cz = wy * bz - wz * by, wz * bx - wx * bz, wx * by - wy * bx
-    ux = vx + (r00 * cx + r01 * cy + r02 * cz)
-    uy = vy + (r10 * cx + r11 * cy + r12 * cz)
-    uz = vz + (r20 * cx + r21 * cy + r22 * cz)
-    vn = nx * ux + ny * uy + nz * uz
-    normal = k * pen - c * vn
-    if normal <= 0.0:
-        return 0.0, 0.0, 0.0, pen
-    fx, fy, fz = normal * nx, normal * ny, normal * nz
-    if mu > 0.0:
-        ex, ey, ez = ux - vn * nx, uy - vn * ny, uz - vn * nz
-        speed = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if speed > 1e-12:
-            fric = mu * normal
-            v_eps = max(v_eps0, fric * dt_m)
-            a = fric * math.tanh(speed / v_eps) / speed
-            fx, fy, fz = fx - a * ex, fy - a * ey, fz - a * ez
-    return fx, fy, fz, pen
-
-
-def _contact_compliant(params: tuple, tool: tuple, delta: float, px: float, py: float,
-                       pz: float, vx: float, vy: float, vz: float, R9: tuple, wx: float,
-                       wy: float, wz: float) -> Tuple[float, float, float, float, float]:
-    """Return ``(fx, fy, fz, penetration, delta)`` with the compliant tool (module doc).
-
-    ``tool`` is ``(k_t, c_t, dt)``; ``delta`` the tool's compression before the substep, m.
-    The contact force is on the UAM in W, N; the penetration is the tip's, m.
-    """
-    (nx, ny, nz), (sx, sy, sz), (bx, by, bz), k, c, mu, v_eps0, dt_m = params
-    k_t, c_t, dt = tool
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = R9
-    tx = px + (r00 * bx + r01 * by + r02 * bz)
-    ty = py + (r10 * bx + r11 * by + r12 * bz)
-    tz = pz + (r20 * bx + r21 * by + r22 * bz)
-    p_rigid = -(nx * (tx - sx) + ny * (ty - sy) + nz * (tz - sz))
-    if p_rigid <= delta:
-        # the tip is off the surface: the tool relaxes on its own spring and damper
-        delta = delta * math.exp(-dt * k_t / c_t) if c_t > 0.0 else 0.0
-        if p_rigid <= delta:
-            return 0.0, 0.0, 0.0, 0.0, delta
-    cx, cy, cz = wy * bz - wz * by, wz * bx - wx * bz, wx * by - wy * bx
-    ux = vx + (r00 * cx + r01 * cy + r02 * cz)
-    uy = vy + (r10 * cx + r11 * cy + r12 * cz)
-    uz = vz + (r20 * cx + r21 * cy + r22 * cz)
-    vn = nx * ux + ny * uy + nz * uz
-    p_dot = -vn
-    kk, cc = k + k_t, c + c_t
-    target = (k * p_rigid + c * p_dot) / kk
-    if cc > 0.0:
-        tau = cc / kk
-        delta = target + (delta - target) * math.exp(-dt / tau)
-        delta_dot = (target - delta) / tau
-    else:
-        delta, delta_dot = target, 0.0
-    if delta < 0.0:
-        delta, delta_dot = 0.0, 0.0
-    pen = max(0.0, p_rigid - delta)
-    normal = k_t * delta + c_t * delta_dot
-    if normal <= 0.0 or pen <= 0.0:
-        return 0.0, 0.0, 0.0, pen, delta
-    fx, fy, fz = normal * nx, normal * ny, normal * nz
-    if mu > 0.0:
-        ex, ey, ez = ux - vn * nx, uy - vn * ny, uz - vn * nz
-        speed = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if speed > 1e-12:
-            fric = mu * normal
-            v_eps = max(v_eps0, fric * dt_m)
-            a = fric * math.tanh(speed / v_eps) / speed
-            fx, fy, fz = fx - a * ex, fy - a * ey, fz - a * ez
-    return fx, fy, fz, pen, delta
-
-
-def _attitude_step(q: tuple, q_cmd: tuple, frac: float, tau_s: float) -> Optional[tuple]:
-    """Advance the attitude one substep: ``(q, R9, wx, wy, wz)``, or None once converged.
-
-    Moves ``q`` a fraction ``frac = 1 - exp(-dt / tau)`` of the rotation-vector error
-    ``log(conj(q) q_cmd)`` towards ``q_cmd``; ``omega_b = log(...) / tau``. ``R9`` is the new
-    attitude matrix, row-major. Plain float arithmetic (see the module doc).
-    """
-    qw, qx, qy, qz = q
-    cw, cx, cy, cz = q_cmd
-    # e = conj(q) * q_cmd
-    ew = qw * cw + qx * cx + qy * cy + qz * cz
-    ex = qw * cx - qx * cw - qy * cz + qz * cy
-    ey = qw * cy + qx * cz - qy * cw - qz * cx
-    ez = qw * cz - qx * cy + qy * cx - qz * cw
-    if ew < 0.0:
-        ew, ex, ey, ez = -ew, -ex, -ey, -ez
-    sv = math.sqrt(ex * ex + ey * ey + ez * ez)
-    if sv < 1e-12:
-        return None
-    k = 2.0 * math.atan2(sv, ew) / sv  # rotation vector = k * (ex, ey, ez)
-    kt = k / tau_s
-    half = 0.5 * frac * k * sv  # half of the rotation angle applied
-    sh = math.sin(half) / sv
-    dw, dx, dy, dz = math.cos(half), sh * ex, sh * ey, sh * ez
-    nw = qw * dw - qx * dx - qy * dy - qz * dz
-    nx = qw * dx + qx * dw + qy * dz - qz * dy
-    ny = qw * dy - qx * dz + qy * dw + qz * dx
-    nz = qw * dz + qx * dy - qy * dx + qz * dw
-    n = 1.0 / math.sqrt(nw * nw + nx * nx + ny * ny + nz * nz)
-    w, x, y, z = nw * n, nx * n, ny * n, nz * n
-    R9 = (1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y),
-          2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x),
-          2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y))
-    return (w, x, y, z), R9, ex * kt, ey * kt, ez * kt
 
 
 class Plant:
@@ -444,14 +239,18 @@ class Plant:
         if not isinstance(config, PlantConfig):
             raise PlantConfigError(f'config = {config!r} must be a PlantConfig')
         self.config = config
-        self._p = np.asarray(_vec3('p0_w', p0_w, 1e4), dtype=float)
-        self._q = rot_to_quat(np.asarray(_rot('R0', R0)))
+        p0 = np.asarray(p0_w, dtype=float)
+        if p0.shape != (3,) or not np.all(np.isfinite(p0)) or np.any(np.abs(p0) > 1e4):
+            raise PlantConfigError(f'p0_w = {p0_w!r} must be 3 finite numbers within '
+                                   '[-10000.0, 10000.0]')
+        self._p = p0.copy()
+        self._q = rot_to_quat(np.asarray(rotation_setting('R0', R0)))
         self._v = np.zeros(3)
         self._omega = np.zeros(3)
         self._t = 0.0
         self._step_index = 0
         self._dt = 1.0 / config.physics_rate_hz
-        self._m = config.mass_kg
+        self._mass_kg = config.mass_kg
         self._tool_b = np.asarray(config.tool_offset_b)
         self._cam_b = np.asarray(config.camera_offset_b)
         self._R_c = np.asarray(config.R_c)
@@ -463,7 +262,7 @@ class Plant:
         self._p_surf = np.asarray(s.point_w)
         self._disturbance = disturbance
         self._rng = np.random.default_rng(np.random.SeedSequence(int(seed)))
-        self._thrust_cmd = self._m * GRAVITY_MPS2
+        self._thrust_cmd = self._mass_kg * GRAVITY_MPS2
         self._thrust = self._thrust_cmd         # applied (lagged) thrust
         self._thrust_frac = (1.0 if config.thrust_lag_s <= 0.0
                              else 1.0 - math.exp(-self._dt / config.thrust_lag_s))
@@ -486,7 +285,7 @@ class Plant:
             tuple(float(x) for x in s.normal_w), tuple(float(x) for x in s.point_w),
             tuple(float(x) for x in config.tool_offset_b), float(s.stiffness_n_per_m),
             float(s.damping_ns_per_m), float(s.friction_mu), float(s.friction_v_eps_mps),
-            self._dt / self._m)
+            self._dt / self._mass_kg)
         self._tool = (float(config.tool_stiffness_n_per_m), float(config.tool_damping_ns_per_m),
                       self._dt)
         self._delta = 0.0                       # the compliant tool's compression, m
@@ -529,12 +328,12 @@ class Plant:
     def _contact_force(self, p: Vec3, v: Vec3, R: Mat3, omega_b: Vec3) -> Vec3:
         """Return the contact force on the UAM in W for a state; sets ``_penetration``."""
         if self._tool[0] > 0.0:
-            fx, fy, fz, self._penetration, self._delta = _contact_compliant(
+            fx, fy, fz, self._penetration, self._delta = compliant_contact(
                 self._contact_params, self._tool, self._delta, *(float(x) for x in p),
                 *(float(x) for x in v), tuple(float(x) for x in np.asarray(R).ravel()),
                 *(float(x) for x in omega_b))
             return np.array([fx, fy, fz])
-        fx, fy, fz, self._penetration = _contact(
+        fx, fy, fz, self._penetration = rigid_contact(
             self._contact_params, *(float(x) for x in p), *(float(x) for x in v),
             tuple(float(x) for x in np.asarray(R).ravel()), *(float(x) for x in omega_b))
         return np.array([fx, fy, fz])
@@ -549,7 +348,7 @@ class Plant:
         substep is kept for :meth:`attitude_at`.
         """
         dt = self._dt
-        m = self._m
+        m = self._mass_kg
         g = GRAVITY_MPS2
         thrust_cmd = self._thrust_cmd
         thrust = self._thrust
@@ -557,7 +356,7 @@ class Plant:
         drag = self._drag
         history = self._history
         at = self._disturbance_at
-        contact = _contact
+        contact = rigid_contact
         cp = self._contact_params
         (nx, ny, nz), (sx, sy, sz) = cp[0], cp[1]
         reach = math.sqrt(sum(b * b for b in cp[2])) + 0.01
@@ -575,15 +374,9 @@ class Plant:
             # The command is constant over this advance, so the rotation-vector error keeps
             # its axis u and shrinks by (1 - frac) per substep: e_k = exp(theta_k u / 2) with
             # theta_k = (1 - frac)^k theta_0, and q_k = q_cmd conj(e_k) - the same recursion
-            # as _attitude_step, in closed form (cos and sin per substep, no log).
-            qw, qx, qy, qz = q
+            # as attitude_loop.attitude_step, in closed form (cos and sin per substep, no log).
             cw, cx, cy, cz = q_cmd
-            ew = qw * cw + qx * cx + qy * cy + qz * cz
-            ex = qw * cx - qx * cw - qy * cz + qz * cy
-            ey = qw * cy + qx * cz - qy * cw - qz * cx
-            ez = qw * cz - qx * cy + qy * cx - qz * cw
-            if ew < 0.0:
-                ew, ex, ey, ez = -ew, -ex, -ey, -ez
+            ew, ex, ey, ez = attitude_error(q, q_cmd)
             sv = math.sqrt(ex * ex + ey * ey + ez * ez)
             if sv < 1e-12:
                 active = False
@@ -645,8 +438,8 @@ class Plant:
             if nx * (px - sx) + ny * (py - sy) + nz * (pz - sz) > reach:
                 fx = fy = fz = pen = delta = 0.0
             elif compliant:
-                fx, fy, fz, pen, delta = _contact_compliant(cp, tool, delta, px, py, pz, vx,
-                                                            vy, vz, R9, wx, wy, wz)
+                fx, fy, fz, pen, delta = compliant_contact(cp, tool, delta, px, py, pz, vx,
+                                                           vy, vz, R9, wx, wy, wz)
             else:
                 fx, fy, fz, pen = contact(cp, px, py, pz, vx, vy, vz, R9, wx, wy, wz)
         self._step_index = index
