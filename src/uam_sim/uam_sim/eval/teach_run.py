@@ -44,6 +44,7 @@ from typing import Dict, List, Optional, Tuple, Union
 import numpy as np
 from numpy.typing import NDArray
 from uam_common.geometry import E3, GRAVITY_MPS2, rot_to_quat, rot_z, rot_zyx
+from uam_common.settings import setting, validate
 from uam_control.controller import ControlInput, HybridController, TEACH
 from uam_control.teach import (local_poly, TaughtTrajectory, TeachConfig, Teacher, TeachError,
                                TrajectoryFileError)
@@ -64,54 +65,34 @@ class TeachRunError(RunError):
     """Bad teach/repeat settings or a teaching flight that gave no trajectory."""
 
 
-def _check(name: str, value: float, lo: float, hi: float) -> None:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise TeachRunError(f'{name} = {value!r} is not a number') from None
-    if not (math.isfinite(v) and lo <= v <= hi):
-        raise TeachRunError(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
-
-
 @dataclass(frozen=True)
 class HandConfig:
-    """How the person moves the UAM while teaching.
+    """How the person moves the UAM while teaching (each setting's doc)."""
 
-    Attributes:
-        speed_mps: mean path speed along each side, m/s, [1e-3, 1]; None = the scenario's
-            rectangle ``speed_mps`` (0.02 m/s when the scenario has none).
-        corner_pause_s: stop at each corner (and before the first stroke), s, [0, 10].
-        hold_s: still at the start and at the end of teaching, s, [0, 10].
-        side_time_jitter: relative spread of each stroke's duration, [0, 0.5].
-        wander_mm: amplitude of the slow wander off the ideal path, mm, [0, 20].
-        tremor_mm: amplitude of the 8-12 Hz tremor of the hand, mm, [0, 5].
-        attitude_wobble_rad: amplitude of the airframe wobble in the hand, rad, [0, 0.1].
-        press_force_n: normal force the hand presses the tip with, N, [0, 20]; None = h*_z.
-        stiffness_n_per_m: hand stiffness ``K_h``, N/m, [100, 1e5].
-    """
-
-    speed_mps: Optional[float] = None
-    corner_pause_s: float = 0.4
-    hold_s: float = 1.0
-    side_time_jitter: float = 0.1
-    wander_mm: float = 1.0
-    tremor_mm: float = 0.3
-    attitude_wobble_rad: float = 0.01
-    press_force_n: Optional[float] = None
-    stiffness_n_per_m: float = 3000.0
+    speed_mps: Optional[float] = setting(
+        None, kind='float', optional=True, lo=1e-3, hi=1.0, unit='m/s',
+        doc="mean path speed along each side; None = the scenario's rectangle speed_mps "
+            '(0.02 m/s when the scenario has none)')
+    corner_pause_s: float = setting(0.4, lo=0.0, hi=10.0, unit='s',
+                                    doc='stop at each corner (and before the first stroke)')
+    hold_s: float = setting(1.0, lo=0.0, hi=10.0, unit='s',
+                            doc='still at the start and at the end of teaching')
+    side_time_jitter: float = setting(0.1, lo=0.0, hi=0.5,
+                                      doc="relative spread of each stroke's duration")
+    wander_mm: float = setting(1.0, lo=0.0, hi=20.0, unit='mm',
+                               doc='amplitude of the slow wander off the ideal path')
+    tremor_mm: float = setting(0.3, lo=0.0, hi=5.0, unit='mm',
+                               doc='amplitude of the 8-12 Hz tremor of the hand')
+    attitude_wobble_rad: float = setting(0.01, lo=0.0, hi=0.1, unit='rad',
+                                         doc='amplitude of the airframe wobble in the hand')
+    press_force_n: Optional[float] = setting(
+        None, kind='float', optional=True, lo=0.0, hi=20.0, unit='N',
+        doc='normal force the hand presses the tip with; None = h*_z')
+    stiffness_n_per_m: float = setting(3000.0, lo=100.0, hi=1e5, unit='N/m',
+                                       doc='hand stiffness K_h')
 
     def __post_init__(self) -> None:
-        if self.speed_mps is not None:
-            _check('speed_mps', self.speed_mps, 1e-3, 1.0)
-        _check('corner_pause_s', self.corner_pause_s, 0.0, 10.0)
-        _check('hold_s', self.hold_s, 0.0, 10.0)
-        _check('side_time_jitter', self.side_time_jitter, 0.0, 0.5)
-        _check('wander_mm', self.wander_mm, 0.0, 20.0)
-        _check('tremor_mm', self.tremor_mm, 0.0, 5.0)
-        _check('attitude_wobble_rad', self.attitude_wobble_rad, 0.0, 0.1)
-        if self.press_force_n is not None:
-            _check('press_force_n', self.press_force_n, 0.0, 20.0)
-        _check('stiffness_n_per_m', self.stiffness_n_per_m, 100.0, 1e5)
+        validate(self, TeachRunError)
 
 
 # -- the hand's image path -------------------------------------------------------------------
@@ -237,9 +218,9 @@ class HandGuide:
 
     def __init__(self, scn: Scenario, path: HandPath, hand: HandConfig) -> None:
         self.path = path
-        self.m = scn.plant.mass_kg
+        self.mass_kg = scn.plant.mass_kg
         self.k = hand.stiffness_n_per_m
-        self.c = 2.0 * math.sqrt(self.k * self.m)
+        self.c = 2.0 * math.sqrt(self.k * self.mass_kg)
         self.r_v = scn.R_v
         self.p_tag = np.asarray(scn.tag_center_w, dtype=float)
         self.cam_b = np.asarray(scn.plant.camera_offset_b, dtype=float)
@@ -275,12 +256,12 @@ class HandGuide:
 
     def at(self, t_s: float) -> Vec3:
         """Return the hand's force on the UAM in W, N (weight support only until bound)."""
-        f = self.m * GRAVITY_MPS2 * E3
+        f = self.mass_kg * GRAVITY_MPS2 * E3
         if self._plant is None:
             return f
         st = self._plant.state
         p_h, v_h, a_h = self.target(t_s)
-        return f + self.k * (p_h - st.p_w) + self.c * (v_h - st.v_w) + self.m * a_h
+        return f + self.k * (p_h - st.p_w) + self.c * (v_h - st.v_w) + self.mass_kg * a_h
 
 
 # -- teaching --------------------------------------------------------------------------------

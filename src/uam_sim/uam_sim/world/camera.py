@@ -41,8 +41,10 @@ from typing import Dict, Optional, Tuple
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+from uam_common.errors import ConfigError
 from uam_common.geometry import is_rotation, vec3_floats
-from uam_common.settings import setting, validate
+from uam_common.settings import default_of, same_as, setting, validate
+from uam_perception.detector import DetectorConfig
 
 Vec3 = NDArray[np.float64]
 Mat3 = NDArray[np.float64]
@@ -51,26 +53,8 @@ _BITMAP_CELL_PX = 16
 _NEAR_M = 0.02
 
 
-class CameraConfigError(ValueError):
+class CameraConfigError(ConfigError):
     """A camera setting is invalid; the message names the field, the value and the range."""
-
-
-def _num(name: str, value: float, lo: float, hi: float) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise CameraConfigError(f'{name} = {value!r} is not a number') from None
-    if not math.isfinite(v) or not lo <= v <= hi:
-        raise CameraConfigError(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
-    return v
-
-
-def _int(name: str, value: int, lo: int, hi: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
-        raise CameraConfigError(f'{name} = {value!r} must be an integer in [{lo}, {hi}]')
-    if not lo <= int(value) <= hi:
-        raise CameraConfigError(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
-    return int(value)
 
 
 def aruco_dictionary(family: str) -> 'cv2.aruco.Dictionary':
@@ -181,43 +165,42 @@ def motion_kernel(streak_px: np.ndarray) -> Optional[np.ndarray]:
 class CameraConfig:
     """Intrinsics, image formation and the fiducial.
 
-    Attributes:
-        width, height: image size, px, [16, 8192].
-        focal_px: focal length ``c`` (fx = fy), px, [10, 1e5].
-        cx, cy: principal point, px; ``None`` means the image centre (width/2, height/2).
-        blur_sigma_px: Gaussian blur of the optics, px, [0, 10] (0 = none).
-        noise_sigma: pixel noise standard deviation, grey levels, [0, 50].
-        tag_family: cv2.aruco dictionary name.
-        tag_id: marker id, within the dictionary.
-        tag_size_m: side of the marker's black square, m, [0.005, 5].
-        quiet_zone_cells: white border around the marker, in marker cells, [1, 4].
-        background_level: mean grey of the background, [0, 255].
-        background_texture: standard deviation of the static background texture, [0, 60].
-        corner_jitter_px: per-frame Gaussian displacement of each rendered corner, px,
-            [0, 5] (vibration, rolling shutter, print flatness); gives the corner noise
-            floor of DESIGN §11 (>= 0.3 px), which pixel noise alone does not reach with
-            a sub-pixel detector. ``project_corners`` stays the unjittered truth.
-        imaging: what a flight adds (``ImagingConfig``; a mapping of its fields is
-            accepted). ``None`` (the default here) is ``IMAGING_OFF``, the plain renderer;
-            a scenario's camera has ``ImagingConfig``'s flight defaults unless it says
-            otherwise (``uam_sim.world.scenario``).
+    ``cx, cy`` None mean the image centre; ``tag_id`` is the detector's setting (one range)
+    and must name a marker of ``tag_family`` (the camera renders one: the detector's -1,
+    "the first one found", is not one). ``corner_jitter_px`` gives the corner noise floor of
+    DESIGN §11 (>= 0.3 px), which pixel noise alone does not reach with a sub-pixel detector;
+    ``project_corners`` stays the unjittered truth. ``imaging`` (an ``ImagingConfig`` or a
+    mapping of its fields): ``None`` (the default here) is ``IMAGING_OFF``, the plain
+    renderer; a scenario's camera has ``ImagingConfig``'s flight defaults unless it says
+    otherwise (``uam_sim.world.scenario``).
     """
 
-    width: int = 640
-    height: int = 480
-    focal_px: float = 220.0
-    cx: Optional[float] = None
-    cy: Optional[float] = None
-    blur_sigma_px: float = 0.8
-    noise_sigma: float = 3.0
-    tag_family: str = 'DICT_APRILTAG_36h11'
-    tag_id: int = 0
-    tag_size_m: float = 0.1
-    quiet_zone_cells: int = 1
-    background_level: float = 110.0
-    background_texture: float = 12.0
-    corner_jitter_px: float = 0.35
-    imaging: Optional[ImagingConfig] = None
+    width: int = setting(640, lo=16, hi=8192, unit='px', doc='image width')
+    height: int = setting(480, lo=16, hi=8192, unit='px', doc='image height')
+    focal_px: float = setting(220.0, lo=10.0, hi=1e5, unit='px', doc='focal length c (fx = fy)')
+    cx: Optional[float] = setting(None, kind='float', optional=True, unit='px',
+                                  doc='principal point x (None: width / 2)')
+    cy: Optional[float] = setting(None, kind='float', optional=True, unit='px',
+                                  doc='principal point y (None: height / 2)')
+    blur_sigma_px: float = setting(0.8, lo=0.0, hi=10.0, unit='px',
+                                   doc='Gaussian blur of the optics (0 = none)')
+    noise_sigma: float = setting(3.0, lo=0.0, hi=50.0, unit='grey levels',
+                                 doc='pixel noise standard deviation')
+    tag_family: str = setting('DICT_APRILTAG_36h11', doc='cv2.aruco dictionary name')
+    tag_id: int = same_as(DetectorConfig, 'tag_id')
+    tag_size_m: float = setting(0.1, lo=0.005, hi=5.0, unit='m',
+                                doc="side of the marker's black square")
+    quiet_zone_cells: int = setting(1, lo=1, hi=4, unit='marker cells',
+                                    doc='white border around the marker')
+    background_level: float = setting(110.0, lo=0.0, hi=255.0,
+                                      doc='mean grey of the background')
+    background_texture: float = setting(12.0, lo=0.0, hi=60.0,
+                                        doc='standard deviation of the static background texture')
+    corner_jitter_px: float = setting(0.35, lo=0.0, hi=5.0, unit='px',
+                                      doc='per-frame Gaussian displacement of each rendered '
+                                          'corner (vibration, rolling shutter, print flatness)')
+    imaging: Optional[ImagingConfig] = setting(None, kind='other', optional=True,
+                                               doc='what a flight adds (ImagingConfig)')
 
     def __post_init__(self) -> None:
         im = self.imaging
@@ -228,24 +211,23 @@ class CameraConfig:
         elif not isinstance(im, ImagingConfig):
             raise CameraConfigError(f'imaging = {im!r} must be an ImagingConfig or a mapping')
         object.__setattr__(self, 'imaging', im)
-        w = _int('width', self.width, 16, 8192)
-        h = _int('height', self.height, 16, 8192)
-        _num('focal_px', self.focal_px, 10.0, 1e5)
-        object.__setattr__(self, 'cx', w / 2.0 if self.cx is None else _num('cx', self.cx, 0, w))
-        object.__setattr__(self, 'cy', h / 2.0 if self.cy is None else _num('cy', self.cy, 0, h))
-        _num('blur_sigma_px', self.blur_sigma_px, 0.0, 10.0)
-        _num('noise_sigma', self.noise_sigma, 0.0, 50.0)
+        validate(self, CameraConfigError)
+        for name, size in (('cx', self.width), ('cy', self.height)):
+            value = getattr(self, name)
+            if value is None:
+                object.__setattr__(self, name, size / 2.0)
+            elif not 0.0 <= value <= size:
+                raise CameraConfigError(f'{name} = {value!r} is outside the allowed range '
+                                        f'[0, {size}]')
         try:
             dictionary = aruco_dictionary(self.tag_family)
         except ValueError as exc:
             raise CameraConfigError(str(exc)) from None
         n_ids = int(dictionary.bytesList.shape[0])
-        _int('tag_id', self.tag_id, 0, n_ids - 1)
-        _num('tag_size_m', self.tag_size_m, 0.005, 5.0)
-        _int('quiet_zone_cells', self.quiet_zone_cells, 1, 4)
-        _num('background_level', self.background_level, 0.0, 255.0)
-        _num('background_texture', self.background_texture, 0.0, 60.0)
-        _num('corner_jitter_px', self.corner_jitter_px, 0.0, 5.0)
+        if not 0 <= self.tag_id < n_ids:
+            raise CameraConfigError(f'tag_id = {self.tag_id!r} is outside the allowed range '
+                                    f'[0, {n_ids - 1}] of {self.tag_family} (the camera renders '
+                                    'one marker)')
 
     @property
     def K(self) -> Mat3:
@@ -562,6 +544,17 @@ class TagCamera:
         return frame
 
 
+@dataclass(frozen=True)
+class FrameDelaySettings:
+    """The delay of :class:`FrameDelay`."""
+
+    delay_frames: int = setting(1, lo=0, hi=1000, unit='frames',
+                                doc='frames between capture and delivery')
+
+    def __post_init__(self) -> None:
+        validate(self, CameraConfigError)
+
+
 class FrameDelay:
     """Deliver camera frames ``delay_frames`` frames after their capture (DESIGN §11).
 
@@ -575,8 +568,9 @@ class FrameDelay:
         CameraConfigError: for a negative or non-integer delay.
     """
 
-    def __init__(self, delay_frames: int = 1) -> None:
-        self.delay_frames = _int('delay_frames', delay_frames, 0, 1000)
+    def __init__(self, delay_frames: int = default_of(FrameDelaySettings, 'delay_frames')
+                 ) -> None:
+        self.delay_frames = FrameDelaySettings(delay_frames).delay_frames
         self._line: list = []
 
     def push(self, stamp_s: float, item: object) -> Optional[Tuple[float, object]]:

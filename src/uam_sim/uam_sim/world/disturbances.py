@@ -40,6 +40,8 @@ from typing import List, Optional, Sequence, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
+from uam_common.errors import ConfigError
+from uam_common.settings import setting, validate
 
 Vec3 = NDArray[np.float64]
 
@@ -54,70 +56,42 @@ _RANDOM_STD_XYZ = tuple(float(x) for x in _RANDOM_STD_N)
 _BLOCK = 4096
 
 
-class DisturbanceError(ValueError):
+class DisturbanceError(ConfigError):
     """A disturbance setting is invalid; the message names the field and the allowed range."""
-
-
-def _finite(name: str, value: float, lo: float = -math.inf, hi: float = math.inf) -> float:
-    try:
-        v = float(value)
-    except (TypeError, ValueError):
-        raise DisturbanceError(f'{name} = {value!r} is not a number') from None
-    if not math.isfinite(v) or not lo <= v <= hi:
-        raise DisturbanceError(f'{name} = {value!r} is outside the allowed range [{lo}, {hi}]')
-    return v
 
 
 @dataclass(frozen=True)
 class GustConfig:
     """A fan-like gust: slowly varying mean along a direction plus filtered turbulence.
 
-    Attributes:
-        direction_w: direction of the mean gust force in W (normalised here), shape (3,).
-        mean_n: mean force magnitude, N, [0, 50].
-        variation: relative amplitude of the slow variation of the mean, [0, 1].
-        period_s: period of the slow variation, s, (0, 1e4].
-        phase_rad: phase of the slow variation, rad.
-        turbulence_std_n: standard deviation of the turbulence per axis, N, [0, 50].
-        turbulence_std_xyz_n: per-axis standard deviations in W, N, each in [0, 50];
-            when given it replaces ``turbulence_std_n`` (a fan's force is not isotropic:
-            Task B's is calibrated per axis, config/scenarios/paper_experiment_b.yaml).
-        turbulence_tau_s: correlation time of the turbulence, s, (0, 1e3].
-        start_s: time the fan starts, s, >= 0.
-        ramp_s: duration of the linear spin-up, s, >= 0.
+    ``turbulence_std_xyz_n``, when given, replaces ``turbulence_std_n`` (a fan's force is not
+    isotropic: Task B's is calibrated per axis, config/scenarios/paper_experiment_b.yaml).
     """
 
-    direction_w: Tuple[float, float, float] = (1.0, 0.0, 0.0)
-    mean_n: float = 0.3
-    variation: float = 0.3
-    period_s: float = 8.0
-    phase_rad: float = 0.0
-    turbulence_std_n: float = 0.1
-    turbulence_tau_s: float = 0.5
-    start_s: float = 0.0
-    ramp_s: float = 1.0
-    turbulence_std_xyz_n: Optional[Tuple[float, float, float]] = None
+    direction_w: Tuple[float, float, float] = setting(
+        (1.0, 0.0, 0.0), lo=-1e3, hi=1e3,
+        doc='mean gust direction in W (normalised here; not zero)')
+    mean_n: float = setting(0.3, lo=0.0, hi=50.0, unit='N', doc='mean force')
+    variation: float = setting(0.3, lo=0.0, hi=1.0, doc='relative slow variation of the mean')
+    period_s: float = setting(8.0, lo=1e-3, hi=1e4, unit='s', doc='slow variation period')
+    phase_rad: float = setting(0.0, lo=-1e3, hi=1e3, unit='rad', doc='slow variation phase')
+    turbulence_std_n: float = setting(0.1, lo=0.0, hi=50.0, unit='N',
+                                      doc='turbulence std per axis')
+    turbulence_tau_s: float = setting(0.5, lo=1e-3, hi=1e3, unit='s',
+                                      doc='turbulence correlation time')
+    start_s: float = setting(0.0, lo=0.0, hi=1e6, unit='s', doc='fan start')
+    ramp_s: float = setting(1.0, lo=0.0, hi=1e6, unit='s', doc='fan spin-up')
+    turbulence_std_xyz_n: Optional[Tuple[float, float, float]] = setting(
+        None, kind='vec', size=3, optional=True, lo=0.0, hi=50.0, unit='N',
+        doc='turbulence std per world axis (replaces turbulence_std_n)')
 
     def __post_init__(self) -> None:
-        d = np.asarray(self.direction_w, dtype=float)
-        if d.shape != (3,) or not np.all(np.isfinite(d)) or np.linalg.norm(d) < 1e-9:
+        validate(self, DisturbanceError)
+        d = np.asarray(self.direction_w)
+        if np.linalg.norm(d) < 1e-9:
             raise DisturbanceError(
                 f'direction_w = {self.direction_w!r} must be 3 finite numbers, not all zero')
         object.__setattr__(self, 'direction_w', tuple(float(x) for x in d / np.linalg.norm(d)))
-        _finite('mean_n', self.mean_n, 0.0, 50.0)
-        _finite('variation', self.variation, 0.0, 1.0)
-        _finite('period_s', self.period_s, 1e-6, 1e4)
-        _finite('phase_rad', self.phase_rad)
-        _finite('turbulence_std_n', self.turbulence_std_n, 0.0, 50.0)
-        _finite('turbulence_tau_s', self.turbulence_tau_s, 1e-6, 1e3)
-        _finite('start_s', self.start_s, 0.0, 1e6)
-        _finite('ramp_s', self.ramp_s, 0.0, 1e6)
-        if self.turbulence_std_xyz_n is not None:
-            std = tuple(self.turbulence_std_xyz_n)
-            if len(std) != 3:
-                raise DisturbanceError(f'turbulence_std_xyz_n = {std!r} must be 3 numbers')
-            object.__setattr__(self, 'turbulence_std_xyz_n', tuple(
-                _finite(f'turbulence_std_xyz_n[{i}]', v, 0.0, 50.0) for i, v in enumerate(std)))
 
     @property
     def turbulence_std_w(self) -> Tuple[float, float, float]:
@@ -134,6 +108,23 @@ class GustConfig:
         mag = self.mean_n * (1.0 + self.variation * math.sin(
             2.0 * math.pi * t_s / self.period_s + self.phase_rad))
         return ramp * mag * np.asarray(self.direction_w)
+
+
+@dataclass(frozen=True)
+class DisturbanceSettings:
+    """The settings of a :class:`Disturbance` (the scenario's ``disturbance`` block)."""
+
+    kind: str = setting('none', choices=DISTURBANCE_KINDS, doc='the disturbance (module doc)')
+    sample_rate_hz: float = setting(50.0, lo=1e-3, hi=1e4, unit='Hz',
+                                    doc='rate of the zero-order-held random draws')
+    std_n: Optional[Tuple[float, float, float]] = setting(
+        None, kind='vec', size=3, optional=True, lo=0.0, hi=50.0, unit='N',
+        doc="standard deviations of random / white per axis (default: the paper's "
+            '[0.05, 0.05, 0.1])')
+    tau_s: float = setting(1.0, lo=1e-3, hi=1e3, unit='s', doc='correlation time of random')
+
+    def __post_init__(self) -> None:
+        validate(self, DisturbanceError)
 
 
 class _OuSeries:
@@ -184,18 +175,15 @@ class Disturbance:
     def __init__(self, kind: str, seed: int = 0, gust: Optional[GustConfig] = None,
                  sample_rate_hz: float = 50.0, std_n: Optional[Sequence[float]] = None,
                  tau_s: float = 1.0) -> None:
-        if kind not in DISTURBANCE_KINDS:
-            raise DisturbanceError(f'kind = {kind!r} must be one of {DISTURBANCE_KINDS}')
         if gust is not None and not isinstance(gust, GustConfig):
             raise DisturbanceError(f'gust = {gust!r} must be a GustConfig or None')
-        self.kind = kind
+        settings = DisturbanceSettings(kind=kind, sample_rate_hz=sample_rate_hz, std_n=std_n,
+                                       tau_s=tau_s)
+        self.kind = settings.kind
         self.gust = gust
-        self.sample_rate_hz = _finite('sample_rate_hz', sample_rate_hz, 1e-3, 1e4)
-        std = _RANDOM_STD_XYZ if std_n is None else tuple(std_n)
-        if len(std) != 3:
-            raise DisturbanceError(f'std_n = {std_n!r} must be 3 numbers')
-        self.std_n = tuple(_finite(f'std_n[{i}]', v, 0.0, 50.0) for i, v in enumerate(std))
-        self.tau_s = _finite('tau_s', tau_s, 1e-3, 1e3)
+        self.sample_rate_hz = settings.sample_rate_hz
+        self.std_n = _RANDOM_STD_XYZ if settings.std_n is None else settings.std_n
+        self.tau_s = settings.tau_s
         ss = np.random.SeedSequence(int(seed))
         kind_seq, gust_seq = ss.spawn(2)
         self._rng_kind = np.random.default_rng(kind_seq)

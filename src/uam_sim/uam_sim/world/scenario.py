@@ -24,7 +24,7 @@ Trajectories (image-moment references ``q*`` in the virtual frame V, metres, ``q
 - ``hold``: ``q* = [x0, y0, depth]`` (Task B).
 """
 
-from dataclasses import dataclass, field, fields
+from dataclasses import dataclass, field, fields, replace
 import math
 import os
 from types import MappingProxyType
@@ -39,7 +39,7 @@ from uam_control.params import TRAJECTORY_FIELDS, trajectory_from_params, Trajec
 import yaml
 
 from .camera import CameraConfig, CameraConfigError, ImagingConfig, TagCamera
-from .disturbances import Disturbance, DISTURBANCE_KINDS, DisturbanceError, GustConfig
+from .disturbances import Disturbance, DisturbanceError, DisturbanceSettings, GustConfig
 from .plant import Plant, PlantConfig, PlantConfigError, SurfaceConfig
 from .realism import RealismConfig, RealismError, true_plant_config
 
@@ -82,77 +82,80 @@ def _v3(bound: float, doc: str = '', required: bool = True, default: Any = None)
     return Field('vec3', -bound, bound, required=required, default=default, doc=doc)
 
 
+_REQUIRED: Any = object()     # _setting_field: the scenario must give the key
+
+
+def _setting_field(cls: Any, name: str, default: Any = _REQUIRED, **override: Any) -> Field:
+    """Return the schema field of the setting ``cls.<name>``: its range, choices and doc.
+
+    Required unless ``default`` is given (None: an optional value). ``override`` replaces
+    parts of the setting's metadata where the scenario is stricter than the core (the
+    DESIGN §11 floors of the realism the paper's tables assume).
+    """
+    s = replace(spec_of(cls, name), **override)
+    required = default is _REQUIRED
+    default = None if required else default
+    if s.choices:
+        return Field('choice', choices=s.choices, required=required, default=default,
+                     doc=s.description())
+    lo, hi = s.bounds or (-math.inf, math.inf)
+    kind = f'vec{s.size}' if s.kind == 'vec' else s.kind
+    return Field(kind, lo, hi, required=required, default=default, doc=s.description())
+
+
+def _defaulted(cls: Any, name: str, **override: Any) -> Field:
+    """Return the optional schema field of ``cls.<name>`` with the setting's default."""
+    return _setting_field(cls, name, default_of(cls, name), **override)
+
+
+def _fields_of(cls: Any, names: Tuple[str, ...], required: Tuple[str, ...] = ()
+               ) -> Dict[str, Field]:
+    """Return the schema fields of ``names`` of ``cls`` (``required`` ones without default)."""
+    return {n: _setting_field(cls, n) if n in required else _defaulted(cls, n) for n in names}
+
+
 SURFACE_SCHEMA = {
-    'point_w': _v3(1e3, 'a point of the plane in W, m'),
-    'normal_w': _v3(1e3, 'outward normal in W (normalised)'),
-    'stiffness_n_per_m': _f(1.0, 1e6, 'normal stiffness, N/m'),
-    'damping_ns_per_m': _f(0.0, 1e5, 'normal damping, N s/m'),
-    'friction_mu': _f(0.1, 2.0, 'Coulomb friction coefficient (DESIGN §11: >= 0.1)'),
-    'friction_v_eps_mps': _f(1e-5, 1.0, 'friction regularisation speed, m/s',
-                             required=False, default=0.005),
+    **_fields_of(SurfaceConfig, ('point_w', 'normal_w', 'stiffness_n_per_m',
+                                 'damping_ns_per_m'), required=('point_w', 'normal_w',
+                                                                'stiffness_n_per_m',
+                                                                'damping_ns_per_m')),
+    'friction_mu': _setting_field(SurfaceConfig, 'friction_mu', lo=0.1,
+                                  doc='Coulomb friction coefficient (DESIGN §11: >= 0.1)'),
+    'friction_v_eps_mps': _defaulted(SurfaceConfig, 'friction_v_eps_mps'),
 }
 
 PLANT_SCHEMA = {
-    'mass_kg': _f(0.05, 100.0, 'mass, kg'),
-    'attitude_tau_s': _f(0.05, 2.0, 'attitude loop time constant, s'),
-    'max_thrust_n': _f(0.1, 1e4, 'thrust limit, N'),
-    'max_tilt_rad': _f(0.01, 1.5, 'tilt limit, rad'),
-    'tool_offset_b': _v3(5.0, 'arm tip in the body frame, m'),
-    'camera_offset_b': _v3(5.0, 'camera centre in the body frame, m', False, (0.0, 0.0, 0.0)),
+    **_fields_of(PlantConfig, ('mass_kg', 'attitude_tau_s', 'max_thrust_n', 'max_tilt_rad',
+                               'tool_offset_b', 'camera_offset_b'),
+                 required=('mass_kg', 'attitude_tau_s', 'max_thrust_n', 'max_tilt_rad',
+                           'tool_offset_b')),
     'sensor_rot_zyx_deg': _v3(360.0, 'force sensor frame in B, deg', False, (0.0, 0.0, 0.0)),
-    'sensor_noise_n': _f(0.1, 10.0, 'force noise std per axis, N (DESIGN §11: >= 0.1)'),
-    'sensor_bias_n': _v3(10.0, 'force bias in the sensor frame, N'),
-    'tool_stiffness_n_per_m': _f(0.0, 1e6, "the arm's normal compliance in series with the "
-                                 'surface, N/m (0 = rigid)', False, 0.0),
-    'tool_damping_ns_per_m': _f(0.0, 1e4, "the arm's normal damping, N s/m", False, 0.0),
+    'sensor_noise_n': _setting_field(PlantConfig, 'sensor_noise_n', lo=0.1,
+                                     doc='force-sensor noise std per axis (DESIGN §11: >= 0.1)'),
+    **_fields_of(PlantConfig, ('sensor_bias_n', 'tool_stiffness_n_per_m',
+                               'tool_damping_ns_per_m'), required=('sensor_bias_n',)),
     'surface': SURFACE_SCHEMA,
 }
 
 CAMERA_SCHEMA = {
-    'width': Field('int', 16, 8192, required=False, default=640),
-    'height': Field('int', 16, 8192, required=False, default=480),
-    'focal_px': _f(10.0, 1e5, 'focal length c, px'),
-    'blur_sigma_px': _f(0.0, 10.0, 'optics blur, px'),
-    'noise_sigma': _f(0.0, 50.0, 'pixel noise, grey levels'),
-    'tag_family': Field('str', required=False, default='DICT_APRILTAG_36h11'),
-    'tag_id': Field('int', 0, 100000, required=False, default=0),
-    'tag_size_m': _f(0.005, 5.0, 'black-square side, m'),
-    'corner_jitter_px': _f(0.3, 5.0, 'per-frame corner jitter, px (DESIGN §11: >= 0.3)'),
+    **_fields_of(CameraConfig, ('width', 'height', 'focal_px', 'blur_sigma_px', 'noise_sigma',
+                                'tag_family', 'tag_id', 'tag_size_m'),
+                 required=('focal_px', 'blur_sigma_px', 'noise_sigma', 'tag_size_m')),
+    'corner_jitter_px': _setting_field(CameraConfig, 'corner_jitter_px', lo=0.3,
+                                       doc='per-frame corner jitter (DESIGN §11: >= 0.3)'),
 }
-
-
-def _setting_field(cls: Any, name: str, default: Any = None) -> Field:
-    """Return the schema field of the setting ``cls.<name>`` (required unless a default)."""
-    s = spec_of(cls, name)
-    if s.choices:
-        return Field('choice', choices=s.choices, required=default is None, default=default,
-                     doc=s.description())
-    lo, hi = s.bounds or (-math.inf, math.inf)
-    kind = f'vec{s.size}' if s.kind == 'vec' else s.kind
-    return Field(kind, lo, hi, required=default is None, default=default, doc=s.description())
 
 
 # The realism terms are uam_sim.world.realism.RealismConfig's (names, ranges, defaults).
-REALISM_SCHEMA = {f.name: _setting_field(RealismConfig, f.name, default_of(RealismConfig, f.name))
-                  for f in fields(RealismConfig)}
+REALISM_SCHEMA = {f.name: _defaulted(RealismConfig, f.name) for f in fields(RealismConfig)}
 # camera.imaging: uam_sim.world.camera.ImagingConfig's terms (its frame rate is rates.camera_hz).
 CAMERA_SCHEMA['imaging'] = ('optional', {
-    f.name: _setting_field(ImagingConfig, f.name, default_of(ImagingConfig, f.name))
+    f.name: _defaulted(ImagingConfig, f.name)
     for f in fields(ImagingConfig) if f.name != 'frame_rate_hz'})
 
-GUST_SCHEMA = {
-    'direction_w': _v3(1e3, 'mean gust direction in W'),
-    'mean_n': _f(0.0, 50.0, 'mean force, N'),
-    'variation': _f(0.0, 1.0, 'relative slow variation', False, 0.3),
-    'period_s': _f(1e-3, 1e4, 'slow variation period, s', False, 8.0),
-    'phase_rad': _f(-1e3, 1e3, 'slow variation phase, rad', False, 0.0),
-    'turbulence_std_n': _f(0.0, 50.0, 'turbulence std per axis, N', False, 0.1),
-    'turbulence_std_xyz_n': _v3(50.0, 'turbulence std per world axis, N (replaces '
-                                'turbulence_std_n)', False, None),
-    'turbulence_tau_s': _f(1e-3, 1e3, 'turbulence correlation time, s', False, 0.5),
-    'start_s': _f(0.0, 1e6, 'fan start, s', False, 0.0),
-    'ramp_s': _f(0.0, 1e6, 'fan spin-up, s', False, 1.0),
-}
+# disturbance.gust: uam_sim.world.disturbances.GustConfig's settings.
+GUST_SCHEMA = {f.name: _setting_field(GustConfig, f.name) if f.name in ('direction_w', 'mean_n')
+               else _defaulted(GustConfig, f.name) for f in fields(GustConfig)}
 
 # The trajectory vocabulary is the controller's (uam_control.params.TrajectorySettings:
 # names, ranges, types); a scenario takes these types, and these fields with a default.
@@ -163,7 +166,7 @@ _TRAJECTORY_DEFAULTS = {'rectangle': {'laps': 1}, 'hold': {'x0_m': 0.0, 'y0_m': 
 TRAJECTORY_SCHEMAS = {
     ttype: {'type': Field('choice', choices=TRAJECTORY_TYPES),
             **{name: _setting_field(TrajectorySettings, name,
-                                    _TRAJECTORY_DEFAULTS.get(ttype, {}).get(name))
+                                    _TRAJECTORY_DEFAULTS.get(ttype, {}).get(name, _REQUIRED))
                for name in TRAJECTORY_FIELDS[ttype]}}
     for ttype in TRAJECTORY_TYPES}
 
@@ -185,16 +188,15 @@ SCHEMA: Dict[str, Any] = {
     'duration_s': _f(0.1, 3600.0, 'simulated time, s'),
     'seed': Field('int', 0, 2 ** 31 - 1, required=False, default=0),
     'rates': {
-        'physics_hz': _f(500.0, 1e5, 'physics rate, Hz'),
-        'camera_hz': _f(1.0, 1000.0, 'camera frame rate, Hz', False, 50.0),
+        'physics_hz': _setting_field(PlantConfig, 'physics_rate_hz'),
+        'camera_hz': _defaulted(ImagingConfig, 'frame_rate_hz'),
         'control_hz': _f(1.0, 1000.0, 'controller rate, Hz', False, 50.0),
     },
     'camera_delay_frames': Field('int', 0, 50, required=False, default=1),
     'disturbance': {
-        'kind': Field('choice', choices=DISTURBANCE_KINDS),
-        'std_n': _v3(50.0, 'standard deviations of random / white per axis, N (default: the '
-                     "paper's [0.05, 0.05, 0.1])", False, None),
-        'tau_s': _f(1e-3, 1e3, 'correlation time of random, s', False, 1.0),
+        'kind': _setting_field(DisturbanceSettings, 'kind'),
+        'std_n': _defaulted(DisturbanceSettings, 'std_n'),
+        'tau_s': _defaulted(DisturbanceSettings, 'tau_s'),
         'gust': ('optional', GUST_SCHEMA),
     },
     'plant': PLANT_SCHEMA,
