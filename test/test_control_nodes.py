@@ -33,7 +33,7 @@ from uam_control.controller_node import ControllerNode
 from uam_control.observer_node import ObserverNode
 from uam_control.params import (controller_config_from_params, mission_config_from_params,
                                 params_from_controller_config, params_from_mission_config,
-                                trajectory_from_params, trajectory_spec_from_params)
+                                trajectory_from_params)
 from uam_control.teach import load_trajectory, TaughtTrajectory
 from uam_control.trajectory import RampSine
 from uam_perception.image_moments_node import ImageMomentsNode
@@ -75,7 +75,7 @@ def test_bad_mission_names_the_field():
 
 def test_trajectories_from_parameters():
     paper = trajectory_from_params({}, 0.35)
-    ref = RampSine(x0_m=-0.1, vx_mps=0.05, amp_y_m=0.1, omega_radps=1.0, z_m=0.35,
+    ref = RampSine(x0_m=-0.1, x_rate_mps=0.05, y_amp_m=0.1, y_omega_radps=1.0, z_m=0.35,
                    duration_s=10.0)
     for t in (0.0, 1.3, 7.7):
         for a, b in zip(paper.sample(t), ref.sample(t)):
@@ -95,9 +95,9 @@ def test_trajectories_from_parameters():
                                    'trajectory.y0_m': 0.02, 'trajectory.duration_s': 5.0}, 0.4)
     np.testing.assert_allclose(hold.sample(2.0)[0], [0.01, 0.02, 0.4])
     with pytest.raises(ConfigError, match='trajectory.type'):
-        trajectory_spec_from_params({'trajectory.type': 'spiral'}, 0.3)
+        trajectory_from_params({'trajectory.type': 'spiral'}, 0.3)
     with pytest.raises(ConfigError, match='trajectory.file'):
-        trajectory_spec_from_params({'trajectory.type': 'file'}, 0.3)
+        trajectory_from_params({'trajectory.type': 'file'}, 0.3)
 
 
 def test_file_trajectory_replays_a_taught_one(rclpy_context, tmp_path):

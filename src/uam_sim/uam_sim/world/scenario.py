@@ -32,10 +32,11 @@ from typing import Any, Dict, Mapping, Optional, Tuple
 
 import numpy as np
 from numpy.typing import NDArray
+from uam_common.errors import ConfigError
 from uam_common.geometry import rot_z, rot_zyx
 from uam_common.settings import default_of, spec_of
 from uam_common.share import data_dirs
-from uam_control.params import TRAJECTORY_FIELDS, trajectory_from_params, TrajectorySettings
+from uam_control.trajectory import TRAJECTORY_FIELDS, TrajectorySettings
 import yaml
 
 from .camera import CameraConfig, CameraConfigError, ImagingConfig, TagCamera
@@ -157,7 +158,7 @@ CAMERA_SCHEMA['imaging'] = ('optional', {
 GUST_SCHEMA = {f.name: _setting_field(GustConfig, f.name) if f.name in ('direction_w', 'mean_n')
                else _defaulted(GustConfig, f.name) for f in fields(GustConfig)}
 
-# The trajectory vocabulary is the controller's (uam_control.params.TrajectorySettings:
+# The trajectory vocabulary is the controller's (uam_control.trajectory.TrajectorySettings:
 # names, ranges, types); a scenario takes these types, and these fields with a default.
 TRAJECTORY_TYPES = ('ramp_sine', 'rectangle', 'hold')
 _TRAJECTORY_DEFAULTS = {'rectangle': {'laps': 1}, 'hold': {'x0_m': 0.0, 'y0_m': 0.0}}
@@ -325,22 +326,34 @@ def describe_schema(schema: Optional[Dict[str, Any]] = None, indent: int = 0) ->
 class TrajectoryConfig:
     """A sliding reference ``q*(t)`` in V (see the module doc for the types).
 
-    ``sample`` is the trajectory the ``hybrid_controller`` node builds from the same keys
-    (``uam_control.params.trajectory_from_params`` with ``trajectory.<key>`` parameters),
-    so the headless runner and the graph slide along one and the same reference.
+    ``settings`` are the ``hybrid_controller``'s own (``uam_control.trajectory
+    .TrajectorySettings``, its ``trajectory.*`` parameters) and build the trajectory
+    (``TrajectorySettings.build``), so the headless runner and the graph slide along one
+    and the same reference.
     """
 
-    type: str
-    duration_s: float
+    settings: TrajectorySettings
     depth_m: float
-    params: Mapping[str, Any]
     _core: Any = field(default=None, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
-        flat = {f'trajectory.{k}': v for k, v in self.params.items()}
-        flat['trajectory.type'] = self.type
-        flat['trajectory.duration_s'] = self.duration_s
-        object.__setattr__(self, '_core', trajectory_from_params(flat, self.depth_m))
+        object.__setattr__(self, '_core', self.settings.build(self.depth_m))
+
+    @property
+    def type(self) -> str:
+        """Return the kind of trajectory: ramp_sine, rectangle or hold."""
+        return self.settings.type
+
+    @property
+    def duration_s(self) -> float:
+        """Return the sliding duration, s (a rectangle's: its laps at its speed)."""
+        return self._core.duration_s
+
+    @property
+    def params(self) -> Mapping[str, Any]:
+        """Return the settings this type reads but its duration (``trajectory.<key>``)."""
+        return MappingProxyType({k: getattr(self.settings, k)
+                                 for k in TRAJECTORY_FIELDS[self.type] if k != 'duration_s'})
 
     def sample(self, t_s: float) -> Tuple[Vec3, Vec3, Vec3]:
         """Return ``(q*, q*_dot, q*_ddot)`` at ``t_s`` s into sliding (clamped to the end)."""
@@ -522,15 +535,10 @@ def scenario_from_dict(data: Any, source: str = '<dict>') -> Scenario:
         raise ScenarioError('tag.rot_zyx_deg: the tag normal (z axis) must point along '
                             f'plant.surface.normal_w {tuple(n)} (cosine >= 0.999)')
     ms = v['mission']
-    tr = dict(ms['trajectory'])
-    ttype = tr.pop('type')
-    if ttype == 'rectangle':
-        perim = 2.0 * (tr['width_m'] + tr['height_m'])
-        duration = tr['laps'] * perim / tr['speed_mps']
-    else:
-        duration = tr.pop('duration_s')
-    traj = TrajectoryConfig(type=ttype, duration_s=duration, depth_m=ms['contact_depth_m'],
-                            params=MappingProxyType(tr))
+    try:
+        traj = TrajectoryConfig(TrajectorySettings(**ms['trajectory']), ms['contact_depth_m'])
+    except ConfigError as exc:
+        raise ScenarioError(f'mission.trajectory: {exc}') from None
     mission = MissionConfig(standoff_m=ms['standoff_m'], contact_depth_m=ms['contact_depth_m'],
                             retreat_m=ms['retreat_m'], trajectory=traj,
                             touch_speed_mps=ms['touch_speed_mps'],
