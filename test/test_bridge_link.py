@@ -373,7 +373,7 @@ def test_level_hover_takes_the_autopilots_own_hover_thrust(pair_factory):
     p.ap = SimAutopilot(f'udpout:127.0.0.1:{p.port}', 'px4', p.model,
                         thrust_curve=lambda u: 0.95 * p.model.to_newton(u),
                         thrust_to_normalized=lambda f: p.model.to_normalized(f / 0.95)[0],
-                        hover_mass_kg=real_mass)
+                        mass_kg=real_mass)
     p.connect()
     t = p.link.request_arm(True, p.now())
     assert p.run(2.0, lambda: t.done) and t.accepted

@@ -14,7 +14,7 @@ from typing import Any, Mapping, Tuple
 
 import numpy as np
 from uam_common.errors import ConfigError, require_finite, require_positive
-from uam_common.geometry import is_rotation, rot_zyx
+from uam_common.geometry import GRAVITY_MPS2, is_rotation, rot_zyx
 from uam_common.settings import default_of, same_as, setting, settings_group, validate
 from uam_common.thrust import ThrustLimits
 from uam_common.vehicle import VehicleSettings
@@ -115,9 +115,9 @@ class ControllerConfig:
         object.__setattr__(self, 'r_v', tuple(map(tuple, r.tolist())))
         if not isinstance(self.thrust, ThrustLimits):
             raise ConfigError(f'thrust = {self.thrust!r} must be a ThrustLimits')
-        if self.thrust.f_max_n <= self.mass_kg * 9.81:
+        if self.thrust.f_max_n <= self.mass_kg * GRAVITY_MPS2:
             raise ConfigError(f'thrust.f_max_n = {self.thrust.f_max_n} cannot hold the weight '
-                              f'm g = {self.mass_kg * 9.81:.3f} N')
+                              f'm g = {self.mass_kg * GRAVITY_MPS2:.3f} N')
 
     @property
     def R_v(self) -> np.ndarray:  # noqa: N802 - the paper's symbol

@@ -63,7 +63,9 @@ from uam_bridge.mav import (ATTITUDE_THRUST_TYPE_MASK, AUTOPILOTS, custom_mode_o
                             open_connection, PacketReader, signing_key_bytes)
 from uam_common.fcu.frames import flu_to_frd, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, yaw_of
+from uam_common.settings import default_of
 from uam_common.thrust_model import ThrustModel
+from uam_common.vehicle import VehicleSettings
 from uam_sim.world.hold import EstimateConfig, HoldConfig, HoldEstimator, PositionHold
 
 # Gaps between setpoints above this end a "stream" (PX4 wants > 2 Hz).
@@ -131,7 +133,7 @@ class SimAutopilot:
         seed: seed of the estimate's errors.
         thrust_curve: the vehicle's real thrust, N, for a normalised command (default: the
             ``thrust_model``'s; the sim gives ``uam_sim.world.realism.Airframe``'s).
-        hover_mass_kg: the mass its hold modes fly with, kg (default the model's). The sim
+        mass_kg: the mass its hold modes fly with, kg (default the model's). The sim
             gives the plant's: a real autopilot's hover-thrust estimator has converged on
             the vehicle it flies.
         thrust_to_normalized: the inverse of ``thrust_curve`` (N -> u), for the thrust its
@@ -156,7 +158,7 @@ class SimAutopilot:
                  attitude_rate_hz: float = 0.0, hold: Optional[HoldConfig] = None,
                  estimate: Optional[EstimateConfig] = None, seed: int = 0,
                  thrust_curve: Optional[Callable[[float], float]] = None,
-                 hover_mass_kg: Optional[float] = None,
+                 mass_kg: Optional[float] = None,
                  thrust_to_normalized: Optional[Callable[[float], float]] = None) -> None:
         if flavour not in AUTOPILOTS:
             raise AutopilotConfigError(f'flavour = {flavour!r} must be one of px4, ardupilot')
@@ -179,19 +181,20 @@ class SimAutopilot:
             except ValueError as err:
                 raise AutopilotConfigError(f'signing_key: {err}') from None
         self.flavour = flavour
-        self.thrust_model = thrust_model or ThrustModel(mass_kg=1.5)
+        self.thrust_model = thrust_model or ThrustModel(
+            mass_kg=default_of(VehicleSettings, 'mass_kg'))
         self._thrust_curve = thrust_curve or self.thrust_model.to_newton
         self._thrust_to_u = thrust_to_normalized or (
             lambda f: self.thrust_model.to_normalized(f)[0])
         self._own_thrust_n: Optional[float] = None     # what its hold last commanded, N
-        hover_mass = self.thrust_model.mass_kg if hover_mass_kg is None else float(hover_mass_kg)
-        self.hover_thrust_n = hover_mass * GRAVITY_MPS2
+        hold_mass_kg = self.thrust_model.mass_kg if mass_kg is None else float(mass_kg)
+        self.hover_thrust_n = hold_mass_kg * GRAVITY_MPS2
         self.system_id = int(system_id)
         self.offboard_loss_timeout_s = float(offboard_loss_timeout_s)
         self.offboard_prestream_s = float(offboard_prestream_s)
         self.heartbeat_period_s = float(heartbeat_period_s)
         self.estimator = HoldEstimator(estimate, seed)
-        self.hold = PositionHold(hold, hover_mass, self.thrust_model.max_thrust_n)
+        self.hold = PositionHold(hold, hold_mass_kg, self.thrust_model.max_thrust_n)
         self._conn = None if url is None else open_connection(url, 115200, self.system_id, 1,
                                                               key, link_id=1)
         self._reader = None if self._conn is None else PacketReader(self._conn)

@@ -314,7 +314,7 @@ class SimNode(Node):
                 flavour=p['autopilot_flavour'] if mavlink else 'px4',
                 offboard_loss_timeout_s=0.5 if mavlink else 1.0, thrust_model=model_thrust,
                 estimate=estimate, seed=p['hold_seed'] if p['hold_seed'] >= 0 else p['seed'],
-                thrust_curve=self.airframe.thrust_from_normalized, hover_mass_kg=self.mass_kg,
+                thrust_curve=self.airframe.thrust_from_normalized, mass_kg=self.mass_kg,
                 thrust_to_normalized=self.airframe.normalized_from_thrust)
             if frontend == 'px4':
                 from uam_sim.world.ros.px4_standin import Px4StandIn
