@@ -61,9 +61,10 @@ import numpy as np
 from uam_bridge.mav import (ATTITUDE_THRUST_TYPE_MASK, AUTOPILOTS, custom_mode_of, mavlink,
                             mode_from_set_mode, NAME_TO_MAV_AUTOPILOT, OFFBOARD_MODE,
                             open_connection, PacketReader, signing_key_bytes)
+from uam_common.errors import ConfigError
 from uam_common.fcu.frames import flu_to_frd, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, yaw_of
-from uam_common.settings import default_of
+from uam_common.settings import default_of, setting, validate
 from uam_common.thrust_model import ThrustModel
 from uam_common.vehicle import VehicleSettings
 from uam_sim.world.hold import EstimateConfig, HoldConfig, HoldEstimator, PositionHold
@@ -86,8 +87,29 @@ HOLD_KIND = {
 }
 
 
-class AutopilotConfigError(ValueError):
+class AutopilotConfigError(ConfigError):
     """A SimAutopilot argument is invalid; the message names it."""
+
+
+@dataclass(frozen=True)
+class AutopilotSettings:
+    """The scalar settings of a :class:`SimAutopilot` (its arguments of the same names)."""
+
+    flavour: str = setting('px4', choices=AUTOPILOTS, doc='px4 | ardupilot')
+    system_id: int = setting(1, lo=1, hi=255, doc='our MAVLink system id')
+    offboard_loss_timeout_s: float = setting(
+        0.5, lo=1e-6, hi=60.0, unit='s',
+        doc='setpoint silence that ends OFFBOARD (PX4) or levels (ArduPilot)')
+    offboard_prestream_s: float = setting(1.0, lo=1e-6, hi=60.0, unit='s',
+                                          doc='stream duration PX4 requires before OFFBOARD')
+    heartbeat_period_s: float = setting(1.0, lo=1e-6, hi=60.0, unit='s',
+                                        doc='period of our HEARTBEAT')
+    attitude_rate_hz: float = setting(0.0, lo=0.0, hi=1000.0, unit='Hz',
+                                      doc='ATTITUDE_QUATERNION rate before any request (0 = none)')
+    seed: int = setting(0, lo=0, hi=2 ** 63 - 1, doc="seed of the estimate's errors")
+
+    def __post_init__(self) -> None:
+        validate(self, AutopilotConfigError)
 
 
 @dataclass
@@ -160,20 +182,11 @@ class SimAutopilot:
                  thrust_curve: Optional[Callable[[float], float]] = None,
                  mass_kg: Optional[float] = None,
                  thrust_to_normalized: Optional[Callable[[float], float]] = None) -> None:
-        if flavour not in AUTOPILOTS:
-            raise AutopilotConfigError(f'flavour = {flavour!r} must be one of px4, ardupilot')
-        if not 1 <= int(system_id) <= 255:
-            raise AutopilotConfigError(f'system_id = {system_id!r} must be in [1, 255]')
-        for name, value in (('offboard_loss_timeout_s', offboard_loss_timeout_s),
-                            ('offboard_prestream_s', offboard_prestream_s),
-                            ('heartbeat_period_s', heartbeat_period_s)):
-            if not (math.isfinite(value) and 0.0 < value <= 60.0):
-                raise AutopilotConfigError(f'{name} = {value!r} must be in (0, 60]')
-        if not (math.isfinite(attitude_rate_hz) and 0.0 <= attitude_rate_hz <= 1000.0):
-            raise AutopilotConfigError(
-                f'attitude_rate_hz = {attitude_rate_hz!r} must be in [0, 1000]')
-        if not (isinstance(seed, (int, np.integer)) and seed >= 0):
-            raise AutopilotConfigError(f'seed = {seed!r} must be an integer >= 0')
+        AutopilotSettings(flavour=flavour, system_id=system_id,
+                          offboard_loss_timeout_s=offboard_loss_timeout_s,
+                          offboard_prestream_s=offboard_prestream_s,
+                          heartbeat_period_s=heartbeat_period_s,
+                          attitude_rate_hz=attitude_rate_hz, seed=seed)
         key = None
         if signing_key:
             try:
