@@ -12,10 +12,12 @@ import math
 from typing import Optional
 
 import numpy as np
+from uam_common.errors import ConfigError
 from uam_common.geometry import rot_z, rot_zyx
+from uam_common.settings import same_as, setting, validate
 
-from .camera import CameraConfig, TagCamera
-from .disturbances import Disturbance, DISTURBANCE_KINDS, GustConfig
+from .camera import CameraConfig, ImagingConfig, TagCamera
+from .disturbances import Disturbance, DisturbanceSettings, GustConfig
 from .plant import Plant, PlantConfig, SurfaceConfig
 from .realism import RealismConfig, true_plant_config
 from .scenario import Scenario
@@ -26,7 +28,7 @@ ACTUATIONS = ('force', 'mavlink')
 _PAPER_SIM_R_V_ZYX = (-math.pi / 2, 0.0, math.pi)
 
 
-class SimWorldError(ValueError):
+class SimWorldError(ConfigError):
     """A world setting is invalid; the message names the field and the allowed range."""
 
 
@@ -42,7 +44,7 @@ class SimWorld:
         p0_w: initial body position in W, m.
         yaw0_rad: initial (and nominal) heading, rad.
         r_v: virtual camera attitude ``R_v`` in W (3x3).
-        disturbance_kind: one of ``DISTURBANCE_KINDS``.
+        disturbance_kind: one of ``DISTURBANCE_KINDS`` (``DisturbanceSettings.kind``).
         gust: optional fan-like gust.
         camera_rate_hz: camera frame rate, Hz.
         control_rate_hz: rate of the controller (and of the disturbance's random draws), Hz.
@@ -59,22 +61,17 @@ class SimWorld:
     p0_w: np.ndarray = field(default_factory=lambda: np.array([0.05, -0.15, 0.6]))
     yaw0_rad: float = 0.0
     r_v: np.ndarray = field(default_factory=lambda: rot_zyx(*_PAPER_SIM_R_V_ZYX))
-    disturbance_kind: str = 'none'
+    disturbance_kind: str = same_as(DisturbanceSettings, 'kind')
     gust: Optional[GustConfig] = None
-    camera_rate_hz: float = 50.0
-    control_rate_hz: float = 50.0
+    camera_rate_hz: float = same_as(ImagingConfig, 'frame_rate_hz')
+    control_rate_hz: float = setting(50.0, lo=1.0, hi=1000.0, unit='Hz',
+                                     doc='controller rate (and the disturbance draws)')
     realism: RealismConfig = field(default_factory=RealismConfig)
     disturbance_std_n: Optional[tuple] = None
     disturbance_tau_s: float = 1.0
 
     def __post_init__(self) -> None:
-        if self.disturbance_kind not in DISTURBANCE_KINDS:
-            raise SimWorldError(f'disturbance = {self.disturbance_kind!r} must be one of '
-                                f'{DISTURBANCE_KINDS}')
-        for name in ('camera_rate_hz', 'control_rate_hz'):
-            value = float(getattr(self, name))
-            if not (math.isfinite(value) and 1.0 <= value <= 1000.0):
-                raise SimWorldError(f'{name} = {value!r} must be in [1, 1000] Hz')
+        validate(self, SimWorldError)
 
     def make_plant(self, seed: int) -> Plant:
         """Return a fresh plant (the real vehicle) at the start pose, level at ``yaw0_rad``.
