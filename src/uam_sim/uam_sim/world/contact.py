@@ -29,6 +29,24 @@ import math
 from typing import Tuple
 
 
+def _with_friction(normal: float, params: tuple, ux: float, uy: float, uz: float,
+                   vn: float) -> Tuple[float, float, float]:
+    """Return the normal force ``normal`` (N, > 0) along ``n`` plus the Coulomb friction.
+
+    ``u`` is the tip velocity in W, ``vn = n . u``; ``params`` as :func:`rigid_contact`'s.
+    """
+    (nx, ny, nz), _, _, _, _, mu, v_eps0, dt_m = params
+    fx, fy, fz = normal * nx, normal * ny, normal * nz
+    ex, ey, ez = ux - vn * nx, uy - vn * ny, uz - vn * nz
+    speed = math.sqrt(ex * ex + ey * ey + ez * ez)
+    if speed > 1e-12:
+        fric = mu * normal
+        v_eps = max(v_eps0, fric * dt_m)
+        a = fric * math.tanh(speed / v_eps) / speed
+        fx, fy, fz = fx - a * ex, fy - a * ey, fz - a * ez
+    return fx, fy, fz
+
+
 def rigid_contact(params: tuple, px: float, py: float, pz: float, vx: float, vy: float,
                   vz: float, R9: tuple, wx: float, wy: float,
                   wz: float) -> Tuple[float, float, float, float]:
@@ -37,7 +55,7 @@ def rigid_contact(params: tuple, px: float, py: float, pz: float, vx: float, vy:
     ``params`` is ``(n, p_surf, tool_b, k, c, mu, v_eps, dt / m)`` with 3-tuples of floats;
     ``R9`` the body attitude row-major. Plain float arithmetic (module doc).
     """
-    (nx, ny, nz), (sx, sy, sz), (bx, by, bz), k, c, mu, v_eps0, dt_m = params
+    (nx, ny, nz), (sx, sy, sz), (bx, by, bz), k, c, mu, _, _ = params
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R9
     tx = px + (r00 * bx + r01 * by + r02 * bz)
     ty = py + (r10 * bx + r11 * by + r12 * bz)
@@ -55,15 +73,9 @@ def rigid_contact(params: tuple, px: float, py: float, pz: float, vx: float, vy:
     normal = k * pen - c * vn
     if normal <= 0.0:
         return 0.0, 0.0, 0.0, pen
-    fx, fy, fz = normal * nx, normal * ny, normal * nz
-    if mu > 0.0:
-        ex, ey, ez = ux - vn * nx, uy - vn * ny, uz - vn * nz
-        speed = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if speed > 1e-12:
-            fric = mu * normal
-            v_eps = max(v_eps0, fric * dt_m)
-            a = fric * math.tanh(speed / v_eps) / speed
-            fx, fy, fz = fx - a * ex, fy - a * ey, fz - a * ez
+    if mu <= 0.0:
+        return normal * nx, normal * ny, normal * nz, pen
+    fx, fy, fz = _with_friction(normal, params, ux, uy, uz, vn)
     return fx, fy, fz, pen
 
 
@@ -75,7 +87,7 @@ def compliant_contact(params: tuple, tool: tuple, delta: float, px: float, py: f
     ``tool`` is ``(k_t, c_t, dt)``; ``delta`` the tool's compression before the substep, m.
     The contact force is on the UAM in W, N; the penetration is the tip's, m.
     """
-    (nx, ny, nz), (sx, sy, sz), (bx, by, bz), k, c, mu, v_eps0, dt_m = params
+    (nx, ny, nz), (sx, sy, sz), (bx, by, bz), k, c, mu, _, _ = params
     k_t, c_t, dt = tool
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = R9
     tx = px + (r00 * bx + r01 * by + r02 * bz)
@@ -107,13 +119,7 @@ def compliant_contact(params: tuple, tool: tuple, delta: float, px: float, py: f
     normal = k_t * delta + c_t * delta_dot
     if normal <= 0.0 or pen <= 0.0:
         return 0.0, 0.0, 0.0, pen, delta
-    fx, fy, fz = normal * nx, normal * ny, normal * nz
-    if mu > 0.0:
-        ex, ey, ez = ux - vn * nx, uy - vn * ny, uz - vn * nz
-        speed = math.sqrt(ex * ex + ey * ey + ez * ez)
-        if speed > 1e-12:
-            fric = mu * normal
-            v_eps = max(v_eps0, fric * dt_m)
-            a = fric * math.tanh(speed / v_eps) / speed
-            fx, fy, fz = fx - a * ex, fy - a * ey, fz - a * ez
+    if mu <= 0.0:
+        return normal * nx, normal * ny, normal * nz, pen, delta
+    fx, fy, fz = _with_friction(normal, params, ux, uy, uz, vn)
     return fx, fy, fz, pen, delta
