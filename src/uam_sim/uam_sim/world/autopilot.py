@@ -61,9 +61,12 @@ import numpy as np
 from uam_bridge.mav import (ATTITUDE_THRUST_TYPE_MASK, AUTOPILOTS, custom_mode_of, mavlink,
                             mode_from_set_mode, NAME_TO_MAV_AUTOPILOT, OFFBOARD_MODE,
                             open_connection, PacketReader, signing_key_bytes)
+from uam_common.errors import ConfigError
 from uam_common.fcu.frames import flu_to_frd, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, yaw_of
+from uam_common.settings import default_of, setting, validate
 from uam_common.thrust_model import ThrustModel
+from uam_common.vehicle import VehicleSettings
 from uam_sim.world.hold import EstimateConfig, HoldConfig, HoldEstimator, PositionHold
 
 # Gaps between setpoints above this end a "stream" (PX4 wants > 2 Hz).
@@ -84,8 +87,29 @@ HOLD_KIND = {
 }
 
 
-class AutopilotConfigError(ValueError):
+class AutopilotConfigError(ConfigError):
     """A SimAutopilot argument is invalid; the message names it."""
+
+
+@dataclass(frozen=True)
+class AutopilotSettings:
+    """The scalar settings of a :class:`SimAutopilot` (its arguments of the same names)."""
+
+    flavour: str = setting('px4', choices=AUTOPILOTS, doc='px4 | ardupilot')
+    system_id: int = setting(1, lo=1, hi=255, doc='our MAVLink system id')
+    offboard_loss_timeout_s: float = setting(
+        0.5, lo=1e-6, hi=60.0, unit='s',
+        doc='setpoint silence that ends OFFBOARD (PX4) or levels (ArduPilot)')
+    offboard_prestream_s: float = setting(1.0, lo=1e-6, hi=60.0, unit='s',
+                                          doc='stream duration PX4 requires before OFFBOARD')
+    heartbeat_period_s: float = setting(1.0, lo=1e-6, hi=60.0, unit='s',
+                                        doc='period of our HEARTBEAT')
+    attitude_rate_hz: float = setting(0.0, lo=0.0, hi=1000.0, unit='Hz',
+                                      doc='ATTITUDE_QUATERNION rate before any request (0 = none)')
+    seed: int = setting(0, lo=0, hi=2 ** 63 - 1, doc="seed of the estimate's errors")
+
+    def __post_init__(self) -> None:
+        validate(self, AutopilotConfigError)
 
 
 @dataclass
@@ -131,7 +155,7 @@ class SimAutopilot:
         seed: seed of the estimate's errors.
         thrust_curve: the vehicle's real thrust, N, for a normalised command (default: the
             ``thrust_model``'s; the sim gives ``uam_sim.world.realism.Airframe``'s).
-        hover_mass_kg: the mass its hold modes fly with, kg (default the model's). The sim
+        mass_kg: the mass its hold modes fly with, kg (default the model's). The sim
             gives the plant's: a real autopilot's hover-thrust estimator has converged on
             the vehicle it flies.
         thrust_to_normalized: the inverse of ``thrust_curve`` (N -> u), for the thrust its
@@ -156,22 +180,13 @@ class SimAutopilot:
                  attitude_rate_hz: float = 0.0, hold: Optional[HoldConfig] = None,
                  estimate: Optional[EstimateConfig] = None, seed: int = 0,
                  thrust_curve: Optional[Callable[[float], float]] = None,
-                 hover_mass_kg: Optional[float] = None,
+                 mass_kg: Optional[float] = None,
                  thrust_to_normalized: Optional[Callable[[float], float]] = None) -> None:
-        if flavour not in AUTOPILOTS:
-            raise AutopilotConfigError(f'flavour = {flavour!r} must be one of px4, ardupilot')
-        if not 1 <= int(system_id) <= 255:
-            raise AutopilotConfigError(f'system_id = {system_id!r} must be in [1, 255]')
-        for name, value in (('offboard_loss_timeout_s', offboard_loss_timeout_s),
-                            ('offboard_prestream_s', offboard_prestream_s),
-                            ('heartbeat_period_s', heartbeat_period_s)):
-            if not (math.isfinite(value) and 0.0 < value <= 60.0):
-                raise AutopilotConfigError(f'{name} = {value!r} must be in (0, 60]')
-        if not (math.isfinite(attitude_rate_hz) and 0.0 <= attitude_rate_hz <= 1000.0):
-            raise AutopilotConfigError(
-                f'attitude_rate_hz = {attitude_rate_hz!r} must be in [0, 1000]')
-        if not (isinstance(seed, (int, np.integer)) and seed >= 0):
-            raise AutopilotConfigError(f'seed = {seed!r} must be an integer >= 0')
+        AutopilotSettings(flavour=flavour, system_id=system_id,
+                          offboard_loss_timeout_s=offboard_loss_timeout_s,
+                          offboard_prestream_s=offboard_prestream_s,
+                          heartbeat_period_s=heartbeat_period_s,
+                          attitude_rate_hz=attitude_rate_hz, seed=seed)
         key = None
         if signing_key:
             try:
@@ -179,19 +194,20 @@ class SimAutopilot:
             except ValueError as err:
                 raise AutopilotConfigError(f'signing_key: {err}') from None
         self.flavour = flavour
-        self.thrust_model = thrust_model or ThrustModel(mass_kg=1.5)
+        self.thrust_model = thrust_model or ThrustModel(
+            mass_kg=default_of(VehicleSettings, 'mass_kg'))
         self._thrust_curve = thrust_curve or self.thrust_model.to_newton
         self._thrust_to_u = thrust_to_normalized or (
             lambda f: self.thrust_model.to_normalized(f)[0])
         self._own_thrust_n: Optional[float] = None     # what its hold last commanded, N
-        hover_mass = self.thrust_model.mass_kg if hover_mass_kg is None else float(hover_mass_kg)
-        self.hover_thrust_n = hover_mass * GRAVITY_MPS2
+        hold_mass_kg = self.thrust_model.mass_kg if mass_kg is None else float(mass_kg)
+        self.hover_thrust_n = hold_mass_kg * GRAVITY_MPS2
         self.system_id = int(system_id)
         self.offboard_loss_timeout_s = float(offboard_loss_timeout_s)
         self.offboard_prestream_s = float(offboard_prestream_s)
         self.heartbeat_period_s = float(heartbeat_period_s)
         self.estimator = HoldEstimator(estimate, seed)
-        self.hold = PositionHold(hold, hover_mass, self.thrust_model.max_thrust_n)
+        self.hold = PositionHold(hold, hold_mass_kg, self.thrust_model.max_thrust_n)
         self._conn = None if url is None else open_connection(url, 115200, self.system_id, 1,
                                                               key, link_id=1)
         self._reader = None if self._conn is None else PacketReader(self._conn)
