@@ -108,7 +108,7 @@ class Listener:
 
 
 def _run_graph(camera_hz: float, seconds: float, log_dir: str, actuation: str) -> dict:
-    from uam_sim.bringup.graph import GraphProcess
+    from uam_sim.bringup.client import GraphProcess
 
     args = ['--isolated', '--duration', str(seconds + 5.0), '--log-dir', log_dir,
             '--actuation', actuation]

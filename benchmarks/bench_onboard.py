@@ -267,7 +267,8 @@ def run_graph(layout: str, hz: float, seconds: float, tmp: str, cpus: Tuple[int,
               rt: int = 0, busy: bool = False) -> Dict[str, object]:
     """Fly one graph run and return its figures (see the module docstring)."""
     from uam_sim.bringup.faults import UdpRelay
-    from uam_sim.bringup.graph import free_udp_port, GraphProcess
+    from uam_sim.bringup.client import GraphProcess
+    from uam_sim.bringup.processes import free_udp_port
 
     tag = f'{layout}_{int(hz)}_{"rt" if rt else "n"}_{"busy" if busy else "q"}'
     sim_port, bridge_port = free_udp_port(), free_udp_port()
@@ -420,7 +421,7 @@ def main(argv=None) -> int:
           f'{cpus[1]}; load average {os.getloadavg()[0]:.1f} on {os.cpu_count()} CPUs',
           flush=True)
     if not args.no_transport:
-        from uam_sim.bringup.graph import pick_free_domain
+        from uam_sim.bringup.processes import pick_free_domain
         print('transport (ping-pong on the vehicle core, half the round trip):', flush=True)
         subprocess.call([sys.executable, __file__, '--transport-child', '--domain',
                          str(pick_free_domain())],

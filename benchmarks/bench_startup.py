@@ -28,26 +28,15 @@ import time
 from typing import Dict, List, Optional, Tuple
 
 import numpy as np
-import yaml
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
 
 def short_scenario(folder: pathlib.Path) -> pathlib.Path:
     """Write paper_sim with a 5 cm stand-off, the start 4 cm from it and a 4 s slide."""
-    from uam_sim.world.scenario import load_scenario
+    from uam_sim.bringup.short_scenario import write_short_paper_sim
 
-    data = yaml.safe_load((REPO / 'config/scenarios/paper_sim.yaml').read_text())
-    scn = load_scenario('paper_sim')
-    p_stand = scn.p_star_w(np.array([-0.1, 0.0, 0.35 + 0.05]))
-    data['name'] = 'paper_sim_startup'
-    data['mission']['standoff_m'] = 0.05
-    data['start']['p0_w'] = [float(x) for x in p_stand + np.array([0.03, -0.02, 0.03])]
-    data['mission']['trajectory']['duration_s'] = 4.0
-    data['duration_s'] = 40.0
-    path = folder / 'paper_sim_startup.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_short_paper_sim(folder, 'paper_sim_startup', duration_s=40.0)
 
 
 def _reason(lines: List[str], summary: Optional[Dict[str, object]], code: int) -> str:
@@ -68,7 +57,7 @@ def _reason(lines: List[str], summary: Optional[Dict[str, object]], code: int) -
 def run_once(scenario: pathlib.Path, layout: str, busy: int, log_dir: pathlib.Path,
              timeout_s: float) -> Tuple[bool, str, Optional[float], float]:
     """Fly one start; return ``(reached DONE, reason or '', start s, wall s)``."""
-    from uam_sim.bringup.graph import GraphProcess
+    from uam_sim.bringup.client import GraphProcess
 
     args = ['--isolated', '--scenario', str(scenario), '--busy', str(busy),
             '--log-dir', str(log_dir)]

@@ -108,26 +108,14 @@ def baseline_case(phases: Sequence[str], offsets: Dict[str, float]) -> Case:
 
 def short_scenario(folder: str) -> str:
     """Write the graph test's short paper_sim into ``folder``; return its path."""
-    import numpy as np
-    import yaml
-    from uam_sim.world.scenario import load_scenario
+    from uam_sim.bringup.short_scenario import write_short_paper_sim
 
-    repo = pathlib.Path(__file__).resolve().parent.parent
-    data = yaml.safe_load((repo / 'config/scenarios/paper_sim.yaml').read_text())
-    scn = load_scenario('paper_sim')
-    p_stand = scn.p_star_w(np.array([-0.1, 0.0, 0.35 + 0.05]))
-    data['name'] = 'paper_sim_short'
-    data['mission']['standoff_m'] = 0.05
-    data['start']['p0_w'] = [float(x) for x in p_stand + np.array([0.03, -0.02, 0.03])]
-    data['mission']['trajectory']['duration_s'] = 4.0
-    path = pathlib.Path(folder) / 'paper_sim_short.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return str(path)
+    return str(write_short_paper_sim(folder, duration_s=None))   # paper_sim's duration_s
 
 
 def run_case(case: Case, scenario: str, cap_s: float, log_dir: str) -> Dict[str, object]:
     """Fly one case; return its summary with ``left`` (pids still alive) and ``code``."""
-    from uam_sim.bringup.graph import GraphProcess, pid_alive
+    from uam_sim.bringup.client import GraphProcess, pid_alive
 
     graph = GraphProcess(['--scenario', scenario, '--isolated', '--duration', f'{cap_s:g}',
                           '--log-dir', log_dir, *case.args])

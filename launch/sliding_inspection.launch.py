@@ -61,7 +61,7 @@ VEHICLE = _sibling('vehicle.launch.py')
 
 
 def _graph(context):
-    from uam_sim.bringup.graph import free_udp_port
+    from uam_sim.bringup.processes import free_udp_port
     folder = tempfile.mkdtemp(prefix='uam_launch_')
     port = free_udp_port()
     actions = SIM.sim_actions(context, {'params_out': folder, 'mavlink_port': port})

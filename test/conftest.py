@@ -99,5 +99,5 @@ def rclpy_context(ros_domain_id: int) -> Iterator['rclpy.context.Context']:  # n
 @pytest.fixture
 def free_udp_port() -> Callable[[], int]:
     """Return a callable giving a UDP port on 127.0.0.1 that is free at the time of the call."""
-    from uam_sim.bringup.graph import free_udp_port as free_port
+    from uam_sim.bringup.processes import free_udp_port as free_port
     return free_port

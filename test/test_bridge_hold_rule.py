@@ -17,7 +17,7 @@ from uam_bridge.authority import controller_mode_name, FlightAuthority, Flying
 from uam_bridge.link import BridgeLink, LinkConfig
 from uam_common.geometry import rot_z
 from uam_common.thrust_model import ThrustModel
-from uam_sim.bringup.graph import free_udp_port
+from uam_sim.bringup.processes import free_udp_port
 from uam_sim.world.autopilot import SimAutopilot
 
 MASS_KG = 1.5

@@ -14,7 +14,7 @@ from uam_bridge.mav import (custom_mode_of, mavlink, mode_from_set_mode, mode_na
 from uam_common.geometry import GRAVITY_MPS2, quat_to_rot, rot_z
 from uam_common.thrust import thrust_vector_to_attitude, ThrustLimits
 from uam_common.thrust_model import ThrustModel
-from uam_sim.bringup.graph import free_udp_port
+from uam_sim.bringup.processes import free_udp_port
 from uam_sim.world.autopilot import SimAutopilot
 
 MASS_KG = 1.5

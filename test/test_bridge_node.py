@@ -26,7 +26,7 @@ from uam_bridge.errors import BridgeConfigError
 from uam_common.geometry import quat_to_rot, rot_z
 from uam_common.ros.qos import LATCHED, RELIABLE
 from uam_common.thrust_model import ThrustModel
-from uam_sim.bringup.graph import free_udp_port
+from uam_sim.bringup.processes import free_udp_port
 from uam_sim.world.autopilot import SimAutopilot
 
 MASS_KG = 2.0

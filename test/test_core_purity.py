@@ -33,6 +33,7 @@ BLOCKED = (
 # Modules that are ROS glue although their name does not say so.
 SHELL_MODULES: Dict[str, str] = {
     'uam_sim.bringup.graph': 'uam-graph: starts and supervises the node processes',
+    'uam_sim.bringup.watcher': 'uam-graph: the rclpy node that watches and brings up the graph',
     'uam_sim.bringup.mission': 'MissionClient: an rclpy node with the verbs of a mission',
     'uam_sim.eval.demo': 'uam-demo: runs the whole graph and writes the figures',
     'uam_bag.ros_qos': 'maps stored rosbag2 QoS to rclpy QoS profiles',

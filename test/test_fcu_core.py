@@ -18,7 +18,7 @@ from uam_common.fcu.state import state_body
 from uam_common.thrust_model import ThrustModel
 from uam_mavros.session import MavrosConfig, MavrosSession
 from uam_px4.session import Px4Config, Px4Session
-from uam_sim.bringup.graph import free_udp_port
+from uam_sim.bringup.processes import free_udp_port
 
 KEYS = {'link_alive', 'autopilot', 'target_system', 'armed', 'mode', 'offboard', 'watchdog',
         'command', 'flying', 'offboard_intent', 'wants', 'rule', 'counters'}

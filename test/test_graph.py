@@ -26,7 +26,8 @@ from std_msgs.msg import String
 from uam_common.geometry import quat_to_rot
 from uam_common.ros.conversions import quaternion_to_array, vector3_to_array
 from uam_common.ros.qos import LATCHED, RELIABLE
-from uam_sim.bringup.graph import GraphProcess, pid_alive
+from uam_sim.bringup.client import GraphProcess, pid_alive
+from uam_sim.bringup.short_scenario import write_short_paper_sim
 from uam_sim.world.scenario import load_scenario
 import yaml
 
@@ -34,20 +35,9 @@ WALL_LIMIT_S = 75.0
 
 
 @pytest.fixture
-def short_scenario(tmp_path, repo_root) -> pathlib.Path:
+def short_scenario(tmp_path) -> pathlib.Path:
     """paper_sim with a 5 cm stand-off, the start 4 cm from it and a 4 s slide."""
-    data = yaml.safe_load((repo_root / 'config/scenarios/paper_sim.yaml').read_text())
-    scn = load_scenario('paper_sim')
-    q_stand = np.array([-0.1, 0.0, 0.35 + 0.05])
-    p_stand = scn.p_star_w(q_stand)
-    data['name'] = 'paper_sim_short'
-    data['mission']['standoff_m'] = 0.05
-    data['start']['p0_w'] = [float(x) for x in p_stand + np.array([0.03, -0.02, 0.03])]
-    data['mission']['trajectory']['duration_s'] = 4.0
-    data['duration_s'] = 30.0
-    path = tmp_path / 'paper_sim_short.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_short_paper_sim(tmp_path)
 
 
 class _Listener:

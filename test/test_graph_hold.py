@@ -22,28 +22,17 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 
 from uam_common.ros.qos import LATCHED, RELIABLE
-from uam_sim.bringup.graph import GraphProcess, pid_alive
-from uam_sim.world.scenario import load_scenario
-import yaml
+from uam_sim.bringup.client import GraphProcess, pid_alive
+from uam_sim.bringup.short_scenario import write_short_paper_sim
 
 WAIT_S = 15.0
 MAX_MOVE_M = 0.3
 
 
 @pytest.fixture
-def short_scenario(tmp_path, repo_root) -> pathlib.Path:
+def short_scenario(tmp_path) -> pathlib.Path:
     """paper_sim with a 5 cm stand-off, the start 4 cm from it and a 4 s slide."""
-    data = yaml.safe_load((repo_root / 'config/scenarios/paper_sim.yaml').read_text())
-    scn = load_scenario('paper_sim')
-    p_stand = scn.p_star_w(np.array([-0.1, 0.0, 0.35 + 0.05]))
-    data['name'] = 'paper_sim_short'
-    data['mission']['standoff_m'] = 0.05
-    data['start']['p0_w'] = [float(x) for x in p_stand + np.array([0.03, -0.02, 0.03])]
-    data['mission']['trajectory']['duration_s'] = 4.0
-    data['duration_s'] = 30.0
-    path = tmp_path / 'paper_sim_short.yaml'
-    path.write_text(yaml.safe_dump(data))
-    return path
+    return write_short_paper_sim(tmp_path)
 
 
 class _Listener:

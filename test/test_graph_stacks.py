@@ -17,7 +17,7 @@ from test_graph import _Listener, _window, short_scenario  # noqa: F401 (a fixtu
 from uam_common.geometry import quat_to_rot
 from uam_common.ros.conversions import quaternion_to_array, vector3_to_array
 from uam_common.ros.qos import LATCHED
-from uam_sim.bringup.graph import GraphProcess, pid_alive
+from uam_sim.bringup.client import GraphProcess, pid_alive
 from uam_sim.world.scenario import load_scenario
 
 WALL_LIMIT_S = 75.0

@@ -17,7 +17,8 @@ import pytest
 import rclpy
 from rclpy.signals import SignalHandlerOptions
 
-from uam_sim.bringup.graph import GraphProcess, pid_alive, vehicle_namespaces
+from uam_sim.bringup.client import GraphProcess, pid_alive
+from uam_sim.bringup.processes import vehicle_namespaces
 from uam_sim.world.scenario import load_scenario
 import yaml
 

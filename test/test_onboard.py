@@ -26,7 +26,8 @@ from rclpy.signals import SignalHandlerOptions
 
 from uam_common.ros.components import ComponentError, load_component
 from uam_common.ros.onboard import ONBOARD_COMPONENTS
-from uam_sim.bringup.graph import GraphProcess, pick_free_domain, pid_alive
+from uam_sim.bringup.client import GraphProcess, pid_alive
+from uam_sim.bringup.processes import pick_free_domain
 from uam_sim.world.scenario import load_scenario
 
 EXECUTABLES = {'tag_detector': 'tag_detector', 'image_moments': 'image_moments',
@@ -255,7 +256,7 @@ def test_composed_graph_flies_paper_sim_beside_a_busy_loop_on_its_core(tmp_path)
 
 def test_a_fault_on_a_vehicle_node_hits_the_composed_process(tmp_path):
     """With --composed, stop/kill of any vehicle node signal the one onboard process."""
-    from uam_sim.bringup.graph import Supervisor
+    from uam_sim.bringup.processes import Supervisor
 
     sup = Supervisor(dict(os.environ), tmp_path, vehicle=('onboard',),
                      cpus={'vehicle': (0,)})
@@ -276,7 +277,7 @@ def test_a_fault_on_a_vehicle_node_hits_the_composed_process(tmp_path):
     (['sim=x'], 'numbers'), ([f'sim={os.cpu_count()}'], 'CPUs are'),
 ])
 def test_cpu_groups_are_validated(items, match):
-    from uam_sim.bringup.graph import parse_cpus
+    from uam_sim.bringup.processes import parse_cpus
 
     with pytest.raises(ValueError, match=match):
         parse_cpus(items, ('sim', 'tag_detector'))

@@ -24,8 +24,9 @@ from uam_common.diagnostics import (HealthConfigError, NodeHealth, OK, READINESS
                                     ReadinessSpec, WARN)
 from uam_common.nodes import NODE_REGISTRY
 from uam_perception.image_moments_node import ImageMomentsNode
-from uam_sim.bringup.graph import free_udp_port, GraphProcess
+from uam_sim.bringup.client import GraphProcess
 from uam_sim.bringup.mission import MissionClient, MissionError
+from uam_sim.bringup.processes import free_udp_port
 
 APPROACH_Q = (-0.1, 0.0, 0.5)
 

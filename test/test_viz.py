@@ -34,12 +34,12 @@ from uam_common.ros.viz import tf_message
 from uam_common.scene import (FORCE_ARROW_M_PER_N, mounting_transforms, SIM_NAMESPACES,
                               tag_seen_transform, Transform, transform, vehicle_markers,
                               VEHICLE_NAMESPACES, virtual_camera_transform)
-from uam_sim.bringup.graph import GraphProcess
+from uam_sim.bringup.client import GraphProcess
+from uam_sim.bringup.short_scenario import write_short_paper_sim
 from uam_sim.eval.eval_cli import main as eval_main
 from uam_sim.eval.report import ABOVE, LOST, stretches
 from uam_sim.world.scenario import load_scenario
 from uam_sim.world.scene import PathRecorder, reference_path_w, world_markers, world_transforms
-import yaml
 
 LAYOUT = pathlib.Path(__file__).resolve().parents[1] / 'config/foxglove/uam_inspection.json'
 
@@ -215,16 +215,7 @@ def layout_topics() -> set:
 def flight(tmp_path_factory, repo_root):
     """Fly the short paper_sim of test_graph.py through the bridge, recording every topic."""
     tmp = tmp_path_factory.mktemp('viz_flight')
-    data = yaml.safe_load((repo_root / 'config/scenarios/paper_sim.yaml').read_text())
-    scn = load_scenario('paper_sim')
-    p_stand = scn.p_star_w(np.array([-0.1, 0.0, 0.35 + 0.05]))
-    data['name'] = 'paper_sim_short'
-    data['mission']['standoff_m'] = 0.05
-    data['start']['p0_w'] = [float(x) for x in p_stand + np.array([0.03, -0.02, 0.03])]
-    data['mission']['trajectory']['duration_s'] = 4.0
-    data['duration_s'] = 30.0
-    scenario = tmp / 'paper_sim_short.yaml'
-    scenario.write_text(yaml.safe_dump(data))
+    scenario = write_short_paper_sim(tmp)
     bag = tmp / 'bag'
     graph = GraphProcess(['--scenario', str(scenario), '--isolated', '--duration', '30',
                           '--bag', str(bag), '--log-dir', str(tmp / 'logs')])

@@ -1,7 +1,7 @@
 """Fault injection for ``uam-graph``: fault specs, the MAVLink relay, the fault report (pure).
 
-No rclpy here: ``uam_sim.bringup.graph`` acts on the processes and feeds the supervisor's
-samples in.
+No rclpy here: ``uam_sim.bringup.fault_runner`` acts on the processes and
+``uam_sim.bringup.watcher`` feeds the supervisor's samples in.
 
 A fault is ``KIND:NODE:AT:FOR`` (:func:`parse_fault`):
 

@@ -39,6 +39,7 @@ import time
 from typing import Dict, List, Optional, Sequence, Tuple
 
 from .netns import GROUND, GroundLink, VEHICLE
+from .processes import pick_free_domain
 
 CASES = ('reference', 'limited', 'cut')
 # What the ground does not subscribe to over the radio (docs/deploy.md): the raw images (a
@@ -301,8 +302,6 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
     """
     if case not in CASES:
         raise ValueError(f'case {case!r}: expected one of {", ".join(CASES)}')
-    from .graph import pick_free_domain
-
     t_wall = time.monotonic()
     out_dir.mkdir(parents=True, exist_ok=True)
     res = TrialResult(case=case, rate=rate if case == 'limited' else None)
