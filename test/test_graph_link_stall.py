@@ -10,8 +10,8 @@ force <= 2 h*, no flyaway, a clean end, no process left).
 import pytest
 
 from test_graph import short_scenario  # noqa: F401 (a fixture)
+from uam_sim.bringup.client import GraphProcess, pid_alive
 from uam_sim.bringup.faults import judge
-from uam_sim.bringup.graph import GraphProcess, pid_alive
 from uam_sim.world.scenario import load_scenario
 
 WALL_LIMIT_S = 90.0
