@@ -47,6 +47,8 @@ from uam_common.settings import check_params_file, param_table
 from uam_common.vehicle import VEHICLE_KEYS
 import yaml
 
+from .callback_cpu import from_env as callback_cpu_from_env
+
 EXECUTOR_ENV = 'UAM_EXECUTOR'
 EXECUTORS = ('events', 'single')
 SPIN_TIMEOUT_S = 0.1      # the longest a signal waits for the spin loop to notice it
@@ -244,7 +246,9 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
     after the ones already built are destroyed), then
     spun together until SIGINT/SIGTERM or an external shutdown. Then, in reverse order,
     each node's ``on_close`` and ``destroy_node``. With ``UAM_RT_PRIORITY`` set, the
-    process asks for SCHED_FIFO once the nodes are built (:func:`apply_rt_priority`).
+    process asks for SCHED_FIFO once the nodes are built (:func:`apply_rt_priority`); with
+    ``UAM_CALLBACK_CPU_DIR`` set, each callback's CPU time is counted
+    (``uam_common.ros.callback_cpu``).
 
     Args:
         factories: ``(label, factory)`` pairs; ``label`` names the node in messages and
@@ -289,8 +293,11 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
                 logger.warning(problem)
             else:
                 logger.info(f'SCHED_FIFO priority {priority} for every thread of the process')
+        accounting = callback_cpu_from_env(name)
         try:
             for _, node in nodes:
+                if accounting is not None:
+                    accounting.wrap(node)
                 executor.add_node(node)
             while not stop and rclpy.ok(context=nodes[0][1].context):
                 executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
@@ -303,6 +310,8 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
             executor.shutdown(timeout_sec=1.0)
             for _, node in reversed(nodes):
                 node.destroy_node()
+            if accounting is not None:
+                accounting.write()
     finally:
         rclpy.try_shutdown()
         for sig, handler in previous.items():

@@ -169,6 +169,14 @@ class CpuQuota:
         return CpuUsage(cpu_s=cpu_s, nr_throttled=stat.get('nr_throttled', 0),
                         throttled_s=throttled_s)
 
+    def summary(self) -> Dict[str, object]:
+        """Return the budget and the group's use so far, JSON-ready (for a run's report)."""
+        used = self.usage()
+        return {'fraction': self.fraction, 'quota_us': self.quota_us, 'period_us': PERIOD_US,
+                'cgroup': f'v{self.version} {self.dirs[0] if self.dirs else ""}',
+                'cpu_s': round(used.cpu_s, 3), 'nr_throttled': used.nr_throttled,
+                'throttled_s': round(used.throttled_s, 3)}
+
     def describe(self) -> str:
         """Return a line for logs: the budget and the file that enforces it."""
         knob = 'cpu.max' if self.version == 2 else 'cpu.cfs_quota_us'

@@ -6,7 +6,7 @@
               [--camera-rate-hz HZ] [--camera-delay-frames N] [--set NODE.PARAM=VALUE ...]
               [--log-dir DIR] [--params-dir DIR] [--no-start] [--wait-before-start S]
               [--fault KIND:NODE:AT:FOR ...] [--respawn] [--busy N] [--report]
-              [--composed] [--cpus GROUP=CPUS ...] [--rt-priority N]
+              [--composed] [--cpus GROUP=CPUS ...] [--rt-priority N] [--cpu-quota F]
               [--namespace NS] [--vehicles N]
 
 Flow:
@@ -84,6 +84,11 @@ Placement (issue 12):
   (``UAM_RT_PRIORITY``, applied by ``uam_common.ros.node.run_nodes`` to every thread);
   printed after bring-up as ``rt-priority <name> <policy>`` with the policy each got (a
   refusal is explained in that process's log; it then runs with the normal scheduler).
+- ``--cpu-quota F``: the vehicle-side processes share F of one core, a cgroup CPU quota
+  (``uam_sim.bringup.cpu_quota.CpuQuota``), each moved in right after its start and
+  printed as ``cpu-quota <name> <budget>``; the summary's ``cpu_quota`` holds the budget,
+  the CPU seconds used and the throttled periods. Where the machine gives no writable
+  cgroup the run is refused (exit 2) with what was tried. A respawned process runs uncapped.
 - The report (with ``--fault``, ``--busy`` or ``--report``; the supervisor then listens to
   ``ground_truth/odom`` and ``contact_wrench``): per fault the ground-truth position at its
   start, the largest distance from it over the next 10 s and the peak force in that window;
@@ -97,7 +102,7 @@ Placement (issue 12):
 - Last line of every run: ``summary {json}`` (modes, final mode, faults with their report,
   respawns, deaths, pids, peak forces, autopilot modes, hand-over, hold drift when known,
   ``composed``, ``cpus``, ``rt_priority``: the requested priority and the policy of each
-  vehicle-side process), and ``vehicles``: one row per vehicle (``namespace``,
+  vehicle-side process, ``cpu_quota``), and ``vehicles``: one row per vehicle (``namespace``,
   ``mavlink_port``, ``bag`` and the per-vehicle keys: modes, final mode, fcu mode, peak
   forces...). With N > 1 the per-vehicle keys are only in the rows and ``final_mode`` is
   theirs when they agree (else ``mixed``).
@@ -106,7 +111,7 @@ Exit codes: 0 on a clean run; 1 when a node died or the start-up failed (service
 arming refused, ...); 2 for bad arguments or a bad scenario. Lines printed on stdout are
 meant to be read by people and by the graph test: ``ROS_DOMAIN_ID=<n>``,
 ``started <node> pid <pid>``, ``respawn <node> pid <pid>``, ``busy <i> pid <pid>``,
-``cpus <name> <list>``, ``rt-priority <name> <policy>``,
+``cpus <name> <list>``, ``rt-priority <name> <policy>``, ``cpu-quota <name> <budget>``,
 ``ready <t>: every node``, ``mode <t> <MODE>: <reason>``, ``fault <t> <kind> <node> ...``,
 ``bag: <DIR>``,
 ``exit <node> <code>``, ``summary {json}``.
@@ -136,6 +141,7 @@ from uam_control.baselines import NODE_METHODS
 import yaml
 
 
+from .cpu_quota import CpuQuota, CpuQuotaError
 from .faults import CAMERA_FAULT_HZ, FaultError, FaultReport, FaultSpec, parse_fault, UdpRelay
 
 EXECUTABLES = {e.name: e.executable for e in graph_entries()}
@@ -609,6 +615,11 @@ def _build_parser() -> argparse.ArgumentParser:
                     help='SCHED_FIFO priority 1-99 for the vehicle-side processes (refused '
                     'without CAP_SYS_NICE / an rtprio limit: they then say so in their log '
                     'and run with the normal scheduler); 0 = off (default)')
+    ap.add_argument('--cpu-quota', type=float, default=0.0, metavar='F',
+                    help='cap the vehicle-side processes at F of one core (a cgroup: v2 '
+                    'cpu.max or v1 cpu.cfs_quota_us; 0.25 = a quarter of a core, the '
+                    "companion computer's budget); refused with the reason where neither is "
+                    'writable; 0 = off (default)')
     ap.add_argument('--namespace', default='', metavar='NS',
                     help='run every node (and the recorder, the supervisor) under /NS; with '
                     '--vehicles N > 1 the prefix of the namespaces of the vehicles (default uav)')
@@ -1051,6 +1062,11 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
     except ValueError as err:
         _say(f'uam-graph: {err}')
         return EXIT_USAGE
+    try:
+        quota = CpuQuota(args.cpu_quota) if args.cpu_quota else None
+    except CpuQuotaError as err:
+        _say(f'uam-graph: --cpu-quota {args.cpu_quota:g}: {err}')
+        return EXIT_USAGE
     duration = scn.duration_s if args.duration is None else args.duration
     if args.isolated:
         domain = pick_free_domain()
@@ -1148,8 +1164,11 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
                 else:
                     argv = [str(bin_dir / node_entry(name).executable), '--ros-args',
                             *params_file_args(paths, name), *namespace_args(ns)]
-                sup.start(named(ns, name), argv,
-                          vehicle_env if named(ns, name) in sup.vehicle else env)
+                child = sup.start(named(ns, name), argv,
+                                  vehicle_env if named(ns, name) in sup.vehicle else env)
+                if quota is not None and named(ns, name) in sup.vehicle:
+                    quota.add(child.pid)
+                    _say(f'cpu-quota {named(ns, name)} {quota.describe()}')
         for ns in namespaces:
             watches.append(_Watch(domain, FaultReport() if record else None,
                                   scn.plant.surface.normal_w,
@@ -1192,6 +1211,9 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         for w in watches:
             w.close()
         sup.stop()
+        quota_used = quota.summary() if quota is not None else None
+        if quota is not None:
+            quota.close()
         if relay is not None:
             relay.close()
         if own_dir:
@@ -1214,6 +1236,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
         rows.append(dict({k: one[k] for k in VEHICLE_KEYS}, namespace=ns,
                          mavlink_port=ports[i], bag=os.path.abspath(bags[i]) if bags else None))
     out['vehicles'] = rows
+    out['cpu_quota'] = quota_used
     if multi:       # one row per vehicle; the run's final_mode is theirs when they agree
         for key in VEHICLE_KEYS:
             out.pop(key)
