@@ -164,6 +164,34 @@ def test_detector_takes_the_newest_frame_and_skips_stale_ones(detector):
     assert detector.node.drops == {'stale_frame': 1}
 
 
+def test_detector_counts_the_frames_it_left_out_on_diagnostics(detector):
+    """Issue 20: degrade on purpose, and say so: ``frames skipped`` on /diagnostics."""
+    detector.collect('/diagnostics', DiagnosticArray)
+    img, _ = tag_image()
+    pub, info = detector.pubs['camera/image_raw'], detector.pubs['camera/camera_info']
+    now = detector.now_s()
+    stale = now - 2.0
+    info.publish(camera_info(t_s=stale))
+    pub.publish(image_msg(img, stale))          # older than max_input_age_s: skipped
+    assert detector.spin_until(lambda: detector.node.drops.get('stale_frame') == 1)
+    stamps = [now - 0.1 + 0.01 * k for k in range(3)]
+    for t in stamps:                            # three frames while the node is busy
+        info.publish(camera_info(t_s=t))
+        pub.publish(image_msg(img, t))
+    time.sleep(0.3)
+    assert detector.spin_until(lambda: detector.got['tag/corners'])
+    assert detector.spin_until(lambda: detector.node.skips.skipped == 3)
+    assert detector.node.skips.processed == 1   # only the newest went through the detector
+
+    def reported():
+        return [key_values(st) for st in statuses(detector.got['/diagnostics'],
+                                                  'tag_detector')]
+    assert detector.spin_until(lambda: any(v.get('frames skipped') == '3'
+                                           for v in reported()), 3.5)
+    assert [v['frames processed'] for v in reported() if v.get('frames skipped') == '3'][-1] \
+        == '1'
+
+
 def statuses(msgs, name):
     """Return the DiagnosticStatus entries named ``name`` in DiagnosticArray messages."""
     return [st for m in msgs for st in m.status if st.name == name]

@@ -29,6 +29,11 @@ Topics (relative names):
         ``left_image``, ``lost``, ``not_found``, ``bad_frame``) and ``tag lost reason``
         (the last frame's, ``-`` when it had the tag). A refused detection (an edge hidden
         or off the image) is not published: the controller sees a lost tag as before.
+        ``frames skipped``: frames the camera sent (one ``camera_info`` each) that were
+        never processed because a newer one was (replaced in the keep-last-1 queue while
+        the node was busy, stale, or refused; ``uam_perception.frame_skips``), and
+        ``frames processed``. When the CPU is short the node works on the newest frame and
+        this counter says how many it left out (0 without ``camera_info``).
 
 Parameters: ``PARAMETERS``, generated from the settings dataclasses ``DetectorConfig``,
 ``TagDetectorNodeSettings`` and ``StampSettings`` (units and ranges in each description; it
@@ -69,6 +74,7 @@ from uam_common.ros.viz import corners_image_marker
 from uam_common.settings import from_params, setting
 from uam_common.stamps import StampGate, StampSettings
 from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
+from uam_perception.frame_skips import FrameSkips
 from uam_perception.image_codec import (decode_gray, encode_mono8, ImageSizeError,
                                         UnsupportedEncodingError)
 from visualization_msgs.msg import ImageMarker
@@ -110,6 +116,7 @@ class TagDetectorNode(Node):
         self._gate = StampGate(self._drops, p['max_future_s'])
         self._max_age_s = p['max_input_age_s']
         self.tag_lost = self.detector.lost_reasons
+        self.skips = FrameSkips()
         self.diagnostics = NodeDiagnostics(self, self.drops, 'camera/image_raw',
                                            readiness=READINESS['tag_detector'],
                                            extra=self._lost_values)
@@ -128,10 +135,13 @@ class TagDetectorNode(Node):
     def _lost_values(self) -> List[Tuple[str, str]]:
         """Return the lost-tag keys of ``/diagnostics``: counts per reason, the last one."""
         values = [(f'tag lost {reason}', str(int(n))) for reason, n in self.tag_lost.items()]
-        return values + [('tag lost reason', self.detector.last_reason or '-')]
+        return values + [('tag lost reason', self.detector.last_reason or '-'),
+                         ('frames skipped', str(self.skips.skipped)),
+                         ('frames processed', str(self.skips.processed))]
 
     def _on_info(self, msg: CameraInfo) -> None:
         self.diagnostics.input('camera/camera_info')
+        self.skips.offered(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         problem = camera_info_problem(msg)
         if problem is not None:
             self._drops.drop('bad_camera_info', problem)
@@ -162,6 +172,7 @@ class TagDetectorNode(Node):
             self._drops.drop('camera_info_size_mismatch',
                              f'image {msg.width}x{msg.height} but camera_info '
                              f'{self._info_size[0]}x{self._info_size[1]} (image still used)')
+        self.skips.took(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         corners = self.detector.detect(gray)
         reason = self.detector.last_reason
         if reason is not None and reason != 'not_found':
