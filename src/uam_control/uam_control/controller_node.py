@@ -26,7 +26,8 @@ Topics (relative names):
     publishes ``controller/markers`` (visualization_msgs/MarkerArray, LATCHED, 10 Hz,
         ``uam_common.scene.vehicle_markers``): namespaces ``tool_tip`` (sphere, frame
         ``tool_tip``), ``contact_force`` (arrow from the tool tip, frame ``force_sensor``,
-        the newest contact_wrench force at 0.02 m/N, stamped as it), ``mode`` (text).
+        the newest contact_wrench force at 0.02 m/N, stamped as it), ``mode`` (text);
+        only while someone subscribes (a viewer's topic: no CPU on the vehicle without one).
     publishes ``controller/force`` and ``controller/force_reference``
         (geometry_msgs/Vector3Stamped, V, N, 10 Hz, for plots): the contact force the tool
         applies, h = -R_v^T f_e_w, and h*.
@@ -251,7 +252,8 @@ class ControllerNode(Node):
         """Publish the markers and the force against h* (10 Hz; for viewers and plots)."""
         stamp, force_s = self._wrench_s if self._wrench_s else (None, None)
         mode = self.mode_text.split(':', 1)[0]
-        self._pub_markers.publish(marker_array(vehicle_markers(force_s, mode), stamp))
+        if self._pub_markers.get_subscription_count() > 0:     # viewers only (issue 20)
+            self._pub_markers.publish(marker_array(vehicle_markers(force_s, mode), stamp))
         cfg = self.controller.config
         now = self.get_clock().now().to_msg()
         h = -(np.asarray(cfg.r_v).T @ self.inputs.f_e_w())

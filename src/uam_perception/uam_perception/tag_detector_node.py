@@ -16,7 +16,8 @@ Topics (relative names):
         bottom-left of the marker bitmap); header = the image header (stamp and frame_id).
         Nothing is published for a frame without the tag.
     publishes ``tag/corners_marker`` (visualization_msgs/ImageMarker, RELIABLE): the same
-        corners as a polygon over the image (for image viewers; image header).
+        corners as a polygon over the image (for image viewers; image header), while
+        someone subscribes (building and sending it cost the vehicle CPU, issue 20).
     publishes ``tag/debug_image`` (sensor_msgs/Image mono8, SENSOR QoS) when
         ``publish_debug_image`` is true and someone subscribes: the frame with the corners.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
@@ -184,7 +185,8 @@ class TagDetectorNode(Node):
             self._pub.publish(out)
             self.diagnostics.output('tag/corners')
             self.published += 1
-            self._pub_marker.publish(corners_image_marker(corners, msg.header))
+            if self._pub_marker.get_subscription_count() > 0:   # for viewers: none, no cost
+                self._pub_marker.publish(corners_image_marker(corners, msg.header))
         if self._pub_debug is not None and self._pub_debug.get_subscription_count() > 0:
             self._pub_debug.publish(self._debug_image(msg, gray, corners))
 
