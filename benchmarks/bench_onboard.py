@@ -408,7 +408,10 @@ def run_graph(layout: str, hz: float, seconds: float, tmp: str, cpus: Tuple[int,
 
 # ------------------------------------------------------------------------ CPU by node
 def _snapshots(folder: str) -> Dict[int, Dict[str, object]]:
-    from uam_common.ros.callback_cpu import read_snapshots
+    try:
+        from uam_common.ros.callback_cpu import read_snapshots
+    except ImportError:        # a checkout before issue 20: no per-callback figures
+        return {}
     return {s['pid']: s for s in read_snapshots(folder)} if os.path.isdir(folder) else {}
 
 

@@ -5,7 +5,8 @@ import subprocess
 import time
 
 import pytest
-from uam_sim.bringup.cpu_quota import CpuQuota, CpuQuotaError, PERIOD_US, V1_CPU
+from uam_sim.bringup.cpu_quota import (CpuQuota, CpuQuotaError, PERIOD_US, RESERVE_SHARES_V1,
+                                       V1_CPU)
 
 
 def _fake_v1(tmp_path):
@@ -23,6 +24,7 @@ def test_v1_files_are_written_and_removed(tmp_path):
     assert quota.version == 1
     assert (cpu / 'g1' / 'cpu.cfs_quota_us').read_text() == '25000'
     assert (cpu / 'g1' / 'cpu.cfs_period_us').read_text() == str(PERIOD_US)
+    assert (cpu / 'g1' / 'cpu.shares').read_text() == str(RESERVE_SHARES_V1)   # reserved
     quota.add(4242)
     assert (cpu / 'g1' / 'cgroup.procs').read_text() == '4242'
     assert (acct / 'g1' / 'cgroup.procs').read_text() == '4242'
@@ -65,3 +67,9 @@ def test_the_kernel_caps_a_busy_loop():
             proc.kill()
             proc.wait()
     assert 0.0 < used <= 0.2 * elapsed * 1.15 + 0.03, (used, elapsed)
+
+
+def test_without_reserve_the_weight_is_left_alone(tmp_path):
+    cpu, acct = _fake_v1(tmp_path)
+    CpuQuota(0.25, name='g3', v2_root=None, v1_cpu=cpu, v1_cpuacct=acct, reserve=False)
+    assert not (cpu / 'g3' / 'cpu.shares').exists()

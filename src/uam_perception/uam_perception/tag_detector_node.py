@@ -151,8 +151,8 @@ class TagDetectorNode(Node):
 
     def _on_image(self, msg: Image) -> None:
         self.images += 1
-        self.diagnostics.input('camera/image_raw', msg.header.stamp)
         t_s, now_s = stamp_to_sec(msg.header.stamp), node_now_s(self)
+        self.diagnostics.input('camera/image_raw', msg.header.stamp, now_s)
         if not self._gate.accept('camera/image_raw', t_s, now_s):
             return
         if now_s - t_s > self._max_age_s:

@@ -58,11 +58,14 @@ class NodeDiagnostics:
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         self._timer = node.create_timer(period_s, self.publish)
 
-    def input(self, topic: str, stamp: Any = None) -> None:
-        """Count a message received on ``topic``; its header ``stamp`` gives the latency."""
+    def input(self, topic: str, stamp: Any = None, now_s: Optional[float] = None) -> None:
+        """Count a message received on ``topic``; its header ``stamp`` gives the latency.
+
+        ``now_s``: the node clock the caller has just read (saves reading it again).
+        """
         latency = now = None
         if self._track or (stamp is not None and topic == self._main):
-            now = node_now_s(self._node)
+            now = node_now_s(self._node) if now_s is None else now_s
         if stamp is not None and topic == self._main:
             latency = now - stamp_to_sec(stamp)
         self.health.input(topic, latency, now)

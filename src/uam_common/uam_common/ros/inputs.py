@@ -72,28 +72,30 @@ class InputCache:
 
     def on_imu(self, msg: Imu) -> None:
         """Buffer a finite attitude."""
+        now_s = node_now_s(self._node)         # one clock read per message (issue 20)
         if self._diag is not None:
-            self._diag.input('imu', msg.header.stamp)
+            self._diag.input('imu', msg.header.stamp, now_s)
         q = quaternion_to_array(msg.orientation)
         if not all_finite(q) or np.linalg.norm(q) < 1e-6:
             self._drops.drop('bad_imu', f'orientation {q.tolist()} is not a finite rotation')
             return
         t_s = stamp_to_sec(msg.header.stamp)
-        if self._gate.accept('imu', t_s, node_now_s(self._node)):
+        if self._gate.accept('imu', t_s, now_s):
             self.attitude.add(t_s, q)
             if self._on_attitude is not None:
                 self._on_attitude()
 
     def on_wrench(self, msg: WrenchStamped) -> None:
         """Keep the newest finite contact force, converted to W."""
+        now_s = node_now_s(self._node)
         if self._diag is not None:
-            self._diag.input('contact_wrench', msg.header.stamp)
+            self._diag.input('contact_wrench', msg.header.stamp, now_s)
         f = vector3_to_array(msg.wrench.force)
         if not all_finite(f, vector3_to_array(msg.wrench.torque)):
             self._drops.drop('bad_wrench', f'contact_wrench force {f.tolist()} is not finite')
             return
         t_s = stamp_to_sec(msg.header.stamp)
-        if not self._gate.accept('contact_wrench', t_s, node_now_s(self._node)):
+        if not self._gate.accept('contact_wrench', t_s, now_s):
             return
         q = self.attitude.at(t_s)
         if q is None and self.attitude.latest is not None:
@@ -106,14 +108,15 @@ class InputCache:
     def _vector(self, msg: Vector3Stamped, topic: str, reason: str
                 ) -> Optional[Tuple[float, NDArray]]:
         """Return ``(t_s, vector)`` of a finite, in-order Vector3Stamped, else count it."""
+        now_s = node_now_s(self._node)
         if self._diag is not None:
-            self._diag.input(topic, msg.header.stamp)
+            self._diag.input(topic, msg.header.stamp, now_s)
         v = vector3_to_array(msg.vector)
         if not all_finite(v):
             self._drops.drop(reason, f'{topic} {v.tolist()} is not finite')
             return None
         t_s = stamp_to_sec(msg.header.stamp)
-        return (t_s, v) if self._gate.accept(topic, t_s, node_now_s(self._node)) else None
+        return (t_s, v) if self._gate.accept(topic, t_s, now_s) else None
 
     def on_force(self, msg: Vector3Stamped) -> None:
         """Keep the newest finite thrust command."""

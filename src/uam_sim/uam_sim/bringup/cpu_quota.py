@@ -14,6 +14,10 @@ Either hierarchy serves, whichever the machine has writable:
 - cgroup v1: ``<cpu>/<name>/cpu.cfs_quota_us`` and ``cpu.cfs_period_us``, usage from the
   ``cpuacct`` hierarchy's ``<cpuacct>/<name>/cpuacct.usage`` (ns) and throttling from
   ``cpu.stat``.
+By default (``reserve``) the group also gets a high CFS weight (v1 ``cpu.shares``, v2
+``cpu.weight``): the quota is then the vehicle's own budget, not an upper bound that other
+jobs on a shared machine may eat into (a loaded bench machine otherwise gives one process
+one share of a contended core, far below the quota).
 Where neither is writable (no root, a container without them) the constructor raises
 :class:`CpuQuotaError` saying what was tried. The group is removed on :meth:`close` once its
 processes have ended.
@@ -25,6 +29,11 @@ import pathlib
 from typing import Dict, List, Optional
 
 PERIOD_US = 100_000
+# The group's CFS weight with ``reserve`` (v1 ``cpu.shares``, default 1024; v2
+# ``cpu.weight``, default 100, at most 10000): high, so that the budget is the vehicle's
+# even on a machine that other jobs load (a companion computer's quarter core is its own).
+RESERVE_SHARES_V1 = 65536
+RESERVE_WEIGHT_V2 = 10000
 V2_ROOT = pathlib.Path('/sys/fs/cgroup')
 V2_UNIFIED = pathlib.Path('/sys/fs/cgroup/unified')
 V1_CPU = pathlib.Path('/sys/fs/cgroup/cpu')
@@ -72,11 +81,16 @@ class CpuQuota:
         fraction: the budget in cores, (0, number of CPUs]; 0.25 = a quarter of one core.
         name: the group's name (unique per run: ``uam_<pid>`` by default).
         v2_root, v1_cpu, v1_cpuacct: the hierarchies (tests point them at a folder).
+        reserve: also give the group a high CFS weight (``RESERVE_SHARES_V1`` /
+            ``RESERVE_WEIGHT_V2``): the quota caps it, and the weight makes sure it gets
+            its budget when other processes compete for the core; False keeps the
+            default weight (the budget is then an upper bound only).
     """
 
     def __init__(self, fraction: float, name: Optional[str] = None,
                  v2_root: Optional[pathlib.Path] = None,
-                 v1_cpu: pathlib.Path = V1_CPU, v1_cpuacct: pathlib.Path = V1_CPUACCT) -> None:
+                 v1_cpu: pathlib.Path = V1_CPU, v1_cpuacct: pathlib.Path = V1_CPUACCT,
+                 reserve: bool = True) -> None:
         ncpu = os.cpu_count() or 1
         if not (fraction > 0.0 and fraction <= ncpu):
             raise CpuQuotaError(f'cpu quota {fraction!r}: expected a fraction of one core in '
@@ -84,6 +98,7 @@ class CpuQuota:
         self.fraction = float(fraction)
         self.quota_us = max(1000, int(round(self.fraction * PERIOD_US)))
         self.name = name or f'uam_{os.getpid()}'
+        self.reserve = bool(reserve)
         self.dirs: List[pathlib.Path] = []
         tried = []
         root = v2_root if v2_root is not None else _v2_root()
@@ -113,6 +128,8 @@ class CpuQuota:
         group.mkdir(exist_ok=True)
         self.dirs = [group]
         (group / 'cpu.max').write_text(f'{self.quota_us} {PERIOD_US}')
+        if self.reserve:
+            (group / 'cpu.weight').write_text(str(RESERVE_WEIGHT_V2))
         self.version = 2
         self._procs = [group / 'cgroup.procs']
         self._stat = group / 'cpu.stat'
@@ -124,6 +141,8 @@ class CpuQuota:
         self.dirs = [group]
         (group / 'cpu.cfs_period_us').write_text(str(PERIOD_US))
         (group / 'cpu.cfs_quota_us').write_text(str(self.quota_us))
+        if self.reserve:
+            (group / 'cpu.shares').write_text(str(RESERVE_SHARES_V1))
         self._procs = [group / 'cgroup.procs']
         self._usage = None
         if (cpuacct / 'cgroup.procs').exists() and cpuacct.resolve() != cpu.resolve():
