@@ -418,6 +418,8 @@ def _snapshots(folder: str) -> Dict[int, Dict[str, object]]:
 def _callback_diff(before: Dict[int, Dict[str, object]], after: Dict[int, Dict[str, object]]
                    ) -> List[Dict[str, object]]:
     """Return the per-callback CPU of each vehicle process between two snapshot sets."""
+    if not after:
+        return []
     from uam_common.ros.callback_cpu import diff
     return [diff(before[pid], snap) for pid, snap in after.items()
             if pid in before and snap['process'] not in ('sim', 'bag')
