@@ -35,7 +35,8 @@ Topics (relative names; QoS per topic in ``uam_common.ros.qos``):
         ``sensor_rotation_zyx_rad``); and ``/tf`` at each ``image_moments`` message (its
         stamp): ``camera_optical -> virtual_camera`` (R_v in W at the image's attitude) and
         ``virtual_camera -> tag_seen`` (the tag centroid q, axes of V) while the tag is
-        tracked (``uam_common.scene``).
+        tracked (``uam_common.scene``), while someone subscribes to ``/tf`` (a viewer, the
+        bag recorder: nobody on the vehicle needs it, issue 20).
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
         ``image_moments`` (``uam_common.ros.diagnostics.NodeDiagnostics``): input rates,
         moments rate, drop counters, corners latency (p50, max); ``ready``
@@ -289,8 +290,9 @@ class ImageMomentsNode(Node):
             out.header.frame_id = 'virtual_camera'
             out.vector = array_to_vector3(vec)
             pub.publish(out)
-        self._pub_tf.publish(tf_message(
-            (virtual_camera_transform(r_vc), tag_seen_transform(q)), stamp))
+        if self._pub_tf.get_subscription_count() > 0:
+            self._pub_tf.publish(tf_message(
+                (virtual_camera_transform(r_vc), tag_seen_transform(q)), stamp))
         self.diagnostics.output('image_moments')
         self.published += 1
 
