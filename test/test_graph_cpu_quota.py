@@ -10,7 +10,7 @@ from uam_sim.bringup.graph import GraphProcess
 
 def test_a_quota_the_machine_cannot_give_is_refused_before_starting_anything():
     graph = GraphProcess(['--isolated', '--composed', '--cpu-quota', '99'])
-    assert graph.wait(30.0) == 2, graph.lines
+    assert graph.wait(30.0) == 1, graph.lines
     assert any('--cpu-quota 99' in ln and 'fraction of one core' in ln
                for ln in graph.lines), graph.lines
     assert not graph.pids()

@@ -88,7 +88,8 @@ Placement (issue 12):
   (``uam_sim.bringup.cpu_quota.CpuQuota``), each moved in right after its start and
   printed as ``cpu-quota <name> <budget>``; the summary's ``cpu_quota`` holds the budget,
   the CPU seconds used and the throttled periods. Where the machine gives no writable
-  cgroup the run is refused (exit 2) with what was tried. A respawned process runs uncapped.
+  cgroup the run is refused (exit 1) with what was tried, before any process starts. A
+  respawned process runs uncapped.
 - The report (with ``--fault``, ``--busy`` or ``--report``; the supervisor then listens to
   ``ground_truth/odom`` and ``contact_wrench``): per fault the ground-truth position at its
   start, the largest distance from it over the next 10 s and the peak force in that window;
@@ -1062,11 +1063,6 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
     except ValueError as err:
         _say(f'uam-graph: {err}')
         return EXIT_USAGE
-    try:
-        quota = CpuQuota(args.cpu_quota) if args.cpu_quota else None
-    except CpuQuotaError as err:
-        _say(f'uam-graph: --cpu-quota {args.cpu_quota:g}: {err}')
-        return EXIT_USAGE
     duration = scn.duration_s if args.duration is None else args.duration
     if args.isolated:
         domain = pick_free_domain()
@@ -1122,6 +1118,7 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
     fcu_finals: List[Dict[str, object]] = []
     code = EXIT_OK
     record = bool(specs or args.busy or args.report)
+    quota: Optional[CpuQuota] = None
 
     def alive() -> bool:
         died = sup.check()
@@ -1139,6 +1136,11 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
                                         and now - watch.mode_since >= SETTLED_S)
 
     try:
+        if args.cpu_quota:
+            try:
+                quota = CpuQuota(args.cpu_quota)
+            except CpuQuotaError as err:
+                raise GraphError(f'--cpu-quota {args.cpu_quota:g}: {err}') from None
         if bridge_port is not None:
             try:
                 relay = UdpRelay(sim_port, bridge_port)
