@@ -72,6 +72,7 @@ the busy loop; MISSED marks a composed figure over its target. Always exits 0
 
 import argparse
 import os
+import shlex
 import subprocess
 import sys
 import tempfile
@@ -99,6 +100,7 @@ PYSPY_CMD = ('record', '--nonblocking', '-r', '{rate}', '-d', '{s}', '-f', 'raw'
 PROFILE_ROWS = 14
 CALLBACK_ROWS = 8
 TARGET_COMMANDED = 0.95
+GRAPH_ARGS: List[str] = []      # --graph-args, for every graph run
 
 
 # --------------------------------------------------------------------------- transport
@@ -346,7 +348,7 @@ def run_graph(layout: str, hz: float, seconds: float, tmp: str, cpus: Tuple[int,
         args += ['--bag', bag]
     else:
         args += ['--duration', f'{seconds + 5.0 + profile_s:g}']
-    graph = GraphProcess(args, env=dict(os.environ, UAM_CALLBACK_CPU_DIR=cb_dir))
+    graph = GraphProcess(args + GRAPH_ARGS, env=dict(os.environ, UAM_CALLBACK_CPU_DIR=cb_dir))
     prof = None
     listener = None
     res: Dict[str, object] = {}
@@ -607,6 +609,9 @@ def main(argv=None) -> int:
                     help='also fly paper_sim to DONE composed with the vehicle side capped at F '
                     'of one core (uam-graph --cpu-quota), camera at HZ (default 50); '
                     'repeatable')
+    ap.add_argument('--graph-args', default='', metavar='ARGS',
+                    help='more uam-graph arguments for every graph run, shell-quoted (e.g. '
+                    '"--set mavlink_bridge.spin_rate_hz=100")')
     ap.add_argument('--profile', type=float, default=0.0, metavar='S',
                     help='py-spy the composed process for S s of the first composed quiet run')
     ap.add_argument('--vehicle-cpu', type=int, default=0)
@@ -620,6 +625,7 @@ def main(argv=None) -> int:
     if args.transport_child:
         return _transport_main(args.domain)
     cpus = (args.vehicle_cpu, args.sim_cpu)
+    GRAPH_ARGS.extend(shlex.split(args.graph_args))
     # This process (the listener, the wire relay) and uam-graph with its supervisor run
     # on the sim's core; every thread started from here on inherits it.
     os.sched_setaffinity(0, {args.sim_cpu})
