@@ -242,6 +242,8 @@ class ImageMomentsNode(Node):
         When several are released at once (the IMU stream stalled), only the newest is
         turned into moments; the older ones are dropped as ``stale_corners``.
         """
+        if not self._pending:
+            return          # the common case after an imu sample: no clock read (issue 20)
         latest = self.attitude.latest
         now_s = node_now_s(self)
         ready = 0       # the released ones are a prefix: stamps and arrivals are in order
