@@ -16,7 +16,8 @@ Topics (relative names):
         bottom-left of the marker bitmap); header = the image header (stamp and frame_id).
         Nothing is published for a frame without the tag.
     publishes ``tag/corners_marker`` (visualization_msgs/ImageMarker, RELIABLE): the same
-        corners as a polygon over the image (for image viewers; image header).
+        corners as a polygon over the image (for image viewers; image header), while
+        someone subscribes (building and sending it cost the vehicle CPU, issue 20).
     publishes ``tag/debug_image`` (sensor_msgs/Image mono8, SENSOR QoS) when
         ``publish_debug_image`` is true and someone subscribes: the frame with the corners.
     publishes ``/diagnostics`` (diagnostic_msgs/DiagnosticArray, 1 Hz): status
@@ -29,6 +30,11 @@ Topics (relative names):
         ``left_image``, ``lost``, ``not_found``, ``bad_frame``) and ``tag lost reason``
         (the last frame's, ``-`` when it had the tag). A refused detection (an edge hidden
         or off the image) is not published: the controller sees a lost tag as before.
+        ``frames skipped``: frames the camera sent (one ``camera_info`` each) that were
+        never processed because a newer one was (replaced in the keep-last-1 queue while
+        the node was busy, stale, or refused; ``uam_perception.frame_skips``), and
+        ``frames processed``. When the CPU is short the node works on the newest frame and
+        this counter says how many it left out (0 without ``camera_info``).
 
 Parameters: ``PARAMETERS``, generated from the settings dataclasses ``DetectorConfig``,
 ``TagDetectorNodeSettings`` and ``StampSettings`` (units and ranges in each description; it
@@ -69,6 +75,7 @@ from uam_common.ros.viz import corners_image_marker
 from uam_common.settings import from_params, setting
 from uam_common.stamps import StampGate, StampSettings
 from uam_perception.detector import DetectorConfig, DetectorConfigError, TagDetector
+from uam_perception.frame_skips import FrameSkips
 from uam_perception.image_codec import (decode_gray, encode_mono8, ImageSizeError,
                                         UnsupportedEncodingError)
 from visualization_msgs.msg import ImageMarker
@@ -110,6 +117,7 @@ class TagDetectorNode(Node):
         self._gate = StampGate(self._drops, p['max_future_s'])
         self._max_age_s = p['max_input_age_s']
         self.tag_lost = self.detector.lost_reasons
+        self.skips = FrameSkips()
         self.diagnostics = NodeDiagnostics(self, self.drops, 'camera/image_raw',
                                            readiness=READINESS['tag_detector'],
                                            extra=self._lost_values)
@@ -128,10 +136,13 @@ class TagDetectorNode(Node):
     def _lost_values(self) -> List[Tuple[str, str]]:
         """Return the lost-tag keys of ``/diagnostics``: counts per reason, the last one."""
         values = [(f'tag lost {reason}', str(int(n))) for reason, n in self.tag_lost.items()]
-        return values + [('tag lost reason', self.detector.last_reason or '-')]
+        return values + [('tag lost reason', self.detector.last_reason or '-'),
+                         ('frames skipped', str(self.skips.skipped)),
+                         ('frames processed', str(self.skips.processed))]
 
     def _on_info(self, msg: CameraInfo) -> None:
         self.diagnostics.input('camera/camera_info')
+        self.skips.offered(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         problem = camera_info_problem(msg)
         if problem is not None:
             self._drops.drop('bad_camera_info', problem)
@@ -140,8 +151,8 @@ class TagDetectorNode(Node):
 
     def _on_image(self, msg: Image) -> None:
         self.images += 1
-        self.diagnostics.input('camera/image_raw', msg.header.stamp)
         t_s, now_s = stamp_to_sec(msg.header.stamp), node_now_s(self)
+        self.diagnostics.input('camera/image_raw', msg.header.stamp, now_s)
         if not self._gate.accept('camera/image_raw', t_s, now_s):
             return
         if now_s - t_s > self._max_age_s:
@@ -162,6 +173,7 @@ class TagDetectorNode(Node):
             self._drops.drop('camera_info_size_mismatch',
                              f'image {msg.width}x{msg.height} but camera_info '
                              f'{self._info_size[0]}x{self._info_size[1]} (image still used)')
+        self.skips.took(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
         corners = self.detector.detect(gray)
         reason = self.detector.last_reason
         if reason is not None and reason != 'not_found':
@@ -173,7 +185,8 @@ class TagDetectorNode(Node):
             self._pub.publish(out)
             self.diagnostics.output('tag/corners')
             self.published += 1
-            self._pub_marker.publish(corners_image_marker(corners, msg.header))
+            if self._pub_marker.get_subscription_count() > 0:   # for viewers: none, no cost
+                self._pub_marker.publish(corners_image_marker(corners, msg.header))
         if self._pub_debug is not None and self._pub_debug.get_subscription_count() > 0:
             self._pub_debug.publish(self._debug_image(msg, gray, corners))
 

@@ -6,7 +6,7 @@
               [--camera-rate-hz HZ] [--camera-delay-frames N] [--set NODE.PARAM=VALUE ...]
               [--log-dir DIR] [--params-dir DIR] [--no-start] [--wait-before-start S]
               [--fault KIND:NODE:AT:FOR ...] [--respawn] [--busy N] [--report]
-              [--composed] [--cpus GROUP=CPUS ...] [--rt-priority N]
+              [--composed] [--cpus GROUP=CPUS ...] [--rt-priority N] [--cpu-quota F]
               [--namespace NS] [--vehicles N]
 
 Flow:
@@ -86,6 +86,12 @@ Placement (issue 12):
   (``UAM_RT_PRIORITY``, applied by ``uam_common.ros.node.run_nodes`` to every thread);
   printed after bring-up as ``rt-priority <name> <policy>`` with the policy each got (a
   refusal is explained in that process's log; it then runs with the normal scheduler).
+- ``--cpu-quota F``: the vehicle-side processes share F of one core, a cgroup CPU quota
+  (``uam_sim.bringup.cpu_quota.CpuQuota``), each moved in right after its start and
+  printed as ``cpu-quota <name> <budget>``; the summary's ``cpu_quota`` holds the budget,
+  the CPU seconds used and the throttled periods. Where the machine gives no writable
+  cgroup the run is refused (exit 1) with what was tried, before any process starts. A
+  respawned process runs uncapped.
 - The report (with ``--fault``, ``--busy`` or ``--report``; the supervisor then listens to
   ``ground_truth/odom`` and ``contact_wrench``): per fault the ground-truth position at its
   start, the largest distance from it over the next 10 s and the peak force in that window;
@@ -99,7 +105,7 @@ Placement (issue 12):
 - Last line of every run: ``summary {json}`` (modes, final mode, faults with their report,
   respawns, deaths, pids, peak forces, autopilot modes, hand-over, hold drift when known,
   ``composed``, ``cpus``, ``rt_priority``: the requested priority and the policy of each
-  vehicle-side process), and ``vehicles``: one row per vehicle (``namespace``,
+  vehicle-side process, ``cpu_quota``), and ``vehicles``: one row per vehicle (``namespace``,
   ``mavlink_port``, ``bag`` and the per-vehicle keys: modes, final mode, fcu mode, peak
   forces...). With N > 1 the per-vehicle keys are only in the rows and ``final_mode`` is
   theirs when they agree (else ``mixed``).
@@ -108,7 +114,7 @@ Exit codes: 0 on a clean run; 1 when a node died or the start-up failed (service
 arming refused, ...); 2 for bad arguments or a bad scenario. Lines printed on stdout are
 meant to be read by people and by the graph test: ``ROS_DOMAIN_ID=<n>``,
 ``started <node> pid <pid>``, ``respawn <node> pid <pid>``, ``busy <i> pid <pid>``,
-``cpus <name> <list>``, ``rt-priority <name> <policy>``,
+``cpus <name> <list>``, ``rt-priority <name> <policy>``, ``cpu-quota <name> <budget>``,
 ``ready <t>: every node``, ``mode <t> <MODE>: <reason>``, ``fault <t> <kind> <node> ...``,
 ``bag: <DIR>``,
 ``exit <node> <code>``, ``summary {json}``.
@@ -138,6 +144,7 @@ from uam_control.baselines import NODE_METHODS
 from uam_sim.world.scenario import load_scenario, Scenario
 import yaml
 
+from .cpu_quota import CpuQuota, CpuQuotaError
 from .fault_runner import FaultRunner, parse_faults, relay_ports
 from .faults import FaultReport, FaultSpec, UdpRelay
 from .processes import (free_udp_ports, GraphError, namespace_args, ONBOARD, parse_cpus,
@@ -235,6 +242,11 @@ def _add_run_options(ap: argparse.ArgumentParser) -> None:
                     help='SCHED_FIFO priority 1-99 for the vehicle-side processes (refused '
                     'without CAP_SYS_NICE / an rtprio limit: they then say so in their log '
                     'and run with the normal scheduler); 0 = off (default)')
+    ap.add_argument('--cpu-quota', type=float, default=0.0, metavar='F',
+                    help='cap the vehicle-side processes at F of one core (a cgroup: v2 '
+                    'cpu.max or v1 cpu.cfs_quota_us; 0.25 = a quarter of a core, the '
+                    "companion computer's budget); refused with the reason where neither is "
+                    'writable; 0 = off (default)')
     ap.add_argument('--namespace', default='', metavar='NS',
                     help='run every node (and the recorder, the supervisor) under /NS; with '
                     '--vehicles N > 1 the prefix of the namespaces of the vehicles (default uav)')
@@ -417,6 +429,8 @@ class _Run:
         self.faults: Optional[FaultRunner] = None
         self.relay: Optional[UdpRelay] = None
         self.rt: Optional[Dict[str, object]] = None
+        self.quota: Optional[CpuQuota] = None
+        self.quota_used: Optional[Dict[str, object]] = None
         self.flight_start: Optional[float] = None
         self.fcu_finals: List[Dict[str, object]] = []
 
@@ -439,6 +453,11 @@ class _Run:
             GraphError: when a process or a bring-up step failed.
         """
         args, plan = self.args, self.plan
+        if args.cpu_quota:
+            try:
+                self.quota = CpuQuota(args.cpu_quota)
+            except CpuQuotaError as err:
+                raise GraphError(f'--cpu-quota {args.cpu_quota:g}: {err}') from None
         if plan.bridge_port is not None:
             self._start_relay(plan.ports[0], plan.bridge_port)
         self.sup.start_busy(args.busy)
@@ -490,8 +509,11 @@ class _Run:
                     argv = [str(bin_dir / node_entry(name).executable), '--ros-args',
                             *params_file_args(paths, name), *namespace_args(ns)]
                 process = plan.named(ns, name)
-                self.sup.start(process, argv,
-                               self.vehicle_env if process in self.sup.vehicle else self.env)
+                child = self.sup.start(process, argv, self.vehicle_env
+                                       if process in self.sup.vehicle else self.env)
+                if self.quota is not None and process in self.sup.vehicle:
+                    self.quota.add(child.pid)
+                    say(f'cpu-quota {process} {self.quota.describe()}')
 
     # -------------------------------------------------------------------- fly
     def alive(self) -> bool:
@@ -551,6 +573,9 @@ class _Run:
         for w in self.watchers:
             w.close()
         self.sup.stop()
+        if self.quota is not None:
+            self.quota_used = self.quota.summary()
+            self.quota.close()
         if self.relay is not None:
             self.relay.close()
         if self.own_dir:
@@ -587,6 +612,7 @@ class _Run:
                              mavlink_port=plan.ports[i],
                              bag=os.path.abspath(self.bags[i]) if self.bags else None))
         out['vehicles'] = rows
+        out['cpu_quota'] = self.quota_used
         if plan.multi:      # one row per vehicle; the run's final_mode is theirs when they agree
             for key in VEHICLE_KEYS:
                 out.pop(key)
