@@ -4,8 +4,8 @@ import os
 
 import pytest
 from uam_common.ros.callback_cpu import read_snapshots
-from uam_sim.bringup.cpu_quota import CpuQuota, CpuQuotaError
 from uam_sim.bringup.client import GraphProcess
+from uam_sim.bringup.cpu_quota import CpuQuota, CpuQuotaError
 
 
 def test_a_quota_the_machine_cannot_give_is_refused_before_starting_anything():
