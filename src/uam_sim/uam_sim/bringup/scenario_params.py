@@ -270,7 +270,7 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     moments = moments_config(scn)
     mission = mission_config(scn)
     # One vehicle mass (config/vehicle.yaml): the controller's model mass, else the plant's.
-    vehicle_mass = float(ctrl.get('mass_kg', scn.plant.mass_kg))
+    mass_kg = float(ctrl.get('mass_kg', scn.plant.mass_kg))
     mavlink = options.actuation == 'mavlink'
     bridge_node = bridge_name(options.stack)
     bridge_base = base_parameters(bridge_node) or {}
@@ -295,7 +295,7 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     image_moments = {
         'focal_px': moments.focal_px, 'tag_size_m': moments.tag_size_m,
         'z_star_m': moments.z_star_m, 'r_v_zyx_rad': r_v_zyx, 'r_c_zyx_rad': r_c_zyx,
-        'sensor_rotation_zyx_rad': sensor_zyx, 'mass_kg': vehicle_mass,
+        'sensor_rotation_zyx_rad': sensor_zyx, 'mass_kg': mass_kg,
         'camera_offset_b_m': [float(x) for x in scn.plant.camera_offset_b],
         'tool_offset_b_m': [float(x) for x in scn.plant.tool_offset_b],
     }
@@ -319,7 +319,7 @@ def scenario_overrides(scn: 'Scenario', options: GraphOptions  # noqa: F821
     for key, value in traj.params.items():
         controller[f'trajectory.{key}'] = value
     bridge = {
-        'mass_kg': vehicle_mass,
+        'mass_kg': mass_kg,
         'max_tilt_rad': float(ctrl.get('max_tilt_rad', scn.plant.max_tilt_rad)),
         'yaw_ref_rad': float(scn.yaw0_rad),
     }
