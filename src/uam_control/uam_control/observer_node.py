@@ -194,6 +194,17 @@ class ObserverNode(Node):
         if self.observer is not None:
             self.observer.reset(self._d0)
 
+    def _initial(self) -> NDArray:
+        """Return the estimate the observer starts from: the hover's, 0 before it is known."""
+        return np.zeros(3) if self._d0 is None else self._d0.copy()
+
+    def _stand_by(self) -> None:
+        """Skip an update (counted); a running estimator restarts from the hover's."""
+        self.skipped += 1
+        if self._running:
+            self._reset()
+        self._t_prev = None
+
     def _publish(self, msg: Vector3Stamped, d_hat: NDArray, update: bool = True) -> None:
         if update:
             self.updates += 1
@@ -209,7 +220,7 @@ class ObserverNode(Node):
     def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:
         self.diagnostics.input('image_moments', msg.header.stamp)
         if self.observer is None:          # no_observer, ref23: the hover feed-forward only
-            self._publish(msg, np.zeros(3) if self._d0 is None else self._d0.copy())
+            self._publish(msg, self._initial())
             return
         force, wrench = self.inputs.force, self.inputs.wrench
         if force is None or abs(t_s - force[0]) > self._timeout_s:
@@ -218,22 +229,15 @@ class ObserverNode(Node):
             # hover, so the controller's first command takes over the hold's thrust instead
             # of m g alone (seen: 14.7 N instead of 16.5 N, a 0.3 m/s sag onto the blade 5 cm
             # below when the first commands beat the first d_hat under load).
-            self.skipped += 1
-            if self._running:
-                self._reset()
-            self._t_prev = None
-            self._publish(msg, np.zeros(3) if self._d0 is None else self._d0.copy(),
-                          update=False)
+            self._stand_by()
+            self._publish(msg, self._initial(), update=False)
             return
         # Both the command and the contact force must be fresh: a contact force taken as
         # zero (a respawned observer before its first wrench, a stalled sensor) would be
         # estimated as a disturbance and fed back on top of the measured one (seen: 38 N on
         # the blade after a respawn in CONTACT).
         if wrench is None or node_now_s(self) - wrench[0] > self._timeout_s:
-            self.skipped += 1
-            if self._running:
-                self._reset()
-            self._t_prev = None
+            self._stand_by()
             return
         dt = 0.0 if self._t_prev is None else t_s - self._t_prev
         self._t_prev = t_s
