@@ -32,8 +32,7 @@ from typing import Tuple
 
 import pytest
 
-from uam_sim.bringup.ground_trial import (fly_over_link, HostLayout, SIM_ONLY_TOPICS,
-                                          TrialResult, VIEW_TOPICS)
+from uam_sim.bringup.ground_trial import fly_over_link, SIM_ONLY_TOPICS, TrialResult, VIEW_TOPICS
 from uam_sim.bringup.netns import GROUND, GroundLink, unavailable_reason, VEHICLE
 from uam_sim.eval.link_eval import link_figures, LinkFigures
 from uam_sim.world.scenario import load_scenario
@@ -221,10 +220,8 @@ SCENARIO = 'paper_sim'
 
 def _fly(case: str, out_dir) -> Tuple[TrialResult, LinkFigures]:
     with GroundLink() as link:
-        # each host on its own core (the vehicle's nodes on one, the simulator and the
-        # ground on the other): two computers, so that the latency compared is the link's
         res = fly_over_link(link, case, SCENARIO, out_dir, cut_at_s=CUT_AT_S,
-                            cut_for_s=CUT_FOR_S, layout=HostLayout())
+                            cut_for_s=CUT_FOR_S)
     print(res.figures())
     assert res.modes == MODES and res.final_mode == 'DONE', (res.figures(), res.notes,
                                                              res.mode_lines)

@@ -207,31 +207,9 @@ def _ground_view(res: TrialResult, vehicle: _Proc, echo: _Proc) -> None:
         res.mode_after_s = max(0.0, seen[0] - restore) if res.mode_missed else 0.0
 
 
-@dataclass(frozen=True)
-class HostLayout:
-    """The CPUs of the two hosts on one machine (``taskset`` lists, as ``uam-graph --cpus``).
-
-    The vehicle and the ground are two computers; on one 2-core machine their processes
-    otherwise compete for the same cores and the vehicle's latency figure measures the
-    scheduler, not the link. ``vehicle_cpus``: the vehicle nodes (the companion computer);
-    ``sim_cpus``: the simulator and the vehicle's recorder (the camera and the autopilot
-    stand-ins); ``ground_cpus``: the ground's recorder, listener and mission driver.
-    """
-
-    vehicle_cpus: str = '0'
-    sim_cpus: str = '1'
-    ground_cpus: str = '1'
-
-    def graph_args(self) -> List[str]:
-        """Return the ``uam-graph --cpus`` arguments of the vehicle host."""
-        return ['--cpus', f'vehicle={self.vehicle_cpus}', '--cpus', f'sim={self.sim_cpus}',
-                '--cpus', f'bag={self.sim_cpus}']
-
-
 def _start(link: GroundLink, scenario: str, out_dir: pathlib.Path, v_env: Dict[str, str],
            g_env: Dict[str, str], res: TrialResult, duration_s: float,
-           keep_after_s: Optional[float], ground_exclude: Optional[str],
-           layout: Optional[HostLayout]) -> List[_Proc]:
+           keep_after_s: Optional[float], ground_exclude: Optional[str]) -> List[_Proc]:
     """Start the ground's recorder, listener and mission driver, then the vehicle graph.
 
     Returns them in that order once the vehicle is armed and in offboard and the ground
@@ -240,11 +218,10 @@ def _start(link: GroundLink, scenario: str, out_dir: pathlib.Path, v_env: Dict[s
     Raises:
         TrialError: when the vehicle or the ground did not come up.
     """
-    pin = ['taskset', '-c', layout.ground_cpus] if layout is not None else []
-    ground_station = [*pin, sys.executable, '-m', 'uam_sim.bringup.ground_station']
+    ground_station = [sys.executable, '-m', 'uam_sim.bringup.ground_station']
     exclude = ['-x', ground_exclude] if ground_exclude else []
     procs = [_Proc('ground_bag', link.argv(GROUND, [
-        *pin, _bin('uam-bag'), 'record', '--all', *exclude, '-o', res.ground_bag]), g_env,
+        _bin('uam-bag'), 'record', '--all', *exclude, '-o', res.ground_bag]), g_env,
         out_dir / 'ground_bag.log')]
     procs.append(_Proc('echo', link.argv(GROUND, ground_station + ['--role', 'echo']), g_env,
                        out_dir / 'ground_echo.log'))
@@ -255,8 +232,7 @@ def _start(link: GroundLink, scenario: str, out_dir: pathlib.Path, v_env: Dict[s
     keep = [] if keep_after_s is None else ['--fault', f'mark:sim:SLIDING+{keep_after_s:g}:0']
     vehicle = _Proc('vehicle', link.argv(VEHICLE, [
         _bin('uam-graph'), '--scenario', scenario, '--no-start', '--bag', res.vehicle_bag,
-        '--duration', f'{duration_s:g}', '--log-dir', str(out_dir / 'vehicle_logs'), *keep,
-        *(layout.graph_args() if layout is not None else ())]),
+        '--duration', f'{duration_s:g}', '--log-dir', str(out_dir / 'vehicle_logs'), *keep]),
         v_env, out_dir / 'vehicle.log')
     procs.append(vehicle)
     try:
@@ -305,8 +281,7 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
                   rate: str = '2mbit', cut_at_s: float = 2.0, cut_for_s: float = 5.0,
                   keep_after_s: Optional[float] = None, duration_s: float = 120.0,
                   domain: Optional[int] = None,
-                  ground_exclude: Optional[str] = GROUND_EXCLUDE,
-                  layout: Optional[HostLayout] = None) -> TrialResult:
+                  ground_exclude: Optional[str] = GROUND_EXCLUDE) -> TrialResult:
     """Fly ``scenario`` once over ``link`` in ``case`` (see the module docstring).
 
     Args:
@@ -323,7 +298,6 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
         domain: the ROS domain (default: a random one; the namespaces isolate it anyway).
         ground_exclude: the ground recorder's ``--exclude-regex`` (default: the raw
             images, which must not cross the radio, docs/deploy.md; None: record all).
-        layout: the CPUs of the two hosts (``HostLayout``); None: unpinned.
 
     Raises:
         TrialError: when the graph or the ground did not come up; ValueError: bad case.
@@ -343,7 +317,7 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
         link.limit(rate)
     try:
         procs = _start(link, scenario, out_dir, v_env, g_env, res, duration_s, keep_after_s,
-                       ground_exclude, layout)
+                       ground_exclude)
         vehicle, echo, mission = procs[-1], procs[1], procs[2]
         mission.send('start')
         t_start = time.monotonic()
