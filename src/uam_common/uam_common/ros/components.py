@@ -122,7 +122,7 @@ def _factory(cls: Type[Node], spec: ComponentSpec):
 def run_components(specs: Sequence[ComponentSpec], name: str = 'container',
                    args: Optional[Sequence[str]] = None,
                    config_errors: Tuple[Type[BaseException], ...] = (ValueError,),
-                   bad_config_code: int = 1) -> int:
+                   bad_config_code: int = 1, local_delivery: bool = True) -> int:
     """Run the nodes of ``specs`` in one process, one context and one executor.
 
     Every class is loaded before any node is built, so an unknown component fails before
@@ -135,6 +135,8 @@ def run_components(specs: Sequence[ComponentSpec], name: str = 'container',
         args: the process-wide arguments for ``rclpy.init``.
         config_errors: exceptions that mean "bad configuration" (logged, not raised).
         bad_config_code: the exit code for a bad configuration or an unknown component.
+        local_delivery: messages between the nodes handed over in Python where the
+            participant ignores its own endpoints (``uam_common.ros.local_delivery``).
 
     Returns:
         0 after a signal or an external shutdown, ``bad_config_code`` for a bad one.
@@ -145,4 +147,5 @@ def run_components(specs: Sequence[ComponentSpec], name: str = 'container',
     classes = [load_component(s.component) for s in specs]
     return run_nodes([(s.name, _factory(cls, s)) for s, cls in zip(specs, classes)], name,
                      args, config_errors, bad_config_code,
-                     node_args={s.name: s.args for s in specs})
+                     node_args={s.name: s.args for s in specs},
+                     local_delivery=local_delivery)

@@ -48,6 +48,7 @@ from uam_common.vehicle import VEHICLE_KEYS
 import yaml
 
 from .callback_cpu import from_env as callback_cpu_from_env
+from .local_delivery import dds_delivers_locally, ENABLE_ENV, LocalDelivery
 
 EXECUTOR_ENV = 'UAM_EXECUTOR'
 EXECUTORS = ('events', 'single')
@@ -238,7 +239,8 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
               config_errors: Tuple[Type[BaseException], ...] = (ValueError,),
               bad_config_code: int = 1,
               on_close: Optional[Dict[str, Callable[[Node], None]]] = None,
-              node_args: Optional[Dict[str, Sequence[str]]] = None) -> int:
+              node_args: Optional[Dict[str, Sequence[str]]] = None,
+              local_delivery: bool = False) -> int:
     """Run several nodes in one process, one context and one executor (``run_node``'s loop).
 
     The nodes are built in order (a bad configuration of any of them, an undeclared key of
@@ -261,6 +263,9 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
         node_args: ``{label: the node's own --ros-args}`` (its ``cli_args``): their
             params files are checked against that node (``check_params_files``), as are
             those of the process-wide ``args`` against every node.
+        local_delivery: hand messages between the nodes over in Python where the DDS
+            participant ignores its own endpoints (``uam_common.ros.local_delivery``;
+            where it does not, DDS carries them as before).
     """
     stop = []
 
@@ -271,9 +276,12 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     global_args = sys.argv if args is None else args
     nodes: List[Tuple[str, Node]] = []
+    bus: Optional[LocalDelivery] = None
     try:
         label = name
         try:
+            if local_delivery:
+                bus = _start_local_delivery(name)
             executor = make_executor()
             priority = rt_priority_from_env()
             for label, factory in factories:
@@ -293,6 +301,11 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
                 logger.warning(problem)
             else:
                 logger.info(f'SCHED_FIFO priority {priority} for every thread of the process')
+        if bus is not None:
+            pairs = bus.pairs()
+            rclpy.logging.get_logger(name).info(
+                f'local delivery: {len(pairs)} topics between the nodes of this process '
+                f'without DDS ({", ".join(topic for topic, _, _ in pairs)})')
         accounting = callback_cpu_from_env(name)
         try:
             for _, node in nodes:
@@ -301,6 +314,8 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
                 executor.add_node(node)
             while not stop and rclpy.ok(context=nodes[0][1].context):
                 executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+                if bus is not None:
+                    bus.drain()
         except ExternalShutdownException:
             pass
         finally:
@@ -313,6 +328,8 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
             if accounting is not None:
                 accounting.write()
     finally:
+        if bus is not None:
+            bus.uninstall()
         rclpy.try_shutdown()
         for sig, handler in previous.items():
             # Stopping on a signal: a repeated one (a supervisor asks again while a loaded
@@ -385,6 +402,27 @@ def executor_kind(kind: Optional[str] = None) -> str:
     if kind not in EXECUTORS:
         raise NodeConfigError(f'{EXECUTOR_ENV}={kind!r}: expected one of {", ".join(EXECUTORS)}')
     return kind
+
+
+def _start_local_delivery(name: str) -> Optional[LocalDelivery]:
+    """Return an installed :class:`LocalDelivery` when DDS does not deliver locally, else None.
+
+    Asked of a hidden probe node, before any of the process's nodes is built.
+    """
+    logger = rclpy.logging.get_logger(name)
+    probe = rclpy.create_node('_uam_local_delivery_probe')
+    try:
+        local_dds = dds_delivers_locally(probe)
+    finally:
+        probe.destroy_node()
+    if local_dds:
+        logger.info('local delivery off: DDS delivers between the nodes of this process '
+                    f'(the participant does not ignore its own endpoints; {ENABLE_ENV}, '
+                    'docs/onboard.md)')
+        return None
+    bus = LocalDelivery()
+    bus.install()
+    return bus
 
 
 def make_executor(kind: Optional[str] = None, context: Optional[Context] = None) -> Executor:

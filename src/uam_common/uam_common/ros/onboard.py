@@ -47,6 +47,7 @@ from uam_common.share import data_dirs
 
 from .components import (component_package, ComponentError, ComponentSpec, ros_args,
                          run_components)
+from .local_delivery import prepare_participant
 from .node import RT_PRIORITY_ENV
 
 ONBOARD_COMPONENTS = vehicle_node_names()
@@ -194,7 +195,17 @@ def run(argv: Optional[Sequence[str]] = None) -> int:
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    """Console entry point of ``onboard``."""
+    """Console entry point of ``onboard``: its participant ignores its own endpoints.
+
+    ``prepare_participant`` (``uam_common.ros.local_delivery``) points Fast DDS at the
+    profile that makes the process's readers ignore its own writers, unless the user set a
+    profile file or ``UAM_LOCAL_DELIVERY=0``; the nodes then hand their messages to each
+    other in Python. Only here, in a process of its own: Fast DDS reads the profile once
+    per process, and a test process that calls :func:`run` must keep its own.
+    """
+    note = prepare_participant()
+    if '--list' not in (sys.argv[1:] if argv is None else argv):
+        rclpy.logging.get_logger('onboard').info(note)
     return run(argv)
 
 

@@ -1,0 +1,329 @@
+"""Messages between the nodes of one process handed over in Python, not through DDS (issue 20).
+
+rclpy has no intra-process transport: in ``onboard`` every message from one node to another
+was serialised, written to the DDS participant, read back, deserialised into a new Python
+object and dispatched as an executor event of its own, once per subscriber. On the
+vehicle's loop that was half of the events (about 780 of 1500 a second at 50 Hz: ``imu``
+to three nodes, ``tag/corners``, ``image_moments`` and its rate to two, ``disturbance``,
+``cmd/force`` to three) and about 0.1 ms of CPU each.
+
+How it works, in a process that runs several nodes (``run_nodes(..., local_delivery=True)``,
+what ``onboard`` does):
+
+- the participant ignores its own endpoints: ``onboard`` points
+  ``FASTRTPS_DEFAULT_PROFILES_FILE`` at ``onboard_fastdds.xml`` (Fast DDS's
+  ``fastdds.ignore_local_endpoints``) before the first node exists, unless the user set a
+  profile file of their own. Then a reader of this process never matches a writer of it;
+  the graph (``ros2 topic info``, ``ros2 node info``) still lists every endpoint, since it
+  is built from discovery, and other processes see all of them as before;
+- :func:`dds_delivers_locally` asks the participant, with a publisher and a subscription
+  of its own on a hidden topic: matched at once means DDS delivers locally (another rmw, or
+  the user's profile without the property), and then nothing here is used and DDS goes on
+  carrying everything, as before this module. The decision follows what the participant
+  does, never what was asked of it, so a message is delivered once, never twice or not at
+  all;
+- otherwise :class:`LocalDelivery` wraps ``Node.create_publisher`` and
+  ``create_subscription`` while the nodes are built (and their ``destroy_*``): every
+  publisher of the process is paired with every subscription of the process on the same
+  topic (the resolved name, after remapping and namespaces) and type whose QoS DDS would
+  match (a RELIABLE reader needs a RELIABLE writer, a TRANSIENT_LOCAL reader a
+  TRANSIENT_LOCAL writer). ``publish`` queues the message object for each paired
+  subscription (a keep-last reader keeps its ``depth`` newest), keeps the last ``depth`` of a
+  TRANSIENT_LOCAL writer for the readers that come later, and writes to DDS only while a
+  reader of another process is matched (``get_subscription_count`` of the participant,
+  which counts only those) or, for a TRANSIENT_LOCAL writer, always (its DDS history is
+  what a reader of another process that comes later is given);
+- the spin loop calls :meth:`LocalDelivery.drain` after every executor event: the queued
+  messages go to their subscriptions' callbacks (``Subscription.callback`` as it is then,
+  so the CPU accounting of ``callback_cpu`` counts them), in the order published, each
+  before the next executor event. A callback is never entered from inside another one.
+
+What a node sees: the same callbacks with the same messages, sooner.
+``get_subscription_count`` / ``get_publisher_count`` count the paired local endpoints as
+well, as DDS did. Two things differ. The message object is shared: the publisher's and
+every local subscriber's, so a node must not change a message after publishing it or
+change one it received (none here does; DDS gave each subscriber a copy). And a service
+or action client of one node cannot reach a server of another node in the same process
+(DDS ignores it too; none of the vehicle nodes calls another); ``UAM_LOCAL_DELIVERY=0``
+turns all of this off (DDS carries everything, as before).
+
+Counters (``LocalDelivery.counts``): messages published, handed over locally, written to
+DDS, left out by a keep-last reader's depth.
+"""
+
+from collections import deque
+import os
+import pathlib
+from typing import Any, Callable, Deque, Dict, List, Optional, Tuple
+
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+from rclpy.serialization import deserialize_message, serialize_message
+from rclpy.subscription import Subscription
+
+ENABLE_ENV = 'UAM_LOCAL_DELIVERY'
+PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
+PROFILE = pathlib.Path(__file__).with_name('onboard_fastdds.xml')
+PROBE_TOPIC = '/_uam_local_delivery_probe'
+
+
+def enabled() -> bool:
+    """Return False when ``UAM_LOCAL_DELIVERY`` is ``0`` (or ``false``, ``off``)."""
+    return os.environ.get(ENABLE_ENV, '1').strip().lower() not in ('0', 'false', 'off', 'no')
+
+
+def prepare_participant() -> str:
+    """Point Fast DDS at ``onboard_fastdds.xml`` unless the user has a profile file; say what.
+
+    Call before the process creates its first node (Fast DDS reads the profiles once, when
+    the first participant is made). Returns one line for the log.
+    """
+    if not enabled():
+        return f'local delivery off ({ENABLE_ENV}=0): DDS carries every message'
+    for name in PROFILE_ENVS:
+        if os.environ.get(name):
+            return (f"{name}={os.environ[name]} is the user's: local delivery only if it "
+                    'sets fastdds.ignore_local_endpoints')
+    if not PROFILE.is_file():
+        return f'{PROFILE} missing (a broken install?): DDS carries every message'
+    os.environ[PROFILE_ENVS[0]] = str(PROFILE)
+    return f'{PROFILE_ENVS[0]}={PROFILE}'
+
+
+def dds_delivers_locally(node: Node) -> bool:
+    """Return True when the participant of ``node`` matches its own readers and writers.
+
+    A publisher and a subscription of ``node`` on a hidden topic: Fast DDS pairs endpoints
+    of one participant while it creates them, so the count is known at once.
+    """
+    from std_msgs.msg import Empty
+    pub = node.create_publisher(Empty, PROBE_TOPIC, 1)
+    sub = node.create_subscription(Empty, PROBE_TOPIC, lambda _msg: None, 1)
+    try:
+        return pub.get_subscription_count() > 0 or sub.get_publisher_count() > 0
+    finally:
+        node.destroy_subscription(sub)
+        node.destroy_publisher(pub)
+
+
+def _reliable(qos: QoSProfile) -> Optional[bool]:
+    """Return True / False for RELIABLE / BEST_EFFORT, None for BEST_AVAILABLE (a reader's)."""
+    if qos.reliability == ReliabilityPolicy.BEST_EFFORT:
+        return False
+    if qos.reliability == ReliabilityPolicy.BEST_AVAILABLE:
+        return None
+    return True                 # RELIABLE, or the rmw's default (reliable)
+
+
+def _transient(qos: QoSProfile) -> Optional[bool]:
+    """Return True / False for TRANSIENT_LOCAL / VOLATILE, None for BEST_AVAILABLE."""
+    if qos.durability == DurabilityPolicy.TRANSIENT_LOCAL:
+        return True
+    if qos.durability == DurabilityPolicy.BEST_AVAILABLE:
+        return None
+    return False                # VOLATILE, or the rmw's default (volatile)
+
+
+def qos_match(writer: QoSProfile, reader: QoSProfile) -> bool:
+    """Return True when DDS would pair ``writer`` with ``reader`` (reliability, durability)."""
+    if _reliable(reader) and _reliable(writer) is False:
+        return False
+    return not (_transient(reader) and _transient(writer) is False)
+
+
+def _depth(qos: QoSProfile) -> Optional[int]:
+    """Return the keep-last depth (None: keep all)."""
+    if qos.history == HistoryPolicy.KEEP_ALL:
+        return None
+    return max(1, int(qos.depth))
+
+
+class _Reader:
+    """One subscription of the process: its queue of messages handed over to it."""
+
+    def __init__(self, sub: Subscription) -> None:
+        self.sub = sub
+        self.key = (sub.topic_name, sub.msg_type)
+        self.qos = sub.qos_profile
+        self.pending: Deque[Any] = deque(maxlen=_depth(sub.qos_profile))
+        self.writers = 0
+        self.alive = True
+
+    def deliver(self, msg: Any) -> None:
+        sub = self.sub
+        if sub.raw:
+            msg = msg if isinstance(msg, bytes) else serialize_message(msg)
+        elif isinstance(msg, bytes):
+            msg = deserialize_message(msg, sub.msg_type)
+        if sub._callback_type is Subscription.CallbackType.WithMessageInfo:
+            sub.callback(msg, {})
+        else:
+            sub.callback(msg)
+
+
+class _Writer:
+    """One publisher of the process: its paired readers and, if latched, its history."""
+
+    def __init__(self, pub: Any) -> None:
+        self.pub = pub
+        self.key = (pub.topic_name, pub.msg_type)
+        self.qos = pub.qos_profile
+        self.readers: List[_Reader] = []
+        latched = _transient(pub.qos_profile) is True
+        self.history: Optional[Deque[Any]] = (deque(maxlen=_depth(pub.qos_profile))
+                                              if latched else None)
+
+
+class LocalDelivery:
+    """Hand the messages of this process's publishers to its subscriptions (module docstring)."""
+
+    def __init__(self) -> None:
+        self._writers: Dict[Tuple[str, Any], List[_Writer]] = {}
+        self._readers: Dict[Tuple[str, Any], List[_Reader]] = {}
+        self._by_sub: Dict[int, _Reader] = {}
+        self._by_pub: Dict[int, _Writer] = {}
+        self._ready: Deque[_Reader] = deque()
+        self._saved: Dict[str, Callable[..., Any]] = {}
+        self.counts = {'published': 0, 'local': 0, 'dds': 0, 'left_out': 0}
+
+    # ----------------------------------------------------------- install
+    def install(self) -> None:
+        """Wrap ``Node``'s create/destroy of publishers and subscriptions (until uninstall)."""
+        if self._saved:
+            return
+        bus = self
+        self._saved = {name: getattr(Node, name) for name in (
+            'create_publisher', 'create_subscription', 'destroy_publisher',
+            'destroy_subscription')}
+        saved = self._saved
+
+        def create_publisher(node, *args, **kwargs):
+            pub = saved['create_publisher'](node, *args, **kwargs)
+            bus.add_publisher(pub)
+            return pub
+
+        def create_subscription(node, *args, **kwargs):
+            sub = saved['create_subscription'](node, *args, **kwargs)
+            bus.add_subscription(sub)
+            return sub
+
+        def destroy_publisher(node, publisher):
+            bus.remove_publisher(publisher)
+            return saved['destroy_publisher'](node, publisher)
+
+        def destroy_subscription(node, subscription):
+            bus.remove_subscription(subscription)
+            return saved['destroy_subscription'](node, subscription)
+
+        Node.create_publisher = create_publisher
+        Node.create_subscription = create_subscription
+        Node.destroy_publisher = destroy_publisher
+        Node.destroy_subscription = destroy_subscription
+
+    def uninstall(self) -> None:
+        """Give ``Node`` its own methods back."""
+        for name, fn in self._saved.items():
+            setattr(Node, name, fn)
+        self._saved = {}
+
+    # ---------------------------------------------------------- registry
+    def add_publisher(self, pub: Any) -> None:
+        """Pair ``pub`` with the matching subscriptions and make its ``publish`` local-aware."""
+        writer = _Writer(pub)
+        self._writers.setdefault(writer.key, []).append(writer)
+        self._by_pub[id(pub)] = writer
+        for reader in self._readers.get(writer.key, ()):
+            if reader.alive and qos_match(writer.qos, reader.qos):
+                writer.readers.append(reader)
+                reader.writers += 1
+        dds_publish = pub.publish
+        dds_count = pub.get_subscription_count
+        msg_type = pub.msg_type
+        counts = self.counts
+        ready = self._ready
+        latched = writer.history is not None
+
+        def publish(msg: Any) -> None:
+            if not isinstance(msg, (msg_type, bytes)):
+                raise TypeError(f'Expected {msg_type}, got {type(msg)}')
+            counts['published'] += 1
+            for reader in writer.readers:
+                if reader.pending.maxlen is not None and len(reader.pending) == \
+                        reader.pending.maxlen:
+                    counts['left_out'] += 1
+                reader.pending.append(msg)
+                ready.append(reader)
+            counts['local'] += len(writer.readers)
+            if writer.history is not None:
+                writer.history.append(msg)
+            if latched or dds_count() > 0:
+                counts['dds'] += 1
+                dds_publish(msg)
+
+        pub.publish = publish
+        pub.get_subscription_count = lambda: dds_count() + len(writer.readers)
+
+    def add_subscription(self, sub: Subscription) -> None:
+        """Pair ``sub`` with the matching publishers; a latched one's history is queued."""
+        reader = _Reader(sub)
+        self._readers.setdefault(reader.key, []).append(reader)
+        self._by_sub[id(sub)] = reader
+        for writer in self._writers.get(reader.key, ()):
+            if qos_match(writer.qos, reader.qos):
+                writer.readers.append(reader)
+                reader.writers += 1
+                if writer.history is not None and _transient(reader.qos):
+                    for msg in writer.history:
+                        reader.pending.append(msg)
+                        self._ready.append(reader)
+        dds_count = sub.get_publisher_count
+        sub.get_publisher_count = lambda: dds_count() + reader.writers
+
+    def remove_publisher(self, pub: Any) -> None:
+        """Unpair ``pub`` (its node destroys it)."""
+        writer = self._by_pub.pop(id(pub), None)
+        if writer is None:
+            return
+        self._writers[writer.key].remove(writer)
+        for reader in writer.readers:
+            reader.writers -= 1
+        writer.readers = []
+
+    def remove_subscription(self, sub: Subscription) -> None:
+        """Unpair ``sub``: nothing more is handed to it."""
+        reader = self._by_sub.pop(id(sub), None)
+        if reader is None:
+            return
+        reader.alive = False
+        reader.pending.clear()
+        self._readers[reader.key].remove(reader)
+        for writer in self._writers.get(reader.key, ()):
+            if reader in writer.readers:
+                writer.readers.remove(reader)
+
+    def pairs(self) -> List[Tuple[str, int, int]]:
+        """Return ``(topic, writers, readers)`` of every topic with a local pair."""
+        out = []
+        for key, writers in sorted(self._writers.items(), key=lambda kv: kv[0][0]):
+            readers = {id(r) for w in writers for r in w.readers}
+            if readers:
+                out.append((key[0], len(writers), len(readers)))
+        return out
+
+    # ------------------------------------------------------------- drain
+    def drain(self) -> int:
+        """Run the callbacks of every message queued so far (and of those they publish).
+
+        Returns:
+            how many callbacks ran. A callback's exception propagates, as out of the
+            executor's ``spin_once``.
+        """
+        ready = self._ready
+        ran = 0
+        while ready:
+            reader = ready.popleft()
+            if not reader.pending or not reader.alive:
+                continue     # left out by its depth, or destroyed since
+            reader.deliver(reader.pending.popleft())
+            ran += 1
+        return ran

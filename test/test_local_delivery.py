@@ -1,0 +1,235 @@
+"""Messages between the nodes of one process without DDS (``uam_common.ros.local_delivery``).
+
+The QoS pairing is checked here; the rest in a child process whose participant ignores its
+own endpoints (what ``onboard`` runs with: ``FASTRTPS_DEFAULT_PROFILES_FILE`` at
+``onboard_fastdds.xml``; Fast DDS reads it once per process, so not in this one): the
+probe, every message delivered once, in order, by ``drain`` and not before, a keep-last
+reader's depth, a latched writer's history for a late reader in the process and for a
+reader in another process, DDS written only while another process listens, the counts, a
+destroyed subscription, a wrong type, and ``run_nodes`` (``local_delivery=True``) handing a
+constructor's latched message to a node built after it.
+"""
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from uam_common.ros import local_delivery
+from uam_common.ros.local_delivery import qos_match
+
+CHILD = r'''
+import json, os, sys, threading, time
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Int32, String
+from uam_common.ros.local_delivery import dds_delivers_locally, LocalDelivery
+
+out = {}
+rclpy.init()
+probe = rclpy.create_node('_probe')
+out['dds_local'] = dds_delivers_locally(probe)
+probe.destroy_node()
+bus = LocalDelivery()
+bus.install()
+a = rclpy.create_node('a')
+b = rclpy.create_node('b')
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+got = {'x': [], 'x1': [], 'best': [], 'late': [], 'raw': []}
+pub = a.create_publisher(Int32, 'x', 10)
+best = a.create_publisher(Int32, 'best', QoSProfile(
+    depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+latched = a.create_publisher(String, 'latched', LATCHED)
+latched.publish(String(data='first'))
+latched.publish(String(data='second'))
+sub = b.create_subscription(Int32, 'x', lambda m: got['x'].append(m.data), 10)
+b.create_subscription(Int32, 'x', lambda m: got['x1'].append(m.data), 1)
+b.create_subscription(Int32, '/x', lambda m: got['raw'].append(type(m).__name__), 10, raw=True)
+b.create_subscription(Int32, 'best', lambda m: got['best'].append(m.data), QoSProfile(
+    depth=10, reliability=ReliabilityPolicy.BEST_EFFORT))
+got['best_reliable'] = []      # a RELIABLE reader of a BEST_EFFORT writer: not paired
+b.create_subscription(Int32, 'best', lambda m: got['best_reliable'].append(m.data), 10)
+out['counts'] = [pub.get_subscription_count(), sub.get_publisher_count()]
+for i in range(3):
+    pub.publish(Int32(data=i))
+best.publish(Int32(data=7))
+out['before_drain'] = list(got['x'])
+out['ran'] = bus.drain()
+b.create_subscription(String, 'latched', lambda m: got['late'].append(m.data), LATCHED)
+bus.drain()
+try:
+    pub.publish(String(data='wrong'))
+    out['type_error'] = False
+except TypeError:
+    out['type_error'] = True
+b.destroy_subscription(sub)
+pub.publish(Int32(data=3))
+bus.drain()
+out['dds_before'] = bus.counts['dds']
+# another process: it must get the latched history and, once matched, the volatile topic
+sys.stdout.write('READY\n'); sys.stdout.flush()
+ex = EventsExecutor(); ex.add_node(a); ex.add_node(b)
+deadline = time.monotonic() + 60.0
+while pub.get_subscription_count() < 3 and time.monotonic() < deadline:
+    ex.spin_once(timeout_sec=0.05)
+    bus.drain()
+out['external_counted'] = pub.get_subscription_count()
+for i in range(100, 140):
+    pub.publish(Int32(data=i))
+    ex.spin_once(timeout_sec=0.01)
+    bus.drain()
+out['dds_after'] = bus.counts['dds']
+out['got'] = got
+out['counts_final'] = dict(bus.counts)
+out['pairs'] = bus.pairs()
+bus.uninstall()
+out['uninstalled'] = rclpy.node.Node.create_publisher.__qualname__ == 'Node.create_publisher'
+sys.stdout.write(json.dumps(out) + '\n')
+rclpy.shutdown()
+'''
+
+LISTENER = r'''
+import json, sys, time
+import rclpy
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Int32, String
+rclpy.init()
+n = rclpy.create_node('listener')
+got = {'x': [], 'latched': []}
+n.create_subscription(Int32, 'x', lambda m: got['x'].append(m.data), 100)
+n.create_subscription(String, 'latched', lambda m: got['latched'].append(m.data), QoSProfile(
+    depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL, reliability=ReliabilityPolicy.RELIABLE))
+deadline = time.monotonic() + 60.0
+while time.monotonic() < deadline and (len(got['x']) < 5 or not got['latched']):
+    rclpy.spin_once(n, timeout_sec=0.05)
+end = time.monotonic() + 2.0
+while time.monotonic() < end:
+    rclpy.spin_once(n, timeout_sec=0.05)
+sys.stdout.write(json.dumps(got) + '\n')
+'''
+
+REL = ReliabilityPolicy.RELIABLE
+BEST = ReliabilityPolicy.BEST_EFFORT
+VOL = DurabilityPolicy.VOLATILE
+TL = DurabilityPolicy.TRANSIENT_LOCAL
+
+
+def _qos(reliability, durability) -> QoSProfile:
+    return QoSProfile(depth=1, reliability=reliability, durability=durability)
+
+
+@pytest.mark.parametrize('writer, reader, paired', [
+    ((REL, VOL), (REL, VOL), True),
+    ((REL, TL), (REL, VOL), True),
+    ((REL, TL), (REL, TL), True),
+    ((REL, VOL), (REL, TL), False),        # a latched reader needs a latched writer
+    ((BEST, VOL), (REL, VOL), False),      # a reliable reader needs a reliable writer
+    ((REL, VOL), (BEST, VOL), True),
+    ((BEST, VOL), (BEST, VOL), True),
+    ((REL, VOL), (ReliabilityPolicy.BEST_AVAILABLE, DurabilityPolicy.BEST_AVAILABLE), True),
+    ((ReliabilityPolicy.SYSTEM_DEFAULT, DurabilityPolicy.SYSTEM_DEFAULT), (REL, VOL), True),
+])
+def test_pairs_as_dds_matches_qos(writer, reader, paired):
+    assert qos_match(_qos(*writer), _qos(*reader)) is paired
+
+
+def test_a_profile_of_the_users_is_left_alone(monkeypatch):
+    monkeypatch.setenv('FASTRTPS_DEFAULT_PROFILES_FILE', '/their/profile.xml')
+    note = local_delivery.prepare_participant()
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == '/their/profile.xml'
+    assert 'ignore_local_endpoints' in note
+    monkeypatch.delenv('FASTRTPS_DEFAULT_PROFILES_FILE')
+    monkeypatch.delenv('FASTDDS_DEFAULT_PROFILES_FILE', raising=False)
+    monkeypatch.setenv('UAM_LOCAL_DELIVERY', '0')
+    assert 'off' in local_delivery.prepare_participant()
+    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ
+    monkeypatch.setenv('UAM_LOCAL_DELIVERY', '1')
+    local_delivery.prepare_participant()
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(local_delivery.PROFILE)
+    assert local_delivery.PROFILE.is_file()
+
+
+def test_messages_between_the_nodes_of_one_process(ros_domain_id):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id),
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(local_delivery.PROFILE))
+    env.pop('FASTDDS_DEFAULT_PROFILES_FILE', None)
+    child = subprocess.Popen([sys.executable, '-c', CHILD], env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == 'READY', child.stderr.read()
+    listen_env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
+    listen_env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+    heard = json.loads(subprocess.run([sys.executable, '-c', LISTENER], env=listen_env,
+                                      capture_output=True, text=True, timeout=120).stdout)
+    out, err = child.communicate(timeout=120)
+    assert child.returncode == 0, err
+    res = json.loads(out.strip().splitlines()[-1])
+    assert res['dds_local'] is False          # the profile took: DDS ignores local endpoints
+    got = res['got']
+    assert res['before_drain'] == []          # nothing is delivered inside publish
+    assert got['x'][:3] == [0, 1, 2]          # each once, in order
+    assert got['x1'][0] == 2                  # keep-last 1: the newest of the three
+    assert got['raw'][:3] == ['bytes'] * 3    # a raw subscription gets the serialised form
+    assert got['best'] == [7] and got['best_reliable'] == []
+    assert got['late'] == ['second']          # the latched writer's last (depth 1)
+    assert res['type_error'] is True
+    assert 3 not in got['x']                  # destroyed: nothing more handed to it
+    assert res['counts'] == [3, 1]            # local endpoints counted as DDS did
+    assert res['dds_before'] == 2             # only the latched writes before a listener
+    assert res['external_counted'] == 3       # the listener + x1 + the raw one
+    assert res['dds_after'] - res['dds_before'] == 40
+    assert res['counts_final']['left_out'] >= 2
+    assert ['/x', 1, 2] in res['pairs']
+    assert res['uninstalled'] is True
+    # the other process: the latched history and the volatile topic once it matched
+    assert heard['latched'] == ['second']
+    assert heard['x'] and set(heard['x']) <= set(range(100, 140))
+    assert 3 not in heard['x'] and 0 not in heard['x']
+
+
+RUN_NODES = r'''
+import json, sys
+import rclpy
+from rclpy.node import Node
+from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+from std_msgs.msg import String
+from uam_common.ros.node import run_nodes
+
+LATCHED = QoSProfile(depth=1, durability=DurabilityPolicy.TRANSIENT_LOCAL,
+                     reliability=ReliabilityPolicy.RELIABLE)
+heard = []
+
+
+class Talker(Node):
+    def __init__(self):
+        super().__init__('talker')
+        self.create_publisher(String, 'hello', LATCHED).publish(String(data='built'))
+
+
+class Listener(Node):
+    def __init__(self):
+        super().__init__('listener')
+        self.create_subscription(String, 'hello', self.on_hello, LATCHED)
+
+    def on_hello(self, msg):
+        heard.append(msg.data)
+        rclpy.shutdown()
+
+
+code = run_nodes([('talker', Talker), ('listener', Listener)], 'pair', [], local_delivery=True)
+sys.stdout.write(json.dumps({'code': code, 'heard': heard}) + '\n')
+'''
+
+
+def test_run_nodes_hands_a_constructors_latched_message_to_a_later_node(ros_domain_id):
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id),
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(local_delivery.PROFILE))
+    done = subprocess.run([sys.executable, '-c', RUN_NODES], env=env, capture_output=True,
+                          text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    res = json.loads(done.stdout.strip().splitlines()[-1])
+    assert res == {'code': 0, 'heard': ['built']}, done.stderr
+    assert 'local delivery: 1 topics' in done.stderr, done.stderr
