@@ -20,7 +20,7 @@ from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
 from uam_common.ros import local_delivery
 from uam_common.ros.local_delivery import qos_match
 
-CHILD = r'''
+CHILD = r"""
 import json, os, sys, threading, time
 import rclpy
 from rclpy.experimental import EventsExecutor
@@ -58,7 +58,12 @@ for i in range(3):
     pub.publish(Int32(data=i))
 best.publish(Int32(data=7))
 out['before_drain'] = list(got['x'])
+out['pending'] = bus.pending
+out['one'] = bus.drain_one()
+out['after_one'] = list(got['x'])
 out['ran'] = bus.drain()
+out['pending_after'] = bus.pending
+out['none_left'] = bus.drain_one()
 b.create_subscription(String, 'latched', lambda m: got['late'].append(m.data), LATCHED)
 bus.drain()
 try:
@@ -90,9 +95,9 @@ bus.uninstall()
 out['uninstalled'] = rclpy.node.Node.create_publisher.__qualname__ == 'Node.create_publisher'
 sys.stdout.write(json.dumps(out) + '\n')
 rclpy.shutdown()
-'''
+"""
 
-LISTENER = r'''
+LISTENER = r"""
 import json, sys, time
 import rclpy
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
@@ -110,7 +115,7 @@ end = time.monotonic() + 2.0
 while time.monotonic() < end:
     rclpy.spin_once(n, timeout_sec=0.05)
 sys.stdout.write(json.dumps(got) + '\n')
-'''
+"""
 
 REL = ReliabilityPolicy.RELIABLE
 BEST = ReliabilityPolicy.BEST_EFFORT
@@ -170,6 +175,8 @@ def test_messages_between_the_nodes_of_one_process(ros_domain_id):
     assert res['dds_local'] is False          # the profile took: DDS ignores local endpoints
     got = res['got']
     assert res['before_drain'] == []          # nothing is delivered inside publish
+    assert res['pending'] and res['one'] and res['after_one'] == [0]   # one at a time
+    assert not res['pending_after'] and res['none_left'] is False
     assert got['x'][:3] == [0, 1, 2]          # each once, in order
     assert got['x1'][0] == 2                  # keep-last 1: the newest of the three
     assert got['raw'][:3] == ['bytes'] * 3    # a raw subscription gets the serialised form
@@ -190,7 +197,7 @@ def test_messages_between_the_nodes_of_one_process(ros_domain_id):
     assert 3 not in heard['x'] and 0 not in heard['x']
 
 
-RUN_NODES = r'''
+RUN_NODES = r"""
 import json, sys
 import rclpy
 from rclpy.node import Node
@@ -221,7 +228,7 @@ class Listener(Node):
 
 code = run_nodes([('talker', Talker), ('listener', Listener)], 'pair', [], local_delivery=True)
 sys.stdout.write(json.dumps({'code': code, 'heard': heard}) + '\n')
-'''
+"""
 
 
 def test_run_nodes_hands_a_constructors_latched_message_to_a_later_node(ros_domain_id):

@@ -33,10 +33,15 @@ what ``onboard`` does):
   reader of another process is matched (``get_subscription_count`` of the participant,
   which counts only those) or, for a TRANSIENT_LOCAL writer, always (its DDS history is
   what a reader of another process that comes later is given);
-- the spin loop calls :meth:`LocalDelivery.drain` after every executor event: the queued
-  messages go to their subscriptions' callbacks (``Subscription.callback`` as it is then,
-  so the CPU accounting of ``callback_cpu`` counts them), in the order published, each
-  before the next executor event. A callback is never entered from inside another one.
+- the spin loop alternates: one executor event (``spin_once``, without waiting while a
+  message is queued), then :meth:`LocalDelivery.drain_one`: the oldest queued message goes
+  to its subscription's callback (``Subscription.callback`` as it is then, so the CPU
+  accounting of ``callback_cpu`` counts it). So the messages go out in the order published
+  and timers and DDS messages wait behind one callback at a time, as when DDS delivered
+  locally (handing over the whole chain image -> command at once starved the bridge's
+  200 Hz timer on a contended core: 10-60 ticks a second in three runs of
+  ``bench_onboard.py`` at load 9-11 against 56-126 with DDS). A callback is never entered
+  from inside another one.
 
 What a node sees: the same callbacks with the same messages, sooner.
 ``get_subscription_count`` / ``get_publisher_count`` count the paired local endpoints as
@@ -311,6 +316,21 @@ class LocalDelivery:
         return out
 
     # ------------------------------------------------------------- drain
+    @property
+    def pending(self) -> bool:
+        """Return True while a message waits for its subscription's callback."""
+        return bool(self._ready)
+
+    def drain_one(self) -> bool:
+        """Run the callback of the oldest queued message; return False when none waited."""
+        ready = self._ready
+        while ready:
+            reader = ready.popleft()
+            if reader.pending and reader.alive:
+                reader.deliver(reader.pending.popleft())
+                return True
+        return False
+
     def drain(self) -> int:
         """Run the callbacks of every message queued so far (and of those they publish).
 

@@ -313,9 +313,13 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
                     accounting.wrap(node)
                 executor.add_node(node)
             while not stop and rclpy.ok(context=nodes[0][1].context):
-                executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
-                if bus is not None:
-                    bus.drain()
+                if bus is None:
+                    executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
+                else:
+                    # one local delivery per executor event: timers and DDS messages wait
+                    # behind one callback at a time, as with DDS delivering locally
+                    executor.spin_once(timeout_sec=0.0 if bus.pending else SPIN_TIMEOUT_S)
+                    bus.drain_one()
         except ExternalShutdownException:
             pass
         finally:
