@@ -213,6 +213,11 @@ def test_composed_nodes_match_the_separate_ones(venv_bin, repo_root, ros_domain_
     assert '/moments_remapped' in pubs and '/image_moments' not in pubs
     assert '/image_moments' in [t for t, _ in composed['hybrid_controller'][1]]
     assert comp_params == sep_params == (True, False, 1.7)
+    # the nodes handed their messages over in Python (uam_common.ros.local_delivery), paired
+    # by the remapped names: nobody in the process listens to /moments_remapped
+    line = next((ln for ln in text.splitlines() if 'local delivery: ' in ln), '')
+    assert 'without DDS' in line and '/tag/corners' in line and '/cmd/force' in line, text
+    assert '/moments_remapped' not in line, line
 
 
 def test_composed_graph_flies_paper_sim_beside_a_busy_loop_on_its_core(tmp_path):
