@@ -66,6 +66,14 @@ out['pending_after'] = bus.pending
 out['none_left'] = bus.drain_one()
 b.create_subscription(String, 'latched', lambda m: got['late'].append(m.data), LATCHED)
 bus.drain()
+# a refilled object: the earlier publication left out, a copy handed over, a warning
+refill = Int32(data=50)
+pub.publish(refill)
+refill.data = 51
+pub.publish(refill)
+refill.data = 52           # after publishing: the copy handed over keeps 51
+bus.drain()
+out['reused'] = bus.counts['reused']
 try:
     pub.publish(String(data='wrong'))
     out['type_error'] = False
@@ -178,6 +186,9 @@ def test_messages_between_the_nodes_of_one_process(ros_domain_id):
     assert res['pending'] and res['one'] and res['after_one'] == [0]   # one at a time
     assert not res['pending_after'] and res['none_left'] is False
     assert got['x'][:3] == [0, 1, 2]          # each once, in order
+    # refilled: the new contents once, in a copy of their own
+    assert got['x'][3:4] == [51] and 50 not in got['x'] and res['reused'] == 1
+    assert 'the same message object published again' in err
     assert got['x1'][0] == 2                  # keep-last 1: the newest of the three
     assert got['raw'][:3] == ['bytes'] * 3    # a raw subscription gets the serialised form
     assert got['best'] == [7] and got['best_reliable'] == []

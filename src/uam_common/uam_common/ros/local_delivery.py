@@ -47,20 +47,25 @@ What a node sees: the same callbacks with the same messages, sooner.
 ``get_subscription_count`` / ``get_publisher_count`` count the paired local endpoints as
 well, as DDS did. Two things differ. The message object is shared: the publisher's and
 every local subscriber's, so a node must not change a message after publishing it or
-change one it received (none here does; DDS gave each subscriber a copy). And a service
+change one it received (none here does; DDS gave each subscriber a copy). The one case
+that can be seen, a publisher refilling and publishing the same object again, is caught:
+a warning (once per publisher), the counter ``reused``, the earlier publication still
+queued left out and a copy handed over. And a service
 or action client of one node cannot reach a server of another node in the same process
 (DDS ignores it too; none of the vehicle nodes calls another); ``UAM_LOCAL_DELIVERY=0``
 turns all of this off (DDS carries everything, as before).
 
 Counters (``LocalDelivery.counts``): messages published, handed over locally, written to
-DDS, left out by a keep-last reader's depth.
+DDS, left out (a keep-last reader's depth, a refilled object), objects published again.
 """
 
 from collections import deque
+import copy
 import os
 import pathlib
 from typing import Any, Callable, Deque, Dict, List, Optional, Tuple
 
+import rclpy.logging
 from rclpy.node import Node
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 from rclpy.serialization import deserialize_message, serialize_message
@@ -177,6 +182,8 @@ class _Writer:
         latched = _transient(pub.qos_profile) is True
         self.history: Optional[Deque[Any]] = (deque(maxlen=_depth(pub.qos_profile))
                                               if latched else None)
+        self.last: Any = None          # the last object published (a refill is caught)
+        self.warned = False
 
 
 class LocalDelivery:
@@ -189,7 +196,7 @@ class LocalDelivery:
         self._by_pub: Dict[int, _Writer] = {}
         self._ready: Deque[_Reader] = deque()
         self._saved: Dict[str, Callable[..., Any]] = {}
-        self.counts = {'published': 0, 'local': 0, 'dds': 0, 'left_out': 0}
+        self.counts = {'published': 0, 'local': 0, 'dds': 0, 'left_out': 0, 'reused': 0}
 
     # ----------------------------------------------------------- install
     def install(self) -> None:
@@ -252,6 +259,10 @@ class LocalDelivery:
             if not isinstance(msg, (msg_type, bytes)):
                 raise TypeError(f'Expected {msg_type}, got {type(msg)}')
             counts['published'] += 1
+            if msg is writer.last and writer.readers:
+                msg = self._reused(writer, msg)
+            else:
+                writer.last = msg
             for reader in writer.readers:
                 if reader.pending.maxlen is not None and len(reader.pending) == \
                         reader.pending.maxlen:
@@ -267,6 +278,32 @@ class LocalDelivery:
 
         pub.publish = publish
         pub.get_subscription_count = lambda: dds_count() + len(writer.readers)
+
+    def _reused(self, writer: '_Writer', msg: Any) -> Any:
+        """Return a copy of a message object published again (refilled) by ``writer``.
+
+        Its earlier publication still waiting for a reader now holds the new contents: it
+        is left out (that reader gets the new contents once, as a keep-last 1 reader
+        would), and the reader gets a copy, which later refills cannot change.
+        """
+        self.counts['reused'] += 1
+        if not writer.warned:
+            writer.warned = True
+            self._logger().warning(
+                f'{writer.key[0]}: the same message object published again (refilled); '
+                'its local subscribers get a copy of each (publish a new message instead: '
+                'docs/onboard.md, messages inside the process)')
+        for reader in writer.readers:
+            kept = [m for m in reader.pending if m is not msg]
+            if len(kept) != len(reader.pending):
+                self.counts['left_out'] += len(reader.pending) - len(kept)
+                reader.pending.clear()
+                reader.pending.extend(kept)
+        return copy.deepcopy(msg)
+
+    @staticmethod
+    def _logger():
+        return rclpy.logging.get_logger('local_delivery')
 
     def add_subscription(self, sub: Subscription) -> None:
         """Pair ``sub`` with the matching publishers; a latched one's history is queued."""
