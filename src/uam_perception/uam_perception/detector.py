@@ -104,6 +104,10 @@ LOST_REASONS = ('occluded', 'at_edge', 'left_image', 'lost', 'not_found', 'bad_f
 
 _NEXT = np.array([1, 2, 3, 0])
 _PREV = np.array([3, 0, 1, 2])
+# (x, y) reversed and multiplied by these: the right-hand (y, -x) and left-hand (-y, x)
+# normals of a direction.
+_TO_NORMAL = np.array([1.0, -1.0])
+_TO_LEFT = np.array([-1.0, 1.0])
 
 
 def _grown_box(pts: np.ndarray, margin_px: float,
@@ -298,6 +302,7 @@ class TagDetector:
         n = int(config.edge_samples)
         self._edge_t = np.linspace(0.15, 0.85, n)
         self._pairs = np.triu_indices(n, 1)
+        self._rows = np.arange(4 * n)
         # 17 points across +-reach: the crossing is interpolated linearly between two of
         # them, which biases it by a part of their spacing; on 48 paper_sim frames 17 points
         # gave a mean corner error of 0.044 px, 13 0.048, 9 (the first choice) 0.074.
@@ -335,20 +340,24 @@ class TagDetector:
         """Forget the tracked corners (the next frame is searched without a track)."""
         self._last = None
 
-    def _fit_lines(self, q: np.ndarray, ok: np.ndarray) -> Tuple[np.ndarray, np.ndarray]:
+    def _fit_lines(self, q: np.ndarray,
+                   ok: Optional[np.ndarray]) -> Tuple[np.ndarray, np.ndarray]:
         """Return the total-least-squares line of each edge: centroids (4, 2), directions (4, 2).
 
-        ``q`` (4, S, 2) are the crossings, ``ok`` (4, S) the ones to use (>= 2 per edge).
+        ``q`` (4, S, 2) are the crossings, ``ok`` (4, S) the ones to use (>= 2 per edge),
+        ``None`` for all of them.
         """
-        w = ok.astype(np.float64)
-        counts = ok.sum(axis=1)
-        c = (q * w[..., None]).sum(axis=1) / counts[:, None]
-        r = (q - c[:, None, :]) * w[..., None]
-        sxx = (r[..., 0] ** 2).sum(axis=1)
-        syy = (r[..., 1] ** 2).sum(axis=1)
-        sxy = (r[..., 0] * r[..., 1]).sum(axis=1)
+        if ok is None:
+            c = q.sum(axis=1) / q.shape[1]
+            r = q - c[:, None, :]
+        else:
+            w = ok.astype(np.float64)
+            c = (q * w[..., None]).sum(axis=1) / ok.sum(axis=1)[:, None]
+            r = (q - c[:, None, :]) * w[..., None]
+        rx, ry = r[..., 0], r[..., 1]
+        sxx, syy, sxy = np.stack((rx * rx, ry * ry, rx * ry)).sum(axis=2)
         ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-        return c, np.column_stack([np.cos(ang), np.sin(ang)])
+        return c, np.stack((np.cos(ang), np.sin(ang)), axis=1)
 
     def _consensus(self, q: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """Return (4, S) the crossings within ``_INLIER_PX`` of each edge's best pair line.
@@ -374,84 +383,110 @@ class TagDetector:
         Returns ``(None, reason)`` with ``reason`` ``'occluded'`` or ``'at_edge'`` when an
         edge keeps too few crossings on its line or a corner falls outside ``gray``, and
         cv2.aruco's corners ``(pts, None)`` for markers with cells under ``_MIN_EDGE_CELL_PX``.
+
+        Written for the tracking path's budget (issue 20): numpy's reductions cost several
+        times an element-wise step on arrays this small, so the four corners' scalars are
+        Python floats, a tag whose samples all lie inside the image (the common case) skips
+        the masks of the image edge, and one whose crossings are all usable skips the
+        weights; the arithmetic of the corners is the same either way.
         """
-        b = pts[_NEXT]
-        ab = b - pts
-        length = np.sqrt((ab * ab).sum(axis=1))
-        cell = float(length.mean()) / self._cells
-        if cell < _MIN_EDGE_CELL_PX or np.any(length < 1e-6):
+        ab = pts[_NEXT] - pts
+        length = np.sqrt(ab[:, 0] * ab[:, 0] + ab[:, 1] * ab[:, 1])
+        cell = float(length.sum()) / 4.0 / self._cells
+        if cell < _MIN_EDGE_CELL_PX or min(length.tolist()) < 1e-6:
             self.edge_fallbacks += 1
             return pts, None
         h, w = gray.shape
         reach = min(0.7 * cell, 6.0)
-        d = ab / length[:, None]
-        normal = np.column_stack([d[:, 1], -d[:, 0]])
-        outward = ((0.5 * (pts + b) - pts.mean(axis=0)) * normal).sum(axis=1)
-        normal[outward < 0.0] *= -1.0
+        # The normals (d_y, -d_x) of the edge directions d point out of a quadrilateral
+        # whose corners run clockwise on the screen (positive shoelace sum, y down), into a
+        # counter-clockwise one; cv2.aruco's quadrilaterals are convex, so one sign serves
+        # the four edges.
+        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = pts.tolist()
+        turn = (x0 * y1 - x1 * y0) + (x1 * y2 - x2 * y1) + (x2 * y3 - x3 * y2) + \
+            (x3 * y0 - x0 * y3)
+        normal = (ab / length[:, None])[:, ::-1] * (_TO_NORMAL if turn >= 0.0 else _TO_LEFT)
         base = pts[:, None, :] + self._edge_t[None, :, None] * ab[:, None, :]  # (4, S, 2)
         offs = reach * self._prof_u  # (M,)
         n_s, n_m = self._edge_t.size, offs.size
-        samp = base[:, :, None, :] + offs[None, None, :, None] * normal[:, None, None, :]
+        # (4, S, M, 2): base + offs * normal, the products formed once per edge.
+        samp = base[:, :, None, :] + (offs[:, None] * normal[:, None, :])[:, None, :, :]
         maps = samp.reshape(4 * n_s, n_m, 2).astype(np.float32)
-        inside = ((maps[..., 0] >= 0.0) & (maps[..., 0] <= w - 1) & (maps[..., 1] >= 0.0)
-                  & (maps[..., 1] <= h - 1))
         prof = cv2.remap(gray, maps, None, cv2.INTER_LINEAR,
                          borderMode=cv2.BORDER_REPLICATE).astype(np.float64)
         half = n_m // 2
-        lo = np.where(inside[:, :half], prof[:, :half], np.inf).min(axis=1)
-        hi = np.where(inside[:, half + 1:], prof[:, half + 1:], -np.inf).max(axis=1)
-        # A normal whose white (or dark) side lies off the image takes the other normals'
-        # level; the crossing itself must still be inside the image (below).
-        for level in (lo, hi):
-            known = np.isfinite(level)
-            if not np.all(known):
-                if np.count_nonzero(known) < 3:
-                    return None, 'at_edge'
-                level[~known] = np.median(level[known])
+        # Every sample lies within ``reach`` of an edge, so inside the corners' bounding box
+        # grown by it (and a margin for the float32 rounding of the maps).
+        grow = reach + 0.01
+        all_in = (min(x0, x1, x2, x3) >= grow and min(y0, y1, y2, y3) >= grow
+                  and max(x0, x1, x2, x3) <= w - 1 - grow
+                  and max(y0, y1, y2, y3) <= h - 1 - grow)
+        if all_in:
+            lo = prof[:, :half].min(axis=1)
+            hi = prof[:, half + 1:].max(axis=1)
+        else:
+            inside = ((maps[..., 0] >= 0.0) & (maps[..., 0] <= w - 1) & (maps[..., 1] >= 0.0)
+                      & (maps[..., 1] <= h - 1))
+            lo = np.where(inside[:, :half], prof[:, :half], np.inf).min(axis=1)
+            hi = np.where(inside[:, half + 1:], prof[:, half + 1:], -np.inf).max(axis=1)
+            # A normal whose white (or dark) side lies off the image takes the other
+            # normals' level; the crossing itself must still be inside the image (below).
+            for level in (lo, hi):
+                known = np.isfinite(level)
+                if not np.all(known):
+                    if np.count_nonzero(known) < 3:
+                        return None, 'at_edge'
+                    level[~known] = np.median(level[known])
         mid = 0.5 * (lo + hi)
-        above = prof >= mid[:, None]
         # First index from the dark side at which the profile reaches the mid level.
-        idx = np.argmax(above, axis=1)
-        rows = np.arange(idx.size)
+        idx = np.argmax(prof >= mid[:, None], axis=1)
+        rows = self._rows
         i1 = np.maximum(idx, 1)
-        v0, v1 = prof[rows, i1 - 1], prof[rows, i1]
-        in_img = (inside[rows, i1] & inside[rows, i1 - 1]).reshape(4, n_s)
-        ok = ((hi - lo > 20.0) & (idx > 0) & (v1 > v0)).reshape(4, n_s) & in_img
+        i0 = i1 - 1
+        v0, v1 = prof[rows, i0], prof[rows, i1]
+        ok = ((hi - lo > 20.0) & (idx > 0) & (v1 > v0)).reshape(4, n_s)
+        edge_in = None   # per edge: all its crossings inside the image (None: all are)
+        if not all_in:
+            in_img = (inside[rows, i1] & inside[rows, i0]).reshape(4, n_s)
+            ok &= in_img
+            edge_in = in_img.all(axis=1)
         frac = (mid - v0) / np.maximum(v1 - v0, 1e-9)
-        o_edge = (offs[i1 - 1] + frac * (offs[1] - offs[0])).reshape(4, n_s)
+        o_edge = (offs[i0] + frac * (offs[1] - offs[0])).reshape(4, n_s)
         q = base + o_edge[..., None] * normal[:, None, :]  # (4, S, 2)
         need = max(3, int(math.ceil(self.config.min_edge_frac * n_s)))
 
         def refused(keep: np.ndarray) -> Optional[str]:
             short = keep.sum(axis=1) < need
-            if not np.any(short):
+            if not short.any():
                 return None
             # An edge that lost its crossings off the image is at the edge, else hidden.
-            return 'at_edge' if np.any(short & ~in_img.all(axis=1)) else 'occluded'
+            return 'at_edge' if edge_in is not None and np.any(short & ~edge_in) else 'occluded'
 
-        if np.all(ok.sum(axis=1) < need) and np.all(in_img):
-            # No edge has the contrast (a far, blurred or badly exposed tag), none is hidden
-            # by anything in particular: cv2.aruco's corners, as for small markers.
-            self.edge_fallbacks += 1
-            return pts, None
-        why = refused(ok)
-        if why is not None:
-            return None, why
+        every = bool(ok.all())
+        if not every:
+            short = ok.sum(axis=1) < need
+            if short.all() and (edge_in is None or edge_in.all()):
+                # No edge has the contrast (a far, blurred or badly exposed tag), none is
+                # hidden by anything in particular: cv2.aruco's corners, as for small markers.
+                self.edge_fallbacks += 1
+                return pts, None
+            if short.any():
+                return None, refused(ok)
         # The line through the two crossings that most others lie on (all pairs: a tool over
         # part of an edge leaves crossings shifted by less than a pixel that a least-squares
         # fit would follow), then the least-squares line of those, checked once more.
         # A clean edge (every crossing within _INLIER_PX of the least-squares line, the
         # common case) skips the consensus.
-        c, t = self._fit_lines(q, ok)
-        res = ((q - c[:, None, :]) * np.column_stack([-t[:, 1], t[:, 0]])[:, None, :]).sum(-1)
-        if np.any(ok & (np.abs(res) > _INLIER_PX)):
+        c, t = self._fit_lines(q, None if every else ok)
+        res = ((q - c[:, None, :]) * (t[:, ::-1] * _TO_LEFT)[:, None, :]).sum(-1)
+        if (np.abs(res).max() > _INLIER_PX) if every else \
+                (ok & (np.abs(res) > _INLIER_PX)).any():
             ok &= self._consensus(q, ok)
             why = refused(ok)
             if why is not None:
                 return None, why
             c, t = self._fit_lines(q, ok)
-            res = ((q - c[:, None, :]) * np.column_stack([-t[:, 1], t[:, 0]])[:, None, :]
-                   ).sum(-1)
+            res = ((q - c[:, None, :]) * (t[:, ::-1] * _TO_LEFT)[:, None, :]).sum(-1)
             ok &= np.abs(res) <= _OUTLIER_PX
             why = refused(ok)
             if why is not None:
@@ -460,14 +495,16 @@ class TagDetector:
         # Corner i = intersection of edge i-1 and edge i: c1 + s t1 = c + u t.
         c1, t1 = c[_PREV], t[_PREV]
         det = t1[:, 1] * t[:, 0] - t1[:, 0] * t[:, 1]
-        if np.any(np.abs(det) < 1e-6):
+        if min(abs(v) for v in det.tolist()) < 1e-6:
             return None, 'occluded'
         dc = c - c1
         s1 = (dc[:, 1] * t[:, 0] - dc[:, 0] * t[:, 1]) / det
         out = c1 + s1[:, None] * t1
-        if np.max(np.abs(out - pts)) > max(2.0, cell):
+        if max(abs(v) for v in (out - pts).ravel().tolist()) > max(2.0, cell):
             return None, 'occluded'
-        if np.any(out < 0.0) or np.any(out[:, 0] > w - 1) or np.any(out[:, 1] > h - 1):
+        (x0, y0), (x1, y1), (x2, y2), (x3, y3) = out.tolist()
+        if min(x0, y0, x1, y1, x2, y2, x3, y3) < 0.0 or max(x0, x1, x2, x3) > w - 1 or \
+                max(y0, y1, y2, y3) > h - 1:
             return None, 'at_edge'
         return out, None
 
