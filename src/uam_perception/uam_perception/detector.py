@@ -86,6 +86,13 @@ _WINDOW_CELLS = 2.5
 # max, 2.5 (the first choice) 0.15 / 1.28 px: the tracking region's cv2.aruco corners of
 # a tilted far tag, 0.5 px inside, fell under 2.5 px cells and were kept.
 _MIN_EDGE_CELL_PX = 2.0
+# The tracking region looks only at quadrilaterals whose perimeter is at least this part of
+# the tracked tag's: the threshold image's specks and the bits' blobs are dropped before
+# cv2.aruco fits and decodes them (its bound, 3 % of the region's side, let about as many
+# through as it found; in the tracking region this was 40 % of cv2.aruco's time). The
+# inner outline of the black border (6/8 of the tag's) stays in; a tag that shrank to
+# half its size from one frame to the next is found by the searches after a miss.
+_ROI_MIN_PERIMETER = 0.5
 # Points of each edge profile (odd: the middle one sits on cv2.aruco's edge).
 _PROFILE_POINTS = 17
 # Edge refinement: a crossing further than this from its edge's fitted line is dropped and
@@ -117,11 +124,17 @@ def _grown_box(pts: np.ndarray, margin_px: float,
     ``x1``, ``y1`` are exclusive; ``shape`` is the image's ``(height, width)``.
     """
     h, w = shape
-    lo = pts.min(axis=0)
-    hi = pts.max(axis=0)
-    return (max(0, int(lo[0] - margin_px)), max(0, int(lo[1] - margin_px)),
-            min(w, int(math.ceil(hi[0] + margin_px)) + 1),
-            min(h, int(math.ceil(hi[1] + margin_px)) + 1))
+    xs, ys = pts[:, 0].tolist(), pts[:, 1].tolist()
+    return (max(0, int(min(xs) - margin_px)), max(0, int(min(ys) - margin_px)),
+            min(w, int(math.ceil(max(xs) + margin_px)) + 1),
+            min(h, int(math.ceil(max(ys) + margin_px)) + 1))
+
+
+def _shortest_side(pts: np.ndarray) -> float:
+    """Return the shortest side of the quadrilateral ``pts`` (4, 2), px."""
+    xs, ys = pts[:, 0].tolist(), pts[:, 1].tolist()
+    return math.sqrt(min((xs[k] - xs[k - 1]) ** 2 + (ys[k] - ys[k - 1]) ** 2
+                         for k in range(4)))
 
 
 class DetectorConfigError(ConfigError):
@@ -263,6 +276,7 @@ class TagDetector:
         roi_params.adaptiveThreshWinSizeMin = int(config.roi_thresh_win_px)
         roi_params.adaptiveThreshWinSizeMax = int(config.roi_thresh_win_px)
         roi_params.minDistanceToBorder = 0
+        self._roi_params = roi_params
         self._roi_detector = cv2.aruco.ArucoDetector(dictionary, roi_params)
         small_params = cv2.aruco.DetectorParameters()
         small_params.cornerRefinementMethod = cv2.aruco.CORNER_REFINE_NONE
@@ -355,9 +369,9 @@ class TagDetector:
             c = (q * w[..., None]).sum(axis=1) / ok.sum(axis=1)[:, None]
             r = (q - c[:, None, :]) * w[..., None]
         rx, ry = r[..., 0], r[..., 1]
-        sxx, syy, sxy = np.stack((rx * rx, ry * ry, rx * ry)).sum(axis=2)
+        sxx, syy, sxy = np.array((rx * rx, ry * ry, rx * ry)).sum(axis=2)
         ang = 0.5 * np.arctan2(2.0 * sxy, sxx - syy)
-        return c, np.stack((np.cos(ang), np.sin(ang)), axis=1)
+        return c, np.array((np.cos(ang), np.sin(ang))).T
 
     def _consensus(self, q: np.ndarray, ok: np.ndarray) -> np.ndarray:
         """Return (4, S) the crossings within ``_INLIER_PX`` of each edge's best pair line.
@@ -525,8 +539,7 @@ class TagDetector:
                 self.wrong_id += 1
                 continue
             pts = np.asarray(c, dtype=np.float64).reshape(4, 2)
-            side = float(np.min(np.linalg.norm(pts - np.roll(pts, 1, axis=0), axis=1)))
-            if side < self.config.min_side_px:
+            if _shortest_side(pts) < self.config.min_side_px:
                 continue
             if self.config.refine == 'edge':
                 pts, why = self._refine_edges(gray if refine_gray is None else refine_gray, pts)
@@ -649,10 +662,19 @@ class TagDetector:
         found, path = None, None
         if self.config.track and self._last is not None:
             h, w = img.shape
-            size = float(np.max(self._last.max(axis=0) - self._last.min(axis=0)))
+            xs, ys = self._last[:, 0].tolist(), self._last[:, 1].tolist()
+            size = max(max(xs) - min(xs), max(ys) - min(ys))
             m = self.config.roi_margin_px + self.config.roi_margin_frac * size
             x0, y0, x1, y1 = _grown_box(self._last, m, (h, w))
             if x1 - x0 >= 16 and y1 - y0 >= 16 and (x1 - x0) * (y1 - y0) < 0.8 * w * h:
+                # Quadrilaterals of at least _ROI_MIN_PERIMETER of the tracked tag's
+                # perimeter only (cv2.aruco's bound is relative to the region's size).
+                perimeter = sum(math.hypot(xs[k] - xs[k - 1], ys[k] - ys[k - 1])
+                                for k in range(4))
+                self._roi_params.minMarkerPerimeterRate = max(
+                    self._min_perimeter_rate,
+                    _ROI_MIN_PERIMETER * perimeter / max(x1 - x0, y1 - y0))
+                self._roi_detector.setDetectorParameters(self._roi_params)
                 found = self._search(img[y0:y1, x0:x1], x0, y0, self._roi_detector)
                 if found is not None:
                     self.roi_hits += 1
