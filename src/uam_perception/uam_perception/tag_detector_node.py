@@ -181,7 +181,7 @@ class TagDetectorNode(Node):
         if corners is not None:
             out = PolygonStamped()
             out.header = msg.header
-            out.polygon.points = [Point32(x=float(u), y=float(v), z=0.0) for u, v in corners]
+            out.polygon.points = [Point32(x=u, y=v, z=0.0) for u, v in corners.tolist()]
             self._pub.publish(out)
             self.diagnostics.output('tag/corners')
             self.published += 1
