@@ -17,6 +17,14 @@ depth, the stand-off, the far start), random lateral offsets and tilts, each fra
 with the corner error of each path against the corners the renderer drew (px, max and
 RMS of the corner distance) and the reacquisition target (<= 4 ms median per frame).
 
+Then, with ``--baseline FILE`` (a ``detector.py`` of another revision, e.g. ``git show
+main:src/uam_perception/uam_perception/detector.py > /tmp/detector_main.py``): this
+checkout's ``TagDetector.detect`` against that one on the same sequence, interleaved (the
+order alternates per pass, so that a load change on the shared machine hits both alike),
+``--repeats`` passes: thread CPU and wall time per frame (median, p90) with the load
+average, and the largest corner difference between the two on the sequence and on the
+reacquisition poses' three paths (0 px: the same corners).
+
 Last, misses and corner error per image condition (``bench_detectors.py``'s frames: the
 edge, motion blur, exposure, vignetting, tool occlusion, the flight's terms), the detector
 after ``reset()``, with the target mean corner error <= 0.1 px where the optics alone are
@@ -24,12 +32,15 @@ at work (centred, edge, vignetting, flight); ``bench_detectors.py`` compares the
 frames with AprilTag 3 and cv2.aruco.
 
     python benchmarks/bench_perception.py [--frames N] [--scenario NAME] [--poses N]
-                                          [--repeats N]
+                                          [--repeats N] [--baseline FILE]
 
 Prints each figure with its unit; MISSED beside a figure over its target; always exits 0.
 """
 
 import argparse
+from dataclasses import asdict
+import importlib.util
+import os
 import sys
 import time
 
@@ -78,7 +89,7 @@ def run(frames: int, scenario: str) -> int:
     estimator = RateEstimator()
     rng = np.random.default_rng(0)
     w, h = scn.camera.width, scn.camera.height
-    t_render, t_decode, t_detect, t_moments = [], [], [], []
+    t_render, t_decode, t_detect, t_moments, cpu_detect = [], [], [], [], []
     misses = 0
     dt = 1.0 / scn.camera_hz
     for i, (p_cam, r_cam, r_wb) in enumerate(_poses(scn, frames, rng)):
@@ -87,9 +98,10 @@ def run(frames: int, scenario: str) -> int:
         payload = camera.render(p_cam, r_cam).tobytes()
         t1 = time.perf_counter()
         gray = decode_gray('mono8', w, h, w, payload)
-        t2 = time.perf_counter()
+        t2, c2 = time.perf_counter(), time.thread_time()
         corners = detector.detect(gray)
         t3 = time.perf_counter()
+        cpu_detect.append(time.thread_time() - c2)
         if corners is None:
             misses += 1
         else:
@@ -111,6 +123,9 @@ def run(frames: int, scenario: str) -> int:
                          ('detect', t_detect), ('moments + q_dot', t_moments)):
         ms = np.asarray(values) * 1e3
         print(f'  {name:26s} median {np.median(ms):6.3f} ms   p99 {np.percentile(ms, 99):6.3f} ms')
+    ms = np.asarray(cpu_detect) * 1e3
+    print(f'  {"detect, thread CPU":26s} median {np.median(ms):6.3f} ms   p90 '
+          f'{np.percentile(ms, 90):6.3f} ms')
     med = float(np.median(total))
     flag = '' if med <= TARGET_MEDIAN_MS else '   MISSED'
     print(f'  {"total per frame":26s} median {med:6.3f} ms   p99 '
@@ -208,6 +223,82 @@ def run_reacquire(scenario: str, poses: int, repeats: int) -> int:
     return 0
 
 
+def _load_detector(path: str):
+    """Return the module of the ``detector.py`` at ``path`` (another revision's)."""
+    spec = importlib.util.spec_from_file_location('baseline_detector', path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def _corner_diff(a, b) -> float:
+    """Return the largest corner difference of two results, px (inf: one of them missed)."""
+    if a is None or b is None:
+        return 0.0 if a is None and b is None else float('inf')
+    return float(np.max(np.abs(np.asarray(a) - np.asarray(b))))
+
+
+def run_baseline(path: str, frames: int, scenario: str, poses: int, repeats: int) -> int:
+    """Time this checkout's detector against the one at ``path``, interleaved; return 0."""
+    from uam_perception import detector as this
+    from uam_sim.world.scenario import load_scenario
+
+    base = _load_detector(path)
+    scn = load_scenario(scenario)
+    camera = scn.make_camera(0)
+    cfg = this.DetectorConfig(family=scn.camera.tag_family, tag_id=scn.camera.tag_id)
+    dets = {'this': this.TagDetector(cfg),
+            'baseline': base.TagDetector(base.DetectorConfig(**asdict(cfg)))}
+    seq = []
+    for p_cam, r_cam, _ in _poses(scn, frames, np.random.default_rng(0)):
+        camera.new_view()
+        seq.append(camera.render(p_cam, r_cam).copy())
+    cpu = {k: [] for k in dets}
+    wall = {k: [] for k in dets}
+    worst = {'sequence': 0.0}
+    load0 = os.getloadavg()
+    for rep in range(repeats):
+        order = ('this', 'baseline') if rep % 2 == 0 else ('baseline', 'this')
+        for frame in seq:
+            found = {}
+            for k in order:
+                t0, c0 = time.perf_counter(), time.thread_time()
+                found[k] = dets[k].detect(frame)
+                cpu[k].append(time.thread_time() - c0)
+                wall[k].append(time.perf_counter() - t0)
+            worst['sequence'] = max(worst['sequence'],
+                                    _corner_diff(found['this'], found['baseline']))
+    load1 = os.getloadavg()
+    print(f'baseline {path}: TagDetector.detect on {frames} frames of {scn.name} (tracking), '
+          f'{repeats} interleaved passes; load average {load0[0]:.2f} before, {load1[0]:.2f} '
+          f'after')
+    print(f'  {"":9s} {"thread CPU median / p90":>24s} {"wall median / p90":>20s}   paths')
+    for k, det in dets.items():
+        paths = f'{det.roi_hits} in the tracking region of {det.frames}'
+        print(f'  {k:9s} {_ms(cpu[k]):>24s} ms {_ms(wall[k]):>17s} ms   {paths}')
+    ratio = np.median(cpu['this']) / np.median(cpu['baseline'])
+    print(f'  thread CPU median this / baseline: {ratio:.2f}')
+    # The reacquisition poses: each path of both detectors on the same frame.
+    fulls = {k: m.TagDetector(m.DetectorConfig(**dict(asdict(cfg), reacquire_decimation=1)))
+             for k, m in (('this', this), ('baseline', base))}
+    rng = np.random.default_rng(1)
+    for _, q_z in DEPTHS:
+        for frame, _ in _reacquire_poses(scn, camera, q_z, poses, rng):
+            found = {}
+            for k, det in dets.items():
+                det.reset()
+                reacquired = det.detect(frame)
+                fulls[k].reset()
+                found[k] = (det.detect(frame), reacquired, fulls[k].detect(frame))
+            for i, path_name in enumerate(PATHS):
+                worst[path_name] = max(worst.get(path_name, 0.0),
+                                       _corner_diff(found['this'][i], found['baseline'][i]))
+    print('  largest corner difference this - baseline (inf: a miss in one of them): ' +
+          ', '.join(f'{k} {v:.2e} px' for k, v in worst.items()) +
+          f' ({len(DEPTHS)} x {poses} reacquisition poses)')
+    return 0
+
+
 def run_conditions(frames: int) -> int:
     """Print the detector's misses and corner error per image condition; return 0."""
     import os
@@ -252,9 +343,14 @@ def main(argv=None) -> int:
     ap.add_argument('--repeats', type=int, default=5, help='timings per frame and path')
     ap.add_argument('--condition-frames', type=int, default=25,
                     help='frames per distance and image condition')
+    ap.add_argument('--baseline', metavar='FILE',
+                    help="another revision's detector.py to time this one against")
     args = ap.parse_args(argv)
     run(max(10, args.frames), args.scenario)
     run_reacquire(args.scenario, max(3, args.poses), max(1, args.repeats))
+    if args.baseline:
+        run_baseline(args.baseline, max(10, args.frames), args.scenario, max(3, args.poses),
+                     max(2, args.repeats))
     return run_conditions(max(1, args.condition_frames))
 
 
