@@ -25,6 +25,11 @@ order alternates per pass, so that a load change on the shared machine hits both
 average, and the largest corner difference between the two on the sequence and on the
 reacquisition poses' three paths (0 px: the same corners).
 
+With ``--node``: the ``tag_detector`` node's image callback in-process (rclpy, no
+executor: ``TagDetectorNode._on_image`` called with each sequence frame as a
+``sensor_msgs/Image``, stamped now): its thread CPU per frame (median, p90) and the
+shell's own part (the callback minus ``TagDetector.detect``).
+
 Last, misses and corner error per image condition (``bench_detectors.py``'s frames: the
 edge, motion blur, exposure, vignetting, tool occlusion, the flight's terms), the detector
 after ``reset()``, with the target mean corner error <= 0.1 px where the optics alone are
@@ -32,7 +37,7 @@ at work (centred, edge, vignetting, flight); ``bench_detectors.py`` compares the
 frames with AprilTag 3 and cv2.aruco.
 
     python benchmarks/bench_perception.py [--frames N] [--scenario NAME] [--poses N]
-                                          [--repeats N] [--baseline FILE]
+                                          [--repeats N] [--baseline FILE] [--node]
 
 Prints each figure with its unit; MISSED beside a figure over its target; always exits 0.
 """
@@ -299,6 +304,57 @@ def run_baseline(path: str, frames: int, scenario: str, poses: int, repeats: int
     return 0
 
 
+def run_node(frames: int, scenario: str, repeats: int) -> int:
+    """Time the tag_detector node's image callback in-process; print it; return 0."""
+    import rclpy
+    from sensor_msgs.msg import Image
+    from uam_perception.tag_detector_node import TagDetectorNode
+    from uam_sim.bringup.processes import pick_free_domain
+    from uam_sim.world.scenario import load_scenario
+
+    scn = load_scenario(scenario)
+    camera = scn.make_camera(0)
+    w, h = scn.camera.width, scn.camera.height
+    msgs = []
+    for p_cam, r_cam, _ in _poses(scn, frames, np.random.default_rng(0)):
+        camera.new_view()
+        msg = Image(encoding='mono8', width=w, height=h, step=w, is_bigendian=0)
+        msg.data = camera.render(p_cam, r_cam).tobytes()
+        msgs.append(msg)
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx, domain_id=pick_free_domain())
+    node = TagDetectorNode(context=ctx)
+    detector = node.detector
+    detect = detector.detect
+    inner = []
+
+    def timed(gray):
+        t0 = time.thread_time()
+        try:
+            return detect(gray)
+        finally:
+            inner.append(time.thread_time() - t0)
+
+    detector.detect = timed
+    total = []
+    try:
+        for _ in range(repeats):
+            for msg in msgs:
+                msg.header.stamp = node.get_clock().now().to_msg()
+                t0 = time.thread_time()
+                node._on_image(msg)
+                total.append(time.thread_time() - t0)
+    finally:
+        node.destroy_node()
+        rclpy.shutdown(context=ctx)
+    shell = np.asarray(total) - np.asarray(inner)
+    print(f'node: tag_detector._on_image in-process, {frames} frames x {repeats}, '
+          f'{node.published} corners published; load average {os.getloadavg()[0]:.2f}')
+    print(f'  callback thread CPU median / p90 {_ms(total)} ms; the shell without '
+          f'detect {_ms(shell)} ms')
+    return 0
+
+
 def run_conditions(frames: int) -> int:
     """Print the detector's misses and corner error per image condition; return 0."""
     import os
@@ -345,12 +401,16 @@ def main(argv=None) -> int:
                     help='frames per distance and image condition')
     ap.add_argument('--baseline', metavar='FILE',
                     help="another revision's detector.py to time this one against")
+    ap.add_argument('--node', action='store_true',
+                    help="time the tag_detector node's image callback in-process (rclpy)")
     args = ap.parse_args(argv)
     run(max(10, args.frames), args.scenario)
     run_reacquire(args.scenario, max(3, args.poses), max(1, args.repeats))
     if args.baseline:
         run_baseline(args.baseline, max(10, args.frames), args.scenario, max(3, args.poses),
                      max(2, args.repeats))
+    if args.node:
+        run_node(max(10, args.frames), args.scenario, max(1, args.repeats))
     return run_conditions(max(1, args.condition_frames))
 
 
