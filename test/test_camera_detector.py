@@ -104,6 +104,27 @@ def test_tracking_uses_the_roi_and_stays_accurate():
     assert det.stats['detections'] == 60
 
 
+def test_edge_refinement_takes_the_corners_in_either_order():
+    # The outward normals follow the quadrilateral's orientation (cv2.aruco's corners run
+    # clockwise on the screen; the refinement must not depend on it).
+    cam = _sim_camera()
+    det = TagDetector()
+    p_cam = -R_V_SIM @ np.array([0.02, -0.01, 0.35])
+    r_cam = R_V_SIM @ rot_zyx(0.05, -0.04, 0.03)
+    img = cam.render(p_cam, r_cam)
+    aruco = cv2.aruco.ArucoDetector(
+        cv2.aruco.getPredefinedDictionary(cv2.aruco.DICT_APRILTAG_36h11))
+    corners, ids, _ = aruco.detectMarkers(img)
+    assert ids is not None and len(ids) == 1
+    pts = np.asarray(corners[0], dtype=np.float64).reshape(4, 2)
+    cw, why_cw = det._refine_edges(img, pts)
+    ccw, why_ccw = det._refine_edges(img, pts[::-1].copy())
+    assert why_cw is None and why_ccw is None
+    assert det.edge_fallbacks == 0
+    np.testing.assert_allclose(ccw[::-1], cw, atol=0.02)
+    assert np.max(np.abs(cw - cam.project_corners(p_cam, r_cam))) < 0.3
+
+
 def test_lost_tag_returns_none_and_counts():
     cam = _sim_camera()
     det = TagDetector()
