@@ -88,10 +88,11 @@ _WINDOW_CELLS = 2.5
 _MIN_EDGE_CELL_PX = 2.0
 # The tracking region looks only at quadrilaterals whose perimeter is at least this part of
 # the tracked tag's: the threshold image's specks and the bits' blobs are dropped before
-# cv2.aruco fits and decodes them (its bound, 3 % of the region's side, let about as many
-# through as it found; in the tracking region this was 40 % of cv2.aruco's time). The
-# inner outline of the black border (6/8 of the tag's) stays in; a tag that shrank to
-# half its size from one frame to the next is found by the searches after a miss.
+# cv2.aruco fits and decodes them (its own bound, 3 % of the region's side, is a 5 px
+# perimeter in a 177 px region; on 499 paper_sim regions the bound took cv2.aruco from
+# 0.36 to 0.18 ms, same corners). The inner outline of the black border (6/8 of the
+# tag's) stays in; a tag that shrank to half its size from one frame to the next is found
+# by the searches after a miss.
 _ROI_MIN_PERIMETER = 0.5
 # Points of each edge profile (odd: the middle one sits on cv2.aruco's edge).
 _PROFILE_POINTS = 17
