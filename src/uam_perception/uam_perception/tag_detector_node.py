@@ -125,10 +125,6 @@ class TagDetectorNode(Node):
         self.images = 0
         self.published = 0
         self._pub = self.create_publisher(PolygonStamped, 'tag/corners', RELIABLE)
-        # One corners message, filled per frame (publish serializes it at once): building a
-        # PolygonStamped and four Point32 per frame cost more than filling them.
-        self._corners_msg = PolygonStamped()
-        self._corners_msg.polygon.points = [Point32() for _ in range(4)]
         self._pub_marker = self.create_publisher(ImageMarker, 'tag/corners_marker', RELIABLE)
         self._pub_debug = self.create_publisher(Image, 'tag/debug_image', SENSOR) \
             if self._debug else None
@@ -183,10 +179,9 @@ class TagDetectorNode(Node):
         if reason is not None and reason != 'not_found':
             self.get_logger().info(f'no tag in the frame: {reason}', throttle_duration_sec=2.0)
         if corners is not None:
-            out = self._corners_msg
+            out = PolygonStamped()
             out.header = msg.header
-            for point, (u, v) in zip(out.polygon.points, corners.tolist()):
-                point.x, point.y = u, v
+            out.polygon.points = [Point32(x=u, y=v, z=0.0) for u, v in corners.tolist()]
             self._pub.publish(out)
             self.diagnostics.output('tag/corners')
             self.published += 1
