@@ -61,6 +61,7 @@ out['before_drain'] = list(got['x'])
 out['pending'] = bus.pending
 out['one'] = bus.drain_one()
 out['after_one'] = list(got['x'])
+out['budget_ran'] = bus.drain_for(0.0)    # a budget spent at once: still one callback
 out['ran'] = bus.drain()
 out['pending_after'] = bus.pending
 out['none_left'] = bus.drain_one()
@@ -184,6 +185,7 @@ def test_messages_between_the_nodes_of_one_process(ros_domain_id):
     got = res['got']
     assert res['before_drain'] == []          # nothing is delivered inside publish
     assert res['pending'] and res['one'] and res['after_one'] == [0]   # one at a time
+    assert res['budget_ran'] == 1
     assert not res['pending_after'] and res['none_left'] is False
     assert got['x'][:3] == [0, 1, 2]          # each once, in order
     # refilled: the new contents once, in a copy of their own

@@ -34,14 +34,15 @@ what ``onboard`` does):
   which counts only those) or, for a TRANSIENT_LOCAL writer, always (its DDS history is
   what a reader of another process that comes later is given);
 - the spin loop alternates: one executor event (``spin_once``, without waiting while a
-  message is queued), then :meth:`LocalDelivery.drain_one`: the oldest queued message goes
-  to its subscription's callback (``Subscription.callback`` as it is then, so the CPU
-  accounting of ``callback_cpu`` counts it). So the messages go out in the order published
-  and timers and DDS messages wait behind one callback at a time, as when DDS delivered
-  locally (handing over the whole chain image -> command at once starved the bridge's
-  200 Hz timer on a contended core: 10-60 ticks a second in three runs of
-  ``bench_onboard.py`` at load 9-11 against 56-126 with DDS). A callback is never entered
-  from inside another one.
+  message is queued), then :meth:`LocalDelivery.drain_for` ``LOCAL_BUDGET_S``: the queued
+  messages go to their subscriptions' callbacks (``Subscription.callback`` as it is then,
+  so the CPU accounting of ``callback_cpu`` counts them), oldest first, until the queue is
+  empty or half a millisecond has passed. So the messages go out in the order published
+  and a timer or a DDS message waits at most the budget and one callback (handing over the
+  whole chain image -> command at once starved the bridge's 200 Hz timer on a contended
+  core: 10-60 ticks a second in three runs of ``bench_onboard.py`` at load 9-11 against
+  56-126 with DDS; one message per event costs a ``spin_once`` of ~30 us each). A callback
+  is never entered from inside another one.
 
 What a node sees: the same callbacks with the same messages, sooner.
 ``get_subscription_count`` / ``get_publisher_count`` count the paired local endpoints as
@@ -63,6 +64,7 @@ from collections import deque
 import copy
 import os
 import pathlib
+import time
 from typing import Any, Callable, Deque, Dict, List, Optional, Tuple
 
 import rclpy.logging
@@ -75,6 +77,7 @@ ENABLE_ENV = 'UAM_LOCAL_DELIVERY'
 PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 PROFILE = pathlib.Path(__file__).with_name('onboard_fastdds.xml')
 PROBE_TOPIC = '/_uam_local_delivery_probe'
+LOCAL_BUDGET_S = 0.0005     # the longest run of local callbacks between two executor events
 
 
 def enabled() -> bool:
@@ -367,6 +370,21 @@ class LocalDelivery:
                 reader.deliver(reader.pending.popleft())
                 return True
         return False
+
+    def drain_for(self, budget_s: float) -> int:
+        """Run queued callbacks, oldest first, until none waits or ``budget_s`` has passed.
+
+        At least one runs when one waits; the budget is checked between callbacks, so a
+        timer or a DDS message waits at most the budget and one callback. Returns how many
+        ran.
+        """
+        end = time.perf_counter() + budget_s
+        ran = 0
+        while self.drain_one():
+            ran += 1
+            if time.perf_counter() >= end:
+                break
+        return ran
 
     def drain(self) -> int:
         """Run the callbacks of every message queued so far (and of those they publish).

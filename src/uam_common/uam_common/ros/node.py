@@ -48,7 +48,7 @@ from uam_common.vehicle import VEHICLE_KEYS
 import yaml
 
 from .callback_cpu import from_env as callback_cpu_from_env
-from .local_delivery import dds_delivers_locally, ENABLE_ENV, LocalDelivery
+from .local_delivery import dds_delivers_locally, ENABLE_ENV, LOCAL_BUDGET_S, LocalDelivery
 
 EXECUTOR_ENV = 'UAM_EXECUTOR'
 EXECUTORS = ('events', 'single')
@@ -316,10 +316,10 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
                 if bus is None:
                     executor.spin_once(timeout_sec=SPIN_TIMEOUT_S)
                 else:
-                    # one local delivery per executor event: timers and DDS messages wait
-                    # behind one callback at a time, as with DDS delivering locally
+                    # local deliveries between executor events, a budget at a time: a timer
+                    # or a DDS message waits at most the budget and one callback
                     executor.spin_once(timeout_sec=0.0 if bus.pending else SPIN_TIMEOUT_S)
-                    bus.drain_one()
+                    bus.drain_for(LOCAL_BUDGET_S)
         except ExternalShutdownException:
             pass
         finally:
