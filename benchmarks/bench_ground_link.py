@@ -9,7 +9,7 @@ each end sent, how fast the ground's ``controller/start`` was answered, and afte
 how long the ground waited for ``fcu/state`` and for the vehicle's current mode.
 
     python benchmarks/bench_ground_link.py [--cases reference,limited,cut] [--rate 2mbit]
-                                           [--cut-at S] [--keep-after S]
+                                           [--limit-block S] [--cut-at S] [--keep-after S]
                                            [--ground-images] [--out DIR]
 
 ``--ground-images``: the ground records camera/image_raw too (what docs/deploy.md says it
@@ -28,6 +28,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split('\n\n')[0])
     ap.add_argument('--cases', default='reference,limited,cut')
     ap.add_argument('--rate', default='2mbit', help='tbf rate of the limited case')
+    ap.add_argument('--limit-block', type=float, default=None, metavar='S',
+                    help='lift and put back the limit every S s from the start on (the '
+                    'test: 4), so that p99 with and without it are of the same flight')
     ap.add_argument('--ground-images', action='store_true',
                     help='the ground records camera/image_raw too')
     ap.add_argument('--cut-at', type=float, default=2.0,
@@ -41,7 +44,7 @@ def main(argv=None) -> int:
 
     from uam_sim.bringup.ground_trial import fly_over_link, GROUND_EXCLUDE, TrialError
     from uam_sim.bringup.netns import GroundLink, unavailable_reason
-    from uam_sim.eval.link_eval import link_figures
+    from uam_sim.eval.link_eval import link_figures, WINDOW_AFTER_S
     from uam_sim.world.scenario import load_scenario
 
     reason = unavailable_reason()
@@ -58,14 +61,15 @@ def main(argv=None) -> int:
             try:
                 res = fly_over_link(link, case, args.scenario, out / case, rate=args.rate,
                                     cut_at_s=args.cut_at, keep_after_s=args.keep_after,
-                                    ground_exclude=exclude)
+                                    ground_exclude=exclude, limit_block_s=args.limit_block)
             except TrialError as err:
                 print(f'{case}: failed: {str(err).splitlines()[0]}', flush=True)
                 continue
         print(res.figures(), flush=True)
         try:
-            window = (res.wall_cut, res.wall_restore) if res.wall_cut is not None else None
-            fig = link_figures(res.vehicle_bag, res.ground_bag, scn, window)
+            windows = res.link_windows if case == 'cut' or args.limit_block else None
+            fig = link_figures(res.vehicle_bag, res.ground_bag, scn, windows,
+                               WINDOW_AFTER_S if case == 'cut' else 0.0)
             print(f'{case:<9} {fig.line()}', flush=True)
         except ValueError as err:     # BagError, MetricsError: a flight that never slid
             print(f'{case:<9} not judged: {err} (modes {res.modes})', flush=True)

@@ -15,11 +15,22 @@ three times (about 50 s each): the link unlimited (the reference), rate-limited 
 with the ground recording every topic but camera/image_raw (``-x '^/camera/image_raw$'``:
 over the radio the raw images would fill the link and starve the operator's own services,
 docs/deploy.md; they are in the vehicle's bag), and cut for 5 s from 2 s into SLIDING
-(both ends down and up again while the vehicle slides).
-Acceptance: DONE, fez <= 0.4 N in the vehicle's bag, image -> cmd/force p99 <= 1.5 x the
-reference's, no run of more than 5 camera frames without cmd/force or image_moments in the
-vehicle's bag, and after the cut the ground has fcu/state and the vehicle's current
-controller/mode within 3 s. Figures are printed (``pytest -s``) and in docs/deploy.md.
+(both ends down and up again while the vehicle slides). The 2 Mbit/s limit is on from
+before the bring-up (the ground finds the vehicle's services across it) and, from
+controller/start on, lifted and put back every 4 s.
+Acceptance: DONE, fez <= 0.4 N in the vehicle's bag, no run of more than 5 camera frames
+without cmd/force or image_moments in the vehicle's bag, after the cut the ground has
+fcu/state and the vehicle's current controller/mode within 3 s, and the link does not slow
+the vehicle's loop: the image -> cmd/force p99 of the images taken while the link was
+limited (or cut, and the 3 s after) <= 1.5 x the p99 of the other images of the SAME
+flight. Not against the reference flight: on this 2-core machine shared with other jobs
+the load moves from one minute to the next, and with it every latency (two fresh-clone runs
+failed a flight-to-flight p99 bound with references of 18.5 / 21.6 ms; over nine flights
+back to back at load 7-13 the reference's p99 was 78.5-107.7 ms), while the two halves of
+one flight share its load (the p99 of alternate 4 s blocks of one flight differed by 0.83-
+1.15 x, of an 8 s window against the rest 0.75-1.15 x, over 84 such splits of nine flights).
+A vehicle loop that the link slows fails it: docs/deploy.md. Figures are printed
+(``pytest -s``) and in docs/deploy.md.
 
 Needs root and iproute2; otherwise skipped with the reason (``netns.unavailable_reason``).
 """
@@ -34,7 +45,7 @@ import pytest
 
 from uam_sim.bringup.ground_trial import fly_over_link, SIM_ONLY_TOPICS, TrialResult, VIEW_TOPICS
 from uam_sim.bringup.netns import GROUND, GroundLink, unavailable_reason, VEHICLE
-from uam_sim.eval.link_eval import link_figures, LinkFigures
+from uam_sim.eval.link_eval import link_figures, LinkFigures, WINDOW_AFTER_S
 from uam_sim.world.scenario import load_scenario
 
 REASON = unavailable_reason()
@@ -48,6 +59,8 @@ P99_FACTOR = 1.5
 MAX_RUN_FRAMES = 5            # "a few frame periods" without a command in the vehicle's bag
 RECOVER_S = 3.0
 CUT_AT_S, CUT_FOR_S = 2.0, 5.0     # inside the 10.5 s of SLIDING
+LIMIT_BLOCK_S = 4.0           # the 2 Mbit/s limit lifted and put back this often
+MIN_SPLIT = 100               # commands on either side of the split, at the least
 
 TALKER = """
 import sys
@@ -221,14 +234,21 @@ SCENARIO = 'paper_sim'
 def _fly(case: str, out_dir) -> Tuple[TrialResult, LinkFigures]:
     with GroundLink() as link:
         res = fly_over_link(link, case, SCENARIO, out_dir, cut_at_s=CUT_AT_S,
-                            cut_for_s=CUT_FOR_S)
+                            cut_for_s=CUT_FOR_S, limit_block_s=LIMIT_BLOCK_S)
     print(res.figures())
     assert res.modes == MODES and res.final_mode == 'DONE', (res.figures(), res.notes,
                                                              res.mode_lines)
-    window = (res.wall_cut, res.wall_restore) if res.wall_cut is not None else None
-    fig = link_figures(res.vehicle_bag, res.ground_bag, load_scenario(SCENARIO), window)
+    fig = link_figures(res.vehicle_bag, res.ground_bag, load_scenario(SCENARIO),
+                       res.link_windows, WINDOW_AFTER_S if case == 'cut' else 0.0)
     print(f'{case:<9} {fig.line()}')
     return res, fig
+
+
+def _check_not_slowed(fig: LinkFigures) -> None:
+    """Assert the images taken with the link limited or cut: p99 <= 1.5 x the rest's."""
+    assert fig.window_count >= MIN_SPLIT and fig.rest_count >= MIN_SPLIT, (fig.line(),
+                                                                           fig.notes)
+    assert fig.window_p99_ms <= P99_FACTOR * fig.rest_p99_ms, fig.line()
 
 
 def _check_vehicle(res: TrialResult, fig: LinkFigures, out_dir) -> None:
@@ -255,12 +275,15 @@ def test_reference_flight_over_an_unlimited_link(reference):
     assert fig.ground_counts.get('/controller/mode', 0) >= len(MODES)
 
 
-def test_a_2mbit_link_with_the_ground_recording(reference, tmp_path):
-    """Rate-limit both ways to 2 Mbit/s, the ground recording (all but images): no effect."""
+def test_a_2mbit_link_with_the_ground_recording(tmp_path):
+    """Rate-limit both ways to 2 Mbit/s, the ground recording (all but images): no effect.
+
+    The limit on from before the bring-up, from the start on lifted and put back every 4 s.
+    """
     res, fig = _fly('limited', tmp_path)
     _check_vehicle(res, fig, tmp_path)
-    assert fig.cmd_p99_ms <= P99_FACTOR * reference[1].cmd_p99_ms, (fig.line(),
-                                                                    reference[1].line())
+    assert len(res.link_windows) >= 3, res.link_windows   # limited, lifted, limited, ...
+    _check_not_slowed(fig)
     # the ground subscribed every topic the vehicle has but the raw images, the simulator's
     # own ground truth and markers and the 3D view's streams (docs/deploy.md), and heard
     # the state it needs
@@ -271,12 +294,11 @@ def test_a_2mbit_link_with_the_ground_recording(reference, tmp_path):
         assert fig.ground_counts[topic] > 0, (topic, fig.line())
 
 
-def test_the_link_cut_for_5_s_while_sliding(reference, tmp_path):
+def test_the_link_cut_for_5_s_while_sliding(tmp_path):
     """Both ends down 5 s from SLIDING + 2 s: the vehicle flies on, the ground catches up."""
     res, fig = _fly('cut', tmp_path)
     _check_vehicle(res, fig, tmp_path)
-    assert fig.cmd_p99_ms <= P99_FACTOR * reference[1].cmd_p99_ms, (fig.line(),
-                                                                    reference[1].line())
+    _check_not_slowed(fig)
     assert res.cut_mode == 'SLIDING', res.figures()
     assert res.fcu_after_s is not None and res.fcu_after_s <= RECOVER_S, res.figures()
     assert res.mode_after_s is not None and res.mode_after_s <= RECOVER_S, res.figures()

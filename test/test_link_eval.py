@@ -17,7 +17,7 @@ from uam_bag.writer import BagWriter
 from uam_common.ros.conversions import sec_to_stamp
 from uam_common.ros.qos import RELIABLE
 from uam_sim.bringup.ground_station import fcu_line, mode_line
-from uam_sim.eval.link_eval import cmd_latencies, frame_gaps
+from uam_sim.eval.link_eval import cmd_latencies, frame_gaps, split_latency
 
 T0_S, PERIOD_S, FRAMES = 1000.0, 0.02, 200
 CMD_HOLE = range(60, 67)          # 7 frames in a row without a command
@@ -70,6 +70,19 @@ def test_cmd_latencies_take_the_first_command_of_each_stamp(tmp_path):
     assert stamps[0] == pytest.approx(T0_S + 10 * PERIOD_S)
     assert np.max(lat) == pytest.approx(3 * LATENCY_S * 1e3, abs=1e-3)   # not the 0.3 s one
     assert np.median(lat) == pytest.approx(LATENCY_S * 1e3, abs=1e-3)
+
+
+def test_split_latency_by_the_link_windows():
+    """Images stamped in a window (or up to after_s past its end) apart from the rest."""
+    stamps = np.arange(0.0, 10.0, 0.5)
+    lat = np.arange(stamps.size, dtype=float)       # ms: the index, to see which went where
+    inside, rest = split_latency(stamps, lat, [(2.0, 3.0), (6.0, 6.5)], after_s=0.5)
+    np.testing.assert_array_equal(inside, [4, 5, 6, 7, 12, 13, 14])
+    np.testing.assert_array_equal(rest, sorted(set(range(20)) - {4, 5, 6, 7, 12, 13, 14}))
+    inside, rest = split_latency(stamps, lat, [(2.0, 3.0)], after_s=0.0)
+    np.testing.assert_array_equal(inside, [4, 5, 6])
+    inside, rest = split_latency(stamps, lat, [])
+    assert inside.size == 0 and rest.size == stamps.size
 
 
 def test_a_bag_without_commands_is_refused(tmp_path):

@@ -15,8 +15,12 @@
   once the vehicle is armed and offboard, then DONE).
 
 ``case``: ``reference`` (the link unlimited), ``limited`` (``tc tbf`` at ``rate`` on both
-ends for the whole flight) or ``cut`` (both ends down ``cut_for_s`` seconds from
-``cut_at_s`` after the vehicle entered SLIDING).
+ends for the whole flight; with ``limit_block_s``, from the start on the limit is lifted
+and put back every ``limit_block_s`` seconds, so that the same flight has images taken
+with the limit and without it, under the same load of the machine) or ``cut`` (both ends
+down ``cut_for_s`` seconds from ``cut_at_s`` after the vehicle entered SLIDING).
+``TrialResult.link_windows`` says when (wall clock, as the image stamps) the link was
+limited or cut.
 
 The result (``TrialResult``) holds the vehicle's modes and final mode, the exit codes,
 whether the ground's ``MissionClient`` saw DONE, the two bags (judged by
@@ -157,6 +161,7 @@ class TrialResult:
     t_restore: Optional[float] = None
     wall_cut: Optional[float] = None       # the same instants on the wall clock (the stamps')
     wall_restore: Optional[float] = None
+    link_windows: List[Tuple[float, float]] = field(default_factory=list)  # limited/cut, wall
     cut_mode: str = ''              # the vehicle's mode when the link went down
     fcu_after_s: Optional[float] = None      # first fcu/state on the ground after restore
     mode_after_s: Optional[float] = None     # vehicle's current mode on the ground after it
@@ -277,11 +282,30 @@ def _collect(res: TrialResult, link: GroundLink, vehicle: _Proc, echo: _Proc,
         _ground_view(res, vehicle, echo)
 
 
+def _alternate_limit(link: GroundLink, rate: str, vehicle: _Proc, block_s: float,
+                     timeout_s: float, res: TrialResult) -> None:
+    """Lift and put back the limit every ``block_s`` until the vehicle's summary.
+
+    The limit is on when called, its window open in ``res.link_windows`` (end ``inf``);
+    each window is closed once the limit is lifted, the last one by the caller.
+    """
+    limited, end = True, time.monotonic() + timeout_s
+    while vehicle.wait_line('summary {', block_s) is None and time.monotonic() < end:
+        if limited:
+            link.unlimit()
+            res.link_windows[-1] = (res.link_windows[-1][0], time.time())
+        else:
+            link.limit(rate)
+            res.link_windows.append((time.time(), float('inf')))
+        limited = not limited
+
+
 def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.Path,
                   rate: str = '2mbit', cut_at_s: float = 2.0, cut_for_s: float = 5.0,
                   keep_after_s: Optional[float] = None, duration_s: float = 120.0,
                   domain: Optional[int] = None,
-                  ground_exclude: Optional[str] = GROUND_EXCLUDE) -> TrialResult:
+                  ground_exclude: Optional[str] = GROUND_EXCLUDE,
+                  limit_block_s: Optional[float] = None) -> TrialResult:
     """Fly ``scenario`` once over ``link`` in ``case`` (see the module docstring).
 
     Args:
@@ -290,6 +314,8 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
         scenario: scenario name or YAML path (as ``uam-graph --scenario``).
         out_dir: where the bags and the logs go (``vehicle_bag``, ``ground_bag``, ``*.log``).
         rate: the tbf rate of ``limited``.
+        limit_block_s: ``limited`` only: with a value, from the start on the limit is
+            lifted and put back every that many seconds; None: on for the whole flight.
         cut_at_s, cut_for_s: the cut of ``cut``, from the vehicle's SLIDING on.
         keep_after_s: with a value, ``--fault mark:sim:SLIDING+<value>:0`` keeps the vehicle
             graph up until SLIDING + value + 10 s (its report window) even after DONE, so
@@ -315,12 +341,15 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
     procs: List[_Proc] = []
     if case == 'limited':
         link.limit(rate)
+        res.link_windows.append((time.time(), float('inf')))
     try:
         procs = _start(link, scenario, out_dir, v_env, g_env, res, duration_s, keep_after_s,
                        ground_exclude)
         vehicle, echo, mission = procs[-1], procs[1], procs[2]
         mission.send('start')
         t_start = time.monotonic()
+        if case == 'limited' and limit_block_s is not None:
+            _alternate_limit(link, rate, vehicle, limit_block_s, duration_s + 30.0, res)
         sliding = _first_mode_line(vehicle, Mode.SLIDING, duration_s)
         if sliding is None:
             res.notes.append('SLIDING never reached')
@@ -331,6 +360,7 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
             time.sleep(cut_for_s)
             link.restore()
             res.t_restore, res.wall_restore = time.monotonic(), time.time()
+            res.link_windows.append((res.wall_cut, res.wall_restore))
         if vehicle.wait_line('summary {', duration_s + 30.0) is None:
             res.notes.append('the vehicle graph printed no summary')
         res.vehicle_exit = vehicle.stop(30.0, grace_s=30.0)
@@ -344,5 +374,7 @@ def fly_over_link(link: GroundLink, case: str, scenario: str, out_dir: pathlib.P
             proc.stop(5.0)
         if case == 'limited':
             link.unlimit()
+            if res.link_windows and res.link_windows[-1][1] == float('inf'):
+                res.link_windows[-1] = (res.link_windows[-1][0], time.time())
         res.wall_s = time.monotonic() - t_wall
     return res

@@ -10,9 +10,11 @@
   stamp the controller copies; the figure ``uam-eval --bag`` prints);
 - ``gaps``: per ``cmd/force`` and ``image_moments``, ``frame_gaps`` over the flight;
 - ``vehicle_counts`` / ``ground_counts``: messages per topic in each bag;
-- with a window (the cut, wall-clock seconds as the image stamps): ``window_p99_ms`` and
-  ``rest_p99_ms``, the same latency for the images stamped inside it (and up to 3 s after
-  it) and for the rest of the flight, so that the link's share is told from the load's.
+- with windows (when the link was cut or limited, wall-clock seconds as the image stamps):
+  ``window_p99_ms`` and ``rest_p99_ms``, the same latency for the images stamped inside
+  them (and up to ``after_s`` after each: 3 s for a cut) and for the rest of the same
+  flight (``split_latency``), so that the link's share is told from the machine's load:
+  both halves share the load of the same minute, while two flights do not.
 """
 
 from dataclasses import dataclass, field
@@ -45,6 +47,8 @@ class LinkFigures:
     ground_counts: Dict[str, int]
     window_p99_ms: Optional[float] = None
     rest_p99_ms: Optional[float] = None
+    window_count: int = 0
+    rest_count: int = 0
     notes: List[str] = field(default_factory=list)
 
     def line(self) -> str:
@@ -62,8 +66,8 @@ class LinkFigures:
                 f'{pair("/camera/image_raw")}, cmd/force {pair("/cmd/force")}, fcu/state '
                 f'{pair("/fcu/state")}'
                 + ('' if self.window_p99_ms is None else
-                   f'  p99 in the cut (+{WINDOW_AFTER_S:g} s) {self.window_p99_ms:.1f} ms, '
-                   f'rest {self.rest_p99_ms:.1f} ms'))
+                   f'  p99 in the link windows {self.window_p99_ms:.1f} ms (n '
+                   f'{self.window_count}), rest {self.rest_p99_ms:.1f} ms (n {self.rest_count})'))
 
 
 def frame_gaps(bag: str, topics: Sequence[str] = GAP_TOPICS) -> Dict[str, Dict[str, float]]:
@@ -125,6 +129,22 @@ def cmd_latencies(bag: str) -> Tuple[np.ndarray, np.ndarray]:
     return stamps * 1e-9, lat
 
 
+def split_latency(stamps_s: np.ndarray, lat_ms: np.ndarray,
+                  windows: Sequence[Tuple[float, float]],
+                  after_s: float = WINDOW_AFTER_S) -> Tuple[np.ndarray, np.ndarray]:
+    """Return (latencies of the images stamped inside ``windows``, those of the rest), ms.
+
+    Args:
+        stamps_s, lat_ms: ``cmd_latencies`` of one bag (image stamps s, latencies ms).
+        windows: (start, end) wall-clock s, as the stamps; each extended by ``after_s``.
+        after_s: how long a window's effect may last after its end (>= 0), s.
+    """
+    inside = np.zeros(stamps_s.shape, dtype=bool)
+    for start, end in windows:
+        inside |= (stamps_s >= start) & (stamps_s <= end + after_s)
+    return lat_ms[inside], lat_ms[~inside]
+
+
 def topic_counts(bag: str, notes: List[str]) -> Dict[str, int]:
     """Return the messages per topic of ``bag`` ({} and a note when it cannot be read)."""
     try:
@@ -135,13 +155,16 @@ def topic_counts(bag: str, notes: List[str]) -> Dict[str, int]:
 
 
 def link_figures(vehicle_bag: str, ground_bag: str, scenario,
-                 window: Optional[Tuple[float, float]] = None) -> LinkFigures:
+                 windows: Optional[Sequence[Tuple[float, float]]] = None,
+                 after_s: float = WINDOW_AFTER_S) -> LinkFigures:
     """Return the figures of one flight over the link (see the module docstring).
 
     Args:
         vehicle_bag, ground_bag: the two bags of the flight.
         scenario: the flown ``uam_sim.world.scenario.Scenario``.
-        window: the cut, (start, end) in wall-clock s, or None.
+        windows: when the link was cut or limited, (start, end) in wall-clock s (the
+            trial's ``TrialResult.link_windows``), or None.
+        after_s: each window extended by this much (``split_latency``), s.
 
     Raises:
         BagError: for an unreadable vehicle bag; MetricsError: when it never slid.
@@ -155,12 +178,12 @@ def link_figures(vehicle_bag: str, ground_bag: str, scenario,
         cmd_p99_ms=cmd.p99_ms, cmd_count=cmd.count, gaps=frame_gaps(vehicle_bag),
         vehicle_counts=topic_counts(vehicle_bag, notes),
         ground_counts=topic_counts(ground_bag, notes), notes=notes)
-    if window is not None:
-        stamps, lat = cmd_latencies(vehicle_bag)
-        inside = (stamps >= window[0]) & (stamps <= window[1] + WINDOW_AFTER_S)
-        if inside.any() and (~inside).any():
-            fig.window_p99_ms = float(np.percentile(lat[inside], 99))
-            fig.rest_p99_ms = float(np.percentile(lat[~inside], 99))
+    if windows:
+        inside, rest = split_latency(*cmd_latencies(vehicle_bag), windows, after_s)
+        fig.window_count, fig.rest_count = int(inside.size), int(rest.size)
+        if inside.size and rest.size:
+            fig.window_p99_ms = float(np.percentile(inside, 99))
+            fig.rest_p99_ms = float(np.percentile(rest, 99))
         else:
-            notes.append('no cmd/force stamped inside (or outside) the cut window')
+            notes.append('no cmd/force stamped inside (or outside) the link windows')
     return fig
