@@ -144,11 +144,10 @@ class BridgeNode(FcuBridgeNode):
             f'{self._model.mass_kg:.3f} kg, signing '
             f'{"on" if self._config.signing_key else "off"}); waiting for the heartbeat')
 
-    def imu_stamp_s(self, sample: AttitudeSample, now: float) -> float:
+    def imu_stamp_s(self, sample: AttitudeSample, rx_ros_s: float) -> float:
         """Return the autopilot's sample time on the ROS clock (``BootClock``), s."""
         # the stamp is the autopilot's sample time on the local clock, not the (late,
         # jittering) time this process got to read it
-        rx_ros_s = self.get_clock().now().nanoseconds * 1e-9 - (now - sample.rx_s)
         return self._boot_clock.to_local(sample.time_boot_ms, rx_ros_s)
 
     def on_link_change(self, alive: bool) -> None:

@@ -151,9 +151,8 @@ class MavrosBridgeNode(FcuBridgeNode):
     def _on_target(self, msg: AttitudeTarget) -> None:
         self.mavros.on_target(msg.thrust, time.monotonic())
 
-    def imu_stamp_s(self, sample: AttitudeSample, now: float) -> float:
+    def imu_stamp_s(self, sample: AttitudeSample, rx_ros_s: float) -> float:
         """Return MAVROS' own stamp (already on the ROS clock), never after the arrival, s."""
-        rx_ros_s = self._ros_now_s() - (now - sample.rx_s)
         return min(sample.time_boot_ms * 1e-3, rx_ros_s)
 
     def on_link_change(self, alive: bool) -> None:

@@ -214,9 +214,8 @@ class Px4BridgeNode(FcuBridgeNode):
         """Tell the session the offboard intent: it keeps the stream up while it is held."""
         self.px4.intent = self.authority.intent
 
-    def imu_stamp_s(self, sample: AttitudeSample, now: float) -> float:
+    def imu_stamp_s(self, sample: AttitudeSample, rx_ros_s: float) -> float:
         """Return ``timestamp_sample`` on the ROS clock (``BootClock``), s."""
-        rx_ros_s = self.get_clock().now().nanoseconds * 1e-9 - (now - sample.rx_s)
         return self._boot_clock.to_local(sample.time_boot_ms, rx_ros_s)
 
     def on_link_change(self, alive: bool) -> None:

@@ -10,15 +10,19 @@ import json
 from typing import Any, Dict, Optional
 
 from uam_common.fcu.authority import FlightAuthority
-from uam_common.fcu.session import LinkStatus
+from uam_common.fcu.session import FcuSession, LinkStatus
 
 
-def state_key(st: LinkStatus, command: Optional[Dict[str, str]],
-              auth: FlightAuthority) -> tuple:
-    """Return what, when it changes, makes the shell publish ``fcu/state`` at once."""
-    return (st.link_alive, st.autopilot, st.armed, st.mode, st.watchdog,
-            json.dumps(command, sort_keys=True), auth.flying, auth.intent, auth.want,
-            auth.reason)
+def session_key(session: FcuSession, command: Optional[Dict[str, str]],
+                auth: FlightAuthority) -> tuple:
+    """Return what, when it changes, makes the shell publish ``fcu/state`` at once.
+
+    Read off the session without building its status (the counters) or any JSON: the shell
+    compares it every tick. ``command`` is compared by value (the exchange replaces it, it
+    never edits it in place).
+    """
+    return (session.link_alive, session.autopilot, session.armed, session.mode,
+            session.watchdog.state, command, auth.flying, auth.intent, auth.want, auth.reason)
 
 
 def state_body(st: LinkStatus, command: Optional[Dict[str, str]], auth: FlightAuthority,

@@ -70,9 +70,11 @@ class NodeDiagnostics:
             latency = now - stamp_to_sec(stamp)
         self.health.input(topic, latency, now)
 
-    def output(self, topic: str) -> None:
-        """Count a message published on ``topic``."""
-        self.health.output(topic, node_now_s(self._node) if self._track else None)
+    def output(self, topic: str, now_s: Optional[float] = None) -> None:
+        """Count a message published on ``topic``; ``now_s``: the node clock just read."""
+        if self._track and now_s is None:
+            now_s = node_now_s(self._node)
+        self.health.output(topic, now_s if self._track else None)
 
     def ready(self) -> str:
         """Return ``yes``, ``no: <the missing pieces>``, or ``-`` without a readiness."""

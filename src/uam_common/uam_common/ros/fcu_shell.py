@@ -15,7 +15,10 @@ its session (a ``uam_common.fcu.session.FcuSession``: the protocol adapter) and 
 - services ``fcu/arm`` and ``fcu/offboard`` (std_srvs/SetBool) answering at once, the
   exchange advanced by the timer (``uam_common.fcu.exchange``);
 - the timer at ``spin_rate_hz``: the exchange, ``session.spin``, the hold rule, ``imu``,
-  ``fcu/state``, ``fcu/hover_thrust``;
+  ``fcu/state``, ``fcu/hover_thrust``. A tick is cheap when nothing arrived: the state is
+  compared by a key read off the session (``session_key``; the status and its JSON only
+  when it changed or at 1 Hz), the ROS clock is read only for an attitude sample, the
+  ``imu`` message is one message refilled, the hover thrust converted only when it moved;
 - ``/diagnostics`` (``NodeDiagnostics``) and, on shutdown, the session's last words.
 """
 
@@ -33,10 +36,10 @@ from uam_common.diagnostics import BRIDGE_READINESS
 from uam_common.fcu.authority import FlightAuthority, Flying
 from uam_common.fcu.exchange import arm_exchange, Exchange, ExchangeRunner, offboard_exchange
 from uam_common.fcu.session import AttitudeSample, FcuSession
-from uam_common.fcu.state import state_key, state_text
-from uam_common.ros.conversions import (all_finite, array_to_quaternion, array_to_vector3,
-                                        sec_to_stamp, vector3_to_array)
+from uam_common.fcu.state import session_key, state_text
+from uam_common.ros.conversions import all_finite, sec_to_stamp, vector3_to_array
 from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.ros.node import node_now_s
 from uam_common.ros.qos import LATCHED, RELIABLE
 
 
@@ -69,6 +72,8 @@ class FcuBridgeNode(Node):
         self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
         self._hover_pub = self.create_publisher(Float64, 'fcu/hover_thrust', LATCHED)
         self._hover_sent: Optional[float] = None
+        self._hover_u: Optional[float] = None
+        self._imu = self._new_imu_msg()
         self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
         self.authority = FlightAuthority(session, resume_offboard)
         self.exchanges = ExchangeRunner(
@@ -86,9 +91,9 @@ class FcuBridgeNode(Node):
         return self.exchanges.command
 
     # ------------------------------------------------------- front-end hooks
-    def imu_stamp_s(self, sample: AttitudeSample, now: float) -> float:
-        """Return the ROS time of ``sample`` (default: when it was received), s."""
-        return self.get_clock().now().nanoseconds * 1e-9 - (now - sample.rx_s)
+    def imu_stamp_s(self, sample: AttitudeSample, rx_ros_s: float) -> float:
+        """Return the ROS time of ``sample``, received at ``rx_ros_s`` (default: that), s."""
+        return rx_ros_s
 
     def before_spin(self, now: float) -> None:
         """Hand the session what it needs before its spin (default: nothing)."""
@@ -143,9 +148,13 @@ class FcuBridgeNode(Node):
         samples = self.session.spin(now)
         self.authority.step(now)
         self._log_events()
-        for sample in samples:
-            self._imu_pub.publish(self._imu_msg(sample, self.imu_stamp_s(sample, now)))
-            self.diagnostics.output('imu')
+        if samples:
+            ros_now_s = node_now_s(self)   # one clock read for the tick's samples
+            for sample in samples:
+                rx_ros_s = ros_now_s - (now - sample.rx_s)
+                self._imu_pub.publish(self._fill_imu(sample, self.imu_stamp_s(sample,
+                                                                              rx_ros_s)))
+                self.diagnostics.output('imu', ros_now_s)
         if self.session.link_alive != was_alive:
             self.on_link_change(self.session.link_alive)
         self._publish_state(now)
@@ -153,8 +162,9 @@ class FcuBridgeNode(Node):
 
     def _publish_hover(self) -> None:
         u = self.session.hover_thrust_seen
-        if u is None:
+        if u is None or u == self._hover_u:
             return
+        self._hover_u = u
         model = self.session.thrust_model
         thrust_n = model.to_newton(u)
         if self._hover_sent is None or abs(thrust_n - self._hover_sent) > 0.005 * thrust_n:
@@ -166,25 +176,31 @@ class FcuBridgeNode(Node):
             self._hover_pub.publish(Float64(data=float(thrust_n)))
 
     @staticmethod
-    def _imu_msg(sample: AttitudeSample, stamp_s: float) -> Imu:
+    def _new_imu_msg() -> Imu:
         msg = Imu()
-        msg.header.stamp = sec_to_stamp(stamp_s)
         msg.header.frame_id = 'base_link'
-        msg.orientation = array_to_quaternion(sample.q_enu_flu)
-        msg.angular_velocity = array_to_vector3(sample.omega_flu)
         msg.linear_acceleration_covariance[0] = -1.0
-        if not sample.omega_known:
-            msg.angular_velocity_covariance[0] = -1.0
+        return msg
+
+    def _fill_imu(self, sample: AttitudeSample, stamp_s: float) -> Imu:
+        """Refill the one ``imu`` message (publish copies it out at once)."""
+        msg = self._imu
+        msg.header.stamp = sec_to_stamp(stamp_s)
+        q, w, o = sample.q_enu_flu, sample.omega_flu, msg.orientation
+        o.w, o.x, o.y, o.z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
+        v = msg.angular_velocity
+        v.x, v.y, v.z = float(w[0]), float(w[1]), float(w[2])
+        msg.angular_velocity_covariance[0] = 0.0 if sample.omega_known else -1.0
         return msg
 
     def _publish_state(self, now: float, force: bool = False) -> None:
-        st = self.session.status()
-        key = state_key(st, self.exchanges.command, self.authority)
+        key = session_key(self.session, self.exchanges.command, self.authority)
         if not force and key == self._last_state_key and now < self._next_state_s:
             return
         self._last_state_key = key
         self._next_state_s = now + 1.0
-        self._state_pub.publish(String(data=state_text(st, self.exchanges.command,
+        self._state_pub.publish(String(data=state_text(self.session.status(),
+                                                       self.exchanges.command,
                                                        self.authority, self.bad_commands)))
 
     def _start(self, exchange: Exchange, response: SetBool.Response) -> SetBool.Response:
