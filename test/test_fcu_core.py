@@ -14,7 +14,7 @@ from uam_bridge.link import BridgeLink, LinkConfig
 from uam_common.fcu.authority import FlightAuthority
 from uam_common.fcu.exchange import arm_exchange, ExchangeRunner, offboard_exchange
 from uam_common.fcu.session import HoverLearner, result_name, SetpointStream
-from uam_common.fcu.state import state_body
+from uam_common.fcu.state import session_key, state_body
 from uam_common.thrust_model import ThrustModel
 from uam_mavros.session import MavrosConfig, MavrosSession
 from uam_px4.session import Px4Config, Px4Session
@@ -47,6 +47,37 @@ def test_fcu_state_has_the_same_keys_and_mode_names_on_every_stack(sessions):
         assert (s.offboard_mode, s.hold_mode_name, s.failsafe_mode_name) == \
             ('OFFBOARD', 'AUTO.LOITER', 'AUTO.LOITER'), name
         assert body['link_alive'] is False and body['flying'] == 'none'
+
+
+def test_the_fcu_state_key_follows_the_status_and_the_command_not_the_counters(sessions):
+    for name, s in sessions.items():
+        auth = FlightAuthority(s)
+        key = session_key(s, None, auth)
+        assert session_key(s, None, auth) == key, name
+        pending = {'label': 'arm', 'state': 'pending', 'result': 'requested'}
+        assert session_key(s, pending, auth) != key, name
+        assert session_key(s, dict(pending), auth) == session_key(s, pending, auth), name
+    s = sessions['px4']
+    auth = FlightAuthority(s)
+    s.on_status(SimpleNamespace(system_id=1, nav_state=2, arming_state=1), 0.0)
+    s.spin(0.0)
+    key = session_key(s, None, auth)
+    before = s.status()
+    counters = before.counters
+    s.on_status(SimpleNamespace(system_id=1, nav_state=2, arming_state=1), 0.01)
+    s.spin(0.01)
+    assert s.status().counters != counters       # only the counters moved: the same key
+    assert session_key(s, None, auth) == key
+    s.on_status(SimpleNamespace(system_id=1, nav_state=4, arming_state=1), 0.02)
+    s.spin(0.02)
+    after = s.status()
+    assert after.mode != before.mode and after.armed == before.armed
+    assert session_key(s, None, auth) != key     # the mode alone: a new key, published
+    key = session_key(s, None, auth)
+    s.on_status(SimpleNamespace(system_id=1, nav_state=4, arming_state=2), 0.03)
+    s.spin(0.03)
+    assert s.status().armed and not after.armed
+    assert session_key(s, None, auth) != key     # armed alone: a new key
 
 
 def test_exchange_refuses_a_dead_link_and_a_second_exchange(sessions):
