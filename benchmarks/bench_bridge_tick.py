@@ -48,13 +48,17 @@ def autopilot(port: int, stop) -> None:
 
 def tick_for(node: BridgeNode, seconds: float, period_s: float, force: Vector3Stamped,
              profile=None):
-    """Tick ``node`` every ``period_s`` for ``seconds``; return CPU per tick, s, and samples."""
-    cpu, with_sample = [], 0
+    """Tick ``node`` every ``period_s`` for ``seconds``.
+
+    Returns:
+        the CPU of each tick, s, and whether it published an ``imu`` sample (arrays).
+    """
+    cpu, with_sample, samples = [], [], 0
     published = node.diagnostics.output
 
     def count(topic, now_s=None):
-        nonlocal with_sample
-        with_sample += topic == 'imu'
+        nonlocal samples
+        samples += topic == 'imu'
         if now_s is None:
             published(topic)        # the shell before issue 20's w20b (no now_s)
         else:
@@ -63,6 +67,7 @@ def tick_for(node: BridgeNode, seconds: float, period_s: float, force: Vector3St
     next_force = time.monotonic()
     end = next_force + seconds
     while time.monotonic() < end:
+        before = samples
         t0 = time.thread_time()
         if profile is not None:
             profile.enable()
@@ -70,12 +75,13 @@ def tick_for(node: BridgeNode, seconds: float, period_s: float, force: Vector3St
         if profile is not None:
             profile.disable()
         cpu.append(time.thread_time() - t0)
+        with_sample.append(samples > before)
         if node.link.link_alive and time.monotonic() >= next_force:
             node._on_force(force)
             next_force += FRAME_S
         time.sleep(period_s)
     node.diagnostics.output = published
-    return np.array(cpu), with_sample
+    return np.array(cpu), np.array(with_sample, dtype=bool)
 
 
 def main() -> None:
@@ -105,10 +111,15 @@ def main() -> None:
         cpu, with_sample = tick_for(node, args.seconds, 1.0 / args.rate, force)
         rate = len(cpu) / args.seconds
         print(f'bridge tick, {args.rate:.0f} Hz asked ({rate:.0f} Hz run), '
-              f'{args.seconds:.0f} s: {len(cpu)} ticks, {with_sample} imu samples')
+              f'{args.seconds:.0f} s: {len(cpu)} ticks, {with_sample.sum()} with an imu '
+              'sample')
         print(f'  CPU per tick mean {cpu.mean() * 1e3:.3f} ms, p50 '
               f'{np.median(cpu) * 1e3:.3f}, p99 {np.percentile(cpu, 99) * 1e3:.3f}; per 20 ms '
               f'frame {cpu.sum() / args.seconds * FRAME_S * 1e3:.3f} ms')
+        for label, part in (('with an imu sample', cpu[with_sample]),
+                            ('nothing arrived', cpu[~with_sample])):
+            if len(part):
+                print(f'  {label}: {len(part)} ticks, p50 {np.median(part) * 1e3:.3f} ms')
         if args.profile:
             profile = cProfile.Profile(time.thread_time)
             tick_for(node, 5.0, 1.0 / args.rate, force, profile)
