@@ -21,16 +21,20 @@ controller/start on, lifted and put back every 4 s.
 Acceptance: DONE, fez <= 0.4 N in the vehicle's bag, no run of more than 5 camera frames
 without cmd/force or image_moments in the vehicle's bag, after the cut the ground has
 fcu/state and the vehicle's current controller/mode within 3 s, and the link does not slow
-the vehicle's loop: the image -> cmd/force p99 of the images taken while the link was
-limited (or cut, and the 3 s after) <= 1.5 x the p99 of the other images of the SAME
-flight. Not against the reference flight: on this 2-core machine shared with other jobs
-the load moves from one minute to the next, and with it every latency (two fresh-clone runs
-failed a flight-to-flight p99 bound with references of 18.5 / 21.6 ms; over nine flights
-back to back at load 7-13 the reference's p99 was 78.5-107.7 ms), while the two halves of
-one flight share its load (the p99 of alternate 4 s blocks of one flight differed by 0.83-
-1.15 x, of an 8 s window against the rest 0.75-1.15 x, over 84 such splits of nine flights).
-A vehicle loop that the link slows fails it: docs/deploy.md. Figures are printed
-(``pytest -s``) and in docs/deploy.md.
+the vehicle's loop. That is judged inside each flight, not against the reference flight:
+on this 2-core machine shared with other jobs the load moves from one minute to the next,
+and every latency with it (two fresh-clone runs failed a p99 <= 1.5 x reference bound with
+references of 18.5 / 21.6 ms; nine flights back to back at load 7-13 gave reference p99s
+of 78.5-107.7 ms). The flight is cut into 2 s blocks at the edges of the link's windows
+(limited, or cut and the 3 s after), and per block the p95 of image -> cmd/force is taken;
+the median over the blocks in the windows must be <= 1.5 x the median over the blocks
+around them (``link_eval.block_quantiles``; the cut's within 6 s). A link that slows the
+loop slows every block it touches; a 1 s burst of another job lifts one block, which
+moved a pooled p99 of the same split by 3.5 x in one flight and this median by 1.14 x.
+Over 124 splits of those nine flights (alternate 4 s windows, or an 8 s window against the
+blocks around it) the ratio was 0.68-1.29. A vehicle loop that the link slows fails it
+(the controller stalled 100 ms every 10th image while the link was limited or cut:
+1.87 / 1.86; docs/deploy.md). Figures are printed (``pytest -s``) and in docs/deploy.md.
 
 Needs root and iproute2; otherwise skipped with the reason (``netns.unavailable_reason``).
 """
@@ -55,12 +59,12 @@ if REASON is not None:
 
 MODES = ['IDLE', 'POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT', 'DONE']
 FEZ_MAX_N = 0.4
-P99_FACTOR = 1.5
+SLOWER_FACTOR = 1.5
 MAX_RUN_FRAMES = 5            # "a few frame periods" without a command in the vehicle's bag
 RECOVER_S = 3.0
 CUT_AT_S, CUT_FOR_S = 2.0, 5.0     # inside the 10.5 s of SLIDING
 LIMIT_BLOCK_S = 4.0           # the 2 Mbit/s limit lifted and put back this often
-MIN_SPLIT = 100               # commands on either side of the split, at the least
+MIN_BLOCKS = 3                # 2 s blocks in the link's windows and around them, at least
 
 TALKER = """
 import sys
@@ -245,10 +249,10 @@ def _fly(case: str, out_dir) -> Tuple[TrialResult, LinkFigures]:
 
 
 def _check_not_slowed(fig: LinkFigures) -> None:
-    """Assert the images taken with the link limited or cut: p99 <= 1.5 x the rest's."""
-    assert fig.window_count >= MIN_SPLIT and fig.rest_count >= MIN_SPLIT, (fig.line(),
-                                                                           fig.notes)
-    assert fig.window_p99_ms <= P99_FACTOR * fig.rest_p99_ms, fig.line()
+    """Assert the link's blocks' median p95 <= 1.5 x that of the blocks around them."""
+    assert fig.window_blocks >= MIN_BLOCKS and fig.rest_blocks >= MIN_BLOCKS, (fig.line(),
+                                                                               fig.notes)
+    assert fig.window_block_ms <= SLOWER_FACTOR * fig.rest_block_ms, fig.line()
 
 
 def _check_vehicle(res: TrialResult, fig: LinkFigures, out_dir) -> None:

@@ -17,7 +17,7 @@ from uam_bag.writer import BagWriter
 from uam_common.ros.conversions import sec_to_stamp
 from uam_common.ros.qos import RELIABLE
 from uam_sim.bringup.ground_station import fcu_line, mode_line
-from uam_sim.eval.link_eval import cmd_latencies, frame_gaps, split_latency
+from uam_sim.eval.link_eval import block_quantiles, cmd_latencies, frame_gaps, split_latency
 
 T0_S, PERIOD_S, FRAMES = 1000.0, 0.02, 200
 CMD_HOLE = range(60, 67)          # 7 frames in a row without a command
@@ -83,6 +83,24 @@ def test_split_latency_by_the_link_windows():
     np.testing.assert_array_equal(inside, [4, 5, 6])
     inside, rest = split_latency(stamps, lat, [])
     assert inside.size == 0 and rest.size == stamps.size
+
+
+def test_block_quantiles_follow_the_windows_not_a_burst():
+    """Every block in the windows slower: its median moves; one burst elsewhere: it does not."""
+    stamps = np.arange(0.0, 40.0, 0.02)              # 50 images a second
+    lat = np.full(stamps.shape, 10.0)
+    windows = [(10.0, 14.0), (18.0, 22.0)]
+    slow = ((stamps >= 10.0) & (stamps < 14.0)) | ((stamps >= 18.0) & (stamps < 22.0))
+    lat[slow] += 10.0
+    lat[(stamps >= 30.0) & (stamps < 30.5)] = 500.0  # a burst outside them
+    inside, around = block_quantiles(stamps, lat, windows, after_s=0.0, reach_s=10.0)
+    assert inside.size == 4 and np.median(inside) == 20.0     # 2 s blocks of the 2 x 4 s
+    assert around.size == 12 and np.median(around) == 10.0    # 0-10, 14-18, 22-32 s
+    assert around.max() == 500.0
+    inside, around = block_quantiles(stamps, lat, [(10.0, 14.0)], after_s=3.0, reach_s=4.0)
+    assert inside.size == 4 and around.size == 4      # 6-10 and 17-21 s around 10-17 s
+    inside, around = block_quantiles(stamps[::50], lat[::50], windows, after_s=0.0)
+    assert inside.size == 0 and around.size == 0       # 2 images a block: too few
 
 
 def test_a_bag_without_commands_is_refused(tmp_path):

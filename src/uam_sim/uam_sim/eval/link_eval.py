@@ -14,7 +14,14 @@
   ``window_p99_ms`` and ``rest_p99_ms``, the same latency for the images stamped inside
   them (and up to ``after_s`` after each: 3 s for a cut) and for the rest of the same
   flight (``split_latency``), so that the link's share is told from the machine's load:
-  both halves share the load of the same minute, while two flights do not.
+  both halves share the load of the same minute, while two flights do not;
+- with windows, the judged figure (``block_quantiles``): the flight cut into blocks of
+  ``BLOCK_S`` at the windows' edges, per block the ``BLOCK_QUANTILE``-th percentile of its
+  latencies, and the median of those over the blocks inside the windows
+  (``window_block_ms``) against the median over the blocks around them, within
+  ``CONTROL_REACH_S`` (``rest_block_ms``). A link that slows the loop slows it in every
+  block it touches; a burst of the machine's other jobs lifts one block or two, which a
+  pooled p99 (a handful of commands) follows but a median of blocks does not.
 """
 
 from dataclasses import dataclass, field
@@ -32,6 +39,10 @@ from .metrics import compute_metrics
 GAP_TOPICS = ('/cmd/force', '/image_moments')
 FRAME_TOPIC = '/camera/camera_info'
 WINDOW_AFTER_S = 3.0          # the window runs on this long after the link came back
+BLOCK_S = 2.0                 # block_quantiles: the length of a block
+BLOCK_QUANTILE = 95.0         # ... the percentile of each block's latencies
+BLOCK_MIN_COUNT = 20          # ... a block with fewer commands is left out
+CONTROL_REACH_S = 6.0         # ... the blocks around the windows: this far from them
 
 
 @dataclass
@@ -49,6 +60,10 @@ class LinkFigures:
     rest_p99_ms: Optional[float] = None
     window_count: int = 0
     rest_count: int = 0
+    window_block_ms: Optional[float] = None
+    rest_block_ms: Optional[float] = None
+    window_blocks: int = 0
+    rest_blocks: int = 0
     notes: List[str] = field(default_factory=list)
 
     def line(self) -> str:
@@ -67,7 +82,11 @@ class LinkFigures:
                 f'{pair("/fcu/state")}'
                 + ('' if self.window_p99_ms is None else
                    f'  p99 in the link windows {self.window_p99_ms:.1f} ms (n '
-                   f'{self.window_count}), rest {self.rest_p99_ms:.1f} ms (n {self.rest_count})'))
+                   f'{self.window_count}), rest {self.rest_p99_ms:.1f} ms (n {self.rest_count})')
+                + ('' if self.window_block_ms is None else
+                   f'; median of the p{BLOCK_QUANTILE:g} of {BLOCK_S:g} s blocks in the windows '
+                   f'{self.window_block_ms:.1f} ms ({self.window_blocks} blocks), around them '
+                   f'{self.rest_block_ms:.1f} ms ({self.rest_blocks})'))
 
 
 def frame_gaps(bag: str, topics: Sequence[str] = GAP_TOPICS) -> Dict[str, Dict[str, float]]:
@@ -145,6 +164,39 @@ def split_latency(stamps_s: np.ndarray, lat_ms: np.ndarray,
     return lat_ms[inside], lat_ms[~inside]
 
 
+def block_quantiles(stamps_s: np.ndarray, lat_ms: np.ndarray,
+                    windows: Sequence[Tuple[float, float]], after_s: float = WINDOW_AFTER_S,
+                    block_s: float = BLOCK_S, quantile: float = BLOCK_QUANTILE,
+                    reach_s: float = CONTROL_REACH_S,
+                    min_count: int = BLOCK_MIN_COUNT) -> Tuple[np.ndarray, np.ndarray]:
+    """Return the ``quantile``-th percentile latency of each block inside / around windows, ms.
+
+    The images from ``reach_s`` before the first window to ``reach_s`` after the last one
+    (each window extended by ``after_s``) are cut at the windows' edges, each piece into
+    blocks of about ``block_s``; a block with fewer than ``min_count`` images is left out,
+    a block whose middle lies in a window is inside.
+
+    Args:
+        stamps_s, lat_ms: ``cmd_latencies`` of one bag (image stamps s, latencies ms).
+        windows: (start, end) wall-clock s, as the stamps (at least one).
+    """
+    spans = [(start, end + after_s) for start, end in windows]
+    lo = max(stamps_s[0], min(a for a, _ in spans) - reach_s)
+    hi = min(stamps_s[-1], max(b for _, b in spans) + reach_s) + 1e-9
+    edges = sorted({lo, hi} | {e for span in spans for e in span if lo < e < hi})
+    inside, around = [], []
+    for a, b in zip(edges, edges[1:]):
+        cuts = np.linspace(a, b, max(1, int(round((b - a) / block_s))) + 1)
+        for c, d in zip(cuts, cuts[1:]):
+            sel = (stamps_s >= c) & (stamps_s < d)
+            if sel.sum() < min_count:
+                continue
+            mid = 0.5 * (c + d)
+            (inside if any(s <= mid <= e for s, e in spans) else around).append(
+                float(np.percentile(lat_ms[sel], quantile)))
+    return np.array(inside), np.array(around)
+
+
 def topic_counts(bag: str, notes: List[str]) -> Dict[str, int]:
     """Return the messages per topic of ``bag`` ({} and a note when it cannot be read)."""
     try:
@@ -179,7 +231,13 @@ def link_figures(vehicle_bag: str, ground_bag: str, scenario,
         vehicle_counts=topic_counts(vehicle_bag, notes),
         ground_counts=topic_counts(ground_bag, notes), notes=notes)
     if windows:
-        inside, rest = split_latency(*cmd_latencies(vehicle_bag), windows, after_s)
+        stamps, lat = cmd_latencies(vehicle_bag)
+        inside, around = block_quantiles(stamps, lat, windows, after_s)
+        fig.window_blocks, fig.rest_blocks = int(inside.size), int(around.size)
+        if inside.size and around.size:
+            fig.window_block_ms = float(np.median(inside))
+            fig.rest_block_ms = float(np.median(around))
+        inside, rest = split_latency(stamps, lat, windows, after_s)
         fig.window_count, fig.rest_count = int(inside.size), int(rest.size)
         if inside.size and rest.size:
             fig.window_p99_ms = float(np.percentile(inside, 99))
