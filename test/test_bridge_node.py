@@ -167,6 +167,32 @@ def test_imu_state_services_and_force(graph):
     assert in_hold()
 
 
+def _imu_values(msg):
+    return (msg.header.stamp.sec, msg.header.stamp.nanosec, msg.orientation.w,
+            msg.orientation.x, msg.orientation.y, msg.orientation.z, msg.angular_velocity.x,
+            msg.angular_velocity.y, msg.angular_velocity.z)
+
+
+def test_every_imu_sample_is_a_message_of_its_own(graph):
+    """A published imu message is never changed after: in onboard its object is shared.
+
+    (uam_common.ros.local_delivery hands the published object itself to the subscribers of
+    the same process; a refilled message would change under them.)
+    """
+    ex, node, _, _ = graph
+    published = []
+    publish = node._imu_pub.publish
+
+    def keep(msg):
+        published.append((msg, _imu_values(msg)))
+        publish(msg)
+    node._imu_pub.publish = keep
+    assert spin_until(ex, lambda: len(published) >= 20, 10.0)
+    assert len({id(msg) for msg, _ in published}) == len(published)
+    assert all(_imu_values(msg) == values for msg, values in published)
+    assert len({values for _, values in published}) == len(published)   # new stamps
+
+
 def test_controller_mode_decides_who_flies(graph):
     ex, node, client, sim = graph
     states = []

@@ -18,7 +18,7 @@ its session (a ``uam_common.fcu.session.FcuSession``: the protocol adapter) and 
   ``fcu/state``, ``fcu/hover_thrust``. A tick is cheap when nothing arrived: the state is
   compared by a key read off the session (``session_key``; the status and its JSON only
   when it changed or at 1 Hz), the ROS clock is read only for an attitude sample, the
-  ``imu`` message is one message refilled, the hover thrust converted only when it moved;
+  ``imu`` message filled field by field, the hover thrust converted only when it moved;
 - ``/diagnostics`` (``NodeDiagnostics``) and, on shutdown, the session's last words.
 """
 
@@ -73,7 +73,6 @@ class FcuBridgeNode(Node):
         self._hover_pub = self.create_publisher(Float64, 'fcu/hover_thrust', LATCHED)
         self._hover_sent: Optional[float] = None
         self._hover_u: Optional[float] = None
-        self._imu = self._new_imu_msg()
         self.create_subscription(Vector3Stamped, 'cmd/force', self._on_force, RELIABLE)
         self.authority = FlightAuthority(session, resume_offboard)
         self.exchanges = ExchangeRunner(
@@ -152,8 +151,8 @@ class FcuBridgeNode(Node):
             ros_now_s = node_now_s(self)   # one clock read for the tick's samples
             for sample in samples:
                 rx_ros_s = ros_now_s - (now - sample.rx_s)
-                self._imu_pub.publish(self._fill_imu(sample, self.imu_stamp_s(sample,
-                                                                              rx_ros_s)))
+                self._imu_pub.publish(self._imu_msg(sample, self.imu_stamp_s(sample,
+                                                                             rx_ros_s)))
                 self.diagnostics.output('imu', ros_now_s)
         if self.session.link_alive != was_alive:
             self.on_link_change(self.session.link_alive)
@@ -176,15 +175,16 @@ class FcuBridgeNode(Node):
             self._hover_pub.publish(Float64(data=float(thrust_n)))
 
     @staticmethod
-    def _new_imu_msg() -> Imu:
+    def _imu_msg(sample: AttitudeSample, stamp_s: float) -> Imu:
+        """Return a new ``imu`` message of ``sample``.
+
+        New for every sample, never one refilled: in ``onboard`` the published object
+        itself is handed to the subscribers of the same process (``local_delivery``), so a
+        message must not change once published.
+        """
         msg = Imu()
         msg.header.frame_id = 'base_link'
         msg.linear_acceleration_covariance[0] = -1.0
-        return msg
-
-    def _fill_imu(self, sample: AttitudeSample, stamp_s: float) -> Imu:
-        """Refill the one ``imu`` message (publish copies it out at once)."""
-        msg = self._imu
         msg.header.stamp = sec_to_stamp(stamp_s)
         q, w, o = sample.q_enu_flu, sample.omega_flu, msg.orientation
         o.w, o.x, o.y, o.z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
