@@ -17,7 +17,7 @@ over the radio the raw images would fill the link and starve the operator's own 
 docs/deploy.md; they are in the vehicle's bag), and cut for 5 s from 2 s into SLIDING
 (both ends down and up again while the vehicle slides). The 2 Mbit/s limit is on from
 before the bring-up (the ground finds the vehicle's services across it) and, from
-controller/start on, lifted and put back every 4 s.
+controller/start on, lifted and put back every 2 s.
 Acceptance: DONE, fez <= 0.4 N in the vehicle's bag, no run of more than 5 camera frames
 without cmd/force or image_moments in the vehicle's bag, after the cut the ground has
 fcu/state and the vehicle's current controller/mode within 3 s, and the link does not slow
@@ -31,10 +31,12 @@ the median over the blocks in the windows must be <= 1.5 x the median over the b
 around them (``link_eval.block_quantiles``; the cut's within 6 s). A link that slows the
 loop slows every block it touches; a 1 s burst of another job lifts one block, which
 moved a pooled p99 of the same split by 3.5 x in one flight and this median by 1.14 x.
-Over 124 splits of those nine flights (alternate 4 s windows, or an 8 s window against the
-blocks around it) the ratio was 0.68-1.29. A vehicle loop that the link slows fails it
-(the controller stalled 100 ms every 10th image while the link was limited or cut:
-1.87 / 1.86; docs/deploy.md). Figures are printed (``pytest -s``) and in docs/deploy.md.
+Null, on flights with no link effect (nine of main and two reference flights): alternate
+2 s windows 0.78-1.28 (44 splits), an 8 s window against the blocks around it 0.71-1.26
+(88); with 4 s windows a burst of 4 s could fill two of them (0.67-1.50, and one limited
+flight at 1.51), hence 2 s. A vehicle loop that the link slows fails it (docs/deploy.md:
+the controller stalled 100 ms every 10th image while the link was limited or cut).
+Figures are printed (``pytest -s``) and in docs/deploy.md.
 
 Needs root and iproute2; otherwise skipped with the reason (``netns.unavailable_reason``).
 """
@@ -63,7 +65,7 @@ SLOWER_FACTOR = 1.5
 MAX_RUN_FRAMES = 5            # "a few frame periods" without a command in the vehicle's bag
 RECOVER_S = 3.0
 CUT_AT_S, CUT_FOR_S = 2.0, 5.0     # inside the 10.5 s of SLIDING
-LIMIT_BLOCK_S = 4.0           # the 2 Mbit/s limit lifted and put back this often
+LIMIT_BLOCK_S = 2.0           # the 2 Mbit/s limit lifted and put back this often
 MIN_BLOCKS = 3                # 2 s blocks in the link's windows and around them, at least
 
 TALKER = """
@@ -282,7 +284,7 @@ def test_reference_flight_over_an_unlimited_link(reference):
 def test_a_2mbit_link_with_the_ground_recording(tmp_path):
     """Rate-limit both ways to 2 Mbit/s, the ground recording (all but images): no effect.
 
-    The limit on from before the bring-up, from the start on lifted and put back every 4 s.
+    The limit on from before the bring-up, from the start on lifted and put back every 2 s.
     """
     res, fig = _fly('limited', tmp_path)
     _check_vehicle(res, fig, tmp_path)
