@@ -121,6 +121,22 @@ class _Probe:
             out[n] = (pubs, subs, srvs, params)
         return out
 
+    def settled_layout(self, names, timeout_s: float):
+        """Return :meth:`layout` once two readings a second apart agree (or at the timeout).
+
+        Each node's endpoints reach the graph by discovery, after its name and services: on
+        a loaded machine the first reading can miss some.
+        """
+        end = time.monotonic() + timeout_s
+        last = self.layout(names)
+        while time.monotonic() < end:
+            self.spin_until(lambda: False, 1.0)
+            now = self.layout(names)
+            if now == last:
+                break
+            last = now
+        return last
+
     def set_double(self, node: str, name: str, value: float):
         request = SetParameters.Request(parameters=[
             Parameter(name, Parameter.Type.DOUBLE, value).to_parameter_msg()])
@@ -163,7 +179,7 @@ def _layout_of(domain, procs, names, timeout_s=STARTUP_S):
         ok = probe.spin_until(lambda: probe.ready(names), timeout_s)
         assert ok, ('nodes not up', probe.node.get_node_names(),
                     [p.poll() for p in procs])
-        layout = probe.layout(names)
+        layout = probe.settled_layout(names, timeout_s)
         # a tunable gain is validated and applied; a read-only value is refused
         accepted = probe.set_double('hybrid_controller', 'k_c', 1.7)
         refused = probe.set_double('image_moments', 'focal_px', 600.0)

@@ -66,6 +66,7 @@ import os
 import pathlib
 import time
 from typing import Any, Callable, Deque, Dict, List, Optional, Tuple
+import uuid
 
 import rclpy.logging
 from rclpy.node import Node
@@ -106,12 +107,15 @@ def prepare_participant() -> str:
 def dds_delivers_locally(node: Node) -> bool:
     """Return True when the participant of ``node`` matches its own readers and writers.
 
-    A publisher and a subscription of ``node`` on a hidden topic: Fast DDS pairs endpoints
-    of one participant while it creates them, so the count is known at once.
+    A publisher and a subscription of ``node`` on a hidden topic of its own (a random
+    suffix: another process's probe, e.g. a second vehicle's starting at the same moment,
+    must not be counted): Fast DDS pairs endpoints of one participant while it creates
+    them, so the count is known at once.
     """
     from std_msgs.msg import Empty
-    pub = node.create_publisher(Empty, PROBE_TOPIC, 1)
-    sub = node.create_subscription(Empty, PROBE_TOPIC, lambda _msg: None, 1)
+    topic = f'{PROBE_TOPIC}_{uuid.uuid4().hex}'
+    pub = node.create_publisher(Empty, topic, 1)
+    sub = node.create_subscription(Empty, topic, lambda _msg: None, 1)
     try:
         return pub.get_subscription_count() > 0 or sub.get_publisher_count() > 0
     finally:
