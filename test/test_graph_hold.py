@@ -93,7 +93,11 @@ def test_a_wait_in_offboard_is_held_by_the_autopilot_then_the_mission_flies(
     out = '\n'.join(graph.lines)
     assert code == 0, out
     assert not [p for p in graph.all_pids() + [graph.proc.pid] if pid_alive(p)], out
-    assert t_start - t_wait >= WAIT_S
+    # the wait by the graph's own clock (the lines' arrival here moves with how soon this
+    # process read each: 14.998 s once at load 10-16), then the start after it
+    waited = [float(line.split()[1]) for line in graph.lines if line.startswith('waited ')]
+    assert waited and waited[0] >= WAIT_S, out
+    assert t_start > t_wait, out
     # the wait: from the 'waiting' line to controller/start (less 0.3 s: the line follows
     # the start's answer), the ground truth stays within MAX_MOVE_M of where it began
     samples = [(t, p) for t, p in listener.odoms if t_wait <= t <= t_start - 0.3]

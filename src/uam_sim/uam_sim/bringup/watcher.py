@@ -168,15 +168,22 @@ def bring_up(watchers: Sequence[Watcher], nodes: Sequence[str], mavlink: bool,
 
 
 def wait_before_start(watch: Watcher, wait_s: float) -> None:
-    """Spin ``wait_s``; with the report, print how far the vehicle moved (ground truth)."""
+    """Spin ``wait_s``; say how long it waited, by its own clock, and how far it moved.
+
+    The distance (ground truth) only with the report.
+    """
     say(f'waiting {wait_s:g} s before controller/start')
-    report, end = watch.report, time.monotonic() + wait_s
+    report, t0 = watch.report, time.monotonic()
+    end = t0 + wait_s
     p0, moved = None, 0.0
     while time.monotonic() < end:
         watch.spin(min(0.1, max(0.0, end - time.monotonic())))
         if report is not None and report.p_w is not None:
             p0 = p0 or report.p_w
             moved = max(moved, math.dist(p0, report.p_w))
+    waited = f'waited {time.monotonic() - t0:.3f} s'
     if p0 is not None:
-        say(f'waited {wait_s:g} s: moved {moved:.3f} m (ground truth), autopilot '
+        say(f'{waited}: moved {moved:.3f} m (ground truth), autopilot '
             f'{watch.fcu.get("mode")} flying {watch.fcu.get("flying")}')
+    else:
+        say(waited)
