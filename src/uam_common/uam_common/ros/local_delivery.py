@@ -370,7 +370,7 @@ class LocalDelivery:
         ready = self._ready
         while ready:
             reader = ready.popleft()
-            if reader.pending and reader.alive:
+            if reader.pending and reader.alive:   # else left out by its depth, or destroyed
                 reader.deliver(reader.pending.popleft())
                 return True
         return False
@@ -397,12 +397,7 @@ class LocalDelivery:
             how many callbacks ran. A callback's exception propagates, as out of the
             executor's ``spin_once``.
         """
-        ready = self._ready
         ran = 0
-        while ready:
-            reader = ready.popleft()
-            if not reader.pending or not reader.alive:
-                continue     # left out by its depth, or destroyed since
-            reader.deliver(reader.pending.popleft())
+        while self.drain_one():
             ran += 1
         return ran
