@@ -30,6 +30,12 @@ executor: ``TagDetectorNode._on_image`` called with each sequence frame as a
 ``sensor_msgs/Image``, stamped now): its thread CPU per frame (median, p90) and the
 shell's own part (the callback minus ``TagDetector.detect``).
 
+With ``--threads``: the detector with OpenCV on one thread against OpenCV's default (one
+per core), interleaved passes over the sequence at the camera's rate (a sleep between
+frames, as in the node): the process CPU per frame over the whole pass (the sleeps
+included: an idle OpenCV worker spins after each frame, outside ``detect``), the wall time
+per frame (median, p99) and the corners' largest difference between the two.
+
 Last, misses and corner error per image condition (``bench_detectors.py``'s frames: the
 edge, motion blur, exposure, vignetting, tool occlusion, the flight's terms), the detector
 after ``reset()``, with the target mean corner error <= 0.1 px where the optics alone are
@@ -38,6 +44,7 @@ frames with AprilTag 3 and cv2.aruco.
 
     python benchmarks/bench_perception.py [--frames N] [--scenario NAME] [--poses N]
                                           [--repeats N] [--baseline FILE] [--node]
+                                          [--threads]
 
 Prints each figure with its unit; MISSED beside a figure over its target; always exits 0.
 """
@@ -355,6 +362,50 @@ def run_node(frames: int, scenario: str, repeats: int) -> int:
     return 0
 
 
+def run_threads(frames: int, scenario: str, passes: int) -> int:
+    """Time the detector on one OpenCV thread against OpenCV's default; print it; return 0."""
+    import cv2
+    from uam_perception.detector import DetectorConfig, TagDetector
+    from uam_sim.world.scenario import load_scenario
+
+    scn = load_scenario(scenario)
+    camera = scn.make_camera(0)
+    seq = []
+    for p_cam, r_cam, _ in _poses(scn, frames, np.random.default_rng(0)):
+        camera.new_view()
+        seq.append(camera.render(p_cam, r_cam).copy())
+    default = cv2.getNumThreads()
+    period = 1.0 / scn.camera_hz
+    figures = {1: [], default: []}
+    corners = {}
+    for k in range(passes):
+        for n in ((1, default) if k % 2 == 0 else (default, 1)):
+            cv2.setNumThreads(n)
+            detector = TagDetector(DetectorConfig(family=scn.camera.tag_family,
+                                                  tag_id=scn.camera.tag_id))
+            walls, found = [], []
+            cpu0 = time.process_time()
+            for gray in seq:
+                t0 = time.perf_counter()
+                found.append(detector.detect(gray))
+                wall = time.perf_counter() - t0
+                walls.append(wall)
+                time.sleep(max(0.0, period - wall))
+            cpu = (time.process_time() - cpu0) / len(seq)
+            figures[n].append((cpu, np.median(walls), np.percentile(walls, 99)))
+            corners.setdefault(n, found)
+    cv2.setNumThreads(default)
+    diff = max((_corner_diff(a, b) for a, b in zip(corners[1], corners[default])), default=0.0)
+    print(f'bench_perception --threads: {frames} frames of {scenario} at {scn.camera_hz:g} Hz, '
+          f'{passes} passes each, interleaved, load {os.getloadavg()[0]:.2f}')
+    for n in (1, default):
+        v = np.median(np.asarray(figures[n]), axis=0) * 1e3
+        print(f'  OpenCV threads {n}: process CPU per frame {v[0]:6.3f} ms, detect wall median '
+              f'{v[1]:6.3f} ms, p99 {v[2]:6.3f} ms')
+    print(f'  largest corner difference between the two: {diff:.3g} px')
+    return 0
+
+
 def run_conditions(frames: int) -> int:
     """Print the detector's misses and corner error per image condition; return 0."""
     import os
@@ -403,7 +454,11 @@ def main(argv=None) -> int:
                     help="another revision's detector.py to time this one against")
     ap.add_argument('--node', action='store_true',
                     help="time the tag_detector node's image callback in-process (rclpy)")
+    ap.add_argument('--threads', action='store_true',
+                    help="OpenCV on one thread against OpenCV's default, then exit")
     args = ap.parse_args(argv)
+    if args.threads:
+        return run_threads(max(10, min(args.frames, 300)), args.scenario, max(2, args.repeats))
     run(max(10, args.frames), args.scenario)
     run_reacquire(args.scenario, max(3, args.poses), max(1, args.repeats))
     if args.baseline:

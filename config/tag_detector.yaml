@@ -19,3 +19,4 @@
     reacquire_thresh_win_px: 3
     max_future_s: 0.5            # images stamped further ahead of the clock are dropped
     max_input_age_s: 0.5         # older images (node clock minus stamp) are skipped
+    opencv_threads: 1            # cv2.setNumThreads for the process (0 = one per core)

@@ -66,3 +66,22 @@ def test_lost_tag_reason_is_counted_and_on_diagnostics_and_nothing_is_published(
         assert all(f'tag lost {r}' in kv for r in LOST_REASONS)
     finally:
         h.close()
+
+
+def test_opencv_runs_on_the_threads_the_parameter_gives(rclpy_context):
+    """``opencv_threads`` sets OpenCV's threads for the process (1 by default; 0 leaves it)."""
+    import cv2
+    from rclpy.parameter import Parameter
+    before = cv2.getNumThreads()
+    try:
+        cv2.setNumThreads(3)
+        TagDetectorNode(context=rclpy_context).destroy_node()
+        assert cv2.getNumThreads() == 1
+        TagDetectorNode(context=rclpy_context, parameter_overrides=[
+            Parameter('opencv_threads', value=2)]).destroy_node()
+        assert cv2.getNumThreads() == 2
+        TagDetectorNode(context=rclpy_context, parameter_overrides=[
+            Parameter('opencv_threads', value=0)]).destroy_node()
+        assert cv2.getNumThreads() == 2
+    finally:
+        cv2.setNumThreads(before)

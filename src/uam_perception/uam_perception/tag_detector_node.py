@@ -40,6 +40,9 @@ Parameters: ``PARAMETERS``, generated from the settings dataclasses ``DetectorCo
 ``TagDetectorNodeSettings`` and ``StampSettings`` (units and ranges in each description; it
 uses no vehicle-wide value, see ``uam_common.vehicle``); see
 ``config/tag_detector.yaml``. All read-only (they build the detector).
+``opencv_threads`` (default 1) sets OpenCV's threads for the whole process: the detection
+takes the same time on one thread, and a second one spinning between frames cost 0.85 ms of
+CPU per 50 Hz frame (``benchmarks/bench_perception.py --threads``).
 
 Frames without the tag are counted in ``node.tag_lost[reason]`` (the detector's
 ``lost_reasons``), with a throttled info log when the reason is other than ``not_found``.
@@ -91,6 +94,11 @@ class TagDetectorNodeSettings:
                                      doc='images older than this (node clock minus stamp) '
                                          'are skipped (default: the tag-loss time t_lost_s '
                                          'of the controller)')
+    opencv_threads: int = setting(1, lo=0, hi=256,
+                                  doc="OpenCV's threads in this process (cv2.setNumThreads; "
+                                      "0 = OpenCV's own choice, one per core): 1 by default, "
+                                      'the detection is no faster with more and the idle '
+                                      'workers spin (issue 20)')
 
 
 PARAMETERS: ParamTable = settings_table(DetectorConfig, TagDetectorNodeSettings, StampSettings)
@@ -111,6 +119,8 @@ class TagDetectorNode(Node):
         except DetectorConfigError as exc:
             raise NodeConfigError(str(exc)) from None
         self.detector = TagDetector(cfg)
+        if p['opencv_threads'] > 0:    # process-wide: in onboard, for every node of it
+            cv2.setNumThreads(int(p['opencv_threads']))
         self._debug = bool(p['publish_debug_image'])
         self._drops = DropCounter(self)
         self.drops = self._drops.counts
@@ -131,7 +141,8 @@ class TagDetectorNode(Node):
         self.create_subscription(Image, 'camera/image_raw', self._on_image, LATEST)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
         self.get_logger().info(f'tag_detector: {cfg.family} id {cfg.tag_id}, refine '
-                               f'{cfg.refine}, debug image {self._debug}')
+                               f'{cfg.refine}, debug image {self._debug}, OpenCV threads '
+                               f'{cv2.getNumThreads()}')
 
     def _lost_values(self) -> List[Tuple[str, str]]:
         """Return the lost-tag keys of ``/diagnostics``: counts per reason, the last one."""
