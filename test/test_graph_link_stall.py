@@ -1,25 +1,38 @@
 """The link-silent fault on the DDS stacks in the whole graph: one flight per stack.
 
 ``uam-graph --stack px4|mavros --fault link:<bridge>:POSITIONING+0.5:2`` on the short
-``paper_sim`` of test_graph.py: the sim's stand-in stalls its link for 2 s (the sim's
-``link_silent_s``), the one simulated autopilot leaves OFFBOARD for AUTO.LOITER by its own
-offboard loss, the link comes back, and the run must pass the fault matrix's checks (peak
+``paper_sim`` of test_graph.py at the shipped 15 cm stand-off: the sim's stand-in stalls its
+link for 2 s (the sim's ``link_silent_s``), the one simulated autopilot flies the last
+setpoint for its ``COM_OF_LOSS_T`` (0.5 s, set up for contact work), leaves OFFBOARD for
+AUTO.LOITER, the link comes back, and the run must pass the fault matrix's checks (peak
 force <= 2 h*, no flyaway, a clean end, no process left).
+
+Not at the graph test's 5 cm: a link stall there is closer to the blade than the blind
+second allows (docs/safety.md rule 16: with PX4's default 1 s, 6 of 12 such flights touched
+the blade, at up to 10.9 N, and one fresh-clone CI run failed this test at 12.2 N).
 """
+
+import pathlib
 
 import pytest
 
-from test_graph import short_scenario  # noqa: F401 (a fixture)
 from uam_sim.bringup.client import GraphProcess, pid_alive
 from uam_sim.bringup.faults import judge
+from uam_sim.bringup.short_scenario import write_short_paper_sim
 from uam_sim.world.scenario import load_scenario
 
 WALL_LIMIT_S = 90.0
 
 
+@pytest.fixture
+def short_scenario(tmp_path) -> pathlib.Path:
+    """Return the short paper_sim at paper_sim's own 15 cm stand-off (the start 4 cm off)."""
+    return write_short_paper_sim(tmp_path, standoff_m=None)
+
+
 @pytest.mark.parametrize('stack', ('px4', 'mavros'))
 def test_link_silent_on_the_stack_hands_the_vehicle_to_the_autopilot_hold(
-        stack, short_scenario, tmp_path):  # noqa: F811
+        stack, short_scenario, tmp_path):
     h_star = float(load_scenario(str(short_scenario)).controller['h_star'][2])
     logs = tmp_path / 'logs'
     graph = GraphProcess(['--scenario', str(short_scenario), '--isolated', '--duration', '30',

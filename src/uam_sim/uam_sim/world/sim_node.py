@@ -26,7 +26,11 @@ Actuation (parameter ``actuation``):
         ``mavlink`` (the above), ``px4`` (no MAVLink: the PX4 uXRCE-DDS stand-in
         ``uam_sim.world.ros.px4_standin`` under ``fmu_namespace``) or ``mavros`` (the MAVROS
         stand-in ``uam_sim.world.ros.mavros_standin`` under ``mavros_prefix``); both are
-        front-ends of the same SimAutopilot, PX4 flavour, ``COM_OF_LOSS_T`` 1 s.
+        front-ends of the same SimAutopilot, PX4 flavour. Whatever the front-end, the
+        autopilot keeps flying the last setpoint for ``offboard_loss_timeout_s`` (PX4
+        ``COM_OF_LOSS_T``, ArduPilot ``GUID_TIMEOUT``) after the setpoints stop: 0.5 s, the
+        vehicle set up as docs/bridge.md asks for contact work (PX4 ships 1.0 s, with which a
+        link loss at the stand-off came within 2 mm of the blade: docs/safety.md rule 16).
         Launch hold: until the autopilot is armed for the first time (and, in ``force``
         mode, until the first command) the plant is commanded level hover at ``m g``, as
         if a pilot held it at the start pose; after a disarm it falls.
@@ -172,6 +176,10 @@ class SimSettings:
         'drift_z_m_per_sqrt_s', 'mavlink: vertical random-walk drift of the estimate')
     hold_seed: int = setting(-1, lo=-1, hi=2 ** 31 - 1,
                              doc="mavlink: seed of the estimate's errors; -1 = seed")
+    offboard_loss_timeout_s: float = setting(
+        0.5, lo=0.05, hi=60.0, unit='s',
+        doc='mavlink: setpoint silence after which the autopilot stops flying the last '
+            'setpoint (PX4 COM_OF_LOSS_T -> AUTO.LOITER; ArduPilot GUID_TIMEOUT -> level)')
     tick_rate_hz: float = setting(200.0, lo=10.0, hi=1000.0,
                                   doc='rate of the physics timer, Hz (frames are captured at '
                                       'the tick nearest to each camera instant)')
@@ -315,11 +323,11 @@ class SimNode(Node):
                 drift_z_m_per_sqrt_s=p['hold_drift_z_m_per_sqrt_s'])
             frontend = p['autopilot_frontend']
             mavlink = frontend == 'mavlink'
-            # the stand-ins are PX4 behind its own ROS 2 interface: COM_OF_LOSS_T 1 s
+            # the stand-ins are PX4 behind its own ROS 2 interface
             self._autopilot = SimAutopilot(
                 p['mavlink_url'] if mavlink else None,
                 flavour=p['autopilot_flavour'] if mavlink else 'px4',
-                offboard_loss_timeout_s=0.5 if mavlink else 1.0, thrust_model=model_thrust,
+                offboard_loss_timeout_s=p['offboard_loss_timeout_s'], thrust_model=model_thrust,
                 estimate=estimate, seed=p['hold_seed'] if p['hold_seed'] >= 0 else p['seed'],
                 thrust_curve=self.airframe.thrust_from_normalized, mass_kg=self.mass_kg,
                 thrust_to_normalized=self.airframe.normalized_from_thrust)
