@@ -253,3 +253,199 @@ def test_run_nodes_hands_a_constructors_latched_message_to_a_later_node(ros_doma
     res = json.loads(done.stdout.strip().splitlines()[-1])
     assert res == {'code': 0, 'heard': ['built']}, done.stderr
     assert 'local delivery: 1 topics' in done.stderr, done.stderr
+
+
+SHARED = r"""
+import json, sys, time
+import rclpy
+from rclpy.experimental import EventsExecutor
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Int32
+from uam_common.ros.local_delivery import LocalDelivery, SHARED_PREFIX
+
+REL10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
+REL1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
+BEST = QoSProfile(depth=10, reliability=ReliabilityPolicy.BEST_EFFORT)
+out = {}
+rclpy.init()
+bus = LocalDelivery(share_readers=True)
+bus.install()
+nodes = {n: rclpy.create_node(n) for n in 'abcdefp'}
+got = {k: [] for k in ('a', 'b', 'c', 'd', 'e', 'f')}
+
+
+def sub(name, qos, topic='w'):
+    return nodes[name].create_subscription(Int32, topic, lambda m: got[name].append(m.data), qos)
+
+
+subs = {'a': sub('a', REL10), 'b': sub('b', REL10), 'c': sub('c', REL10),
+        'd': sub('d', BEST),                      # another QoS: a reader of its own
+        'e': sub('e', REL1), 'f': sub('f', REL1)}  # keep last 1: f shares e's reader
+a = nodes['a']
+hidden = sorted(t for t, _ in a.get_topic_names_and_types() if t.startswith(SHARED_PREFIX))
+out['hidden'] = hidden
+out['readers_w'] = a.count_subscribers('/w')
+out['topic_names'] = [subs[k].topic_name for k in 'abcdef']
+out['b_listed'] = subs['b'] in nodes['b'].subscriptions
+out['shared'] = bus.shared()
+# a message published in the process: every subscriber once, none through a reader
+pub = nodes['p'].create_publisher(Int32, 'w', REL10)
+pub.publish(Int32(data=-1))
+bus.drain()
+out['local'] = {k: list(v) for k, v in got.items()}
+ex = EventsExecutor()
+for node in nodes.values():
+    ex.add_node(node)
+sys.stdout.write('READY\n'); sys.stdout.flush()
+
+
+def spin(until, drain=True, timeout_s=60.0):
+    end = time.monotonic() + timeout_s
+    while not until() and time.monotonic() < end:
+        ex.spin_once(timeout_sec=0.0 if bus.pending else 0.05)
+        if drain:
+            bus.drain_for(0.0005)
+    while drain and bus.pending:
+        bus.drain_for(0.0005)
+    return until()
+
+
+# 1. the other process's samples: taken by a's reader, handed to b and c
+out['matched'] = spin(lambda: len(got['a']) >= 21 and len(got['d']) >= 5 and len(got['e']) >= 5)
+out['pub_counts'] = [subs[k].get_publisher_count() for k in 'abc']
+out['phase1'] = {k: list(v) for k, v in got.items()}
+# 2. depth: samples taken but not handed over yet; f keeps its newest one
+n_a, n_e, n_f = len(got['a']), len(got['e']), len(got['f'])
+left = bus.counts['left_out']
+out['depth_spun'] = spin(lambda: len(got['a']) >= n_a + 5 and len(got['e']) >= n_e + 5, False)
+out['depth_f_before'] = len(got['f']) - n_f
+spin(lambda: True)
+out['depth_e'] = got['e'][n_e:]
+out['depth_f'] = got['f'][n_f:]
+out['depth_a'] = got['a'][n_a:]
+out['depth_b'] = got['b'][n_a:]
+out['left_out'] = bus.counts['left_out'] - left
+# 3. the carrier destroyed: b and c still fed, by a reader on b's node
+a.destroy_subscription(subs['a'])
+n_a, n_b, n_c = len(got['a']), len(got['b']), len(got['c'])
+out['handover'] = spin(lambda: len(got['b']) >= n_b + 10 and len(got['c']) >= n_c + 10)
+out['after_a'] = got['a'][n_a:]
+out['after_b'] = got['b'][n_b:]
+out['after_c'] = got['c'][n_c:]
+info = a.get_subscriptions_info_by_topic('/w')
+out['readers_after'] = sorted(i.node_name for i in info)
+out['b_pub_count'] = subs['b'].get_publisher_count()
+# 4. every member gone: no reader left for them
+nodes['b'].destroy_subscription(subs['b'])
+nodes['c'].destroy_subscription(subs['c'])
+
+
+def readers_end():
+    return sorted(i.node_name for i in a.get_subscriptions_info_by_topic('/w'))
+
+
+# (a handle the executor still holds goes once it lets go: a spin or two)
+spin(lambda: readers_end() == ['d', 'e'], timeout_s=10.0)
+out['readers_end'] = readers_end()
+out['hidden_end'] = sorted(t for t, _ in a.get_topic_names_and_types()
+                           if t.startswith(SHARED_PREFIX))
+out['counts'] = dict(bus.counts)
+out['got'] = got
+ex.shutdown()
+for node in nodes.values():
+    node.destroy_node()
+bus.uninstall()
+sys.stdout.write(json.dumps(out) + '\n')
+rclpy.shutdown()
+"""
+
+PEER = r"""
+import json, sys, time
+import rclpy
+from rclpy.qos import QoSProfile, ReliabilityPolicy
+from std_msgs.msg import Int32
+rclpy.init()
+n = rclpy.create_node('peer')
+pub = n.create_publisher(Int32, 'w', QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE))
+seen = None
+i = 0
+end = time.monotonic() + 120.0
+try:
+    while time.monotonic() < end:
+        pub.publish(Int32(data=i))
+        i += 1
+        rclpy.spin_once(n, timeout_sec=0.01)
+        if seen is not None:
+            continue
+        hidden = [t for t, _ in n.get_topic_names_and_types() if t.startswith('/_uam_shared_')]
+        names = sorted(x.node_name for x in n.get_subscriptions_info_by_topic('/w'))
+        if len(hidden) == 3 and '_NODE_NAME_UNKNOWN_' not in names:
+            # every subscription of the other process discovered, and its nodes: the readers
+            seen = {'hidden': len(hidden), 'count': n.count_subscribers('/w'), 'nodes': names}
+            sys.stdout.write(json.dumps(seen) + '\n'); sys.stdout.flush()
+except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
+    pass
+"""
+
+
+def test_subscriptions_of_one_topic_share_one_dds_reader(ros_domain_id):
+    """One reader per topic, type and QoS in the process; every subscriber fed once, in order.
+
+    Six subscriptions of /w in one process (a, b, c alike; d best effort; e, f keep last 1)
+    and a publisher of another process: /w has three readers (a, d, e), seen from there and
+    from the process; b, c and f are on hidden topics and get a's and e's samples.
+    """
+    env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id),
+               FASTRTPS_DEFAULT_PROFILES_FILE=str(local_delivery.PROFILE))
+    env.pop('FASTDDS_DEFAULT_PROFILES_FILE', None)
+    child = subprocess.Popen([sys.executable, '-c', SHARED], env=env, stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    assert child.stdout.readline().strip() == 'READY', child.stderr.read()
+    peer_env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id))
+    peer_env.pop('FASTRTPS_DEFAULT_PROFILES_FILE', None)
+    peer = subprocess.Popen([sys.executable, '-c', PEER], env=peer_env, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    try:
+        out, err = child.communicate(timeout=180)
+    finally:
+        peer.terminate()
+        seen, peer_err = peer.communicate(timeout=30)
+    assert child.returncode == 0, err
+    res = json.loads(out.strip().splitlines()[-1])
+    # the graph, in the process and from the other one: one reader for a, b, c
+    assert len(res['hidden']) == 3 and res['readers_w'] == 3
+    assert json.loads(seen.strip().splitlines()[0]) == {
+        'hidden': 3, 'count': 3, 'nodes': ['a', 'd', 'e']}, peer_err
+    assert res['topic_names'] == ['/w'] * 6 and res['b_listed'] is True
+    assert res['shared'] == [['/w', 2], ['/w', 3]]
+    # published in the process: each subscriber once
+    assert all(v == [-1] for v in res['local'].values()), res['local']
+    # from the other process: the same samples, in order, once each, to a, b and c
+    assert res['matched'] is True
+    phase = res['phase1']
+    assert phase['a'][0] == -1 and len(phase['a']) >= 21
+    assert phase['b'] == phase['a'] and phase['c'] == phase['a']
+    assert phase['a'][1:] == sorted(set(phase['a'][1:]))
+    assert phase['d'] and set(phase['d']) <= set(phase['a'])
+    assert res['pub_counts'] == [2, 2, 2]      # the other process's writer + p's
+    # keep last 1: taken five times by e's reader, f gets the newest once handed over
+    assert res['depth_spun'] is True and res['depth_f_before'] == 0
+    assert len(res['depth_e']) >= 5 and res['depth_f'] == res['depth_e'][-1:]
+    assert res['left_out'] >= len(res['depth_e']) - 1
+    assert res['depth_b'] == res['depth_a'] and len(res['depth_a']) >= 5
+    # the carrier destroyed: b and c still get every sample once, in order
+    assert res['handover'] is True and res['after_a'] == []
+    assert res['after_b'] == res['after_c'] == sorted(set(res['after_b']))
+    assert res['after_b'][0] > phase['a'][-1]
+    assert res['readers_after'] == ['b', 'd', 'e']   # the reader moved to b's node
+    assert res['b_pub_count'] == 2
+    assert res['readers_end'] == ['d', 'e']
+    assert len(res['hidden_end']) == 1               # f's
+    assert res['counts']['carried'] > 0
+
+
+def test_shared_readers_can_be_turned_off(monkeypatch):
+    monkeypatch.setenv('UAM_SHARED_READERS', '0')
+    assert local_delivery.LocalDelivery().share_readers is False
+    monkeypatch.setenv('UAM_SHARED_READERS', '1')
+    assert local_delivery.LocalDelivery().share_readers is True

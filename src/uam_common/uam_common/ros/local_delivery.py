@@ -62,6 +62,7 @@ DDS, left out (a keep-last reader's depth, a refilled object), objects published
 
 from collections import deque
 import copy
+import inspect
 import os
 import pathlib
 import time
@@ -75,6 +76,8 @@ from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.subscription import Subscription
 
 ENABLE_ENV = 'UAM_LOCAL_DELIVERY'
+SHARE_ENV = 'UAM_SHARED_READERS'
+SHARED_PREFIX = '/_uam_shared_'    # the hidden topic of a subscription that shares a reader
 PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 PROFILE = pathlib.Path(__file__).with_name('onboard_fastdds.xml')
 PROBE_TOPIC = '/_uam_local_delivery_probe'
@@ -83,7 +86,16 @@ LOCAL_BUDGET_S = 0.0005     # the longest run of local callbacks between two exe
 
 def enabled() -> bool:
     """Return False when ``UAM_LOCAL_DELIVERY`` is ``0`` (or ``false``, ``off``)."""
-    return os.environ.get(ENABLE_ENV, '1').strip().lower() not in ('0', 'false', 'off', 'no')
+    return _env_on(ENABLE_ENV)
+
+
+def shared_readers_enabled() -> bool:
+    """Return False when ``UAM_SHARED_READERS`` is ``0``: every subscription its own reader."""
+    return _env_on(SHARE_ENV)
+
+
+def _env_on(name: str) -> bool:
+    return os.environ.get(name, '1').strip().lower() not in ('0', 'false', 'off', 'no')
 
 
 def prepare_participant() -> str:
@@ -158,13 +170,17 @@ def _depth(qos: QoSProfile) -> Optional[int]:
 class _Reader:
     """One subscription of the process: its queue of messages handed over to it."""
 
-    def __init__(self, sub: Subscription) -> None:
+    def __init__(self, sub: Subscription, node: Optional[Node] = None,
+                 shareable: bool = False) -> None:
         self.sub = sub
+        self.node = node
         self.key = (sub.topic_name, sub.msg_type)
         self.qos = sub.qos_profile
         self.pending: Deque[Any] = deque(maxlen=_depth(sub.qos_profile))
         self.writers = 0
         self.alive = True
+        self.shareable = shareable
+        self.group: Optional['_Group'] = None
 
     def deliver(self, msg: Any) -> None:
         sub = self.sub
@@ -176,6 +192,75 @@ class _Reader:
             sub.callback(msg, {})
         else:
             sub.callback(msg)
+
+
+class _SharedSubscription(Subscription):
+    """A subscription whose DDS samples come from another's reader (its own is hidden).
+
+    Its rclpy handle is a reader on ``/_uam_shared_<id><topic>``, a hidden topic nobody
+    writes: the object stays an ordinary subscription of its node (``destroy_subscription``,
+    the executor, ``callback_cpu``), and ``topic_name`` says the topic it listens to.
+    """
+
+    _uam_topic_name = ''
+
+    @property
+    def topic_name(self) -> str:
+        return self._uam_topic_name
+
+
+class _Group:
+    """The subscriptions of the process that share one DDS reader (same topic, type, QoS).
+
+    ``carrier`` is the member whose own subscription holds the reader, or None once it was
+    destroyed: then ``relay``, a subscription of the bus on the node of the first member,
+    holds it.
+    """
+
+    def __init__(self, carrier: _Reader) -> None:
+        self.members: List[_Reader] = [carrier]
+        self.carrier: Optional[_Reader] = carrier
+        self.relay: Optional[Subscription] = None
+        self.relay_node: Optional[Node] = None
+
+    def reader(self) -> Optional[Subscription]:
+        """Return the subscription that holds the DDS reader."""
+        return self.carrier.sub if self.carrier is not None else self.relay
+
+    def dds_count(self) -> int:
+        """Return the publishers of other processes matched by the reader."""
+        sub = self.reader()
+        return Subscription.get_publisher_count(sub) if sub is not None else 0
+
+
+def _callback_takes_info(callback: Callable[..., Any]) -> bool:
+    """Return True unless ``callback`` can be called with the message alone (as rclpy asks)."""
+    try:
+        inspect.signature(callback).bind(object())
+        return False
+    except (TypeError, ValueError):
+        return True
+
+
+def _shareable(args: Dict[str, Any]) -> Optional[QoSProfile]:
+    """Return the QoS of a subscription that may share a reader, else None.
+
+    ``args``: the arguments of ``Node.create_subscription``. Raw subscriptions, callbacks
+    that take the message info, event callbacks, QoS overrides and latched readers
+    (TRANSIENT_LOCAL, or BEST_AVAILABLE) keep a reader of their own.
+    """
+    if args.get('raw') or args.get('event_callbacks') is not None or \
+            args.get('qos_overriding_options') is not None:
+        return None
+    qos = args.get('qos_profile')
+    if isinstance(qos, int) and not isinstance(qos, bool) and qos >= 0:
+        qos = QoSProfile(depth=qos)
+    if not isinstance(qos, QoSProfile) or _transient(qos) is not False:
+        return None
+    callback = args.get('callback')
+    if not callable(callback) or _callback_takes_info(callback):
+        return None
+    return qos
 
 
 class _Writer:
@@ -196,14 +281,19 @@ class _Writer:
 class LocalDelivery:
     """Hand the messages of this process's publishers to its subscriptions (module docstring)."""
 
-    def __init__(self) -> None:
+    def __init__(self, share_readers: Optional[bool] = None) -> None:
+        self.share_readers = shared_readers_enabled() if share_readers is None else \
+            bool(share_readers)
         self._writers: Dict[Tuple[str, Any], List[_Writer]] = {}
         self._readers: Dict[Tuple[str, Any], List[_Reader]] = {}
         self._by_sub: Dict[int, _Reader] = {}
         self._by_pub: Dict[int, _Writer] = {}
         self._ready: Deque[_Reader] = deque()
         self._saved: Dict[str, Callable[..., Any]] = {}
-        self.counts = {'published': 0, 'local': 0, 'dds': 0, 'left_out': 0, 'reused': 0}
+        self._relays: Dict[int, _Group] = {}
+        self._delivering = False       # a local delivery runs (not an executor event)
+        self.counts = {'published': 0, 'local': 0, 'dds': 0, 'left_out': 0, 'reused': 0,
+                       'carried': 0}
 
     # ----------------------------------------------------------- install
     def install(self) -> None:
@@ -221,9 +311,19 @@ class LocalDelivery:
             bus.add_publisher(pub)
             return pub
 
+        signature = inspect.signature(saved['create_subscription'])
+
         def create_subscription(node, *args, **kwargs):
+            try:
+                call = signature.bind(node, *args, **kwargs).arguments
+            except TypeError:
+                call = None             # rclpy's own call says what is wrong
+            if call is not None and bus.share_readers:
+                sub = bus.subscribe_shared(node, call)
+                if sub is not None:
+                    return sub
             sub = saved['create_subscription'](node, *args, **kwargs)
-            bus.add_subscription(sub)
+            bus.add_subscription(sub, node, call is not None and _shareable(call) is not None)
             return sub
 
         def destroy_publisher(node, publisher):
@@ -312,9 +412,14 @@ class LocalDelivery:
     def _logger():
         return rclpy.logging.get_logger('local_delivery')
 
-    def add_subscription(self, sub: Subscription) -> None:
-        """Pair ``sub`` with the matching publishers; a latched one's history is queued."""
-        reader = _Reader(sub)
+    def add_subscription(self, sub: Subscription, node: Optional[Node] = None,
+                         shareable: bool = False) -> _Reader:
+        """Pair ``sub`` with the matching publishers; a latched one's history is queued.
+
+        ``shareable``: a later subscription of the process on the same topic with the same
+        type and QoS may take its DDS samples from this one's reader (``subscribe_shared``).
+        """
+        reader = _Reader(sub, node, shareable)
         self._readers.setdefault(reader.key, []).append(reader)
         self._by_sub[id(sub)] = reader
         for writer in self._writers.get(reader.key, ()):
@@ -327,6 +432,104 @@ class LocalDelivery:
                         self._ready.append(reader)
         dds_count = sub.get_publisher_count
         sub.get_publisher_count = lambda: dds_count() + reader.writers
+        return reader
+
+    # ---------------------------------------------------- shared readers
+    def subscribe_shared(self, node: Node, call: Dict[str, Any]) -> Optional[Subscription]:
+        """Create a subscription that takes its DDS samples from an earlier one's reader.
+
+        ``call``: the arguments of ``Node.create_subscription``. Returns None (the caller
+        creates an ordinary subscription) unless the subscription is shareable and one of
+        the process on the same resolved topic, type and exactly equal QoS exists. Then
+        the new one's own reader is on a hidden topic nobody writes (``_SharedSubscription``),
+        the earlier one becomes the carrier of their group (``_carry``), and its messages
+        reach the new one through the local queue.
+        """
+        qos = _shareable(call)
+        if qos is None:
+            return None
+        key = (node.resolve_topic_name(call['topic']), call['msg_type'])
+        peer = next((r for r in self._readers.get(key, ())
+                     if r.alive and r.shareable and r.qos == qos), None)
+        if peer is None:
+            return None
+        hidden = f'{SHARED_PREFIX}{uuid.uuid4().hex[:8]}{key[0]}'
+        sub = self._saved['create_subscription'](
+            node, call['msg_type'], hidden, call['callback'], qos,
+            callback_group=call.get('callback_group'))
+        sub.__class__ = _SharedSubscription
+        sub._uam_topic_name = key[0]
+        sub.topic = call['topic']
+        reader = self.add_subscription(sub, node, True)
+        group = peer.group if peer.group is not None else self._carry(peer)
+        group.members.append(reader)
+        reader.group = group
+        sub.get_publisher_count = lambda: group.dds_count() + reader.writers
+        return sub
+
+    def _carry(self, carrier: _Reader) -> _Group:
+        """Make ``carrier`` hand each DDS sample its callback takes to the rest of its group.
+
+        Its callback is wrapped: called by the executor (a DDS sample), the message is
+        queued for the other members first (their depth, oldest first, as any local
+        delivery); called by a local delivery (a publisher of the process), it is not: that
+        message was queued for every member already.
+        """
+        group = _Group(carrier)
+        carrier.group = group
+        own = carrier.sub.callback
+
+        def carry(msg: Any) -> None:
+            if not self._delivering:
+                self._fan_out(group, msg, carrier)
+            own(msg)
+
+        carrier.sub.callback = carry
+        return group
+
+    def _fan_out(self, group: _Group, msg: Any, skip: Optional[_Reader]) -> None:
+        """Queue a DDS sample for every member of ``group`` but ``skip``."""
+        counts = self.counts
+        for reader in group.members:
+            if reader is skip:
+                continue
+            if reader.pending.maxlen is not None and len(reader.pending) == \
+                    reader.pending.maxlen:
+                counts['left_out'] += 1
+            reader.pending.append(msg)
+            self._ready.append(reader)
+            counts['carried'] += 1
+
+    def _rehome(self, group: _Group) -> None:
+        """Keep a group without its carrier fed: its relay on the first member's node.
+
+        With no member left the relay goes. A reader made anew matches the writers of other
+        processes afresh (discovery): a sample they write meanwhile may be missed, as by any
+        new subscription.
+        """
+        node = group.members[0].node if group.members else None
+        if group.relay is not None and group.relay_node is node:
+            return
+        if group.relay is not None:
+            relay, group.relay = group.relay, None
+            self._relays.pop(id(relay), None)
+            self._saved['destroy_subscription'](group.relay_node, relay)
+        group.relay_node = node
+        if node is None:
+            return
+        first = group.members[0]
+        relay = self._saved['create_subscription'](
+            node, first.key[1], first.key[0], lambda msg: self._fan_out(group, msg, None),
+            first.qos)
+        group.relay = relay
+        self._relays[id(relay)] = group
+
+    def shared(self) -> List[Tuple[str, int]]:
+        """Return ``(topic, subscriptions)`` of every topic whose subscriptions share a reader."""
+        groups = {id(r.group): r.group for readers in self._readers.values()
+                  for r in readers if r.group is not None}
+        return sorted((g.members[0].key[0], len(g.members)) for g in groups.values()
+                      if g.members)
 
     def remove_publisher(self, pub: Any) -> None:
         """Unpair ``pub`` (its node destroys it)."""
@@ -342,6 +545,12 @@ class LocalDelivery:
         """Unpair ``sub``: nothing more is handed to it."""
         reader = self._by_sub.pop(id(sub), None)
         if reader is None:
+            group = self._relays.pop(id(sub), None)
+            if group is not None:             # the relay itself: made anew if still needed
+                group.relay = None
+                group.relay_node = None
+                if group.carrier is None:
+                    self._rehome(group)
             return
         reader.alive = False
         reader.pending.clear()
@@ -349,6 +558,13 @@ class LocalDelivery:
         for writer in self._writers.get(reader.key, ()):
             if reader in writer.readers:
                 writer.readers.remove(reader)
+        group = reader.group
+        if group is not None:
+            group.members.remove(reader)
+            if group.carrier is reader:
+                group.carrier = None
+            if group.carrier is None:
+                self._rehome(group)
 
     def pairs(self) -> List[Tuple[str, int, int]]:
         """Return ``(topic, writers, readers)`` of every topic with a local pair."""
@@ -371,7 +587,11 @@ class LocalDelivery:
         while ready:
             reader = ready.popleft()
             if reader.pending and reader.alive:   # else left out by its depth, or destroyed
-                reader.deliver(reader.pending.popleft())
+                self._delivering = True
+                try:
+                    reader.deliver(reader.pending.popleft())
+                finally:
+                    self._delivering = False
                 return True
         return False
 
