@@ -261,7 +261,7 @@ import rclpy
 from rclpy.experimental import EventsExecutor
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from std_msgs.msg import Int32
-from uam_common.ros.local_delivery import LocalDelivery, SHARED_PREFIX
+from uam_common.ros.local_delivery import LocalDelivery, SHARED_SUFFIX
 
 REL10 = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE)
 REL1 = QoSProfile(depth=1, reliability=ReliabilityPolicy.RELIABLE)
@@ -282,8 +282,9 @@ subs = {'a': sub('a', REL10), 'b': sub('b', REL10), 'c': sub('c', REL10),
         'd': sub('d', BEST),                      # another QoS: a reader of its own
         'e': sub('e', REL1), 'f': sub('f', REL1)}  # keep last 1: f shares e's reader
 a = nodes['a']
-hidden = sorted(t for t, _ in a.get_topic_names_and_types() if t.startswith(SHARED_PREFIX))
-out['hidden'] = hidden
+out['hidden'] = sorted(t for t, _ in a.get_topic_names_and_types() if t.endswith(SHARED_SUFFIX))
+out['readers_hidden'] = sorted(i.node_name for i in a.get_subscriptions_info_by_topic(
+    '/w' + SHARED_SUFFIX))
 out['readers_w'] = a.count_subscribers('/w')
 out['topic_names'] = [subs[k].topic_name for k in 'abcdef']
 out['b_listed'] = subs['b'] in nodes['b'].subscriptions
@@ -347,8 +348,8 @@ def readers_end():
 # (a handle the executor still holds goes once it lets go: a spin or two)
 spin(lambda: readers_end() == ['d', 'e'], timeout_s=10.0)
 out['readers_end'] = readers_end()
-out['hidden_end'] = sorted(t for t, _ in a.get_topic_names_and_types()
-                           if t.startswith(SHARED_PREFIX))
+out['hidden_end'] = sorted(i.node_name for i in a.get_subscriptions_info_by_topic(
+    '/w' + SHARED_SUFFIX))
 out['counts'] = dict(bus.counts)
 out['got'] = got
 ex.shutdown()
@@ -377,11 +378,11 @@ try:
         rclpy.spin_once(n, timeout_sec=0.01)
         if seen is not None:
             continue
-        hidden = [t for t, _ in n.get_topic_names_and_types() if t.startswith('/_uam_shared_')]
+        hidden = n.count_subscribers('/w/_uam_shared')
         names = sorted(x.node_name for x in n.get_subscriptions_info_by_topic('/w'))
-        if len(hidden) == 3 and '_NODE_NAME_UNKNOWN_' not in names:
+        if hidden == 3 and '_NODE_NAME_UNKNOWN_' not in names:
             # every subscription of the other process discovered, and its nodes: the readers
-            seen = {'hidden': len(hidden), 'count': n.count_subscribers('/w'), 'nodes': names}
+            seen = {'hidden': hidden, 'count': n.count_subscribers('/w'), 'nodes': names}
             sys.stdout.write(json.dumps(seen) + '\n'); sys.stdout.flush()
 except (KeyboardInterrupt, rclpy.executors.ExternalShutdownException):
     pass
@@ -393,7 +394,7 @@ def test_subscriptions_of_one_topic_share_one_dds_reader(ros_domain_id):
 
     Six subscriptions of /w in one process (a, b, c alike; d best effort; e, f keep last 1)
     and a publisher of another process: /w has three readers (a, d, e), seen from there and
-    from the process; b, c and f are on hidden topics and get a's and e's samples.
+    from the process; b, c and f are on the hidden /w/_uam_shared and get a's and e's samples.
     """
     env = dict(os.environ, ROS_DOMAIN_ID=str(ros_domain_id),
                FASTRTPS_DEFAULT_PROFILES_FILE=str(local_delivery.PROFILE))
@@ -413,7 +414,8 @@ def test_subscriptions_of_one_topic_share_one_dds_reader(ros_domain_id):
     assert child.returncode == 0, err
     res = json.loads(out.strip().splitlines()[-1])
     # the graph, in the process and from the other one: one reader for a, b, c
-    assert len(res['hidden']) == 3 and res['readers_w'] == 3
+    assert res['hidden'] == ['/w/_uam_shared'] and res['readers_w'] == 3
+    assert res['readers_hidden'] == ['b', 'c', 'f']
     assert json.loads(seen.strip().splitlines()[0]) == {
         'hidden': 3, 'count': 3, 'nodes': ['a', 'd', 'e']}, peer_err
     assert res['topic_names'] == ['/w'] * 6 and res['b_listed'] is True
@@ -440,7 +442,7 @@ def test_subscriptions_of_one_topic_share_one_dds_reader(ros_domain_id):
     assert res['readers_after'] == ['b', 'd', 'e']   # the reader moved to b's node
     assert res['b_pub_count'] == 2
     assert res['readers_end'] == ['d', 'e']
-    assert len(res['hidden_end']) == 1               # f's
+    assert res['hidden_end'] == ['f']
     assert res['counts']['carried'] > 0
 
 

@@ -77,7 +77,7 @@ from rclpy.subscription import Subscription
 
 ENABLE_ENV = 'UAM_LOCAL_DELIVERY'
 SHARE_ENV = 'UAM_SHARED_READERS'
-SHARED_PREFIX = '/_uam_shared_'    # the hidden topic of a subscription that shares a reader
+SHARED_SUFFIX = '/_uam_shared'     # <topic>/_uam_shared: a subscription sharing a reader
 PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
 PROFILE = pathlib.Path(__file__).with_name('onboard_fastdds.xml')
 PROBE_TOPIC = '/_uam_local_delivery_probe'
@@ -197,9 +197,10 @@ class _Reader:
 class _SharedSubscription(Subscription):
     """A subscription whose DDS samples come from another's reader (its own is hidden).
 
-    Its rclpy handle is a reader on ``/_uam_shared_<id><topic>``, a hidden topic nobody
-    writes: the object stays an ordinary subscription of its node (``destroy_subscription``,
-    the executor, ``callback_cpu``), and ``topic_name`` says the topic it listens to.
+    Its rclpy handle is a reader on ``<topic>/_uam_shared``, a hidden topic nobody writes
+    (under the topic's own namespace, the same name in every run): the object stays an
+    ordinary subscription of its node (``destroy_subscription``, the executor,
+    ``callback_cpu``), and ``topic_name`` says the topic it listens to.
     """
 
     _uam_topic_name = ''
@@ -453,7 +454,7 @@ class LocalDelivery:
                      if r.alive and r.shareable and r.qos == qos), None)
         if peer is None:
             return None
-        hidden = f'{SHARED_PREFIX}{uuid.uuid4().hex[:8]}{key[0]}'
+        hidden = key[0] + SHARED_SUFFIX
         sub = self._saved['create_subscription'](
             node, call['msg_type'], hidden, call['callback'], qos,
             callback_group=call.get('callback_group'))

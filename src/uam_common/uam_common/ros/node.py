@@ -303,9 +303,13 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
                 logger.info(f'SCHED_FIFO priority {priority} for every thread of the process')
         if bus is not None:
             pairs = bus.pairs()
+            shared = bus.shared()
+            readers = (f'; one DDS reader for {len(shared)} topics ('
+                       + ', '.join(f'{topic} x{n}' for topic, n in shared) + ')'
+                       if shared else '')
             rclpy.logging.get_logger(name).info(
                 f'local delivery: {len(pairs)} topics between the nodes of this process '
-                f'without DDS ({", ".join(topic for topic, _, _ in pairs)})')
+                f'without DDS ({", ".join(topic for topic, _, _ in pairs)}){readers}')
         accounting = callback_cpu_from_env(name)
         try:
             for _, node in nodes:
