@@ -25,6 +25,7 @@ from rclpy.parameter import Parameter
 from rclpy.signals import SignalHandlerOptions
 
 from uam_common.ros.components import ComponentError, load_component
+from uam_common.ros.local_delivery import SHARED_SUFFIX
 from uam_common.ros.onboard import ONBOARD_COMPONENTS
 from uam_sim.bringup.client import GraphProcess, pid_alive
 from uam_sim.bringup.processes import pick_free_domain
@@ -223,17 +224,42 @@ def test_composed_nodes_match_the_separate_ones(venv_bin, repo_root, ros_domain_
         log.close()
     text = (tmp_path / 'onboard.log').read_text()
     assert code == 0, text
-    assert composed == separate
+    # One DDS reader per topic, type and QoS in the composed process (local_delivery's shared
+    # readers): the other subscriptions of that topic are on <topic>/_uam_shared, where
+    # nobody writes. Named back, every node has the same endpoints as alone; the real topic
+    # is subscribed by one node only where the separate layout had one reader per node.
+    assert _unshared(composed) == separate
+    for topic, alone in (('/contact_wrench', 3), ('/camera/camera_info', 2)):
+        assert len(_readers_of(separate, topic)) == alone, separate
+        assert len(_readers_of(composed, topic)) == 1, composed
+        assert len(_readers_of(composed, topic + SHARED_SUFFIX)) == alone - 1, composed
     # the remap reached image_moments only; the controller still listens to image_moments
     pubs = [t for t, _ in composed['image_moments'][0]]
     assert '/moments_remapped' in pubs and '/image_moments' not in pubs
-    assert '/image_moments' in [t for t, _ in composed['hybrid_controller'][1]]
+    assert '/image_moments' in [t for t, _ in _unshared(composed)['hybrid_controller'][1]]
     assert comp_params == sep_params == (True, False, 1.7)
     # the nodes handed their messages over in Python (uam_common.ros.local_delivery), paired
     # by the remapped names: nobody in the process listens to /moments_remapped
     line = next((ln for ln in text.splitlines() if 'local delivery: ' in ln), '')
     assert 'without DDS' in line and '/tag/corners' in line and '/cmd/force' in line, text
     assert '/moments_remapped' not in line, line
+    assert 'one DDS reader for' in line and '/contact_wrench x3' in line, line
+    assert '/camera/camera_info x2' in line, line
+
+
+def _unshared(layout):
+    """Return ``layout`` with each ``<topic>/_uam_shared`` subscription named ``<topic>``."""
+    out = {}
+    for node, (pubs, subs, srvs, params) in layout.items():
+        subs = sorted({(t[:-len(SHARED_SUFFIX)] if t.endswith(SHARED_SUFFIX) else t, k)
+                       for t, k in subs})
+        out[node] = (pubs, subs, srvs, params)
+    return out
+
+
+def _readers_of(layout, topic):
+    """Return the nodes of ``layout`` that subscribe ``topic``."""
+    return [node for node, (_, subs, _, _) in layout.items() if topic in [t for t, _ in subs]]
 
 
 def test_composed_graph_flies_paper_sim_beside_a_busy_loop_on_its_core(tmp_path):
