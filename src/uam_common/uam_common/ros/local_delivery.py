@@ -33,6 +33,26 @@ what ``onboard`` does):
   reader of another process is matched (``get_subscription_count`` of the participant,
   which counts only those) or, for a TRANSIENT_LOCAL writer, always (its DDS history is
   what a reader of another process that comes later is given);
+- subscriptions of the process on the same topic and type with exactly equal QoS share one
+  DDS reader (``UAM_SHARED_READERS=0`` turns this part off): the first is the carrier;
+  each later one is created on the hidden topic ``<topic>/_uam_shared``, which nobody
+  writes (:class:`_SharedSubscription`), and the carrier's callback queues each DDS sample
+  it takes for them, as a local publication (their depth, oldest first, never nested). So
+  a sample from another process (the sim's ``contact_wrench`` at 100 Hz to three nodes,
+  ``camera/camera_info`` to two) is taken, deserialised and dispatched by the executor
+  once. A publisher of the process reaches every one of them through the pairing above,
+  once. The choice of a hidden topic: rclpy 7.1 makes no subscription without an rcl
+  reader, and a real one keeps everything else ordinary (the node lists it, the executor
+  waits on it, ``destroy_subscription`` and ``destroy_node`` free it, ``callback_cpu``
+  wraps it); ``topic_name`` and ``get_publisher_count`` answer for the topic it listens
+  to (the carrier's DDS count and the local writers). The graph shows one reader of the
+  topic per group and the others under ``<topic>/_uam_shared`` (hidden: ``ros2 topic
+  list`` leaves it out). When the carrier is destroyed and others remain, a relay
+  subscription of the bus on the first remaining member's node takes the reader over
+  (a new DDS reader: what the writers send before it matched is not seen). Not shared:
+  raw subscriptions, callbacks that take the message info, event callbacks or QoS
+  overrides, and latched (TRANSIENT_LOCAL) readers, whose history DDS gives each new
+  reader (rclpy 7.1 has no content-filtered subscriptions);
 - the spin loop alternates: one executor event (``spin_once``, without waiting while a
   message is queued), then :meth:`LocalDelivery.drain_for` ``LOCAL_BUDGET_S``: the queued
   messages go to their subscriptions' callbacks (``Subscription.callback`` as it is then,
@@ -57,7 +77,8 @@ or action client of one node cannot reach a server of another node in the same p
 turns all of this off (DDS carries everything, as before).
 
 Counters (``LocalDelivery.counts``): messages published, handed over locally, written to
-DDS, left out (a keep-last reader's depth, a refilled object), objects published again.
+DDS, left out (a keep-last reader's depth, a refilled object), objects published again,
+DDS samples handed from a shared reader to the other subscriptions (``carried``).
 """
 
 from collections import deque
