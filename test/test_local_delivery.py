@@ -7,7 +7,9 @@ probe, every message delivered once, in order, by ``drain`` and not before, a ke
 reader's depth, a latched writer's history for a late reader in the process and for a
 reader in another process, DDS written only while another process listens, the counts, a
 destroyed subscription, a wrong type, and ``run_nodes`` (``local_delivery=True``) handing a
-constructor's latched message to a node built after it.
+constructor's latched message to a node built after it; subscriptions of one topic, type
+and QoS sharing one DDS reader (a sample of another process to each once, in order, their
+depth, the graph seen from the other process, the carrier destroyed, another QoS apart).
 """
 
 import json
