@@ -44,6 +44,9 @@ no moment arrived for ``command_gap_s`` (0.1 s): a frame that is merely late kee
 command (zero-order hold) instead of interleaving a blind q = None command with the real
 ones. A blind command carries the stamp of the last moments sample (no newer image went
 into it), so ``cmd/force`` stamps never go backwards when a late frame arrives after it.
+Every moments pair resets the timer: while the images come it is never due (each wake-up
+of the executor costs ~0.1 ms of CPU, issue 20), and it fires one period after the last
+one, then every period, as before.
 The core steps such a sample on the moments' timeline: the node clock minus the latency of
 the last sample. Data ages (q, force, attitude) are the
 node clock minus the newest stamp.
@@ -254,7 +257,7 @@ class ControllerNode(Node):
         self.create_service(SetBool, 'controller/teach', self._on_teach)
         self.gains = TunableGains(self, p, with_tuned_gains, controller_config_from_params,
                                   self._retune)
-        self.create_timer(self._period_s, self._on_timer)
+        self._step_timer = self.create_timer(self._period_s, self._on_timer)
         self.create_timer(MARKER_PERIOD_S, self._publish_viz)
         self.mode_text = f'{self.controller.mode}: start-up'
         self._pub_mode.publish(String(data=self.mode_text))
@@ -403,6 +406,7 @@ class ControllerNode(Node):
         self.diagnostics.input('image_moments', msg.header.stamp)
         now = node_now_s(self)
         self._last_rx_s = now
+        self._step_timer.reset()      # not due while the images come (module docstring)
         self._last_stamp = msg.header.stamp
         self._latency_s = max(0.0, now - t_s)
         if self._auto_start and not self._auto_started and self.controller.mode == Mode.IDLE:
