@@ -81,10 +81,11 @@ from typing import Optional, Sequence
 
 from uam_bridge.errors import BridgeConfigError
 from uam_bridge.link import BridgeLink, LinkConfig
+from uam_bridge.mav import connection_fd
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.fcu.session import AttitudeSample
 from uam_common.fcu.timesync import BootClock
-from uam_common.ros.fcu_shell import FcuBridgeNode
+from uam_common.ros.fcu_shell import FcuBridgeNode, InputWakeup
 from uam_common.ros.node import declare_table, ParamTable, run_node, settings_table
 from uam_common.settings import from_params, param_names, setting
 from uam_common.thrust_model import ThrustModel
@@ -99,7 +100,17 @@ class BridgeNodeSettings:
                                               "the controller's next commands are flown "
                                               'again (false: fcu/offboard true again)')
     spin_rate_hz: float = setting(200.0, lo=20.0, hi=1000.0, unit='Hz',
-                                  doc='rate at which the MAVLink link is serviced')
+                                  doc='rate at which the MAVLink link is serviced without '
+                                      'wake_on_input (or a connection without a descriptor: '
+                                      'tcpin)')
+    wake_on_input: bool = setting(True,
+                                  doc='service the link as soon as the autopilot sends '
+                                      '(a thread waits on the connection); the timer then '
+                                      'runs at due_rate_hz for what is due by time')
+    due_rate_hz: float = setting(50.0, lo=5.0, hi=1000.0, unit='Hz',
+                                 doc='with wake_on_input, the timer rate: heartbeat, '
+                                     'setpoint top-up (keep it >= setpoint_rate_hz), '
+                                     'watchdog, link timeout, exchanges')
 
 
 PARAMETERS: ParamTable = settings_table(LinkConfig, vehicle_params('mass_kg'), ThrustModel,
@@ -133,11 +144,14 @@ class BridgeNode(FcuBridgeNode):
             raise BridgeConfigError(f'parameter {text}') from None
         self.link = BridgeLink(self._config, self._model)
         self._boot_clock = BootClock()
+        fd = connection_fd(self.link.connection) if values['wake_on_input'] else None
+        wakeup = None if fd is None else InputWakeup(fd, lambda: self.link.rx.bytes,
+                                                     values['due_rate_hz'])
         self.start_shell(self.link, values['resume_offboard'], values['spin_rate_hz'],
                          lambda: {'rx_foreign': self.link.rx.foreign,
                                   'rx_corrupt': self.link.rx.corrupt,
                                   'rx_bad_signature': self.link.rx.bad_signature},
-                         no_answer='no COMMAND_ACK')
+                         no_answer='no COMMAND_ACK', wakeup=wakeup)
         self.get_logger().info(
             f'mavlink_bridge on {self._config.fcu_url} (autopilot {self._config.autopilot}, '
             f'{self._model.model} thrust model, hover {self._model.hover_thrust:.3f} at '

@@ -7,6 +7,8 @@
   numbers, set with MAV_CMD_DO_SET_MODE(1, mode).
 - ``open_connection``: pymavlink connection strings (``udpin:``, ``udpout:``, ``tcp:``,
   ``tcpin:``, or a serial device with a baud rate), optional signing.
+- ``connection_fd``: the descriptor a connection's input arrives on, for a thread to wait
+  on (``uam_common.ros.input_wake``), or None where it is not fixed;
 - ``PacketReader``: drains a connection without blocking and sorts what arrives into good
   messages and counted rejects (corrupt / bad CRC, unknown id, refused signature).
 """
@@ -165,6 +167,20 @@ def open_connection(url: str, baud: int, source_system: int, source_component: i
         conn.setup_signing(signing_key, sign_outgoing=True,
                            allow_unsigned_callback=_refuse_unsigned, link_id=link_id)
     return conn
+
+
+def connection_fd(conn) -> Optional[int]:
+    """Return the descriptor ``conn``'s input arrives on, or None where there is none to wait on.
+
+    UDP (``udpin``/``udpout``: the socket), TCP client (``tcp``: the socket) and serial
+    connections (the device's descriptor; None where pyserial has none) keep one
+    descriptor for their lifetime. ``tcpin`` swaps its listening socket for the accepted
+    one, and anything else (a log file, a test double) is not waited on: None.
+    """
+    if isinstance(conn, (mavutil.mavudp, mavutil.mavtcp, mavutil.mavserial)):
+        fd = getattr(conn, 'fd', None)
+        return int(fd) if fd is not None else None
+    return None
 
 
 def _refuse_unsigned(_mav, _msg_id: int) -> bool:

@@ -19,9 +19,16 @@ its session (a ``uam_common.fcu.session.FcuSession``: the protocol adapter) and 
   compared by a key read off the session (``session_key``; the status and its JSON only
   when it changed or at 1 Hz), the ROS clock is read only for an attitude sample, the
   ``imu`` message filled field by field, the hover thrust converted only when it moved;
+- with an ``InputWakeup`` (a front-end whose link has a file descriptor: ``mavlink_bridge``),
+  the same tick also runs as soon as the autopilot's bytes arrive (``InputWake``: a thread
+  waits on the descriptor and wakes the executor), and the timer runs at the wake-up's
+  ``due_rate_hz`` only for what is due by time (heartbeat, setpoint top-up, watchdog, link
+  timeout, exchanges): an attitude sample is published when it arrives, not at the next
+  tick, and a tick runs only when something arrived or is due (issue 20);
 - ``/diagnostics`` (``NodeDiagnostics``) and, on shutdown, the session's last words.
 """
 
+from dataclasses import dataclass
 import math
 import time
 from typing import Callable, Dict, Optional
@@ -39,8 +46,25 @@ from uam_common.fcu.session import AttitudeSample, FcuSession
 from uam_common.fcu.state import session_key, state_text
 from uam_common.ros.conversions import all_finite, sec_to_stamp, vector3_to_array
 from uam_common.ros.diagnostics import NodeDiagnostics
+from uam_common.ros.input_wake import InputWake
 from uam_common.ros.node import node_now_s
 from uam_common.ros.qos import LATCHED, RELIABLE
+
+
+@dataclass(frozen=True)
+class InputWakeup:
+    """How a front-end's link wakes the shell (module docstring).
+
+    Attributes:
+        fd: a descriptor readable when the autopilot has sent something.
+        rx_bytes: the bytes the session has read so far (a wake-up that read none backs
+            off: ``InputWake``).
+        due_rate_hz: the timer's rate meanwhile, Hz: what is due by time.
+    """
+
+    fd: int
+    rx_bytes: Callable[[], int]
+    due_rate_hz: float
 
 
 class FcuBridgeNode(Node):
@@ -49,18 +73,21 @@ class FcuBridgeNode(Node):
     session: FcuSession
 
     def start_shell(self, session: FcuSession, resume_offboard: bool, spin_rate_hz: float,
-                    drops: Callable[[], Dict[str, int]], no_answer: str = 'no answer') -> None:
+                    drops: Callable[[], Dict[str, int]], no_answer: str = 'no answer',
+                    wakeup: Optional[InputWakeup] = None) -> None:
         """Create the shared topics, services and timer over ``session``.
 
         Args:
             session: the front-end's session (its protocol adapter).
             resume_offboard: keep the offboard intent through a hand-over.
-            spin_rate_hz: the timer's rate, Hz.
+            spin_rate_hz: the timer's rate, Hz (without ``wakeup``).
             drops: the front-end's drop counters for ``/diagnostics`` (``bad_command`` is
                 added here).
             no_answer: the result text of an unanswered command.
+            wakeup: tick when the link has input, and by the timer at its ``due_rate_hz``.
         """
         self.session = session
+        self.input_wake: Optional[InputWake] = None
         self.bad_commands = 0
         self._closed = False
         self._last_state_key: Optional[tuple] = None
@@ -82,7 +109,13 @@ class FcuBridgeNode(Node):
         self.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
         self.create_service(SetBool, 'fcu/arm', self._on_arm)
         self.create_service(SetBool, 'fcu/offboard', self._on_offboard)
-        self._timer = self.create_timer(1.0 / spin_rate_hz, self._tick)
+        if wakeup is None:
+            self._timer = self.create_timer(1.0 / spin_rate_hz, self._tick)
+            return
+        self._timer = self.create_timer(1.0 / wakeup.due_rate_hz, self._tick)
+        self._rx_bytes = wakeup.rx_bytes
+        self.input_wake = InputWake(self, wakeup.fd, self._on_input, 1.0 / wakeup.due_rate_hz,
+                                    name=f'{self.get_name()}_input')
 
     @property
     def command(self) -> Optional[Dict[str, str]]:
@@ -159,6 +192,12 @@ class FcuBridgeNode(Node):
         self._publish_state(now)
         self._publish_hover()
 
+    def _on_input(self) -> bool:
+        """Tick because the link has input; return True when the session read some."""
+        before = self._rx_bytes()
+        self._tick()
+        return self._rx_bytes() != before
+
     def _publish_hover(self) -> None:
         u = self.session.hover_thrust_seen
         if u is None or u == self._hover_u:
@@ -219,6 +258,8 @@ class FcuBridgeNode(Node):
         if self._closed:
             return
         self._closed = True
+        if self.input_wake is not None:
+            self.input_wake.close()     # before the descriptor it waits on is closed
         self.session.send_last_words(time.monotonic())
         self.session.close()
 
