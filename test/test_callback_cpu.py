@@ -75,3 +75,15 @@ def test_snapshots_are_written_at_most_once_per_period(tmp_path):
     first = read_snapshots(str(tmp_path))[0]
     node.timers[0].callback()
     assert read_snapshots(str(tmp_path))[0] == first
+
+
+def test_a_nodes_input_wake_is_counted_too(tmp_path):
+    """The bridge's input wake-up (uam_common.ros.input_wake) runs outside timers and subs."""
+    node = _Node()
+    node.input_wake = _Entity(None, fd=7)
+    node.input_wake.serve = lambda: node.got.append('served') or True
+    acct = CallbackCpu(str(tmp_path), 'onboard', period_s=3600.0)
+    assert acct.wrap(node) == 4
+    assert node.input_wake.serve() is True
+    assert node.got == ['served']
+    assert acct.counts['tag_detector wake fd 7'][1] == 1

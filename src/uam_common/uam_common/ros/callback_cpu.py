@@ -3,7 +3,8 @@
 With ``UAM_CALLBACK_CPU_DIR=DIR`` in its environment, a process run by
 ``uam_common.ros.node.run_nodes`` (every node executable and the ``onboard`` container)
 wraps the callback of each subscription, timer and service its nodes created by the time
-they are built, and adds the callback's thread CPU time (``time.thread_time``: the
+they are built (and a node's ``input_wake``, ``uam_common.ros.input_wake``: kind ``wake``),
+and adds the callback's thread CPU time (``time.thread_time``: the
 executor runs the callbacks in one thread, so that is the CPU the callback itself used)
 to a counter per ``<node> <kind> <name>``. At most once per ``period_s`` (checked after a
 callback) and once at the end, it writes ``DIR/<process>_<pid>.json``::
@@ -62,6 +63,10 @@ class CallbackCpu:
                     label = f'{i} {entity.timer_period_ns * 1e-9:g}s'
                 entity.callback = self._wrapped(f'{name} {kind} {label}', entity.callback)
                 wrapped += 1
+        wake = getattr(node, 'input_wake', None)     # uam_common.ros.input_wake (the bridge)
+        if wake is not None:
+            wake.serve = self._wrapped(f'{name} wake fd {wake.fd}', wake.serve)
+            wrapped += 1
         return wrapped
 
     def _wrapped(self, key: str, callback: Callable[..., Any]) -> Callable[..., Any]:

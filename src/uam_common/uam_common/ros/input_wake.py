@@ -13,9 +13,10 @@ Why a task and not a guard condition: rclpy 7.1.6's ``EventsExecutor`` (the defa
 the call to its event queue (``asio::post``: thread-safe) and the ``SingleThreadedExecutor``
 appends it under a lock and triggers its own guard condition. Both run it as one callback.
 
-``serve`` returns True when it read something. A wake-up that found nothing (a descriptor
-readable for ever: a TCP peer gone, a serial device unplugged, a UDP error) is counted in
-``idle_wakes`` and the thread waits ``backoff_s`` before it polls again, so a dead
+``serve`` returns True when it read something. A wake-up that found nothing is counted in
+``idle_wakes``: most are a timer tick of the node that drained the input first; but when
+the descriptor is still readable after such a wake-up (readable for ever: a TCP peer gone,
+a serial device unplugged), the thread waits ``backoff_s`` before it polls again, so a dead
 descriptor costs a few wake-ups a second, not a core; the node's timer still runs.
 """
 
@@ -94,8 +95,8 @@ class InputWake:
                 self._stop.wait(self.backoff_s)     # no executor yet (or any more)
                 continue
             self._served.wait()
-            if self._idle:
-                self._stop.wait(self.backoff_s)
+            if self._idle and self.fd in dict(self._poll.poll(0)):
+                self._stop.wait(self.backoff_s)     # read nothing, still readable: stuck
 
     def _post(self) -> bool:
         """Hand ``_serve`` to the node's executor; False when there is none to take it."""
