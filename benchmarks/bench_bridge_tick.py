@@ -9,9 +9,24 @@ the cold caches after every sleep included (on a loaded machine that is most of 
 
 Prints the CPU per tick (mean, p50, p99), the ticks that carried an attitude sample, the
 CPU per 20 ms camera frame, and with ``--profile N`` the N most costly functions
-(``cProfile`` on thread CPU time).
+(``cProfile`` on thread CPU time). This mode measures the polled path (``wake_on_input``
+false): main's bridge before issue 20's wake-up.
 
-Usage: ``python benchmarks/bench_bridge_tick.py [--seconds 10] [--rate 200] [--profile 25]``.
+``--ab ROUNDS`` compares the two paths as the node really runs, in rounds that alternate
+them under the same load: ``timer`` (``wake_on_input`` false: the link polled by the 200 Hz
+timer, main's) and ``wake`` (the default: a thread waits on the socket and wakes the
+executor; the timer at ``due_rate_hz`` 50 for what is due by time). Each round builds a
+fresh node and autopilot, spins the EventsExecutor (``make_executor``) for 3 s to bring the
+link up, then for ``--seconds``; ``cmd/force`` goes to the node's callback every 20 ms
+from the spin loop, its own CPU subtracted. Per 20 ms frame it prints the CPU of the
+executor thread (``time.thread_time``: the bridge's callbacks and the executor's own
+dispatch), of the input thread (its ``pthread_getcpuclockid`` clock) and of the process
+(``time.process_time``: DDS threads too), the wake-ups per second, and how long an
+attitude sample waited to be published (node clock minus its stamp, the autopilot's sample
+time: ``BootClock``), p50 and p99.
+
+Usage: ``python benchmarks/bench_bridge_tick.py [--seconds 10] [--rate 200] [--profile 25]``
+or ``python benchmarks/bench_bridge_tick.py --ab 3 [--seconds 10]``.
 """
 
 import argparse
@@ -27,6 +42,7 @@ from rclpy.parameter import Parameter
 
 from uam_bridge.bridge_node import BridgeNode
 from uam_common.geometry import rot_z
+from uam_common.ros.node import make_executor, node_now_s
 from uam_common.thrust_model import ThrustModel
 from uam_sim.bringup.processes import free_udp_port
 from uam_sim.world.autopilot import SimAutopilot
@@ -84,14 +100,15 @@ def tick_for(node: BridgeNode, seconds: float, period_s: float, force: Vector3St
     return np.array(cpu), np.array(with_sample, dtype=bool)
 
 
-def main() -> None:
-    """Measure and print (module docstring)."""
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument('--seconds', type=float, default=10.0, help='measured s')
-    parser.add_argument('--rate', type=float, default=200.0, help='tick rate, Hz')
-    parser.add_argument('--profile', type=int, default=0,
-                        help='then profile 5 s more and print the N most costly functions')
-    args = parser.parse_args()
+def thread_cpu_s(thread) -> float:
+    """Return the CPU time of another thread of this process, s (0 without one)."""
+    if thread is None:
+        return 0.0
+    return time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
+
+
+def spin_round(wake: bool, seconds: float) -> dict:
+    """Run one node on one path (``--ab``, module docstring); return its figures."""
     port = free_udp_port()
     stop = multiprocessing.Event()
     child = multiprocessing.Process(target=autopilot, args=(port, stop), daemon=True)
@@ -100,7 +117,112 @@ def main() -> None:
     rclpy.init(context=ctx)
     node = BridgeNode(context=ctx, parameter_overrides=[
         Parameter('fcu_url', value=f'udpin:127.0.0.1:{port}'),
-        Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5)])
+        Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5),
+        Parameter('wake_on_input', value=wake)])
+    ex = make_executor('events', context=ctx)
+    ex.add_node(node)
+    force = Vector3Stamped()
+    force.vector.z = MASS_KG * 9.81
+    delays = []
+    publish = node._imu_pub.publish
+
+    def timed(msg):
+        delays.append(node_now_s(node) - (msg.header.stamp.sec
+                                          + msg.header.stamp.nanosec * 1e-9))
+        publish(msg)
+    node._imu_pub.publish = timed
+    waker = node.input_wake
+    thread = getattr(waker, '_thread', None)
+
+    def run(duration_s: float) -> float:
+        """Spin for ``duration_s``; return the CPU ``cmd/force`` took of this thread."""
+        force_cpu = 0.0
+        next_force = time.monotonic()
+        end = next_force + duration_s
+        while True:
+            now = time.monotonic()
+            if now >= end:
+                return force_cpu
+            if now >= next_force:
+                if node.link.link_alive:
+                    t0 = time.thread_time()
+                    node._on_force(force)
+                    force_cpu += time.thread_time() - t0
+                next_force += FRAME_S
+            ex.spin_once(timeout_sec=max(0.0, min(next_force, end) - time.monotonic()))
+    try:
+        run(3.0)
+        if not node.link.link_alive:
+            raise SystemExit('bench_bridge_tick: no heartbeat from the SimAutopilot')
+        del delays[:]
+        wakes0 = waker.wakes if waker else 0
+        c0, p0, w0 = time.thread_time(), time.process_time(), thread_cpu_s(thread)
+        force_cpu = run(seconds)
+        c1, p1, w1 = time.thread_time(), time.process_time(), thread_cpu_s(thread)
+        frames = seconds / FRAME_S
+        d = np.array(delays)
+        return {'executor_ms': (c1 - c0 - force_cpu) / frames * 1e3,
+                'input_ms': (w1 - w0) / frames * 1e3,
+                'process_ms': (p1 - p0 - force_cpu) / frames * 1e3,
+                'wakes_hz': ((waker.wakes if waker else 0) - wakes0) / seconds,
+                'samples_hz': len(d) / seconds,
+                'wait_p50_ms': float(np.median(d)) * 1e3 if len(d) else float('nan'),
+                'wait_p99_ms': float(np.percentile(d, 99)) * 1e3 if len(d) else float('nan')}
+    finally:
+        stop.set()
+        child.join(2.0)
+        ex.shutdown()
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+
+
+def ab(rounds: int, seconds: float) -> None:
+    """Alternate the two paths ``rounds`` times and print each round and the medians."""
+    got = {'timer': [], 'wake': []}
+    keys = ('executor_ms', 'input_ms', 'process_ms', 'wakes_hz', 'samples_hz',
+            'wait_p50_ms', 'wait_p99_ms')
+    print(f'bridge A/B, {rounds} rounds of {seconds:.0f} s per path, EventsExecutor; per '
+          '20 ms frame: executor thread, input thread, process CPU (ms); wake-ups/s; '
+          'imu samples/s; sample wait p50/p99 (ms)')
+    for i in range(rounds):
+        for path in (('timer', 'wake') if i % 2 == 0 else ('wake', 'timer')):
+            r = spin_round(path == 'wake', seconds)
+            got[path].append(r)
+            print(f'  round {i + 1} {path:5s}: ' + ', '.join(f'{k} {r[k]:.3f}' for k in keys),
+                  flush=True)
+    for path in ('timer', 'wake'):
+        med = {k: float(np.median([r[k] for r in got[path]])) for k in keys}
+        label = 'main (200 Hz timer polls the link)' if path == 'timer' else \
+            'wake on input (+50 Hz timer)'
+        print(f'{label}: executor {med["executor_ms"]:.3f} + input thread '
+              f'{med["input_ms"]:.3f} = {med["executor_ms"] + med["input_ms"]:.3f} ms per '
+              f'frame; process {med["process_ms"]:.3f} ms; {med["samples_hz"]:.0f} imu/s, '
+              f'wait p50 {med["wait_p50_ms"]:.2f} p99 {med["wait_p99_ms"]:.2f} ms')
+
+
+def main() -> None:
+    """Measure and print (module docstring)."""
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument('--seconds', type=float, default=10.0, help='measured s')
+    parser.add_argument('--rate', type=float, default=200.0, help='tick rate, Hz')
+    parser.add_argument('--profile', type=int, default=0,
+                        help='then profile 5 s more and print the N most costly functions')
+    parser.add_argument('--ab', type=int, default=0, metavar='ROUNDS',
+                        help='compare the polled and the wake-up path (module docstring)')
+    args = parser.parse_args()
+    if args.ab:
+        ab(args.ab, args.seconds)
+        return
+    port = free_udp_port()
+    stop = multiprocessing.Event()
+    child = multiprocessing.Process(target=autopilot, args=(port, stop), daemon=True)
+    child.start()
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    node = BridgeNode(context=ctx, parameter_overrides=[
+        Parameter('fcu_url', value=f'udpin:127.0.0.1:{port}'),
+        Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5),
+        Parameter('wake_on_input', value=False)])     # this loop ticks it: no executor
     node.destroy_timer(node._timer)
     force = Vector3Stamped()
     force.vector.z = MASS_KG * 9.81

@@ -5,7 +5,7 @@ import queue
 import threading
 import time
 
-from uam_common.ros.input_wake import InputWake
+from uam_common.ros.input_wake import IDLE_BEFORE_BACKOFF, InputWake
 
 
 class _Executor:
@@ -74,9 +74,36 @@ def test_a_wakeup_that_reads_nothing_backs_off():
                 ex.run_one(timeout_s=0.01)
             except queue.Empty:
                 pass
-        # once per backoff (6 at most in 0.55 s), not once per poll
-        assert 3 <= wake.wakes <= 7, wake.wakes
+        # IDLE_BEFORE_BACKOFF at once, then once per backoff (6 at most in 0.55 s), not
+        # once per poll
+        assert IDLE_BEFORE_BACKOFF + 2 <= wake.wakes <= IDLE_BEFORE_BACKOFF + 6, wake.wakes
         assert wake.idle_wakes == wake.wakes
+    finally:
+        wake.close()
+        os.close(r)
+        os.close(w)
+
+
+def test_one_wakeup_that_read_nothing_does_not_back_off():
+    """A timer tick drained the input first, then a packet came: served at once."""
+    r, w = os.pipe()
+    ex = _Executor()
+    got = []
+
+    def serve():
+        if not got:
+            got.append(os.read(r, 64))      # as the timer tick would have: not this call's
+            os.write(w, b'two')             # and the next packet arrives at once
+            return False
+        got.append(os.read(r, 64))
+        return True
+    wake = InputWake(_Node(ex), r, serve, backoff_s=5.0)
+    try:
+        os.write(w, b'one')
+        ex.run_one()
+        assert wake.idle_wakes == 1
+        ex.run_one(timeout_s=1.0)           # not after the 5 s backoff
+        assert got == [b'one', b'two']
     finally:
         wake.close()
         os.close(r)

@@ -14,10 +14,11 @@ the call to its event queue (``asio::post``: thread-safe) and the ``SingleThread
 appends it under a lock and triggers its own guard condition. Both run it as one callback.
 
 ``serve`` returns True when it read something. A wake-up that found nothing is counted in
-``idle_wakes``: most are a timer tick of the node that drained the input first; but when
-the descriptor is still readable after such a wake-up (readable for ever: a TCP peer gone,
-a serial device unplugged), the thread waits ``backoff_s`` before it polls again, so a dead
-descriptor costs a few wake-ups a second, not a core; the node's timer still runs.
+``idle_wakes``: one now and then is a timer tick of the node that drained the input first;
+``IDLE_BEFORE_BACKOFF`` in a row is a descriptor readable for ever (a TCP peer gone, a
+serial device unplugged), and the thread then waits ``backoff_s`` before each poll until a
+wake-up reads something again, so a dead descriptor costs a few wake-ups a second, not a
+core; the node's timer still runs.
 """
 
 import os
@@ -29,6 +30,9 @@ from rclpy.node import Node
 
 POLL_EVENTS = select.POLLIN | select.POLLPRI | select.POLLERR | select.POLLHUP
 JOIN_TIMEOUT_S = 2.0
+# Wake-ups in a row that read nothing before the thread backs off: one alone is a timer
+# tick that drained the input first (and a packet may arrive right after it).
+IDLE_BEFORE_BACKOFF = 3
 
 
 class InputWake:
@@ -82,6 +86,7 @@ class InputWake:
 
     # ------------------------------------------------------------ the thread
     def _run(self) -> None:
+        idle_run = 0            # wake-ups in a row that read nothing
         while not self._stopping:
             ready = dict(self._poll.poll())
             if self._stopping or self._stop_r in ready:
@@ -95,8 +100,9 @@ class InputWake:
                 self._stop.wait(self.backoff_s)     # no executor yet (or any more)
                 continue
             self._served.wait()
-            if self._idle and self.fd in dict(self._poll.poll(0)):
-                self._stop.wait(self.backoff_s)     # read nothing, still readable: stuck
+            idle_run = idle_run + 1 if self._idle else 0
+            if idle_run >= IDLE_BEFORE_BACKOFF:
+                self._stop.wait(self.backoff_s)     # readable, nothing to read: stuck
 
     def _post(self) -> bool:
         """Hand ``_serve`` to the node's executor; False when there is none to take it."""
