@@ -7,6 +7,7 @@ import socket
 import subprocess
 import sys
 import threading
+import time
 
 from geometry_msgs.msg import Vector3Stamped
 from node_harness import spin_for, spin_until
@@ -67,11 +68,18 @@ def test_samples_are_published_on_arrival_not_at_the_timer(ctx, executor):
     port = free_udp_port()
     sim = SimThread(port, yaw_rad=0.5)
     node = _bridge(ctx, f'udpin:127.0.0.1:{port}', due_rate_hz=5.0)   # a 200 ms timer
+    fired = []
+    tick = node._timer.callback
+    node._timer.callback = lambda: fired.append(time.monotonic()) or tick()
     ex = make_executor(executor, context=ctx)
     ex.add_node(node)
     try:
         assert node.input_wake is not None and node.input_wake.alive
+        t0 = time.monotonic()
         delays = _publish_delays(node, ex, 200)
+        # every tick of input restarts the timer's period: while the autopilot streams at
+        # 100 Hz it does not fire (without the restart: 5 times a second, >= 15 here)
+        assert len([t for t in fired if t > t0 + 1.0]) <= 2, fired
         # a 5 Hz timer alone would hold a sample 100 ms on average; and no stalls: a
         # timer tick that drained the socket first must not make the thread back off
         assert np.median(delays) < 0.008, np.percentile(delays, [50, 95, 99])

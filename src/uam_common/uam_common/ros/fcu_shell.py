@@ -23,8 +23,9 @@ its session (a ``uam_common.fcu.session.FcuSession``: the protocol adapter) and 
   the same tick also runs as soon as the autopilot's bytes arrive (``InputWake``: a thread
   waits on the descriptor and wakes the executor), and the timer runs at the wake-up's
   ``due_rate_hz`` only for what is due by time (heartbeat, setpoint top-up, watchdog, link
-  timeout, exchanges): an attitude sample is published when it arrives, not at the next
-  tick, and a tick runs only when something arrived or is due (issue 20);
+  timeout, exchanges), restarted by every tick of input: an attitude sample is published
+  when it arrives, not at the next tick, and while the autopilot streams (100 Hz) the
+  timer does not fire at all (issue 20);
 - ``/diagnostics`` (``NodeDiagnostics``) and, on shutdown, the session's last words.
 """
 
@@ -193,9 +194,14 @@ class FcuBridgeNode(Node):
         self._publish_hover()
 
     def _on_input(self) -> bool:
-        """Tick because the link has input; return True when the session read some."""
+        """Tick because the link has input; return True when the session read some.
+
+        The tick did what was due by time too: the timer restarts its period, so while
+        the autopilot streams faster than ``due_rate_hz`` it never fires.
+        """
         before = self._rx_bytes()
         self._tick()
+        self._timer.reset()
         return self._rx_bytes() != before
 
     def _publish_hover(self) -> None:

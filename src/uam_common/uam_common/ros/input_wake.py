@@ -1,11 +1,13 @@
 """Wake a node's executor when a file descriptor has input (issue 20: the bridge's link).
 
-``InputWake`` runs a daemon thread that only waits and wakes: it blocks in ``poll`` on the
-descriptor, hands ``serve`` to the executor the node is spun in (``executor.create_task``)
-and waits until that call has run before it polls again (the descriptor stays readable
-until ``serve`` has drained it). ``serve`` runs on the executor thread like every other
-callback, so the node's state is never touched from this thread. One wake-up carries what
-has arrived by the time ``serve`` runs: several packets are drained by one call.
+``InputWake`` runs a daemon thread that only waits and wakes: it blocks in ``epoll`` on the
+descriptor, registered one-shot, and hands ``serve`` to the executor the node is spun in
+(``executor.create_task``). ``serve`` runs on the executor thread like every other
+callback, so the node's state is never touched from this thread; after it, the executor
+thread re-arms the descriptor (``epoll.modify``), and input that arrived meanwhile wakes
+the thread again at once. So one wake-up per arrival, and one call drains what has arrived
+by the time it runs: several packets at a time under load. The thread wakes once per
+arrival and never waits for the call to finish.
 
 Why a task and not a guard condition: rclpy 7.1.6's ``EventsExecutor`` (the default here,
 ``uam_common.ros.node.make_executor``) refuses a node that owns a guard condition (its
@@ -16,9 +18,9 @@ appends it under a lock and triggers its own guard condition. Both run it as one
 ``serve`` returns True when it read something. A wake-up that found nothing is counted in
 ``idle_wakes``: one now and then is a timer tick of the node that drained the input first;
 ``IDLE_BEFORE_BACKOFF`` in a row is a descriptor readable for ever (a TCP peer gone, a
-serial device unplugged), and the thread then waits ``backoff_s`` before each poll until a
-wake-up reads something again, so a dead descriptor costs a few wake-ups a second, not a
-core; the node's timer still runs.
+serial device unplugged), and the descriptor is then re-armed only after ``backoff_s``,
+until a wake-up reads something again, so a dead descriptor costs a few wake-ups a second,
+not a core; the node's timer still runs.
 """
 
 import os
@@ -28,11 +30,14 @@ from typing import Callable, Optional
 
 from rclpy.node import Node
 
-POLL_EVENTS = select.POLLIN | select.POLLPRI | select.POLLERR | select.POLLHUP
+EPOLL_EVENTS = (select.EPOLLIN | select.EPOLLPRI | select.EPOLLERR | select.EPOLLHUP
+                | select.EPOLLONESHOT)
 JOIN_TIMEOUT_S = 2.0
 # Wake-ups in a row that read nothing before the thread backs off: one alone is a timer
 # tick that drained the input first (and a packet may arrive right after it).
 IDLE_BEFORE_BACKOFF = 3
+_STOP = b'x'        # on the control pipe: end the thread
+_BACKOFF = b'b'     # on the control pipe: re-arm after backoff_s
 
 
 class InputWake:
@@ -43,7 +48,7 @@ class InputWake:
             added to one, the thread waits ``backoff_s`` between two looks).
         fd: the descriptor to wait on (a socket, a serial device).
         serve: called on the executor thread; returns True when it read input.
-        backoff_s: the wait after a wake-up that found nothing, s.
+        backoff_s: the wait after ``IDLE_BEFORE_BACKOFF`` wake-ups that found nothing, s.
         name: the thread's name.
     """
 
@@ -55,14 +60,13 @@ class InputWake:
         self.backoff_s = float(backoff_s)
         self.wakes = 0              # calls of serve posted
         self.idle_wakes = 0         # of them, the ones that found nothing
-        self._served = threading.Event()
+        self._idle_run = 0          # wake-ups in a row that found nothing
         self._stop = threading.Event()
         self._stopping = False
-        self._idle = False
-        self._stop_r, self._stop_w = os.pipe()
-        self._poll = select.poll()
-        self._poll.register(self.fd, POLL_EVENTS)
-        self._poll.register(self._stop_r, select.POLLIN)
+        self._ctl_r, self._ctl_w = os.pipe()
+        self._epoll = select.epoll()
+        self._epoll.register(self._ctl_r, select.EPOLLIN)
+        self._epoll.register(self.fd, EPOLL_EVENTS)
         self._thread = threading.Thread(target=self._run, name=name, daemon=True)
         self._thread.start()
 
@@ -76,33 +80,29 @@ class InputWake:
         if self._stopping:
             return
         self._stopping = True
-        os.write(self._stop_w, b'x')
         self._stop.set()
-        self._served.set()
+        os.write(self._ctl_w, _STOP)
         if self._thread is not threading.current_thread():
             self._thread.join(JOIN_TIMEOUT_S)
-        os.close(self._stop_r)
-        os.close(self._stop_w)
+        self._epoll.close()
+        os.close(self._ctl_r)
+        os.close(self._ctl_w)
 
     # ------------------------------------------------------------ the thread
     def _run(self) -> None:
-        idle_run = 0            # wake-ups in a row that read nothing
         while not self._stopping:
-            ready = dict(self._poll.poll())
-            if self._stopping or self._stop_r in ready:
+            events = self._epoll.poll()
+            if self._stopping:
                 return
-            if self.fd not in ready:
-                continue
-            self._served.clear()
-            if self._stopping:      # close() set _served before the clear: not waited for
-                return
-            if not self._post():
-                self._stop.wait(self.backoff_s)     # no executor yet (or any more)
-                continue
-            self._served.wait()
-            idle_run = idle_run + 1 if self._idle else 0
-            if idle_run >= IDLE_BEFORE_BACKOFF:
-                self._stop.wait(self.backoff_s)     # readable, nothing to read: stuck
+            for fd, _ in events:
+                if fd == self._ctl_r:
+                    if _STOP in os.read(self._ctl_r, 64):
+                        return
+                    self._stop.wait(self.backoff_s)     # _BACKOFF: a dead descriptor
+                    self._rearm()
+                elif not self._post():
+                    self._stop.wait(self.backoff_s)     # no executor yet (or any more)
+                    self._rearm()
 
     def _post(self) -> bool:
         """Hand ``_serve`` to the node's executor; False when there is none to take it."""
@@ -116,12 +116,25 @@ class InputWake:
         self.wakes += 1
         return True
 
+    def _rearm(self) -> None:
+        if self._stopping:
+            return
+        try:
+            self._epoll.modify(self.fd, EPOLL_EVENTS)
+        except (OSError, ValueError):     # closed under us: close() is ending the thread
+            pass
+
     # ------------------------------------------------------- executor thread
     def _serve(self) -> None:
-        self._idle = False
+        if self._stopping:
+            return
+        idle = True
         try:
-            if not self._stopping:
-                self._idle = not self.serve()
-                self.idle_wakes += self._idle
+            idle = not self.serve()
         finally:
-            self._served.set()
+            self.idle_wakes += idle
+            self._idle_run = self._idle_run + 1 if idle else 0
+            if self._idle_run >= IDLE_BEFORE_BACKOFF:
+                os.write(self._ctl_w, _BACKOFF)     # the thread re-arms after backoff_s
+            else:
+                self._rearm()
