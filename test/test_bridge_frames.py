@@ -114,3 +114,67 @@ def test_thrust_model_shapes_and_clamps():
 def test_thrust_model_validation(kwargs, field):
     with pytest.raises(ConfigError, match=field):
         ThrustModel(**kwargs)
+
+
+def _bits(values):
+    """Return the IEEE bits of float values (0.0 and -0.0 differ)."""
+    return np.asarray(values, dtype=np.float64).view(np.int64)
+
+
+def test_float_quaternion_path_is_bit_identical_to_numpy_for_float32_inputs():
+    """quat_ned_frd_to_enu_flu_floats (the bridge's per-sample path) == the numpy function."""
+    from uam_common.fcu.frames import quat_ned_frd_to_enu_flu_floats, quat_norm4
+    rng = np.random.default_rng(20)
+    q = rng.normal(size=(200_000, 4)) * rng.uniform(0.3, 3.0, size=(200_000, 1))
+    q[:1000, 1:] = 0.0                             # exact axes and signed zeros
+    q[1000:2000, 0] = -0.0
+    q[2000:3000] = -q[2000:3000]
+    q = q.astype(np.float32).astype(np.float64)    # MAVLink carries float32
+    for row in q:
+        a, b, c, d = (float(x) for x in row)
+        assert quat_norm4(a, b, c, d) == float(np.linalg.norm(row))
+        assert (_bits(quat_ned_frd_to_enu_flu_floats(a, b, c, d))
+                == _bits(quat_ned_frd_to_enu_flu(row))).all(), row
+    with pytest.raises(FrameError):
+        quat_ned_frd_to_enu_flu_floats(math.nan, 0.0, 0.0, 1.0)
+    with pytest.raises(FrameError):
+        quat_ned_frd_to_enu_flu_floats(0.0, 0.0, 0.0, 0.0)
+
+
+def test_attitude_samples_of_the_link_are_those_of_the_numpy_path():
+    """ATTITUDE_QUATERNION through BridgeLink._handle, against the numpy conversion it had."""
+    from uam_bridge.link import BridgeLink, LinkConfig
+    from uam_bridge.mav import mavlink
+
+    class _Conn:
+        mav = None
+
+        def recv(self, n):
+            return b''
+
+    link = BridgeLink(LinkConfig(), ThrustModel(mass_kg=1.5, hover_thrust=0.5), conn=_Conn())
+    mav = mavlink.MAVLink(None)
+    rng = np.random.default_rng(21)
+    for i in range(20_000):
+        q = rng.normal(size=4)
+        q *= rng.uniform(0.4, 2.0) / np.linalg.norm(q)     # some below the 0.5 floor
+        w = rng.normal(size=3) * 3.0
+        if i % 7 == 0:
+            w[i % 3] = 0.0
+        msg = mav.decode(bytearray(mavlink.MAVLink_attitude_quaternion_message(
+            i, *q, *w, [0.0] * 4).pack(mav)))   # float32 on the wire, as from an autopilot
+        got = link._handle(msg, 1.0)
+        q_np = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
+        w_np = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
+        if not np.linalg.norm(q_np) > 0.5:          # the numpy path's refusal
+            assert got is None
+            continue
+        assert (_bits(got.q_enu_flu) == _bits(quat_ned_frd_to_enu_flu(q_np))).all()
+        assert (_bits(got.omega_flu) == _bits(frd_to_flu(w_np))).all()
+        assert got.q_enu_flu.dtype == got.omega_flu.dtype == np.float64
+    corrupt = link.rx.corrupt
+    for bad in ([math.nan, 0.0, 0.0, 1.0], [0.1, 0.1, 0.1, 0.1]):   # not finite, norm 0.2
+        msg = mav.decode(bytearray(mavlink.MAVLink_attitude_quaternion_message(
+            1, *bad, 0.0, 0.0, 0.0, [0.0] * 4).pack(mav)))
+        assert link._handle(msg, 1.0) is None
+    assert link.rx.corrupt == corrupt + 2

@@ -33,7 +33,8 @@ from typing import List, Optional, Tuple
 
 import numpy as np
 
-from uam_common.fcu.frames import frd_to_flu, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
+from uam_common.fcu.frames import (quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu_floats,
+                                   quat_norm4)
 from uam_common.fcu.session import (AttitudeSample, CommandShaper, CommandTicket,  # noqa: F401
                                     HoverLearner, LinkStatus, MODE_SETTLE_S, ModeSettle,
                                     PX4_PRESTREAM_S, SetpointStream, STREAM_GAP_S, TicketBook,
@@ -421,15 +422,19 @@ class BridgeLink:
                 self.custom_mode = int(msg.custom_mode)
             self.last_heartbeat_s = now_s
         elif kind == 'ATTITUDE_QUATERNION':
-            q = np.array([msg.q1, msg.q2, msg.q3, msg.q4], dtype=float)
-            w = np.array([msg.rollspeed, msg.pitchspeed, msg.yawspeed], dtype=float)
-            if not (np.all(np.isfinite(q)) and np.all(np.isfinite(w))
-                    and np.linalg.norm(q) > 0.5):
+            # plain floats, not numpy on 4-vectors (issue 20): bit-identical for MAVLink's
+            # float32 fields (uam_common.fcu.frames.quat_ned_frd_to_enu_flu_floats)
+            a, b, c, d = float(msg.q1), float(msg.q2), float(msg.q3), float(msg.q4)
+            p, q, r = float(msg.rollspeed), float(msg.pitchspeed), float(msg.yawspeed)
+            if not (math.isfinite(p) and math.isfinite(q) and math.isfinite(r)
+                    and math.isfinite(a) and math.isfinite(b) and math.isfinite(c)
+                    and math.isfinite(d) and quat_norm4(a, b, c, d) > 0.5):
                 self._reader.counters.corrupt += 1
                 return None
             self._attitude_seen = True
-            self.attitude = AttitudeSample(quat_ned_frd_to_enu_flu(q), frd_to_flu(w), now_s,
-                                           int(msg.time_boot_ms))
+            self.attitude = AttitudeSample(
+                np.array(quat_ned_frd_to_enu_flu_floats(a, b, c, d)), np.array((p, -q, -r)),
+                now_s, int(msg.time_boot_ms))   # frd_to_flu: (x, -y, -z)
             return self.attitude
         elif kind == 'ATTITUDE_TARGET':
             u = float(msg.thrust)

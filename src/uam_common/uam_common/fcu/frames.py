@@ -14,10 +14,12 @@ which in quaternions ``(w, x, y, z)`` is (DESIGN §10)
 
 and back ``q_enu_flu = (a + d, b + c, b - c, a - d) / sqrt(2)`` for
 ``q_ned_frd = (a, b, c, d)``. Results are normalised with a non-negative scalar part.
-Pure numpy; every function takes and returns float arrays.
+Pure numpy; every function takes and returns float arrays, but for
+``quat_ned_frd_to_enu_flu_floats`` (plain floats, the bridge's per-sample path).
 """
 
 import math
+from typing import Tuple
 
 import numpy as np
 from numpy.typing import NDArray
@@ -120,3 +122,40 @@ def quat_ned_frd_to_enu_flu(q_ned_frd: np.ndarray) -> Quat:
     a, b, c, d = _unit_quat(q_ned_frd, 'q_ned_frd')
     out = np.array([a + d, b + c, b - c, a - d]) * _INV_SQRT2
     return -out if out[0] < 0.0 else out
+
+
+def quat_norm4(a: float, b: float, c: float, d: float) -> float:
+    """Return the norm of the quaternion ``(a, b, c, d)`` in plain floats.
+
+    Summed in order, as numpy's ``dot`` does (a fused multiply-add chain); for float32
+    components (MAVLink's) every square is exact in a double, so this equals
+    ``np.linalg.norm`` bit for bit (within 1 ulp for other doubles).
+    """
+    return math.sqrt(((a * a + b * b) + c * c) + d * d)
+
+
+def quat_ned_frd_to_enu_flu_floats(a: float, b: float, c: float,
+                                   d: float) -> Tuple[float, float, float, float]:
+    """Return ``quat_ned_frd_to_enu_flu((a, b, c, d))`` in plain floats, without numpy.
+
+    The bridge's path for every ATTITUDE_QUATERNION (issue 20): the same operations in the
+    same order, so for float32 components (MAVLink's) the result is bit-identical to the
+    numpy function (test_bridge_frames proves it over random samples).
+
+    Raises:
+        FrameError: for a non-finite or zero quaternion.
+    """
+    if not (math.isfinite(a) and math.isfinite(b) and math.isfinite(c) and math.isfinite(d)):
+        raise FrameError(f'q_ned_frd must be 4 finite numbers (w, x, y, z), got '
+                         f'{(a, b, c, d)!r}')
+    n = quat_norm4(a, b, c, d)
+    if n < 1e-9:
+        raise FrameError(f'q_ned_frd = {(a, b, c, d)!r} has zero norm')
+    a, b, c, d = a / n, b / n, c / n, d / n
+    if a < 0.0:
+        a, b, c, d = -a, -b, -c, -d
+    w, x, y, z = ((a + d) * _INV_SQRT2, (b + c) * _INV_SQRT2, (b - c) * _INV_SQRT2,
+                  (a - d) * _INV_SQRT2)
+    if w < 0.0:
+        return -w, -x, -y, -z
+    return w, x, y, z
