@@ -26,7 +26,8 @@ attitude sample waited to be published (node clock minus its stamp, the autopilo
 time: ``BootClock``), p50 and p99.
 
 Usage: ``python benchmarks/bench_bridge_tick.py [--seconds 10] [--rate 200] [--profile 25]``
-or ``python benchmarks/bench_bridge_tick.py --ab 3 [--seconds 10]``.
+or ``python benchmarks/bench_bridge_tick.py --ab 3 [--seconds 10] [--paths timer,wake]``
+(``--paths timer`` runs with a bridge of before the wake-up too: main's, for an A/B).
 """
 
 import argparse
@@ -131,7 +132,7 @@ def spin_round(wake: bool, seconds: float) -> dict:
                                           + msg.header.stamp.nanosec * 1e-9))
         publish(msg)
     node._imu_pub.publish = timed
-    waker = node.input_wake
+    waker = getattr(node, 'input_wake', None)      # a bridge before issue 20's wake-up: None
     thread = getattr(waker, '_thread', None)
 
     def run(duration_s: float) -> float:
@@ -176,21 +177,21 @@ def spin_round(wake: bool, seconds: float) -> dict:
         rclpy.try_shutdown(context=ctx)
 
 
-def ab(rounds: int, seconds: float) -> None:
-    """Alternate the two paths ``rounds`` times and print each round and the medians."""
-    got = {'timer': [], 'wake': []}
+def ab(rounds: int, seconds: float, paths=('timer', 'wake')) -> None:
+    """Alternate ``paths`` ``rounds`` times and print each round and the medians."""
+    got = {path: [] for path in paths}
     keys = ('executor_ms', 'input_ms', 'process_ms', 'wakes_hz', 'samples_hz',
             'wait_p50_ms', 'wait_p99_ms')
     print(f'bridge A/B, {rounds} rounds of {seconds:.0f} s per path, EventsExecutor; per '
           '20 ms frame: executor thread, input thread, process CPU (ms); wake-ups/s; '
           'imu samples/s; sample wait p50/p99 (ms)')
     for i in range(rounds):
-        for path in (('timer', 'wake') if i % 2 == 0 else ('wake', 'timer')):
+        for path in (paths if i % 2 == 0 else tuple(reversed(paths))):
             r = spin_round(path == 'wake', seconds)
             got[path].append(r)
             print(f'  round {i + 1} {path:5s}: ' + ', '.join(f'{k} {r[k]:.3f}' for k in keys),
                   flush=True)
-    for path in ('timer', 'wake'):
+    for path in paths:
         med = {k: float(np.median([r[k] for r in got[path]])) for k in keys}
         label = 'main (200 Hz timer polls the link)' if path == 'timer' else \
             'wake on input (+50 Hz timer)'
@@ -209,9 +210,11 @@ def main() -> None:
                         help='then profile 5 s more and print the N most costly functions')
     parser.add_argument('--ab', type=int, default=0, metavar='ROUNDS',
                         help='compare the polled and the wake-up path (module docstring)')
+    parser.add_argument('--paths', default='timer,wake',
+                        help='with --ab: the paths, comma-separated (timer, wake)')
     args = parser.parse_args()
     if args.ab:
-        ab(args.ab, args.seconds)
+        ab(args.ab, args.seconds, tuple(args.paths.split(',')))
         return
     port = free_udp_port()
     stop = multiprocessing.Event()
