@@ -86,4 +86,4 @@ def test_a_nodes_input_wake_is_counted_too(tmp_path):
     assert acct.wrap(node) == 4
     assert node.input_wake.serve() is True
     assert node.got == ['served']
-    assert acct.counts['tag_detector wake fd 7'][1] == 1
+    assert acct.counts['tag_detector wake input'][1] == 1

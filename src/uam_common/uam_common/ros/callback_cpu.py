@@ -65,7 +65,7 @@ class CallbackCpu:
                 wrapped += 1
         wake = getattr(node, 'input_wake', None)     # uam_common.ros.input_wake (the bridge)
         if wake is not None:
-            wake.serve = self._wrapped(f'{name} wake fd {wake.fd}', wake.serve)
+            wake.serve = self._wrapped(f'{name} wake input', wake.serve)
             wrapped += 1
         return wrapped
 
