@@ -30,3 +30,4 @@
     spin_rate_hz: 200.0              # the link polled (wake_on_input false, or a tcpin connection)
     wake_on_input: true              # service the link when the autopilot sends (a thread waits on it)
     due_rate_hz: 50.0                # then the timer: heartbeat, setpoint top-up, watchdog, exchanges
+    input_nice: 10                   # the waiting thread's nice value (must not preempt the executor)

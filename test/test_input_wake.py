@@ -147,3 +147,17 @@ def test_close_ends_the_thread_blocked_in_poll_or_waiting_for_its_wakeup():
         os.close(r)
         os.close(w)
     assert not [t for t in threading.enumerate() if t.name == 'input_wake']
+
+
+def test_the_thread_runs_niced():
+    """It must not preempt the executor thread on its core (module docstring)."""
+    r, w = os.pipe()
+    wake = InputWake(_Node(), r, lambda: True, backoff_s=0.05, nice=7)
+    try:
+        own = os.getpriority(os.PRIO_PROCESS, 0)
+        assert _wait(lambda: os.getpriority(os.PRIO_PROCESS, wake._thread.native_id)
+                     == max(7, own))
+    finally:
+        wake.close()
+        os.close(r)
+        os.close(w)

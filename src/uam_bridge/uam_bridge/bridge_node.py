@@ -111,6 +111,9 @@ class BridgeNodeSettings:
                                  doc='with wake_on_input, the timer rate: heartbeat, '
                                      'setpoint top-up (keep it >= setpoint_rate_hz), '
                                      'watchdog, link timeout, exchanges')
+    input_nice: int = setting(10, lo=0, hi=19,
+                              doc='with wake_on_input, the nice value of the thread waiting on '
+                                  'the link (it must not preempt the executor thread)')
 
 
 PARAMETERS: ParamTable = settings_table(LinkConfig, vehicle_params('mass_kg'), ThrustModel,
@@ -146,7 +149,7 @@ class BridgeNode(FcuBridgeNode):
         self._boot_clock = BootClock()
         fd = connection_fd(self.link.connection) if values['wake_on_input'] else None
         wakeup = None if fd is None else InputWakeup(fd, lambda: self.link.rx.bytes,
-                                                     values['due_rate_hz'])
+                                                     values['due_rate_hz'], values['input_nice'])
         self.start_shell(self.link, values['resume_offboard'], values['spin_rate_hz'],
                          lambda: {'rx_foreign': self.link.rx.foreign,
                                   'rx_corrupt': self.link.rx.corrupt,

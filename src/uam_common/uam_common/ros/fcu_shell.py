@@ -47,7 +47,7 @@ from uam_common.fcu.session import AttitudeSample, FcuSession
 from uam_common.fcu.state import session_key, state_text
 from uam_common.ros.conversions import all_finite, sec_to_stamp, vector3_to_array
 from uam_common.ros.diagnostics import NodeDiagnostics
-from uam_common.ros.input_wake import InputWake
+from uam_common.ros.input_wake import InputWake, THREAD_NICE
 from uam_common.ros.node import node_now_s
 from uam_common.ros.qos import LATCHED, RELIABLE
 
@@ -61,11 +61,13 @@ class InputWakeup:
         rx_bytes: the bytes the session has read so far (a wake-up that read none backs
             off: ``InputWake``).
         due_rate_hz: the timer's rate meanwhile, Hz: what is due by time.
+        nice: the waiting thread's nice value (``uam_common.ros.input_wake.THREAD_NICE``).
     """
 
     fd: int
     rx_bytes: Callable[[], int]
     due_rate_hz: float
+    nice: int = THREAD_NICE
 
 
 class FcuBridgeNode(Node):
@@ -116,7 +118,7 @@ class FcuBridgeNode(Node):
         self._timer = self.create_timer(1.0 / wakeup.due_rate_hz, self._tick)
         self._rx_bytes = wakeup.rx_bytes
         self.input_wake = InputWake(self, wakeup.fd, self._on_input, 1.0 / wakeup.due_rate_hz,
-                                    name=f'{self.get_name()}_input')
+                                    name=f'{self.get_name()}_input', nice=wakeup.nice)
 
     @property
     def command(self) -> Optional[Dict[str, str]]:

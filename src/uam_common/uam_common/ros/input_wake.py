@@ -21,6 +21,9 @@ appends it under a lock and triggers its own guard condition. Both run it as one
 serial device unplugged), and the descriptor is then re-armed only after ``backoff_s``,
 until a wake-up reads something again, so a dead descriptor costs a few wake-ups a second,
 not a core; the node's timer still runs.
+
+The thread runs niced (``THREAD_NICE``): woken while the executor thread runs a callback,
+it would preempt that callback on its core for nothing.
 """
 
 import os
@@ -36,6 +39,12 @@ JOIN_TIMEOUT_S = 2.0
 # Wake-ups in a row that read nothing before the thread backs off: one alone is a timer
 # tick that drained the input first (and a packet may arrive right after it).
 IDLE_BEFORE_BACKOFF = 3
+# The thread's default nice value: a sample that arrives while the executor thread runs a
+# callback is served after that callback anyway, so waking up then only preempts it on its
+# core (and takes the GIL from it). bench_onboard, 50 Hz composed, vehicle CPU per frame:
+# nice 0 6.41-6.91 ms, nice 19 4.82-5.91 ms, main's polling bridge 4.71-7.40 ms; nice 19
+# starved the thread for up to 100 ms under load in test_bridge_wake, nice 10 did not.
+THREAD_NICE = 10
 _STOP = b'x'        # on the control pipe: end the thread
 _BACKOFF = b'b'     # on the control pipe: re-arm after backoff_s
 
@@ -50,11 +59,13 @@ class InputWake:
         serve: called on the executor thread; returns True when it read input.
         backoff_s: the wait after ``IDLE_BEFORE_BACKOFF`` wake-ups that found nothing, s.
         name: the thread's name.
+        nice: the thread's nice value (``THREAD_NICE``; it can only be raised).
     """
 
     def __init__(self, node: Node, fd: int, serve: Callable[[], bool], backoff_s: float,
-                 name: str = 'input_wake') -> None:
+                 name: str = 'input_wake', nice: int = THREAD_NICE) -> None:
         self.node = node
+        self.nice = int(nice)
         self.fd = int(fd)
         self.serve = serve          # read at every wake-up: uam_common.ros.callback_cpu wraps it
         self.backoff_s = float(backoff_s)
@@ -90,6 +101,10 @@ class InputWake:
 
     # ------------------------------------------------------------ the thread
     def _run(self) -> None:
+        try:            # never preempt the executor thread on its core (module docstring)
+            os.setpriority(os.PRIO_PROCESS, threading.get_native_id(), self.nice)
+        except OSError:
+            pass
         while not self._stopping:
             events = self._epoll.poll()
             if self._stopping:
