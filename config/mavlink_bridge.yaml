@@ -28,6 +28,6 @@
     hold_current_yaw: true
     resume_offboard: true            # keep the offboard intent through a hand-over (the next commands fly)
     spin_rate_hz: 200.0              # the link polled (wake_on_input false, or a tcpin connection)
-    wake_on_input: true              # service the link when the autopilot sends (a thread waits on it)
+    wake_on_input: false             # true: service the link when the autopilot sends (a thread waits on it)
     due_rate_hz: 50.0                # then the timer: heartbeat, setpoint top-up, watchdog, exchanges
     input_nice: 10                   # the waiting thread's nice value (must not preempt the executor)

@@ -32,6 +32,7 @@ def ctx():
 
 
 def _bridge(context, url, **params):
+    params.setdefault('wake_on_input', True)       # the path under test (off by default)
     return BridgeNode(context=context, parameter_overrides=[
         Parameter('fcu_url', value=url), Parameter('mass_kg', value=MASS_KG),
         Parameter('hover_thrust', value=0.5)] + [Parameter(k, value=v)
@@ -176,7 +177,7 @@ from uam_common.ros.node import make_executor
 ctx = rclpy.Context()
 rclpy.init(context=ctx)
 node = BridgeNode(context=ctx, parameter_overrides=[
-    Parameter('fcu_url', value='udpin:127.0.0.1:%d')])
+    Parameter('fcu_url', value='udpin:127.0.0.1:%d'), Parameter('wake_on_input', value=True)])
 ex = make_executor('events', context=ctx)
 ex.add_node(node)
 junk = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)

@@ -103,10 +103,11 @@ class BridgeNodeSettings:
                                   doc='rate at which the MAVLink link is serviced without '
                                       'wake_on_input (or a connection without a descriptor: '
                                       'tcpin)')
-    wake_on_input: bool = setting(True,
+    wake_on_input: bool = setting(False,
                                   doc='service the link as soon as the autopilot sends '
                                       '(a thread waits on the connection); the timer then '
-                                      'runs at due_rate_hz for what is due by time')
+                                      'runs at due_rate_hz for what is due by time (off: '
+                                      'no CPU gain measured in onboard, docs/bridge.md)')
     due_rate_hz: float = setting(50.0, lo=5.0, hi=1000.0, unit='Hz',
                                  doc='with wake_on_input, the timer rate: heartbeat, '
                                      'setpoint top-up (keep it >= setpoint_rate_hz), '
