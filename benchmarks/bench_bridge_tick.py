@@ -108,8 +108,8 @@ def thread_cpu_s(thread) -> float:
     return time.clock_gettime(time.pthread_getcpuclockid(thread.ident))
 
 
-def spin_round(wake: bool, seconds: float) -> dict:
-    """Run one node on one path (``--ab``, module docstring); return its figures."""
+def bridge_against_autopilot(wake: bool):
+    """Start a SimAutopilot child and a BridgeNode on its port; return (child, stop, ctx, node)."""
     port = free_udp_port()
     stop = multiprocessing.Event()
     child = multiprocessing.Process(target=autopilot, args=(port, stop), daemon=True)
@@ -120,6 +120,12 @@ def spin_round(wake: bool, seconds: float) -> dict:
         Parameter('fcu_url', value=f'udpin:127.0.0.1:{port}'),
         Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5),
         Parameter('wake_on_input', value=wake)])
+    return child, stop, ctx, node
+
+
+def spin_round(wake: bool, seconds: float) -> dict:
+    """Run one node on one path (``--ab``, module docstring); return its figures."""
+    child, stop, ctx, node = bridge_against_autopilot(wake)
     ex = make_executor('events', context=ctx)
     ex.add_node(node)
     force = Vector3Stamped()
@@ -216,16 +222,7 @@ def main() -> None:
     if args.ab:
         ab(args.ab, args.seconds, tuple(args.paths.split(',')))
         return
-    port = free_udp_port()
-    stop = multiprocessing.Event()
-    child = multiprocessing.Process(target=autopilot, args=(port, stop), daemon=True)
-    child.start()
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    node = BridgeNode(context=ctx, parameter_overrides=[
-        Parameter('fcu_url', value=f'udpin:127.0.0.1:{port}'),
-        Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5),
-        Parameter('wake_on_input', value=False)])     # this loop ticks it: no executor
+    child, stop, ctx, node = bridge_against_autopilot(False)   # this loop ticks it
     node.destroy_timer(node._timer)
     force = Vector3Stamped()
     force.vector.z = MASS_KG * 9.81
