@@ -41,8 +41,9 @@ Parameters: ``PARAMETERS``, generated from the settings dataclasses ``DetectorCo
 uses no vehicle-wide value, see ``uam_common.vehicle``); see
 ``config/tag_detector.yaml``. All read-only (they build the detector).
 ``opencv_threads`` (default 1) sets OpenCV's threads for the whole process: the detection
-takes the same time on one thread, and a second one spinning between frames cost 0.85 ms of
-CPU per 50 Hz frame (``benchmarks/bench_perception.py --threads``).
+takes the same time on one thread, and a second one spinning between frames cost 0.8 ms of
+CPU per 50 Hz frame in a process free to use two cores (``benchmarks/bench_perception.py
+--threads``; pinned to one CPU, OpenCV starts one thread anyway).
 
 Frames without the tag are counted in ``node.tag_lost[reason]`` (the detector's
 ``lost_reasons``), with a throttled info log when the reason is other than ``not_found``.
