@@ -231,15 +231,16 @@ class NodeHealth:
         self._drops_before = 0
 
     def input(self, topic: str, latency_s: Optional[float] = None,
-              now_s: Optional[float] = None) -> None:
+              now_s: Optional[float] = None, count: int = 1) -> None:
         """Count one message received on ``topic`` at ``now_s`` (for the readiness), s.
 
-        ``latency_s``: the main input's latency, s.
+        ``latency_s``: the main input's latency, s. ``count``: the messages it stands for
+        (a polled reader's newest, with the older ones it never handed over).
         """
         if self.readiness is not None and now_s is not None:
             self.readiness.seen(topic, now_s)
-        self._inputs[topic] = self._inputs.get(topic, 0) + 1
-        self.received[topic] = self.received.get(topic, 0) + 1
+        self._inputs[topic] = self._inputs.get(topic, 0) + count
+        self.received[topic] = self.received.get(topic, 0) + count
         if latency_s is not None and topic == self.main_input and math.isfinite(latency_s):
             self._latencies.append(latency_s)
 

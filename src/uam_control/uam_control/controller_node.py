@@ -9,7 +9,8 @@ Topics (relative names):
         (zero before the first one).
     subscribes ``contact_wrench`` (geometry_msgs/WrenchStamped): force ON the UAM in the
         sensor frame (base_link rotated by ``sensor_rotation_zyx_rad``), to W with the
-        ``imu`` attitude, ``f_e_w = R_wb R_bs f_s``.
+        ``imu`` attitude, ``f_e_w = R_wb R_bs f_s``; the newest, taken from its reader at
+        each step (polled, ``uam_common.ros.polled``: no executor wake-up per sample).
     subscribes ``imu`` (sensor_msgs/Imu, LATEST: keep last 1): attitude of base_link in W
         (ENU); ``contact_wrench`` is LATEST too.
     subscribes ``fcu/state`` (std_msgs/String, LATCHED; the bridge's JSON): the first one
@@ -242,7 +243,7 @@ class ControllerNode(Node):
         # Inputs first: with several messages ready the executor serves them in this order.
         # Sensor inputs keep the newest sample only (a backlog is stale by definition).
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, LATEST)
-        self.create_subscription(WrenchStamped, 'contact_wrench', self._on_wrench, LATEST)
+        self.inputs.subscribe_wrench(LATEST, self._on_wrench)   # polled (issue 20)
         self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
                                  RELIABLE)
         self.create_subscription(Vector3Stamped, 'image_moments', moment_handler(
@@ -274,13 +275,14 @@ class ControllerNode(Node):
 
     def _publish_viz(self) -> None:
         """Publish the markers and the force against h* (10 Hz; for viewers and plots)."""
+        f_e = self.inputs.f_e_w()     # first: takes the newest contact_wrench (polled)
         stamp, force_s = self._wrench_s if self._wrench_s else (None, None)
         mode = self.mode_text.split(':', 1)[0]
         if self._pub_markers.get_subscription_count() > 0:     # viewers only (issue 20)
             self._pub_markers.publish(marker_array(vehicle_markers(force_s, mode), stamp))
         cfg = self.controller.config
         now = self.get_clock().now().to_msg()
-        h = -(cfg.R_v.T @ self.inputs.f_e_w())
+        h = -(cfg.R_v.T @ f_e)
         for pub, vec in ((self._pub_h, h), (self._pub_h_star, cfg.h_star)):
             out = Vector3Stamped(vector=array_to_vector3(vec))
             out.header.stamp = now

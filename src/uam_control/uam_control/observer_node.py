@@ -12,8 +12,10 @@ Topics (relative names; RELIABLE QoS unless stated, see ``uam_common.ros.qos``):
     subscribes ``contact_wrench`` (geometry_msgs/WrenchStamped, LATEST: keep last 1): force
         ON the UAM in the sensor frame (base_link rotated by ``sensor_rotation_zyx_rad``),
         converted to W with the ``imu`` attitude: ``f_e_w = R_wb R_bs f_s``; only the newest
-        is kept. Without one younger than ``input_timeout_s`` (node clock) the observer does
-        not run either (a contact force taken as zero would become a disturbance estimate).
+        is used, taken from the reader at each pair (polled, ``uam_common.ros.polled``: the
+        executor never wakes for the sensor's samples). Without one younger than
+        ``input_timeout_s`` (node clock) the observer does not run either (a contact force
+        taken as zero would become a disturbance estimate).
     subscribes ``imu`` (sensor_msgs/Imu, LATEST): attitude of base_link in W, the newest.
     subscribes ``fcu/hover_thrust`` (std_msgs/Float64, LATCHED; from the bridge): the thrust
         that held the vehicle in its autopilot's hover; the observer starts (and restarts)
@@ -65,7 +67,7 @@ import math
 import sys
 from typing import Any, Optional, Sequence
 
-from geometry_msgs.msg import Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import Vector3Stamped
 import numpy as np
 from numpy.typing import NDArray
 from rclpy.node import Node
@@ -146,8 +148,7 @@ class ObserverNode(Node):
         self._pub = self.create_publisher(Vector3Stamped, 'disturbance', RELIABLE)
         # Inputs first: with several messages ready the executor serves them in this order.
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, LATEST)
-        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
-                                 LATEST)
+        self.inputs.subscribe_wrench(LATEST)      # polled: taken at the step (issue 20)
         self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
         self.create_subscription(Float64, 'fcu/hover_thrust', self._on_hover, LATCHED)
         self.feedforward = self.method == 'proposed_ff'   # the controller's friction model

@@ -20,7 +20,8 @@ Topics (relative names; QoS per topic in ``uam_common.ros.qos``):
     subscribes ``cmd/force`` (geometry_msgs/Vector3Stamped, W, N, RELIABLE),
         ``contact_wrench`` (geometry_msgs/WrenchStamped, LATEST, force ON the UAM in the
         sensor frame) and ``disturbance`` (geometry_msgs/Vector3Stamped, W, N, RELIABLE):
-        the newest of each drives the model acceleration
+        the newest of each (the wrench taken from its reader at each corners message: polled,
+        ``uam_common.ros.polled``) drives the model acceleration
         ``q_ddot = -R_v^T ((f + f_e + d)/m - g e3)`` (11) that drives the estimator when
         ``use_model_input`` is true; each is used only while younger than
         ``model_input_timeout_s``, otherwise its term is left out (f missing: no model).
@@ -67,7 +68,7 @@ from dataclasses import dataclass
 import sys
 from typing import Any, Deque, Optional, Sequence, Tuple
 
-from geometry_msgs.msg import PolygonStamped, Vector3Stamped, WrenchStamped
+from geometry_msgs.msg import PolygonStamped, Vector3Stamped
 import numpy as np
 from numpy.typing import NDArray
 from rclpy.node import Node
@@ -175,8 +176,7 @@ class ImageMomentsNode(Node):
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
         self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
         self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
-        self.create_subscription(WrenchStamped, 'contact_wrench', self.inputs.on_wrench,
-                                 LATEST)
+        self.inputs.subscribe_wrench(LATEST)      # polled: taken at the step (issue 20)
         self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
                                  RELIABLE)
         self.create_subscription(Vector3Stamped, CONTACT_FEEDFORWARD_TOPIC,

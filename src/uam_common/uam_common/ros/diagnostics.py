@@ -1,6 +1,6 @@
 """``NodeDiagnostics``: the node's ``/diagnostics`` status, the shell of ``diagnostics``."""
 
-from typing import Any, Callable, Iterable, Mapping, Optional, Tuple, Union
+from typing import Any, Callable, Iterable, List, Mapping, Optional, Tuple, Union
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from rclpy.event_handler import PublisherEventCallbacks
@@ -47,6 +47,7 @@ class NodeDiagnostics:
                  extra: Optional[Callable[[], Iterable[Tuple[str, str]]]] = None) -> None:
         self._node = node
         self._extra = extra
+        self._polls: List[Callable[[], Any]] = []
         self._drops = drops if callable(drops) else (lambda: drops)
         self._main = main_input
         self.hardware_id = hardware_id
@@ -58,17 +59,27 @@ class NodeDiagnostics:
             event_callbacks=PublisherEventCallbacks(use_default_callbacks=False))
         self._timer = node.create_timer(period_s, self.publish)
 
-    def input(self, topic: str, stamp: Any = None, now_s: Optional[float] = None) -> None:
+    def input(self, topic: str, stamp: Any = None, now_s: Optional[float] = None,
+              count: int = 1) -> None:
         """Count a message received on ``topic``; its header ``stamp`` gives the latency.
 
         ``now_s``: the node clock the caller has just read (saves reading it again).
+        ``count``: the messages it stands for (a polled reader's newest and the older ones).
         """
         latency = now = None
         if self._track or (stamp is not None and topic == self._main):
             now = node_now_s(self._node) if now_s is None else now_s
         if stamp is not None and topic == self._main:
             latency = now - stamp_to_sec(stamp)
-        self.health.input(topic, latency, now)
+        self.health.input(topic, latency, now, count)
+
+    def poll_before_report(self, poll: Callable[[], Any]) -> None:
+        """Call ``poll`` (a polled reader's) before each status and readiness answer.
+
+        So a node that is not stepping (no images yet) still takes, checks and counts the
+        newest sample of a polled topic once a period (``uam_common.ros.polled``).
+        """
+        self._polls.append(poll)
 
     def output(self, topic: str, now_s: Optional[float] = None) -> None:
         """Count a message published on ``topic``; ``now_s``: the node clock just read."""
@@ -80,10 +91,14 @@ class NodeDiagnostics:
         """Return ``yes``, ``no: <the missing pieces>``, or ``-`` without a readiness."""
         if self.health.readiness is None:
             return '-'
+        for poll in self._polls:
+            poll()
         return self.health.readiness.text(node_now_s(self._node))
 
     def publish(self) -> HealthReport:
         """Publish the status of the period that ends now; return it."""
+        for poll in self._polls:
+            poll()
         now = self._node.get_clock().now()
         report = self.health.report(now.nanoseconds * 1e-9, dict(self._drops()))
         pairs = list(report.values) + (list(self._extra()) if self._extra else [])

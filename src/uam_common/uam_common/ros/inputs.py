@@ -5,7 +5,8 @@
 - ``InputCache``: the imu, contact_wrench, cmd/force and disturbance inputs that several
   nodes share, each checked (finite, ``StampGate``) and dropped with a count otherwise
   (and ``controller/contact_feedforward``, the known part of the contact force that a
-  controller flying ``proposed_ff`` publishes);
+  controller flying ``proposed_ff`` publishes); ``contact_wrench`` is read when it is used
+  (``subscribe_wrench``: its newest sample, never an executor wake-up of its own);
 - ``moment_handler``: the ``image_moments`` / ``image_moments/rate`` callbacks that pair
   the two by stamp (``uam_common.stamps.MomentPairs``), for the observer and the controller.
 """
@@ -20,6 +21,7 @@ from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Imu
 from uam_common.attitude import AttitudeBuffer, wrench_force_in_w
 from uam_common.geometry import quat_to_rot
+from uam_common.ros import polled
 from uam_common.ros.conversions import (all_finite, quaternion_to_array, stamp_to_sec,
                                         vector3_to_array)
 from uam_common.ros.diagnostics import NodeDiagnostics
@@ -54,6 +56,11 @@ class InputCache:
     wrench is kept in W (attitude at its stamp). ``on_attitude`` (optional) runs after every
     accepted IMU sample. With ``diagnostics`` every message received is counted there under
     its topic.
+
+    ``contact_wrench`` comes through :meth:`subscribe_wrench`: a polled reader
+    (``uam_common.ros.polled``) whose newest sample is taken whenever ``wrench`` (or
+    ``f_e_w``) is read, so the node's step sees the newest force without the executor waking
+    for each of the sensor's samples (100 Hz to three nodes, used at 50 Hz).
     """
 
     def __init__(self, node: Node, drops: DropTally, gate: StampGate, r_bs: NDArray,
@@ -69,7 +76,8 @@ class InputCache:
         self.r_bs = r_bs
         self.attitude = AttitudeBuffer(horizon_s=horizon_s, tolerance_s=tolerance_s,
                                        max_gap_s=max_gap_s)
-        self.wrench: Optional[Tuple[float, NDArray]] = None
+        self._wrench: Optional[Tuple[float, NDArray]] = None
+        self.wrench_reader: Optional[polled.PolledSubscription] = None
         self.force: Optional[Tuple[float, NDArray]] = None
         self.d_hat: Optional[Tuple[float, NDArray]] = None
         self.known: Optional[Tuple[float, NDArray]] = None     # controller/contact_feedforward
@@ -89,11 +97,40 @@ class InputCache:
             if self._on_attitude is not None:
                 self._on_attitude()
 
+    def subscribe_wrench(self, qos: Any, callback: Optional[Callable[[WrenchStamped], None]]
+                         = None) -> Any:
+        """Read ``contact_wrench`` when ``wrench`` is read; ``callback`` (default ``on_wrench``).
+
+        With ``UAM_POLLED_READERS=0`` an ordinary subscription instead (returned as well).
+        """
+        callback = callback or self.on_wrench
+        if not polled.enabled():
+            return self._node.create_subscription(WrenchStamped, 'contact_wrench', callback,
+                                                  qos)
+        self.wrench_reader = polled.PolledSubscription(self._node, WrenchStamped,
+                                                       'contact_wrench', qos, callback)
+        if self._diag is not None:      # checked and counted once a period without steps
+            self._diag.poll_before_report(self.wrench_reader.poll)
+        return self.wrench_reader
+
+    @property
+    def wrench(self) -> Optional[Tuple[float, NDArray]]:
+        """Return ``(t_s, f_e_w)``, the newest accepted contact force, after taking new samples."""
+        if self.wrench_reader is not None:
+            self.wrench_reader.poll()
+        return self._wrench
+
+    @wrench.setter
+    def wrench(self, value: Optional[Tuple[float, NDArray]]) -> None:
+        self._wrench = value
+
     def on_wrench(self, msg: WrenchStamped) -> None:
         """Keep the newest finite contact force, converted to W."""
         now_s = node_now_s(self._node)
-        if self._diag is not None:
-            self._diag.input('contact_wrench', msg.header.stamp, now_s)
+        if self._diag is not None:       # the sensor's rate: what the newest stands for
+            reader = self.wrench_reader
+            self._diag.input('contact_wrench', msg.header.stamp, now_s,
+                             reader.stands_for if reader is not None else 1)
         f = vector3_to_array(msg.wrench.force)
         if not all_finite(f, vector3_to_array(msg.wrench.torque)):
             self._drops.drop('bad_wrench', f'contact_wrench force {f.tolist()} is not finite')
@@ -107,7 +144,7 @@ class InputCache:
         if q is None:
             self._drops.drop('no_attitude', 'contact_wrench before any imu sample')
             return
-        self.wrench = (t_s, wrench_force_in_w(quat_to_rot(q), self.r_bs, f))
+        self._wrench = (t_s, wrench_force_in_w(quat_to_rot(q), self.r_bs, f))
 
     def _vector(self, msg: Vector3Stamped, topic: str, reason: str
                 ) -> Optional[Tuple[float, NDArray]]:
@@ -137,7 +174,8 @@ class InputCache:
 
     def f_e_w(self) -> NDArray:
         """Return the newest contact force in W (zero before the first wrench)."""
-        return np.zeros(3) if self.wrench is None else self.wrench[1].copy()
+        wrench = self.wrench
+        return np.zeros(3) if wrench is None else wrench[1].copy()
 
     def known_w(self, t_s: float, timeout_s: float) -> Optional[NDArray]:
         """Return the known contact force stamped within ``timeout_s`` of ``t_s``, or None."""

@@ -301,7 +301,13 @@ class _Writer:
 
 
 class LocalDelivery:
-    """Hand the messages of this process's publishers to its subscriptions (module docstring)."""
+    """Hand the messages of this process's publishers to its subscriptions (module docstring).
+
+    ``LocalDelivery.active``: the installed one of the process, or None (what
+    ``uam_common.ros.polled`` pairs its readers through).
+    """
+
+    active: Optional['LocalDelivery'] = None
 
     def __init__(self, share_readers: Optional[bool] = None) -> None:
         self.share_readers = shared_readers_enabled() if share_readers is None else \
@@ -360,12 +366,15 @@ class LocalDelivery:
         Node.create_subscription = create_subscription
         Node.destroy_publisher = destroy_publisher
         Node.destroy_subscription = destroy_subscription
+        LocalDelivery.active = self
 
     def uninstall(self) -> None:
         """Give ``Node`` its own methods back."""
         for name, fn in self._saved.items():
             setattr(Node, name, fn)
         self._saved = {}
+        if LocalDelivery.active is self:
+            LocalDelivery.active = None
 
     # ---------------------------------------------------------- registry
     def add_publisher(self, pub: Any) -> None:

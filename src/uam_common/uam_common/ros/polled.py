@@ -1,0 +1,149 @@
+"""Subscriptions the executor never wakes for: the newest sample, taken when needed (issue 20).
+
+Every DDS sample an ordinary subscription receives is an executor event of its own (about
+0.12 ms of the vehicle process here before any work, ``benchmarks/bench_executor_wake.py``)
+and a callback per subscriber. The force sensor's ``contact_wrench`` comes at 100 Hz (a real
+F/T sensor gives 500-1000 Hz) to three nodes that keep only the newest sample and use it once
+per image (50 Hz): two of every three wake-ups and conversions were thrown away.
+
+A :class:`PolledSubscription` is a real rcl subscription of its node (``ros2 node info`` and
+the graph list it, QoS matching as usual) that no executor knows: it is not in the node's
+``subscriptions``, so the executor never waits on it. The node calls :meth:`poll` where it
+needs the topic (at its step): the samples waiting in the reader are taken, and the newest
+goes to the callback, once; the older ones are counted (``skipped``), never seen. With a
+keep-last 1 reader, DDS keeps only the newest in the first place.
+
+What differs from a subscription: the callback runs inside the caller's own callback, when
+it asks, not when the sample arrives, so it must be cheap and must not block; a node that
+stops asking sees nothing (the reader keeps its depth). The topic's rate a node's
+diagnostics count is the rate it used the samples at, not the sensor's (``taken`` counts
+what arrived).
+
+``UAM_POLLED_READERS=0`` turns this off: the nodes then subscribe as before (an ordinary
+subscription, a callback per sample).
+
+Inside ``onboard`` with local delivery (``uam_common.ros.local_delivery``: the participant
+ignores its own writers), a writer of the same process is paired through the bus, as for any
+subscription: its messages are kept as the newest local sample and handed over at the next
+``poll``.
+"""
+
+import os
+from typing import Any, Callable, Optional
+
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+from rclpy.node import Node
+from rclpy.qos import QoSProfile
+from rclpy.subscription import Subscription, SubscriptionEventCallbacks
+from rclpy.type_support import check_is_valid_msg_type
+
+from uam_common.ros.local_delivery import LocalDelivery
+
+ENABLE_ENV = 'UAM_POLLED_READERS'
+MAX_SEQUENCE_GAP = 100000   # a larger jump of a writer's sequence number: another writer
+
+
+def enabled() -> bool:
+    """Return False when ``UAM_POLLED_READERS`` is ``0`` (or ``false``, ``off``, ``no``)."""
+    return os.environ.get(ENABLE_ENV, '1').strip().lower() not in ('0', 'false', 'off', 'no')
+
+
+class PolledSubscription:
+    """One topic's newest sample for ``callback``, taken at :meth:`poll` (module docstring).
+
+    Counters: ``taken`` (samples read from the reader or handed over locally), ``arrived``
+    (samples the writers sent, from their sequence numbers: with a keep-last reader DDS
+    replaces the older ones before they are taken; exact for one writer, about right for
+    several), ``used`` (handed to the callback) and ``skipped`` (arrived, never used: a newer
+    one came before the next ``poll``). ``stands_for``: the samples the one handed over last
+    stands for (itself and those skipped before it), for the node's input rate.
+    """
+
+    def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile,
+                 callback: Callable[[Any], None]) -> None:
+        self.msg_type = msg_type
+        self._callback = callback
+        self._local: Optional[Any] = None
+        self._local_count = 0
+        self._last_seq: Optional[int] = None
+        self.taken = 0
+        self.arrived = 0
+        self.used = 0
+        self.skipped = 0
+        self.stands_for = 0
+        check_is_valid_msg_type(msg_type)       # also imports its type support
+        with node.handle:
+            handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        # an rclpy Subscription object around the handle, never added to the node: what the
+        # local-delivery bus pairs writers with; its callback keeps the newest local message
+        self._sub: Optional[Subscription] = Subscription(
+            handle, msg_type, topic, self._keep_local, node.default_callback_group, qos, False,
+            SubscriptionEventCallbacks())
+        self._bus = LocalDelivery.active
+        if self._bus is not None:
+            self._bus.add_subscription(self._sub, node)
+        self._node = node
+        self._node_destroy = node.destroy_node
+        node.destroy_node = self._destroy_with_node     # the handle goes with its node
+
+    @property
+    def topic_name(self) -> str:
+        """Return the resolved topic name."""
+        return self._sub.topic_name if self._sub is not None else ''
+
+    def get_publisher_count(self) -> int:
+        """Return the writers matched (DDS, and the process's own through local delivery)."""
+        return self._sub.get_publisher_count() if self._sub is not None else 0
+
+    def _keep_local(self, msg: Any) -> None:
+        self.taken += 1
+        self._local_count += 1
+        self._local = msg
+
+    def _sent(self, info: Any) -> int:
+        """Return how many samples the writer sent up to this one since the last taken."""
+        seq = info.get('publication_sequence_number') if isinstance(info, dict) else None
+        if not isinstance(seq, int):
+            return 1
+        last, self._last_seq = self._last_seq, seq
+        if last is None or not 0 < seq - last <= MAX_SEQUENCE_GAP:
+            return 1                    # the first, a writer restarted, or another writer
+        return seq - last
+
+    def poll(self) -> bool:
+        """Hand the newest sample not yet seen to the callback; return True if there was one."""
+        if self._sub is None:             # destroyed
+            return False
+        newest, count = self._local, self._local_count
+        self._local, self._local_count = None, 0
+        handle = self._sub.handle
+        while True:
+            with handle:
+                taken = handle.take_message(self.msg_type, False)
+            if taken is None:
+                break
+            self.taken += 1
+            count += self._sent(taken[1])
+            newest = taken[0]
+        if newest is None:
+            return False
+        self.arrived += count
+        self.used += 1
+        self.skipped += count - 1
+        self.stands_for = count
+        self._callback(newest)
+        return True
+
+    def destroy(self) -> None:
+        """Free the reader (also done by the node's ``destroy_node``)."""
+        sub, self._sub = self._sub, None
+        if sub is None:
+            return
+        if self._bus is not None:
+            self._bus.remove_subscription(sub)
+        sub.destroy()
+
+    def _destroy_with_node(self) -> Any:
+        self.destroy()
+        self._node.__dict__.pop('destroy_node', None)
+        return self._node_destroy()
