@@ -228,17 +228,19 @@ def test_composed_nodes_match_the_separate_ones(venv_bin, repo_root, ros_domain_
     # readers): the other subscriptions of that topic are on <topic>/_uam_shared, where
     # nobody writes. Named back, every node has the same endpoints as alone; the real topic
     # is subscribed by one node only where the separate layout had one reader per node.
-    # contact_wrench is polled (uam_common.ros.polled: taken at each node's step, never an
-    # executor event), a reader of each node's own in both layouts.
+    # contact_wrench and camera_info are polled (uam_common.ros.polled: taken at each node's
+    # step, never an executor event), a reader of each node's own in both layouts.
     assert _unshared(composed) == separate
-    for topic, alone in (('/camera/camera_info', 2),):
+    for topic, alone in (('/cmd/force', 3),):
         assert len(_readers_of(separate, topic)) == alone, separate
         assert len(_readers_of(composed, topic)) == 1, composed
         assert len(_readers_of(composed, topic + SHARED_SUFFIX)) == alone - 1, composed
-    polled = ['image_moments', 'disturbance_observer', 'hybrid_controller']
-    assert _readers_of(separate, '/contact_wrench') == polled, separate
-    assert _readers_of(composed, '/contact_wrench') == polled, composed
-    assert not _readers_of(composed, '/contact_wrench' + SHARED_SUFFIX), composed
+    for topic, polled in (('/contact_wrench', ['image_moments', 'disturbance_observer',
+                                               'hybrid_controller']),
+                          ('/camera/camera_info', ['tag_detector', 'image_moments'])):
+        assert sorted(_readers_of(separate, topic)) == sorted(polled), separate
+        assert sorted(_readers_of(composed, topic)) == sorted(polled), composed
+        assert not _readers_of(composed, topic + SHARED_SUFFIX), composed
     # the remap reached image_moments only; the controller still listens to image_moments
     pubs = [t for t, _ in composed['image_moments'][0]]
     assert '/moments_remapped' in pubs and '/image_moments' not in pubs
@@ -249,8 +251,8 @@ def test_composed_nodes_match_the_separate_ones(venv_bin, repo_root, ros_domain_
     line = next((ln for ln in text.splitlines() if 'local delivery: ' in ln), '')
     assert 'without DDS' in line and '/tag/corners' in line and '/cmd/force' in line, text
     assert '/moments_remapped' not in line, line
-    assert 'one DDS reader for' in line and '/contact_wrench' not in line, line
-    assert '/camera/camera_info x2' in line, line
+    assert 'one DDS reader for' in line and '/cmd/force x3' in line, line
+    assert '/contact_wrench' not in line and '/camera/camera_info' not in line, line
 
 
 def _unshared(layout):

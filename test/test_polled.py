@@ -78,6 +78,20 @@ def test_the_executor_never_calls_it_and_poll_hands_over_the_newest(rclpy_contex
         pub.publish(Int32(data=9))
         spin_until(executor, lambda: len(witness) == 9)
         assert polled.poll() is True and got == [4, 9] and polled.skipped == 4 + 3
+        # every: each sample waiting, oldest first, still without a wake-up
+        each = []
+        every = PolledSubscription(listener, Int32, 'x', RELIABLE10, lambda m: each.append(m.data),
+                                   every=True)
+        spin_until(executor, lambda: pub.get_subscription_count() == 4)
+        for i in range(20, 24):
+            pub.publish(Int32(data=i))
+        spin_until(executor, lambda: len(witness) == 13)
+        assert each == []
+        assert every.poll() is True and each == [20, 21, 22, 23]
+        assert (every.used, every.skipped, every.stands_for) == (4, 0, 4)
+        assert every.poll() is False
+        every.destroy()
+        spin_until(executor, lambda: pub.get_subscription_count() == 3)
         # its node's destroy_node frees the reader: the writer sees one fewer
         other = Node('other', context=rclpy_context)
         polled2 = PolledSubscription(other, Int32, 'x', RELIABLE10, lambda m: None)
@@ -132,7 +146,8 @@ def test_the_input_cache_takes_the_newest_wrench_when_read(rclpy_context, monkey
         monkeypatch.setenv('UAM_POLLED_READERS', '0')
         off = InputCache(node, drops, StampGate(drops, 1.0), np.eye(3))
         sub = off.subscribe_wrench(LATEST)
-        assert off.wrench_reader is None and sub in list(node.subscriptions)
+        assert sub is off.wrench_reader and sub.poll() is False
+        assert sub.subscription in list(node.subscriptions)
     finally:
         executor.shutdown()
         sensor.destroy_node()

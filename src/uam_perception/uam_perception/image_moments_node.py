@@ -6,7 +6,8 @@ and ``uam_perception.rate_estimator`` (the q_dot Kalman filter driven by the mod
 Topics (relative names; QoS per topic in ``uam_common.ros.qos``):
     subscribes ``tag/corners`` (geometry_msgs/PolygonStamped, LATEST: keep last 1): 4
         corners in pixels; when several are waiting only the newest is taken.
-    subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo, RELIABLE): K and D.
+    subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo, RELIABLE): K and D, the
+        newest, taken at each corners message (polled, ``uam_common.ros.polled``).
     subscribes ``imu`` (sensor_msgs/Imu, RELIABLE): orientation of base_link (FLU) in W
         (ENU). Every sample received is buffered for ``imu_buffer_s`` (the whole latency
         budget), and the attitude at the corners' stamp is the slerp between the two
@@ -79,6 +80,7 @@ from uam_common.diagnostics import READINESS
 from uam_common.dynamics import image_acceleration
 from uam_common.errors import NodeConfigError
 from uam_common.geometry import quat_to_rot, rot_zyx
+from uam_common.ros import polled
 from uam_common.ros.conversions import all_finite, array_to_vector3, stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import camera_info_problem, DropCounter, InputCache
@@ -174,7 +176,9 @@ class ImageMomentsNode(Node):
         # Created in this order so that, with several messages ready, the executor hands
         # over the attitude and the model inputs before the corners that need them.
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
-        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
+        # polled: taken at each corners message (uam_common.ros.polled, issue 20)
+        self._info_reader = polled.subscribe(self, CameraInfo, 'camera/camera_info', RELIABLE,
+                                             self._on_info, diagnostics=self.diagnostics)
         self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
         self.inputs.subscribe_wrench(LATEST)      # polled: taken at the step (issue 20)
         self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
@@ -193,7 +197,7 @@ class ImageMomentsNode(Node):
         return self.inputs.attitude
 
     def _on_info(self, msg: CameraInfo) -> None:
-        self.diagnostics.input('camera/camera_info')
+        self.diagnostics.input('camera/camera_info', count=self._info_reader.stands_for)
         problem = camera_info_problem(msg)
         if problem is not None:
             self._drops.drop('bad_camera_info', problem)
@@ -225,6 +229,7 @@ class ImageMomentsNode(Node):
 
     def _on_corners(self, msg: PolygonStamped) -> None:
         self.diagnostics.input('tag/corners', msg.header.stamp)
+        self._info_reader.poll()          # the newest camera_info (polled)
         pts = np.array([[p.x, p.y] for p in msg.polygon.points], dtype=float).reshape(-1, 2)
         if len(pts) != 4 or not all_finite(pts):
             self._drops.drop('bad_corners', f'{len(pts)} points, finite: {all_finite(pts)}')

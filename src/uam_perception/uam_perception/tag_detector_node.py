@@ -10,7 +10,9 @@ Topics (relative names):
         that fell behind takes the newest frame instead of working through a backlog; a
         frame older than ``max_input_age_s`` (node clock minus its stamp) is skipped.
     subscribes ``camera/camera_info`` (sensor_msgs/CameraInfo, RELIABLE): only checked
-        (focal length > 0, size equal to the images'); the detector works in pixels.
+        (focal length > 0, size equal to the images'; the detector works in pixels) and
+        counted (``frames skipped``); each one taken at the next image (polled,
+        ``uam_common.ros.polled``: no wake-up of its own).
     publishes ``tag/corners`` (geometry_msgs/PolygonStamped, RELIABLE): the four corners
         (x = u px, y = v px, z = 0) in cv2.aruco order (top-left, top-right, bottom-right,
         bottom-left of the marker bitmap); header = the image header (stamp and frame_id).
@@ -70,6 +72,7 @@ from sensor_msgs.msg import CameraInfo, Image
 
 from uam_common.diagnostics import READINESS
 from uam_common.errors import NodeConfigError
+from uam_common.ros import polled
 from uam_common.ros.conversions import stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import camera_info_problem, DropCounter
@@ -140,7 +143,10 @@ class TagDetectorNode(Node):
         self._pub_debug = self.create_publisher(Image, 'tag/debug_image', SENSOR) \
             if self._debug else None
         self.create_subscription(Image, 'camera/image_raw', self._on_image, LATEST)
-        self.create_subscription(CameraInfo, 'camera/camera_info', self._on_info, RELIABLE)
+        # polled: every one taken at each image, none wakes the process (issue 20)
+        self._info_reader = polled.subscribe(self, CameraInfo, 'camera/camera_info', RELIABLE,
+                                             self._on_info, every=True,
+                                             diagnostics=self.diagnostics)
         self.get_logger().info(f'tag_detector: {cfg.family} id {cfg.tag_id}, refine '
                                f'{cfg.refine}, debug image {self._debug}, OpenCV threads '
                                f'{cv2.getNumThreads()}')
@@ -163,6 +169,7 @@ class TagDetectorNode(Node):
 
     def _on_image(self, msg: Image) -> None:
         self.images += 1
+        self._info_reader.poll()          # the camera_info that came since (polled)
         t_s, now_s = stamp_to_sec(msg.header.stamp), node_now_s(self)
         self.diagnostics.input('camera/image_raw', msg.header.stamp, now_s)
         if not self._gate.accept('camera/image_raw', t_s, now_s):

@@ -77,7 +77,7 @@ class InputCache:
         self.attitude = AttitudeBuffer(horizon_s=horizon_s, tolerance_s=tolerance_s,
                                        max_gap_s=max_gap_s)
         self._wrench: Optional[Tuple[float, NDArray]] = None
-        self.wrench_reader: Optional[polled.PolledSubscription] = None
+        self.wrench_reader: Optional[Any] = None       # polled.subscribe's
         self.force: Optional[Tuple[float, NDArray]] = None
         self.d_hat: Optional[Tuple[float, NDArray]] = None
         self.known: Optional[Tuple[float, NDArray]] = None     # controller/contact_feedforward
@@ -101,16 +101,12 @@ class InputCache:
                          = None) -> Any:
         """Read ``contact_wrench`` when ``wrench`` is read; ``callback`` (default ``on_wrench``).
 
-        With ``UAM_POLLED_READERS=0`` an ordinary subscription instead (returned as well).
+        Returns the reader (``uam_common.ros.polled.subscribe``: with
+        ``UAM_POLLED_READERS=0`` an ordinary subscription, nothing to poll).
         """
-        callback = callback or self.on_wrench
-        if not polled.enabled():
-            return self._node.create_subscription(WrenchStamped, 'contact_wrench', callback,
-                                                  qos)
-        self.wrench_reader = polled.PolledSubscription(self._node, WrenchStamped,
-                                                       'contact_wrench', qos, callback)
-        if self._diag is not None:      # checked and counted once a period without steps
-            self._diag.poll_before_report(self.wrench_reader.poll)
+        self.wrench_reader = polled.subscribe(self._node, WrenchStamped, 'contact_wrench', qos,
+                                              callback or self.on_wrench,
+                                              diagnostics=self._diag)
         return self.wrench_reader
 
     @property

@@ -29,7 +29,7 @@ subscription: its messages are kept as the newest local sample and handed over a
 """
 
 import os
-from typing import Any, Callable, Optional
+from typing import Any, Callable, List, Optional
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
@@ -51,6 +51,10 @@ def enabled() -> bool:
 class PolledSubscription:
     """One topic's newest sample for ``callback``, taken at :meth:`poll` (module docstring).
 
+    ``every``: hand over every sample waiting, oldest first (what the reader's depth kept),
+    not only the newest: for a node that must see each one (the detector counts frames by
+    their ``camera_info``) but need not be woken for it.
+
     Counters: ``taken`` (samples read from the reader or handed over locally), ``arrived``
     (samples the writers sent, from their sequence numbers: with a keep-last reader DDS
     replaces the older ones before they are taken; exact for one writer, about right for
@@ -60,10 +64,11 @@ class PolledSubscription:
     """
 
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile,
-                 callback: Callable[[Any], None]) -> None:
+                 callback: Callable[[Any], None], every: bool = False) -> None:
         self.msg_type = msg_type
+        self.every = bool(every)
         self._callback = callback
-        self._local: Optional[Any] = None
+        self._local: List[Any] = []
         self._local_count = 0
         self._last_seq: Optional[int] = None
         self.taken = 0
@@ -75,7 +80,7 @@ class PolledSubscription:
         with node.handle:
             handle = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
         # an rclpy Subscription object around the handle, never added to the node: what the
-        # local-delivery bus pairs writers with; its callback keeps the newest local message
+        # local-delivery bus pairs writers with; its callback keeps the local messages
         self._sub: Optional[Subscription] = Subscription(
             handle, msg_type, topic, self._keep_local, node.default_callback_group, qos, False,
             SubscriptionEventCallbacks())
@@ -98,7 +103,10 @@ class PolledSubscription:
     def _keep_local(self, msg: Any) -> None:
         self.taken += 1
         self._local_count += 1
-        self._local = msg
+        if self.every:
+            self._local.append(msg)
+        else:
+            self._local[:] = [msg]
 
     def _sent(self, info: Any) -> int:
         """Return how many samples the writer sent up to this one since the last taken."""
@@ -111,11 +119,14 @@ class PolledSubscription:
         return seq - last
 
     def poll(self) -> bool:
-        """Hand the newest sample not yet seen to the callback; return True if there was one."""
+        """Hand the samples not yet seen to the callback (the newest, or ``every`` one).
+
+        Return True if there was one.
+        """
         if self._sub is None:             # destroyed
             return False
-        newest, count = self._local, self._local_count
-        self._local, self._local_count = None, 0
+        waiting, count = self._local, self._local_count
+        self._local, self._local_count = [], 0
         handle = self._sub.handle
         while True:
             with handle:
@@ -124,14 +135,18 @@ class PolledSubscription:
                 break
             self.taken += 1
             count += self._sent(taken[1])
-            newest = taken[0]
-        if newest is None:
+            if self.every:
+                waiting.append(taken[0])
+            else:
+                waiting[:] = [taken[0]]
+        if not waiting:
             return False
         self.arrived += count
-        self.used += 1
-        self.skipped += count - 1
+        self.used += len(waiting)
+        self.skipped += count - len(waiting)
         self.stands_for = count
-        self._callback(newest)
+        for msg in waiting:
+            self._callback(msg)
         return True
 
     def destroy(self) -> None:
@@ -147,3 +162,34 @@ class PolledSubscription:
         self.destroy()
         self._node.__dict__.pop('destroy_node', None)
         return self._node_destroy()
+
+
+class _Ordinary:
+    """What :func:`subscribe` returns with ``UAM_POLLED_READERS=0``: nothing to poll."""
+
+    stands_for = 1
+
+    def __init__(self, sub: Subscription) -> None:
+        self.subscription = sub
+
+    @staticmethod
+    def poll() -> bool:
+        return False
+
+
+def subscribe(node: Node, msg_type: Any, topic: str, qos: QoSProfile,
+              callback: Callable[[Any], None], every: bool = False,
+              diagnostics: Any = None) -> Any:
+    """Return a :class:`PolledSubscription`, or an ordinary one with ``UAM_POLLED_READERS=0``.
+
+    Either way the result has ``poll()`` (nothing to do for the ordinary one, whose
+    callback the executor calls) and ``stands_for``. ``diagnostics`` (a
+    ``NodeDiagnostics``): polled before each status, so a node that is not stepping still
+    takes, checks and counts the topic once a period.
+    """
+    if not enabled():
+        return _Ordinary(node.create_subscription(msg_type, topic, callback, qos))
+    reader = PolledSubscription(node, msg_type, topic, qos, callback, every)
+    if diagnostics is not None:
+        diagnostics.poll_before_report(reader.poll)
+    return reader
