@@ -47,6 +47,22 @@ def array_to_quaternion(q: Sequence[float]) -> Quaternion:
     return Quaternion(w=float(q[0]), x=float(q[1]), y=float(q[2]), z=float(q[3]))
 
 
+SMALL_ARRAY = 16     # at most this many elements: checked in Python floats (issue 20)
+
+
 def all_finite(*arrays: Optional[np.ndarray]) -> bool:
-    """Return True when every given array is finite (None entries are ignored)."""
-    return all(a is None or bool(np.all(np.isfinite(a))) for a in arrays)
+    """Return True when every given array is finite (None entries are ignored).
+
+    A small array (a vector, a quaternion, a 3x3 matrix) is checked element by element in
+    Python (~2 us against ~10-30 us for ``np.isfinite`` on this machine, the same answer).
+    """
+    for a in arrays:
+        if a is None:
+            continue
+        a = np.asarray(a, dtype=float)
+        if a.size <= SMALL_ARRAY:
+            if not all(map(math.isfinite, a.ravel().tolist())):
+                return False
+        elif not np.isfinite(a).all():
+            return False
+    return True

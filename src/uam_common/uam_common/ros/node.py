@@ -205,8 +205,14 @@ def check_params_files(node: Node, args: Sequence[str]) -> None:
 
 
 def node_now_s(node: Node) -> float:
-    """Return the node clock in seconds (ROS time, simulated when use_sim_time is set)."""
-    return node.get_clock().now().nanoseconds * 1e-9
+    """Return the node clock in seconds (ROS time, simulated when use_sim_time is set).
+
+    Read from the clock's handle, as ``Clock.now`` does, without building an
+    ``rclpy.time.Time`` (a third of the cost; the same nanoseconds).
+    """
+    handle = node.get_clock().handle
+    with handle:
+        return handle.get_now().nanoseconds * 1e-9
 
 
 def run_node(factory: Callable[[], Node], name: str, args: Optional[Sequence[str]] = None,
