@@ -22,8 +22,7 @@ from sensor_msgs.msg import CameraInfo, Imu
 from uam_common.attitude import AttitudeBuffer, wrench_force_in_w
 from uam_common.geometry import quat_to_rot
 from uam_common.ros import polled
-from uam_common.ros.conversions import (all_finite, quaternion_to_array, stamp_to_sec,
-                                        vector3_to_array)
+from uam_common.ros.conversions import all_finite, stamp_to_sec, vector3_to_array
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.node import node_now_s
 from uam_common.ros.qos import CONTACT_FEEDFORWARD_TOPIC
@@ -87,9 +86,10 @@ class InputCache:
         now_s = node_now_s(self._node)         # one clock read per message (issue 20)
         if self._diag is not None:
             self._diag.input('imu', msg.header.stamp, now_s)
-        q = quaternion_to_array(msg.orientation)
-        if not all_finite(q) or np.linalg.norm(q) < 1e-6:
-            self._drops.drop('bad_imu', f'orientation {q.tolist()} is not a finite rotation')
+        o = msg.orientation
+        q = (o.w, o.x, o.y, o.z)                # plain floats: checked without numpy
+        if not all(map(math.isfinite, q)) or math.fsum(v * v for v in q) < 1e-12:
+            self._drops.drop('bad_imu', f'orientation {list(q)} is not a finite rotation')
             return
         t_s = stamp_to_sec(msg.header.stamp)
         if self._gate.accept('imu', t_s, now_s):
