@@ -2,7 +2,9 @@
 
 In this process: the executor never calls it (a witness subscription on the same topic has
 everything while the polled one has had nothing), ``poll`` hands over the newest sample
-once and counts the older ones, the graph lists the reader, the node's ``destroy_node``
+once and counts the older ones (from the writer's sequence numbers through a keep-last 1
+reader), ``every=True`` hands each one over in order, ``min_interval_s`` takes nothing when
+asked again sooner, the graph lists the reader, the node's ``destroy_node``
 frees it, ``UAM_POLLED_READERS=0`` gives an ordinary subscription, and the nodes' input
 cache takes the newest contact force whenever it is read. In a child process with local
 delivery (the participant ignores its own endpoints, as in ``onboard``): a writer of the
@@ -91,6 +93,21 @@ def test_the_executor_never_calls_it_and_poll_hands_over_the_newest(rclpy_contex
         assert (every.used, every.skipped, every.stands_for) == (4, 0, 4)
         assert every.poll() is False
         every.destroy()
+        spin_until(executor, lambda: pub.get_subscription_count() == 3)
+        # min_interval_s: asked again sooner takes nothing, what waits is taken later
+        gated = []
+        slow = PolledSubscription(listener, Int32, 'x', RELIABLE10, lambda m: gated.append(m.data),
+                                  min_interval_s=3600.0)
+        spin_until(executor, lambda: pub.get_subscription_count() == 4)
+        pub.publish(Int32(data=30))
+        spin_until(executor, lambda: len(witness) == 14)
+        assert slow.poll() is True and gated == [30]
+        pub.publish(Int32(data=31))
+        spin_until(executor, lambda: len(witness) == 15)
+        assert slow.poll() is False and gated == [30]
+        slow.min_interval_s = 0.0
+        assert slow.poll() is True and gated == [30, 31]
+        slow.destroy()
         spin_until(executor, lambda: pub.get_subscription_count() == 3)
         # its node's destroy_node frees the reader: the writer sees one fewer
         other = Node('other', context=rclpy_context)

@@ -29,6 +29,10 @@ from uam_common.ros.qos import CONTACT_FEEDFORWARD_TOPIC
 from uam_common.stamps import DropTally, MomentPairs, StampGate, WARN_THROTTLE_S
 
 
+# the reads of ``InputCache.wrench`` within this of the last take nothing new (one step)
+WRENCH_POLL_INTERVAL_S = 0.001
+
+
 class DropCounter(DropTally):
     """Per-reason drop counters whose throttled warnings go to ``node``'s logger."""
 
@@ -106,7 +110,8 @@ class InputCache:
         """
         self.wrench_reader = polled.subscribe(self._node, WrenchStamped, 'contact_wrench', qos,
                                               callback or self.on_wrench,
-                                              diagnostics=self._diag)
+                                              diagnostics=self._diag,
+                                              min_interval_s=WRENCH_POLL_INTERVAL_S)
         return self.wrench_reader
 
     @property

@@ -28,7 +28,9 @@ subscription: its messages are kept as the newest local sample and handed over a
 ``poll``.
 """
 
+import math
 import os
+import time
 from typing import Any, Callable, List, Optional
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
@@ -53,7 +55,9 @@ class PolledSubscription:
 
     ``every``: hand over every sample waiting, oldest first (what the reader's depth kept),
     not only the newest: for a node that must see each one (the detector counts frames by
-    their ``camera_info``) but need not be woken for it.
+    their ``camera_info``) but need not be woken for it. ``min_interval_s``: a ``poll``
+    sooner than this after the last one takes nothing (each take from an empty reader
+    costs tens of microseconds here; a step reads its inputs several times within one).
 
     Counters: ``taken`` (samples read from the reader or handed over locally), ``arrived``
     (samples the writers sent, from their sequence numbers: with a keep-last reader DDS
@@ -64,9 +68,12 @@ class PolledSubscription:
     """
 
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile,
-                 callback: Callable[[Any], None], every: bool = False) -> None:
+                 callback: Callable[[Any], None], every: bool = False,
+                 min_interval_s: float = 0.0) -> None:
         self.msg_type = msg_type
         self.every = bool(every)
+        self.min_interval_s = float(min_interval_s)
+        self._polled_at = -math.inf
         self._callback = callback
         self._local: List[Any] = []
         self._local_count = 0
@@ -125,6 +132,11 @@ class PolledSubscription:
         """
         if self._sub is None:             # destroyed
             return False
+        if self.min_interval_s > 0.0:     # asked again within one step: nothing new to take
+            now = time.monotonic()
+            if now - self._polled_at < self.min_interval_s:
+                return False
+            self._polled_at = now
         waiting, count = self._local, self._local_count
         self._local, self._local_count = [], 0
         handle = self._sub.handle
@@ -179,7 +191,7 @@ class _Ordinary:
 
 def subscribe(node: Node, msg_type: Any, topic: str, qos: QoSProfile,
               callback: Callable[[Any], None], every: bool = False,
-              diagnostics: Any = None) -> Any:
+              diagnostics: Any = None, min_interval_s: float = 0.0) -> Any:
     """Return a :class:`PolledSubscription`, or an ordinary one with ``UAM_POLLED_READERS=0``.
 
     Either way the result has ``poll()`` (nothing to do for the ordinary one, whose
@@ -189,7 +201,7 @@ def subscribe(node: Node, msg_type: Any, topic: str, qos: QoSProfile,
     """
     if not enabled():
         return _Ordinary(node.create_subscription(msg_type, topic, callback, qos))
-    reader = PolledSubscription(node, msg_type, topic, qos, callback, every)
+    reader = PolledSubscription(node, msg_type, topic, qos, callback, every, min_interval_s)
     if diagnostics is not None:
         diagnostics.poll_before_report(reader.poll)
     return reader
