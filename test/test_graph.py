@@ -210,7 +210,8 @@ def test_graph_options_are_validated(kwargs, match):
 
 def test_bad_arguments_exit_2_before_starting_anything():
     for args in (['--scenario', 'no_such_scenario'], ['--duration', '-3'],
-                 ['--set', 'sim_without_dot']):
+                 ['--set', 'sim_without_dot'], ['--bag-topics', 'eval'],
+                 ['--bag', '/nonexistent/bag', '--bag-topics', ',']):
         graph = GraphProcess(['--isolated', *args])
         assert graph.wait(30.0) == 2, graph.lines
         assert not graph.pids()

@@ -14,7 +14,9 @@ Flow:
    free one (printed as ``ROS_DOMAIN_ID=<n>``);
 2. one params file per node, ``config/<node>.yaml`` merged with the scenario
    (``uam_sim.bringup.scenario_params``), written to a temporary folder (or ``--params-dir``);
-3. ``uam-bag record -o DIR --all`` first when ``--bag`` is given;
+3. ``uam-bag record -o DIR --all`` first when ``--bag`` is given (``--bag-topics``: only
+   those, e.g. ``eval``, what ``uam-eval --bag`` reads: each topic recorded from the
+   vehicle costs it a DDS write per message);
 4. every node as ``<venv>/bin/<exe> --ros-args --params-file F`` (executables next to
    ``sys.executable``; each child is told to die with this process); with ``--composed``
    the vehicle side (``tag_detector`` ... ``mavlink_bridge``) is one process instead,
@@ -178,6 +180,10 @@ def _add_flight_options(ap: argparse.ArgumentParser) -> None:
     ap.add_argument('--duration', type=float, default=None,
                     help="seconds of flight after controller/start (default: the scenario's)")
     ap.add_argument('--bag', default=None, metavar='DIR', help='record all topics into DIR')
+    ap.add_argument('--bag-topics', default=None, metavar='LIST',
+                    help='with --bag: record only these topics (comma-separated, relative '
+                    "to the vehicle's namespace), or eval: those uam-eval --bag reads. Every "
+                    'topic recorded from the vehicle is one more DDS write per message for it')
     ap.add_argument('--isolated', action='store_true',
                     help='use a random free ROS_DOMAIN_ID instead of the environment one')
     ap.add_argument('--actuation', choices=('mavlink', 'force'), default='mavlink',
@@ -327,6 +333,9 @@ def _prepare(args: argparse.Namespace) -> _Plan:
     """
     _check_timing(args)
     executor_kind()      # a bad UAM_EXECUTOR stops here, not in every child
+    if args.bag_topics is not None and not args.bag:
+        raise ValueError('--bag-topics needs --bag DIR')
+    args.bag_topic_list = bag_topics(args.bag_topics)
     scn = load_scenario(args.scenario)
     namespaces = vehicle_namespaces(args.namespace, args.vehicles)
     if len(namespaces) > 1 and args.fault:
@@ -425,6 +434,7 @@ class _Run:
         self.stop.install()
         self.bags = [os.path.join(args.bag, ns) if plan.multi else args.bag
                      for ns in plan.namespaces] if args.bag else []
+        self.bag_topics = args.bag_topic_list
         self.watchers: List[Watcher] = []
         self.faults: Optional[FaultRunner] = None
         self.relay: Optional[UdpRelay] = None
@@ -492,8 +502,9 @@ class _Run:
                 os.makedirs(self.args.bag, exist_ok=True)
             # --all records the whole domain: under a namespace only that vehicle's topics
             only = ['--exclude-regex', f'^/(?!{re.escape(ns)}/)'] if ns else []
+            what = ['--all', *only] if self.bag_topics is None else list(self.bag_topics)
             self.sup.start(self.plan.named(ns, 'bag'), [
-                str(self.bin_dir / 'uam-bag'), 'record', '-o', bag, '--all', *only,
+                str(self.bin_dir / 'uam-bag'), 'record', '-o', bag, *what,
                 *(['--ros-args', *namespace_args(ns)] if ns else [])])
 
     def _start_nodes(self) -> None:
@@ -619,6 +630,23 @@ class _Run:
             finals = {row['final_mode'] for row in rows}
             out['final_mode'] = finals.pop() if len(finals) == 1 else 'mixed'
         return out
+
+
+def bag_topics(spec: Optional[str]) -> Optional[List[str]]:
+    """Return the relative topics of ``--bag-topics`` (``eval``: uam-eval's), None for all.
+
+    Raises:
+        ValueError: when the list names no topic.
+    """
+    if spec is None:
+        return None
+    if spec.strip() == 'eval':
+        from uam_sim.eval.bag_eval import TOPICS
+        return [t.lstrip('/') for t in TOPICS]
+    topics = [t.strip().lstrip('/') for t in spec.split(',') if t.strip()]
+    if not topics:
+        raise ValueError(f'--bag-topics {spec!r}: no topic named')
+    return topics
 
 
 def run(argv: Optional[Sequence[str]] = None) -> int:
