@@ -10,14 +10,16 @@ A :class:`PolledSubscription` is a real rcl subscription of its node (``ros2 nod
 the graph list it, QoS matching as usual) that no executor knows: it is not in the node's
 ``subscriptions``, so the executor never waits on it. The node calls :meth:`poll` where it
 needs the topic (at its step): the samples waiting in the reader are taken, and the newest
-goes to the callback, once; the older ones are counted (``skipped``), never seen. With a
-keep-last 1 reader, DDS keeps only the newest in the first place.
+goes to the callback, once (``every=True``: each one waiting, oldest first); the older ones
+are counted (``skipped``), never seen. With a keep-last 1 reader, DDS keeps only the newest
+in the first place; the writer's sequence numbers say how many it replaced.
 
 What differs from a subscription: the callback runs inside the caller's own callback, when
 it asks, not when the sample arrives, so it must be cheap and must not block; a node that
-stops asking sees nothing (the reader keeps its depth). The topic's rate a node's
-diagnostics count is the rate it used the samples at, not the sensor's (``taken`` counts
-what arrived).
+stops asking sees nothing (the reader keeps its depth). A node's diagnostics still count
+the sensor's rate: the callback reads ``stands_for``, the samples its one stands for, and
+:func:`subscribe` has the node's ``NodeDiagnostics`` poll before each status, so a node
+that is not stepping still takes, checks and counts the newest sample once a period.
 
 ``UAM_POLLED_READERS=0`` turns this off: the nodes then subscribe as before (an ordinary
 subscription, a callback per sample).
