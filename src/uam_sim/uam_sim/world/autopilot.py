@@ -27,6 +27,12 @@ Behaviour:
 - Offboard loss: PX4 flavour leaves OFFBOARD for AUTO.LOITER when no setpoint arrived for
   ``offboard_loss_timeout_s`` (COM_OF_LOSS_T); the ArduPilot flavour stays in GUIDED_NOGPS
   and levels at hover thrust (its GUID_TIMEOUT behaviour).
+- Parameters (``PARAMS``): that time is its one parameter, PX4 ``COM_OF_LOSS_T`` /
+  ArduPilot ``GUID_TIMEOUT`` (REAL32, s). PARAM_REQUEST_READ by name (``param_index`` -1)
+  or index and PARAM_REQUEST_LIST are answered with PARAM_VALUE (``param_count`` 1,
+  ``param_index`` 0); PARAM_SET of it (finite, in the setting's range) sets
+  ``offboard_loss_timeout_s`` and answers PARAM_VALUE. A name it does not have gets no
+  answer, as on PX4 and ArduPilot.
 
 Start mode: PX4 POSCTL, ArduCopter LOITER: a position hold, so an armed vehicle that
 nobody commands holds where it was (it used to be ArduCopter STABILIZE, which levels open
@@ -64,13 +70,15 @@ from uam_bridge.mav import (ATTITUDE_THRUST_TYPE_MASK, AUTOPILOTS, custom_mode_o
 from uam_common.errors import ConfigError
 from uam_common.fcu.frames import flu_to_frd, quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu
 from uam_common.geometry import GRAVITY_MPS2, rot_to_quat, yaw_of
-from uam_common.settings import default_of, setting, validate
+from uam_common.settings import default_of, setting, spec_of, validate
 from uam_common.thrust_model import ThrustModel
 from uam_common.vehicle import VehicleSettings
 from uam_sim.world.hold import EstimateConfig, HoldConfig, HoldEstimator, PositionHold
 
 # Gaps between setpoints above this end a "stream" (PX4 wants > 2 Hz).
 STREAM_GAP_S = 0.5
+# Its parameters, per flavour, in index order: all hold ``offboard_loss_timeout_s`` (s).
+PARAMS = {'px4': ('COM_OF_LOSS_T',), 'ardupilot': ('GUID_TIMEOUT',)}
 # Ground contact for this long in a landing mode is a touchdown: disarm (PX4 LNDMC_TRIG_TIME).
 LAND_DETECT_S = 1.0
 # The hold each mode flies when no offboard setpoint drives the vehicle (see the module doc).
@@ -125,6 +133,7 @@ class AutopilotCounters:
     offboard_losses: int = 0
     holds_engaged: int = 0
     landings: int = 0
+    params_sent: int = 0
 
 
 class SimAutopilot:
@@ -460,6 +469,36 @@ class SimAutopilot:
             self._on_setpoint(msg, now_s)
         elif kind == 'COMMAND_LONG':
             self._on_command(msg, now_s)
+        elif kind in ('PARAM_REQUEST_READ', 'PARAM_REQUEST_LIST', 'PARAM_SET'):
+            self._on_param(msg)
+
+    def _on_param(self, msg) -> None:
+        """Answer a parameter request (module docstring); unknown names: no answer."""
+        names = PARAMS[self.flavour]
+        kind = msg.get_type()
+        if kind == 'PARAM_REQUEST_LIST':
+            for index in range(len(names)):
+                self._send_param(index)
+            return
+        if kind == 'PARAM_REQUEST_READ' and msg.param_index >= 0:
+            if msg.param_index < len(names):
+                self._send_param(msg.param_index)
+            return
+        if msg.param_id not in names:
+            return
+        if kind == 'PARAM_SET':
+            lo, hi = spec_of(AutopilotSettings, 'offboard_loss_timeout_s').bounds
+            value = float(msg.param_value)
+            if msg.param_type == mavlink.MAV_PARAM_TYPE_REAL32 and lo <= value <= hi:
+                self.offboard_loss_timeout_s = value
+        self._send_param(names.index(msg.param_id))
+
+    def _send_param(self, index: int) -> None:
+        names = PARAMS[self.flavour]
+        self._conn.mav.param_value_send(names[index].encode('ascii'),
+                                        float(self.offboard_loss_timeout_s),
+                                        mavlink.MAV_PARAM_TYPE_REAL32, len(names), index)
+        self.counters.params_sent += 1
 
     def _on_setpoint(self, msg, now_s: float) -> None:
         q = np.array(msg.q, dtype=float)
