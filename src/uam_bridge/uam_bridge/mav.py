@@ -9,12 +9,14 @@
   ``tcpin:``, or a serial device with a baud rate), optional signing.
 - ``connection_fd``: the descriptor a connection's input arrives on, for a thread to wait
   on (``uam_common.ros.input_wake``), or None where it is not fixed;
+- ``param_value_of``: the number in a PARAM_VALUE's float, per MAV_PARAM_TYPE and autopilot;
 - ``PacketReader``: drains a connection without blocking and sorts what arrives into good
   messages and counted rejects (corrupt / bad CRC, unknown id, refused signature).
 """
 
 from dataclasses import dataclass, field
 import hashlib
+import math
 import os
 import struct
 from typing import Callable, Dict, List, Optional, Tuple
@@ -130,6 +132,33 @@ def mode_from_set_mode(autopilot: str, param2: float, param3: float) -> Optional
         if num == main:
             return name
     return None
+
+
+# MAV_PARAM_TYPE of the integer parameters -> struct format of the value's bytes.
+_PARAM_INT_FORMATS = {
+    mavlink.MAV_PARAM_TYPE_UINT8: '<B', mavlink.MAV_PARAM_TYPE_INT8: '<b',
+    mavlink.MAV_PARAM_TYPE_UINT16: '<H', mavlink.MAV_PARAM_TYPE_INT16: '<h',
+    mavlink.MAV_PARAM_TYPE_UINT32: '<I', mavlink.MAV_PARAM_TYPE_INT32: '<i',
+}
+
+
+def param_value_of(autopilot: str, value: float, param_type: int) -> float:
+    """Return the number a PARAM_VALUE carries in its float ``param_value``.
+
+    MAV_PARAM_TYPE_REAL32 (``COM_OF_LOSS_T``, ``GUID_TIMEOUT``): the float itself. Integer
+    types: PX4 puts the integer's bytes into the float (MAVLink's bytewise encoding,
+    MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_BYTEWISE), ArduPilot converts the number (C cast).
+    Any other type (REAL64, 64-bit integers: not carried in a float): NaN.
+    """
+    if param_type == mavlink.MAV_PARAM_TYPE_REAL32:
+        return float(value)
+    fmt = _PARAM_INT_FORMATS.get(int(param_type))
+    if fmt is None:
+        return math.nan
+    if autopilot != 'px4':
+        return float(value)
+    raw = struct.pack('<f', float(value))[:struct.calcsize(fmt)]
+    return float(struct.unpack(fmt, raw)[0])
 
 
 def signing_key_bytes(key: str) -> bytes:
