@@ -21,7 +21,7 @@ from uam_px4.session import Px4Config, Px4Session
 from uam_sim.bringup.processes import free_udp_port
 
 KEYS = {'link_alive', 'autopilot', 'target_system', 'armed', 'mode', 'offboard', 'watchdog',
-        'command', 'flying', 'offboard_intent', 'wants', 'rule', 'counters'}
+        'command', 'flying', 'offboard_intent', 'wants', 'rule', 'counters', 'offboard_loss'}
 
 
 class _Sink:

@@ -54,9 +54,22 @@ timer, and so does this node):
     (TypeError), so the answer cannot wait for the ACK without blocking the callback.
 
 Parameters: ``PARAMETERS``, generated from ``LinkConfig``, the vehicle-wide ``mass_kg``
-(``uam_common.vehicle``), ``ThrustModel`` and ``BridgeNodeSettings`` (units and ranges in
-each description); see ``config/mavlink_bridge.yaml``. Structural ones (connection, ids,
-key) are read-only.
+(``uam_common.vehicle``), ``ThrustModel``, ``OffboardLossSettings`` and ``BridgeNodeSettings``
+(units and ranges in each description); see ``config/mavlink_bridge.yaml``. Structural ones
+(connection, ids, key) are read-only.
+
+The autopilot's offboard-loss time (docs/safety.md rule 16): once the autopilot is found the
+bridge reads PX4 ``COM_OF_LOSS_T`` / ArduPilot ``GUID_TIMEOUT`` (PARAM_REQUEST_READ, repeated
+every second, five times a round, never blocking the timer: ``uam_bridge.link``). With
+``offboard_loss_check`` ``refuse`` (default) ``fcu/offboard true`` is answered ``success``
+false above ``max_offboard_loss_s`` (0.5 s), naming the parameter, its value, the limit and
+how to set it, and while the value is unknown (``not ready: ... not read yet`` while it is
+asked; then unanswered or not a time): a safety check fails closed, and each refusal asks
+again (``uam_common.fcu.offboard_loss``); ``warn`` warns once and goes on; ``off`` does not
+check. Only that request is gated: a vehicle found in offboard, the intent kept through a
+hand-over, the hold and the watchdog never ask. The value and the verdict are in
+``/diagnostics`` (``offboard_loss_s``, ``offboard_loss_check``), in ``fcu/state``
+(``offboard_loss``) and logged once per verdict.
 
 Who flies (docs/safety.md, ``uam_bridge.authority.FlightAuthority``): nobody flies the
 vehicle open loop. Subscribes ``controller/mode`` (std_msgs/String, LATCHED). Offboard
@@ -83,6 +96,7 @@ from uam_bridge.errors import BridgeConfigError
 from uam_bridge.link import BridgeLink, LinkConfig
 from uam_bridge.mav import connection_fd
 from uam_common.errors import ConfigError, NodeConfigError
+from uam_common.fcu.offboard_loss import OffboardLossSettings
 from uam_common.fcu.session import AttitudeSample
 from uam_common.fcu.timesync import BootClock
 from uam_common.ros.fcu_shell import FcuBridgeNode, InputWakeup
@@ -118,10 +132,11 @@ class BridgeNodeSettings:
 
 
 PARAMETERS: ParamTable = settings_table(LinkConfig, vehicle_params('mass_kg'), ThrustModel,
-                                        BridgeNodeSettings)
+                                        OffboardLossSettings, BridgeNodeSettings)
 
 # Core field names that differ from the parameter names (for the error messages).
-_RENAMED = {**param_names(LinkConfig), **param_names(ThrustModel)}
+_RENAMED = {**param_names(LinkConfig), **param_names(ThrustModel),
+            **param_names(OffboardLossSettings)}
 
 
 class BridgeNode(FcuBridgeNode):
@@ -140,13 +155,14 @@ class BridgeNode(FcuBridgeNode):
         try:
             self._model = from_params(ThrustModel, values, mass_kg=values['mass_kg'])
             self._config = from_params(LinkConfig, values)
+            offboard_loss = from_params(OffboardLossSettings, values)
         except ConfigError as err:   # the thrust model's (uam_common) or the link's
             text = str(err)
             for core_name, param in _RENAMED.items():
                 if text.startswith(core_name + ' '):
                     text = param + text[len(core_name):]
             raise BridgeConfigError(f'parameter {text}') from None
-        self.link = BridgeLink(self._config, self._model)
+        self.link = BridgeLink(self._config, self._model, offboard_loss=offboard_loss)
         self._boot_clock = BootClock()
         fd = connection_fd(self.link.connection) if values['wake_on_input'] else None
         wakeup = None if fd is None else InputWakeup(fd, lambda: self.link.rx.bytes,
@@ -154,13 +170,23 @@ class BridgeNode(FcuBridgeNode):
         self.start_shell(self.link, values['resume_offboard'], values['spin_rate_hz'],
                          lambda: {'rx_foreign': self.link.rx.foreign,
                                   'rx_corrupt': self.link.rx.corrupt,
-                                  'rx_bad_signature': self.link.rx.bad_signature},
-                         no_answer='no COMMAND_ACK', wakeup=wakeup)
+                                  'rx_bad_signature': self.link.rx.bad_signature,
+                                  'bad_param_value': self.link.offboard_loss.bad_values},
+                         no_answer='no COMMAND_ACK', wakeup=wakeup,
+                         offboard_gate=self.link.offboard_refusal,
+                         extra=self.link.offboard_loss.diagnostics)
         self.get_logger().info(
             f'mavlink_bridge on {self._config.fcu_url} (autopilot {self._config.autopilot}, '
             f'{self._model.model} thrust model, hover {self._model.hover_thrust:.3f} at '
             f'{self._model.mass_kg:.3f} kg, signing '
-            f'{"on" if self._config.signing_key else "off"}); waiting for the heartbeat')
+            f'{"on" if self._config.signing_key else "off"}, offboard-loss check '
+            f'{offboard_loss.offboard_loss_check} at {offboard_loss.max_offboard_loss_s:g} s); '
+            f'waiting for the heartbeat')
+
+    def after_spin(self, now: float) -> None:
+        """Log each verdict on the autopilot's offboard-loss time once."""
+        for warning, text in self.link.offboard_loss.take_events():
+            (self.get_logger().warning if warning else self.get_logger().info)(text)
 
     def imu_stamp_s(self, sample: AttitudeSample, rx_ros_s: float) -> float:
         """Return the autopilot's sample time on the ROS clock (``BootClock``), s."""

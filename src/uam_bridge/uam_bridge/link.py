@@ -20,7 +20,14 @@
    setpoint has gone out for one period (at the spin nearest to it). With the link lost,
    nothing is sent but heartbeats.
 7. match COMMAND_ACKs to outstanding commands (``CommandTicket``), retrying up to
-   ``command_retries`` times, ``ack_timeout_s`` apart.
+   ``command_retries`` times, ``ack_timeout_s`` apart;
+8. read the autopilot's offboard-loss time (PX4 ``COM_OF_LOSS_T``, ArduPilot
+   ``GUID_TIMEOUT``) once it is found, and again whenever the link comes back:
+   PARAM_REQUEST_READ by name (``param_index`` -1), repeated every ``READ_PERIOD_S`` until a
+   PARAM_VALUE of that name arrives, ``READ_TRIES`` times a round; any PARAM_VALUE of it
+   (an autopilot broadcasts one when the parameter is set) updates the value.
+   ``offboard_refusal`` is what ``fcu/offboard true`` asks before it takes the intent
+   (``uam_common.fcu.offboard_loss``, docs/safety.md rule 16); nothing else asks it.
 
 Frames: the force command comes in ENU (W), the attitude setpoint is built in ENU/FLU by
 ``uam_common.thrust.thrust_vector_to_attitude`` and converted to NED/FRD by ``frames``;
@@ -35,6 +42,7 @@ import numpy as np
 
 from uam_common.fcu.frames import (quat_enu_flu_to_ned_frd, quat_ned_frd_to_enu_flu_floats,
                                    quat_norm4)
+from uam_common.fcu.offboard_loss import OffboardLossGate, OffboardLossSettings
 from uam_common.fcu.session import (AttitudeSample, CommandShaper, CommandTicket,  # noqa: F401
                                     HoverLearner, LinkStatus, MODE_SETTLE_S, ModeSettle,
                                     PX4_PRESTREAM_S, SetpointStream, STREAM_GAP_S, TicketBook,
@@ -45,7 +53,8 @@ from uam_common.thrust_model import ThrustModel
 from .errors import BridgeConfigError
 from .mav import (ATTITUDE_THRUST_TYPE_MASK, custom_mode_of, FAILSAFE_CHOICES, FAILSAFE_MODES,
                   MAV_AUTOPILOT_TO_NAME, mavlink, mode_name, OFFBOARD_MODE,
-                  open_connection, PacketReader, set_mode_params, signing_key_bytes)
+                  open_connection, PacketReader, param_value_of, set_mode_params,
+                  signing_key_bytes)
 
 AUTOPILOT_CHOICES = ('auto', 'px4', 'ardupilot')
 HOLD_CHOICES = ('hold', 'posctl')
@@ -152,6 +161,7 @@ class TxCounters:
     hover_setpoints: int = 0
     commands: int = 0
     interval_requests: int = 0
+    param_requests: int = 0
     errors: int = 0
 
 
@@ -162,12 +172,15 @@ class BridgeLink:
         config: session settings.
         thrust_model: newton <-> normalised thrust mapping.
         conn: an open pymavlink connection (tests); default: opened from ``config.fcu_url``.
+        offboard_loss: how the autopilot's offboard-loss time gates ``fcu/offboard true``
+            (``offboard_loss``: the ``OffboardLossGate``).
 
     Raises:
         BridgeConfigError: when the connection cannot be opened or the signing key is bad.
     """
 
-    def __init__(self, config: LinkConfig, thrust_model: ThrustModel, conn=None) -> None:
+    def __init__(self, config: LinkConfig, thrust_model: ThrustModel, conn=None,
+                 offboard_loss: OffboardLossSettings = OffboardLossSettings()) -> None:
         self.config = config
         self.thrust_model = thrust_model
         key = None
@@ -210,6 +223,8 @@ class BridgeLink:
         self._shaper = CommandShaper(thrust_model, config.max_tilt_rad, config.yaw_ref_rad,
                                      config.hold_current_yaw)
         self.failsafe_requests = 0
+        # the autopilot's offboard-loss time, read once it is found (docs/safety.md rule 16)
+        self.offboard_loss = OffboardLossGate(offboard_loss)
 
     # ----------------------------------------------------------------- status
     @property
@@ -265,12 +280,21 @@ class BridgeLink:
             'rx_bad_signature': rx.bad_signature, 'tx_heartbeats': self.tx.heartbeats,
             'tx_setpoints': self.tx.setpoints, 'tx_hover_setpoints': self.tx.hover_setpoints,
             'tx_commands': self.tx.commands, 'tx_errors': self.tx.errors,
+            'tx_param_requests': self.tx.param_requests,
+            'bad_param_values': self.offboard_loss.bad_values,
             'clamped_commands': self._shaper.clamped,
             'failsafe_requests': self.failsafe_requests,
         }
         return LinkStatus(self._link_alive, self.autopilot or 'unknown', self.target_system,
                           self.armed, self.mode, self.in_offboard, self.watchdog.state.value,
-                          counters)
+                          counters, self.offboard_loss.status())
+
+    def offboard_refusal(self, now_s: float) -> Optional[str]:
+        """Return why ``fcu/offboard true`` is refused now (the offboard-loss time), or None.
+
+        Only the operator's request for offboard asks this (``OffboardLossGate.refusal``).
+        """
+        return self.offboard_loss.refusal(now_s)
 
     # ---------------------------------------------------------------- inputs
     def submit_force(self, f_enu_n: np.ndarray, now_s: float) -> bool:
@@ -350,8 +374,12 @@ class BridgeLink:
             sample = self._handle(msg, now_s)
             if sample is not None:
                 samples.append(sample)
+        was_alive = self._link_alive
         self._link_alive = (self.last_heartbeat_s is not None
                             and now_s - self.last_heartbeat_s < self.config.link_timeout_s)
+        if self._link_alive and not was_alive and self.autopilot:
+            # found, or back after a loss (the autopilot may have rebooted): read it (again)
+            self.offboard_loss.begin(self.autopilot, now_s)
         if now_s >= self._next_heartbeat_s:
             self._send_heartbeat()
             self._next_heartbeat_s = now_s + self.config.heartbeat_period_s
@@ -360,6 +388,8 @@ class BridgeLink:
         if not self._attitude_seen and now_s >= self._next_interval_request_s:
             self._request_attitude_interval(now_s)
             self._next_interval_request_s = now_s + 1.0
+        if self.offboard_loss.due(now_s):
+            self._send_param_read(self.offboard_loss.param)
         state, entered_failsafe = self.watchdog.update(now_s)
         if entered_failsafe and self.in_offboard and self.failsafe_mode_name:
             self.failsafe_requests += 1
@@ -447,6 +477,12 @@ class BridgeLink:
             ticket = self._book.answer(msg.command, int(msg.result), now_s)
             if ticket is not None and ticket.mode and ticket.accepted and self.autopilot:
                 self._mode_accepted(ticket.mode, now_s)
+        elif kind == 'PARAM_VALUE':
+            gate = self.offboard_loss
+            if (gate.param and msg.param_id == gate.param
+                    and msg.get_srcComponent() == self.config.target_component):
+                gate.take(param_value_of(self.autopilot, msg.param_value, msg.param_type),
+                          now_s)
         return None
 
     def _mode_accepted(self, mode: str, now_s: float) -> None:
@@ -493,6 +529,16 @@ class BridgeLink:
                            (float(mavlink.MAVLINK_MSG_ID_ATTITUDE_QUATERNION), interval_us,
                             0, 0, 0, 0, 0), 'message interval', now_s)
         self.tx.interval_requests += 1
+
+    def _send_param_read(self, name: str) -> None:
+        try:
+            self._conn.mav.param_request_read_send(self.target_system,
+                                                   self.config.target_component,
+                                                   name.encode('ascii'), -1)
+        except OSError:
+            self.tx.errors += 1
+            return
+        self.tx.param_requests += 1
 
     def _send_command(self, command: int, params: Tuple[float, ...], label: str,
                       now_s: float) -> CommandTicket:

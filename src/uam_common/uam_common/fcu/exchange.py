@@ -5,6 +5,10 @@ service callback (px4_ros_com's offboard example does the same): wait for the se
 pre-stream (the intent), send the command (through the session or the hold rule), wait for
 its answer, then record the outcome in ``command`` (``label``, ``state`` ``pending`` |
 ``accepted`` | ``failed``, ``result``), where clients read it from ``fcu/state``.
+
+``fcu/offboard true`` first asks the front-end's ``offboard_gate`` (the MAVLink bridge: the
+autopilot's offboard-loss time, ``uam_common.fcu.offboard_loss``): a refusal is the
+service's answer and no exchange starts, so the intent is not taken.
 """
 
 from dataclasses import dataclass
@@ -49,11 +53,14 @@ class ExchangeRunner:
         on_finish: called with ``(ok, text)`` when an exchange ends (the shell logs it).
         on_events: called when the hold rule may have events to log.
         no_answer: the result text of an unanswered command (MAVLink: ``no COMMAND_ACK``).
+        offboard_gate: asked at ``fcu/offboard true`` with the time; a text refuses it (the
+            service's answer), None lets it go ahead. Only that request asks it.
     """
 
     def __init__(self, session: FcuSession, authority: FlightAuthority,
                  on_command: Callable[[], None], on_finish: Callable[[bool, str], None],
-                 on_events: Callable[[], None], no_answer: str = 'no answer') -> None:
+                 on_events: Callable[[], None], no_answer: str = 'no answer',
+                 offboard_gate: Optional[Callable[[float], Optional[str]]] = None) -> None:
         self.session = session
         self.authority = authority
         self.pending: Optional[Exchange] = None
@@ -62,9 +69,10 @@ class ExchangeRunner:
         self._on_finish = on_finish
         self._on_events = on_events
         self.no_answer = no_answer
+        self.offboard_gate = offboard_gate
 
     def start(self, exchange: Exchange, now_s: float) -> Tuple[bool, str]:
-        """Begin ``exchange`` unless the link is down or another one is pending.
+        """Begin ``exchange`` unless the link is down, another one pends or the gate refuses.
 
         Returns:
             ``(success, message)`` for the service's answer.
@@ -73,6 +81,10 @@ class ExchangeRunner:
             return False, 'autopilot link down'
         if self.pending is not None:
             return False, f'busy: {self.pending.label} is still pending'
+        if exchange.offboard and exchange.enable and self.offboard_gate is not None:
+            refusal = self.offboard_gate(now_s)
+            if refusal:
+                return False, refusal
         self.pending = exchange
         self._set_command(exchange.label, 'pending', 'requested')
         self.advance(now_s)

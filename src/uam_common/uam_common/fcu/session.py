@@ -24,7 +24,7 @@
 from dataclasses import dataclass, field
 import enum
 import math
-from typing import Dict, List, Optional, Protocol, Tuple
+from typing import Any, Dict, List, Optional, Protocol, Tuple
 
 import numpy as np
 
@@ -383,6 +383,9 @@ class LinkStatus:
     offboard: bool
     watchdog: str
     counters: Dict[str, int] = field(default_factory=dict)
+    # the autopilot's offboard-loss time and its verdict (uam_common.fcu.offboard_loss), or
+    # None where the stack cannot read it (PX4 uXRCE-DDS, MAVROS: docs/bridge.md)
+    offboard_loss: Optional[Dict[str, Any]] = None
 
 
 class SessionConfig(Protocol):

@@ -2,8 +2,10 @@
 
 Keys: ``link_alive``, ``autopilot``, ``target_system``, ``armed``, ``mode``, ``offboard``,
 ``watchdog``, ``command`` (the last ``fcu/arm`` / ``fcu/offboard`` exchange, null before the
-first), ``flying``, ``offboard_intent``, ``wants``, ``rule`` and ``counters`` (the session's,
-plus ``bad_commands``, ``offboard_requests``, ``hold_requests``).
+first), ``flying``, ``offboard_intent``, ``wants``, ``rule``, ``offboard_loss`` (the
+autopilot's offboard-loss time and the check's verdict, ``uam_common.fcu.offboard_loss``; null
+where the stack cannot read it) and ``counters`` (the session's, plus ``bad_commands``,
+``offboard_requests``, ``hold_requests``).
 """
 
 import json
@@ -32,7 +34,7 @@ def state_body(st: LinkStatus, command: Optional[Dict[str, str]], auth: FlightAu
             'target_system': st.target_system, 'armed': st.armed, 'mode': st.mode,
             'offboard': st.offboard, 'watchdog': st.watchdog, 'command': command,
             'flying': auth.flying.value, 'offboard_intent': auth.intent,
-            'wants': auth.want.value, 'rule': auth.reason,
+            'wants': auth.want.value, 'rule': auth.reason, 'offboard_loss': st.offboard_loss,
             'counters': dict(st.counters, bad_commands=bad_commands,
                              offboard_requests=auth.offboard_requests,
                              hold_requests=auth.hold_requests)}

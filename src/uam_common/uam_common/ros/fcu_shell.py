@@ -26,13 +26,16 @@ its session (a ``uam_common.fcu.session.FcuSession``: the protocol adapter) and 
   timeout, exchanges), restarted by every tick of input: an attitude sample is published
   when it arrives, not at the next tick, and while the autopilot streams (100 Hz) the
   timer does not fire at all (issue 20);
-- ``/diagnostics`` (``NodeDiagnostics``) and, on shutdown, the session's last words.
+- ``/diagnostics`` (``NodeDiagnostics``, with the front-end's own key/values) and, on
+  shutdown, the session's last words;
+- ``fcu/offboard true`` asks the front-end's ``offboard_gate`` first (``ExchangeRunner``): a
+  refusal is answered ``success`` false with its text and logged.
 """
 
 from dataclasses import dataclass
 import math
 import time
-from typing import Callable, Dict, Optional
+from typing import Callable, Dict, Iterable, Optional, Tuple
 
 from geometry_msgs.msg import Vector3Stamped
 from rclpy.node import Node
@@ -77,7 +80,9 @@ class FcuBridgeNode(Node):
 
     def start_shell(self, session: FcuSession, resume_offboard: bool, spin_rate_hz: float,
                     drops: Callable[[], Dict[str, int]], no_answer: str = 'no answer',
-                    wakeup: Optional[InputWakeup] = None) -> None:
+                    wakeup: Optional[InputWakeup] = None,
+                    offboard_gate: Optional[Callable[[float], Optional[str]]] = None,
+                    extra: Optional[Callable[[], Iterable[Tuple[str, str]]]] = None) -> None:
         """Create the shared topics, services and timer over ``session``.
 
         Args:
@@ -88,6 +93,8 @@ class FcuBridgeNode(Node):
                 added here).
             no_answer: the result text of an unanswered command.
             wakeup: tick when the link has input, and by the timer at its ``due_rate_hz``.
+            offboard_gate: asked at ``fcu/offboard true`` (``ExchangeRunner``).
+            extra: the front-end's own ``/diagnostics`` key/values.
         """
         self.session = session
         self.input_wake: Optional[InputWake] = None
@@ -97,7 +104,7 @@ class FcuBridgeNode(Node):
         self._next_state_s = -math.inf
         self.diagnostics = NodeDiagnostics(
             self, lambda: dict({'bad_command': self.bad_commands}, **drops()), 'cmd/force',
-            readiness=BRIDGE_READINESS)
+            readiness=BRIDGE_READINESS, extra=extra)
         self._imu_pub = self.create_publisher(Imu, 'imu', RELIABLE)
         self._state_pub = self.create_publisher(String, 'fcu/state', LATCHED)
         self._hover_pub = self.create_publisher(Float64, 'fcu/hover_thrust', LATCHED)
@@ -108,7 +115,8 @@ class FcuBridgeNode(Node):
         self.exchanges = ExchangeRunner(
             session, self.authority,
             on_command=lambda: self._publish_state(time.monotonic(), force=True),
-            on_finish=self._log_finish, on_events=self._log_events, no_answer=no_answer)
+            on_finish=self._log_finish, on_events=self._log_events, no_answer=no_answer,
+            offboard_gate=offboard_gate)
         self.create_subscription(String, 'controller/mode', self._on_mode, LATCHED)
         self.create_service(SetBool, 'fcu/arm', self._on_arm)
         self.create_service(SetBool, 'fcu/offboard', self._on_offboard)
@@ -132,6 +140,9 @@ class FcuBridgeNode(Node):
 
     def before_spin(self, now: float) -> None:
         """Hand the session what it needs before its spin (default: nothing)."""
+
+    def after_spin(self, now: float) -> None:
+        """Whatever the front-end does after the session's spin (default: nothing)."""
 
     def on_link_change(self, alive: bool) -> None:
         """Log a change of the link (front-ends name their autopilot)."""
@@ -181,6 +192,7 @@ class FcuBridgeNode(Node):
         was_alive = self.session.link_alive
         self.before_spin(now)
         samples = self.session.spin(now)
+        self.after_spin(now)
         self.authority.step(now)
         self._log_events()
         if samples:
@@ -258,7 +270,12 @@ class FcuBridgeNode(Node):
         return self._start(arm_exchange(bool(request.data)), response)
 
     def _on_offboard(self, request: SetBool.Request, response: SetBool.Response):
-        return self._start(offboard_exchange(bool(request.data), time.monotonic()), response)
+        response = self._start(offboard_exchange(bool(request.data), time.monotonic()),
+                               response)
+        if request.data and not response.success and self.session.link_alive \
+                and not response.message.startswith('busy'):
+            self.get_logger().warning(f'fcu/offboard true refused: {response.message}')
+        return response
 
     # -------------------------------------------------------------- shutdown
     def close_link(self) -> None:
