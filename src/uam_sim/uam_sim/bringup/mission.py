@@ -231,7 +231,15 @@ class MissionClient:
                       lambda: '; '.join(self.not_ready(nodes)))
 
     def _fcu_exchange(self, client, what: str, value: bool, timeout_s: float) -> str:
+        deadline = time.monotonic() + timeout_s
         answer = self._call(client, SetBool.Request(data=value), what, timeout_s)
+        while (not answer.success and answer.message.startswith('not ready')
+               and time.monotonic() < deadline):
+            # the bridge is still reading the autopilot's offboard-loss time: ask again
+            # once fcu/state shows the read has ended
+            self.wait_for(f'{what} ({answer.message})', self._offboard_loss_read,
+                          max(0.0, deadline - time.monotonic()))
+            answer = self._call(client, SetBool.Request(data=value), what, timeout_s)
         if not answer.success:
             raise MissionError(f'{what} refused: {answer.message}')
         label = answer.message[len('requested '):] if answer.message.startswith(
@@ -247,6 +255,10 @@ class MissionClient:
             raise MissionError(f'{what} failed: {cmd.get("result")}')
         return str(cmd.get('result', ''))
 
+    def _offboard_loss_read(self) -> bool:
+        loss = self.fcu.get('offboard_loss')
+        return not isinstance(loss, dict) or loss.get('state') != 'reading'
+
     def arm(self, timeout_s: float = DEFAULT_TIMEOUT_S) -> str:
         """Arm through the bridge; return the autopilot's result once it ACKed."""
         return self._fcu_exchange(self._arm, 'fcu/arm', True, timeout_s)
@@ -259,7 +271,10 @@ class MissionClient:
         """Give the offboard intent (``enable`` False: withdraw it); return the result.
 
         The autopilot's own hold flies the vehicle until the controller commands; then the
-        bridge switches to offboard by itself (docs/bridge.md, "Who flies").
+        bridge switches to offboard by itself (docs/bridge.md, "Who flies"). A ``not ready``
+        refusal (the bridge still reading the autopilot's offboard-loss time) is asked again
+        once ``fcu/state`` shows the read ended; any other refusal (that time above the
+        bridge's ``max_offboard_loss_s``: docs/safety.md rule 16) raises ``MissionError``.
         """
         return self._fcu_exchange(self._offboard, 'fcu/offboard', enable, timeout_s)
 
