@@ -10,6 +10,7 @@ import sys
 import threading
 import time
 
+from diagnostic_msgs.msg import DiagnosticArray
 from geometry_msgs.msg import Vector3Stamped
 from node_harness import spin_until
 import numpy as np
@@ -24,7 +25,7 @@ from std_srvs.srv import SetBool
 from uam_bridge.bridge_node import BridgeNode
 from uam_bridge.errors import BridgeConfigError
 from uam_common.geometry import quat_to_rot, rot_z
-from uam_common.ros.qos import LATCHED, RELIABLE
+from uam_common.ros.qos import DIAGNOSTICS_TOPIC, LATCHED, RELIABLE, TOPIC_QOS
 from uam_common.thrust_model import ThrustModel
 from uam_sim.bringup.processes import free_udp_port
 from uam_sim.world.autopilot import SimAutopilot
@@ -230,6 +231,68 @@ def test_controller_mode_decides_who_flies(graph):
     assert spin_until(ex, stream(lambda: ap_mode() == 'AUTO.LOITER'), 0.8)
     assert spin_until(ex, lambda: states[-1]['flying'] == 'hold'
                       and 'DONE' in states[-1]['rule'], 2.0)
+
+
+@pytest.mark.parametrize('timeout_s,accepted', [(1.0, False), (0.5, True)])
+def test_offboard_gated_by_the_autopilots_offboard_loss_time(timeout_s, accepted):
+    """The real node against the sim's MAVLink endpoint set to COM_OF_LOSS_T ``timeout_s``.
+
+    docs/safety.md rule 16: PX4's 1 s is refused (the default limit is 0.5 s), 0.5 s flies.
+    """
+    ctx = rclpy.Context()
+    rclpy.init(context=ctx)
+    port = free_udp_port()
+    sim = SimThread(port, yaw_rad=0.0, offboard_loss_timeout_s=timeout_s)
+    node = BridgeNode(context=ctx, parameter_overrides=[
+        Parameter('fcu_url', value=f'udpin:127.0.0.1:{port}'),
+        Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5)])
+    client = rclpy.create_node('bridge_test_client3', context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    ex.add_node(client)
+    try:
+        states, diags = [], []
+        client.create_subscription(String, 'fcu/state',
+                                   lambda m: states.append(json.loads(m.data)), LATCHED)
+        client.create_subscription(DiagnosticArray, DIAGNOSTICS_TOPIC, diags.append,
+                                   TOPIC_QOS[DIAGNOSTICS_TOPIC])
+
+        def read():     # the bridge has read the autopilot's COM_OF_LOSS_T
+            loss = states[-1].get('offboard_loss') if states else None
+            return bool(loss) and loss['state'] == 'known'
+        assert spin_until(ex, read, 5.0), states[-1:] or 'no fcu/state'
+        assert states[-1]['offboard_loss']['value_s'] == pytest.approx(timeout_s)
+        assert exchange(ex, client, states, 'fcu/arm', True)['state'] == 'accepted'
+        if accepted:
+            cmd = exchange(ex, client, states, 'fcu/offboard', True)
+            assert cmd['state'] == 'accepted', cmd
+            assert spin_until(ex, lambda: states[-1]['offboard_intent'], 2.0)
+        else:
+            res = call(ex, client, 'fcu/offboard', True)
+            assert not res.success
+            assert 'COM_OF_LOSS_T on the autopilot is 1.00 s' in res.message, res.message
+            assert 'max_offboard_loss_s 0.50 s' in res.message, res.message
+            assert not node.authority.intent and node.exchanges.pending is None
+            with sim.lock:
+                assert sim.ap.mode == 'POSCTL'        # nothing was switched
+        verdict = 'ok: COM_OF_LOSS_T 0.50 s <= 0.50 s' if accepted else \
+            'refuse: COM_OF_LOSS_T 1.00 s > 0.50 s'
+
+        def diagnosed():
+            for msg in diags:
+                for status in msg.status:
+                    values = {kv.key: kv.value for kv in status.values}
+                    if status.name == 'mavlink_bridge' and values.get(
+                            'offboard_loss_check') == verdict:
+                        return values['offboard_loss_s'] == f'{timeout_s:.3f}'
+            return False
+        assert spin_until(ex, diagnosed, 3.0)
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        client.destroy_node()
+        sim.stop()
+        rclpy.try_shutdown(context=ctx)
 
 
 def test_service_refused_while_link_down():
