@@ -22,7 +22,7 @@
     hold_drift_xy_m_per_sqrt_s: 0.015  # horizontal random walk: ~0.1 m after a minute
     hold_drift_z_m_per_sqrt_s: 0.005   # barometer drift
     hold_seed: -1                    # -1 = seed
-    offboard_loss_timeout_s: 0.5     # COM_OF_LOSS_T / GUID_TIMEOUT: the last setpoint is flown this long
+    offboard_loss_timeout_s: 0.5     # COM_OF_LOSS_T / GUID_TIMEOUT: the last setpoint is flown this long; the bridge reads it (> 0.5: fcu/offboard refused)
     tick_rate_hz: 200.0              # physics timer; frames at the tick nearest each camera instant
     state_rate_hz: 100.0             # imu, contact_wrench, ground_truth/odom
     max_step_s: 0.05                 # cap on one advance (no spiral after a late tick)

@@ -31,6 +31,9 @@ Actuation (parameter ``actuation``):
         ``COM_OF_LOSS_T``, ArduPilot ``GUID_TIMEOUT``) after the setpoints stop: 0.5 s, the
         vehicle set up as docs/bridge.md asks for contact work (PX4 ships 1.0 s, with which a
         link loss at the stand-off came within 2 mm of the blade: docs/safety.md rule 16).
+        Over MAVLink it is also the parameter the autopilot answers PARAM_REQUEST_READ with,
+        which ``mavlink_bridge`` checks before it takes ``fcu/offboard true`` (above 0.5 s
+        it refuses).
         Launch hold: until the autopilot is armed for the first time (and, in ``force``
         mode, until the first command) the plant is commanded level hover at ``m g``, as
         if a pilot held it at the start pose; after a disarm it falls.
