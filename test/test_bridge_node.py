@@ -27,6 +27,7 @@ from uam_bridge.errors import BridgeConfigError
 from uam_common.geometry import quat_to_rot, rot_z
 from uam_common.ros.qos import DIAGNOSTICS_TOPIC, LATCHED, RELIABLE, TOPIC_QOS
 from uam_common.thrust_model import ThrustModel
+from uam_sim.bringup.mission import MissionClient
 from uam_sim.bringup.processes import free_udp_port
 from uam_sim.world.autopilot import SimAutopilot
 
@@ -369,4 +370,57 @@ def test_ctrl_c_last_words_go_over_mavlink():
             proc.kill()
             proc.wait(5.0)
         proc.stdout.close()
+        sim.stop()
+
+
+def test_mission_client_waits_out_the_read_of_the_offboard_loss_time(ros_domain_id,
+                                                                     rclpy_context):
+    """``MissionClient.offboard`` asks again after ``not ready``, once the value is read.
+
+    The autopilot loses the first two PARAM_REQUEST_READs, so the client's first call
+    comes while the bridge is still reading.
+    """
+    port = free_udp_port()
+    sim = SimThread(port, yaw_rad=0.0)
+    answer = sim.ap._on_param
+    lost = []
+
+    def lossy(msg):
+        if msg.get_type() == 'PARAM_REQUEST_READ' and len(lost) < 2:
+            lost.append(msg)
+            return
+        answer(msg)
+    sim.ap._on_param = lossy
+    node = BridgeNode(context=rclpy_context, parameter_overrides=[
+        Parameter('fcu_url', value=f'udpin:127.0.0.1:{port}'),
+        Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5)])
+    answers = []
+    start = node.exchanges.start
+
+    def recorded(exchange, now_s):
+        answers.append(start(exchange, now_s))
+        return answers[-1]
+    node.exchanges.start = recorded
+    ex = SingleThreadedExecutor(context=rclpy_context)
+    ex.add_node(node)
+    run = [True]
+
+    def spin():
+        while run[0]:
+            ex.spin_once(timeout_sec=0.01)
+    thread = threading.Thread(target=spin, daemon=True)
+    thread.start()
+    client = MissionClient(ros_domain_id)
+    try:
+        client.wait_for('the autopilot link', lambda: bool(client.fcu.get('link_alive')), 10.0)
+        client.offboard(timeout_s=10.0)
+        assert len(lost) == 2 and node.link.offboard_loss.requests == 3
+        assert answers[0][1].startswith('not ready: COM_OF_LOSS_T not read yet'), answers
+        assert answers[-1] == (True, 'requested offboard') and node.authority.intent
+    finally:
+        client.close()
+        run[0] = False
+        thread.join(5.0)
+        ex.shutdown()
+        node.destroy_node()
         sim.stop()

@@ -184,9 +184,12 @@ class BridgeNode(FcuBridgeNode):
             f'waiting for the heartbeat')
 
     def after_spin(self, now: float) -> None:
-        """Log each verdict on the autopilot's offboard-loss time once."""
-        for warning, text in self.link.offboard_loss.take_events():
+        """Log each verdict on the autopilot's offboard-loss time once; publish it at once."""
+        events = self.link.offboard_loss.take_events()
+        for warning, text in events:
             (self.get_logger().warning if warning else self.get_logger().info)(text)
+        if events:      # fcu/state offboard_loss: a client waiting for the read sees it now
+            self._publish_state(now, force=True)
 
     def imu_stamp_s(self, sample: AttitudeSample, rx_ros_s: float) -> float:
         """Return the autopilot's sample time on the ROS clock (``BootClock``), s."""
