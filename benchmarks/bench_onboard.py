@@ -58,7 +58,12 @@ or v1 ``cpu.cfs_quota_us``; where neither is writable the row prints uam-graph's
 the camera at HZ (default 50): frames -> command (target >= 95 % at 0.25), the latency,
 frames dropped, the quota's throttling and the bag's fez / qx / qy RMSE (``uam-eval
 --bag``'s metrics; targets at 0.25: fez <= 0.357 N, qx <= 1.24 cm, qy <= 1.16 cm, the
-paper's Table II).
+paper's Table II). The flights (busy and capped) record only the topics that evaluation
+reads (``uam-graph --bag-topics eval``, session 9): each topic a recorder of another
+process takes from the vehicle is one more DDS write per message for it, the cost of the
+measurement charged to what is measured (capped at 0.25, today's machine: 70.2 / 70.8 % of
+the frames -> command against 54-59 % recording everything); ``--bag-all`` records
+everything, as before.
 
 The 100 Hz runs set ``hybrid_controller.env_speed_mps`` to 2 m/s: with the default 0.6
 the controller hands over at once at 100 Hz on current main (image error rate 0.71 m/s),
@@ -101,6 +106,9 @@ PROFILE_ROWS = 14
 CALLBACK_ROWS = 8
 TARGET_COMMANDED = 0.95
 GRAPH_ARGS: List[str] = []      # --graph-args, for every graph run
+# the flights' bag: what uam-eval reads (uam-graph --bag-topics eval), not every topic of the
+# vehicle, whose each recorded topic is one more DDS write per message for it; --bag-all
+BAG_TOPICS: List[str] = ['--bag-topics', 'eval']
 
 
 # --------------------------------------------------------------------------- transport
@@ -346,7 +354,7 @@ def run_graph(layout: str, hz: float, seconds: float, tmp: str, cpus: Tuple[int,
     if quota:
         args += ['--cpu-quota', f'{quota:g}']
     if flight:
-        args += ['--bag', bag]
+        args += ['--bag', bag, *BAG_TOPICS]
     else:
         args += ['--duration', f'{seconds + 5.0 + profile_s:g}']
     graph = GraphProcess(args + GRAPH_ARGS, env=dict(os.environ, UAM_CALLBACK_CPU_DIR=cb_dir))
@@ -615,6 +623,10 @@ def main(argv=None) -> int:
                     '"--set mavlink_bridge.spin_rate_hz=100")')
     ap.add_argument('--profile', type=float, default=0.0, metavar='S',
                     help='py-spy the composed process for S s of the first composed quiet run')
+    ap.add_argument('--bag-all', action='store_true',
+                    help="the flights record every topic (uam-graph --bag) instead of uam-eval's "
+                    '(--bag-topics eval): the recorder then costs the vehicle a DDS write per '
+                    'message of every topic')
     ap.add_argument('--vehicle-cpu', type=int, default=0)
     ap.add_argument('--sim-cpu', type=int, default=1)
     ap.add_argument('--echo', default=None, help=argparse.SUPPRESS)
@@ -627,6 +639,8 @@ def main(argv=None) -> int:
         return _transport_main(args.domain)
     cpus = (args.vehicle_cpu, args.sim_cpu)
     GRAPH_ARGS.extend(shlex.split(args.graph_args))
+    if args.bag_all:
+        BAG_TOPICS.clear()
     # This process (the listener, the wire relay) and uam-graph with its supervisor run
     # on the sim's core; every thread started from here on inherits it.
     os.sched_setaffinity(0, {args.sim_cpu})
