@@ -69,7 +69,7 @@ class InputWake:
         self.fd = int(fd)
         self.serve = serve          # read at every wake-up: uam_common.ros.callback_cpu wraps it
         self.backoff_s = float(backoff_s)
-        self.wakes = 0              # calls of serve posted
+        self.wakes = 0              # wake-ups served (a call of serve the executor ran)
         self.idle_wakes = 0         # of them, the ones that found nothing
         self._idle_run = 0          # wake-ups in a row that found nothing
         self._stop = threading.Event()
@@ -128,7 +128,6 @@ class InputWake:
             executor.create_task(self._serve)
         except RuntimeError:          # an executor (or its guard condition) shut down
             return False
-        self.wakes += 1
         return True
 
     def _rearm(self) -> None:
@@ -143,6 +142,7 @@ class InputWake:
     def _serve(self) -> None:
         if self._stopping:
             return
+        self.wakes += 1       # counted here, with idle_wakes: one posted but not yet run is not
         idle = True
         try:
             idle = not self.serve()
