@@ -206,6 +206,11 @@ def run_static(h, f_w, n=150, dt=0.04):
     t0 = h.now_s() - n * dt - 0.5
     start = len(h.got['disturbance'])
     done0 = h.node.updates + h.node.skipped
+    # a fresh contact force first: a step with one older than input_timeout_s stands by
+    # without output (seen when the feed had been paused and its next tick came after the
+    # first pair)
+    assert h.spin_until(lambda: h.node.inputs.wrench is not None
+                        and h.now_s() - h.node.inputs.wrench[0] < 0.1)
     h.publish_vec('cmd/force', f_w, t0 - dt)
     assert h.spin_until(lambda: h.node.inputs.force is not None
                         and h.node.inputs.force[0] == pytest.approx(t0 - dt))
