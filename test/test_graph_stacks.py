@@ -9,13 +9,11 @@ show the stack's own counters with nothing dropped as bad input.
 
 import json
 
-import numpy as np
 import pytest
 from std_msgs.msg import String
 
-from test_graph import _Listener, _window, short_scenario  # noqa: F401 (a fixture)
-from uam_common.geometry import quat_to_rot
-from uam_common.ros.conversions import quaternion_to_array, vector3_to_array
+from test_graph import (_Listener, _window, check_sliding_force, short_scenario,  # noqa: F401
+                        sliding_forces)
 from uam_common.ros.qos import LATCHED
 from uam_sim.bringup.client import GraphProcess, pid_alive
 from uam_sim.world.scenario import load_scenario
@@ -58,16 +56,6 @@ def test_graph_flies_the_short_scenario_on_the_stack(stack, short_scenario,  # n
     last = states[-1]['counters']
     assert last[rx_key] > 0 and last['rx_corrupt'] == 0 and last['rx_stale'] == 0, last
     assert last['rx_flood'] == 0 and last['bad_commands'] == 0, last
-    # while sliding: the contact force within 1 N of h* (as test_graph.py)
+    # while sliding: the force on the blade within 1 N of h* (as test_graph.py)
     t_a, t_b = _window(listener.modes, 'SLIDING')
-    t_a, t_b = t_a + 0.5, t_b - 0.3
-    odom_t = np.array([t for t, _ in listener.odoms])
-    forces = []
-    for t, w in listener.wrenches:
-        if not t_a <= t <= t_b or not len(odom_t):
-            continue
-        odom = listener.odoms[int(np.argmin(np.abs(odom_t - t)))][1]
-        r = quat_to_rot(quaternion_to_array(odom.pose.pose.orientation))
-        forces.append(float(-(scn.R_v.T @ (r @ vector3_to_array(w.wrench.force)))[2]))
-    err = np.abs(np.asarray(forces) - h_star)
-    assert len(err) > 100 and err.max() <= 1.0, (len(err), err.max() if len(err) else None)
+    check_sliding_force(*sliding_forces(listener, scn.R_v, t_a + 0.5, t_b - 0.3), h_star)

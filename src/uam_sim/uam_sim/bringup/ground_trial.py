@@ -55,7 +55,7 @@ CASES = ('reference', 'limited', 'cut')
 # ground took in a 37 s flight) and its own markers. A real vehicle sends neither; they
 # stay in the vehicle host's bag.
 SIM_ONLY_TOPICS = ('/ground_truth/odom', '/ground_truth/imu', '/ground_truth/autopilot_estimate',
-                   '/sim/markers')
+                   '/ground_truth/contact_force', '/sim/markers')
 # The 3D view's streams (issue 21: tf per image and per state tick, the corner polygon per
 # frame, the controller's markers at 10 Hz) and camera_info at the frame rate: with them the
 # ground's share of a 2 Mbit/s link was still full (fcu/state 0 of 55 in one flight); watch

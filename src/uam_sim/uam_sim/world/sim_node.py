@@ -54,6 +54,10 @@ Topics (relative names):
     publishes ``ground_truth/odom`` (nav_msgs/Odometry, frame ``world``, child
         ``base_link``): position and attitude, and the twist in W (linear velocity and
         angular velocity both expressed in W); at ``state_rate_hz``;
+    publishes ``ground_truth/contact_force`` (geometry_msgs/Vector3Stamped, frame ``world``):
+        the true contact force ON the UAM, f_e in W, without the sensor's noise, bias or
+        saturation (what the blade feels; ``contact_wrench`` is what the sensor says); at
+        ``state_rate_hz``, only while a reader is matched;
     publishes ``ground_truth/autopilot_estimate`` (nav_msgs/Odometry, frame ``world``;
         mavlink actuation only): the simulated autopilot's own position and velocity
         estimate (noise and drift, ``uam_sim.world.hold``), what its hold modes fly on; at
@@ -353,6 +357,8 @@ class SimNode(Node):
                                               event_callbacks=quiet)
         self._odom_pub = self.create_publisher(Odometry, 'ground_truth/odom', RELIABLE,
                                                event_callbacks=quiet)
+        self._truth_force_pub = self.create_publisher(
+            Vector3Stamped, 'ground_truth/contact_force', RELIABLE, event_callbacks=quiet)
         self._estimate_pub = None if self._autopilot is None else self.create_publisher(
             Odometry, 'ground_truth/autopilot_estimate', RELIABLE, event_callbacks=quiet)
         self._info_template = self._camera_info_msg()
@@ -568,6 +574,12 @@ class SimNode(Node):
         wrench.wrench.force = array_to_vector3(-(R_s @ self.plant.force_sensor(noisy=True)))
         self._wrench_pub.publish(wrench)
         self.diagnostics.output('contact_wrench')
+        if self._truth_force_pub.get_subscription_count():     # a test, a tool: not for free
+            truth = Vector3Stamped()
+            truth.header.stamp = stamp
+            truth.header.frame_id = 'world'
+            truth.vector = array_to_vector3(self.plant.contact_force_w())
+            self._truth_force_pub.publish(truth)
         imu = Imu()
         imu.header.stamp = stamp
         imu.header.frame_id = 'base_link'
