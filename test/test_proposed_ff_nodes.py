@@ -70,6 +70,12 @@ def test_the_observer_takes_the_controllers_friction_model(rclpy_context, monkey
     h.collect('disturbance', Vector3Stamped)
     h.collect(CONTACT_FEEDFORWARD_TOPIC, Vector3Stamped)
     h.wait_matched()
+    # the controller's contact force too (the harness waits for the observer's only): a
+    # controller stepping before its first wrench models no normal force, hence no friction,
+    # the observer estimates the friction for those steps and mu_hat adapts to it (seen:
+    # 0.1022 when the controller's first three steps came before its reader matched)
+    assert h.spin_until(lambda: ctrl.inputs.wrench is not None
+                        and ctrl.inputs.attitude.latest is not None)
     try:
         d_hat = _hold_at_rest(h)
         known = [vector3_to_array(m.vector) for m in h.got[CONTACT_FEEDFORWARD_TOPIC]]
