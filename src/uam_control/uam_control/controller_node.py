@@ -115,6 +115,7 @@ from uam_common.diagnostics import READINESS
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.geometry import E3, GRAVITY_MPS2, rot_zyx
 from uam_common.modes import Mode
+from uam_common.ros import fast_msgs
 from uam_common.ros.conversions import (array_to_vector3, sec_to_stamp, stamp_to_sec,
                                         vector3_to_array)
 from uam_common.ros.diagnostics import NodeDiagnostics
@@ -453,19 +454,14 @@ class ControllerNode(Node):
         if f_w is None and out.mode == Mode.TEACH and self._teach_hold:
             f_w = self.controller.config.mass_kg * GRAVITY_MPS2 * E3
         if f_w is not None and publish:
-            cmd = Vector3Stamped()
-            cmd.header.stamp = stamp
-            cmd.header.frame_id = 'world'
-            cmd.vector = array_to_vector3(f_w)
-            self._pub_force.publish(cmd)
+            self._pub_force.publish(fast_msgs.vector3_stamped(stamp, 'world', f_w[0], f_w[1],
+                                                              f_w[2]))
             self.diagnostics.output('cmd/force')
             self.commands += 1
         if q is not None:
-            err = Vector3Stamped()
-            err.header.stamp = stamp
-            err.header.frame_id = 'virtual_camera'
-            err.vector = array_to_vector3(out.e)
-            self._pub_error.publish(err)
+            e = out.e
+            self._pub_error.publish(fast_msgs.vector3_stamped(stamp, 'virtual_camera', e[0],
+                                                              e[1], e[2]))
 
     def _contact_feedforward(self, t_s: float, f_e: NDArray, d_hat: NDArray, stamp: Any
                              ) -> NDArray:

@@ -77,7 +77,8 @@ from std_msgs.msg import Float64
 from uam_common.diagnostics import READINESS
 from uam_common.errors import ConfigError, NodeConfigError
 from uam_common.geometry import GRAVITY_MPS2, rot_zyx
-from uam_common.ros.conversions import all_finite, array_to_vector3
+from uam_common.ros import fast_msgs
+from uam_common.ros.conversions import all_finite
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import DropCounter, InputCache, moment_handler
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
@@ -211,11 +212,8 @@ class ObserverNode(Node):
             self.updates += 1
         else:
             self.initial_published += 1
-        out = Vector3Stamped()
-        out.header.stamp = msg.header.stamp
-        out.header.frame_id = 'world'
-        out.vector = array_to_vector3(d_hat)
-        self._pub.publish(out)
+        self._pub.publish(fast_msgs.vector3_stamped(msg.header.stamp, 'world', d_hat[0],
+                                                    d_hat[1], d_hat[2]))
         self.diagnostics.output('disturbance')
 
     def _on_pair(self, msg: Vector3Stamped, t_s: float, q: NDArray, q_dot: NDArray) -> None:

@@ -80,8 +80,8 @@ from uam_common.diagnostics import READINESS
 from uam_common.dynamics import image_acceleration
 from uam_common.errors import NodeConfigError
 from uam_common.geometry import quat_to_rot, rot_zyx
-from uam_common.ros import polled
-from uam_common.ros.conversions import all_finite, array_to_vector3, stamp_to_sec
+from uam_common.ros import fast_msgs, polled
+from uam_common.ros.conversions import all_finite, stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import camera_info_problem, DropCounter, InputCache
 from uam_common.ros.node import declare_table, node_now_s, ParamTable, run_node, settings_table
@@ -300,11 +300,8 @@ class ImageMomentsNode(Node):
             self._drops.drop('estimator_refused', f'q = {q.tolist()} at {t_s:.3f} s')
             return
         for pub, vec in ((self._pub_q, q), (self._pub_rate, self.estimator.q_dot)):
-            out = Vector3Stamped()
-            out.header.stamp = stamp
-            out.header.frame_id = 'virtual_camera'
-            out.vector = array_to_vector3(vec)
-            pub.publish(out)
+            pub.publish(fast_msgs.vector3_stamped(stamp, 'virtual_camera', vec[0], vec[1],
+                                                  vec[2]))
         if self._pub_tf.get_subscription_count() > 0:
             self._pub_tf.publish(tf_message(
                 (virtual_camera_transform(r_vc), tag_seen_transform(q)), stamp))

@@ -65,14 +65,14 @@ import sys
 from typing import List, Optional, Sequence, Tuple
 
 import cv2
-from geometry_msgs.msg import Point32, PolygonStamped
+from geometry_msgs.msg import PolygonStamped
 import numpy as np
 from rclpy.node import Node
 from sensor_msgs.msg import CameraInfo, Image
 
 from uam_common.diagnostics import READINESS
 from uam_common.errors import NodeConfigError
-from uam_common.ros import polled
+from uam_common.ros import fast_msgs, polled
 from uam_common.ros.conversions import stamp_to_sec
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.inputs import camera_info_problem, DropCounter
@@ -198,10 +198,7 @@ class TagDetectorNode(Node):
         if reason is not None and reason != 'not_found':
             self.get_logger().info(f'no tag in the frame: {reason}', throttle_duration_sec=2.0)
         if corners is not None:
-            out = PolygonStamped()
-            out.header = msg.header
-            out.polygon.points = [Point32(x=u, y=v, z=0.0) for u, v in corners.tolist()]
-            self._pub.publish(out)
+            self._pub.publish(fast_msgs.polygon_stamped(msg.header, corners.tolist()))
             self.diagnostics.output('tag/corners')
             self.published += 1
             if self._pub_marker.get_subscription_count() > 0:   # for viewers: none, no cost

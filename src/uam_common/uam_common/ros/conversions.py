@@ -11,6 +11,8 @@ from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Quaternion, Vector3
 import numpy as np
 
+from uam_common.ros import fast_msgs
+
 
 def stamp_to_sec(stamp: Time) -> float:
     """Return a header stamp as float seconds."""
@@ -18,13 +20,8 @@ def stamp_to_sec(stamp: Time) -> float:
 
 
 def sec_to_stamp(t_s: float) -> Time:
-    """Return float seconds (>= 0) as a ``builtin_interfaces/Time``."""
-    t_s = max(0.0, float(t_s))
-    sec = int(math.floor(t_s))
-    nsec = int(round((t_s - sec) * 1e9))
-    if nsec >= 1_000_000_000:
-        sec, nsec = sec + 1, nsec - 1_000_000_000
-    return Time(sec=sec, nanosec=nsec)
+    """Return float seconds (>= 0) as a ``builtin_interfaces/Time`` (``fast_msgs.time_msg``)."""
+    return fast_msgs.time_msg(t_s)
 
 
 def vector3_to_array(v: Vector3) -> np.ndarray:
@@ -34,7 +31,7 @@ def vector3_to_array(v: Vector3) -> np.ndarray:
 
 def array_to_vector3(a: Sequence[float]) -> Vector3:
     """Return a length-3 sequence as a ``Vector3``."""
-    return Vector3(x=float(a[0]), y=float(a[1]), z=float(a[2]))
+    return fast_msgs.vector3(a[0], a[1], a[2])
 
 
 def quaternion_to_array(q: Quaternion) -> np.ndarray:
@@ -44,7 +41,7 @@ def quaternion_to_array(q: Quaternion) -> np.ndarray:
 
 def array_to_quaternion(q: Sequence[float]) -> Quaternion:
     """Return ``(w, x, y, z)`` as a ``Quaternion`` message."""
-    return Quaternion(w=float(q[0]), x=float(q[1]), y=float(q[2]), z=float(q[3]))
+    return fast_msgs.quaternion(q[0], q[1], q[2], q[3])
 
 
 SMALL_ARRAY = 16     # at most this many elements: checked in Python floats (issue 20)

@@ -48,6 +48,7 @@ from uam_common.fcu.authority import FlightAuthority, Flying
 from uam_common.fcu.exchange import arm_exchange, Exchange, ExchangeRunner, offboard_exchange
 from uam_common.fcu.session import AttitudeSample, FcuSession
 from uam_common.fcu.state import session_key, state_text
+from uam_common.ros import fast_msgs
 from uam_common.ros.conversions import all_finite, sec_to_stamp, vector3_to_array
 from uam_common.ros.diagnostics import NodeDiagnostics
 from uam_common.ros.input_wake import InputWake, THREAD_NICE
@@ -241,16 +242,8 @@ class FcuBridgeNode(Node):
         itself is handed to the subscribers of the same process (``local_delivery``), so a
         message must not change once published.
         """
-        msg = Imu()
-        msg.header.frame_id = 'base_link'
-        msg.linear_acceleration_covariance[0] = -1.0
-        msg.header.stamp = sec_to_stamp(stamp_s)
-        q, w, o = sample.q_enu_flu, sample.omega_flu, msg.orientation
-        o.w, o.x, o.y, o.z = float(q[0]), float(q[1]), float(q[2]), float(q[3])
-        v = msg.angular_velocity
-        v.x, v.y, v.z = float(w[0]), float(w[1]), float(w[2])
-        msg.angular_velocity_covariance[0] = 0.0 if sample.omega_known else -1.0
-        return msg
+        return fast_msgs.imu(sec_to_stamp(stamp_s), 'base_link', sample.q_enu_flu,
+                             sample.omega_flu, sample.omega_known)
 
     def _publish_state(self, now: float, force: bool = False) -> None:
         key = session_key(self.session, self.exchanges.command, self.authority)
