@@ -6,7 +6,9 @@ once and counts the older ones (from the writer's sequence numbers through a kee
 reader), ``every=True`` hands each one over in order, ``min_interval_s`` takes nothing when
 asked again sooner, the graph lists the reader, the node's ``destroy_node``
 frees it, ``UAM_POLLED_READERS=0`` gives an ordinary subscription, and the nodes' input
-cache takes the newest contact force whenever it is read. In a child process with local
+cache takes the newest contact force whenever it is read. ``same_body``: a camera info
+is deserialized only when its bytes past the stamp change, every stamp still handed over
+(also through an ordinary subscription). In a child process with local
 delivery (the participant ignores its own endpoints, as in ``onboard``): a writer of the
 same process reaches it through the bus.
 """
@@ -19,14 +21,16 @@ import time
 
 from geometry_msgs.msg import Quaternion, WrenchStamped
 import numpy as np
+import pytest
 from rclpy.experimental import EventsExecutor
 from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
-from sensor_msgs.msg import Imu
+from sensor_msgs.msg import CameraInfo, Imu
 from std_msgs.msg import Int32
-from uam_common.ros import local_delivery
+from uam_common.ros import local_delivery, polled
+from uam_common.ros.conversions import sec_to_stamp
 from uam_common.ros.inputs import DropCounter, InputCache
-from uam_common.ros.polled import PolledSubscription
+from uam_common.ros.polled import PolledSubscription, stamp_ns_of
 from uam_common.ros.qos import LATEST
 from uam_common.stamps import StampGate
 
@@ -126,6 +130,93 @@ def test_the_executor_never_calls_it_and_poll_hands_over_the_newest(rclpy_contex
         listener.destroy_node()
 
 
+def _info(stamp_s, fx=500.0, frame='camera_optical'):
+    msg = CameraInfo()
+    msg.header.stamp = sec_to_stamp(stamp_s)
+    msg.header.frame_id = frame
+    msg.width, msg.height = 640, 480
+    msg.k = [fx, 0.0, 320.0, 0.0, fx, 240.0, 0.0, 0.0, 1.0]
+    msg.d = [0.0] * 5
+    return msg
+
+
+def test_same_body_deserializes_an_info_only_when_it_changes(rclpy_context):
+    talker = Node('talker', context=rclpy_context)
+    listener = Node('listener', context=rclpy_context)
+    executor = EventsExecutor(context=rclpy_context)
+    for node in (talker, listener):
+        executor.add_node(node)
+    try:
+        pub = talker.create_publisher(CameraInfo, 'info', RELIABLE10)
+        witness = []
+        listener.create_subscription(CameraInfo, 'info', witness.append, RELIABLE10)
+        got = []
+        reader = PolledSubscription(listener, CameraInfo, 'info', RELIABLE10,
+                                    lambda *a: got.append(a), every=True, same_body=True)
+        spin_until(executor, lambda: pub.get_subscription_count() == 2)
+        sent = [_info(10.0), _info(10.02), _info(10.04), _info(10.06, fx=600.0),
+                _info(10.08, fx=600.0), _info(10.10, frame='other'), _info(10.12, frame='other')]
+        for msg in sent:
+            pub.publish(msg)
+        spin_until(executor, lambda: len(witness) == len(sent))
+        assert reader.poll() is True and len(got) == len(sent)
+        # every stamp, in order, from the bytes; a message only where the body changed
+        assert [ns for _, ns, _ in got] == [stamp_ns_of(m) for m in sent]
+        assert [r for _, _, r in got] == [False, True, True, False, True, False, True]
+        assert reader.deserialized == 3
+        for (msg, _, _), want in zip(got, sent):
+            assert list(msg.k) == list(want.k) and msg.header.frame_id == want.header.frame_id
+        assert got[1][0] is got[0][0] and got[4][0] is got[3][0]   # the same object again
+        assert got[0][0] == witness[0] and got[3][0] == witness[3]  # what DDS gave, whole
+        # the newest only (not every): one more changed sample after a repeat
+        newest = []
+        one = PolledSubscription(listener, CameraInfo, 'info', RELIABLE10,
+                                 lambda *a: newest.append(a), same_body=True)
+        spin_until(executor, lambda: pub.get_subscription_count() == 3)
+        for msg in (_info(11.0), _info(11.02), _info(11.04, fx=700.0)):
+            pub.publish(msg)
+        spin_until(executor, lambda: len(witness) == len(sent) + 3)
+        assert one.poll() is True and len(newest) == 1
+        msg, ns, repeat = newest[0]
+        assert ns == stamp_ns_of(_info(11.04)) and not repeat and msg.k[0] == 700.0
+        assert one.stands_for == 3
+        with pytest.raises(ValueError, match='std_msgs/Header'):
+            PolledSubscription(listener, Int32, 'info', RELIABLE10, lambda *a: None,
+                               same_body=True)
+        one.destroy()
+        reader.destroy()
+    finally:
+        executor.shutdown()
+        talker.destroy_node()
+        listener.destroy_node()
+
+
+def test_same_body_through_an_ordinary_subscription(rclpy_context, monkeypatch):
+    """``UAM_POLLED_READERS=0``: the callback still gets ``(msg, stamp_ns, repeat)``."""
+    monkeypatch.setenv('UAM_POLLED_READERS', '0')
+    talker = Node('talker', context=rclpy_context)
+    listener = Node('listener', context=rclpy_context)
+    executor = EventsExecutor(context=rclpy_context)
+    for node in (talker, listener):
+        executor.add_node(node)
+    try:
+        got = []
+        reader = polled.subscribe(listener, CameraInfo, 'info', RELIABLE10,
+                                  lambda *a: got.append(a), same_body=True)
+        assert reader.poll() is False and len(list(listener.subscriptions)) == 1
+        pub = talker.create_publisher(CameraInfo, 'info', RELIABLE10)
+        spin_until(executor, lambda: pub.get_subscription_count() == 1)
+        pub.publish(_info(12.5))
+        pub.publish(_info(12.52))
+        spin_until(executor, lambda: len(got) == 2)
+        assert [(ns, r) for _, ns, r in got] == [(12_500_000_000, False),
+                                                 (12_520_000_000, False)]
+    finally:
+        executor.shutdown()
+        talker.destroy_node()
+        listener.destroy_node()
+
+
 def test_the_input_cache_takes_the_newest_wrench_when_read(rclpy_context, monkeypatch):
     sensor = Node('sensor', context=rclpy_context)
     node = Node('consumer', context=rclpy_context)
@@ -176,7 +267,7 @@ import json
 import rclpy
 from std_msgs.msg import Int32
 from uam_common.ros.local_delivery import dds_delivers_locally, LocalDelivery
-from uam_common.ros.polled import PolledSubscription
+from uam_common.ros.polled import PolledSubscription, stamp_ns_of
 
 rclpy.init()
 probe = rclpy.create_node('_probe')

@@ -178,7 +178,9 @@ class ImageMomentsNode(Node):
         self.create_subscription(Imu, 'imu', self.inputs.on_imu, RELIABLE)
         # polled: taken at each corners message (uam_common.ros.polled, issue 20)
         self._info_reader = polled.subscribe(self, CameraInfo, 'camera/camera_info', RELIABLE,
-                                             self._on_info, diagnostics=self.diagnostics)
+                                             self._on_info, diagnostics=self.diagnostics,
+                                             same_body=True)
+        self._info_problem: Optional[str] = None
         self.create_subscription(Vector3Stamped, 'cmd/force', self.inputs.on_force, RELIABLE)
         self.inputs.subscribe_wrench(LATEST)      # polled: taken at the step (issue 20)
         self.create_subscription(Vector3Stamped, 'disturbance', self.inputs.on_disturbance,
@@ -196,14 +198,16 @@ class ImageMomentsNode(Node):
         """Return the IMU attitude buffer (``inputs.attitude``)."""
         return self.inputs.attitude
 
-    def _on_info(self, msg: CameraInfo) -> None:
+    def _on_info(self, msg: CameraInfo, _stamp_ns: int, repeat: bool) -> None:
+        """Take K and D of an info that differs from the last (the same again: nothing new)."""
         self.diagnostics.input('camera/camera_info', count=self._info_reader.stands_for)
-        problem = camera_info_problem(msg)
-        if problem is not None:
-            self._drops.drop('bad_camera_info', problem)
-            return
-        self._k = np.asarray(msg.k, dtype=float).reshape(3, 3)
-        self._dist = np.asarray(msg.d, dtype=float) if len(msg.d) else None
+        if not repeat:
+            self._info_problem = camera_info_problem(msg)
+            if self._info_problem is None:
+                self._k = np.asarray(msg.k, dtype=float).reshape(3, 3)
+                self._dist = np.asarray(msg.d, dtype=float) if len(msg.d) else None
+        if self._info_problem is not None:
+            self._drops.drop('bad_camera_info', self._info_problem)
 
     # ----- the moments ----------------------------------------------------------------
     def _fresh(self, sample: Optional[Tuple[float, NDArray]], t_s: float) -> Optional[NDArray]:

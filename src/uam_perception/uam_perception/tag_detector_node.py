@@ -146,7 +146,8 @@ class TagDetectorNode(Node):
         # polled: every one taken at each image, none wakes the process (issue 20)
         self._info_reader = polled.subscribe(self, CameraInfo, 'camera/camera_info', RELIABLE,
                                              self._on_info, every=True,
-                                             diagnostics=self.diagnostics)
+                                             diagnostics=self.diagnostics, same_body=True)
+        self._info_problem: Optional[str] = None
         self.get_logger().info(f'tag_detector: {cfg.family} id {cfg.tag_id}, refine '
                                f'{cfg.refine}, debug image {self._debug}, OpenCV threads '
                                f'{cv2.getNumThreads()}')
@@ -158,14 +159,16 @@ class TagDetectorNode(Node):
                          ('frames skipped', str(self.skips.skipped)),
                          ('frames processed', str(self.skips.processed))]
 
-    def _on_info(self, msg: CameraInfo) -> None:
+    def _on_info(self, msg: CameraInfo, stamp_ns: int, repeat: bool) -> None:
+        """Count the frame the camera offered; check an info that differs from the last."""
         self.diagnostics.input('camera/camera_info')
-        self.skips.offered(msg.header.stamp.sec * 1_000_000_000 + msg.header.stamp.nanosec)
-        problem = camera_info_problem(msg)
-        if problem is not None:
-            self._drops.drop('bad_camera_info', problem)
-            return
-        self._info_size = (int(msg.width), int(msg.height))
+        self.skips.offered(stamp_ns)
+        if not repeat:                  # the same info again: the same verdict (polled)
+            self._info_problem = camera_info_problem(msg)
+            if self._info_problem is None:
+                self._info_size = (int(msg.width), int(msg.height))
+        if self._info_problem is not None:
+            self._drops.drop('bad_camera_info', self._info_problem)
 
     def _on_image(self, msg: Image) -> None:
         self.images += 1

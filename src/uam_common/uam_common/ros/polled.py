@@ -21,8 +21,16 @@ the sensor's rate: the callback reads ``stands_for``, the samples its one stands
 :func:`subscribe` has the node's ``NodeDiagnostics`` poll before each status, so a node
 that is not stepping still takes, checks and counts the newest sample once a period.
 
+``same_body=True`` (a type whose first field is its ``std_msgs/Header``: the camera's
+info): the samples are taken as their CDR bytes, and one whose bytes after the header's
+stamp are those of the sample before is not deserialized again: the callback gets
+``(msg, stamp_ns, repeat)``, the message of the last sample that differed (its own header
+stamp is that one's: read ``stamp_ns``) and ``repeat`` True, so a node checks and converts
+a CameraInfo once, not once per frame (deserializing one took 54 us hot here, the raw take
+7 us).
+
 ``UAM_POLLED_READERS=0`` turns this off: the nodes then subscribe as before (an ordinary
-subscription, a callback per sample).
+subscription, a callback per sample; with ``same_body``, ``repeat`` is always False).
 
 Inside ``onboard`` with local delivery (``uam_common.ros.local_delivery``: the participant
 ignores its own writers), a writer of the same process is paired through the bus, as for any
@@ -32,12 +40,14 @@ subscription: its messages are kept as the newest local sample and handed over a
 
 import math
 import os
+import struct
 import time
-from typing import Any, Callable, List, Optional
+from typing import Any, Callable, List, Optional, Tuple
 
 from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.node import Node
 from rclpy.qos import QoSProfile
+from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription, SubscriptionEventCallbacks
 from rclpy.type_support import check_is_valid_msg_type
 
@@ -45,6 +55,19 @@ from uam_common.ros.local_delivery import LocalDelivery
 
 ENABLE_ENV = 'UAM_POLLED_READERS'
 MAX_SEQUENCE_GAP = 100000   # a larger jump of a writer's sequence number: another writer
+_CDR_LE = b'\x00\x01'        # the encapsulation of a little-endian CDR sample
+_STAMP = struct.Struct('<iI')   # std_msgs/Header.stamp: sec, nanosec, right after it
+
+
+def stamp_ns_of(msg: Any) -> int:
+    """Return a message's ``header.stamp`` in nanoseconds."""
+    stamp = msg.header.stamp
+    return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
+
+
+def _starts_with_header(msg_type: Any) -> bool:
+    fields = list(msg_type.get_fields_and_field_types().items())
+    return bool(fields) and fields[0] == ('header', 'std_msgs/Header')
 
 
 def enabled() -> bool:
@@ -61,6 +84,10 @@ class PolledSubscription:
     sooner than this after the last one takes nothing (each take from an empty reader
     costs tens of microseconds here; a step reads its inputs several times within one).
 
+    ``same_body``: take CDR bytes and deserialize only a sample that differs from the one
+    before past its header stamp (module docstring); the callback gets ``(msg, stamp_ns,
+    repeat)``. Counters as without it; ``deserialized`` counts the samples converted.
+
     Counters: ``taken`` (samples read from the reader or handed over locally), ``arrived``
     (samples the writers sent, from their sequence numbers: with a keep-last reader DDS
     replaces the older ones before they are taken; exact for one writer, about right for
@@ -70,10 +97,17 @@ class PolledSubscription:
     """
 
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile,
-                 callback: Callable[[Any], None], every: bool = False,
-                 min_interval_s: float = 0.0) -> None:
+                 callback: Callable[..., None], every: bool = False,
+                 min_interval_s: float = 0.0, same_body: bool = False) -> None:
+        if same_body and not _starts_with_header(msg_type):
+            raise ValueError(f'same_body needs a type whose first field is its std_msgs/Header, '
+                             f'not {msg_type.__name__}')
         self.msg_type = msg_type
         self.every = bool(every)
+        self.same_body = bool(same_body)
+        self._body: Optional[bytes] = None          # the last sample's bytes after its stamp
+        self._body_msg: Any = None                  # ... and that sample's message
+        self.deserialized = 0
         self.min_interval_s = float(min_interval_s)
         self._polled_at = -math.inf
         self._callback = callback
@@ -142,9 +176,10 @@ class PolledSubscription:
         waiting, count = self._local, self._local_count
         self._local, self._local_count = [], 0
         handle = self._sub.handle
+        raw = self.same_body
         while True:
             with handle:
-                taken = handle.take_message(self.msg_type, False)
+                taken = handle.take_message(self.msg_type, raw)
             if taken is None:
                 break
             self.taken += 1
@@ -159,9 +194,34 @@ class PolledSubscription:
         self.used += len(waiting)
         self.skipped += count - len(waiting)
         self.stands_for = count
-        for msg in waiting:
-            self._callback(msg)
+        if not self.same_body:
+            for msg in waiting:
+                self._callback(msg)
+            return True
+        for sample in waiting:
+            self._callback(*self._message_of(sample))
         return True
+
+    def _message_of(self, sample: Any) -> Tuple[Any, int, bool]:
+        """Return ``(msg, stamp_ns, repeat)`` of a sample: CDR bytes, or a local message."""
+        if not isinstance(sample, (bytes, bytearray, memoryview)):
+            self._body = None                   # a local message: as it is
+            return sample, stamp_ns_of(sample), False
+        data = bytes(sample)
+        if len(data) < 12 or data[:2] != _CDR_LE:
+            self._body = None                   # another encoding: deserialized every time
+            msg = deserialize_message(data, self.msg_type)
+            self.deserialized += 1
+            return msg, stamp_ns_of(msg), False
+        sec, nanosec = _STAMP.unpack_from(data, 4)
+        stamp_ns = sec * 1_000_000_000 + nanosec
+        body = data[12:]
+        if body == self._body:
+            return self._body_msg, stamp_ns, True
+        msg = deserialize_message(data, self.msg_type)
+        self.deserialized += 1
+        self._body, self._body_msg = body, msg
+        return msg, stamp_ns, False
 
     def destroy(self) -> None:
         """Free the reader (also done by the node's ``destroy_node``)."""
@@ -192,18 +252,29 @@ class _Ordinary:
 
 
 def subscribe(node: Node, msg_type: Any, topic: str, qos: QoSProfile,
-              callback: Callable[[Any], None], every: bool = False,
-              diagnostics: Any = None, min_interval_s: float = 0.0) -> Any:
+              callback: Callable[..., None], every: bool = False,
+              diagnostics: Any = None, min_interval_s: float = 0.0,
+              same_body: bool = False) -> Any:
     """Return a :class:`PolledSubscription`, or an ordinary one with ``UAM_POLLED_READERS=0``.
 
     Either way the result has ``poll()`` (nothing to do for the ordinary one, whose
     callback the executor calls) and ``stands_for``. ``diagnostics`` (a
     ``NodeDiagnostics``): polled before each status, so a node that is not stepping still
-    takes, checks and counts the topic once a period.
+    takes, checks and counts the topic once a period. ``same_body``: the callback takes
+    ``(msg, stamp_ns, repeat)`` either way (``repeat`` always False for the ordinary one).
     """
     if not enabled():
+        if same_body:
+            if not _starts_with_header(msg_type):
+                raise ValueError(f'same_body needs a type whose first field is its '
+                                 f'std_msgs/Header, not {msg_type.__name__}')
+            plain = callback
+
+            def callback(msg: Any) -> None:
+                plain(msg, stamp_ns_of(msg), False)
         return _Ordinary(node.create_subscription(msg_type, topic, callback, qos))
-    reader = PolledSubscription(node, msg_type, topic, qos, callback, every, min_interval_s)
+    reader = PolledSubscription(node, msg_type, topic, qos, callback, every, min_interval_s,
+                                same_body)
     if diagnostics is not None:
         diagnostics.poll_before_report(reader.poll)
     return reader
