@@ -44,90 +44,95 @@ def spin_until(executor, done, timeout_s=60.0):
         executor.spin_once(timeout_sec=0.05)
 
 
-def test_the_executor_never_calls_it_and_poll_hands_over_the_newest(rclpy_context):
+@pytest.fixture
+def pair(rclpy_context):
+    """Yield a talker and a listener node in one EventsExecutor; destroy them after."""
     talker = Node('talker', context=rclpy_context)
     listener = Node('listener', context=rclpy_context)
     executor = EventsExecutor(context=rclpy_context)
     for node in (talker, listener):
         executor.add_node(node)
-    try:
-        pub = talker.create_publisher(Int32, 'x', RELIABLE10)
-        witness = []
-        listener.create_subscription(Int32, 'x', lambda m: witness.append(m.data), RELIABLE10)
-        got, newest = [], []
-        polled = PolledSubscription(listener, Int32, 'x', RELIABLE10, lambda m: got.append(m.data))
-        keep1 = PolledSubscription(listener, Int32, 'x', QoSProfile(
-            depth=1, reliability=ReliabilityPolicy.RELIABLE), lambda m: newest.append(m.data))
-        assert polled.topic_name == '/x'
-        assert len(list(listener.subscriptions)) == 1        # the executor does not know it
-        spin_until(executor, lambda: pub.get_subscription_count() == 3
-                   and polled.get_publisher_count() == 1)
-        assert polled.poll() is False and got == []
-        for i in range(5):
-            pub.publish(Int32(data=i))
-        spin_until(executor, lambda: len(witness) == 5)
-        assert got == [] and newest == []   # the executor never called them
-        assert polled.poll() is True
-        assert got == [4]                   # the newest, once
-        assert (polled.taken, polled.arrived, polled.used, polled.skipped) == (5, 5, 1, 4)
-        assert polled.stands_for == 5
-        assert polled.poll() is False and got == [4]
-        # keep-last 1: DDS kept only the newest; the writer's sequence numbers count the rest
-        assert keep1.poll() is True and newest == [4]
-        assert keep1.taken == 1 and keep1.used == 1
-        assert keep1.arrived == 1           # the first sample taken: nothing to count from
-        for i in range(5, 8):
-            pub.publish(Int32(data=i))
-        spin_until(executor, lambda: len(witness) == 8)
-        assert keep1.poll() is True and newest == [4, 7]
-        assert (keep1.taken, keep1.arrived, keep1.skipped, keep1.stands_for) == (2, 4, 2, 3)
-        pub.publish(Int32(data=9))
-        spin_until(executor, lambda: len(witness) == 9)
-        assert polled.poll() is True and got == [4, 9] and polled.skipped == 4 + 3
-        # every: each sample waiting, oldest first, still without a wake-up
-        each = []
-        every = PolledSubscription(listener, Int32, 'x', RELIABLE10, lambda m: each.append(m.data),
-                                   every=True)
-        spin_until(executor, lambda: pub.get_subscription_count() == 4)
-        for i in range(20, 24):
-            pub.publish(Int32(data=i))
-        spin_until(executor, lambda: len(witness) == 13)
-        assert each == []
-        assert every.poll() is True and each == [20, 21, 22, 23]
-        assert (every.used, every.skipped, every.stands_for) == (4, 0, 4)
-        assert every.poll() is False
-        every.destroy()
-        spin_until(executor, lambda: pub.get_subscription_count() == 3)
-        # min_interval_s: asked again sooner takes nothing, what waits is taken later
-        gated = []
-        slow = PolledSubscription(listener, Int32, 'x', RELIABLE10, lambda m: gated.append(m.data),
-                                  min_interval_s=3600.0)
-        spin_until(executor, lambda: pub.get_subscription_count() == 4)
-        pub.publish(Int32(data=30))
-        spin_until(executor, lambda: len(witness) == 14)
-        assert slow.poll() is True and gated == [30]
-        pub.publish(Int32(data=31))
-        spin_until(executor, lambda: len(witness) == 15)
-        assert slow.poll() is False and gated == [30]
-        slow.min_interval_s = 0.0
-        assert slow.poll() is True and gated == [30, 31]
-        slow.destroy()
-        spin_until(executor, lambda: pub.get_subscription_count() == 3)
-        # its node's destroy_node frees the reader: the writer sees one fewer
-        other = Node('other', context=rclpy_context)
-        polled2 = PolledSubscription(other, Int32, 'x', RELIABLE10, lambda m: None)
-        spin_until(executor, lambda: pub.get_subscription_count() == 4)
-        other.destroy_node()
-        spin_until(executor, lambda: pub.get_subscription_count() == 3)
-        assert polled2.topic_name == '' and polled2.poll() is False
-        keep1.destroy()
-        polled.destroy()
-        spin_until(executor, lambda: pub.get_subscription_count() == 1)
-        assert polled.poll() is False         # destroyed: nothing, no error
-    finally:
-        executor.shutdown()
-        talker.destroy_node()
-        listener.destroy_node()
+    yield talker, listener, executor
+    executor.shutdown()
+    talker.destroy_node()
+    listener.destroy_node()
+
+
+def test_the_executor_never_calls_it_and_poll_hands_over_the_newest(pair):
+    talker, listener, executor = pair
+    pub = talker.create_publisher(Int32, 'x', RELIABLE10)
+    witness = []
+    listener.create_subscription(Int32, 'x', lambda m: witness.append(m.data), RELIABLE10)
+    got, newest = [], []
+    polled = PolledSubscription(listener, Int32, 'x', RELIABLE10, lambda m: got.append(m.data))
+    keep1 = PolledSubscription(listener, Int32, 'x', QoSProfile(
+        depth=1, reliability=ReliabilityPolicy.RELIABLE), lambda m: newest.append(m.data))
+    assert polled.topic_name == '/x'
+    assert len(list(listener.subscriptions)) == 1        # the executor does not know it
+    spin_until(executor, lambda: pub.get_subscription_count() == 3
+               and polled.get_publisher_count() == 1)
+    assert polled.poll() is False and got == []
+    for i in range(5):
+        pub.publish(Int32(data=i))
+    spin_until(executor, lambda: len(witness) == 5)
+    assert got == [] and newest == []   # the executor never called them
+    assert polled.poll() is True
+    assert got == [4]                   # the newest, once
+    assert (polled.taken, polled.arrived, polled.used, polled.skipped) == (5, 5, 1, 4)
+    assert polled.stands_for == 5
+    assert polled.poll() is False and got == [4]
+    # keep-last 1: DDS kept only the newest; the writer's sequence numbers count the rest
+    assert keep1.poll() is True and newest == [4]
+    assert keep1.taken == 1 and keep1.used == 1
+    assert keep1.arrived == 1           # the first sample taken: nothing to count from
+    for i in range(5, 8):
+        pub.publish(Int32(data=i))
+    spin_until(executor, lambda: len(witness) == 8)
+    assert keep1.poll() is True and newest == [4, 7]
+    assert (keep1.taken, keep1.arrived, keep1.skipped, keep1.stands_for) == (2, 4, 2, 3)
+    pub.publish(Int32(data=9))
+    spin_until(executor, lambda: len(witness) == 9)
+    assert polled.poll() is True and got == [4, 9] and polled.skipped == 4 + 3
+    # every: each sample waiting, oldest first, still without a wake-up
+    each = []
+    every = PolledSubscription(listener, Int32, 'x', RELIABLE10, lambda m: each.append(m.data),
+                               every=True)
+    spin_until(executor, lambda: pub.get_subscription_count() == 4)
+    for i in range(20, 24):
+        pub.publish(Int32(data=i))
+    spin_until(executor, lambda: len(witness) == 13)
+    assert each == []
+    assert every.poll() is True and each == [20, 21, 22, 23]
+    assert (every.used, every.skipped, every.stands_for) == (4, 0, 4)
+    assert every.poll() is False
+    every.destroy()
+    spin_until(executor, lambda: pub.get_subscription_count() == 3)
+    # min_interval_s: asked again sooner takes nothing, what waits is taken later
+    gated = []
+    slow = PolledSubscription(listener, Int32, 'x', RELIABLE10, lambda m: gated.append(m.data),
+                              min_interval_s=3600.0)
+    spin_until(executor, lambda: pub.get_subscription_count() == 4)
+    pub.publish(Int32(data=30))
+    spin_until(executor, lambda: len(witness) == 14)
+    assert slow.poll() is True and gated == [30]
+    pub.publish(Int32(data=31))
+    spin_until(executor, lambda: len(witness) == 15)
+    assert slow.poll() is False and gated == [30]
+    slow.min_interval_s = 0.0
+    assert slow.poll() is True and gated == [30, 31]
+    slow.destroy()
+    spin_until(executor, lambda: pub.get_subscription_count() == 3)
+    # its node's destroy_node frees the reader: the writer sees one fewer
+    other = Node('other', context=listener.context)
+    polled2 = PolledSubscription(other, Int32, 'x', RELIABLE10, lambda m: None)
+    spin_until(executor, lambda: pub.get_subscription_count() == 4)
+    other.destroy_node()
+    spin_until(executor, lambda: pub.get_subscription_count() == 3)
+    assert polled2.topic_name == '' and polled2.poll() is False
+    keep1.destroy()
+    polled.destroy()
+    spin_until(executor, lambda: pub.get_subscription_count() == 1)
+    assert polled.poll() is False         # destroyed: nothing, no error
 
 
 def _info(stamp_s, fx=500.0, frame='camera_optical'):
@@ -140,81 +145,63 @@ def _info(stamp_s, fx=500.0, frame='camera_optical'):
     return msg
 
 
-def test_same_body_deserializes_an_info_only_when_it_changes(rclpy_context):
-    talker = Node('talker', context=rclpy_context)
-    listener = Node('listener', context=rclpy_context)
-    executor = EventsExecutor(context=rclpy_context)
-    for node in (talker, listener):
-        executor.add_node(node)
-    try:
-        pub = talker.create_publisher(CameraInfo, 'info', RELIABLE10)
-        witness = []
-        listener.create_subscription(CameraInfo, 'info', witness.append, RELIABLE10)
-        got = []
-        reader = PolledSubscription(listener, CameraInfo, 'info', RELIABLE10,
-                                    lambda *a: got.append(a), every=True, same_body=True)
-        spin_until(executor, lambda: pub.get_subscription_count() == 2)
-        sent = [_info(10.0), _info(10.02), _info(10.04), _info(10.06, fx=600.0),
-                _info(10.08, fx=600.0), _info(10.10, frame='other'), _info(10.12, frame='other')]
-        for msg in sent:
-            pub.publish(msg)
-        spin_until(executor, lambda: len(witness) == len(sent))
-        assert reader.poll() is True and len(got) == len(sent)
-        # every stamp, in order, from the bytes; a message only where the body changed
-        assert [ns for _, ns, _ in got] == [stamp_ns_of(m) for m in sent]
-        assert [r for _, _, r in got] == [False, True, True, False, True, False, True]
-        assert reader.deserialized == 3
-        for (msg, _, _), want in zip(got, sent):
-            assert list(msg.k) == list(want.k) and msg.header.frame_id == want.header.frame_id
-        assert got[1][0] is got[0][0] and got[4][0] is got[3][0]   # the same object again
-        assert got[0][0] == witness[0] and got[3][0] == witness[3]  # what DDS gave, whole
-        # the newest only (not every): one more changed sample after a repeat
-        newest = []
-        one = PolledSubscription(listener, CameraInfo, 'info', RELIABLE10,
-                                 lambda *a: newest.append(a), same_body=True)
-        spin_until(executor, lambda: pub.get_subscription_count() == 3)
-        for msg in (_info(11.0), _info(11.02), _info(11.04, fx=700.0)):
-            pub.publish(msg)
-        spin_until(executor, lambda: len(witness) == len(sent) + 3)
-        assert one.poll() is True and len(newest) == 1
-        msg, ns, repeat = newest[0]
-        assert ns == stamp_ns_of(_info(11.04)) and not repeat and msg.k[0] == 700.0
-        assert one.stands_for == 3
-        with pytest.raises(ValueError, match='std_msgs/Header'):
-            PolledSubscription(listener, Int32, 'info', RELIABLE10, lambda *a: None,
-                               same_body=True)
-        one.destroy()
-        reader.destroy()
-    finally:
-        executor.shutdown()
-        talker.destroy_node()
-        listener.destroy_node()
+def test_same_body_deserializes_an_info_only_when_it_changes(pair):
+    talker, listener, executor = pair
+    pub = talker.create_publisher(CameraInfo, 'info', RELIABLE10)
+    witness = []
+    listener.create_subscription(CameraInfo, 'info', witness.append, RELIABLE10)
+    got = []
+    reader = PolledSubscription(listener, CameraInfo, 'info', RELIABLE10,
+                                lambda *a: got.append(a), every=True, same_body=True)
+    spin_until(executor, lambda: pub.get_subscription_count() == 2)
+    sent = [_info(10.0), _info(10.02), _info(10.04), _info(10.06, fx=600.0),
+            _info(10.08, fx=600.0), _info(10.10, frame='other'), _info(10.12, frame='other')]
+    for msg in sent:
+        pub.publish(msg)
+    spin_until(executor, lambda: len(witness) == len(sent))
+    assert reader.poll() is True and len(got) == len(sent)
+    # every stamp, in order, from the bytes; a message only where the body changed
+    assert [ns for _, ns, _ in got] == [stamp_ns_of(m) for m in sent]
+    assert [r for _, _, r in got] == [False, True, True, False, True, False, True]
+    assert reader.deserialized == 3
+    for (msg, _, _), want in zip(got, sent):
+        assert list(msg.k) == list(want.k) and msg.header.frame_id == want.header.frame_id
+    assert got[1][0] is got[0][0] and got[4][0] is got[3][0]   # the same object again
+    assert got[0][0] == witness[0] and got[3][0] == witness[3]  # what DDS gave, whole
+    # the newest only (not every): one more changed sample after a repeat
+    newest = []
+    one = PolledSubscription(listener, CameraInfo, 'info', RELIABLE10,
+                             lambda *a: newest.append(a), same_body=True)
+    spin_until(executor, lambda: pub.get_subscription_count() == 3)
+    for msg in (_info(11.0), _info(11.02), _info(11.04, fx=700.0)):
+        pub.publish(msg)
+    spin_until(executor, lambda: len(witness) == len(sent) + 3)
+    assert one.poll() is True and len(newest) == 1
+    msg, ns, repeat = newest[0]
+    assert ns == stamp_ns_of(_info(11.04)) and not repeat and msg.k[0] == 700.0
+    assert one.stands_for == 3
+    with pytest.raises(ValueError, match='std_msgs/Header'):
+        PolledSubscription(listener, Int32, 'info', RELIABLE10, lambda *a: None,
+                           same_body=True)
+    one.destroy()
+    reader.destroy()
 
 
-def test_same_body_through_an_ordinary_subscription(rclpy_context, monkeypatch):
+def test_same_body_through_an_ordinary_subscription(pair, monkeypatch):
     """``UAM_POLLED_READERS=0``: the callback still gets ``(msg, stamp_ns, repeat)``."""
     monkeypatch.setenv('UAM_POLLED_READERS', '0')
-    talker = Node('talker', context=rclpy_context)
-    listener = Node('listener', context=rclpy_context)
-    executor = EventsExecutor(context=rclpy_context)
-    for node in (talker, listener):
-        executor.add_node(node)
-    try:
-        got = []
-        reader = polled.subscribe(listener, CameraInfo, 'info', RELIABLE10,
-                                  lambda *a: got.append(a), same_body=True)
-        assert reader.poll() is False and len(list(listener.subscriptions)) == 1
-        pub = talker.create_publisher(CameraInfo, 'info', RELIABLE10)
-        spin_until(executor, lambda: pub.get_subscription_count() == 1)
-        pub.publish(_info(12.5))
-        pub.publish(_info(12.52))
-        spin_until(executor, lambda: len(got) == 2)
-        assert [(ns, r) for _, ns, r in got] == [(12_500_000_000, False),
-                                                 (12_520_000_000, False)]
-    finally:
-        executor.shutdown()
-        talker.destroy_node()
-        listener.destroy_node()
+    talker, listener, executor = pair
+    got = []
+    reader = polled.subscribe(listener, CameraInfo, 'info', RELIABLE10,
+                              lambda *a: got.append(a), same_body=True)
+    assert reader.poll() is False and len(list(listener.subscriptions)) == 1
+    pub = talker.create_publisher(CameraInfo, 'info', RELIABLE10)
+    spin_until(executor, lambda: pub.get_subscription_count() == 1)
+    pub.publish(_info(12.5))
+    pub.publish(_info(12.52))
+    spin_until(executor, lambda: len(got) == 2)
+    assert [(ns, r) for _, ns, r in got] == [(12_500_000_000, False),
+                                             (12_520_000_000, False)]
 
 
 def test_the_input_cache_takes_the_newest_wrench_when_read(rclpy_context, monkeypatch):

@@ -21,7 +21,7 @@ process") is enforced there.
 
 import math
 import os
-from typing import Callable, Iterable, Sequence, Tuple
+from typing import Any, Callable, Iterable, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
 from geometry_msgs.msg import Point32, Polygon, PolygonStamped, Quaternion, Vector3, Vector3Stamped
@@ -64,13 +64,18 @@ def _time_fast(t_s: float) -> Time:
     return m
 
 
-def _vector3_fast(x: float, y: float, z: float) -> Vector3:
-    m = _new(Vector3)
+def _xyz(cls: Any, x: float, y: float, z: float) -> Any:
+    """Return a ``Vector3`` or ``Point32`` (``cls``): three floats x, y, z."""
+    m = _new(cls)
     m._check_fields = False
     m._x = float(x)
     m._y = float(y)
     m._z = float(z)
     return m
+
+
+def _vector3_fast(x: float, y: float, z: float) -> Vector3:
+    return _xyz(Vector3, x, y, z)
 
 
 def _quaternion_fast(w: float, x: float, y: float, z: float) -> Quaternion:
@@ -114,20 +119,11 @@ def _imu_fast(stamp: Time, frame_id: str, q_wxyz: Sequence[float], omega: Sequen
     return m
 
 
-def _point32_fast(x: float, y: float, z: float) -> Point32:
-    m = _new(Point32)
-    m._check_fields = False
-    m._x = float(x)
-    m._y = float(y)
-    m._z = float(z)
-    return m
-
-
 def _polygon_stamped_fast(header: Header, points_xy: Iterable[Sequence[float]]
                           ) -> PolygonStamped:
     poly = _new(Polygon)
     poly._check_fields = False
-    poly._points = [_point32_fast(p[0], p[1], 0.0) for p in points_xy]
+    poly._points = [_xyz(Point32, p[0], p[1], 0.0) for p in points_xy]
     m = _new(PolygonStamped)
     m._check_fields = False
     m._header = header
