@@ -4,6 +4,7 @@ import math
 import socket
 import time
 
+from link_rig import factory, VirtualClockRig
 import numpy as np
 import pytest
 
@@ -22,7 +23,7 @@ WEIGHT_N = MASS_KG * 9.81
 KEY = 'correct horse battery staple'
 
 
-class Pair:
+class Pair(VirtualClockRig):
     """A BridgeLink (udpin) and a SimAutopilot (udpout) on a fresh loopback port.
 
     Both ends take the time as an argument; the pair drives them on a virtual clock
@@ -31,6 +32,7 @@ class Pair:
     """
 
     def __init__(self, flavour='px4', bridge_key='', sim_key=None, yaw_rad=0.0, **cfg):
+        super().__init__()
         self.port = free_udp_port()
         self.model = ThrustModel(mass_kg=MASS_KG, hover_thrust=0.45, model='quadratic')
         self.link = BridgeLink(LinkConfig(fcu_url=f'udpin:127.0.0.1:{self.port}',
@@ -40,11 +42,6 @@ class Pair:
         self.r = rot_z(yaw_rad)
         self.force = None
         self.sent = 0
-        self._t = 1000.0
-
-    def now(self) -> float:
-        """Return the virtual time, s."""
-        return self._t
 
     def step(self, step_s=0.002, autopilot=True, link=True):
         """One iteration: the autopilot, the command (if any), the link; then advance."""
@@ -58,34 +55,13 @@ class Pair:
         time.sleep(0.0001)              # let the loopback datagrams through
         self._t += step_s
 
-    def run(self, duration_s, until=None, step_s=0.002):
-        """Step both ends for ``duration_s`` of virtual time or until ``until()``."""
-        end = self._t + duration_s
-        while self._t < end - 1e-9:
-            self.step(step_s)
-            if until is not None and until():
-                return True
-        return until() if until is not None else True
-
     def connect(self):
         assert self.run(3.0, lambda: self.link.link_alive and self.link.attitude is not None)
-
-    def close(self):
-        self.link.close()
-        self.ap.close()
 
 
 @pytest.fixture
 def pair_factory():
-    made = []
-
-    def make(*args, **kwargs):
-        p = Pair(*args, **kwargs)
-        made.append(p)
-        return p
-    yield make
-    for p in made:
-        p.close()
+    yield from factory(Pair)
 
 
 def test_heartbeat_detection_and_attitude_stream(pair_factory):

@@ -1,5 +1,6 @@
 """The mavlink_bridge node in-process (private Context) against a SimAutopilot over UDP."""
 
+import contextlib
 import json
 import math
 import os
@@ -58,25 +59,34 @@ class SimThread:
         self.ap.close()
 
 
-@pytest.fixture
-def graph():
+@contextlib.contextmanager
+def bridge_and_sim(client_name, **sim_kwargs):
+    """Yield ``(executor, bridge node, client node, SimThread)`` on a private context."""
     ctx = rclpy.Context()
     rclpy.init(context=ctx)
     port = free_udp_port()
-    sim = SimThread(port, yaw_rad=0.5)
+    sim = SimThread(port, **sim_kwargs)
     node = BridgeNode(context=ctx, parameter_overrides=[
         Parameter('fcu_url', value=f'udpin:127.0.0.1:{port}'),
         Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5)])
-    client = rclpy.create_node('bridge_test_client', context=ctx)
+    client = rclpy.create_node(client_name, context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     ex.add_node(client)
-    yield ex, node, client, sim
-    ex.shutdown()
-    node.destroy_node()
-    client.destroy_node()
-    sim.stop()
-    rclpy.try_shutdown(context=ctx)
+    try:
+        yield ex, node, client, sim
+    finally:
+        ex.shutdown()
+        node.destroy_node()
+        client.destroy_node()
+        sim.stop()
+        rclpy.try_shutdown(context=ctx)
+
+
+@pytest.fixture
+def graph():
+    with bridge_and_sim('bridge_test_client', yaw_rad=0.5) as parts:
+        yield parts
 
 
 def call(ex, client, name, value, timeout_s=5.0):
@@ -240,18 +250,8 @@ def test_offboard_gated_by_the_autopilots_offboard_loss_time(timeout_s, accepted
 
     docs/safety.md rule 16: PX4's 1 s is refused (the default limit is 0.5 s), 0.5 s flies.
     """
-    ctx = rclpy.Context()
-    rclpy.init(context=ctx)
-    port = free_udp_port()
-    sim = SimThread(port, yaw_rad=0.0, offboard_loss_timeout_s=timeout_s)
-    node = BridgeNode(context=ctx, parameter_overrides=[
-        Parameter('fcu_url', value=f'udpin:127.0.0.1:{port}'),
-        Parameter('mass_kg', value=MASS_KG), Parameter('hover_thrust', value=0.5)])
-    client = rclpy.create_node('bridge_test_client3', context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    ex.add_node(client)
-    try:
+    with bridge_and_sim('bridge_test_client3', yaw_rad=0.0,
+                        offboard_loss_timeout_s=timeout_s) as (ex, node, client, sim):
         states, diags = [], []
         client.create_subscription(String, 'fcu/state',
                                    lambda m: states.append(json.loads(m.data)), LATCHED)
@@ -288,12 +288,6 @@ def test_offboard_gated_by_the_autopilots_offboard_loss_time(timeout_s, accepted
                         return values['offboard_loss_s'] == f'{timeout_s:.3f}'
             return False
         assert spin_until(ex, diagnosed, 3.0)
-    finally:
-        ex.shutdown()
-        node.destroy_node()
-        client.destroy_node()
-        sim.stop()
-        rclpy.try_shutdown(context=ctx)
 
 
 def test_service_refused_while_link_down():

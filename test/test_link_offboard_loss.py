@@ -11,6 +11,7 @@ import math
 import struct
 import time
 
+from link_rig import factory, VirtualClockRig
 import numpy as np
 import pytest
 
@@ -85,10 +86,11 @@ class FakeAutopilot:
         self.conn.close()
 
 
-class Rig:
+class Rig(VirtualClockRig):
     """The bridge's core (link, hold rule, exchange) and a FakeAutopilot on a virtual clock."""
 
     def __init__(self, flavour='px4', answer=0.5, fake_mode=None, armed=False, **loss):
+        super().__init__()
         port = free_udp_port()
         self.link = BridgeLink(LinkConfig(fcu_url=f'udpin:127.0.0.1:{port}'),
                                ThrustModel(mass_kg=1.5, hover_thrust=0.45),
@@ -101,10 +103,6 @@ class Rig:
                                         lambda: None, 'no COMMAND_ACK',
                                         offboard_gate=self.link.offboard_refusal)
         self.force = None
-        self._t = 1000.0
-
-    def now(self):
-        return self._t
 
     def step(self, step_s=0.002):
         now = self._t
@@ -117,14 +115,6 @@ class Rig:
         time.sleep(0.0001)              # let the loopback datagrams through
         self._t += step_s
 
-    def run(self, duration_s, until=None, step_s=0.002):
-        end = self._t + duration_s
-        while self._t < end - 1e-9:
-            self.step(step_s)
-            if until is not None and until():
-                return True
-        return until() if until is not None else True
-
     def connect(self):
         assert self.run(3.0, lambda: self.link.link_alive)
 
@@ -132,22 +122,10 @@ class Rig:
         """Ask ``fcu/offboard true``; return the service's answer ``(success, message)``."""
         return self.exchanges.start(offboard_exchange(True, self.now()), self.now())
 
-    def close(self):
-        self.link.close()
-        self.ap.close()
-
 
 @pytest.fixture
 def rig_factory():
-    made = []
-
-    def make(*args, **kwargs):
-        r = Rig(*args, **kwargs)
-        made.append(r)
-        return r
-    yield make
-    for r in made:
-        r.close()
+    yield from factory(Rig)
 
 
 def known(r):
