@@ -65,9 +65,12 @@ def stamp_ns_of(msg: Any) -> int:
     return int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec)
 
 
-def _starts_with_header(msg_type: Any) -> bool:
+def _check_same_body(msg_type: Any) -> None:
+    """Raise ValueError unless ``msg_type``'s first field is its ``std_msgs/Header``."""
     fields = list(msg_type.get_fields_and_field_types().items())
-    return bool(fields) and fields[0] == ('header', 'std_msgs/Header')
+    if not fields or fields[0] != ('header', 'std_msgs/Header'):
+        raise ValueError(f'same_body needs a type whose first field is its std_msgs/Header, '
+                         f'not {msg_type.__name__}')
 
 
 def enabled() -> bool:
@@ -99,9 +102,8 @@ class PolledSubscription:
     def __init__(self, node: Node, msg_type: Any, topic: str, qos: QoSProfile,
                  callback: Callable[..., None], every: bool = False,
                  min_interval_s: float = 0.0, same_body: bool = False) -> None:
-        if same_body and not _starts_with_header(msg_type):
-            raise ValueError(f'same_body needs a type whose first field is its std_msgs/Header, '
-                             f'not {msg_type.__name__}')
+        if same_body:
+            _check_same_body(msg_type)
         self.msg_type = msg_type
         self.every = bool(every)
         self.same_body = bool(same_body)
@@ -265,9 +267,7 @@ def subscribe(node: Node, msg_type: Any, topic: str, qos: QoSProfile,
     """
     if not enabled():
         if same_body:
-            if not _starts_with_header(msg_type):
-                raise ValueError(f'same_body needs a type whose first field is its '
-                                 f'std_msgs/Header, not {msg_type.__name__}')
+            _check_same_body(msg_type)
             plain = callback
 
             def callback(msg: Any) -> None:
