@@ -29,7 +29,7 @@
     max_offboard_loss_s: 0.5         # longest COM_OF_LOSS_T / GUID_TIMEOUT accepted (docs/safety.md rule 16); <= 0: no check
     offboard_loss_check: 'refuse'    # refuse (fcu/offboard true refused above it or while unknown) | warn | off
     resume_offboard: true            # keep the offboard intent through a hand-over (the next commands fly)
-    spin_rate_hz: 200.0              # the link polled (wake_on_input false, or a tcpin connection)
+    spin_rate_hz: 150.0              # the link polled (wake_on_input false, or a tcpin connection); docs/bridge.md
     wake_on_input: false             # true: service the link when the autopilot sends (a thread waits on it)
     due_rate_hz: 50.0                # then the timer: heartbeat, setpoint top-up, watchdog, exchanges
     input_nice: 10                   # the waiting thread's nice value (must not preempt the executor)

@@ -113,10 +113,12 @@ class BridgeNodeSettings:
     resume_offboard: bool = setting(True, doc='keep the offboard intent through a hand-over: '
                                               "the controller's next commands are flown "
                                               'again (false: fcu/offboard true again)')
-    spin_rate_hz: float = setting(200.0, lo=20.0, hi=1000.0, unit='Hz',
+    spin_rate_hz: float = setting(150.0, lo=20.0, hi=1000.0, unit='Hz',
                                   doc='rate at which the MAVLink link is serviced without '
                                       'wake_on_input (or a connection without a descriptor: '
-                                      'tcpin)')
+                                      'tcpin); not the attitude stream\'s 100 Hz, whose '
+                                      'phase would fix each sample\'s wait for a whole '
+                                      'flight (docs/bridge.md)')
     wake_on_input: bool = setting(False,
                                   doc='service the link as soon as the autopilot sends '
                                       '(a thread waits on the connection); the timer then '
