@@ -116,8 +116,8 @@ class BridgeNodeSettings:
     spin_rate_hz: float = setting(150.0, lo=20.0, hi=1000.0, unit='Hz',
                                   doc='rate at which the MAVLink link is serviced without '
                                       'wake_on_input (or a connection without a descriptor: '
-                                      'tcpin); not the attitude stream\'s 100 Hz, whose '
-                                      'phase would fix each sample\'s wait for a whole '
+                                      "tcpin); not the attitude stream's 100 Hz, whose "
+                                      "phase would fix each sample's wait for a whole "
                                       'flight (docs/bridge.md)')
     wake_on_input: bool = setting(False,
                                   doc='service the link as soon as the autopilot sends '
