@@ -3,14 +3,16 @@
 import math
 import os
 import random
+import struct
 import subprocess
 import sys
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Vector3
+from geometry_msgs.msg import Vector3, Wrench, WrenchStamped
 import pytest
 from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
+from std_msgs.msg import Header
 
 from uam_common.ros import fast_msgs
 from uam_common.ros.conversions import array_to_quaternion, array_to_vector3, sec_to_stamp
@@ -45,7 +47,9 @@ def test_the_fast_builders_are_in_use_here():
 
 def test_uam_fast_msgs_0_takes_the_constructors():
     code = ('from uam_common.ros import fast_msgs as m; '
-            'assert not m.FAST and m.imu is m._imu_ref and m.time_msg is m._time_ref')
+            'from geometry_msgs.msg import WrenchStamped; '
+            'assert not m.FAST and m.imu is m._imu_ref and m.time_msg is m._time_ref; '
+            'assert not m.FAST_DECODE and m.cdr_decoder(WrenchStamped) is None')
     env = dict(os.environ, UAM_FAST_MSGS='0')
     subprocess.run([sys.executable, '-c', code], env=env, check=True, timeout=60)
 
@@ -120,3 +124,61 @@ def test_a_builder_that_differs_from_the_constructor_is_not_taken():
     assert not fast_msgs.same_as_constructor(half_built, fast_msgs._vector3_ref,
                                              (1.0, 2.0, 3.0))
     assert not fast_msgs.same_as_constructor(raises, fast_msgs._vector3_ref, (1.0, 2.0, 3.0))
+
+
+def _wrench(frame_id, values, sec=1797869800, nanosec=5):
+    f, t = values[:3], values[3:]
+    return WrenchStamped(header=Header(stamp=Time(sec=sec, nanosec=nanosec), frame_id=frame_id),
+                         wrench=Wrench(force=Vector3(x=f[0], y=f[1], z=f[2]),
+                                       torque=Vector3(x=t[0], y=t[1], z=t[2])))
+
+
+def test_the_wrench_decoder_gives_deserialize_messages_message():
+    assert fast_msgs.FAST_DECODE
+    decode = fast_msgs.cdr_decoder(WrenchStamped)
+    assert decode is fast_msgs._wrench_stamped_cdr
+    assert fast_msgs.cdr_decoder(Imu) is None
+    letters = 'abz_/09\u00e9\u4e2d'
+    for _ in range(300):
+        frame_id = ''.join(RNG.choice(letters) for _ in range(RNG.randrange(0, 20)))
+        values = [RNG.choice([_f(), _f(1e-6), _f(1e9), 0.0, -0.0, math.inf, -math.inf,
+                              math.nan]) for _ in range(6)]
+        msg = _wrench(frame_id, values, RNG.randrange(-2 ** 31, 2 ** 31),
+                      RNG.randrange(0, 2 ** 32))
+        data = serialize_message(msg)
+        got, want = fast_msgs._wrench_stamped_cdr_fast(data), deserialize_message(data,
+                                                                                  WrenchStamped)
+        assert type(got) is WrenchStamped
+        assert got.header == want.header
+        assert serialize_message(got) == data            # nan and -0.0 too, bit for bit
+        if not any(math.isnan(v) for v in values):
+            assert got == want
+
+
+def test_what_the_wrench_decoder_cannot_read_goes_to_deserialize_message():
+    data = serialize_message(_wrench('ft_sensor', [1.0, 2.0, 3.0, 4.0, 5.0, 6.0]))
+    for bad in (data[:15], data[:-1], b'\x00\x00' + data[2:],       # short; big-endian CDR
+                data[:12] + b'\x00\x00\x00\x00' + data[16:],        # a string without its NUL
+                data[:16] + b'\xff' + data[17:]):                    # not UTF-8
+        assert fast_msgs._wrench_stamped_cdr_fast(bad) is None
+    # big-endian bytes of the same wrench: deserialize_message reads them as before
+    be = bytearray(b'\x00\x00\x00\x00')
+    sec, nsec, n = struct.unpack_from('<iII', data, 4)
+    be += struct.pack('>iII', sec, nsec, n) + data[16:16 + n]
+    be += bytes((-(len(be) - 4)) % 8) + struct.pack('>6d', 1.0, 2.0, 3.0, 4.0, 5.0, 6.0)
+    assert fast_msgs._wrench_stamped_cdr(bytes(be)) == deserialize_message(data, WrenchStamped)
+
+
+def test_a_decoder_that_differs_from_deserialize_message_is_not_taken():
+    samples = fast_msgs._wrench_samples()
+    assert fast_msgs.same_as_deserialized(fast_msgs._wrench_stamped_cdr_fast, samples)
+
+    def unaligned(data):            # the doubles read right after the frame id, unpadded
+        n = struct.unpack_from('<I', data, 12)[0]
+        m = fast_msgs._wrench_stamped_cdr_fast(data)
+        m.wrench.force.x = struct.unpack_from('<d', data, 16 + n)[0]
+        return m
+
+    assert not fast_msgs.same_as_deserialized(unaligned, samples)
+    assert not fast_msgs.same_as_deserialized(lambda data: WrenchStamped(), samples)
+    assert not fast_msgs.same_as_deserialized(lambda data: None, samples)

@@ -27,7 +27,7 @@ from rclpy.node import Node
 from rclpy.qos import QoSProfile, ReliabilityPolicy
 from sensor_msgs.msg import CameraInfo, Imu
 from std_msgs.msg import Int32
-from uam_common.ros import local_delivery, polled
+from uam_common.ros import fast_msgs, local_delivery, polled
 from uam_common.ros.conversions import sec_to_stamp
 from uam_common.ros.inputs import DropCounter, InputCache
 from uam_common.ros.polled import PolledSubscription, stamp_ns_of
@@ -184,6 +184,34 @@ def test_same_body_deserializes_an_info_only_when_it_changes(pair):
         PolledSubscription(listener, Int32, 'info', RELIABLE10, lambda *a: None,
                            same_body=True)
     one.destroy()
+    reader.destroy()
+
+
+@pytest.mark.parametrize('decoder', [True, False])
+def test_a_wrench_is_taken_as_bytes_and_decoded_as_deserialized(pair, monkeypatch, decoder):
+    """``contact_wrench``'s type has a CDR decoder (fast_msgs): the same messages either way."""
+    if not decoder:
+        monkeypatch.setattr(fast_msgs, '_DECODERS', {})
+    talker, listener, executor = pair
+    pub = talker.create_publisher(WrenchStamped, 'wrench', RELIABLE10)
+    witness, got = [], []
+    listener.create_subscription(WrenchStamped, 'wrench', witness.append, RELIABLE10)
+    reader = PolledSubscription(listener, WrenchStamped, 'wrench', RELIABLE10, got.append,
+                                every=True)
+    spin_until(executor, lambda: pub.get_subscription_count() == 2)
+    sent = []
+    for i, frame in enumerate(('ft_sensor', 'w', '', 'capteur_\u00e9')):
+        msg = WrenchStamped()
+        msg.header.stamp = sec_to_stamp(20.0 + 0.01 * i)
+        msg.header.frame_id = frame
+        msg.wrench.force.x, msg.wrench.force.z, msg.wrench.torque.y = -1.5 * i, 14.7, 1e-9
+        sent.append(msg)
+        pub.publish(msg)
+    spin_until(executor, lambda: len(witness) == len(sent))
+    assert reader.poll() is True
+    assert got == witness == sent
+    assert all(type(m) is WrenchStamped for m in got)
+    assert reader.deserialized == (len(sent) if decoder else 0)
     reader.destroy()
 
 

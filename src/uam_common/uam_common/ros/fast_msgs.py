@@ -17,16 +17,28 @@ constructors too (for an A/B measurement, or to rule this module out). What diff
 constant arrays (``Imu``'s covariances) are shared and read-only, so the rule that a node
 never changes a message once built for publishing (docs/onboard.md, "Messages inside the
 process") is enforced there.
+
+The other way, for the sample the vehicle takes most (the force sensor's ``contact_wrench``,
+polled by three nodes at each step: ``uam_common.ros.polled``): :func:`cdr_decoder` gives a
+decoder of a ``WrenchStamped``'s little-endian CDR bytes (XCDR1, what Fast DDS writes) into
+a message built by its slots. A take with its conversion to Python (``take_message`` not
+raw, whose C conversion calls the generated constructors) cost 312-327 us per poll right
+after a 20 ms sleep here, the raw take and ``struct`` 144-167 us. A sample in another
+encoding, short, or with a frame id that is not UTF-8 goes to ``deserialize_message`` as
+before; the decoder is checked at import against it (``==`` and the bytes once more, every
+padding of the frame id) and not used where they differ or with ``UAM_FAST_MSGS=0``.
 """
 
 import math
 import os
-from typing import Any, Callable, Iterable, Sequence, Tuple
+import struct
+from typing import Any, Callable, Dict, Iterable, Optional, Sequence, Tuple
 
 from builtin_interfaces.msg import Time
-from geometry_msgs.msg import Point32, Polygon, PolygonStamped, Quaternion, Vector3, Vector3Stamped
+from geometry_msgs.msg import (Point32, Polygon, PolygonStamped, Quaternion, Vector3,
+                               Vector3Stamped, Wrench, WrenchStamped)
 import numpy as np
-from rclpy.serialization import serialize_message
+from rclpy.serialization import deserialize_message, serialize_message
 from sensor_msgs.msg import Imu
 from std_msgs.msg import Header
 
@@ -131,6 +143,50 @@ def _polygon_stamped_fast(header: Header, points_xy: Iterable[Sequence[float]]
     return m
 
 
+_CDR_LE = b'\x00\x01'                  # the encapsulation of little-endian plain CDR (XCDR1)
+_HEAD = struct.Struct('<iII')            # stamp sec, nanosec; the frame id's length with its NUL
+_SIX = struct.Struct('<6d')              # force x y z, torque x y z
+
+
+def _wrench_stamped_cdr_fast(data: bytes) -> Optional[WrenchStamped]:
+    """Return the ``WrenchStamped`` of little-endian CDR ``data``, None where it is not one.
+
+    Offsets count from the end of the 4-byte encapsulation, as CDR aligns: the 8-byte
+    doubles follow the frame id (its length includes the NUL) padded to a multiple of 8.
+    """
+    if len(data) < 16 or data[:2] != _CDR_LE:
+        return None
+    sec, nsec, n = _HEAD.unpack_from(data, 4)
+    end = 16 + n
+    off = end + (-(end - 4)) % 8
+    if n < 1 or len(data) < off + 48 or data[end - 1] != 0:
+        return None
+    try:
+        frame_id = data[16:end - 1].decode('utf-8')
+    except UnicodeDecodeError:
+        return None
+    fx, fy, fz, tx, ty, tz = _SIX.unpack_from(data, off)
+    stamp = _new(Time)
+    stamp._check_fields = False
+    stamp._sec = sec
+    stamp._nanosec = nsec
+    wrench = _new(Wrench)
+    wrench._check_fields = False
+    wrench._force = _xyz(Vector3, fx, fy, fz)
+    wrench._torque = _xyz(Vector3, tx, ty, tz)
+    m = _new(WrenchStamped)
+    m._check_fields = False
+    m._header = _header_fast(stamp, frame_id)
+    m._wrench = wrench
+    return m
+
+
+def _wrench_stamped_cdr(data: bytes) -> WrenchStamped:
+    """Decode ``data`` (:func:`_wrench_stamped_cdr_fast`, else ``deserialize_message``)."""
+    msg = _wrench_stamped_cdr_fast(data)
+    return deserialize_message(data, WrenchStamped) if msg is None else msg
+
+
 # ----- the same through the generated constructors (the reference, and the fallback) -----
 
 def _time_ref(t_s: float) -> Time:
@@ -204,9 +260,48 @@ def same_as_constructor(fast: Callable, ref: Callable, args: Tuple) -> bool:
         return False
 
 
+def _wrench_samples() -> Sequence[WrenchStamped]:
+    """Wrenches whose frame ids take every padding before the doubles (0-7 bytes)."""
+    out = []
+    for k, frame_id in enumerate(['', 'w', 'ft', 'abc', 'tool', 'world', 'sensor', 'ft_link',
+                                  'ft_sensor', 'cap\u00e9']):
+        out.append(WrenchStamped(
+            header=Header(stamp=Time(sec=1797869800 + k, nanosec=123456789 + k),
+                          frame_id=frame_id),
+            wrench=Wrench(force=Vector3(x=1.5 * k, y=-14.7, z=1e-300),
+                          torque=Vector3(x=-0.0, y=2.0 ** -20, z=-3.25e7))))
+    return out
+
+
+def same_as_deserialized(decode: Callable[[bytes], Any], msgs: Sequence[Any]) -> bool:
+    """Return True when ``decode`` gives ``deserialize_message``'s message for each of ``msgs``."""
+    try:
+        for msg in msgs:
+            data = serialize_message(msg)
+            a, b = decode(data), deserialize_message(data, type(msg))
+            if type(a) is not type(b) or a != b or serialize_message(a) != data:
+                return False
+        return True
+    except Exception:  # noqa: BLE001 (any failure: not the same; deserialize_message is used)
+        return False
+
+
 ENABLE_ENV = 'UAM_FAST_MSGS'
-FAST = os.environ.get(ENABLE_ENV, '1').strip().lower() not in ('0', 'false', 'off', 'no') \
-    and all(same_as_constructor(fast, ref, args) for _, fast, ref, args in _samples())
+_ENABLED = os.environ.get(ENABLE_ENV, '1').strip().lower() not in ('0', 'false', 'off', 'no')
+FAST = _ENABLED and all(same_as_constructor(fast, ref, args) for _, fast, ref, args in _samples())
+FAST_DECODE = _ENABLED and same_as_deserialized(_wrench_stamped_cdr_fast, _wrench_samples())
+_DECODERS: Dict[Any, Callable[[bytes], Any]] = \
+    {WrenchStamped: _wrench_stamped_cdr} if FAST_DECODE else {}
+
+
+def cdr_decoder(msg_type: Any) -> Optional[Callable[[bytes], Any]]:
+    """Return the decoder of ``msg_type``'s CDR bytes into its message, None where there is none.
+
+    None also with ``UAM_FAST_MSGS=0`` or where the decoder differs from
+    ``deserialize_message`` (checked at import); the caller then deserializes.
+    """
+    return _DECODERS.get(msg_type)
+
 
 if FAST:
     time_msg, vector3, quaternion, header = _time_fast, _vector3_fast, _quaternion_fast, \
@@ -219,5 +314,6 @@ else:                                  # UAM_FAST_MSGS=0, or another rosidl gene
     vector3_stamped, imu, polygon_stamped = _vector3_stamped_ref, _imu_ref, \
         _polygon_stamped_ref
 
-__all__ = ['ENABLE_ENV', 'FAST', 'header', 'imu', 'polygon_stamped', 'quaternion',
-           'same_as_constructor', 'time_msg', 'vector3', 'vector3_stamped']
+__all__ = ['cdr_decoder', 'ENABLE_ENV', 'FAST', 'FAST_DECODE', 'header', 'imu',
+           'polygon_stamped', 'quaternion', 'same_as_constructor', 'same_as_deserialized',
+           'time_msg', 'vector3', 'vector3_stamped']

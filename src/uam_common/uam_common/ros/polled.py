@@ -29,6 +29,12 @@ stamp is that one's: read ``stamp_ns``) and ``repeat`` True, so a node checks an
 a CameraInfo once, not once per frame (deserializing one took 54 us hot here, the raw take
 7 us).
 
+A type with a CDR decoder (``uam_common.ros.fast_msgs.cdr_decoder``: the ``WrenchStamped``
+of ``contact_wrench``) is taken as its bytes and decoded by it: the message built by its
+slots instead of by rclpy's conversion, which calls the generated constructors (312-327
+against 144-167 us per poll right after a 20 ms sleep here); equal messages, checked at
+import.
+
 ``UAM_POLLED_READERS=0`` turns this off: the nodes then subscribe as before (an ordinary
 subscription, a callback per sample; with ``same_body``, ``repeat`` is always False).
 
@@ -51,6 +57,7 @@ from rclpy.serialization import deserialize_message
 from rclpy.subscription import Subscription, SubscriptionEventCallbacks
 from rclpy.type_support import check_is_valid_msg_type
 
+from uam_common.ros import fast_msgs
 from uam_common.ros.local_delivery import LocalDelivery
 
 ENABLE_ENV = 'UAM_POLLED_READERS'
@@ -89,7 +96,8 @@ class PolledSubscription:
 
     ``same_body``: take CDR bytes and deserialize only a sample that differs from the one
     before past its header stamp (module docstring); the callback gets ``(msg, stamp_ns,
-    repeat)``. Counters as without it; ``deserialized`` counts the samples converted.
+    repeat)``. Counters as without it; ``deserialized`` counts the samples converted (with
+    ``same_body`` or a CDR decoder; 0 for a type rclpy converts as it takes it).
 
     Counters: ``taken`` (samples read from the reader or handed over locally), ``arrived``
     (samples the writers sent, from their sequence numbers: with a keep-last reader DDS
@@ -107,6 +115,8 @@ class PolledSubscription:
         self.msg_type = msg_type
         self.every = bool(every)
         self.same_body = bool(same_body)
+        # CDR bytes decoded here (fast_msgs), or None: rclpy converts each sample it takes
+        self._decode = None if self.same_body else fast_msgs.cdr_decoder(msg_type)
         self._body: Optional[bytes] = None          # the last sample's bytes after its stamp
         self._body_msg: Any = None                  # ... and that sample's message
         self.deserialized = 0
@@ -178,7 +188,7 @@ class PolledSubscription:
         waiting, count = self._local, self._local_count
         self._local, self._local_count = [], 0
         handle = self._sub.handle
-        raw = self.same_body
+        raw = self.same_body or self._decode is not None
         while True:
             with handle:
                 taken = handle.take_message(self.msg_type, raw)
@@ -197,7 +207,11 @@ class PolledSubscription:
         self.skipped += count - len(waiting)
         self.stands_for = count
         if not self.same_body:
+            decode = self._decode
             for msg in waiting:
+                if decode is not None and isinstance(msg, bytes):   # else a local message
+                    msg = decode(msg)
+                    self.deserialized += 1
                 self._callback(msg)
             return True
         for sample in waiting:
