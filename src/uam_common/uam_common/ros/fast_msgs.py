@@ -67,8 +67,7 @@ def _split_s(t_s: float) -> Tuple[int, int]:
 
 # ----- the builders: slots set directly ---------------------------------------------------
 
-def _time_fast(t_s: float) -> Time:
-    sec, nsec = _split_s(t_s)
+def _time_of(sec: int, nsec: int) -> Time:
     m = _new(Time)
     m._check_fields = False
     m._sec = sec
@@ -76,8 +75,12 @@ def _time_fast(t_s: float) -> Time:
     return m
 
 
+def _time_fast(t_s: float) -> Time:
+    return _time_of(*_split_s(t_s))
+
+
 def _xyz(cls: Any, x: float, y: float, z: float) -> Any:
-    """Return a ``Vector3`` or ``Point32`` (``cls``): three floats x, y, z."""
+    """Return a ``Vector3``, ``Point32`` or ``Quaternion`` (``cls``) with x, y, z set."""
     m = _new(cls)
     m._check_fields = False
     m._x = float(x)
@@ -91,11 +94,7 @@ def _vector3_fast(x: float, y: float, z: float) -> Vector3:
 
 
 def _quaternion_fast(w: float, x: float, y: float, z: float) -> Quaternion:
-    m = _new(Quaternion)
-    m._check_fields = False
-    m._x = float(x)
-    m._y = float(y)
-    m._z = float(z)
+    m = _xyz(Quaternion, x, y, z)
     m._w = float(w)
     return m
 
@@ -166,17 +165,13 @@ def _wrench_stamped_cdr_fast(data: bytes) -> Optional[WrenchStamped]:
     except UnicodeDecodeError:
         return None
     fx, fy, fz, tx, ty, tz = _SIX.unpack_from(data, off)
-    stamp = _new(Time)
-    stamp._check_fields = False
-    stamp._sec = sec
-    stamp._nanosec = nsec
     wrench = _new(Wrench)
     wrench._check_fields = False
     wrench._force = _xyz(Vector3, fx, fy, fz)
     wrench._torque = _xyz(Vector3, tx, ty, tz)
     m = _new(WrenchStamped)
     m._check_fields = False
-    m._header = _header_fast(stamp, frame_id)
+    m._header = _header_fast(_time_of(sec, nsec), frame_id)
     m._wrench = wrench
     return m
 
