@@ -71,22 +71,16 @@ def _timer_spin(executor, _tick, _hz: float, seconds: float) -> None:
 
 def _deadline_spin(executor, tick, hz: float, seconds: float) -> None:
     """Spin until the next period and call ``tick`` from the loop (no executor timer)."""
-    period = 1.0 / hz
-    now = time.monotonic()
-    end, due = now + seconds, now + period
-    while now < end:
-        if now >= due:
-            tick()
-            due += period
-            if due <= now:          # late by a whole period: skip it, as rcl's timers do
-                due = now + period
-        else:
-            executor.spin_once(timeout_sec=due - now)
-        now = time.monotonic()
+    _periodic(tick, hz, seconds, lambda wait_s: executor.spin_once(timeout_sec=wait_s))
 
 
 def _sleep_loop(tick, hz: float, seconds: float) -> int:
     """Sleep to each period and call ``tick``; return the calls (no ROS: the floor)."""
+    return _periodic(tick, hz, seconds, time.sleep)
+
+
+def _periodic(tick, hz: float, seconds: float, wait) -> int:
+    """Call ``tick`` every ``1 / hz`` s for ``seconds``, ``wait(s)`` between; return the calls."""
     period = 1.0 / hz
     now = time.monotonic()
     end, due, calls = now + seconds, now + period, 0
@@ -95,10 +89,10 @@ def _sleep_loop(tick, hz: float, seconds: float) -> int:
             tick()
             calls += 1
             due += period
-            if due <= now:
+            if due <= now:          # late by a whole period: skip it, as rcl's timers do
                 due = now + period
         else:
-            time.sleep(due - now)
+            wait(due - now)
         now = time.monotonic()
     return calls
 

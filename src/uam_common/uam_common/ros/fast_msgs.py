@@ -142,7 +142,7 @@ def _polygon_stamped_fast(header: Header, points_xy: Iterable[Sequence[float]]
     return m
 
 
-_CDR_LE = b'\x00\x01'                  # the encapsulation of little-endian plain CDR (XCDR1)
+CDR_LE = b'\x00\x01'                   # the encapsulation of little-endian plain CDR (XCDR1)
 _HEAD = struct.Struct('<iII')            # stamp sec, nanosec; the frame id's length with its NUL
 _SIX = struct.Struct('<6d')              # force x y z, torque x y z
 
@@ -153,7 +153,7 @@ def _wrench_stamped_cdr_fast(data: bytes) -> Optional[WrenchStamped]:
     Offsets count from the end of the 4-byte encapsulation, as CDR aligns: the 8-byte
     doubles follow the frame id (its length includes the NUL) padded to a multiple of 8.
     """
-    if len(data) < 16 or data[:2] != _CDR_LE:
+    if len(data) < 16 or data[:2] != CDR_LE:
         return None
     sec, nsec, n = _HEAD.unpack_from(data, 4)
     end = 16 + n
@@ -309,6 +309,6 @@ else:                                  # UAM_FAST_MSGS=0, or another rosidl gene
     vector3_stamped, imu, polygon_stamped = _vector3_stamped_ref, _imu_ref, \
         _polygon_stamped_ref
 
-__all__ = ['cdr_decoder', 'ENABLE_ENV', 'FAST', 'FAST_DECODE', 'header', 'imu',
+__all__ = ['CDR_LE', 'cdr_decoder', 'ENABLE_ENV', 'FAST', 'FAST_DECODE', 'header', 'imu',
            'polygon_stamped', 'quaternion', 'same_as_constructor', 'same_as_deserialized',
            'time_msg', 'vector3', 'vector3_stamped']

@@ -62,7 +62,6 @@ from uam_common.ros.local_delivery import LocalDelivery
 
 ENABLE_ENV = 'UAM_POLLED_READERS'
 MAX_SEQUENCE_GAP = 100000   # a larger jump of a writer's sequence number: another writer
-_CDR_LE = b'\x00\x01'        # the encapsulation of a little-endian CDR sample
 _STAMP = struct.Struct('<iI')   # std_msgs/Header.stamp: sec, nanosec, right after it
 
 
@@ -224,7 +223,7 @@ class PolledSubscription:
             self._body = None                   # a local message: as it is
             return sample, stamp_ns_of(sample), False
         data = bytes(sample)
-        if len(data) < 12 or data[:2] != _CDR_LE:
+        if len(data) < 12 or data[:2] != fast_msgs.CDR_LE:
             self._body = None                   # another encoding: deserialized every time
             msg = deserialize_message(data, self.msg_type)
             self.deserialized += 1
