@@ -40,9 +40,11 @@ class Listener:
         from geometry_msgs.msg import PolygonStamped, Vector3Stamped
         from sensor_msgs.msg import CameraInfo
         from std_msgs.msg import String
+        from uam_common.ros import dds_profile
         from uam_common.ros.conversions import stamp_to_sec
         from uam_common.ros.qos import LATCHED, RELIABLE
 
+        dds_profile.prepare()      # joining the graph as its own processes do (no stall)
         self.context = rclpy.Context()
         rclpy.init(context=self.context, domain_id=domain,
                    signal_handler_options=SignalHandlerOptions.NO)

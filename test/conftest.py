@@ -18,8 +18,14 @@ import sys
 from typing import Callable, Iterator
 
 import pytest
+from uam_common.ros import dds_profile
 
 REPO_ROOT = pathlib.Path(__file__).resolve().parent.parent
+
+# Every participant of the suite (the tests' probes and the processes they start, which
+# inherit it) with the project's Fast DDS profile, as the project's own processes run: a
+# probe joining a running graph must not stall it (uam_common.ros.dds_profile).
+dds_profile.prepare()
 
 DOMAIN_ID_RANGE = (100, 200)
 # Fast DDS (RTPS spec defaults): port base 7400, domain gain 250, participant 0's metatraffic

@@ -19,7 +19,7 @@ import sys
 
 import pytest
 from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
-from uam_common.ros import local_delivery
+from uam_common.ros import dds_profile, local_delivery
 from uam_common.ros.local_delivery import qos_match
 
 CHILD = r"""
@@ -162,9 +162,10 @@ def test_a_profile_of_the_users_is_left_alone(monkeypatch):
     monkeypatch.delenv('FASTDDS_DEFAULT_PROFILES_FILE', raising=False)
     monkeypatch.setenv('UAM_LOCAL_DELIVERY', '0')
     assert 'off' in local_delivery.prepare_participant()
-    assert 'FASTRTPS_DEFAULT_PROFILES_FILE' not in os.environ
+    # off: the project's profile (its transports are not about local delivery, dds_profile)
+    assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(dds_profile.PROJECT)
     monkeypatch.setenv('UAM_LOCAL_DELIVERY', '1')
-    local_delivery.prepare_participant()
+    local_delivery.prepare_participant()     # ours, inherited: replaced by the onboard's
     assert os.environ['FASTRTPS_DEFAULT_PROFILES_FILE'] == str(local_delivery.PROFILE)
     assert local_delivery.PROFILE.is_file()
 

@@ -115,6 +115,7 @@ def _record(args: argparse.Namespace, stop: _Stop) -> int:
 
     from uam_bag.recorder import Recorder
     from uam_bag.writer import BagWriter
+    from uam_common.ros import dds_profile
     from uam_common.ros.node import executor_kind, make_executor
 
     if not args.all and not args.topics:
@@ -128,6 +129,7 @@ def _record(args: argparse.Namespace, stop: _Stop) -> int:
     writer.open()
     node = None
     try:
+        dds_profile.prepare()    # a recorder joining must not stall the vehicle's writers
         rclpy.init(args=['uam-bag', *args.ros_args],
                    signal_handler_options=SignalHandlerOptions.NO)
         node = Recorder(writer, args.topics, all_topics=args.all, exclude=args.exclude_regex)
@@ -153,8 +155,10 @@ def _play(args: argparse.Namespace, stop: _Stop) -> int:
     from rclpy.signals import SignalHandlerOptions
 
     from uam_bag.player import Player
+    from uam_common.ros import dds_profile
 
     bag_info(args.bag)  # fail on a bad bag before starting ROS
+    dds_profile.prepare()
     rclpy.init(signal_handler_options=SignalHandlerOptions.NO)
     node = None
     try:

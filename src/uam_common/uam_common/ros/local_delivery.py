@@ -85,7 +85,6 @@ from collections import deque
 import copy
 import inspect
 import os
-import pathlib
 import time
 from typing import Any, Callable, Deque, Dict, List, Optional, Tuple
 import uuid
@@ -96,11 +95,13 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 from rclpy.serialization import deserialize_message, serialize_message
 from rclpy.subscription import Subscription
 
+from . import dds_profile
+
 ENABLE_ENV = 'UAM_LOCAL_DELIVERY'
 SHARE_ENV = 'UAM_SHARED_READERS'
 SHARED_SUFFIX = '/_uam_shared'     # <topic>/_uam_shared: a subscription sharing a reader
-PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE')
-PROFILE = pathlib.Path(__file__).with_name('onboard_fastdds.xml')
+PROFILE_ENVS = dds_profile.PROFILE_ENVS
+PROFILE = dds_profile.ONBOARD
 PROBE_TOPIC = '/_uam_local_delivery_probe'
 LOCAL_BUDGET_S = 0.0005     # the longest run of local callbacks between two executor events
 
@@ -123,18 +124,22 @@ def prepare_participant() -> str:
     """Point Fast DDS at ``onboard_fastdds.xml`` unless the user has a profile file; say what.
 
     Call before the process creates its first node (Fast DDS reads the profiles once, when
-    the first participant is made). Returns one line for the log.
+    the first participant is made). The project's own ``fastdds.xml``, inherited from a
+    parent process, is replaced (it has the same transports, without the property).
+    With local delivery off the project's profile is kept: its transports are not about
+    local delivery (``uam_common.ros.dds_profile``). Returns one line for the log.
     """
     if not enabled():
-        return f'local delivery off ({ENABLE_ENV}=0): DDS carries every message'
-    for name in PROFILE_ENVS:
-        if os.environ.get(name):
-            return (f"{name}={os.environ[name]} is the user's: local delivery only if it "
-                    'sets fastdds.ignore_local_endpoints')
-    if not PROFILE.is_file():
-        return f'{PROFILE} missing (a broken install?): DDS carries every message'
-    os.environ[PROFILE_ENVS[0]] = str(PROFILE)
-    return f'{PROFILE_ENVS[0]}={PROFILE}'
+        return (f'local delivery off ({ENABLE_ENV}=0): DDS carries every message; '
+                + dds_profile.prepare())
+    theirs = dds_profile.users_profile()
+    if theirs is not None:
+        return (f"{theirs[0]}={theirs[1]} is the user's: local delivery only if it "
+                'sets fastdds.ignore_local_endpoints')
+    note = dds_profile.prepare(PROFILE, replace_ours=True)
+    if os.environ.get(PROFILE_ENVS[0]) != str(PROFILE):
+        return f'{note}: DDS carries every message'
+    return note
 
 
 def dds_delivers_locally(node: Node) -> bool:

@@ -47,6 +47,7 @@ from uam_common.settings import check_params_file, param_table
 from uam_common.vehicle import VEHICLE_KEYS
 import yaml
 
+from . import dds_profile
 from .callback_cpu import from_env as callback_cpu_from_env
 from .local_delivery import dds_delivers_locally, ENABLE_ENV, LOCAL_BUDGET_S, LocalDelivery
 
@@ -279,6 +280,7 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
         stop.append(signum)
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
+    dds_profile.prepare()     # the project's Fast DDS profile, unless one is set already
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     global_args = sys.argv if args is None else args
     nodes: List[Tuple[str, Node]] = []

@@ -49,6 +49,7 @@ from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
 from uam_common.nodes import NODE_REGISTRY
+from uam_common.ros import dds_profile
 from uam_common.ros.node import make_executor
 from uam_common.ros.qos import DIAGNOSTICS_TOPIC, LATCHED, TOPIC_QOS
 
@@ -80,6 +81,7 @@ class MissionClient:
     def __init__(self, domain_id: Optional[int] = None, node_name: str = 'mission_client',
                  alive: Optional[Callable[[], bool]] = None,
                  namespace: Optional[str] = None) -> None:
+        dds_profile.prepare()     # before this process's first participant, if it is that
         self.context = rclpy.Context()
         kwargs = {} if domain_id is None else {'domain_id': int(domain_id)}
         rclpy.init(context=self.context, signal_handler_options=SignalHandlerOptions.NO,
