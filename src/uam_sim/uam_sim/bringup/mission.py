@@ -232,6 +232,22 @@ class MissionClient:
         self.wait_for('every node to be ready', lambda: not self.not_ready(nodes), timeout_s,
                       lambda: '; '.join(self.not_ready(nodes)))
 
+    def wait_for_recorder(self, topic: str = 'controller/mode',
+                          timeout_s: float = DEFAULT_TIMEOUT_S) -> str:
+        """Wait until the vehicle's ``uam-bag record`` (node ``bag_recorder``) reads ``topic``.
+
+        Before the flight, so that the bag has it from the start and the recorder's
+        participant and readers have joined before the vehicle flies (each one joining is
+        discovery work for every process of the vehicle). Returns the resolved topic.
+        """
+        name = self.namespace.rstrip('/') + '/' + topic.strip('/')
+
+        def reading() -> bool:
+            return any(i.node_name == 'bag_recorder' and i.node_namespace == self.namespace
+                       for i in self.node.get_subscriptions_info_by_topic(name))
+        self.wait_for(f'the recorder (bag_recorder reading {name})', reading, timeout_s)
+        return name
+
     def _fcu_exchange(self, client, what: str, value: bool, timeout_s: float) -> str:
         deadline = time.monotonic() + timeout_s
         answer = self._call(client, SetBool.Request(data=value), what, timeout_s)
