@@ -12,6 +12,7 @@ without a HOLD and without a gap in its frames.
 
 import os
 import pathlib
+import re
 import signal
 import subprocess
 import sys
@@ -216,5 +217,10 @@ def test_processes_joining_in_contact_do_not_put_the_vehicle_on_hold(short_scena
     assert code == 0, out
     modes = [m for _, m in graph.summary()['modes']]
     assert modes == ['IDLE', 'POSITIONING', 'CONTACT', 'SLIDING', 'RETREAT', 'DONE'], out
+    # the recorder read controller/mode before the flight (uam-graph waited for it)
+    order = [line.split()[0] for line in graph.lines
+             if re.match(r'recording [0-9.]+: ', line) or line.startswith('fcu/arm')]
+    assert order[:2] == ['recording', 'fcu/arm:'], out
+    assert any(line.endswith('bag_recorder reads /controller/mode') for line in graph.lines)
     gaps = _corner_gaps(bag)
     assert len(gaps) > 100 and max(gaps) < 0.15, (max(gaps), out)

@@ -30,10 +30,10 @@ Flow:
    (``fcu/state``); then until every node of the graph says ``ready: yes`` on
    ``/diagnostics`` (inputs fresh, first output produced: ``uam_common.diagnostics
    .READINESS``), printed ``ready <t>: every node``; with ``--bag`` until each recorder
-   reads ``controller/mode`` (or the first of ``--bag-topics``), printed ``recording <t>``,
-   so the bag has the flight from its start and no participant joins while the vehicle
-   flies; it arms and switches to offboard, each
-   confirmed by the COMMAND_ACK that ``fcu/state`` reports (the bridge's services answer at
+   reads ``controller/mode`` (with ``--bag-topics`` not naming it: until its node is up),
+   printed ``recording <t>``, so the bag has the flight from its start and no participant
+   joins while the vehicle flies; it arms and switches to offboard, each confirmed by the
+   COMMAND_ACK that ``fcu/state`` reports (the bridge's services answer at
    once), and calls ``controller/start`` (unless ``--no-start``), which the controller
    refuses until the image pipeline is live (asked again once it reports ready). No step
    waits a fixed time; each has ``--startup-timeout`` and its error names what was missing
@@ -120,7 +120,7 @@ arming refused, ...); 2 for bad arguments or a bad scenario. Lines printed on st
 meant to be read by people and by the graph test: ``ROS_DOMAIN_ID=<n>``,
 ``started <node> pid <pid>``, ``respawn <node> pid <pid>``, ``busy <i> pid <pid>``,
 ``cpus <name> <list>``, ``rt-priority <name> <policy>``, ``cpu-quota <name> <budget>``,
-``ready <t>: every node``, ``recording <t>: bag_recorder reads <topic>``,
+``ready <t>: every node``, ``recording <t>: bag_recorder reads <topic> | is up``,
 ``mode <t> <MODE>: <reason>``, ``fault <t> <kind> <node> ...``,
 ``bag: <DIR>``,
 ``exit <node> <code>``, ``summary {json}``.
@@ -489,17 +489,17 @@ class _Run:
                                   args.camera_rate_hz)
         bring_up(self.watchers, plan.nodes, mavlink=args.actuation == 'mavlink',
                  timeout_s=args.startup_timeout, wait_s=args.wait_before_start,
-                 start=not args.no_start, recorder_topic=self._recorder_topic())
+                 start=not args.no_start, recorder=self._recorder_wait())
         if args.rt_priority:
             self.rt = rt_report(self.sup, args.rt_priority)
 
-    def _recorder_topic(self) -> Optional[str]:
-        """Return the topic each recorder must read before the flight (None: no --bag)."""
+    def _recorder_wait(self) -> Tuple[bool, Optional[str]]:
+        """Return (wait for the recorders, the topic each must read first; None: the node)."""
         if not self.bags:
-            return None
+            return False, None
         if self.bag_topics is None or 'controller/mode' in self.bag_topics:
-            return 'controller/mode'
-        return self.bag_topics[0]
+            return True, 'controller/mode'
+        return True, None       # listed topics may never be published: the node is enough
 
     def _start_relay(self, sim_port: int, bridge_port: int) -> None:
         try:

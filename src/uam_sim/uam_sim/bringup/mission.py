@@ -232,21 +232,29 @@ class MissionClient:
         self.wait_for('every node to be ready', lambda: not self.not_ready(nodes), timeout_s,
                       lambda: '; '.join(self.not_ready(nodes)))
 
-    def wait_for_recorder(self, topic: str = 'controller/mode',
+    def wait_for_recorder(self, topic: Optional[str] = 'controller/mode',
                           timeout_s: float = DEFAULT_TIMEOUT_S) -> str:
         """Wait until the vehicle's ``uam-bag record`` (node ``bag_recorder``) reads ``topic``.
 
         Before the flight, so that the bag has it from the start and the recorder's
         participant and readers have joined before the vehicle flies (each one joining is
-        discovery work for every process of the vehicle). Returns the resolved topic.
+        discovery work for every process of the vehicle). ``topic`` None: until the node
+        is in the graph (a recorder of topics that may never be published). Returns what
+        was seen (``reads /ns/topic`` or ``is up``).
         """
+        if topic is None:
+            def present() -> bool:
+                return ('bag_recorder', self.namespace) in \
+                    self.node.get_node_names_and_namespaces()
+            self.wait_for('the recorder (node bag_recorder)', present, timeout_s)
+            return 'is up'
         name = self.namespace.rstrip('/') + '/' + topic.strip('/')
 
         def reading() -> bool:
             return any(i.node_name == 'bag_recorder' and i.node_namespace == self.namespace
                        for i in self.node.get_subscriptions_info_by_topic(name))
         self.wait_for(f'the recorder (bag_recorder reading {name})', reading, timeout_s)
-        return name
+        return f'reads {name}'
 
     def _fcu_exchange(self, client, what: str, value: bool, timeout_s: float) -> str:
         deadline = time.monotonic() + timeout_s

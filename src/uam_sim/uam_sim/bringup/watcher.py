@@ -138,14 +138,15 @@ class Watcher:
 
 def bring_up(watchers: Sequence[Watcher], nodes: Sequence[str], mavlink: bool,
              timeout_s: float, wait_s: float = 0.0, start: bool = True,
-             recorder_topic: Optional[str] = None) -> None:
+             recorder: Tuple[bool, Optional[str]] = (False, None)) -> None:
     """Wait for ``nodes`` to be ready, arm, offboard and start through the ``MissionClient``.
 
     Each step is done for every vehicle (``watchers``, one per vehicle) before the next, so
-    that the missions start together. With ``recorder_topic`` (``--bag``), each vehicle's
-    recorder reads it before anything is armed. Arming and offboard only with ``mavlink``
-    (through the bridge); ``wait_s`` seconds between offboard and controller/start; no
-    controller/start without ``start`` (``--no-start``).
+    that the missions start together. With ``recorder`` ``(True, topic)`` (``--bag``), each
+    vehicle's recorder reads ``topic`` (None: its node is up) before anything is armed.
+    Arming and offboard only with ``mavlink`` (through the bridge); ``wait_s`` seconds
+    between offboard and controller/start; no controller/start without ``start``
+    (``--no-start``).
 
     Raises:
         GraphError: when a step is refused or times out (``MissionError``'s reason).
@@ -155,10 +156,10 @@ def bring_up(watchers: Sequence[Watcher], nodes: Sequence[str], mavlink: bool,
         for w in watchers:
             w.client.wait_until_ready(mavlink=mavlink, timeout_s=timeout_s, nodes=nodes)
             say(f'{w.label}ready {w.client.now():.2f}: every node ({", ".join(nodes)})')
-        if recorder_topic is not None:
+        if recorder[0]:
             for w in watchers:
-                topic = w.client.wait_for_recorder(recorder_topic, timeout_s)
-                say(f'{w.label}recording {w.client.now():.2f}: bag_recorder reads {topic}')
+                what = w.client.wait_for_recorder(recorder[1], timeout_s)
+                say(f'{w.label}recording {w.client.now():.2f}: bag_recorder {what}')
         if mavlink:
             for w in watchers:
                 say(f'{w.label}fcu/arm: {w.client.arm(timeout_s) or "ok"}')
