@@ -115,8 +115,10 @@ def clean_env(monkeypatch):
 
 
 def test_prepare_sets_ours_keeps_the_users_and_hands_onboard_its_own(clean_env):
+    assert not dds_profile.active()
     note = dds_profile.prepare()
     assert os.environ[PROFILE_ENV] == str(dds_profile.PROJECT), note
+    assert dds_profile.active()
     # inherited by a process that is onboard: replaced by the onboard file (same transports)
     local_delivery.prepare_participant()
     assert os.environ[PROFILE_ENV] == str(dds_profile.ONBOARD)
@@ -130,6 +132,7 @@ def test_prepare_sets_ours_keeps_the_users_and_hands_onboard_its_own(clean_env):
         assert 'is the user' in dds_profile.prepare(dds_profile.ONBOARD, replace_ours=True)
         assert 'ignore_local_endpoints' in local_delivery.prepare_participant()
         assert os.environ[name] == '/their/profile.xml'
+        assert not dds_profile.active()
         clean_env.delenv(name)
     # off: Fast DDS's defaults
     clean_env.setenv(dds_profile.ENABLE_ENV, '0')

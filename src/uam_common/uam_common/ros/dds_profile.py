@@ -7,9 +7,10 @@ the send path, while the other writers of the opening process wait for it
 (eProsima/Fast-DDS#6535). So any participant that joins the domain on this computer (a
 recorder, a ``ros2`` command, the other vehicle, a test's probe) stalled the publishers of
 every process already running: 0.29-0.59 s gaps in the vehicle's ``tag/corners`` and the
-sim's ``ground_truth/odom``, and a HOLD on "attitude data stale" (``t_stale_s`` 0.3 s) in
-half the flights that three processes joined during CONTACT; a ``publish()`` to a
-transient-local topic blocked 330 ms each time a default-configured reader joined.
+sim's ``ground_truth/odom``, and a HOLD on "attitude data stale" (``t_stale_s`` 0.3 s) or
+"no control step" in 7 of 15 flights that three processes joined during POSITIONING or
+CONTACT; a ``publish()`` to a transient-local topic blocked 330 ms at about half the joins
+of a default-configured reader.
 
 The timing is stored in the port by the participant that creates it, the one that joins,
 so the fix has to be in every newcomer: ``fastdds.xml`` (and ``onboard_fastdds.xml``, which
@@ -43,7 +44,14 @@ def users_profile() -> Optional[Tuple[str, str]]:
     return None
 
 
+def active() -> bool:
+    """Return True when Fast DDS will read one of our two files (``prepare`` took)."""
+    return _is_ours(os.environ.get(PROFILE_ENVS[0], ''))
+
+
 def _is_ours(value: str) -> bool:
+    if not value:
+        return False
     try:
         path = pathlib.Path(value).resolve()
     except (OSError, RuntimeError):

@@ -280,8 +280,10 @@ def run_nodes(factories: Sequence[Tuple[str, Callable[[], Node]]], name: str,
         stop.append(signum)
 
     previous = {sig: signal.signal(sig, on_signal) for sig in (signal.SIGINT, signal.SIGTERM)}
-    dds_profile.prepare()     # the project's Fast DDS profile, unless one is set already
+    profile_note = dds_profile.prepare()     # the project's Fast DDS profile, unless set
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    if not dds_profile.active():     # the user's file, off or missing: say so, once
+        rclpy.logging.get_logger(name).info(profile_note)
     global_args = sys.argv if args is None else args
     nodes: List[Tuple[str, Node]] = []
     bus: Optional[LocalDelivery] = None
