@@ -104,12 +104,18 @@ def test_both_profiles_carry_the_same_transports_with_a_quick_port_check():
     assert [d['type'] for d in descriptors] == ['SHM', 'UDPv4']
     assert local_delivery.PROFILE == dds_profile.ONBOARD
     assert 'ignore_local_endpoints' in dds_profile.ONBOARD.read_text()
+    # LOCALHOST's twin: the property, no transports (rmw brings its own there)
+    twin = ET.parse(dds_profile.ONBOARD_LOCALHOST).getroot()
+    assert twin.find('p:transport_descriptors', NS) is None
+    assert twin.find('p:participant/p:rtps/p:userTransports', NS) is None
+    assert 'ignore_local_endpoints' in dds_profile.ONBOARD_LOCALHOST.read_text()
     assert 'ignore_local_endpoints' not in dds_profile.PROJECT.read_text().split('-->')[-1]
 
 
 @pytest.fixture
 def clean_env(monkeypatch):
-    for name in (*dds_profile.PROFILE_ENVS, dds_profile.ENABLE_ENV, local_delivery.ENABLE_ENV):
+    for name in (*dds_profile.PROFILE_ENVS, dds_profile.ENABLE_ENV, local_delivery.ENABLE_ENV,
+                 dds_profile.RANGE_ENV, 'ROS_LOCALHOST_ONLY'):
         monkeypatch.delenv(name, raising=False)
     return monkeypatch
 
@@ -139,6 +145,28 @@ def test_prepare_sets_ours_keeps_the_users_and_hands_onboard_its_own(clean_env):
     assert 'default' in dds_profile.prepare()
     assert 'carries every message' in local_delivery.prepare_participant()
     assert PROFILE_ENV not in os.environ
+
+
+@pytest.mark.parametrize('env', [{'ROS_AUTOMATIC_DISCOVERY_RANGE': 'LOCALHOST'},
+                                 {'ROS_AUTOMATIC_DISCOVERY_RANGE': 'off'},
+                                 {'ROS_LOCALHOST_ONLY': '1'}])
+def test_under_localhost_rmw_keeps_its_transports_and_onboard_its_property(clean_env, env):
+    # rmw_fastrtps adds its own transports there: a profile's would be doubled (every
+    # image twice on the ground-link flight). An inherited profile of ours is dropped.
+    for k, v in env.items():
+        clean_env.setenv(k, v)
+    clean_env.setenv(PROFILE_ENV, str(dds_profile.PROJECT))
+    assert 'own transports' in dds_profile.prepare()
+    assert PROFILE_ENV not in os.environ and not dds_profile.active()
+    local_delivery.prepare_participant()
+    assert os.environ[PROFILE_ENV] == str(dds_profile.ONBOARD_LOCALHOST)
+    assert not dds_profile.active()
+    dds_profile.prepare()          # a child of onboard's environment: nothing of ours
+    assert PROFILE_ENV not in os.environ
+    clean_env.delenv('ROS_LOCALHOST_ONLY', raising=False)
+    clean_env.setenv('ROS_AUTOMATIC_DISCOVERY_RANGE', 'SUBNET')
+    dds_profile.prepare()
+    assert os.environ[PROFILE_ENV] == str(dds_profile.PROJECT) and dds_profile.active()
 
 
 def test_a_missing_profile_file_is_said_and_changes_nothing(clean_env, tmp_path):

@@ -19,6 +19,13 @@ UDPv4, with ``healthy_check_timeout_ms`` 150: a check then waits at most 50 ms. 
 that joins without this profile (a ``ros2`` command run with Fast DDS's defaults) still
 costs the others a third of a second; docs/deploy.md tells the operator how to run tools.
 
+Not under ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` (or OFF, or ``ROS_LOCALHOST_ONLY=1``):
+there rmw_fastrtps adds its own shared-memory and UDPv4 transports to the profile's, and
+two of each delivered every image twice and put 2.7 times the bytes on the radio (the
+ground-link flight, measured). There the project's processes keep rmw's transports and
+Fast DDS's 1000 ms check; ``onboard`` takes ``onboard_localhost_fastdds.xml`` (its
+property, no transports).
+
 :func:`prepare` points ``FASTRTPS_DEFAULT_PROFILES_FILE`` at one of the two files before the
 process makes its first participant (Fast DDS reads the file once, then), unless the user
 has a profile file of their own; ``UAM_DDS_PROFILE=0`` leaves Fast DDS's defaults.
@@ -32,7 +39,9 @@ PROFILE_ENVS = ('FASTRTPS_DEFAULT_PROFILES_FILE', 'FASTDDS_DEFAULT_PROFILES_FILE
 ENABLE_ENV = 'UAM_DDS_PROFILE'
 PROJECT = pathlib.Path(__file__).with_name('fastdds.xml')
 ONBOARD = pathlib.Path(__file__).with_name('onboard_fastdds.xml')
-OURS = (PROJECT, ONBOARD)
+ONBOARD_LOCALHOST = pathlib.Path(__file__).with_name('onboard_localhost_fastdds.xml')
+OURS = (PROJECT, ONBOARD, ONBOARD_LOCALHOST)
+RANGE_ENV = 'ROS_AUTOMATIC_DISCOVERY_RANGE'
 
 
 def users_profile() -> Optional[Tuple[str, str]]:
@@ -45,18 +54,30 @@ def users_profile() -> Optional[Tuple[str, str]]:
 
 
 def active() -> bool:
-    """Return True when Fast DDS will read one of our two files (``prepare`` took)."""
-    return _is_ours(os.environ.get(PROFILE_ENVS[0], ''))
+    """Return True when Fast DDS will read our transports (``prepare`` took)."""
+    value = os.environ.get(PROFILE_ENVS[0], '')
+    return _is_ours(value) and not _is_ours(value, (ONBOARD_LOCALHOST,))
 
 
-def _is_ours(value: str) -> bool:
+def rmw_brings_transports() -> bool:
+    """Return True when rmw_fastrtps adds transports of its own to the profile's.
+
+    It does for ``ROS_AUTOMATIC_DISCOVERY_RANGE`` LOCALHOST (and the deprecated
+    ``ROS_LOCALHOST_ONLY=1``, which Jazzy maps to it); OFF limits discovery to the process.
+    A profile's transports would then be doubled: measured, every image delivered twice.
+    """
+    kind = os.environ.get(RANGE_ENV, '').strip().upper()
+    return kind in ('LOCALHOST', 'OFF') or os.environ.get('ROS_LOCALHOST_ONLY', '') == '1'
+
+
+def _is_ours(value: str, ours: Tuple[pathlib.Path, ...] = OURS) -> bool:
     if not value:
         return False
     try:
         path = pathlib.Path(value).resolve()
     except (OSError, RuntimeError):
         return False
-    return any(path == p.resolve() for p in OURS)
+    return any(path == p.resolve() for p in ours)
 
 
 def prepare(profile: pathlib.Path = PROJECT, replace_ours: bool = False) -> str:
@@ -75,6 +96,15 @@ def prepare(profile: pathlib.Path = PROJECT, replace_ours: bool = False) -> str:
                 'check is as it sets it')
     if os.environ.get(ENABLE_ENV, '1').strip().lower() in ('0', 'false', 'off', 'no'):
         return f"{ENABLE_ENV}=0: Fast DDS's default transports"
+    if rmw_brings_transports():
+        if profile == ONBOARD:
+            profile, replace_ours = ONBOARD_LOCALHOST, True
+        else:
+            if _is_ours(os.environ.get(PROFILE_ENVS[0], '')):
+                os.environ.pop(PROFILE_ENVS[0])     # a parent's: not under LOCALHOST
+            return (f"{RANGE_ENV}={os.environ.get(RANGE_ENV, '') or 'LOCALHOST'}: "
+                    "rmw_fastrtps's own transports (Fast DDS's shared-memory check, "
+                    '1000 ms)')
     current = os.environ.get(PROFILE_ENVS[0], '')
     if current and not replace_ours:
         return f'{PROFILE_ENVS[0]}={current}'

@@ -136,8 +136,9 @@ def prepare_participant() -> str:
     if theirs is not None:
         return (f"{theirs[0]}={theirs[1]} is the user's: local delivery only if it "
                 'sets fastdds.ignore_local_endpoints')
-    note = dds_profile.prepare(PROFILE, replace_ours=True)
-    if os.environ.get(PROFILE_ENVS[0]) != str(PROFILE):
+    note = dds_profile.prepare(PROFILE, replace_ours=True)    # under LOCALHOST: its twin
+    if os.environ.get(PROFILE_ENVS[0]) not in (str(PROFILE),
+                                               str(dds_profile.ONBOARD_LOCALHOST)):
         return f'{note}: DDS carries every message'
     return note
 
