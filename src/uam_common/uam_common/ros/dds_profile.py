@@ -60,11 +60,12 @@ def active() -> bool:
 
 
 def rmw_brings_transports() -> bool:
-    """Return True when rmw_fastrtps adds transports of its own to the profile's.
+    """Return True where the profile's transports must stay out (rmw's are the ones).
 
-    It does for ``ROS_AUTOMATIC_DISCOVERY_RANGE`` LOCALHOST (and the deprecated
-    ``ROS_LOCALHOST_ONLY=1``, which Jazzy maps to it); OFF limits discovery to the process.
-    A profile's transports would then be doubled: measured, every image delivered twice.
+    rmw_fastrtps adds its own shared-memory and UDPv4 transports to the profile's for
+    ``ROS_AUTOMATIC_DISCOVERY_RANGE`` LOCALHOST (and the deprecated ``ROS_LOCALHOST_ONLY=1``,
+    which Jazzy maps to it): two of each delivered every image twice (measured). OFF adds
+    none but discovers no other participant, so no join can stall anything: left alone too.
     """
     kind = os.environ.get(RANGE_ENV, '').strip().upper()
     return kind in ('LOCALHOST', 'OFF') or os.environ.get('ROS_LOCALHOST_ONLY', '') == '1'
