@@ -23,6 +23,7 @@ from uam_bag.ros_qos import message_class, subscription_qos, to_bag_qos
 from uam_bag.writer import BagWriter
 
 HIDDEN_TOPICS = frozenset({'/rosout', '/parameter_events'})
+NODE_NAME = 'bag_recorder'     # what uam-graph waits for before arming (MissionClient)
 
 
 class Recorder(Node):
@@ -31,7 +32,7 @@ class Recorder(Node):
     def __init__(self, writer: BagWriter, topics: Optional[Iterable[str]] = None, *,
                  all_topics: bool = False, discovery_period_s: float = 0.5,
                  exclude: Optional[str] = None, **kwargs) -> None:
-        super().__init__('bag_recorder', **kwargs)
+        super().__init__(NODE_NAME, **kwargs)
         if not all_topics and not topics:
             raise BagError(writer.path, 'no topics to record: give topic names or --all')
         try:

@@ -48,6 +48,7 @@ import rclpy
 from rclpy.signals import SignalHandlerOptions
 from std_msgs.msg import String
 from std_srvs.srv import SetBool, Trigger
+from uam_bag.recorder import NODE_NAME as RECORDER
 from uam_common.nodes import NODE_REGISTRY
 from uam_common.ros import dds_profile
 from uam_common.ros.node import make_executor
@@ -244,16 +245,15 @@ class MissionClient:
         """
         if topic is None:
             def present() -> bool:
-                return ('bag_recorder', self.namespace) in \
-                    self.node.get_node_names_and_namespaces()
-            self.wait_for('the recorder (node bag_recorder)', present, timeout_s)
+                return (RECORDER, self.namespace) in self.node.get_node_names_and_namespaces()
+            self.wait_for(f'the recorder (node {RECORDER})', present, timeout_s)
             return 'is up'
         name = self.namespace.rstrip('/') + '/' + topic.strip('/')
 
         def reading() -> bool:
-            return any(i.node_name == 'bag_recorder' and i.node_namespace == self.namespace
+            return any(i.node_name == RECORDER and i.node_namespace == self.namespace
                        for i in self.node.get_subscriptions_info_by_topic(name))
-        self.wait_for(f'the recorder (bag_recorder reading {name})', reading, timeout_s)
+        self.wait_for(f'the recorder ({RECORDER} reading {name})', reading, timeout_s)
         return f'reads {name}'
 
     def _fcu_exchange(self, client, what: str, value: bool, timeout_s: float) -> str:
